@@ -1,0 +1,166 @@
+"""Robot model data (MJCF + control.toml per robot) and a small loader.
+
+Importing this package must not import MuJoCo (or anything outside the standard library): the
+functions that need MuJoCo import it inside their bodies. See robots/README.md for the world frame,
+naming and collision conventions, and for how the composed scene is put together.
+
+    >>> import robots
+    >>> model = robots.load_scene_model()      # bay + RMS + FTS + worksite, exact names
+    >>> spec = robots.load_scene_spec()        # the same, as an editable mujoco.MjSpec
+    >>> rms = robots.load_model("spar_srms")   # one robot's own scene.xml
+    >>> robots.load_control("nasa_fts")["robot"]["primitive_period_s"]
+    0.025
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # for annotations only; never imported at run time here
+    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
+
+__all__ = [
+    "ROBOT_NAMES",
+    "SCENE_ROBOT",
+    "load_control",
+    "load_model",
+    "load_scene_model",
+    "load_scene_spec",
+    "load_spec",
+    "robot_dir",
+    "scene_path",
+]
+
+ROOT = Path(__file__).resolve().parent
+
+ROBOT_NAMES: tuple[str, ...] = ("orbiter_payload_bay", "spar_srms", "nasa_fts")
+"""Robot folders, in composition order (the bay holds the RMS, the RMS holds the FTS)."""
+
+SCENE_ROBOT = "orbiter_payload_bay"
+"""The folder whose scene.xml is the composed scene."""
+
+_ATTACH_PREFIX = "attach:"
+
+
+def robot_dir(name: str) -> Path:
+    """The folder of robot ``name`` (one of ``ROBOT_NAMES``)."""
+    if name not in ROBOT_NAMES:
+        raise KeyError(f"unknown robot {name!r}; known robots: {', '.join(ROBOT_NAMES)}")
+    return ROOT / name
+
+
+def scene_path(name: str = SCENE_ROBOT) -> Path:
+    """``scene.xml`` of robot ``name``; by default the composed Orbiter scene (see ``load_scene_spec``)."""
+    return robot_dir(name) / "scene.xml"
+
+
+def load_control(name: str) -> dict[str, Any]:
+    """The parsed ``control.toml`` of robot ``name``, as plain dicts and lists."""
+    with open(robot_dir(name) / "control.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+def _attach_directives(spec: mujoco.MjSpec) -> list[tuple[str, dict[str, str]]]:
+    """``<custom><text name="attach:..." data="key=value ..."/>`` entries of a scene, in file order."""
+    out = []
+    for text in spec.texts:
+        if text.name.startswith(_ATTACH_PREFIX):
+            fields = dict(item.split("=", 1) for item in text.data.split())
+            out.append((text.name[len(_ATTACH_PREFIX):], fields))
+    return out
+
+
+def _keyframe_values(path: Path, key: str) -> tuple[dict[str, list[float]], dict[str, float]]:
+    """Joint qpos (by joint name) and actuator ctrl (by actuator name) of keyframe ``key`` in ``path``."""
+    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
+
+    model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    key_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, key)
+    if key_id < 0:
+        return {}, {}
+    mujoco.mj_resetDataKeyframe(model, data, key_id)
+    qpos = {}
+    for j in range(model.njnt):
+        adr = int(model.jnt_qposadr[j])
+        width = {0: 7, 1: 4}.get(int(model.jnt_type[j]), 1)  # free, ball, slide/hinge
+        qpos[model.joint(j).name] = [float(v) for v in data.qpos[adr:adr + width]]
+    ctrl = {model.actuator(a).name: float(data.ctrl[a]) for a in range(model.nu)}
+    return qpos, ctrl
+
+
+def load_scene_spec() -> mujoco.MjSpec:
+    """The composed scene (bay + RMS + FTS + worksite) as an editable, uncompiled ``mujoco.MjSpec``.
+
+    ``scene.xml`` attaches the RMS in MJCF. MJCF cannot attach into a body that came from another
+    attached model, so each ``attach:<robot>`` custom text in the scene is applied here with
+    ``MjSpec``: the named body of the named file goes into the named parent body (with the given
+    prefix; empty, so names stay exact), and every scene keyframe that the robot's own scene file also
+    defines gets that robot's joint values and servo setpoints from it.
+    """
+    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
+
+    path = scene_path()
+    spec = mujoco.MjSpec.from_file(str(path))
+    keyframe_sources: list[Path] = []
+    for robot, fields in _attach_directives(spec):
+        child = mujoco.MjSpec.from_file(str((path.parent / fields["file"]).resolve()))
+        parent = spec.body(fields["parent"])
+        root = child.body(fields["body"])
+        if parent is None or root is None:
+            raise ValueError(f"attach:{robot}: no body {fields['parent']!r} in the scene "
+                             f"or {fields['body']!r} in {fields['file']}")
+        parent.add_frame().attach_body(root, fields.get("prefix", ""), "")
+        if fields.get("keyframes"):
+            keyframe_sources.append((path.parent / fields["keyframes"]).resolve())
+    if keyframe_sources:
+        _merge_keyframes(spec, keyframe_sources)
+    return spec
+
+
+def _merge_keyframes(spec: mujoco.MjSpec, sources: list[Path]) -> None:
+    """Writes the attached robots' own keyframe values into the composed scene's keyframes of that name."""
+    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
+
+    model = spec.compile()  # addresses of every joint and actuator in the composed model
+    for key in spec.keys:
+        qpos = list(key.qpos) if len(key.qpos) == model.nq else [float(v) for v in model.qpos0]
+        ctrl = list(key.ctrl) if len(key.ctrl) == model.nu else [0.0] * model.nu
+        for source in sources:
+            joint_values, ctrl_values = _keyframe_values(source, key.name)
+            for name, values in joint_values.items():
+                j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+                if j >= 0:
+                    adr = int(model.jnt_qposadr[j])
+                    qpos[adr:adr + len(values)] = values
+            for name, value in ctrl_values.items():
+                a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+                if a >= 0:
+                    ctrl[a] = value
+        key.qpos = qpos
+        key.ctrl = ctrl
+
+
+def load_scene_model() -> mujoco.MjModel:
+    """The composed scene, compiled. Equivalent to ``load_scene_spec().compile()``."""
+    return load_scene_spec().compile()
+
+
+def load_spec(name: str) -> mujoco.MjSpec:
+    """``scene.xml`` of robot ``name`` as an ``MjSpec``; for the bay, the composed scene."""
+    if name == SCENE_ROBOT:
+        return load_scene_spec()
+    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
+
+    return mujoco.MjSpec.from_file(str(scene_path(name)))
+
+
+def load_model(name: str) -> mujoco.MjModel:
+    """``scene.xml`` of robot ``name``, compiled; for the bay, the composed scene."""
+    if name == SCENE_ROBOT:
+        return load_scene_model()
+    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
+
+    return mujoco.MjModel.from_xml_path(str(scene_path(name)))

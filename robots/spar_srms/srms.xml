@@ -1,0 +1,162 @@
+<mujoco model="spar_srms">
+  <!--
+    Shuttle Remote Manipulator System (SPAR Aerospace "Canadarm"), the arm alone: base (MPM shoulder
+    pedestal) to the snare end effector. Primitives only. Sources for every number: README.md.
+
+    Frame: the file's origin is the top of the port sill longeron under the shoulder (the MPM shoulder
+    pedestal). At qpos = 0 the arm is stowed straight along -x (aft), booms 0.3 m above the origin, and
+    every body frame is aligned with the world frame.
+      rms_shoulder_yaw    about +z              positive swings the arm toward -y (starboard)
+      rms_shoulder_pitch  about +y              positive lifts the arm up out of the bay (+z)
+      rms_elbow_pitch     about +y              negative folds the lower boom down: "elbow up" is negative
+      rms_wrist_pitch     about +y              positive lifts the end effector
+      rms_wrist_yaw       about +z (of its link)
+      rms_wrist_roll      about -x (the boom / end-effector axis, pointing out of the end effector)
+    Six in-line joints in this order, 50 ft overall: TR-02 (L7513), ES-02 (L7418).
+    Joint 3.05 rad travel and the other limits are public approximate figures (README), TR-02 says only
+    "all joints except wrist roll under +-180 deg".
+
+    Site rms_end_effector: at the snare end-effector tip, z out along the end-effector axis, x "up" (the
+    wrist-camera side) at qpos = 0. Body rms_ee_attach: the grapple interface a payload mounts to, same
+    point, x out along the end-effector axis, z up; a payload's own frame attaches with identity pose.
+    Cameras (TR-04, L7535): rms_elbow (pan/tilt unit on the lower boom, modelled fixed for now) and
+    rms_wrist (fixed, looking along the end-effector axis; the grapple target pin lines up with it, TR-02).
+
+    Names: elements here are named WITHOUT the "rms_" stem ("shoulder_yaw", "end_effector", "ee_attach",
+    "elbow", ...). Every scene attaches this file with <attach model=... body="base" prefix="rms_"/>, which
+    gives the exact names used everywhere else (rms_shoulder_yaw, rms_end_effector, rms_elbow, ...) and
+    keeps this model's default classes apart from the other models' (rms_visual, rms_collision, ...).
+    The comments in this file use the full, prefixed names.
+
+    No keyframe here on purpose: keyframes are per scene (scene.xml), and a keyframe in an attached
+    model would clash with the composed scene's "home".
+  -->
+  <compiler angle="radian" autolimits="true"/>
+
+  <default>
+    <default class="arm">
+      <joint type="hinge" damping="0" frictionloss="0"/>
+      <position ctrllimited="true" inheritrange="1"/>
+      <default class="visual">
+        <geom type="cylinder" contype="0" conaffinity="0" group="2" density="0" material="blanket"/>
+      </default>
+      <!-- Collision bits (shared convention, robots/README.md): 1 bay, 2 RMS, 4 FTS body, 8 FTS left arm,
+           16 FTS right arm, 32 ORUs. The RMS collides with everything but itself. -->
+      <default class="collision">
+        <geom type="capsule" group="3" contype="2" conaffinity="61" density="0"/>
+      </default>
+      <!-- Servo classes. kp/kv/forcerange must equal control.toml (tests/test_robots/test_layout.py).
+           armature: motor inertia reflected through the ~1800:1 joint gearboxes (assumption). Torque
+           limits are assumptions (TR-10: the arm cannot lift itself in 1 g, i.e. well under ~3e4 N m at
+           the shoulder). The servo saturates above forcerange/kp (1.5 mrad at the shoulder), so kv is set
+           for no overshoot on saturated steps of up to 2 deg with the FTS on the end (README, "Servo tuning"). -->
+      <default class="shoulder">
+        <joint armature="5000"/>
+        <position kp="1.0e6" kv="1.0e6" forcerange="-1500 1500"/>
+      </default>
+      <default class="elbow">
+        <joint armature="3000"/>
+        <position kp="6.0e5" kv="4.5e5" forcerange="-1100 1100"/>
+      </default>
+      <default class="wrist">
+        <joint armature="500"/>
+        <position kp="1.5e5" kv="5.0e4" forcerange="-600 600"/>
+      </default>
+    </default>
+  </default>
+
+  <asset>
+    <material name="blanket" rgba="0.93 0.93 0.90 1"/>
+    <material name="hardware" rgba="0.62 0.63 0.66 1"/>
+    <material name="dark" rgba="0.12 0.12 0.13 1"/>
+    <material name="ee" rgba="0.80 0.80 0.78 1"/>
+    <material name="stripe" rgba="0.15 0.15 0.15 1"/>
+  </asset>
+
+  <worldbody>
+    <body name="base" childclass="arm">
+      <!-- MPM shoulder pedestal on the longeron and the shoulder brace (TR-02: bolted to the longeron). -->
+      <geom name="mpm_pedestal" class="visual" type="box" pos="0 0.05 0.05" size="0.3 0.3 0.05"
+            material="hardware"/>
+      <geom name="shoulder_brace" class="visual" pos="0 0 0.14" size="0.24 0.04" material="hardware"/>
+
+      <body name="shoulder_yaw_link" pos="0 0 0.3">
+        <inertial pos="0 0 -0.06" mass="40" diaginertia="1.5 1.5 1.2"/>
+        <joint name="shoulder_yaw" class="shoulder" axis="0 0 1" range="-3.05 3.05"/>
+        <geom name="shoulder_yaw_housing" class="visual" pos="0 0 -0.06" size="0.22 0.06"
+              material="hardware"/>
+
+        <body name="upper_arm">
+          <inertial pos="-3.2 0 0" mass="130" diaginertia="5 445 445"/>
+          <joint name="shoulder_pitch" class="shoulder" axis="0 1 0" range="-0.0349 2.5307"/>
+          <geom name="shoulder_pitch_housing" class="visual" fromto="0 -0.2 0 0 0.2 0" size="0.22"
+                material="hardware"/>
+          <geom name="upper_boom" class="visual" fromto="-0.22 0 0 -6.2 0 0" size="0.19"/>
+          <geom name="elbow_housing" class="visual" fromto="-6.4 -0.2 0 -6.4 0.2 0" size="0.21"
+                material="hardware"/>
+          <geom name="upper_boom_collision" class="collision" fromto="-0.45 0 0 -6.15 0 0" size="0.19"/>
+
+          <body name="lower_arm" pos="-6.4 0 0">
+            <inertial pos="-3.55 0 0" mass="140" diaginertia="5 590 590"/>
+            <joint name="elbow_pitch" class="elbow" axis="0 1 0" range="-2.7925 0.0349"/>
+            <geom name="lower_boom" class="visual" fromto="-0.21 0 0 -6.9 0 0" size="0.19"/>
+            <geom name="lower_boom_band" class="visual" fromto="-3.4 0 0 -3.7 0 0" size="0.195"
+                  material="stripe"/>
+            <!-- Elbow CCTV on its pan/tilt unit (TR-04): fixed for now, looking down the lower boom. -->
+            <geom name="elbow_camera_mount" class="visual" type="box" pos="-0.7 0 0.24" size="0.05 0.05 0.06"
+                  material="hardware"/>
+            <geom name="elbow_camera_housing" class="visual" type="box" pos="-0.7 0 0.36" size="0.14 0.08 0.07"
+                  material="dark"/>
+            <camera name="elbow" pos="-0.85 0 0.36" xyaxes="0 1 0 -0.052 0 0.9986" fovy="40"/>
+            <geom name="lower_boom_collision" class="collision" fromto="-0.45 0 0 -6.7 0 0" size="0.19"/>
+
+            <body name="wrist_pitch_link" pos="-7.1 0 0">
+              <inertial pos="-0.12 0 0" mass="25" diaginertia="0.45 0.5 0.5"/>
+              <joint name="wrist_pitch" class="wrist" axis="0 1 0" range="-2.0944 2.0944"/>
+              <geom name="wrist_pitch_housing" class="visual" fromto="0 -0.19 0 0 0.19 0" size="0.19"
+                    material="hardware"/>
+              <geom name="wrist_pitch_yoke" class="visual" type="box" pos="-0.2 0 0" size="0.08 0.14 0.14"
+                    material="hardware"/>
+
+              <body name="wrist_yaw_link" pos="-0.35 0 0">
+                <inertial pos="-0.05 0 0" mass="25" diaginertia="0.5 0.5 0.45"/>
+                <joint name="wrist_yaw" class="wrist" axis="0 0 1" range="-2.0944 2.0944"/>
+                <geom name="wrist_yaw_housing" class="visual" fromto="0 0 -0.18 0 0 0.18" size="0.18"
+                      material="hardware"/>
+                <geom name="wrist_collision" class="collision" fromto="0.35 0 0 0 0 0" size="0.18"/>
+
+                <body name="wrist_roll_link" pos="-0.35 0 0">
+                  <inertial pos="-0.6 0 0" mass="50" diaginertia="0.8 2.5 2.5"/>
+                  <joint name="wrist_roll" class="wrist" axis="-1 0 0" range="-7.8 7.8"/>
+                  <geom name="wrist_roll_housing" class="visual" fromto="-0.17 0 0 -0.3 0 0" size="0.19"
+                        material="hardware"/>
+                  <!-- Standard snare end effector (TR-02: snares an 11 in grapple pin). -->
+                  <geom name="end_effector_shell" class="visual" fromto="-0.3 0 0 -0.97 0 0" size="0.17"
+                        material="ee"/>
+                  <geom name="end_effector_ring" class="visual" fromto="-0.97 0 0 -1.0 0 0" size="0.18"
+                        material="dark"/>
+                  <!-- Wrist CCTV, fixed, boresighted along the end-effector axis (TR-04). -->
+                  <geom name="wrist_camera_housing" class="visual" type="box" pos="-0.45 0 0.26"
+                        size="0.13 0.07 0.07" material="dark"/>
+                  <camera name="wrist" pos="-0.59 0 0.26" xyaxes="0 1 0 0 0 1" fovy="50"/>
+                  <geom name="end_effector_collision" class="collision" fromto="-0.2 0 0 -0.83 0 0" size="0.17"/>
+                  <site name="end_effector" pos="-1.0 0 0" zaxis="-1 0 0" size="0.03" group="4"/>
+                  <body name="ee_attach" pos="-1.0 0 0" quat="0 0 0 1"/>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+
+  <actuator>
+    <position name="shoulder_yaw" class="shoulder" joint="shoulder_yaw"/>
+    <position name="shoulder_pitch" class="shoulder" joint="shoulder_pitch"/>
+    <position name="elbow_pitch" class="elbow" joint="elbow_pitch"/>
+    <position name="wrist_pitch" class="wrist" joint="wrist_pitch"/>
+    <position name="wrist_yaw" class="wrist" joint="wrist_yaw"/>
+    <position name="wrist_roll" class="wrist" joint="wrist_roll"/>
+  </actuator>
+</mujoco>

@@ -1,0 +1,53 @@
+"""Sim types to contract messages and back; keeps the protocol out of the sim core."""
+
+from __future__ import annotations
+
+import time
+from importlib import metadata
+
+from server.protocol import messages as msg
+from server.protocol.keys import CONTRACT_VERSION
+from server.sim.loop import SimLoop, SimState
+
+
+def state_message(state: SimState, seq: int, authority: str | None, wall_time: float | None = None) -> msg.State:
+    return msg.State(
+        seq=seq,
+        sim_time=state.sim_time,
+        wall_time=time.time() if wall_time is None else wall_time,
+        joints={
+            name: msg.JointSample(float(q), float(qd))
+            for name, q, qd in zip(state.joint_names, state.q, state.qd, strict=True)
+        },
+        mode=dict(state.modes),
+        estop=state.estop,
+        cw=tuple(msg.Annunciation(c.id, c.level, c.text) for c in state.cautions),  # type: ignore[arg-type]
+        authority=authority,
+    )
+
+
+def package_version() -> str:
+    try:
+        return metadata.version("fts-workstation")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float) -> msg.Info:
+    w = loop.world
+    return msg.Info(
+        version=package_version(),
+        contract=CONTRACT_VERSION,
+        joints=tuple(
+            msg.JointInfo(j.name, j.group, j.kind, j.lower, j.upper, j.control.rate_limit)  # type: ignore[arg-type]
+            for j in w.joints
+        ),
+        cameras=w.cameras,
+        lights=w.lights,
+        modes={"fts_left": msg.FTS_MODES, "fts_right": msg.FTS_MODES, "rms": msg.RMS_MODES},
+        verbs=verbs,
+        procedures=(),
+        link={"delay_up_s": 0.0, "delay_down_s": 0.0, "jitter_s": 0.0, "loss": 0.0},
+        state_rate_hz=state_rate_hz,
+        physics_dt=w.dt,
+    )

@@ -1,0 +1,128 @@
+"""SimNode: drains bus commands into the sim loop each tick and publishes telemetry at its own rate."""
+
+from __future__ import annotations
+
+import logging
+import queue
+import time
+from collections import Counter
+from collections.abc import Callable
+
+from server.bridge.mapping import info_message, state_message
+from server.protocol import codec
+from server.protocol import messages as msg
+from server.protocol.bus import Bus, Request, Subscription
+from server.protocol.errors import ProtocolError
+from server.protocol.keys import Keys
+from server.sim.exceptions import SimError
+from server.sim.loop import SimLoop
+
+_log = logging.getLogger(__name__)
+
+MAX_COMMANDS_PER_TICK = 64
+"""A flood of commands is served over several ticks instead of stalling one."""
+
+
+class SimNode:
+    """Connects one :class:`SimLoop` to a :class:`Bus`.
+
+    Bus callbacks only enqueue; :meth:`step` drains the queue at the start of each tick, so a command
+    takes effect in the next control tick after it arrives (ARCHITECTURE.md section 8).
+
+    Args:
+        loop: The sim loop to drive.
+        bus: The bus to serve on.
+        keys: Key expressions of the contract.
+        state_rate_hz: Telemetry rate, in sim time.
+        clock: Wall clock for ``wall_time`` stamps.
+    """
+
+    def __init__(self, loop: SimLoop, bus: Bus, keys: Keys | None = None, state_rate_hz: float = 60.0,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.loop = loop
+        self.bus = bus
+        self.keys = keys or Keys()
+        self.state_rate_hz = state_rate_hz
+        self._clock = clock
+        self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
+        self._handlers: dict[str, Callable[[dict], dict]] = {
+            "estop": self._estop,
+            "reset": self._reset,
+            "joint_target": self._joint_target,
+        }
+        self.seq = 0
+        self.authority: str | None = None
+        self.rejected: Counter[str] = Counter()
+        self._next_publish = loop.sim_time
+        self._info = codec.encode(info_message(loop, tuple(self._handlers), state_rate_hz))
+        self._subs: list[Subscription] = [
+            bus.serve(self.keys.cmd_any, self._requests.put),
+            bus.serve(self.keys.info, lambda req: req.reply(self._info)),
+        ]
+
+    def step(self, dt: float) -> None:
+        """Serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
+        for _ in range(MAX_COMMANDS_PER_TICK):
+            try:
+                request = self._requests.get_nowait()
+            except queue.Empty:
+                break
+            request.reply(codec.dumps(self.handle(request.key, request.payload).to_data()))
+        self.loop.tick(dt)
+        if self.loop.sim_time + 1e-9 >= self._next_publish:
+            self.publish_state()
+            period = 1.0 / self.state_rate_hz
+            # Skip missed slots rather than bursting after a stall.
+            while self._next_publish <= self.loop.sim_time + 1e-9:
+                self._next_publish += period
+
+    def handle(self, key: str, payload: bytes) -> msg.Reply:
+        """Decodes, validates and applies one command; every failure becomes an ``ok: false`` reply."""
+        verb = self.keys.verb_of(key)
+        handler = self._handlers.get(verb)
+        if handler is None:
+            return self._refuse("unknown_verb", f"unknown verb {verb!r}; known verbs: {', '.join(self._handlers)}")
+        try:
+            body = codec.loads(payload) if payload.strip() else {}
+            if not isinstance(body, dict):
+                raise ProtocolError(f"command payload must be a JSON object, got {type(body).__name__}")
+            return msg.Reply(ok=True, data=handler(body))
+        except (ProtocolError, SimError) as exc:
+            return self._refuse(verb, str(exc))
+
+    def publish_state(self) -> None:
+        self.seq += 1
+        state = state_message(self.loop.snapshot(), self.seq, self.authority, self._clock())
+        self.bus.put(self.keys.state, codec.encode(state))
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.close()
+        # Anything still queued gets its one reply, so no client waits for a timeout.
+        while True:
+            try:
+                self._requests.get_nowait().reply(codec.dumps({"ok": False, "error": "robot side shutting down"}))
+            except queue.Empty:
+                break
+
+    def _refuse(self, reason: str, error: str) -> msg.Reply:
+        self.rejected[reason] += 1
+        _log.info("refused %s: %s", reason, error)
+        return msg.Reply(ok=False, error=error)
+
+    # --- verbs ---------------------------------------------------------------------------------------
+
+    def _estop(self, body: dict) -> dict:
+        codec.from_data(msg.Estop, body)
+        self.loop.emergency_stop()
+        return {"estop": True}
+
+    def _reset(self, body: dict) -> dict:
+        codec.from_data(msg.Reset, body)
+        self.loop.reset()
+        return {"estop": False}
+
+    def _joint_target(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.JointTarget, body)
+        self.loop.set_joint_target(cmd.joint, cmd.q)
+        return {"joint": cmd.joint, "q": cmd.q}

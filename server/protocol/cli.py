@@ -1,0 +1,98 @@
+"""``fts-client``: a headless command-line client of the bus (watch, info, cmd)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from fnmatch import fnmatch
+
+from server.protocol import codec
+from server.protocol import messages as msg
+from server.protocol.errors import BusTimeout, ProtocolError
+from server.protocol.keys import DEFAULT_PREFIX
+
+
+def format_state(state: msg.State, joint_glob: str = "*") -> str:
+    """One line per state: sequence, times, e-stop, modes, C&W ids and the selected joints in degrees."""
+    modes = ",".join(f"{arm}={mode}" for arm, mode in state.mode.items())
+    joints = " ".join(
+        f"{name}={sample.q:+.4f}" for name, sample in state.joints.items() if fnmatch(name, joint_glob)
+    )
+    cw = ",".join(a.id for a in state.cw) or "-"
+    return (f"seq={state.seq} sim_time={state.sim_time:.3f} estop={str(state.estop).lower()} "
+            f"mode[{modes}] cw[{cw}] {joints}").rstrip()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from server.protocol.zenoh_bus import add_zenoh_arguments
+
+    parser = argparse.ArgumentParser(prog="fts-client", description=__doc__)
+    parser.add_argument("--prefix", default=DEFAULT_PREFIX)
+    parser.add_argument("--station", default=None, help="station id to stamp on commands")
+    parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for replies or state")
+    add_zenoh_arguments(parser, default_connect=("tcp/127.0.0.1:7447",))
+    sub = parser.add_subparsers(dest="command", required=True)
+    watch = sub.add_parser("watch", help="print one line per state")
+    watch.add_argument("--count", type=int, default=0, help="stop after N lines (0: until interrupted)")
+    watch.add_argument("--rate", type=float, default=0.0, help="print at most this many lines per second")
+    watch.add_argument("--joints", default="*", help="glob of joint names to print (default all)")
+    watch.add_argument("--json", action="store_true", help="print each state as JSON")
+    sub.add_parser("info", help="print the robot side's self-description as JSON")
+    cmd = sub.add_parser("cmd", help="send one command and print its reply")
+    cmd.add_argument("verb")
+    cmd.add_argument("payload", nargs="?", default="{}", help="JSON object, e.g. '{\"joint\": ..., \"q\": 0.1}'")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from server.protocol.client import Client
+    from server.protocol.zenoh_bus import ZenohBus, settings_from_args
+
+    args = build_parser().parse_args(argv)
+    bus = ZenohBus(settings_from_args(args))
+    try:
+        with Client(bus=bus, prefix=args.prefix, station=args.station, timeout=args.timeout) as client:
+            if args.command == "info":
+                print(json.dumps(codec.to_data(client.info()), indent=2))
+                return 0
+            if args.command == "cmd":
+                try:
+                    body = codec.loads(args.payload)
+                except ProtocolError as exc:
+                    print(f"fts-client: payload: {exc}", file=sys.stderr)
+                    return 2
+                if args.station is not None and isinstance(body, dict):
+                    body.setdefault("station", args.station)
+                reply = client.request(args.verb, codec.dumps(body))
+                print(json.dumps(reply.to_data()))
+                return 0 if reply.ok else 1
+            return _watch(client, args)
+    except BusTimeout as exc:
+        print(f"fts-client: {exc} (is the workstation running and reachable?)", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        bus.close()
+
+
+def _watch(client, args: argparse.Namespace) -> int:  # noqa: ANN001 - Client, imported lazily
+    printed, last_seq, last_print = 0, -1, 0.0
+    min_gap = 1.0 / args.rate if args.rate > 0 else 0.0
+    while args.count == 0 or printed < args.count:
+        state = client.wait_for_state(timeout=args.timeout, newer_than=last_seq)
+        last_seq = state.seq
+        now = time.monotonic()
+        if now - last_print < min_gap:
+            continue
+        last_print = now
+        line = json.dumps(codec.to_data(state)) if args.json else format_state(state, args.joints)
+        print(line, flush=True)
+        printed += 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,148 @@
+"""A typed Python client of the bus contract, for scripts, device drivers and tests.
+
+Example::
+
+    from server.protocol.client import Client
+
+    with Client(connect=["tcp/127.0.0.1:7447"]) as fts:
+        state = fts.wait_for_state()
+        fts.cmd("joint_target", joint="rms_shoulder_yaw", q=0.1)
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from server.protocol import codec
+from server.protocol import messages as msg
+from server.protocol.bus import Bus, Sample, Subscription
+from server.protocol.errors import BusTimeout, CommandRefused, ProtocolError
+from server.protocol.keys import DEFAULT_PREFIX, Keys
+
+DEFAULT_CONNECT = ("tcp/127.0.0.1:7447",)
+
+
+class Client:
+    """Connects to the robot side and keeps the latest ``state``.
+
+    Args:
+        connect: Zenoh endpoints to connect to (ignored when ``bus`` is given).
+        prefix: Key prefix of the contract.
+        station: Station id stamped on every command (command authority comes with issue 5).
+        bus: An existing bus to use instead of opening a Zenoh session; the caller then owns it.
+        timeout: Default reply timeout for commands, in seconds.
+    """
+
+    def __init__(self, connect: Sequence[str] = DEFAULT_CONNECT, *, prefix: str = DEFAULT_PREFIX,
+                 station: str | None = None, bus: Bus | None = None, timeout: float = 2.0) -> None:
+        if bus is None:
+            from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
+
+            bus = ZenohBus(ZenohSettings(connect=tuple(connect)))
+            self._owns_bus = True
+        else:
+            self._owns_bus = False
+        self.bus = bus
+        self.keys = Keys(prefix)
+        self.station = station
+        self.timeout = timeout
+        self._cond = threading.Condition()
+        self._state: msg.State | None = None
+        self.bad_states = 0
+        self._subs: list[Subscription] = [bus.subscribe(self.keys.state, self._on_state)]
+
+    @property
+    def latest_state(self) -> msg.State | None:
+        return self._state
+
+    def wait_for_state(self, timeout: float = 5.0, newer_than: int | None = None) -> msg.State:
+        """Waits for a state (with ``seq`` above ``newer_than`` if given).
+
+        Raises:
+            BusTimeout: If none arrives in time.
+        """
+        def ready() -> bool:
+            return self._state is not None and (newer_than is None or self._state.seq > newer_than)
+
+        with self._cond:
+            if not self._cond.wait_for(ready, timeout):
+                raise BusTimeout(f"no state on {self.keys.state!r} within {timeout} s")
+            assert self._state is not None
+            return self._state
+
+    def wait_until(self, predicate: Callable[[msg.State], bool], timeout: float = 5.0) -> msg.State:
+        """Waits until a state satisfies ``predicate``.
+
+        Raises:
+            BusTimeout: If none does in time.
+        """
+        with self._cond:
+            ok = self._cond.wait_for(lambda: self._state is not None and predicate(self._state), timeout)
+            if not ok:
+                raise BusTimeout(f"condition not met within {timeout} s (last seq {getattr(self._state, 'seq', None)})")
+            assert self._state is not None
+            return self._state
+
+    def on_state(self, callback: Callable[[msg.State], None]) -> Subscription:
+        """Calls ``callback`` with every decoded state, on the bus's thread."""
+        def on_sample(sample: Sample) -> None:
+            try:
+                callback(codec.decode(msg.State, sample.payload))
+            except ProtocolError:
+                self.bad_states += 1
+
+        sub = self.bus.subscribe(self.keys.state, on_sample)
+        self._subs.append(sub)
+        return sub
+
+    def info(self, timeout: float | None = None) -> msg.Info:
+        """Queries ``<prefix>/info``."""
+        raw = self.bus.request(self.keys.info, b"", self.timeout if timeout is None else timeout)
+        return codec.decode(msg.Info, raw)
+
+    def request(self, verb: str, payload: bytes, timeout: float | None = None) -> msg.Reply:
+        """Sends raw payload bytes to a verb and returns the reply, whatever it says."""
+        raw = self.bus.request(self.keys.cmd(verb), payload, self.timeout if timeout is None else timeout)
+        try:
+            return msg.Reply.from_obj(codec.loads(raw))
+        except ProtocolError as exc:
+            return msg.Reply(ok=False, error=f"malformed reply: {exc}")
+
+    def cmd(self, verb: str, timeout: float | None = None, **args: Any) -> dict[str, Any]:
+        """Sends a command and returns the reply's data.
+
+        Raises:
+            CommandRefused: If the reply is ``ok: false``; its ``error`` is the server's reason.
+            BusTimeout: If nothing replied.
+        """
+        if self.station is not None:
+            args.setdefault("station", self.station)
+        reply = self.request(verb, codec.dumps(args), timeout)
+        if not reply.ok:
+            raise CommandRefused(verb, reply.error or "refused")
+        return reply.data
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.close()
+        self._subs.clear()
+        if self._owns_bus:
+            self.bus.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _on_state(self, sample: Sample) -> None:
+        try:
+            state = codec.decode(msg.State, sample.payload)
+        except ProtocolError:
+            self.bad_states += 1
+            return
+        with self._cond:
+            self._state = state
+            self._cond.notify_all()

@@ -1,0 +1,194 @@
+"""Message dataclasses of bus contract v1 (ARCHITECTURE.md section 4, documented in docs/bus.md).
+
+Units: angles in rad, rates in rad/s, lengths in m, times in s. ``sim_time`` is the simulation clock,
+``wall_time`` is unix time at publication. Every message is a frozen dataclass that
+:mod:`server.protocol.codec` encodes to and decodes from JSON.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+ARMS = ("fts_left", "fts_right", "rms")
+FTS_MODES = ("hold", "teleop", "cartesian", "auto", "stow")
+RMS_MODES = (
+    "hold",
+    "orbiter_unloaded",
+    "orbiter_loaded",
+    "end_effector",
+    "payload",
+    "auto_sequence",
+    "single_joint",
+    "direct_drive",
+    "backup_drive",
+)
+
+Level = Literal["caution", "warning"]
+
+
+def _finite(name: str, *values: float) -> None:
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError(f"{name} must be finite, got {v!r}")
+
+
+# --- telemetry -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """One joint's measured position (rad, or m for the gripper slides) and rate."""
+
+    q: float
+    qd: float
+
+
+@dataclass(frozen=True)
+class Annunciation:
+    """An active caution-and-warning condition (seed WH-29: dead legends until active)."""
+
+    id: str
+    level: Level
+    text: str
+
+
+@dataclass(frozen=True)
+class State:
+    """``<prefix>/state``: the robot side's state, published at >= 50 Hz."""
+
+    seq: int
+    sim_time: float
+    wall_time: float
+    joints: dict[str, JointSample]
+    mode: dict[str, str]
+    estop: bool
+    cw: tuple[Annunciation, ...] = ()
+    authority: str | None = None
+
+
+# --- commands (``<prefix>/cmd/<verb>``, a query whose payload is the JSON below) ------------------------
+
+
+@dataclass(frozen=True)
+class Estop:
+    """``estop``: brake every joint, from any station, in any mode, until ``reset``."""
+
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class Reset:
+    """``reset``: clear an emergency stop; every arm stays in hold at its current pose."""
+
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class JointTarget:
+    """``joint_target``: move one joint to ``q`` (rad), slewing at the joint's rate limit."""
+
+    joint: str
+    q: float
+    station: str | None = None
+
+    def __post_init__(self) -> None:
+        _finite("q", self.q)
+
+
+@dataclass(frozen=True)
+class Reply:
+    """The one reply to every command: ``{"ok": true, ...}`` or ``{"ok": false, "error": why}``."""
+
+    ok: bool
+    error: str | None = None
+    data: dict[str, Any] = field(default_factory=dict)
+
+    def to_data(self) -> dict[str, Any]:
+        """Flattens ``data`` into the reply object, as the contract shows it."""
+        out: dict[str, Any] = {"ok": self.ok}
+        if not self.ok:
+            out["error"] = self.error or "refused"
+        out.update({k: v for k, v in self.data.items() if k not in ("ok", "error")})
+        return out
+
+    @classmethod
+    def from_obj(cls, obj: Any) -> Reply:
+        """Reads a reply object; anything that is not one becomes an ``ok: false`` reply."""
+        if not isinstance(obj, dict) or not isinstance(obj.get("ok"), bool):
+            return cls(ok=False, error=f"malformed reply: {obj!r}")
+        data = {k: v for k, v in obj.items() if k not in ("ok", "error")}
+        if obj["ok"]:
+            return cls(ok=True, data=data)
+        return cls(ok=False, error=str(obj.get("error") or "refused"), data=data)
+
+
+# --- hand-controller inputs (``<prefix>/input/<device>``) ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MinimasterInput:
+    """``input/minimaster/{left,right}``: one replica mini-master sample (seed WH-25, WH-26)."""
+
+    q: tuple[float, float, float, float, float, float, float]
+    freeze: bool = False
+    grip: Literal["open", "close"] | None = None
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class TranslationInput:
+    """``input/thc``: translational hand controller, normalised rate command in [-1, 1] per axis."""
+
+    v: tuple[float, float, float]
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class RotationInput:
+    """``input/rhc``: rotational hand controller, normalised rate command in [-1, 1] per axis."""
+
+    w: tuple[float, float, float]
+    station: str | None = None
+
+
+# --- self-description (``<prefix>/info``) --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    name: str
+    group: str
+    kind: Literal["hinge", "slide"]
+    lower: float
+    upper: float
+    rate_limit: float
+
+
+@dataclass(frozen=True)
+class Info:
+    """``<prefix>/info``: what the robot side offers, for clients that discover rather than hard-code."""
+
+    version: str
+    contract: int
+    joints: tuple[JointInfo, ...]
+    cameras: tuple[str, ...]
+    lights: tuple[str, ...]
+    modes: dict[str, tuple[str, ...]]
+    verbs: tuple[str, ...]
+    procedures: tuple[str, ...] = ()
+    link: dict[str, float] = field(default_factory=dict)
+    state_rate_hz: float = 0.0
+    physics_dt: float = 0.0
+
+
+COMMANDS: dict[str, type] = {"estop": Estop, "reset": Reset, "joint_target": JointTarget}
+"""Verb to command dataclass, for the robot side's dispatcher and for clients."""
+
+INPUTS: dict[str, type] = {
+    "minimaster/left": MinimasterInput,
+    "minimaster/right": MinimasterInput,
+    "thc": TranslationInput,
+    "rhc": RotationInput,
+}

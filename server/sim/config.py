@@ -1,0 +1,66 @@
+"""Robot control parameters, read from each robot's ``control.toml`` into frozen dataclasses."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import robots
+
+
+@dataclass(frozen=True)
+class JointControl:
+    """Servo and primitive-level parameters of one actuated joint."""
+
+    name: str
+    kp: float
+    kv: float
+    torque_limit: float
+    rate_limit: float
+    rate_limit_loaded: float | None = None
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> JointControl:
+        return cls(
+            name=str(d["name"]),
+            kp=float(d["kp"]),
+            kv=float(d["kv"]),
+            torque_limit=float(d["torque_limit"]),
+            rate_limit=float(d["rate_limit"]),
+            rate_limit_loaded=float(d["rate_limit_loaded"]) if "rate_limit_loaded" in d else None,
+        )
+
+
+@dataclass(frozen=True)
+class RobotControl:
+    """One robot folder's ``control.toml``."""
+
+    robot: str
+    primitive_period_s: float
+    ramp_time_s: float
+    keyframe: str
+    sites: dict[str, str]
+    joints: tuple[JointControl, ...]
+    cameras: tuple[str, ...] = ()
+    lights: tuple[str, ...] = ()
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, robot: str, d: dict[str, Any]) -> RobotControl:
+        known = {"robot", "sites", "joints", "cameras", "lights"}
+        return cls(
+            robot=robot,
+            primitive_period_s=float(d["robot"]["primitive_period_s"]),
+            ramp_time_s=float(d["robot"].get("ramp_time_s", 0.0)),
+            keyframe=str(d["robot"].get("keyframe", "home")),
+            sites={str(k): str(v) for k, v in d.get("sites", {}).items()},
+            joints=tuple(JointControl.from_dict(j) for j in d.get("joints", [])),
+            cameras=tuple(d.get("cameras", {}).get("names", [])),
+            lights=tuple(d.get("lights", {}).get("names", [])),
+            extra={k: v for k, v in d.items() if k not in known},
+        )
+
+
+def load_all() -> dict[str, RobotControl]:
+    """Every robot's control parameters, by robot folder name."""
+    return {name: RobotControl.from_dict(name, robots.load_control(name)) for name in robots.ROBOT_NAMES}

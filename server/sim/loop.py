@@ -1,0 +1,145 @@
+"""The tickable sim loop: time is passed in; no threads, sleeps or sockets (ARCHITECTURE.md s.2)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from server.sim.exceptions import EstopActiveError, OutOfRangeError
+from server.sim.safety import Caution, joint_limit_cautions
+from server.sim.servo import Servos
+from server.sim.world import World
+
+ARMS = ("fts_left", "fts_right", "rms")
+
+
+@dataclass(frozen=True)
+class SimState:
+    """A snapshot of the robot side, in the sim's own types (the bridge maps it to the contract)."""
+
+    sim_time: float
+    joint_names: tuple[str, ...]
+    q: np.ndarray
+    qd: np.ndarray
+    modes: dict[str, str]
+    estop: bool
+    cautions: tuple[Caution, ...]
+
+
+class SimLoop:
+    """Physics at the model's 2 ms step, primitive updates per joint group at their own periods.
+
+    Args:
+        world: The world to run; a fresh :class:`World` by default.
+    """
+
+    def __init__(self, world: World | None = None) -> None:
+        self.world = world or World()
+        self.servos = Servos(self.world)
+        self.modes = dict.fromkeys(ARMS, "hold")
+        self.estop = False
+        self._steps = 0
+        self._remainder = 0.0
+        step = self.world.dt
+        # Periods in physics steps; 25 ms is 12.5 steps, so the FTS primitive alternates 12 and 13 steps
+        # and keeps a 25 ms mean.
+        self._period_s: dict[str, float] = {}
+        for rc in self.world.controls.values():
+            for jc in rc.joints:
+                group = self.world.joint(jc.name).group
+                self._period_s[group] = rc.primitive_period_s
+        self._period_steps = {g: p / step for g, p in self._period_s.items()}
+        self._next_due = dict.fromkeys(self._period_s, 0.0)
+
+    @property
+    def sim_time(self) -> float:
+        return float(self.world.data.time)
+
+    @property
+    def primitive_periods(self) -> dict[str, float]:
+        return dict(self._period_s)
+
+    def tick(self, dt: float) -> None:
+        """Advances the simulation by ``dt`` seconds (rounded to whole physics steps, carried over).
+
+        Raises:
+            OutOfRangeError: If ``dt`` is negative or not finite.
+        """
+        if not math.isfinite(dt) or dt < 0:
+            raise OutOfRangeError(f"tick dt must be finite and >= 0, got {dt!r}")
+        budget = self._remainder + dt
+        n = int(budget / self.world.dt + 1e-9)
+        self._remainder = budget - n * self.world.dt
+        m, d = self.world.model, self.world.data
+        while n > 0:
+            due_groups = [g for g, due in self._next_due.items() if due <= self._steps + 1e-9]
+            if due_groups:
+                q, qd = (self.world.q(), self.world.qd()) if self.estop else (None, None)
+                for group in due_groups:
+                    if self.estop:
+                        self.servos.brake(group, q, qd)
+                    else:
+                        self.servos.primitive(group, self._period_s[group])
+                    self._next_due[group] += self._period_steps[group]
+            until_due = math.ceil(min(self._next_due.values()) - self._steps - 1e-9)
+            k = max(1, min(n, until_due))
+            mujoco.mj_step(m, d, nstep=k)
+            self._steps += k
+            n -= k
+
+    # --- commands: each validates fully before changing anything -------------------------------------
+
+    def set_joint_target(self, joint: str, q: float) -> None:
+        """Commands ``joint`` to ``q``; the servo slews there at the joint's rate limit.
+
+        Raises:
+            EstopActiveError: While the emergency stop is latched.
+            UnknownNameError: For a joint the world does not have.
+            OutOfRangeError: For a non-finite ``q`` or one outside the joint's limits.
+        """
+        if self.estop:
+            raise EstopActiveError("emergency stop is active: send reset first")
+        j = self.world.joint(joint)
+        if not math.isfinite(q):
+            raise OutOfRangeError(f"target for {joint} must be finite, got {q!r}")
+        if not j.lower <= q <= j.upper:
+            raise OutOfRangeError(
+                f"target {q:.4f} for {joint} is outside its limits [{j.lower:.4f}, {j.upper:.4f}]"
+            )
+        self.servos.set_target(self.world.joint_index[joint], q)
+
+    def emergency_stop(self) -> None:
+        """Brakes every joint and latches until :meth:`reset`; every arm goes to hold.
+
+        Braking damps each joint at its torque limit until it stops, then holds it there; a heavy arm
+        therefore stops a little past where it was, as real brakes do, and never springs back.
+        """
+        self.estop = True
+        self.modes = dict.fromkeys(ARMS, "hold")
+        q, qd = self.world.q(), self.world.qd()
+        for group in self.servos.group_index:
+            self.servos.brake(group, q, qd)
+
+    def reset(self) -> None:
+        """Clears the emergency stop; every arm stays in hold at its current pose."""
+        self.estop = False
+        self.modes = dict.fromkeys(ARMS, "hold")
+        self.servos.hold(self.world.q())
+
+    def snapshot(self) -> SimState:
+        q = self.world.q()
+        cautions = joint_limit_cautions(self.world, q)
+        if self.estop:
+            cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
+        return SimState(
+            sim_time=self.sim_time,
+            joint_names=tuple(j.name for j in self.world.joints),
+            q=q,
+            qd=self.world.qd(),
+            modes=dict(self.modes),
+            estop=self.estop,
+            cautions=tuple(cautions),
+        )

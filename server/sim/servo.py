@@ -1,0 +1,78 @@
+"""Joint servos and the primitive level that feeds them.
+
+MuJoCo position actuators are the servo level (2 ms, seed JL-11). Once per primitive period of its
+group (80 ms for the RMS, seed SS-06; 25 ms for the FTS, seed JL-11) the primitive level moves each
+joint's setpoint toward its commanded target along a trapezoidal profile: at most the joint's rate limit,
+accelerating and decelerating within ``rate_limit / ramp_time_s``, so a heavy arm stops where it is told
+to instead of overshooting on its torque limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from server.sim.world import World
+
+BRAKE_LATCH_RATE = 1e-3
+"""Below this rate (rad/s) a braking joint's setpoint latches; above it the servo acts as a pure damper."""
+
+
+class Servos:
+    """Commanded targets, setpoints and setpoint rates of every actuated joint of a :class:`World`."""
+
+    def __init__(self, world: World) -> None:
+        self._world = world
+        self.target = world.q()
+        self.setpoint = self.target.copy()
+        self.setpoint_rate = np.zeros_like(self.target)
+        self.rate_limit = np.array([j.control.rate_limit for j in world.joints])
+        ramp = {name: rc.ramp_time_s for rc in world.controls.values() for name in (j.name for j in rc.joints)}
+        ramp_s = np.array([ramp[j.name] for j in world.joints])
+        self.accel_limit = np.where(ramp_s > 0, self.rate_limit / np.maximum(ramp_s, 1e-9), np.inf)
+        groups = sorted({j.group for j in world.joints})
+        self.group_index = {g: np.array([i for i, j in enumerate(world.joints) if j.group == g]) for g in groups}
+        self._write_ctrl(np.arange(len(world.joints)))
+
+    def set_target(self, index: int, q: float) -> None:
+        self.target[index] = q
+
+    def hold(self, q_now: np.ndarray) -> None:
+        """Holds every joint where it is now: target and setpoint both become ``q_now``."""
+        self.target[:] = q_now
+        self.setpoint[:] = q_now
+        self.setpoint_rate[:] = 0.0
+        self._write_ctrl(np.arange(len(self.target)))
+
+    def primitive(self, group: str, period_s: float) -> None:
+        """One primitive-level update of ``group``'s setpoints toward their targets."""
+        idx = self.group_index[group]
+        err = self.target[idx] - self.setpoint[idx]
+        accel = self.accel_limit[idx]
+        # The fastest rate from which the setpoint can still stop on the target.
+        stoppable = np.sqrt(2.0 * np.where(np.isfinite(accel), accel, 1e12) * np.abs(err))
+        speed = np.minimum.reduce([self.rate_limit[idx], stoppable, np.abs(err) / period_s])
+        rate = np.sign(err) * speed
+        prev = self.setpoint_rate[idx]
+        dv = np.where(np.isfinite(accel), accel * period_s, np.inf)
+        rate = np.clip(rate, prev - dv, prev + dv)
+        # The setpoint never passes its target, even if that means braking harder in the last period.
+        direction = np.sign(err)
+        rate = direction * np.clip(rate * direction, 0.0, np.abs(err) / period_s)
+        self.setpoint[idx] += rate * period_s
+        self.setpoint_rate[idx] = rate
+        self._write_ctrl(idx)
+
+    def brake(self, group: str, q_now: np.ndarray, qd_now: np.ndarray) -> None:
+        """Emergency braking: moving joints get a setpoint that follows them (maximum damping, no
+        spring-back); stopped ones latch where they are."""
+        idx = self.group_index[group]
+        moving = idx[np.abs(qd_now[idx]) > BRAKE_LATCH_RATE]
+        self.setpoint[moving] = q_now[moving]
+        self.target[idx] = self.setpoint[idx]
+        self.setpoint_rate[idx] = 0.0
+        self._write_ctrl(idx)
+
+    def _write_ctrl(self, idx: np.ndarray) -> None:
+        # No velocity feed-forward: the servos are overdamped, so a ramp lags by (kv/kp) * rate but a
+        # stop never overshoots (with feed-forward the loaded RMS elbow overshot by 2 deg).
+        self._world.data.ctrl[self._world.actuator_ids[idx]] = self.setpoint[idx]

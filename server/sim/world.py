@@ -1,0 +1,121 @@
+"""The composed MuJoCo world: Orbiter bay, RMS and FTS, with named accessors for actuated joints."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+import robots
+from server.sim.config import JointControl, RobotControl, load_all
+from server.sim.exceptions import UnknownNameError
+
+_log = logging.getLogger(__name__)
+
+# Joint groups are the units the primitive level commands and the modes apply to (ARCHITECTURE.md s.5).
+GROUP_PREFIXES = (("fts_left_", "fts_left"), ("fts_right_", "fts_right"), ("fts_head_", "fts_head"),
+                  ("rms_", "rms"))
+
+
+def group_of(joint: str) -> str:
+    """The joint group a joint name belongs to."""
+    for prefix, group in GROUP_PREFIXES:
+        if joint.startswith(prefix):
+            return group
+    raise UnknownNameError(f"joint {joint!r} belongs to no group")
+
+
+@dataclass(frozen=True)
+class ActuatedJoint:
+    """An actuated joint and where its numbers live in ``MjModel``/``MjData``."""
+
+    name: str
+    group: str
+    kind: str  # "hinge" or "slide"
+    lower: float
+    upper: float
+    qpos_adr: int
+    dof_adr: int
+    actuator_id: int
+    control: JointControl
+
+
+class World:
+    """Owns the physics ``MjModel``/``MjData`` of the composed scene.
+
+    Servo gains and torque limits are taken from the robots' ``control.toml`` files, the one source of
+    truth for them, and written into the compiled model.
+    """
+
+    def __init__(self, controls: dict[str, RobotControl] | None = None) -> None:
+        self.controls = controls or load_all()
+        self.model: mujoco.MjModel = robots.load_scene_model()
+        self.data = mujoco.MjData(self.model)
+        self.joints: tuple[ActuatedJoint, ...] = tuple(self._actuated_joints())
+        self.joint_index = {j.name: i for i, j in enumerate(self.joints)}
+        self.qpos_adr = np.array([j.qpos_adr for j in self.joints], dtype=int)
+        self.dof_adr = np.array([j.dof_adr for j in self.joints], dtype=int)
+        self.actuator_ids = np.array([j.actuator_id for j in self.joints], dtype=int)
+        self.lower = np.array([j.lower for j in self.joints])
+        self.upper = np.array([j.upper for j in self.joints])
+        self.cameras = tuple(c for rc in self.controls.values() for c in rc.cameras)
+        self.lights = tuple(name for rc in self.controls.values() for name in rc.lights)
+        self.keyframe = self.controls["orbiter_payload_bay"].keyframe if "orbiter_payload_bay" in self.controls \
+            else "home"
+        self.reset()
+
+    @property
+    def dt(self) -> float:
+        return float(self.model.opt.timestep)
+
+    def reset(self) -> None:
+        """Resets to the home keyframe with every servo setpoint at the home pose."""
+        key_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, self.keyframe)
+        if key_id >= 0:
+            mujoco.mj_resetDataKeyframe(self.model, self.data, key_id)
+        else:
+            mujoco.mj_resetData(self.model, self.data)
+        self.data.ctrl[self.actuator_ids] = self.data.qpos[self.qpos_adr]
+        mujoco.mj_forward(self.model, self.data)
+
+    def joint(self, name: str) -> ActuatedJoint:
+        """The actuated joint called ``name``.
+
+        Raises:
+            UnknownNameError: Naming the closest known joints.
+        """
+        try:
+            return self.joints[self.joint_index[name]]
+        except KeyError:
+            raise UnknownNameError(
+                f"unknown joint {name!r}; known joints: {', '.join(j.name for j in self.joints)}"
+            ) from None
+
+    def q(self) -> np.ndarray:
+        return self.data.qpos[self.qpos_adr].copy()
+
+    def qd(self) -> np.ndarray:
+        return self.data.qvel[self.dof_adr].copy()
+
+    def _actuated_joints(self) -> list[ActuatedJoint]:
+        m = self.model
+        by_name = {jc.name: jc for rc in self.controls.values() for jc in rc.joints}
+        out = []
+        for name, jc in by_name.items():
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+            if jid < 0 or aid < 0:
+                raise UnknownNameError(f"control.toml names joint {name!r} but the scene lacks it or its actuator")
+            # Gains live in control.toml; a position actuator is gain kp, bias (0, -kp, -kv).
+            m.actuator_gainprm[aid, 0] = jc.kp
+            m.actuator_biasprm[aid, 1] = -jc.kp
+            m.actuator_biasprm[aid, 2] = -jc.kv
+            m.actuator_forcerange[aid] = (-jc.torque_limit, jc.torque_limit)
+            m.actuator_forcelimited[aid] = 1
+            kind = "slide" if m.jnt_type[jid] == mujoco.mjtJoint.mjJNT_SLIDE else "hinge"
+            lower, upper = (float(v) for v in m.jnt_range[jid])
+            out.append(ActuatedJoint(name, group_of(name), kind, lower, upper, int(m.jnt_qposadr[jid]),
+                                     int(m.jnt_dofadr[jid]), aid, jc))
+        return out

@@ -1,0 +1,93 @@
+"""The robot side in one process, a client in another, over Zenoh on loopback."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import pytest
+
+from server.protocol import CommandRefused
+from server.protocol.client import Client
+from tests.test_integration.procs import run_cli, running
+
+pytestmark = pytest.mark.zenoh
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    from tests.conftest import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    log = tmp_path_factory.mktemp("sim") / "sim.log"
+    with running(["server", "--zenoh-listen", endpoint], log) as proc:
+        with Client(connect=[endpoint], timeout=3.0) as client:
+            try:
+                client.wait_for_state(timeout=60.0)
+            except Exception:
+                raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
+            yield endpoint, client, proc
+
+
+def test_state_arrives_at_50_hz_or_more_with_every_v1_field(sim) -> None:
+    _, client, _ = sim
+    seqs: list[int] = []
+    sub = client.on_state(lambda s: seqs.append(s.seq))
+    time.sleep(2.0)
+    sub.close()
+    assert len(seqs) >= 2 * 50 * 0.9, len(seqs)  # 2 s at >= 50 Hz, 10 % slack for start/stop edges
+    assert seqs == sorted(seqs)
+    state = client.latest_state
+    assert state is not None and set(state.mode) == {"fts_left", "fts_right", "rms"}
+    assert state.estop in (True, False) and isinstance(state.cw, tuple)
+
+
+def test_joint_target_moves_the_joint_in_the_other_process(sim) -> None:
+    _, client, _ = sim
+    start = client.wait_for_state().joints["fts_head_pan"].q
+    goal = start + 0.2 if start < 0.5 else start - 0.2
+    assert client.cmd("joint_target", joint="fts_head_pan", q=goal)["q"] == goal
+    state = client.wait_until(lambda s: abs(s.joints["fts_head_pan"].q - goal) < math.radians(0.2), timeout=20.0)
+    assert not state.estop
+
+
+def test_garbage_gets_an_error_and_seq_keeps_counting(sim) -> None:
+    _, client, _ = sim
+    before = client.wait_for_state().seq
+    for payload in (b"{oops", b'{"joint": "fts_head_pan", "q": NaN}', b'{"joint": "nope", "q": 0}', b"\x00" * 10):
+        reply = client.request("joint_target", payload)
+        assert not reply.ok and reply.error
+    with pytest.raises(CommandRefused, match="outside its limits"):
+        client.cmd("joint_target", joint="fts_head_pan", q=1e6)
+    after = client.wait_for_state(newer_than=before + 20)
+    assert after.seq > before + 20
+
+
+def test_fts_client_cli_info_cmd_and_watch(sim) -> None:
+    endpoint, client, _ = sim
+    info = run_cli(["server.protocol.cli", "--connect", endpoint, "info"])
+    assert info.returncode == 0, info.stderr
+    assert "rms_shoulder_yaw" in {j["name"] for j in json.loads(info.stdout)["joints"]}
+
+    stop = run_cli(["server.protocol.cli", "--connect", endpoint, "cmd", "estop", "{}"])
+    assert stop.returncode == 0 and json.loads(stop.stdout) == {"ok": True, "estop": True}
+    client.wait_until(lambda s: s.estop, timeout=5.0)
+
+    watch = run_cli(["server.protocol.cli", "--connect", endpoint, "watch", "--count", "3", "--joints", "rms_*"])
+    lines = watch.stdout.strip().splitlines()
+    assert watch.returncode == 0 and len(lines) == 3 and all("estop=true" in ln for ln in lines)
+    assert "rms_wrist_roll=" in lines[0] and "fts_head_pan" not in lines[0]
+
+    refused = run_cli(["server.protocol.cli", "--connect", endpoint, "cmd", "joint_target",
+                       '{"joint": "fts_head_pan", "q": 0.0}'])
+    assert refused.returncode == 1 and "emergency stop" in json.loads(refused.stdout)["error"]
+    assert json.loads(run_cli(["server.protocol.cli", "--connect", endpoint, "cmd", "reset"]).stdout)["ok"]
+    client.wait_until(lambda s: not s.estop, timeout=5.0)
+
+
+def test_fts_client_reports_an_unreachable_workstation_clearly(sim) -> None:
+    from tests.conftest import free_port
+
+    out = run_cli(["server.protocol.cli", "--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "0.5", "info"])
+    assert out.returncode == 3 and "is the workstation running" in out.stderr

@@ -1,0 +1,105 @@
+"""Every contract message round-trips through the codec, and bad input is refused with a reason."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from server.protocol import ProtocolError, codec
+from server.protocol import messages as m
+
+SAMPLES = [
+    m.JointSample(q=0.25, qd=-0.5),
+    m.Annunciation(id="estop", level="warning", text="EMERGENCY STOP"),
+    m.State(
+        seq=7, sim_time=1.25, wall_time=1.7e9, joints={"rms_shoulder_yaw": m.JointSample(0.1, 0.0)},
+        mode={"fts_left": "hold", "fts_right": "hold", "rms": "hold"}, estop=True,
+        cw=(m.Annunciation("estop", "warning", "EMERGENCY STOP"),), authority="afd",
+    ),
+    m.Estop(), m.Estop(station="ssf"), m.Reset(station="afd"),
+    m.JointTarget(joint="rms_elbow_pitch", q=-0.5, station="afd"),
+    m.MinimasterInput(q=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6), freeze=True, grip="close"),
+    m.TranslationInput(v=(0.1, 0.0, -1.0)),
+    m.RotationInput(w=(0.0, 0.5, 0.0), station="afd"),
+    m.JointInfo(name="fts_left_gripper", group="fts_left", kind="slide", lower=0.0, upper=0.05, rate_limit=0.05),
+    m.Info(version="0.1.0", contract=1, joints=(m.JointInfo("a", "rms", "hinge", -1.0, 1.0, 0.1),),
+           cameras=("rms_wrist",), lights=("bay_flood_fwd_port",), modes={"rms": ("hold",)},
+           verbs=("estop",), procedures=(), link={"delay_up_s": 0.0}, state_rate_hz=60.0, physics_dt=0.002),
+]
+
+
+@pytest.mark.parametrize("message", SAMPLES, ids=lambda s: type(s).__name__)
+def test_every_message_round_trips(message: object) -> None:
+    assert codec.decode(type(message), codec.encode(message)) == message
+
+
+def test_every_message_class_has_a_round_trip_sample() -> None:
+    classes = {obj for obj in vars(m).values() if isinstance(obj, type) and dataclasses.is_dataclass(obj)}
+    classes.discard(m.Reply)  # flattened on the wire; tested below
+    assert classes <= {type(s) for s in SAMPLES}
+
+
+def test_state_wire_format_matches_the_contract() -> None:
+    data = json.loads(codec.encode(SAMPLES[2]))
+    assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority"}
+    assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
+    assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
+
+
+def test_reply_flattens_data_and_reads_back() -> None:
+    ok = m.Reply(ok=True, data={"joint": "x", "q": 1.0})
+    assert ok.to_data() == {"ok": True, "joint": "x", "q": 1.0}
+    assert m.Reply.from_obj(ok.to_data()) == ok
+    bad = m.Reply(ok=False, error="unknown joint 'x'")
+    assert bad.to_data() == {"ok": False, "error": "unknown joint 'x'"}
+    assert m.Reply.from_obj(bad.to_data()) == bad
+    assert not m.Reply.from_obj([1, 2]).ok
+
+
+@pytest.mark.parametrize(
+    ("payload", "fragment"),
+    [
+        (b"{", "malformed JSON"),
+        (b'{"joint": "a", "q": NaN}', "non-finite"),
+        (b'{"joint": "a", "q": Infinity}', "non-finite"),
+        (b'{"joint": "a", "q": 1e999}', "non-finite"),
+        (b'{"joint": "a", "q": "1"}', "JointTarget.q: expected a number"),
+        (b'{"joint": "a", "q": true}', "JointTarget.q: expected a number"),
+        (b'{"joint": 3, "q": 1}', "JointTarget.joint: expected a string"),
+        (b'{"joint": "a"}', "missing field 'q'"),
+        (b'{"joint": "a", "q": 1, "speed": 2}', "unknown field 'speed'"),
+        (b"[1, 2]", "expected an object"),
+        (b"\xff\xfe", "not UTF-8"),
+        (b" " * (codec.MAX_PAYLOAD_BYTES + 1), "exceeds"),
+    ],
+)
+def test_bad_joint_target_payloads_are_refused_with_a_reason(payload: bytes, fragment: str) -> None:
+    with pytest.raises(ProtocolError, match=fragment):
+        codec.decode(m.JointTarget, payload)
+
+
+def test_literal_and_tuple_lengths_are_enforced() -> None:
+    with pytest.raises(ProtocolError, match="not one of"):
+        codec.decode(m.MinimasterInput, b'{"q": [0,0,0,0,0,0,0], "grip": "squeeze"}')
+    with pytest.raises(ProtocolError, match="expected 7 items"):
+        codec.decode(m.MinimasterInput, b'{"q": [0,0,0]}')
+
+
+def test_encoding_refuses_non_finite_numbers() -> None:
+    with pytest.raises(ProtocolError):
+        codec.encode(m.JointSample(q=math.nan, qd=0.0))
+
+
+@given(st.recursive(st.none() | st.booleans() | st.floats(allow_nan=False, allow_infinity=False) | st.text(),
+                    lambda c: st.lists(c) | st.dictionaries(st.text(), c), max_leaves=20))
+def test_arbitrary_json_never_escapes_as_anything_but_protocol_error(obj: object) -> None:
+    for cls in (m.JointTarget, m.State, m.MinimasterInput, m.Estop):
+        try:
+            codec.decode(cls, json.dumps(obj).encode())
+        except ProtocolError:
+            pass

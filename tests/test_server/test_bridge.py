@@ -1,0 +1,107 @@
+"""SimNode over a MemoryBus: one reply per command, bad input refused, telemetry rate and seq."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from server.bridge import SimNode
+from server.protocol import Keys, MemoryBus, codec
+from server.protocol import messages as m
+from server.sim import SimLoop
+
+
+@pytest.fixture(scope="module")
+def world():
+    return SimLoop().world
+
+
+@pytest.fixture
+def node(world):
+    world.reset()
+    bus = MemoryBus()
+    states: list[m.State] = []
+    bus.subscribe("fts/state", lambda s: states.append(codec.decode(m.State, s.payload)))
+    n = SimNode(SimLoop(world), bus, Keys(), state_rate_hz=60.0, clock=lambda: 1.7e9)
+    n.states = states  # type: ignore[attr-defined]
+    yield n
+    n.close()
+
+
+def send(node: SimNode, verb: str, body: object) -> dict:
+    payload = body if isinstance(body, bytes) else json.dumps(body).encode()
+    future = node.bus.request_async(f"fts/cmd/{verb}", payload, timeout=2.0)
+    assert not future.done()  # nothing is applied on the bus thread
+    node.step(0.01)
+    return json.loads(future.result(1.0))
+
+
+def test_joint_target_is_applied_in_the_next_tick(node: SimNode) -> None:
+    j = node.loop.world.joint("rms_wrist_roll")
+    reply = send(node, "joint_target", {"joint": j.name, "q": 0.25, "station": "afd"})
+    assert reply == {"ok": True, "joint": j.name, "q": 0.25}
+    assert node.loop.servos.target[node.loop.world.joint_index[j.name]] == 0.25
+
+
+@pytest.mark.parametrize(
+    ("verb", "payload", "fragment"),
+    [
+        ("joint_target", b"{not json", "malformed JSON"),
+        ("joint_target", {"joint": "rms_knee", "q": 0.0}, "unknown joint 'rms_knee'"),
+        ("joint_target", b'{"joint": "rms_wrist_roll", "q": NaN}', "non-finite"),
+        ("joint_target", {"joint": "rms_wrist_roll", "q": 99.0}, "outside its limits"),
+        ("joint_target", {"joint": "rms_wrist_roll"}, "missing field 'q'"),
+        ("joint_target", [1, 2], "must be a JSON object"),
+        ("estop", {"force": True}, "unknown field 'force'"),
+        ("teleport", {}, "unknown verb 'teleport'"),
+    ],
+)
+def test_bad_commands_get_one_error_reply_and_the_sim_carries_on(node: SimNode, verb: str, payload: object,
+                                                                 fragment: str) -> None:
+    targets = node.loop.servos.target.copy()
+    seq = node.seq
+    reply = send(node, verb, payload)
+    assert reply["ok"] is False and fragment in reply["error"]
+    assert (node.loop.servos.target == targets).all() and not node.loop.estop
+    node.step(0.05)
+    assert node.seq > seq and sum(node.rejected.values()) == 1
+
+
+def test_estop_then_motion_is_refused_then_reset_clears(node: SimNode) -> None:
+    assert send(node, "estop", {"station": "ssf"}) == {"ok": True, "estop": True}
+    node.step(0.05)
+    assert node.states[-1].estop and node.states[-1].cw[0].id == "estop"
+    reply = send(node, "joint_target", {"joint": "rms_wrist_roll", "q": 0.1})
+    assert not reply["ok"] and "emergency stop" in reply["error"]
+    assert send(node, "reset", {})["ok"]
+    node.step(0.05)
+    assert not node.states[-1].estop
+
+
+def test_state_is_published_at_60_hz_with_every_v1_field(node: SimNode) -> None:
+    for _ in range(100):
+        node.step(0.01)
+    assert 59 <= len(node.states) <= 61
+    seqs = [s.seq for s in node.states]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    last = node.states[-1]
+    assert set(last.mode) == {"fts_left", "fts_right", "rms"}
+    assert {"rms_shoulder_yaw", "fts_right_wrist_yaw", "fts_head_tilt"} <= set(last.joints)
+    assert last.wall_time == 1.7e9 and last.authority is None
+
+
+def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
+    info = codec.decode(m.Info, node.bus.request("fts/info", b""))
+    assert info.contract == 1 and set(info.verbs) == {"estop", "reset", "joint_target"}
+    assert len(info.cameras) == 10 and "rms_wrist" in info.cameras
+    limits = {j.name: (j.lower, j.upper) for j in info.joints}
+    assert limits["rms_elbow_pitch"][0] < limits["rms_elbow_pitch"][1]
+    assert info.physics_dt == pytest.approx(0.002)
+
+
+def test_a_flood_is_served_over_several_ticks_without_dropping_replies(node: SimNode) -> None:
+    futures = [node.bus.request_async("fts/cmd/reset", b"{}", 5.0) for _ in range(150)]
+    for _ in range(3):
+        node.step(0.01)
+    assert all(f.done() and json.loads(f.result())["ok"] for f in futures)

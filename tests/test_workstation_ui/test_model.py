@@ -1,0 +1,115 @@
+"""StationModel: telemetry reduction, joint readout, operator actions through a MemoryBus."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from server.protocol import Keys, MemoryBus, codec
+from server.protocol import messages as m
+from workstation_ui.model import BusCommandSink, StationModel
+from workstation_ui.views.panel import limit_bar
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def state(seq: int, sim_time: float, estop: bool = False, q: float = 0.0, wall_time: float | None = None) -> m.State:
+    return m.State(seq=seq, sim_time=sim_time, wall_time=1000.0 + sim_time if wall_time is None else wall_time,
+                   joints={"rms_elbow_pitch": m.JointSample(q, 0.1), "fts_left_gripper": m.JointSample(0.02, 0.0)},
+                   mode={"fts_left": "hold", "fts_right": "hold", "rms": "hold"}, estop=estop)
+
+
+INFO = m.Info(version="t", contract=1, cameras=(), lights=(), modes={}, verbs=(),
+              joints=(m.JointInfo("rms_elbow_pitch", "rms", "hinge", -2.0, 0.0, 0.1),
+                      m.JointInfo("fts_left_gripper", "fts_left", "slide", 0.0, 0.05, 0.05)))
+
+
+@pytest.fixture
+def served():
+    """A MemoryBus whose robot side answers every command at once and records what it got."""
+    bus = MemoryBus()
+    received: list[tuple[str, dict]] = []
+
+    def serve(req) -> None:
+        body = codec.loads(req.payload)
+        received.append((Keys().verb_of(req.key), body))
+        ok = Keys().verb_of(req.key) != "joint_target" or body["q"] <= 0.0
+        req.reply(codec.dumps({"ok": True} if ok else {"ok": False, "error": "outside its limits"}))
+
+    bus.serve("fts/cmd/*", serve)
+    return bus, received
+
+
+def test_estop_and_reset_send_commands_stamped_with_the_station(served) -> None:
+    bus, received = served
+    model = StationModel("afd", BusCommandSink(bus))
+    assert model.press_estop().result(1.0).ok
+    assert model.press_reset().result(1.0).ok
+    assert received == [("estop", {"station": "afd"}), ("reset", {"station": "afd"})]
+
+
+def test_replies_are_logged_only_when_the_station_loop_polls(served) -> None:
+    bus, _ = served
+    model = StationModel("afd", BusCommandSink(bus))
+    model.set_joint_target("rms_elbow_pitch", 0.5).result(1.0)
+    assert not model.log  # the reply arrived on the bus thread; nothing changed yet
+    model.poll()
+    assert len(model.log) == 1 and not model.log[0].ok and "outside its limits" in model.log[0].text
+
+
+def test_posted_actions_run_in_poll_order(served) -> None:
+    bus, received = served
+    model = StationModel("afd", BusCommandSink(bus))
+    model.post(model.press_estop)
+    model.post(model.press_reset)
+    assert received == []
+    model.poll()
+    assert [v for v, _ in received] == ["estop", "reset"]
+
+
+def test_a_timeout_becomes_a_refused_reply() -> None:
+    model = StationModel("afd", BusCommandSink(MemoryBus(), timeout=0.1))
+    reply = model.press_estop().result(2.0)
+    assert not reply.ok and "nothing serves" in (reply.error or "")
+
+
+def test_state_reduction_keeps_the_newest_and_tracks_age() -> None:
+    clock = Clock()
+    model = StationModel("afd", BusCommandSink(MemoryBus()), clock=clock)
+    assert model.telemetry_age() is None and not model.link_ok()
+    model.apply_state(state(5, 1.0))
+    model.apply_state(state(4, 0.9))  # late duplicate: ignored
+    assert model.state is not None and model.state.seq == 5
+    clock.t += 0.2
+    assert model.telemetry_age() == pytest.approx(0.2) and model.link_ok()
+    clock.t += 1.0
+    assert not model.link_ok()
+    model.apply_state(state(1, 0.0, estop=True, wall_time=2000.0))  # restarted: seq back, stamped later
+    assert model.state.seq == 1 and model.estop_active
+
+
+def test_joint_rows_use_display_units_and_travel_fraction() -> None:
+    model = StationModel("afd", BusCommandSink(MemoryBus()))
+    model.apply_state(state(1, 0.0, q=-0.5))
+    rows = {r.name: r for r in model.joint_rows()}
+    assert rows["rms_elbow_pitch"].fraction is None  # no info yet
+    model.apply_info(INFO)
+    rows = {r.name: r for r in model.joint_rows()}
+    elbow, grip = rows["rms_elbow_pitch"], rows["fts_left_gripper"]
+    assert elbow.unit == "deg" and elbow.q == pytest.approx(math.degrees(-0.5))
+    assert elbow.fraction == pytest.approx(0.75)
+    assert grip.unit == "mm" and grip.q == pytest.approx(20.0) and grip.fraction == pytest.approx(0.4)
+
+
+def test_limit_bar_marks_joints_near_their_limits() -> None:
+    assert limit_bar(0.5) == "[-----|----]"
+    assert limit_bar(0.0) == "[!---------]"
+    assert limit_bar(1.0) == "[---------!]"
+    assert limit_bar(None) == "????????????"

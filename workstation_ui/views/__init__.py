@@ -1,0 +1,1 @@
+"""Thin viser bindings: build widgets, forward callbacks to the model, refresh from it."""

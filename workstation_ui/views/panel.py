@@ -1,0 +1,73 @@
+"""The station's control column: E-STOP, RESET, link status, joint readout and command log."""
+
+from __future__ import annotations
+
+import viser
+
+from workstation_ui.model.station import StationModel
+
+ESTOP_LABEL = "E-STOP"
+RESET_LABEL = "RESET"
+
+
+class PanelView:
+    """Widgets in viser's GUI panel, bound to a :class:`StationModel`."""
+
+    def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
+        self._model = model
+        gui = server.gui
+        self.status = gui.add_markdown("**Link:** waiting for telemetry")
+        self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.HAND_STOP,
+                                    hint="Brake every joint of the RMS and the FTS (any station, any mode)")
+        self.reset = gui.add_button(RESET_LABEL, color="gray", hint="Clear the emergency stop; arms stay in hold")
+        self.estop.on_click(lambda _: model.post(model.press_estop))
+        self.reset.on_click(lambda _: model.post(model.press_reset))
+        with gui.add_folder("Joints", expand_by_default=True):
+            self.joints = gui.add_markdown("")
+        with gui.add_folder("Command log", expand_by_default=False):
+            self.log = gui.add_markdown("")
+        self._shown_revision = -1
+
+    def refresh(self) -> None:
+        """Pushes what changed in the model to the widgets; cheap when nothing did."""
+        m = self._model
+        age = m.telemetry_age()
+        if m.state is None:
+            status = "**Link:** waiting for telemetry"
+        else:
+            link = "OK" if m.link_ok() else "**STALE**"
+            stop = "**EMERGENCY STOP**" if m.estop_active else "clear"
+            modes = " · ".join(f"{arm} `{mode}`" for arm, mode in m.state.mode.items())
+            status = (f"**Link:** {link} ({age * 1000:.0f} ms) &nbsp; **E-stop:** {stop}  \n"
+                      f"seq {m.state.seq} · sim {m.state.sim_time:.2f} s · {modes}")
+        if self.status.content != status:
+            self.status.content = status
+        if m.revision == self._shown_revision:
+            return
+        self._shown_revision = m.revision
+        self.estop.color = "red"
+        self.reset.color = "orange" if m.estop_active else "gray"
+        self.joints.content = joint_table(m)
+        self.log.content = "  \n".join(e.text for e in reversed(m.log)) or "_no commands yet_"
+
+
+def joint_table(model: StationModel) -> str:
+    """The joint readout as a markdown table (position, rate and a text limit bar)."""
+    rows = model.joint_rows()
+    if not rows:
+        return "_no telemetry_"
+    lines = ["| joint | q | rate | travel |", "|:--|--:|--:|:--|"]
+    for r in rows:
+        bar = limit_bar(r.fraction)
+        lines.append(f"| {r.name} | {r.q:+.2f} {r.unit} | {r.qd:+.2f} | `{bar}` |")
+    return "\n".join(lines)
+
+
+def limit_bar(fraction: float | None, width: int = 10) -> str:
+    """``[----|-----]``: where a joint sits between its limits; ``!`` at either end when within 5 %."""
+    if fraction is None:
+        return "?" * (width + 2)
+    pos = min(width - 1, int(fraction * width))
+    cells = ["-"] * width
+    cells[pos] = "!" if fraction < 0.05 or fraction > 0.95 else "|"
+    return "[" + "".join(cells) + "]"
