@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from importlib import metadata
 
 from server.protocol import messages as msg
+from server.protocol.codec import dumps
 from server.protocol.keys import CONTRACT_VERSION
 from server.sim.loop import SimLoop, SimState
 
@@ -24,6 +26,29 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         cw=tuple(msg.Annunciation(c.id, c.level, c.text) for c in state.cautions),  # type: ignore[arg-type]
         authority=authority,
     )
+
+
+def state_payload(state: SimState, seq: int, authority: str | None, clock: Callable[[], float] = time.time) -> bytes:
+    """The JSON of :func:`state_message`, built straight from the arrays: this runs at 60 Hz on the
+    robot side's loop thread, and building the dataclasses first costs twice as much. ``wall_time`` is
+    stamped last, right before serialising, so it marks the moment of publication.
+    tests/test_server/test_bridge.py checks that it decodes to exactly :func:`state_message`."""
+    joints = {
+        name: {"q": q, "qd": qd}
+        for name, q, qd in zip(state.joint_names, state.q.tolist(), state.qd.tolist(), strict=True)
+    }
+    data = {
+        "seq": seq,
+        "sim_time": state.sim_time,
+        "wall_time": 0.0,
+        "joints": joints,
+        "mode": dict(state.modes),
+        "estop": state.estop,
+        "cw": [{"id": c.id, "level": c.level, "text": c.text} for c in state.cautions],
+        "authority": authority,
+    }
+    data["wall_time"] = clock()
+    return dumps(data)
 
 
 def package_version() -> str:

@@ -8,7 +8,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 
-from server.bridge.mapping import info_message, state_message
+from server.bridge.mapping import info_message, state_payload
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Subscription
@@ -92,8 +92,7 @@ class SimNode:
 
     def publish_state(self) -> None:
         self.seq += 1
-        state = state_message(self.loop.snapshot(), self.seq, self.authority, self._clock())
-        self.bus.put(self.keys.state, codec.encode(state))
+        self.bus.put(self.keys.state, state_payload(self.loop.snapshot(), self.seq, self.authority, self._clock))
 
     def close(self) -> None:
         for sub in self._subs:

@@ -53,10 +53,22 @@ def dumps(obj: Any) -> bytes:
         raise ProtocolError(f"cannot encode: {exc}") from None
 
 
+_SCALARS = (str, int, float, bool, type(None))
+
+
+@cache
+def _field_names(cls: type) -> tuple[str, ...] | None:
+    return tuple(f.name for f in dataclasses.fields(cls)) if dataclasses.is_dataclass(cls) else None
+
+
 def to_data(msg: Any) -> Any:
     """Converts a contract dataclass (recursively) to JSON-ready plain data."""
-    if dataclasses.is_dataclass(msg) and not isinstance(msg, type):
-        return {f.name: to_data(getattr(msg, f.name)) for f in dataclasses.fields(msg)}
+    # State goes out at 60 Hz with a nested sample per joint; this is on the robot side's hot path.
+    if isinstance(msg, _SCALARS):
+        return msg
+    names = _field_names(type(msg))
+    if names is not None:
+        return {n: to_data(getattr(msg, n)) for n in names}
     if isinstance(msg, dict):
         return {str(k): to_data(v) for k, v in msg.items()}
     if isinstance(msg, tuple | list):

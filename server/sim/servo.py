@@ -31,6 +31,7 @@ class Servos:
         self.accel_limit = np.where(ramp_s > 0, self.rate_limit / np.maximum(ramp_s, 1e-9), np.inf)
         groups = sorted({j.group for j in world.joints})
         self.group_index = {g: np.array([i for i, j in enumerate(world.joints) if j.group == g]) for g in groups}
+        self._limits: dict[tuple[str, float], tuple[np.ndarray, ...]] = {}
         self._write_ctrl(np.arange(len(world.joints)))
 
     def set_target(self, index: int, q: float) -> None:
@@ -45,22 +46,33 @@ class Servos:
 
     def primitive(self, group: str, period_s: float) -> None:
         """One primitive-level update of ``group``'s setpoints toward their targets."""
-        idx = self.group_index[group]
+        idx, rate_limit, two_accel, dv = self._group_limits(group, period_s)
         err = self.target[idx] - self.setpoint[idx]
-        accel = self.accel_limit[idx]
-        # The fastest rate from which the setpoint can still stop on the target.
-        stoppable = np.sqrt(2.0 * np.where(np.isfinite(accel), accel, 1e12) * np.abs(err))
-        speed = np.minimum.reduce([self.rate_limit[idx], stoppable, np.abs(err) / period_s])
-        rate = np.sign(err) * speed
-        prev = self.setpoint_rate[idx]
-        dv = np.where(np.isfinite(accel), accel * period_s, np.inf)
-        rate = np.clip(rate, prev - dv, prev + dv)
-        # The setpoint never passes its target, even if that means braking harder in the last period.
         direction = np.sign(err)
-        rate = direction * np.clip(rate * direction, 0.0, np.abs(err) / period_s)
+        distance = np.abs(err)
+        # Fastest speed from which the setpoint can still stop on the target, within the rate limit and
+        # never passing the target in one period.
+        speed = np.minimum(np.minimum(rate_limit, np.sqrt(two_accel * distance)), distance / period_s)
+        # Acceleration limit relative to the previous rate along the same direction.
+        along = self.setpoint_rate[idx] * direction
+        speed = np.clip(speed, np.maximum(along - dv, 0.0), along + dv)
+        speed = np.minimum(speed, distance / period_s)
+        rate = direction * speed
         self.setpoint[idx] += rate * period_s
         self.setpoint_rate[idx] = rate
         self._write_ctrl(idx)
+
+    def _group_limits(self, group: str, period_s: float) -> tuple[np.ndarray, ...]:
+        key = (group, period_s)
+        limits = self._limits.get(key)
+        if limits is None:
+            idx = self.group_index[group]
+            accel = self.accel_limit[idx]
+            # An unlimited acceleration is a very large finite one, so the arithmetic stays finite.
+            accel = np.where(np.isfinite(accel), accel, 1e12)
+            limits = (idx, self.rate_limit[idx], 2.0 * accel, accel * period_s)
+            self._limits[key] = limits
+        return limits
 
     def brake(self, group: str, q_now: np.ndarray, qd_now: np.ndarray) -> None:
         """Emergency braking: moving joints get a setpoint that follows them (maximum damping, no

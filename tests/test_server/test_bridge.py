@@ -91,6 +91,16 @@ def test_state_is_published_at_60_hz_with_every_v1_field(node: SimNode) -> None:
     assert last.wall_time == 1.7e9 and last.authority is None
 
 
+def test_the_fast_state_encoder_matches_the_state_dataclass(node: SimNode) -> None:
+    from server.bridge.mapping import state_message, state_payload
+
+    node.loop.emergency_stop()  # so cw is not empty
+    snap = node.loop.snapshot()
+    fast = codec.decode(m.State, state_payload(snap, 42, "afd", clock=lambda: 5.0))
+    assert fast == state_message(snap, 42, "afd", wall_time=5.0)
+    assert fast.cw and fast.joints
+
+
 def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
     assert info.contract == 1 and set(info.verbs) == {"estop", "reset", "joint_target"}
