@@ -96,9 +96,10 @@ def load_scene_spec() -> mujoco.MjSpec:
 
     ``scene.xml`` attaches the RMS in MJCF. MJCF cannot attach into a body that came from another
     attached model, so each ``attach:<robot>`` custom text in the scene is applied here with
-    ``MjSpec``: the named body of the named file goes into the named parent body (with the given
-    prefix, e.g. ``fts_``, which with the unprefixed names of the robot file gives the exact names), and every scene keyframe that the robot's own scene file also
-    defines gets that robot's joint values and servo setpoints from it.
+    ``MjSpec``: the named body of the named file goes into the named parent body with the given prefix
+    (``fts_``, which with the robot file's unprefixed names gives the exact names), and every scene
+    keyframe that the robot's own scene file also defines gets that robot's joint values and servo
+    setpoints from it.
     """
     import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
 

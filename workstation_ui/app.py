@@ -55,8 +55,10 @@ class Station:
         self.server.gui.configure_theme(show_share_button=False, control_width="large",
                                         titlebar_content=None)
         self.server.scene.set_up_direction("+z")
-        self.server.initial_camera.position = (-2.0, -9.0, 7.0)
-        self.server.initial_camera.look_at = (-9.0, 0.5, -0.5)
+        # From above the crew cabin on the starboard side, looking aft down the bay: the whole RMS, the
+        # FTS and the worksite in one view.
+        self.server.initial_camera.position = (1.0, -8.5, 7.5)
+        self.server.initial_camera.look_at = (-7.5, 2.5, 0.0)
         self.server.initial_camera.up_direction = (0.0, 0.0, 1.0)
         self.scene = RobotSceneView(self.server, robots.load_scene_model(), root="/bay")
         self.panel = PanelView(self.server, self.model)

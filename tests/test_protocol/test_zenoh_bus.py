@@ -60,3 +60,27 @@ def test_a_request_nobody_serves_times_out(pair) -> None:
     _, client = pair
     with pytest.raises(BusTimeout):
         client.request("fts/cmd/nothing", b"{}", timeout=0.3)
+
+
+def test_command_line_options_build_settings_and_a_config_file_is_used_as_written(tmp_path) -> None:
+    import argparse
+
+    from server.protocol.zenoh_bus import add_zenoh_arguments, settings_from_args
+
+    parser = argparse.ArgumentParser()
+    add_zenoh_arguments(parser, default_listen=("tcp/127.0.0.1:7447",))
+    defaults = settings_from_args(parser.parse_args([]))
+    assert defaults.listen == ("tcp/127.0.0.1:7447",) and defaults.connect == ()
+    explicit = settings_from_args(
+        parser.parse_args(["--zenoh-listen", "tcp/127.0.0.1:1", "--connect", "tcp/127.0.0.1:2"])
+    )
+    assert explicit.listen == ("tcp/127.0.0.1:1",) and explicit.connect == ("tcp/127.0.0.1:2",)
+
+    path = tmp_path / "zenoh.json5"
+    path.write_text('{ mode: "peer", listen: { endpoints: ["tcp/127.0.0.1:17999"] },'
+                    ' scouting: { multicast: { enabled: false }, gossip: { enabled: false } } }')
+    from_file = settings_from_args(parser.parse_args(["--zenoh-config", str(path)]))
+    assert from_file.listen == () and from_file.config_file == str(path)  # the file's endpoints stand
+    config = from_file.to_config()
+    assert config.get_json("listen/endpoints") == '["tcp/127.0.0.1:17999"]'
+    assert config.get_json("scouting/multicast/enabled") == "false"

@@ -109,7 +109,7 @@ def test_joint_rows_use_display_units_and_travel_fraction() -> None:
 
 
 def test_limit_bar_marks_joints_near_their_limits() -> None:
-    assert limit_bar(0.5) == "[-----|----]"
-    assert limit_bar(0.0) == "[!---------]"
-    assert limit_bar(1.0) == "[---------!]"
-    assert limit_bar(None) == "????????????"
+    assert limit_bar(0.5) == "▕····●···▏"
+    assert limit_bar(0.0) == "▕◆·······▏"
+    assert limit_bar(1.0) == "▕·······◆▏"
+    assert limit_bar(None) == "?"

@@ -62,7 +62,7 @@ def test_refresh_shows_estop_joints_and_the_command_log(panel) -> None:
     view.refresh()
     assert "EMERGENCY STOP" in view.status.content and "seq 3" in view.status.content
     assert view.reset.color == "orange"
-    assert "rms_wrist_roll" in view.joints.content and "+28.65 deg" in view.joints.content
+    assert "rms_wrist_roll" in view.joints.content and "+28.6 deg" in view.joints.content
     assert "ESTOP: ok" in view.log.content
     model.apply_state(m.State(**{**state(estop=False).__dict__, "seq": 4, "wall_time": 2.0}))
     view.refresh()

@@ -58,16 +58,17 @@ def joint_table(model: StationModel) -> str:
         return "_no telemetry_"
     lines = ["| joint | q | rate | travel |", "|:--|--:|--:|:--|"]
     for r in rows:
-        bar = limit_bar(r.fraction)
-        lines.append(f"| {r.name} | {r.q:+.2f} {r.unit} | {r.qd:+.2f} | `{bar}` |")
+        # + 0.0 folds -0.0 into 0.0, so a still joint does not flicker between signs.
+        q, qd = round(r.q, 1) + 0.0, round(r.qd, 1) + 0.0
+        lines.append(f"| {r.name} | {q:+.1f} {r.unit} | {qd:+.1f}/s | {limit_bar(r.fraction)} |")
     return "\n".join(lines)
 
 
-def limit_bar(fraction: float | None, width: int = 10) -> str:
-    """``[----|-----]``: where a joint sits between its limits; ``!`` at either end when within 5 %."""
+def limit_bar(fraction: float | None, width: int = 8) -> str:
+    """``▕···●····▏``: where a joint sits between its limits; ``◆`` when within 5 % of either."""
     if fraction is None:
-        return "?" * (width + 2)
+        return "?"
     pos = min(width - 1, int(fraction * width))
-    cells = ["-"] * width
-    cells[pos] = "!" if fraction < 0.05 or fraction > 0.95 else "|"
-    return "[" + "".join(cells) + "]"
+    cells = ["·"] * width
+    cells[pos] = "◆" if fraction < 0.05 or fraction > 0.95 else "●"
+    return "▕" + "".join(cells) + "▏"
