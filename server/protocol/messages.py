@@ -153,6 +153,37 @@ class RotationInput:
     station: str | None = None
 
 
+# --- station panel state (``<prefix>/station/<id>/panel``) ------------------------------------------------
+
+SwitchState = Literal["unlit", "lit", "latched", "disabled"]
+MONITORS = ("primary", "secondary_1", "secondary_2")
+
+
+@dataclass(frozen=True)
+class Switch:
+    """One programmable display pushbutton as shown: legend lines (seed WH-22: 16 x 35 LED face) and state."""
+
+    legend: tuple[str, ...]
+    state: SwitchState = "unlit"
+
+
+@dataclass(frozen=True)
+class PanelState:
+    """``station/<id>/panel``: a station's panel, published on change and at least once a second.
+
+    ``monitors`` maps each monitor to the camera it shows (or null); the robot side renders only cameras
+    that some station routes.
+    """
+
+    station: str
+    page: str
+    switches: tuple[tuple[Switch, ...], ...]
+    monitors: dict[str, str | None]
+    master_alarm: bool
+    seq: int = 0
+    wall_time: float = 0.0
+
+
 # --- self-description (``<prefix>/info``) --------------------------------------------------------------
 
 
