@@ -1,0 +1,98 @@
+"""Caution and warning: dead legends, latch until acknowledged, master and audible alarm, history."""
+
+from __future__ import annotations
+
+import pytest
+
+from server.protocol import MemoryBus
+from server.protocol import messages as m
+from workstation_ui.model import BusCommandSink, StationModel
+from workstation_ui.model.cw import CautionWarning
+from workstation_ui.model.panel_config import load_panel_config
+
+
+@pytest.fixture
+def cw() -> CautionWarning:
+    return CautionWarning(load_panel_config().annunciators)
+
+
+def states(cw: CautionWarning) -> dict[str, str]:
+    return {k: a.state for k, a in cw.annunciators.items() if a.state != "dead"}
+
+
+def test_legends_are_dead_until_a_condition_holds(cw: CautionWarning) -> None:
+    assert not cw.update([], [], 0.0)
+    assert states(cw) == {} and not cw.master_alarm and not cw.audible
+
+
+def test_a_caution_lights_the_master_alarm_but_only_a_warning_sounds(cw: CautionWarning) -> None:
+    cw.update(["joint_near_limit/rms_elbow_pitch"], [], 1.0)
+    assert states(cw) == {"joint_near_limit": "alarm"} and cw.master_alarm and not cw.audible
+    cw.update(["joint_near_limit/rms_elbow_pitch", "estop"], [], 2.0)
+    assert cw.audible
+    assert cw.annunciators["joint_near_limit"].sources == ("joint_near_limit/rms_elbow_pitch",)
+
+
+def test_acknowledge_silences_and_keeps_the_legend_lit_while_the_condition_lasts(cw: CautionWarning) -> None:
+    cw.update(["joint_at_limit/fts_left_wrist_pitch"], [], 1.0)
+    assert cw.acknowledge(2.0)
+    assert states(cw) == {"joint_limit": "active"} and not cw.master_alarm and not cw.audible
+    cw.update([], [], 3.0)
+    assert states(cw) == {}
+    assert not cw.acknowledge(4.0)  # nothing was waiting
+
+
+def test_a_transient_stays_latched_until_acknowledged(cw: CautionWarning) -> None:
+    cw.update(["contact/fts_left_gripper:oru"], [], 1.0)
+    cw.update([], [], 1.1)
+    assert states(cw) == {"contact": "latched"} and cw.master_alarm
+    cw.acknowledge(2.0)
+    assert states(cw) == {}
+
+
+def test_a_new_occurrence_after_acknowledge_alarms_again(cw: CautionWarning) -> None:
+    cw.update(["estop"], [], 1.0)
+    cw.acknowledge(1.5)
+    cw.update([], [], 2.0)
+    cw.update(["estop"], [], 3.0)
+    assert states(cw) == {"estop": "alarm"} and cw.audible
+
+
+def test_prefixes_match_whole_ids_not_lookalikes(cw: CautionWarning) -> None:
+    cw.update(["estop_test_mode", "joint_at_limitless"], [], 1.0)
+    assert states(cw) == {}
+
+
+def test_history_records_on_off_and_ack_with_times(cw: CautionWarning) -> None:
+    cw.update(["rate_limit/rms_shoulder_yaw"], ["telemetry_stale"], 10.0)
+    cw.acknowledge(11.0)
+    cw.update([], [], 12.0)
+    events = [(h.wall_time, h.annunciator, h.event) for h in cw.history]
+    assert events == [(10.0, "rate_limit", "on"), (10.0, "link", "on"), (11.0, "rate_limit", "ack"),
+                      (11.0, "link", "ack"), (12.0, "rate_limit", "off"), (12.0, "link", "off")]
+
+
+class Clock:
+    t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_the_station_raises_telemetry_stale_and_camera_feed_lost_itself() -> None:
+    clock = Clock()
+    model = StationModel("afd", BusCommandSink(MemoryBus()), clock=clock)
+    model.apply_state(m.State(seq=1, sim_time=0.0, wall_time=1.0, joints={}, mode={}, estop=False))
+    model.update_conditions()
+    assert model.cw.annunciators["link"].state == "dead"
+    for cam in model.routed_cameras():
+        model.apply_frame(cam, 1, 0.0)
+    clock.t += 1.0
+    model.update_conditions()
+    assert model.cw.annunciators["link"].state == "alarm"
+    assert model.cw.annunciators["camera"].state == "dead"
+    clock.t += 1.5  # 2.5 s without frames on the routed monitors
+    model.update_conditions()
+    assert model.cw.annunciators["camera"].state == "alarm"
+    model.press(3, 0)  # MAIN page: C&W ACK
+    assert not model.cw.master_alarm and model.cw.annunciators["camera"].state == "active"
