@@ -32,6 +32,38 @@ class JointControl:
 
 
 @dataclass(frozen=True)
+class PtzControl:
+    """Pan/tilt/zoom limits and slew rates of one camera (``[cameras.ptz.<name>]``), in degrees.
+
+    Pan and tilt are offsets from the camera's modelled (MJCF) pointing; ``fovy`` is the vertical field
+    of view, which is what zoom changes. The seed gives none of these numbers (NIS, DIGEST 3.4).
+    """
+
+    name: str
+    pan: tuple[float, float]
+    tilt: tuple[float, float]
+    fovy: tuple[float, float]
+    pan_rate: float
+    tilt_rate: float
+    zoom_rate: float
+
+    @classmethod
+    def from_dict(cls, name: str, d: dict[str, Any]) -> PtzControl:
+        def span(key: str) -> tuple[float, float]:
+            lo, hi = (float(v) for v in d[key])
+            if not lo <= hi:
+                raise ValueError(f"[cameras.ptz.{name}] {key} = [{lo}, {hi}] is not an interval")
+            return lo, hi
+
+        rate = float(d["pan_rate"])
+        out = cls(name=name, pan=span("pan"), tilt=span("tilt"), fovy=span("fovy"), pan_rate=rate,
+                  tilt_rate=float(d.get("tilt_rate", rate)), zoom_rate=float(d["zoom_rate"]))
+        if min(out.pan_rate, out.tilt_rate, out.zoom_rate) <= 0 or not 0 < out.fovy[0]:
+            raise ValueError(f"[cameras.ptz.{name}]: rates and fovy must be positive")
+        return out
+
+
+@dataclass(frozen=True)
 class RobotControl:
     """One robot folder's ``control.toml``."""
 
@@ -43,6 +75,7 @@ class RobotControl:
     joints: tuple[JointControl, ...]
     cameras: tuple[str, ...] = ()
     lights: tuple[str, ...] = ()
+    ptz: tuple[PtzControl, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -57,6 +90,7 @@ class RobotControl:
             joints=tuple(JointControl.from_dict(j) for j in d.get("joints", [])),
             cameras=tuple(d.get("cameras", {}).get("names", [])),
             lights=tuple(d.get("lights", {}).get("names", [])),
+            ptz=tuple(PtzControl.from_dict(str(k), v) for k, v in d.get("cameras", {}).get("ptz", {}).items()),
             extra={k: v for k, v in d.items() if k not in known},
         )
 

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
+from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.exceptions import EstopActiveError, OutOfRangeError
+from server.sim.lights import LightBank
 from server.sim.safety import Caution, joint_limit_cautions
 from server.sim.servo import Servos
 from server.sim.world import World
@@ -27,6 +29,10 @@ class SimState:
     modes: dict[str, str]
     estop: bool
     cautions: tuple[Caution, ...]
+    ptz: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    """Actual (pan, tilt, fovy) in degrees of each pan/tilt/zoom camera."""
+    light_levels: dict[str, float] = field(default_factory=dict)
+    """Level 0..1 of each operator-switched light."""
 
 
 class SimLoop:
@@ -39,6 +45,8 @@ class SimLoop:
     def __init__(self, world: World | None = None) -> None:
         self.world = world or World()
         self.servos = Servos(self.world)
+        self.cameras = CameraRig(self.world)
+        self.lights = LightBank(self.world)
         self.modes = dict.fromkeys(ARMS, "hold")
         self.estop = False
         self._steps = 0
@@ -74,6 +82,9 @@ class SimLoop:
         n = int(budget / self.world.dt + 1e-9)
         self._remainder = budget - n * self.world.dt
         m, d = self.world.model, self.world.data
+        # Camera pan/tilt/zoom slews over the sim time this tick covers, before the physics steps, so
+        # mj_camlight inside them already sees the new pointing.
+        self.cameras.step(n * self.world.dt)
         while n > 0:
             due_groups = [g for g, due in self._next_due.items() if due <= self._steps + 1e-9]
             if due_groups:
@@ -111,6 +122,32 @@ class SimLoop:
             )
         self.servos.set_target(self.world.joint_index[joint], q)
 
+    def set_camera_ptz(self, camera: str, pan: float | None = None, tilt: float | None = None,
+                       fovy: float | None = None) -> tuple[float, float, float]:
+        """Commands absolute pan/tilt (degrees from the modelled pointing) and fovy (degrees) for any subset;
+        the camera slews there at its rates. Allowed during an emergency stop: cameras move no arm, and the
+        operator needs them most then (seed WH-26: freeze the arm to do camera work).
+
+        Raises:
+            UnknownNameError: For a camera without pan/tilt/zoom.
+            OutOfRangeError: For a value outside the camera's limits, not finite, or no value at all.
+        """
+        return self.cameras.set_target(camera, pan, tilt, fovy)
+
+    def set_light(self, light: str, level: float) -> float:
+        """Sets an operator light's level: 0 off, 1 full, in between dimmed. Allowed during an emergency stop.
+
+        Raises:
+            UnknownNameError: For a light that is not operator-switched.
+            OutOfRangeError: For a level outside [0, 1], or one light more than the renderer can show
+                (:class:`~server.sim.lights.LightBudgetError`).
+        """
+        return self.lights.set_level(light, level)
+
+    def render_snapshot(self) -> RenderSnapshot:
+        """What the render thread needs to draw the scene as it is now; call it on the loop thread."""
+        return RenderSnapshot.of(self.world.model, self.world.data)
+
     def emergency_stop(self) -> None:
         """Brakes every joint and latches until :meth:`reset`; every arm goes to hold.
 
@@ -142,4 +179,6 @@ class SimLoop:
             modes=dict(self.modes),
             estop=self.estop,
             cautions=tuple(cautions),
+            ptz=self.cameras.actual_deg(),
+            light_levels=self.lights.levels(),
         )
