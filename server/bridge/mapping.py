@@ -25,6 +25,8 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         estop=state.estop,
         cw=tuple(msg.Annunciation(c.id, c.level, c.text) for c in state.cautions),  # type: ignore[arg-type]
         authority=authority,
+        cameras={name: msg.PtzSample(*ptz) for name, ptz in state.ptz.items()},
+        lights=dict(state.light_levels),
     )
 
 
@@ -46,6 +48,8 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "estop": state.estop,
         "cw": [{"id": c.id, "level": c.level, "text": c.text} for c in state.cautions],
         "authority": authority,
+        "cameras": {name: {"pan": p, "tilt": t, "fovy": f} for name, (p, t, f) in state.ptz.items()},
+        "lights": state.light_levels,
     }
     data["wall_time"] = clock()
     return dumps(data)
@@ -58,7 +62,8 @@ def package_version() -> str:
         return "0+unknown"
 
 
-def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float) -> msg.Info:
+def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
+                 video: msg.VideoInfo | None = None) -> msg.Info:
     w = loop.world
     return msg.Info(
         version=package_version(),
@@ -75,4 +80,10 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float) ->
         link={"delay_up_s": 0.0, "delay_down_s": 0.0, "jitter_s": 0.0, "loss": 0.0},
         state_rate_hz=state_rate_hz,
         physics_dt=w.dt,
+        ptz={
+            name: msg.PtzInfo(pc.pan, pc.tilt, pc.fovy, pc.pan_rate, pc.tilt_rate, pc.zoom_rate)
+            for name, pc in loop.cameras.controls.items()
+        },
+        lights_on_max=loop.lights.max_on,
+        video=video or msg.VideoInfo(cameras=w.cameras),
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue
 import time
@@ -9,6 +10,7 @@ from collections import Counter
 from collections.abc import Callable
 
 from server.bridge.mapping import info_message, state_payload
+from server.bridge.video import VideoFeed, VideoSettings
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Subscription
@@ -35,10 +37,14 @@ class SimNode:
         keys: Key expressions of the contract.
         state_rate_hz: Telemetry rate, in sim time.
         clock: Wall clock for ``wall_time`` stamps.
+        video: Video settings; off (rate 0) by default, since frames need a render thread that only the
+            composition root (server/app.py) runs. :attr:`video` routes and hands it render jobs.
+        monotonic: Clock for video routing expiry and feed health.
     """
 
     def __init__(self, loop: SimLoop, bus: Bus, keys: Keys | None = None, state_rate_hz: float = 60.0,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time, video: VideoSettings | None = None,
+                 monotonic: Callable[[], float] = time.monotonic) -> None:
         self.loop = loop
         self.bus = bus
         self.keys = keys or Keys()
@@ -49,12 +55,18 @@ class SimNode:
             "estop": self._estop,
             "reset": self._reset,
             "joint_target": self._joint_target,
+            "camera_ptz": self._camera_ptz,
+            "light": self._light,
+            "video_request": self._video_request,
         }
         self.seq = 0
         self.authority: str | None = None
         self.rejected: Counter[str] = Counter()
         self._next_publish = loop.sim_time
-        self._info = codec.encode(info_message(loop, tuple(self._handlers), state_rate_hz))
+        self.video = VideoFeed(bus, self.keys, video or VideoSettings(rate_hz=0.0), loop.world.cameras,
+                               clock=monotonic, wall_clock=clock)
+        self._next_video = loop.sim_time
+        self._info = codec.encode(info_message(loop, tuple(self._handlers), state_rate_hz, self.video.info()))
         self._subs: list[Subscription] = [
             bus.serve(self.keys.cmd_any, self._requests.put),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
@@ -69,6 +81,11 @@ class SimNode:
                 break
             request.reply(codec.dumps(self.handle(request.key, request.payload).to_data()))
         self.loop.tick(dt)
+        if self.video.enabled and self.loop.sim_time + 1e-9 >= self._next_video:
+            self.video.offer(self.loop)
+            period = 1.0 / self.video.settings.rate_hz
+            while self._next_video <= self.loop.sim_time + 1e-9:
+                self._next_video += period
         if self.loop.sim_time + 1e-9 >= self._next_publish:
             self.publish_state()
             period = 1.0 / self.state_rate_hz
@@ -92,9 +109,14 @@ class SimNode:
 
     def publish_state(self) -> None:
         self.seq += 1
-        self.bus.put(self.keys.state, state_payload(self.loop.snapshot(), self.seq, self.authority, self._clock))
+        snap = self.loop.snapshot()
+        lost = self.video.cautions()
+        if lost:
+            snap = dataclasses.replace(snap, cautions=snap.cautions + lost)
+        self.bus.put(self.keys.state, state_payload(snap, self.seq, self.authority, self._clock))
 
     def close(self) -> None:
+        self.video.close()
         for sub in self._subs:
             sub.close()
         # Anything still queued gets its one reply, so no client waits for a timeout.
@@ -125,3 +147,15 @@ class SimNode:
         cmd = codec.from_data(msg.JointTarget, body)
         self.loop.set_joint_target(cmd.joint, cmd.q)
         return {"joint": cmd.joint, "q": cmd.q}
+
+    def _camera_ptz(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.CameraPtz, body)
+        pan, tilt, fovy = self.loop.set_camera_ptz(cmd.camera, cmd.pan, cmd.tilt, cmd.fovy)
+        return {"camera": cmd.camera, "pan": pan, "tilt": tilt, "fovy": fovy}
+
+    def _light(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.LightLevel, body)
+        return {"light": cmd.light, "level": self.loop.set_light(cmd.light, cmd.level)}
+
+    def _video_request(self, body: dict) -> dict:
+        return self.video.request(codec.from_data(msg.VideoRequest, body))

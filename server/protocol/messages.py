@@ -1,6 +1,7 @@
 """Message dataclasses of bus contract v1 (ARCHITECTURE.md section 4, documented in docs/bus.md).
 
-Units: angles in rad, rates in rad/s, lengths in m, times in s. ``sim_time`` is the simulation clock,
+Units: angles in rad, rates in rad/s, lengths in m, times in s, except camera pan/tilt/zoom, which is in
+degrees (operators think of camera angles in degrees). ``sim_time`` is the simulation clock,
 ``wall_time`` is unix time at publication. Every message is a frozen dataclass that
 :mod:`server.protocol.codec` encodes to and decodes from JSON.
 """
@@ -55,8 +56,21 @@ class Annunciation:
 
 
 @dataclass(frozen=True)
+class PtzSample:
+    """A pan/tilt/zoom camera's actual pointing, in degrees: pan and tilt are offsets from its modelled
+    pointing (pan + turns the view left, tilt + raises it), ``fovy`` is the vertical field of view."""
+
+    pan: float
+    tilt: float
+    fovy: float
+
+
+@dataclass(frozen=True)
 class State:
-    """``<prefix>/state``: the robot side's state, published at >= 50 Hz."""
+    """``<prefix>/state``: the robot side's state, published at >= 50 Hz.
+
+    ``cameras`` and ``lights`` came after the first v1 payloads; their defaults keep old payloads decoding.
+    """
 
     seq: int
     sim_time: float
@@ -66,6 +80,10 @@ class State:
     estop: bool
     cw: tuple[Annunciation, ...] = ()
     authority: str | None = None
+    cameras: dict[str, PtzSample] = field(default_factory=dict)
+    """Actual pointing of every pan/tilt/zoom camera (degrees)."""
+    lights: dict[str, float] = field(default_factory=dict)
+    """Level of every operator-switched light: 0 off, 1 full, in between dimmed."""
 
 
 # --- commands (``<prefix>/cmd/<verb>``, a query whose payload is the JSON below) ------------------------
@@ -95,6 +113,53 @@ class JointTarget:
 
     def __post_init__(self) -> None:
         _finite("q", self.q)
+
+
+@dataclass(frozen=True)
+class CameraPtz:
+    """``camera_ptz``: absolute pan/tilt (degrees from the modelled pointing) and/or fovy (degrees) targets
+    for a pan/tilt/zoom camera; any non-empty subset. The camera slews there at its rates (fts/info ``ptz``)."""
+
+    camera: str
+    pan: float | None = None
+    tilt: float | None = None
+    fovy: float | None = None
+    station: str | None = None
+
+    def __post_init__(self) -> None:
+        _finite("pan/tilt/fovy", *(v for v in (self.pan, self.tilt, self.fovy) if v is not None))
+
+
+LIGHT_DIM_LEVEL = 0.3
+"""The level a panel's DIM switch position sends (a convention of the stations, assumption)."""
+
+
+@dataclass(frozen=True)
+class LightLevel:
+    """``light``: set an operator light's level: 0 off, 1 full, in between dimmed (``LIGHT_DIM_LEVEL``)."""
+
+    light: str
+    level: float
+    station: str | None = None
+
+    def __post_init__(self) -> None:
+        _finite("level", self.level)
+
+
+VIDEO_REQUEST_MAX_TTL_S = 60.0
+
+
+@dataclass(frozen=True)
+class VideoRequest:
+    """``video_request``: stream these cameras for ``ttl_s`` seconds (0 < ttl_s <= 60), with or without a
+    station routing them; repeat it to keep them streaming (each request can only extend the time)."""
+
+    cameras: tuple[str, ...]
+    ttl_s: float = 5.0
+    station: str | None = None
+
+    def __post_init__(self) -> None:
+        _finite("ttl_s", self.ttl_s)
 
 
 @dataclass(frozen=True)
@@ -153,6 +218,22 @@ class RotationInput:
     station: str | None = None
 
 
+# --- video (``<prefix>/video/<camera>``: payload = JPEG bytes, attachment = this, JSON) -------------------
+
+
+@dataclass(frozen=True)
+class VideoFrame:
+    """The attachment of one JPEG frame. ``seq`` counts up by one per frame of that camera since the robot
+    side started; ``sim_time`` is when the scene was as shown; ``wall_time`` (unix s) when it was sent."""
+
+    seq: int
+    sim_time: float
+    camera: str
+    width: int
+    height: int
+    wall_time: float = 0.0
+
+
 # --- station panel state (``<prefix>/station/<id>/panel``) ------------------------------------------------
 
 SwitchState = Literal["unlit", "lit", "latched", "disabled"]
@@ -198,6 +279,32 @@ class JointInfo:
 
 
 @dataclass(frozen=True)
+class PtzInfo:
+    """Limits (degrees) and slew rates (deg/s) of a pan/tilt/zoom camera; assumptions (robots/*/README.md)."""
+
+    pan: tuple[float, float]
+    tilt: tuple[float, float]
+    fovy: tuple[float, float]
+    pan_rate: float
+    tilt_rate: float
+    zoom_rate: float
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """How the robot side streams video: ``rate_hz`` per routed camera (0: video off), image size, format,
+    the cameras that can stream, and the routing timings."""
+
+    rate_hz: float = 0.0
+    width: int = 0
+    height: int = 0
+    format: str = "jpeg"
+    cameras: tuple[str, ...] = ()
+    panel_ttl_s: float = 3.0
+    request_max_ttl_s: float = VIDEO_REQUEST_MAX_TTL_S
+
+
+@dataclass(frozen=True)
 class Info:
     """``<prefix>/info``: what the robot side offers, for clients that discover rather than hard-code."""
 
@@ -212,9 +319,20 @@ class Info:
     link: dict[str, float] = field(default_factory=dict)
     state_rate_hz: float = 0.0
     physics_dt: float = 0.0
+    ptz: dict[str, PtzInfo] = field(default_factory=dict)
+    lights_on_max: int = 0
+    """How many of ``lights`` can be on (or dimmed) at once: the renderer shows 8 lights, the sun is one."""
+    video: VideoInfo = field(default_factory=VideoInfo)
 
 
-COMMANDS: dict[str, type] = {"estop": Estop, "reset": Reset, "joint_target": JointTarget}
+COMMANDS: dict[str, type] = {
+    "estop": Estop,
+    "reset": Reset,
+    "joint_target": JointTarget,
+    "camera_ptz": CameraPtz,
+    "light": LightLevel,
+    "video_request": VideoRequest,
+}
 """Verb to command dataclass, for the robot side's dispatcher and for clients."""
 
 INPUTS: dict[str, type] = {

@@ -32,6 +32,14 @@ SAMPLES = [
                  monitors={"primary": "fts_head", "secondary_1": None, "secondary_2": "rms_wrist"},
                  master_alarm=True, seq=4, wall_time=1.0),
     m.JointInfo(name="fts_left_gripper", group="fts_left", kind="slide", lower=0.0, upper=0.05, rate_limit=0.05),
+    m.PtzSample(pan=-12.5, tilt=3.0, fovy=40.0),
+    m.CameraPtz(camera="bay_aft_port", pan=10.0, fovy=20.0, station="afd"),
+    m.LightLevel(light="bay_flood_aft_port", level=m.LIGHT_DIM_LEVEL),
+    m.VideoRequest(cameras=("fts_head", "rms_wrist"), ttl_s=10.0),
+    m.VideoFrame(seq=3, sim_time=1.5, camera="fts_head", width=320, height=240, wall_time=1.7e9),
+    m.PtzInfo(pan=(-170.0, 170.0), tilt=(-80.0, 80.0), fovy=(8.0, 60.0), pan_rate=15.0, tilt_rate=15.0,
+              zoom_rate=10.0),
+    m.VideoInfo(rate_hz=10.0, width=320, height=240, cameras=("fts_head",)),
     m.Info(version="0.1.0", contract=1, joints=(m.JointInfo("a", "rms", "hinge", -1.0, 1.0, 0.1),),
            cameras=("rms_wrist",), lights=("bay_flood_fwd_port",), modes={"rms": ("hold",)},
            verbs=("estop",), procedures=(), link={"delay_up_s": 0.0}, state_rate_hz=60.0, physics_dt=0.002),
@@ -51,7 +59,8 @@ def test_every_message_class_has_a_round_trip_sample() -> None:
 
 def test_state_wire_format_matches_the_contract() -> None:
     data = json.loads(codec.encode(SAMPLES[2]))
-    assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority"}
+    assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
+                         "lights"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

@@ -103,7 +103,8 @@ def test_the_fast_state_encoder_matches_the_state_dataclass(node: SimNode) -> No
 
 def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
-    assert info.contract == 1 and set(info.verbs) == {"estop", "reset", "joint_target"}
+    assert info.contract == 1 and set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light",
+                                                      "video_request"}
     assert len(info.cameras) == 10 and "rms_wrist" in info.cameras
     limits = {j.name: (j.lower, j.upper) for j in info.joints}
     assert limits["rms_elbow_pitch"][0] < limits["rms_elbow_pitch"][1]
