@@ -143,8 +143,9 @@
       <geom name="bay_door_stbd" class="visual" pos="-9.15 -4.4 -0.03" size="9.15 1.8 0.03" euler="0.06 0 0"
             material="bay_door"/>
 
-      <!-- Payload-bay CCTV at each corner of the bay (TR-05, L7543), looking inward and down. Fixed here;
-           pan/tilt/zoom come later. Camera names (not the Shuttle's A-D letters, which are NIS). -->
+      <!-- Payload-bay CCTV at each corner of the bay (TR-05, L7543), looking inward and down. This is
+           their home pointing; pan/tilt/zoom are camera parameters the server slews (control.toml
+           [cameras.ptz.*], server/sim/cameras.py). Camera names (not the Shuttle's A-D letters, which are NIS). -->
       <camera name="bay_fwd_port" pos="-0.25 2.05 -0.25" xyaxes="-0.2058 0.9786 0 -0.0735 -0.0154 0.9972"/>
       <camera name="bay_fwd_stbd" pos="-0.25 -2.05 -0.25" xyaxes="0.2058 0.9786 0 -0.0735 0.0154 0.9972"/>
       <camera name="bay_aft_port" pos="-18.05 2.05 -0.25" xyaxes="-0.1824 -0.9832 0 0.0306 -0.0057 0.9995"/>

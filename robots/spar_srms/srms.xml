@@ -19,7 +19,7 @@
     Site rms_end_effector: at the snare end-effector tip, z out along the end-effector axis, x "up" (the
     wrist-camera side) at qpos = 0. Body rms_ee_attach: the grapple interface a payload mounts to, same
     point, x out along the end-effector axis, z up; a payload's own frame attaches with identity pose.
-    Cameras (TR-04, L7535): rms_elbow (pan/tilt unit on the lower boom, modelled fixed for now) and
+    Cameras (TR-04, L7535): rms_elbow (pan/tilt unit on the lower boom; pan/tilt/zoom slewed by the server) and
     rms_wrist (fixed, looking along the end-effector axis; the grapple target pin lines up with it, TR-02).
 
     Names: elements here are named WITHOUT the "rms_" stem ("shoulder_yaw", "end_effector", "ee_attach",
@@ -102,7 +102,7 @@
             <geom name="lower_boom" class="visual" fromto="-0.21 0 0 -6.9 0 0" size="0.19"/>
             <geom name="lower_boom_band" class="visual" fromto="-3.4 0 0 -3.7 0 0" size="0.195"
                   material="stripe"/>
-            <!-- Elbow CCTV on its pan/tilt unit (TR-04): fixed for now, looking down the lower boom. -->
+            <!-- Elbow CCTV on its pan/tilt unit (TR-04): home pointing down the lower boom; the server slews it. -->
             <geom name="elbow_camera_mount" class="visual" type="box" pos="-0.7 0 0.24" size="0.05 0.05 0.06"
                   material="hardware"/>
             <geom name="elbow_camera_housing" class="visual" type="box" pos="-0.7 0 0.36" size="0.14 0.08 0.07"
