@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import threading
@@ -15,15 +16,24 @@ import viser  # noqa: E402
 import robots  # noqa: E402
 from server.protocol import codec  # noqa: E402
 from server.protocol import messages as msg  # noqa: E402
-from server.protocol.bus import Bus, Sample  # noqa: E402
+from server.protocol.bus import Bus, Request, Sample  # noqa: E402
 from server.protocol.errors import ProtocolError  # noqa: E402
 from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
 from workstation_ui.model.commands import BusCommandSink  # noqa: E402
 from workstation_ui.model.station import StationModel  # noqa: E402
-from workstation_ui.views.panel import PanelView  # noqa: E402
+from workstation_ui.views.annunciators import AnnunciatorView, history_markdown  # noqa: E402
+from workstation_ui.views.monitors import MonitorView, diagnostics_markdown, health_markdown  # noqa: E402
+from workstation_ui.views.panel import PanelView, command_log, joint_table  # noqa: E402
+from workstation_ui.views.pdp import PdpView  # noqa: E402
 from workstation_ui.views.scene3d import RobotSceneView  # noqa: E402
 
 _log = logging.getLogger(__name__)
+
+PANEL_PERIOD_S = 1.0
+"""The station's panel state goes out on every change and at least this often."""
+TEXT_HZ = 5.0
+"""Text that changes all the time (ages, joint readouts) is redrawn at this rate, not every refresh: each
+change re-renders part of the page, and in a software-rendered browser that competes with the sim."""
 
 
 @dataclass(frozen=True)
@@ -52,23 +62,71 @@ class Station:
         if self.server.get_port() != s.port:
             # viser silently moves to the next free port; say so rather than serve somewhere unexpected.
             _log.warning("port %d was taken; the workstation is on port %d", s.port, self.server.get_port())
-        self.server.gui.configure_theme(show_share_button=False, control_width="large",
-                                        titlebar_content=None)
-        self.server.scene.set_up_direction("+z")
-        # From above the crew cabin on the starboard side, looking aft down the bay: the whole RMS, the
-        # FTS and the worksite in one view.
-        self.server.initial_camera.position = (1.0, -8.5, 7.5)
-        self.server.initial_camera.look_at = (-7.5, 2.5, 0.0)
-        self.server.initial_camera.up_direction = (0.0, 0.0, 1.0)
-        self.scene = RobotSceneView(self.server, robots.load_scene_model(), root="/bay")
-        self.panel = PanelView(self.server, self.model)
+        self._build_page()
         self._latest: tuple[bytes, float] | None = None
-        self._latest_lock = threading.Lock()
+        self._frames: dict[str, tuple[int, bytes, float]] = {}
+        self._lock = threading.Lock()
+        self._presses: list[Request] = []
         self.bad_states = 0
-        self._sub = bus.subscribe(self.keys.state, self._on_state)
+        self.bad_frames = 0
+        self._subs = [
+            bus.subscribe(self.keys.state, self._on_state),
+            bus.subscribe(self.keys.video_any, self._on_video),
+            bus.serve(self.keys.cmd("pdp_press"), self._on_press),
+        ]
         self._info_future = None
+        self._panel_published: tuple[msg.PanelState, float] | None = None
+        self._next_text = 0.0
+        self.panel_seq = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+
+    def _build_page(self) -> None:
+        server, model = self.server, self.model
+        server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=True)
+        server.gui.main_panel.set_width(520)
+        server.scene.set_up_direction("+z")
+        # From above the crew cabin on the starboard side, looking aft down the bay: the whole RMS, the
+        # FTS and the worksite in one view (the IRIS synthetic scene of seed WH-14).
+        server.initial_camera.position = (1.0, -8.5, 7.5)
+        server.initial_camera.look_at = (-7.5, 2.5, 0.0)
+        server.initial_camera.up_direction = (0.0, 0.0, 1.0)
+        self.scene = RobotSceneView(server, robots.load_scene_model(), root="/bay")
+
+        # Main column: stop, status, the PDP matrix, C&W, backup switches (seed WH-22, WH-28, WH-29).
+        self.panel = PanelView(server, model)
+        self.pdp = PdpView(server, model)
+        with server.gui.add_folder("Caution & warning"):
+            self.cw = AnnunciatorView(server, model)
+        with server.gui.add_folder("Backup switches", expand_by_default=False):
+            self.backup = {}
+            for b in model.config.backup_switches:
+                box = server.gui.add_checkbox(b.legend, initial_value=False,
+                                              hint="discrete merged into every command block (seed WH-28)")
+                box.on_update(lambda ev, name=b.name: model.post(lambda: model.set_backup(name, ev.target.value)))
+                self.backup[b.name] = box
+        with server.gui.add_folder("Command log", expand_by_default=False):
+            self.log = server.gui.add_markdown("")
+
+        # Primary display, 9 in (seed WH-19): health and status, joints, safety, video.
+        self.primary_panel = server.gui.add_panel()
+        with self.primary_panel.add_tab("VIDEO", viser.Icon.DEVICE_TV):
+            self.primary = MonitorView(server.gui, model, "primary", "PRIMARY", self._frame_of)
+        with self.primary_panel.add_tab("HEALTH", viser.Icon.HEART_RATE_MONITOR):
+            self.health = server.gui.add_markdown("")
+        with self.primary_panel.add_tab("JOINTS", viser.Icon.ADJUSTMENTS):
+            self.joints = server.gui.add_markdown("")
+        with self.primary_panel.add_tab("SAFETY", viser.Icon.ALERT_TRIANGLE):
+            self.diagnostics = server.gui.add_markdown("")
+            self.history = server.gui.add_markdown("")
+        self.primary_panel.dock_left()
+        self.primary_panel.set_width(360)
+        # Two secondary displays, 5 in, video only (seed WH-20).
+        self.secondary_panel = server.gui.add_panel()
+        with self.secondary_panel.add_tab("SECONDARY", viser.Icon.DEVICE_TV):
+            self.secondary = [MonitorView(server.gui, model, "secondary_1", "SEC 1", self._frame_of),
+                              MonitorView(server.gui, model, "secondary_2", "SEC 2", self._frame_of)]
+        self.secondary_panel.dock_below(self.primary_panel)
 
     @property
     def url(self) -> str:
@@ -83,7 +141,12 @@ class Station:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
-        self._sub.close()
+        for sub in self._subs:
+            sub.close()
+        with self._lock:
+            presses, self._presses = self._presses, []
+        for req in presses:
+            req.reply(codec.dumps({"ok": False, "error": "station shutting down"}))
         self.server.stop()
 
     def __enter__(self) -> Station:
@@ -92,17 +155,44 @@ class Station:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
+    # --- bus callbacks: only store or enqueue -------------------------------------------------------
+
     def _on_state(self, sample: Sample) -> None:
-        # Latest wins: the refresh loop decodes only what it will draw.
-        with self._latest_lock:
-            self._latest = (sample.payload, time.monotonic())
+        with self._lock:
+            self._latest = (sample.payload, time.monotonic())  # latest wins
+
+    def _on_video(self, sample: Sample) -> None:
+        camera = sample.key.rsplit("/", 1)[-1]
+        try:
+            seq = int(json.loads(sample.attachment or b"{}").get("seq", 0))
+        except (ValueError, AttributeError):
+            self.bad_frames += 1
+            return
+        with self._lock:
+            self._frames[camera] = (seq, sample.payload, time.monotonic())
+
+    def _on_press(self, request: Request) -> None:
+        with self._lock:
+            self._presses.append(request)
+
+    def _frame_of(self, camera: str) -> tuple[int, bytes] | None:
+        frame = self._frames.get(camera)
+        return (frame[0], frame[1]) if frame else None
+
+    # --- the refresh loop -----------------------------------------------------------------------------
 
     def refresh_once(self) -> None:
-        """One refresh: apply queued operator actions, the newest state, then redraw."""
+        """One refresh: queued presses and actions, the newest state and frames, then redraw and publish."""
         self._poll_info()
+        self._serve_presses()
         self.model.poll()
-        with self._latest_lock:
+        with self._lock:
             latest, self._latest = self._latest, None
+            frames = dict(self._frames)
+        for camera, (seq, _, received) in frames.items():
+            known = self.model.frames.get(camera)
+            if known is None or known[0] != seq:
+                self.model.apply_frame(camera, seq, 0.0, received_at=received)
         if latest is not None:
             try:
                 state = codec.decode(msg.State, latest[0])
@@ -111,7 +201,60 @@ class Station:
             else:
                 self.model.apply_state(state, received_at=latest[1])
                 self.scene.update({name: j.q for name, j in state.joints.items()})
+        self.model.update_conditions()
+        self._redraw()
+        self._publish_panel()
+
+    def _redraw(self) -> None:
+        m = self.model
+        now = time.monotonic()
+        text_due = now >= self._next_text
+        if text_due:
+            self._next_text = now + 1.0 / TEXT_HZ
         self.panel.refresh()
+        self.pdp.refresh()
+        self.cw.refresh()
+        for view in (self.primary, *self.secondary):
+            view.refresh(captions=text_due)
+        for name, box in self.backup.items():
+            if box.value != m.backup[name]:
+                box.value = m.backup[name]
+        if not text_due:
+            return
+        for handle, content in ((self.health, health_markdown(m)), (self.joints, joint_table(m)),
+                                (self.diagnostics, diagnostics_markdown(m, self.bad_states)),
+                                (self.history, history_markdown(m)), (self.log, command_log(m))):
+            if handle.content != content:
+                handle.content = content
+
+    def _serve_presses(self) -> None:
+        with self._lock:
+            presses, self._presses = self._presses, []
+        for req in presses:
+            try:
+                press = codec.decode(msg.PdpPress, req.payload)
+            except ProtocolError as exc:
+                req.reply(codec.dumps({"ok": False, "error": str(exc)}))
+                continue
+            if press.station != self.settings.station_id:
+                req.decline()  # another station's panel
+                continue
+            refused = self.model.press(press.row, press.col)
+            if refused:
+                req.reply(codec.dumps({"ok": False, "error": refused}))
+            else:
+                req.reply(codec.dumps({"ok": True, "page": self.model.page}))
+
+    def _publish_panel(self) -> None:
+        state = self.model.panel_state()
+        now = time.monotonic()
+        last = self._panel_published
+        if last is not None and last[0] == state and now - last[1] < PANEL_PERIOD_S:
+            return
+        self._panel_published = (state, now)
+        self.panel_seq += 1
+        stamped = msg.PanelState(**{**state.__dict__, "seq": self.panel_seq, "wall_time": time.time()})
+        self.bus.put(self.keys.station(self.settings.station_id, "panel"), codec.encode(stamped))
 
     def _poll_info(self) -> None:
         if self.model.info is not None:

@@ -12,7 +12,8 @@ from server.protocol.keys import CONTRACT_VERSION
 from server.sim.loop import SimLoop, SimState
 
 
-def state_message(state: SimState, seq: int, authority: str | None, wall_time: float | None = None) -> msg.State:
+def state_message(state: SimState, seq: int, authority: str | None, wall_time: float | None = None,
+                  discretes: dict[str, bool] | None = None) -> msg.State:
     return msg.State(
         seq=seq,
         sim_time=state.sim_time,
@@ -27,10 +28,12 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         authority=authority,
         cameras={name: msg.PtzSample(*ptz) for name, ptz in state.ptz.items()},
         lights=dict(state.light_levels),
+        discretes=dict(discretes or {}),
     )
 
 
-def state_payload(state: SimState, seq: int, authority: str | None, clock: Callable[[], float] = time.time) -> bytes:
+def state_payload(state: SimState, seq: int, authority: str | None, clock: Callable[[], float] = time.time,
+                  discretes: dict[str, bool] | None = None) -> bytes:
     """The JSON of :func:`state_message`, built straight from the arrays: this runs at 60 Hz on the
     robot side's loop thread, and building the dataclasses first costs twice as much. ``wall_time`` is
     stamped last, right before serialising, so it marks the moment of publication.
@@ -50,6 +53,7 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "authority": authority,
         "cameras": {name: {"pan": p, "tilt": t, "fovy": f} for name, (p, t, f) in state.ptz.items()},
         "lights": state.light_levels,
+        "discretes": dict(discretes or {}),
     }
     data["wall_time"] = clock()
     return dumps(data)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import queue
+import re
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -58,9 +59,11 @@ class SimNode:
             "camera_ptz": self._camera_ptz,
             "light": self._light,
             "video_request": self._video_request,
+            "discretes": self._set_discretes,
         }
         self.seq = 0
         self.authority: str | None = None
+        self.discretes: dict[str, bool] = {}
         self.rejected: Counter[str] = Counter()
         self._next_publish = loop.sim_time
         self.video = VideoFeed(bus, self.keys, video or VideoSettings(rate_hz=0.0), loop.world.cameras,
@@ -79,6 +82,9 @@ class SimNode:
                 request = self._requests.get_nowait()
             except queue.Empty:
                 break
+            if self.keys.verb_of(request.key) in msg.STATION_VERBS:
+                request.decline()  # a station's verb: that station replies
+                continue
             request.reply(codec.dumps(self.handle(request.key, request.payload).to_data()))
         self.loop.tick(dt)
         if self.video.enabled and self.loop.sim_time + 1e-9 >= self._next_video:
@@ -103,7 +109,15 @@ class SimNode:
             body = codec.loads(payload) if payload.strip() else {}
             if not isinstance(body, dict):
                 raise ProtocolError(f"command payload must be a JSON object, got {type(body).__name__}")
-            return msg.Reply(ok=True, data=handler(body))
+            discretes = _discretes(body.pop("discretes", None))
+            data = handler(body)
+            if discretes is not None:
+                # The station's backup-switch flags ride in the command block (seed WH-28); a refused
+                # command changes nothing, its flags included.
+                self.discretes = discretes
+            if verb == "discretes":
+                data = {"discretes": dict(self.discretes)}
+            return msg.Reply(ok=True, data=data)
         except (ProtocolError, SimError) as exc:
             return self._refuse(verb, str(exc))
 
@@ -113,7 +127,7 @@ class SimNode:
         lost = self.video.cautions()
         if lost:
             snap = dataclasses.replace(snap, cautions=snap.cautions + lost)
-        self.bus.put(self.keys.state, state_payload(snap, self.seq, self.authority, self._clock))
+        self.bus.put(self.keys.state, state_payload(snap, self.seq, self.authority, self._clock, self.discretes))
 
     def close(self) -> None:
         self.video.close()
@@ -125,6 +139,10 @@ class SimNode:
                 self._requests.get_nowait().reply(codec.dumps({"ok": False, "error": "robot side shutting down"}))
             except queue.Empty:
                 break
+
+    def _set_discretes(self, body: dict) -> dict:
+        codec.from_data(msg.SetDiscretes, body)
+        return {}  # handle() merges the flags and replies with them
 
     def _refuse(self, reason: str, error: str) -> msg.Reply:
         self.rejected[reason] += 1
@@ -159,3 +177,19 @@ class SimNode:
 
     def _video_request(self, body: dict) -> dict:
         return self.video.request(codec.from_data(msg.VideoRequest, body))
+
+
+_DISCRETE_NAME = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
+
+
+def _discretes(obj: object) -> dict[str, bool] | None:
+    """Validates a command block's ``discretes``: up to 32 ``snake_case`` names, each true or false."""
+    if obj is None:
+        return None
+    flags = codec.from_data(dict[str, bool], obj)
+    if len(flags) > msg.MAX_DISCRETES:
+        raise ProtocolError(f"discretes: at most {msg.MAX_DISCRETES} flags, got {len(flags)}")
+    for name in flags:
+        if not _DISCRETE_NAME.match(name):
+            raise ProtocolError(f"discretes: invalid name {name!r} (lower-case letters, digits, '_')")
+    return flags

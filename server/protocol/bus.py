@@ -26,12 +26,19 @@ class Sample:
 
 
 class Request:
-    """One query received by a server; answer it exactly once with :meth:`reply`, from any thread."""
+    """One query received by a server; answer it exactly once with :meth:`reply`, from any thread.
 
-    def __init__(self, key: str, payload: bytes, respond: Callable[[bytes], None]) -> None:
+    A server that is not the addressee (a station seeing a command for another station, the robot side
+    seeing a station's verb) calls :meth:`decline` instead, so the requester gets exactly one reply: the
+    addressee's.
+    """
+
+    def __init__(self, key: str, payload: bytes, respond: Callable[[bytes], None],
+                 decline: Callable[[], None] | None = None) -> None:
         self.key = key
         self.payload = payload
         self._respond = respond
+        self._decline = decline
         self._lock = threading.Lock()
         self._answered = False
 
@@ -46,6 +53,15 @@ class Request:
                 raise RuntimeError(f"request on {self.key!r} already answered")
             self._answered = True
         self._respond(payload)
+
+    def decline(self) -> None:
+        """Finishes the request without replying to it."""
+        with self._lock:
+            if self._answered:
+                raise RuntimeError(f"request on {self.key!r} already answered")
+            self._answered = True
+        if self._decline is not None:
+            self._decline()
 
 
 class Subscription(abc.ABC):
@@ -68,7 +84,9 @@ class Bus(abc.ABC):
 
     @abc.abstractmethod
     def serve(self, key_expr: str, callback: Callable[[Request], None]) -> Subscription:
-        """Calls ``callback`` for every request matching ``key_expr``; it may reply later."""
+        """Calls ``callback`` for every request matching ``key_expr``; it may reply or decline later.
+
+        Every server whose expression matches gets the request (Zenoh's ``QueryTarget.ALL``)."""
 
     @abc.abstractmethod
     def request_async(self, key: str, payload: bytes = b"", timeout: float = 2.0) -> Future[bytes]:
@@ -167,13 +185,22 @@ class MemoryBus(Bus):
     def request_async(self, key: str, payload: bytes = b"", timeout: float = 2.0) -> Future[bytes]:
         future: Future[bytes] = Future()
         with self._lock:
-            server = next((cb for expr, cb in self._servers if key_matches(expr, key)), None)
-        if server is None:
+            servers = [cb for expr, cb in self._servers if key_matches(expr, key)]
+        if not servers:
             settle(future, error=BusTimeout(f"no reply on {key!r}: nothing serves it"))
             return future
+        pending = [len(servers)]
+        pending_lock = threading.Lock()
 
         def respond(data: bytes) -> None:
             settle(future, data)
+
+        def decline() -> None:
+            with pending_lock:
+                pending[0] -= 1
+                last = pending[0] == 0
+            if last:
+                settle(future, error=BusTimeout(f"no reply on {key!r}: every server declined it"))
 
         timer = threading.Timer(
             timeout, lambda: settle(future, error=BusTimeout(f"no reply on {key!r} within {timeout} s"))
@@ -181,7 +208,8 @@ class MemoryBus(Bus):
         timer.daemon = True
         timer.start()
         future.add_done_callback(lambda _: timer.cancel())
-        server(Request(key, bytes(payload), respond))
+        for server in servers:
+            server(Request(key, bytes(payload), respond, decline))
         return future
 
     def close(self) -> None:

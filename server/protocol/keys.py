@@ -66,6 +66,13 @@ class Keys:
     def video(self, camera: str) -> str:
         return f"{self.prefix}/video/{check_chunk(camera, 'camera')}"
 
+    @property
+    def video_any(self) -> str:
+        return f"{self.prefix}/video/*"
+
+    def station_any(self, topic: str) -> str:
+        return f"{self.prefix}/station/*/{check_chunk(topic, 'topic')}"
+
     def station(self, station_id: str, topic: str) -> str:
         return f"{self.prefix}/station/{check_chunk(station_id, 'station id')}/{check_chunk(topic, 'topic')}"
 

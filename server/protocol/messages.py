@@ -84,6 +84,8 @@ class State:
     """Actual pointing of every pan/tilt/zoom camera (degrees)."""
     lights: dict[str, float] = field(default_factory=dict)
     """Level of every operator-switched light: 0 off, 1 full, in between dimmed."""
+    discretes: dict[str, bool] = field(default_factory=dict)
+    """Backup-switch flags as last merged into a command block (seed WH-28), echoed back."""
 
 
 # --- commands (``<prefix>/cmd/<verb>``, a query whose payload is the JSON below) ------------------------
@@ -325,6 +327,29 @@ class Info:
     video: VideoInfo = field(default_factory=VideoInfo)
 
 
+@dataclass(frozen=True)
+class SetDiscretes:
+    """``discretes``: merge a station's backup-switch flags (``"discretes"`` in the payload) and nothing
+    else; sent when a backup switch changes. Replies ``{"ok": true, "discretes": {...}}``."""
+
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class PdpPress:
+    """``pdp_press``: press a station's PDP, exactly as a click does; answered by that station only."""
+
+    station: str
+    row: int
+    col: int
+
+
+MAX_DISCRETES = 32
+"""Every command may carry ``"discretes": {name: bool}``, a station's backup-switch flags (seed WH-28)."""
+
+STATION_VERBS = ("pdp_press",)
+"""Verbs a station answers; the robot side declines them so the station's is the one reply."""
+
 COMMANDS: dict[str, type] = {
     "estop": Estop,
     "reset": Reset,
@@ -332,6 +357,7 @@ COMMANDS: dict[str, type] = {
     "camera_ptz": CameraPtz,
     "light": LightLevel,
     "video_request": VideoRequest,
+    "discretes": SetDiscretes,
 }
 """Verb to command dataclass, for the robot side's dispatcher and for clients."""
 

@@ -161,7 +161,7 @@ class ZenohBus(Bus):
                     query.drop()  # finalises the query so the requester stops waiting
 
             try:
-                callback(Request(key, payload, respond))
+                callback(Request(key, payload, respond, query.drop))
             except Exception:
                 _log.exception("server callback on %s failed", key_expr)
 
@@ -185,7 +185,10 @@ class ZenohBus(Bus):
                 zenoh.handlers.Callback(on_reply, on_done),
                 payload=payload,
                 timeout=timeout,
-                target=zenoh.QueryTarget.BEST_MATCHING,
+                # Every matching server sees the request; all but the addressee decline, so the
+                # requester still gets exactly one reply, and gets it as soon as it is sent.
+                target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE,
             )
         except zenoh.ZError as exc:
             settle(future, error=BusTimeout(f"request on {key!r} failed: {exc}"))

@@ -70,3 +70,28 @@ def test_memory_bus_request_times_out_or_fails_fast() -> None:
     bus.serve("fts/cmd/*", lambda req: None)  # never replies
     with pytest.raises(BusTimeout, match="within"):
         bus.request("fts/cmd/estop", timeout=0.1)
+
+
+def test_every_server_sees_a_request_and_declines_leave_one_reply() -> None:
+    bus = MemoryBus()
+    seen: list[str] = []
+
+    def robot(req: Request) -> None:
+        seen.append("robot")
+        req.decline()
+
+    def station(req: Request) -> None:
+        seen.append("station")
+        req.reply(b'{"ok":true}')
+
+    bus.serve("fts/cmd/*", robot)
+    bus.serve("fts/cmd/pdp_press", station)
+    assert bus.request("fts/cmd/pdp_press", b"{}") == b'{"ok":true}'
+    assert seen == ["robot", "station"]
+
+
+def test_a_request_every_server_declines_fails_at_once() -> None:
+    bus = MemoryBus()
+    bus.serve("fts/cmd/*", lambda req: req.decline())
+    with pytest.raises(BusTimeout, match="declined"):
+        bus.request("fts/cmd/pdp_press", timeout=5.0)

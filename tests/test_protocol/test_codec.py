@@ -27,6 +27,8 @@ SAMPLES = [
     m.TranslationInput(v=(0.1, 0.0, -1.0)),
     m.RotationInput(w=(0.0, 0.5, 0.0), station="afd"),
     m.Switch(legend=("CAM", "SEL"), state="latched"),
+    m.PdpPress(station="afd", row=2, col=4),
+    m.SetDiscretes(station="afd"),
     m.PanelState(station="afd", page="MAIN",
                  switches=tuple(tuple(m.Switch(legend=(f"R{r}C{c}",)) for c in range(5)) for r in range(4)),
                  monitors={"primary": "fts_head", "secondary_1": None, "secondary_2": "rms_wrist"},
@@ -60,7 +62,7 @@ def test_every_message_class_has_a_round_trip_sample() -> None:
 def test_state_wire_format_matches_the_contract() -> None:
     data = json.loads(codec.encode(SAMPLES[2]))
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
-                         "lights"}
+                         "lights", "discretes"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

@@ -103,8 +103,9 @@ def test_the_fast_state_encoder_matches_the_state_dataclass(node: SimNode) -> No
 
 def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
-    assert info.contract == 1 and set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light",
-                                                      "video_request"}
+    assert info.contract == 1
+    assert set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light", "discretes",
+                               "video_request"}
     assert len(info.cameras) == 10 and "rms_wrist" in info.cameras
     limits = {j.name: (j.lower, j.upper) for j in info.joints}
     assert limits["rms_elbow_pitch"][0] < limits["rms_elbow_pitch"][1]
@@ -116,3 +117,30 @@ def test_a_flood_is_served_over_several_ticks_without_dropping_replies(node: Sim
     for _ in range(3):
         node.step(0.01)
     assert all(f.done() and json.loads(f.result())["ok"] for f in futures)
+
+
+def test_discretes_ride_in_any_command_block_and_are_echoed_in_state(node: SimNode) -> None:
+    flags = {"rms_brakes": True, "direct_drive_enable": False}
+    assert send(node, "reset", {"station": "afd", "discretes": flags})["ok"]
+    node.step(0.05)
+    assert node.states[-1].discretes == flags
+    assert send(node, "discretes", {"discretes": {"rms_brakes": False}}) == {"ok": True,
+                                                                           "discretes": {"rms_brakes": False}}
+    node.step(0.05)
+    assert node.states[-1].discretes == {"rms_brakes": False}
+
+
+@pytest.mark.parametrize(
+    ("body", "fragment"),
+    [
+        ({"discretes": {"rms_brakes": 1}}, "expected true or false"),
+        ({"discretes": {"RMS BRAKES": True}}, "invalid name"),
+        ({"discretes": {f"d{i}": True for i in range(33)}}, "at most 32"),
+        ({"discretes": [True]}, "expected an object"),
+    ],
+)
+def test_bad_discretes_refuse_the_command_and_change_nothing(node: SimNode, body: dict, fragment: str) -> None:
+    send(node, "discretes", {"discretes": {"rms_safing": True}})
+    reply = send(node, "estop", body)
+    assert reply["ok"] is False and fragment in reply["error"]
+    assert not node.loop.estop and node.discretes == {"rms_safing": True}

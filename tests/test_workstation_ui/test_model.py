@@ -52,7 +52,22 @@ def test_estop_and_reset_send_commands_stamped_with_the_station(served) -> None:
     model = StationModel("afd", BusCommandSink(bus))
     assert model.press_estop().result(1.0).ok
     assert model.press_reset().result(1.0).ok
-    assert received == [("estop", {"station": "afd"}), ("reset", {"station": "afd"})]
+    off = {"rms_brakes": False, "rms_safing": False, "direct_drive_enable": False, "backup_drive_enable": False,
+           "fts_power_safe": False}
+    assert received == [("estop", {"station": "afd", "discretes": off}),
+                        ("reset", {"station": "afd", "discretes": off})]
+
+
+def test_a_backup_switch_sends_its_discretes_at_once_and_in_every_later_block(served) -> None:
+    bus, received = served
+    model = StationModel("afd", BusCommandSink(bus))
+    model.set_backup("rms_brakes", True)
+    model.set_backup("rms_brakes", True)  # no change: nothing sent
+    model.press_estop()
+    assert [v for v, _ in received] == ["discretes", "estop"]
+    assert all(body["discretes"]["rms_brakes"] is True for _, body in received)
+    with pytest.raises(KeyError, match="unknown backup switch"):
+        model.set_backup("warp_drive", True)
 
 
 def test_replies_are_logged_only_when_the_station_loop_polls(served) -> None:

@@ -10,7 +10,7 @@ from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from tests.conftest import free_port
 from workstation_ui.model import BusCommandSink, StationModel
-from workstation_ui.views.panel import PanelView
+from workstation_ui.views.panel import PanelView, command_log, joint_table
 
 
 def click(button: viser.GuiButtonHandle) -> None:
@@ -60,10 +60,10 @@ def test_refresh_shows_estop_joints_and_the_command_log(panel) -> None:
     model.press_estop().result(1.0)
     model.poll()
     view.refresh()
-    assert "EMERGENCY STOP" in view.status.content and "seq 3" in view.status.content
+    assert "EMERGENCY STOP" in view.status.content and "rms `hold`" in view.status.content
     assert view.reset.color == "orange"
-    assert "rms_wrist_roll" in view.joints.content and "+28.6 deg" in view.joints.content
-    assert "ESTOP: ok" in view.log.content
+    assert "rms_wrist_roll" in joint_table(model) and "+28.6 deg" in joint_table(model)
+    assert "ESTOP: ok" in command_log(model)
     model.apply_state(m.State(**{**state(estop=False).__dict__, "seq": 4, "wall_time": 2.0}))
     view.refresh()
     assert "clear" in view.status.content and view.reset.color == "gray"

@@ -28,7 +28,9 @@ def served():
     sent: list[tuple[str, dict]] = []
 
     def serve(req) -> None:
-        sent.append((Keys().verb_of(req.key), codec.loads(req.payload)))
+        body = codec.loads(req.payload)
+        assert isinstance(body.pop("discretes"), dict)  # backup discretes ride in every block (WH-28)
+        sent.append((Keys().verb_of(req.key), body))
         req.reply(b'{"ok": true}')
 
     bus.serve("fts/cmd/*", serve)
@@ -102,10 +104,11 @@ def test_a_disabled_switch_does_nothing_even_when_pressed_directly(served) -> No
     model.press(*find(model, "HEAD"))  # fts_head has no pan/tilt/zoom (it follows the head joints)
     zoom = find(model, "ZOOM", "IN")
     assert model.panel_state().switches[zoom[0]][zoom[1]].state == "disabled"
-    before = (model.page, dict(model.monitors), model.selected_camera, model.revision)
+    before = (model.page, dict(model.monitors), model.selected_camera, model.frame, model.rate_scale)
     assert "disabled" in (model.press(*zoom) or "")
-    assert (model.page, dict(model.monitors), model.selected_camera, model.revision) == before
+    assert (model.page, dict(model.monitors), model.selected_camera, model.frame, model.rate_scale) == before
     assert sent == []
+    assert not model.log[-1].ok and "ZOOM IN" in model.log[-1].text  # the operator can see why
 
 
 def test_pan_tilt_zoom_steps_the_selected_camera_from_its_reported_pose(served) -> None:

@@ -157,6 +157,7 @@ class StationModel:
         if self.backup[name] != value:
             self.backup[name] = value
             self.revision += 1
+            self._send("discretes", {})  # the flags ride in every command block; send one now
 
     def press(self, row: int, col: int) -> str | None:
         """Presses PDP ``row``, ``col`` of the current page, exactly as a click does.
@@ -165,15 +166,23 @@ class StationModel:
             ``None`` if the switch acted, else why it did nothing (blank, disabled, off the matrix).
         """
         if not (0 <= row < ROWS and 0 <= col < COLS):
-            return f"no switch at row {row}, column {col}: the matrix is {ROWS} x {COLS}, counted from 0"
+            return self._refuse_press(row, col, f"no switch at row {row}, column {col}: the matrix is "
+                                                f"{ROWS} x {COLS}, counted from 0")
         sw = self.config.pages[self.page].switches.get((row, col))
         if sw is None:
-            return f"switch {row},{col} is blank on page {self.page}"
+            return self._refuse_press(row, col, f"switch {row},{col} is blank on page {self.page}")
         if pdp.state_of(self, sw) == "disabled":
-            return f"switch {row},{col} ({' '.join(sw.legend)}) is disabled on page {self.page}"
+            return self._refuse_press(row, col, f"switch {row},{col} ({' '.join(sw.legend)}) is disabled "
+                                                f"on page {self.page}")
         self._act(sw.action.kind, sw.action.args)
         self.revision += 1
         return None
+
+    def _refuse_press(self, row: int, col: int, reason: str) -> str:
+        # Logged, so an operator whose press did nothing can see why.
+        self.log.append(LogEntry(time.time(), f"PDP {row},{col}: {reason}", False))
+        self.revision += 1
+        return reason
     # --- what views show ------------------------------------------------------------------------------
 
     @property
@@ -280,7 +289,8 @@ class StationModel:
                               wall_time=wall_time)
 
     def _send(self, verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
-        body = {**body, "station": self.station_id}
+        # Backup-switch discretes are merged into every command block (seed WH-28).
+        body = {**body, "station": self.station_id, "discretes": dict(self.backup)}
         future = self._sink.send(verb, body)
         # The reply lands on a bus thread; log it via the inbox so the log is only touched in poll().
         future.add_done_callback(lambda f: self.post(lambda: self._record(verb, f.result())))

@@ -22,10 +22,6 @@ class PanelView:
         self.reset = gui.add_button(RESET_LABEL, color="gray", hint="Clear the emergency stop; arms stay in hold")
         self.estop.on_click(lambda _: model.post(model.press_estop))
         self.reset.on_click(lambda _: model.post(model.press_reset))
-        with gui.add_folder("Joints", expand_by_default=True):
-            self.joints = gui.add_markdown("")
-        with gui.add_folder("Command log", expand_by_default=False):
-            self.log = gui.add_markdown("")
         self._shown_revision = -1
 
     def refresh(self) -> None:
@@ -35,20 +31,24 @@ class PanelView:
         if m.state is None:
             status = "**Link:** waiting for telemetry"
         else:
-            link = "OK" if m.link_ok() else "**STALE**"
+            # Only what changes on events: text that changes every refresh costs the browser a
+            # re-render 30 times a second (seq, sim time and ages are on the HEALTH page).
+            link = "OK" if m.link_ok() else f"**STALE** ({age or 0.0:.1f} s)"
             stop = "**EMERGENCY STOP**" if m.estop_active else "clear"
             modes = " · ".join(f"{arm} `{mode}`" for arm, mode in m.state.mode.items())
-            status = (f"**Link:** {link} ({age * 1000:.0f} ms) &nbsp; **E-stop:** {stop}  \n"
-                      f"seq {m.state.seq} · sim {m.state.sim_time:.2f} s · {modes}")
+            status = f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n{modes}"
         if self.status.content != status:
             self.status.content = status
         if m.revision == self._shown_revision:
             return
         self._shown_revision = m.revision
-        self.estop.color = "red"
         self.reset.color = "orange" if m.estop_active else "gray"
-        self.joints.content = joint_table(m)
-        self.log.content = "  \n".join(e.text for e in reversed(m.log)) or "_no commands yet_"
+
+
+def command_log(model: StationModel, limit: int = 40) -> str:
+    """The station's commands and their replies, newest first."""
+    entries = list(model.log)[-limit:]
+    return "  \n".join(e.text for e in reversed(entries)) or "_no commands yet_"
 
 
 def joint_table(model: StationModel) -> str:
