@@ -18,6 +18,7 @@ test: system-deps-browser $(STAMP)
 bench: system-deps $(STAMP)
 	$(PY) bench/sim_rtf.py
 	$(PY) bench/telemetry_latency.py
+	$(PY) bench/cameras.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

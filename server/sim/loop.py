@@ -11,7 +11,7 @@ import numpy as np
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.exceptions import EstopActiveError, OutOfRangeError
 from server.sim.lights import LightBank
-from server.sim.safety import Caution, joint_limit_cautions
+from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import Servos
 from server.sim.world import World
 
@@ -45,6 +45,7 @@ class SimLoop:
     def __init__(self, world: World | None = None) -> None:
         self.world = world or World()
         self.servos = Servos(self.world)
+        self.contacts = ContactMonitor(self.world)
         self.cameras = CameraRig(self.world)
         self.lights = LightBank(self.world)
         self.modes = dict.fromkeys(ARMS, "hold")
@@ -169,6 +170,8 @@ class SimLoop:
     def snapshot(self) -> SimState:
         q = self.world.q()
         cautions = joint_limit_cautions(self.world, q)
+        cautions += rate_limit_cautions(self.world, self.servos.setpoint_rate, self.servos.rate_limit)
+        cautions += self.contacts.cautions()
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
         return SimState(
