@@ -10,6 +10,7 @@ from server.protocol import messages as msg
 from server.protocol.codec import dumps
 from server.protocol.keys import CONTRACT_VERSION
 from server.sim.loop import SimLoop, SimState
+from server.sim.modes import AVAILABLE
 
 
 def state_message(state: SimState, seq: int, authority: str | None, wall_time: float | None = None,
@@ -79,6 +80,7 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         cameras=w.cameras,
         lights=w.lights,
         modes={"fts_left": msg.FTS_MODES, "fts_right": msg.FTS_MODES, "rms": msg.RMS_MODES},
+        modes_available={arm: tuple(modes) for arm, modes in AVAILABLE.items()},
         verbs=verbs,
         procedures=(),
         link={"delay_up_s": 0.0, "delay_down_s": 0.0, "jitter_s": 0.0, "loss": 0.0},

@@ -60,6 +60,7 @@ class SimNode:
             "light": self._light,
             "video_request": self._video_request,
             "discretes": self._set_discretes,
+            "mode": self._mode,
         }
         self.seq = 0
         self.authority: str | None = None
@@ -139,6 +140,11 @@ class SimNode:
                 self._requests.get_nowait().reply(codec.dumps({"ok": False, "error": "robot side shutting down"}))
             except queue.Empty:
                 break
+
+    def _mode(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.SetMode, body)
+        self.loop.set_mode(cmd.arm, cmd.mode)
+        return {"arm": cmd.arm, "mode": cmd.mode}
 
     def _set_discretes(self, body: dict) -> dict:
         codec.from_data(msg.SetDiscretes, body)

@@ -325,6 +325,17 @@ class Info:
     lights_on_max: int = 0
     """How many of ``lights`` can be on (or dimmed) at once: the renderer shows 8 lights, the sun is one."""
     video: VideoInfo = field(default_factory=VideoInfo)
+    modes_available: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    """The subset of ``modes`` this version runs; ``mode`` refuses the rest with a reason."""
+
+
+@dataclass(frozen=True)
+class SetMode:
+    """``mode``: change one arm's mode (``fts_left``, ``fts_right`` or ``rms``); bumpless, the arm holds."""
+
+    arm: str
+    mode: str
+    station: str | None = None
 
 
 @dataclass(frozen=True)
@@ -358,6 +369,7 @@ COMMANDS: dict[str, type] = {
     "light": LightLevel,
     "video_request": VideoRequest,
     "discretes": SetDiscretes,
+    "mode": SetMode,
 }
 """Verb to command dataclass, for the robot side's dispatcher and for clients."""
 

@@ -20,3 +20,7 @@ class OutOfRangeError(SimError, ValueError):
 
 class EstopActiveError(SimError):
     """A motion command while the emergency stop is latched."""
+
+
+class ModeUnavailableError(SimError):
+    """A mode the contract names but this version has no controller for."""

@@ -9,13 +9,12 @@ import mujoco
 import numpy as np
 
 from server.sim.cameras import CameraRig, RenderSnapshot
-from server.sim.exceptions import EstopActiveError, OutOfRangeError
+from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfRangeError, UnknownNameError
 from server.sim.lights import LightBank
+from server.sim.modes import ARM_GROUPS, ARMS, AVAILABLE, LOADED_MODES, MODES
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import Servos
 from server.sim.world import World
-
-ARMS = ("fts_left", "fts_right", "rms")
 
 
 @dataclass(frozen=True)
@@ -149,6 +148,31 @@ class SimLoop:
         """What the render thread needs to draw the scene as it is now; call it on the loop thread."""
         return RenderSnapshot.of(self.world.model, self.world.data)
 
+    def set_mode(self, arm: str, mode: str) -> None:
+        """Changes an arm's mode, bumplessly: the arm holds where its setpoints are now.
+
+        Raises:
+            UnknownNameError: For an unknown arm or a mode that arm does not have.
+            EstopActiveError: While the emergency stop is latched.
+            ModeUnavailableError: For a mode without a controller in this version.
+        """
+        if arm not in MODES:
+            raise UnknownNameError(f"unknown arm {arm!r}; arms: {', '.join(ARMS)}")
+        if mode not in MODES[arm]:
+            raise UnknownNameError(f"{arm} has no mode {mode!r}; its modes: {', '.join(MODES[arm])}")
+        if self.estop:
+            raise EstopActiveError("emergency stop is active: send reset first")
+        if mode not in AVAILABLE[arm]:
+            raise ModeUnavailableError(
+                f"mode {mode!r} of {arm} is not available in this version; available: {', '.join(AVAILABLE[arm])}"
+            )
+        for group in ARM_GROUPS[arm]:
+            idx = self.servos.group_index[group]
+            self.servos.target[idx] = self.servos.setpoint[idx]
+            loaded = arm == "rms" and mode in LOADED_MODES
+            self.servos.set_loaded(group, loaded)
+        self.modes[arm] = mode
+
     def emergency_stop(self) -> None:
         """Brakes every joint and latches until :meth:`reset`; every arm goes to hold.
 
@@ -156,7 +180,7 @@ class SimLoop:
         therefore stops a little past where it was, as real brakes do, and never springs back.
         """
         self.estop = True
-        self.modes = dict.fromkeys(ARMS, "hold")
+        self._all_hold()
         q, qd = self.world.q(), self.world.qd()
         for group in self.servos.group_index:
             self.servos.brake(group, q, qd)
@@ -164,8 +188,14 @@ class SimLoop:
     def reset(self) -> None:
         """Clears the emergency stop; every arm stays in hold at its current pose."""
         self.estop = False
-        self.modes = dict.fromkeys(ARMS, "hold")
+        self._all_hold()
         self.servos.hold(self.world.q())
+
+    def _all_hold(self) -> None:
+        self.modes = dict.fromkeys(ARMS, "hold")
+        for groups in ARM_GROUPS.values():
+            for group in groups:
+                self.servos.set_loaded(group, False)
 
     def snapshot(self) -> SimState:
         q = self.world.q()

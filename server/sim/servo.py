@@ -25,14 +25,30 @@ class Servos:
         self.target = world.q()
         self.setpoint = self.target.copy()
         self.setpoint_rate = np.zeros_like(self.target)
-        self.rate_limit = np.array([j.control.rate_limit for j in world.joints])
+        self.rate_limit_unloaded = np.array([j.control.rate_limit for j in world.joints])
+        # Loaded limits (RMS, seed ES-03) fall back to the unloaded ones where a joint has none.
+        self.rate_limit_loaded = np.array([j.control.rate_limit_loaded or j.control.rate_limit
+                                           for j in world.joints])
+        self.rate_limit = self.rate_limit_unloaded.copy()
         ramp = {name: rc.ramp_time_s for rc in world.controls.values() for name in (j.name for j in rc.joints)}
         ramp_s = np.array([ramp[j.name] for j in world.joints])
-        self.accel_limit = np.where(ramp_s > 0, self.rate_limit / np.maximum(ramp_s, 1e-9), np.inf)
+        self._ramp_s = ramp_s
+        self.accel_limit = self._accel(self.rate_limit, ramp_s)
         groups = sorted({j.group for j in world.joints})
         self.group_index = {g: np.array([i for i, j in enumerate(world.joints) if j.group == g]) for g in groups}
         self._limits: dict[tuple[str, float], tuple[np.ndarray, ...]] = {}
         self._write_ctrl(np.arange(len(world.joints)))
+
+    def set_loaded(self, group: str, loaded: bool) -> None:
+        """Switches ``group`` between its unloaded and payload-specific (loaded) rate limits."""
+        idx = self.group_index[group]
+        self.rate_limit[idx] = (self.rate_limit_loaded if loaded else self.rate_limit_unloaded)[idx]
+        self.accel_limit[idx] = self._accel(self.rate_limit[idx], self._ramp_s[idx])
+        self._limits = {k: v for k, v in self._limits.items() if k[0] != group}
+
+    @staticmethod
+    def _accel(rate_limit: np.ndarray, ramp_s: np.ndarray) -> np.ndarray:
+        return np.where(ramp_s > 0, rate_limit / np.maximum(ramp_s, 1e-9), np.inf)
 
     def set_target(self, index: int, q: float) -> None:
         self.target[index] = q

@@ -29,6 +29,7 @@ SAMPLES = [
     m.Switch(legend=("CAM", "SEL"), state="latched"),
     m.PdpPress(station="afd", row=2, col=4),
     m.SetDiscretes(station="afd"),
+    m.SetMode(arm="rms", mode="orbiter_loaded", station="afd"),
     m.PanelState(station="afd", page="MAIN",
                  switches=tuple(tuple(m.Switch(legend=(f"R{r}C{c}",)) for c in range(5)) for r in range(4)),
                  monitors={"primary": "fts_head", "secondary_1": None, "secondary_2": "rms_wrist"},

@@ -104,7 +104,7 @@ def test_the_fast_state_encoder_matches_the_state_dataclass(node: SimNode) -> No
 def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
     assert info.contract == 1
-    assert set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light", "discretes",
+    assert set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light", "discretes", "mode",
                                "video_request"}
     assert len(info.cameras) == 10 and "rms_wrist" in info.cameras
     limits = {j.name: (j.lower, j.upper) for j in info.joints}
@@ -144,3 +144,25 @@ def test_bad_discretes_refuse_the_command_and_change_nothing(node: SimNode, body
     reply = send(node, "estop", body)
     assert reply["ok"] is False and fragment in reply["error"]
     assert not node.loop.estop and node.discretes == {"rms_safing": True}
+
+
+def test_mode_changes_are_reported_and_refusals_say_why(node: SimNode) -> None:
+    assert send(node, "mode", {"arm": "rms", "mode": "orbiter_loaded"}) == {"ok": True, "arm": "rms",
+                                                                             "mode": "orbiter_loaded"}
+    node.step(0.05)
+    assert node.states[-1].mode["rms"] == "orbiter_loaded"
+    for body, fragment in (({"arm": "fts_left", "mode": "teleop"}, "not available"),
+                           ({"arm": "fts_left", "mode": "orbiter_loaded"}, "has no mode"),
+                           ({"arm": "left", "mode": "hold"}, "unknown arm")):
+        reply = send(node, "mode", body)
+        assert reply["ok"] is False and fragment in reply["error"]
+    node.step(0.05)
+    assert node.states[-1].mode == {"fts_left": "hold", "fts_right": "hold", "rms": "orbiter_loaded"}
+    info = codec.decode(m.Info, node.bus.request("fts/info", b""))
+    assert "orbiter_loaded" in info.modes_available["rms"] and "teleop" not in info.modes_available["fts_left"]
+
+
+def test_the_contract_and_the_sim_name_the_same_modes() -> None:
+    from server.sim import modes
+
+    assert modes.ARMS == m.ARMS and modes.FTS_MODES == m.FTS_MODES and modes.RMS_MODES == m.RMS_MODES

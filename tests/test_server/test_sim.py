@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from server.sim import EstopActiveError, OutOfRangeError, SimLoop, UnknownNameError
+from server.sim.exceptions import ModeUnavailableError
 
 RMS_JOINTS = ("rms_shoulder_yaw", "rms_shoulder_pitch", "rms_elbow_pitch", "rms_wrist_pitch", "rms_wrist_yaw",
               "rms_wrist_roll")
@@ -148,3 +149,41 @@ def test_a_joint_driven_to_its_limit_raises_a_warning(fresh_loop) -> None:
     ids = {c.id: c.level for c in loop.snapshot().cautions}
     assert ids.get(f"joint_at_limit/{j.name}") == "warning"
     assert f"joint_near_limit/{j.name}" not in ids  # one legend per joint, the worse one
+
+
+def test_loaded_rms_rate_limits_are_lower_and_enforced(fresh_loop) -> None:
+    loop = fresh_loop()
+    j = loop.world.joint("rms_wrist_roll")
+    i = loop.world.joint_index[j.name]
+    assert j.control.rate_limit_loaded is not None and j.control.rate_limit_loaded < j.control.rate_limit
+    loop.set_mode("rms", "orbiter_loaded")
+    loop.set_joint_target(j.name, q_of(loop, j.name) + 0.2)
+    peak = 0.0
+    for _ in range(400):
+        loop.tick(0.01)
+        peak = max(peak, abs(float(loop.world.data.qvel[j.dof_adr])))
+    assert peak <= 1.15 * j.control.rate_limit_loaded
+    assert abs(loop.servos.setpoint_rate[i]) <= j.control.rate_limit_loaded + 1e-12
+    loop.set_mode("rms", "orbiter_unloaded")
+    assert loop.servos.rate_limit[i] == j.control.rate_limit
+
+
+def test_a_mode_change_is_bumpless_and_refusals_change_nothing(fresh_loop) -> None:
+    loop = fresh_loop()
+    j = loop.world.joint("rms_shoulder_yaw")
+    i = loop.world.joint_index[j.name]
+    loop.set_joint_target(j.name, q_of(loop, j.name) + 0.2)
+    loop.tick(3.0)
+    loop.set_mode("rms", "orbiter_unloaded")
+    assert loop.servos.target[i] == loop.servos.setpoint[i]  # stops where the setpoint is, no jump
+    before = (dict(loop.modes), loop.servos.target.copy())
+    for arm, mode, error in (("fts_left", "teleop", ModeUnavailableError), ("rms", "teleop", UnknownNameError),
+                             ("arm3", "hold", UnknownNameError)):
+        with pytest.raises(error):
+            loop.set_mode(arm, mode)
+    assert loop.modes == before[0] and np.array_equal(loop.servos.target, before[1])
+    loop.set_mode("rms", "orbiter_loaded")
+    loop.emergency_stop()
+    assert loop.modes["rms"] == "hold" and loop.servos.rate_limit[i] == j.control.rate_limit
+    with pytest.raises(EstopActiveError):
+        loop.set_mode("rms", "orbiter_unloaded")

@@ -201,3 +201,18 @@ def test_a_bad_panel_definition_is_refused_with_a_reason(mutate, fragment: str) 
     mutate(data)
     with pytest.raises(PanelConfigError, match=fragment):
         parse_panel_config(data)
+
+
+def test_modes_the_robot_side_does_not_run_yet_are_disabled(served) -> None:
+    model, sent = served
+    model.apply_info(m.Info(version="t", contract=1, joints=(), cameras=(), lights=(), modes={}, verbs=(),
+                            modes_available={"fts_left": ("hold",), "fts_right": ("hold",),
+                                             "rms": ("hold", "orbiter_unloaded", "orbiter_loaded")}))
+    model.apply_state(telemetry())
+    model.press(*find(model, "MODE"))
+    faces = model.panel_state().switches
+    assert faces[0][1].state == "disabled"  # L TELE
+    assert faces[2][2].state == "unlit"  # ORB LOAD
+    assert "disabled" in (model.press(0, 1) or "") and sent == []
+    assert model.press(2, 2) is None
+    assert sent[-1] == ("mode", {"arm": "rms", "mode": "orbiter_loaded", "station": "afd"})

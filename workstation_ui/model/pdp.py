@@ -59,6 +59,8 @@ def state_of(model: StationModel, sw: SwitchDef) -> str:
 
 
 def enabled(model: StationModel, sw: SwitchDef) -> bool:
+    if sw.action.kind == "mode" and not model.mode_available(*sw.action.args):
+        return False
     if sw.enabled_if == "camera_selected":
         return model.selected_camera is not None
     if sw.enabled_if == "ptz":

@@ -272,6 +272,14 @@ class StationModel:
         lights = getattr(self.state, "lights", None) or {}
         return float(lights.get(light, 0.0))
 
+    def mode_available(self, arm: str, mode: str) -> bool:
+        """Whether the robot side runs ``mode`` (per ``fts/info``); unknown until info arrives."""
+        available = self.info.modes_available if self.info is not None else {}
+        if not available:
+            return True  # nothing known yet: let the robot side answer
+        arms = msg.ARMS if arm == "all" else (arm,)
+        return all(mode in available.get(a, ()) for a in arms)
+
     def routed_cameras(self) -> list[str]:
         return sorted({c for c in self.monitors.values() if c is not None})
 

@@ -1,0 +1,23 @@
+"""Arm modes (ARCHITECTURE.md section 5; seed ES-03 for the RMS) and which of them this version runs."""
+
+from __future__ import annotations
+
+ARMS = ("fts_left", "fts_right", "rms")
+FTS_MODES = ("hold", "teleop", "cartesian", "auto", "stow")
+RMS_MODES = ("hold", "orbiter_unloaded", "orbiter_loaded", "end_effector", "payload", "auto_sequence",
+             "single_joint", "direct_drive", "backup_drive")
+MODES = {"fts_left": FTS_MODES, "fts_right": FTS_MODES, "rms": RMS_MODES}
+
+AVAILABLE = {
+    "fts_left": ("hold",),
+    "fts_right": ("hold",),
+    "rms": ("hold", "orbiter_unloaded", "orbiter_loaded"),
+}
+"""Modes with a controller behind them so far. The others are named in the contract and refused with a
+reason until their hand-controller and rate-resolution paths exist."""
+
+LOADED_MODES = ("orbiter_loaded", "payload")
+"""RMS modes whose rate limits come from the payload-specific constants (seed ES-03, L7434)."""
+
+ARM_GROUPS = {"fts_left": ("fts_left",), "fts_right": ("fts_right",), "rms": ("rms",)}
+"""The joint groups each arm's mode governs (the FTS head is not an arm)."""
