@@ -6,6 +6,7 @@ import dataclasses
 import logging
 import queue
 import re
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -14,7 +15,7 @@ from server.bridge.mapping import info_message, state_payload
 from server.bridge.video import VideoFeed, VideoSettings
 from server.protocol import codec
 from server.protocol import messages as msg
-from server.protocol.bus import Bus, Request, Subscription
+from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
 from server.sim.exceptions import SimError
@@ -65,6 +66,8 @@ class SimNode:
         self.seq = 0
         self.authority: str | None = None
         self.discretes: dict[str, bool] = {}
+        self._inputs: dict[str, bytes] = {}
+        self._inputs_lock = threading.Lock()
         self.rejected: Counter[str] = Counter()
         self._next_publish = loop.sim_time
         self.video = VideoFeed(bus, self.keys, video or VideoSettings(rate_hz=0.0), loop.world.cameras,
@@ -74,10 +77,34 @@ class SimNode:
         self._subs: list[Subscription] = [
             bus.serve(self.keys.cmd_any, self._requests.put),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
+            bus.subscribe(self.keys.input_any, self._on_input),
         ]
+
+    def _on_input(self, sample: Sample) -> None:
+        # Hand-controller streams are latest-wins: a flood costs one decode per device per tick.
+        with self._inputs_lock:
+            self._inputs[sample.key] = sample.payload
+
+    def _drain_inputs(self) -> None:
+        with self._inputs_lock:
+            inputs, self._inputs = self._inputs, {}
+        head = f"{self.keys.prefix}/input/"
+        for key, payload in inputs.items():
+            device = key[len(head):]
+            arm = _MINIMASTERS.get(device)
+            if arm is None:
+                self.rejected["input_unknown_device"] += 1
+                continue
+            try:
+                sample = codec.decode(msg.MinimasterInput, payload)
+                self.loop.teleop_input(arm, sample.q, sample.freeze, sample.grip)
+            except (ProtocolError, SimError) as exc:
+                self.rejected["input"] += 1
+                _log.info("refused input on %s: %s", key, exc)
 
     def step(self, dt: float) -> None:
         """Serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
+        self._drain_inputs()
         for _ in range(MAX_COMMANDS_PER_TICK):
             try:
                 request = self._requests.get_nowait()
@@ -184,6 +211,8 @@ class SimNode:
     def _video_request(self, body: dict) -> dict:
         return self.video.request(codec.from_data(msg.VideoRequest, body))
 
+
+_MINIMASTERS = {"minimaster/left": "fts_left", "minimaster/right": "fts_right"}
 
 _DISCRETE_NAME = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 

@@ -11,9 +11,10 @@ import numpy as np
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfRangeError, UnknownNameError
 from server.sim.lights import LightBank
-from server.sim.modes import ARM_GROUPS, ARMS, AVAILABLE, LOADED_MODES, MODES
+from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import Servos
+from server.sim.teleop import ArmTeleop, TeleopConfig
 from server.sim.world import World
 
 
@@ -61,6 +62,11 @@ class SimLoop:
                 self._period_s[group] = rc.primitive_period_s
         self._period_steps = {g: p / step for g, p in self._period_s.items()}
         self._next_due = dict.fromkeys(self._period_s, 0.0)
+        teleop_config = TeleopConfig.from_dict(self.world.controls["nasa_fts"].extra["teleop"])
+        self.teleop = {arm: ArmTeleop(arm, teleop_config) for arm in ("fts_left", "fts_right")}
+        index = self.world.joint_index
+        self._arm_joints = {arm: np.array([index[f"{arm}_{j}"] for j in ARM_JOINTS]) for arm in self.teleop}
+        self._gripper = {arm: index[f"{arm}_gripper"] for arm in self.teleop}
 
     @property
     def sim_time(self) -> float:
@@ -93,6 +99,8 @@ class SimLoop:
                     if self.estop:
                         self.servos.brake(group, q, qd)
                     else:
+                        if self.modes.get(group) == "teleop":
+                            self._teleop_targets(group)
                         self.servos.primitive(group, self._period_s[group])
                     self._next_due[group] += self._period_steps[group]
             until_due = math.ceil(min(self._next_due.values()) - self._steps - 1e-9)
@@ -148,6 +156,36 @@ class SimLoop:
         """What the render thread needs to draw the scene as it is now; call it on the loop thread."""
         return RenderSnapshot.of(self.world.model, self.world.data)
 
+    def teleop_input(self, arm: str, q: np.ndarray, freeze: bool, grip: str | None) -> None:
+        """Hands in one mini-master sample for ``arm`` (radians, 7 joints, kinematic order).
+
+        Raises:
+            UnknownNameError: For an arm without a mini-master.
+            OutOfRangeError: For a sample that is not 7 finite angles, or a grip other than open/close.
+        """
+        if arm not in self.teleop:
+            raise UnknownNameError(f"no mini-master for {arm!r}; arms with one: {', '.join(self.teleop)}")
+        q = np.asarray(q, dtype=float)
+        if q.shape != (7,) or not np.all(np.isfinite(q)):
+            raise OutOfRangeError(f"mini-master sample for {arm} must be 7 finite angles, got {q.tolist()!r}")
+        if grip not in (None, "open", "close"):
+            raise OutOfRangeError(f"grip must be open, close or null, got {grip!r}")
+        self.teleop[arm].offer(q, freeze, grip, self.sim_time)
+
+    def _teleop_targets(self, arm: str) -> None:
+        idx = self._arm_joints[arm]
+        commanded = self.teleop[arm].targets(self.servos.setpoint[idx], self.sim_time)
+        if commanded is None:
+            self.servos.target[idx] = self.servos.setpoint[idx]  # hold where it is
+            return
+        self.servos.target[idx] = np.clip(commanded, self.world.lower[idx], self.world.upper[idx])
+        grip = self.teleop[arm].sample.grip if self.teleop[arm].sample else None
+        g = self._gripper[arm]
+        if grip == "open":
+            self.servos.target[g] = self.world.upper[g]
+        elif grip == "close":
+            self.servos.target[g] = self.world.lower[g]
+
     def set_mode(self, arm: str, mode: str) -> None:
         """Changes an arm's mode, bumplessly: the arm holds where its setpoints are now.
 
@@ -171,6 +209,8 @@ class SimLoop:
             self.servos.target[idx] = self.servos.setpoint[idx]
             loaded = arm == "rms" and mode in LOADED_MODES
             self.servos.set_loaded(group, loaded)
+        if mode == "teleop":
+            self.teleop[arm].enter()
         self.modes[arm] = mode
 
     def emergency_stop(self) -> None:
@@ -202,6 +242,9 @@ class SimLoop:
         cautions = joint_limit_cautions(self.world, q)
         cautions += rate_limit_cautions(self.world, self.servos.setpoint_rate, self.servos.rate_limit)
         cautions += self.contacts.cautions()
+        for arm, teleop in self.teleop.items():
+            if self.modes[arm] == "teleop":
+                cautions += teleop.cautions()
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
         return SimState(

@@ -9,8 +9,8 @@ RMS_MODES = ("hold", "orbiter_unloaded", "orbiter_loaded", "end_effector", "payl
 MODES = {"fts_left": FTS_MODES, "fts_right": FTS_MODES, "rms": RMS_MODES}
 
 AVAILABLE = {
-    "fts_left": ("hold",),
-    "fts_right": ("hold",),
+    "fts_left": ("hold", "teleop"),
+    "fts_right": ("hold", "teleop"),
     "rms": ("hold", "orbiter_unloaded", "orbiter_loaded"),
 }
 """Modes with a controller behind them so far. The others are named in the contract and refused with a
@@ -21,3 +21,7 @@ LOADED_MODES = ("orbiter_loaded", "payload")
 
 ARM_GROUPS = {"fts_left": ("fts_left",), "fts_right": ("fts_right",), "rms": ("rms",)}
 """The joint groups each arm's mode governs (the FTS head is not an arm)."""
+
+ARM_JOINTS = ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow_pitch", "forearm_roll", "wrist_pitch",
+              "wrist_yaw")
+"""An FTS arm's joints in kinematic order: the order of a mini-master sample (``fts_<side>_<joint>``)."""

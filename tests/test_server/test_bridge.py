@@ -151,7 +151,7 @@ def test_mode_changes_are_reported_and_refusals_say_why(node: SimNode) -> None:
                                                                              "mode": "orbiter_loaded"}
     node.step(0.05)
     assert node.states[-1].mode["rms"] == "orbiter_loaded"
-    for body, fragment in (({"arm": "fts_left", "mode": "teleop"}, "not available"),
+    for body, fragment in (({"arm": "fts_left", "mode": "cartesian"}, "not available"),
                            ({"arm": "fts_left", "mode": "orbiter_loaded"}, "has no mode"),
                            ({"arm": "left", "mode": "hold"}, "unknown arm")):
         reply = send(node, "mode", body)
@@ -159,7 +159,7 @@ def test_mode_changes_are_reported_and_refusals_say_why(node: SimNode) -> None:
     node.step(0.05)
     assert node.states[-1].mode == {"fts_left": "hold", "fts_right": "hold", "rms": "orbiter_loaded"}
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
-    assert "orbiter_loaded" in info.modes_available["rms"] and "teleop" not in info.modes_available["fts_left"]
+    assert "orbiter_loaded" in info.modes_available["rms"] and "cartesian" not in info.modes_available["fts_left"]
 
 
 def test_the_contract_and_the_sim_name_the_same_modes() -> None:
