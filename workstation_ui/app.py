@@ -22,6 +22,7 @@ from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
 from workstation_ui.model.commands import BusCommandSink  # noqa: E402
 from workstation_ui.model.station import StationModel  # noqa: E402
 from workstation_ui.views.annunciators import AnnunciatorView, history_markdown  # noqa: E402
+from workstation_ui.views.masters import MastersView  # noqa: E402
 from workstation_ui.views.monitors import MonitorView, diagnostics_markdown, health_markdown  # noqa: E402
 from workstation_ui.views.panel import PanelView, command_log, joint_table  # noqa: E402
 from workstation_ui.views.pdp import PdpView  # noqa: E402
@@ -105,6 +106,7 @@ class Station:
                                               hint="discrete merged into every command block (seed WH-28)")
                 box.on_update(lambda ev, name=b.name: model.post(lambda: model.set_backup(name, ev.target.value)))
                 self.backup[b.name] = box
+        self.masters = MastersView(server, model)
         with server.gui.add_folder("Command log", expand_by_default=False):
             self.log = server.gui.add_markdown("")
 
@@ -202,6 +204,8 @@ class Station:
                 self.model.apply_state(state, received_at=latest[1])
                 self.scene.update({name: j.q for name, j in state.joints.items()})
         self.model.update_conditions()
+        for device, sample in self.model.master_samples():
+            self.bus.put(self.keys.input(device), codec.encode(sample))
         self._redraw()
         self._publish_panel()
 
@@ -221,6 +225,7 @@ class Station:
                 box.value = m.backup[name]
         if not text_due:
             return
+        self.masters.refresh()
         for handle, content in ((self.health, health_markdown(m)), (self.joints, joint_table(m)),
                                 (self.diagnostics, diagnostics_markdown(m, self.bad_states)),
                                 (self.history, history_markdown(m)), (self.log, command_log(m))):

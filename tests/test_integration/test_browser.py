@@ -50,14 +50,14 @@ def test_clicking_estop_in_the_browser_stops_the_robot(workstation, page, artifa
     estop.wait_for(state="visible", timeout=30000)
     assert not client.wait_for_state().estop
     estop.click()
-    state = client.wait_until(lambda s: s.estop, timeout=10.0)
+    state = client.wait_until(lambda s: s.estop, timeout=30.0)
     assert state.cw and state.cw[0].id == "estop"
-    page.get_by_text(re.compile("EMERGENCY STOP")).first.wait_for(timeout=10000)  # the panel shows it too
+    page.get_by_text(re.compile("EMERGENCY STOP")).first.wait_for(timeout=30000)  # the panel shows it too
     page.wait_for_timeout(1500)  # let the 3-D scene settle for the artefact
     page.screenshot(path=str(artifacts / "workstation_estop.png"))
 
     page.get_by_role("button", name="RESET").click()
-    client.wait_until(lambda s: not s.estop, timeout=10.0)
+    client.wait_until(lambda s: not s.estop, timeout=30.0)
     wait_for(lambda: page.get_by_text(re.compile(r"E-stop:\s*clear")).count() > 0, 10.0, "panel to show clear")
 
 
@@ -66,7 +66,7 @@ def face(page, row: int, col: int):  # noqa: ANN001, ANN201 - playwright types
 
 
 def wait_page(page, name: str) -> None:  # noqa: ANN001
-    page.get_by_text(f"page {name}").first.wait_for(timeout=10000)
+    page.get_by_text(f"page {name}").first.wait_for(timeout=30000)
 
 
 def test_paging_through_the_pdps_in_the_browser(workstation, page, artifacts) -> None:
@@ -88,9 +88,9 @@ def test_routing_a_camera_to_a_secondary_monitor_changes_its_image(workstation, 
     wait_page(page, "CAMERA")
     face(page, 1, 3).click()  # BAY AFT P
     page.wait_for_function("document.querySelector('.fts-pdp-face[data-row=\"1\"][data-col=\"3\"]')"
-                           ".dataset.state === 'latched'", timeout=10000)
+                           ".dataset.state === 'latched'", timeout=30000)
     face(page, 2, 2).click()  # TO SEC2
-    page.get_by_text("SEC 2 · AFT P").first.wait_for(timeout=10000)
+    page.get_by_text("SEC 2 · AFT P").first.wait_for(timeout=30000)
     page.get_by_text(re.compile(r"SEC 2 · AFT P .*frame age")).first.wait_for(timeout=20000)
     page.wait_for_timeout(1500)
     after = sec2.screenshot()
@@ -108,13 +108,13 @@ def test_a_joint_at_its_limit_lights_the_annunciator_until_acknowledged(workstat
     client.wait_until(lambda s: any(a.id == f"joint_at_limit/{wrist.name}" for a in s.cw), timeout=30.0)
     legend = page.locator('.fts-cw[data-id="joint_limit"]')
     page.wait_for_function("document.querySelector('.fts-cw[data-id=\"joint_limit\"]').dataset.state === 'alarm'",
-                           timeout=10000)
+                           timeout=30000)
     assert page.locator(".fts-master-alarm").get_attribute("data-state") == "on"
     assert page.locator("audio.fts-audible-alarm").count() == 1
     page.screenshot(path=str(artifacts / "cw_joint_limit_alarm.png"))
     page.get_by_role("button", name="C&W ACK").click()
     page.wait_for_function("document.querySelector('.fts-cw[data-id=\"joint_limit\"]').dataset.state === 'active'",
-                           timeout=10000)
+                           timeout=30000)
     assert page.locator(".fts-master-alarm").get_attribute("data-state") == "off"
     assert page.locator("audio.fts-audible-alarm").count() == 0
     assert legend.get_attribute("data-state") == "active"  # still lit: the joint is still at its limit

@@ -118,3 +118,23 @@ def test_robot_side_cw_lights_the_annunciator_and_ack_silences_it(rig) -> None:
     station.model.post(station.model.acknowledge)
     cycle(node, station, 1)
     assert limit.state == "active" and "fts-audible-alarm" not in station.cw.panel.content
+
+
+def test_the_on_screen_mini_master_drives_the_arm_in_teleop(rig) -> None:
+    bus, node, station, _ = rig
+    cycle(node, station, 3)  # telemetry arrives; the masters sit where the slaves are
+    w = node.loop.world
+    elbow = w.joint_index["fts_left_elbow_pitch"]
+    start = float(w.q()[elbow])
+    assert station.model.masters["fts_left"].q[3] == pytest.approx(start, abs=1e-6)
+    future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "teleop"}')
+    cycle(node, station, 2)
+    assert json.loads(future.result(1.0))["ok"]
+    slider = station.masters.sliders["fts_left"][3]
+    slider.value = start + 0.1
+    for cb in slider._impl.update_cb:  # as viser does when the operator drags the slider
+        cb(GuiEvent(client=None, client_id=None, target=slider))
+    for _ in range(100):
+        cycle(node, station, 1)
+    assert float(w.q()[elbow]) == pytest.approx(start + 0.1, abs=0.005)
+    assert node.rejected["input"] == 0

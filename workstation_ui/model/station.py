@@ -19,6 +19,7 @@ from server.protocol import messages as msg
 from workstation_ui.model import pdp
 from workstation_ui.model.commands import CommandSink
 from workstation_ui.model.cw import CautionWarning
+from workstation_ui.model.masters import MASTER_ARMS, MiniMaster
 from workstation_ui.model.panel_config import COLS, DEFAULT_PATH, ROWS, PanelConfig, load_panel_config
 
 STALE_AFTER_S = 0.5
@@ -71,6 +72,7 @@ class StationModel:
         self.backup = {b.name: False for b in self.config.backup_switches}
         self.cw = CautionWarning(self.config.annunciators)
         self.frames: dict[str, tuple[int, float, float]] = {}  # camera -> (seq, sim_time, received_at)
+        self.masters = {arm: MiniMaster(arm) for arm in MASTER_ARMS}
         self._routed_since: dict[str, float] = {}
         self._inbox: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
         self.state: msg.State | None = None
@@ -89,6 +91,11 @@ class StationModel:
         self.state = state
         self.state_received_at = self._clock() if received_at is None else received_at
         self.revision += 1
+        for arm, master in self.masters.items():
+            # A master starts where its slave is, and is re-synced whenever the arm is not in teleop, so
+            # entering teleop never trips the alignment guard by surprise.
+            if state.mode.get(arm) != "teleop":
+                master.sync_to(state)
         self.update_conditions()
 
     def apply_frame(self, camera: str, seq: int, sim_time: float, received_at: float | None = None) -> None:
@@ -158,6 +165,24 @@ class StationModel:
             self.backup[name] = value
             self.revision += 1
             self._send("discretes", {})  # the flags ride in every command block; send one now
+
+    def set_master_joint(self, arm: str, index: int, q: float) -> None:
+        self.masters[arm].q[index] = float(q)
+
+    def set_master_freeze(self, arm: str, freeze: bool) -> None:
+        self.masters[arm].freeze = bool(freeze)
+        self.revision += 1
+
+    def master_grip(self, arm: str, grip: str) -> None:
+        if grip not in ("open", "close"):
+            raise ValueError(f"grip must be open or close, not {grip!r}")
+        self.masters[arm].grip = grip
+
+    def master_samples(self) -> list[tuple[str, msg.MinimasterInput]]:
+        """(device, sample) for every arm in teleop: the station streams these each refresh."""
+        modes = self.state.mode if self.state else {}
+        return [(m.device, m.sample(self.station_id)) for arm, m in self.masters.items()
+                if modes.get(arm) == "teleop"]
 
     def press(self, row: int, col: int) -> str | None:
         """Presses PDP ``row``, ``col`` of the current page, exactly as a click does.

@@ -1,0 +1,45 @@
+"""On-screen replica mini-masters (seed WH-25, WH-26): seven joint angles, freeze and grip per FTS arm.
+
+The station streams each master on ``fts/input/minimaster/<side>`` while its arm is in teleop, exactly as a
+device driver would, so the robot side cannot tell the two apart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from server.protocol import messages as msg
+
+MASTER_ARMS = ("fts_left", "fts_right")
+ARM_JOINTS = ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow_pitch", "forearm_roll", "wrist_pitch",
+              "wrist_yaw")
+
+
+@dataclass
+class MiniMaster:
+    arm: str
+    q: list[float] = field(default_factory=lambda: [0.0] * 7)
+    freeze: bool = False
+    grip: str | None = None  # sent once, with the next sample
+    synced: bool = False
+
+    @property
+    def device(self) -> str:
+        return "minimaster/" + self.arm.removeprefix("fts_")
+
+    def joint_names(self) -> list[str]:
+        return [f"{self.arm}_{j}" for j in ARM_JOINTS]
+
+    def sync_to(self, state: msg.State) -> bool:
+        """Puts the master where the slave is (so engaging needs no re-index); False if joints are missing."""
+        try:
+            self.q = [state.joints[n].q for n in self.joint_names()]
+        except KeyError:
+            return False
+        self.synced = True
+        return True
+
+    def sample(self, station: str) -> msg.MinimasterInput:
+        grip, self.grip = self.grip, None
+        return msg.MinimasterInput(q=tuple(self.q), freeze=self.freeze, grip=grip,  # type: ignore[arg-type]
+                                   station=station)

@@ -1,0 +1,54 @@
+"""On-screen replica mini-masters: seven joint sliders, FREEZE, OPEN and CLOSE per FTS arm (seed WH-26)."""
+
+from __future__ import annotations
+
+import math
+
+import viser
+
+from workstation_ui.model.station import StationModel
+
+
+class MastersView:
+    """One folder per arm; the sliders follow the slave until the arm is in teleop, then drive it."""
+
+    def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
+        self._model = model
+        self.sliders: dict[str, list[viser.GuiSliderHandle]] = {}
+        self.freeze: dict[str, viser.GuiCheckboxHandle] = {}
+        for arm, master in model.masters.items():
+            with server.gui.add_folder(f"Mini-master {arm.removeprefix('fts_').upper()}", expand_by_default=False):
+                sliders = []
+                for i, name in enumerate(master.joint_names()):
+                    slider = server.gui.add_slider(name.removeprefix(f"{arm}_"), min=-math.pi, max=math.pi,
+                                                   step=0.001, initial_value=0.0,
+                                                   hint=f"{name}, rad; drives the arm in teleop (MODE page)")
+                    slider.on_update(lambda ev, arm=arm, i=i: model.post(
+                        lambda: model.set_master_joint(arm, i, ev.target.value)))
+                    sliders.append(slider)
+                self.sliders[arm] = sliders
+                box = server.gui.add_checkbox("FREEZE", initial_value=False,
+                                              hint="the slave holds while the master moves; re-indexes on release")
+                box.on_update(lambda ev, arm=arm: model.post(lambda: model.set_master_freeze(arm, ev.target.value)))
+                self.freeze[arm] = box
+                grips = server.gui.add_button_group("Gripper", ["OPEN", "CLOSE"])
+                grips.on_click(lambda ev, arm=arm: model.post(
+                    lambda: model.master_grip(arm, ev.target.value.lower())))
+        self._limits_applied = False
+
+    def refresh(self) -> None:
+        m = self._model
+        if not self._limits_applied and m.info is not None:
+            limits = {j.name: (j.lower, j.upper) for j in m.info.joints}
+            for arm, sliders in self.sliders.items():
+                for slider, name in zip(sliders, m.masters[arm].joint_names(), strict=True):
+                    if name in limits:
+                        slider.min, slider.max = limits[name]
+            self._limits_applied = True
+        modes = m.state.mode if m.state else {}
+        for arm, sliders in self.sliders.items():
+            if modes.get(arm) == "teleop":
+                continue  # the operator drives the sliders now
+            for slider, q in zip(sliders, m.masters[arm].q, strict=True):
+                if abs(slider.value - q) > 1e-3:
+                    slider.value = round(q, 3)
