@@ -43,6 +43,12 @@ def build_parser() -> argparse.ArgumentParser:
     cmd = sub.add_parser("cmd", help="send one command and print its reply")
     cmd.add_argument("verb")
     cmd.add_argument("payload", nargs="?", default="{}", help="JSON object, e.g. '{\"joint\": ..., \"q\": 0.1}'")
+    rep = sub.add_parser("replay", help="play a recorded input file onto fts/input/* with its timing")
+    rep.add_argument("file")
+    rep.add_argument("--speed", type=float, default=1.0, help="time scale (2 plays twice as fast)")
+    rec = sub.add_parser("record", help="record fts/input/* to a file for replay")
+    rec.add_argument("file")
+    rec.add_argument("--seconds", type=float, default=10.0)
     return parser
 
 
@@ -54,6 +60,22 @@ def main(argv: list[str] | None = None) -> int:
     bus = ZenohBus(settings_from_args(args))
     try:
         with Client(bus=bus, prefix=args.prefix, station=args.station, timeout=args.timeout) as client:
+            if args.command == "replay":
+                from server.protocol.replay import load_recording, replay
+
+                try:
+                    events = load_recording(args.file)
+                except (OSError, ProtocolError) as exc:
+                    print(f"fts-client: {exc}", file=sys.stderr)
+                    return 2
+                time.sleep(0.5)  # let the subscription reach the robot side (early puts can be lost)
+                print(f"replayed {replay(bus, events, client.keys, speed=args.speed)} samples", flush=True)
+                return 0
+            if args.command == "record":
+                from server.protocol.replay import record
+
+                print(f"recorded {record(bus, args.file, args.seconds, client.keys)} samples", flush=True)
+                return 0
             if args.command == "info":
                 print(json.dumps(codec.to_data(client.info()), indent=2))
                 return 0

@@ -91,3 +91,30 @@ def test_fts_client_reports_an_unreachable_workstation_clearly(sim) -> None:
 
     out = run_cli(["server.protocol.cli", "--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "0.5", "info"])
     assert out.returncode == 3 and "is the workstation running" in out.stderr
+
+
+def test_fts_client_replay_drives_the_arm_in_another_process(sim, tmp_path) -> None:
+    endpoint, client, _ = sim
+    client.cmd("reset")
+    client.cmd("mode", arm="fts_left", mode="teleop")
+    state = client.wait_for_state()
+    names = [f"fts_left_{j}" for j in ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow_pitch",
+                                       "forearm_roll", "wrist_pitch", "wrist_yaw")]
+    home = [state.joints[n].q for n in names]
+    goal = home[3] + math.radians(4)
+    path = tmp_path / "master.jsonl"
+    with path.open("w") as f:
+        for k in range(150):  # 1.5 s at 100 Hz
+            q = list(home)
+            q[3] = home[3] + math.radians(4) * min(1.0, k / 50)
+            f.write(json.dumps({"t": k * 0.01, "device": "minimaster/left",
+                                "payload": {"q": q, "freeze": False, "grip": None}}) + "\n")
+    out = run_cli(["server.protocol.cli", "--connect", endpoint, "replay", str(path)])
+    assert out.returncode == 0 and "replayed 150 samples" in out.stdout, out.stderr
+    client.wait_until(lambda s: abs(s.joints["fts_left_elbow_pitch"].q - goal) < math.radians(0.5), timeout=10.0)
+    client.cmd("mode", arm="fts_left", mode="hold")
+
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"t": 0, "device": "minimaster/left", "payload": {"q": [1, 2]}}\n')
+    refused = run_cli(["server.protocol.cli", "--connect", endpoint, "replay", str(bad)])
+    assert refused.returncode == 2 and "bad.jsonl:1" in refused.stderr

@@ -158,3 +158,31 @@ def test_mini_master_samples_arrive_over_the_bus_and_garbage_is_counted(world) -
     assert node.rejected["input"] >= 100 and node.rejected["input_unknown_device"] >= 100
     assert len(ARM_JOINTS) == 7
     node.close()
+
+
+def test_a_replayed_recording_drives_the_arm(world) -> None:
+    from server.protocol.replay import parse_recording, replay
+
+    world.reset()
+    bus = MemoryBus()
+    node = SimNode(SimLoop(world), bus, Keys())
+    node.loop.set_mode(ARM, "teleop")
+    home = node.loop.world.q()[node.loop._arm_joints[ARM]]
+    lines = []
+    for k in range(200):  # 2 s at 100 Hz: the elbow ramps 5 deg and stays
+        q = home.copy()
+        q[ELBOW] += math.radians(5) * min(1.0, k / 100)
+        lines.append(json.dumps({"t": k * 0.01, "device": "minimaster/left",
+                                 "payload": {"q": q.tolist(), "freeze": False, "grip": None}}))
+    clock = {"t": 0.0}
+
+    def sleep(dt: float) -> None:  # the sim advances by exactly the recorded gaps
+        node.step(dt)
+        clock["t"] += dt
+
+    assert replay(bus, parse_recording(lines), sleep=sleep, clock=lambda: clock["t"]) == 200
+    for _ in range(50):
+        node.step(0.01)
+    q = node.loop.world.q()[node.loop._arm_joints[ARM]]
+    assert q[ELBOW] - home[ELBOW] == pytest.approx(math.radians(5), abs=math.radians(0.3))
+    node.close()
