@@ -65,7 +65,7 @@ class Station:
             _log.warning("port %d was taken; the workstation is on port %d", s.port, self.server.get_port())
         self._build_page()
         self._latest: tuple[bytes, float] | None = None
-        self._frames: dict[str, tuple[int, bytes, float]] = {}
+        self._frames: dict[str, tuple[int, float, bytes, float]] = {}  # camera -> seq, sim_time, JPEG, received
         self._lock = threading.Lock()
         self._presses: list[Request] = []
         self.bad_states = 0
@@ -166,12 +166,13 @@ class Station:
     def _on_video(self, sample: Sample) -> None:
         camera = sample.key.rsplit("/", 1)[-1]
         try:
-            seq = int(json.loads(sample.attachment or b"{}").get("seq", 0))
-        except (ValueError, AttributeError):
+            meta = json.loads(sample.attachment or b"{}")
+            seq, sim_time = int(meta.get("seq", 0)), float(meta.get("sim_time", 0.0))
+        except (ValueError, TypeError, AttributeError):
             self.bad_frames += 1
             return
         with self._lock:
-            self._frames[camera] = (seq, sample.payload, time.monotonic())
+            self._frames[camera] = (seq, sim_time, sample.payload, time.monotonic())
 
     def _on_press(self, request: Request) -> None:
         with self._lock:
@@ -179,7 +180,7 @@ class Station:
 
     def _frame_of(self, camera: str) -> tuple[int, bytes] | None:
         frame = self._frames.get(camera)
-        return (frame[0], frame[1]) if frame else None
+        return (frame[0], frame[2]) if frame else None
 
     # --- the refresh loop -----------------------------------------------------------------------------
 
@@ -191,10 +192,10 @@ class Station:
         with self._lock:
             latest, self._latest = self._latest, None
             frames = dict(self._frames)
-        for camera, (seq, _, received) in frames.items():
+        for camera, (seq, sim_time, _, received) in frames.items():
             known = self.model.frames.get(camera)
             if known is None or known[0] != seq:
-                self.model.apply_frame(camera, seq, 0.0, received_at=received)
+                self.model.apply_frame(camera, seq, sim_time, received_at=received)
         if latest is not None:
             try:
                 state = codec.decode(msg.State, latest[0])

@@ -194,6 +194,11 @@ class Reply:
 # --- hand-controller inputs (``<prefix>/input/<device>``) ------------------------------------------------
 
 
+MINIMASTER_JOINTS = ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow_pitch", "forearm_roll",
+                     "wrist_pitch", "wrist_yaw")
+"""The order of a mini-master sample's ``q``: an FTS arm's joints base to tip (``fts_<side>_<joint>``)."""
+
+
 @dataclass(frozen=True)
 class MinimasterInput:
     """``input/minimaster/{left,right}``: one replica mini-master sample (seed WH-25, WH-26)."""

@@ -24,4 +24,6 @@ ARM_GROUPS = {"fts_left": ("fts_left",), "fts_right": ("fts_right",), "rms": ("r
 
 ARM_JOINTS = ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow_pitch", "forearm_roll", "wrist_pitch",
               "wrist_yaw")
-"""An FTS arm's joints in kinematic order: the order of a mini-master sample (``fts_<side>_<joint>``)."""
+"""An FTS arm's joints in kinematic order: the order of a mini-master sample (``fts_<side>_<joint>``).
+The contract has the same tuple (``messages.MINIMASTER_JOINTS``); the sim may not import the contract, so a
+test keeps the two equal."""

@@ -166,3 +166,4 @@ def test_the_contract_and_the_sim_name_the_same_modes() -> None:
     from server.sim import modes
 
     assert modes.ARMS == m.ARMS and modes.FTS_MODES == m.FTS_MODES and modes.RMS_MODES == m.RMS_MODES
+    assert modes.ARM_JOINTS == m.MINIMASTER_JOINTS

@@ -13,7 +13,6 @@ from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from server.sim import SimLoop
-from server.sim.modes import ARM_JOINTS
 
 ARM = "fts_left"
 ELBOW = 3  # fts_left_elbow_pitch in a master sample
@@ -156,7 +155,6 @@ def test_mini_master_samples_arrive_over_the_bus_and_garbage_is_counted(world) -
     q = node.loop.world.q()[node.loop._arm_joints[ARM]]
     assert q[ELBOW] == pytest.approx(target[ELBOW], abs=math.radians(0.3))
     assert node.rejected["input"] >= 100 and node.rejected["input_unknown_device"] >= 100
-    assert len(ARM_JOINTS) == 7
     node.close()
 
 

@@ -11,8 +11,6 @@ from dataclasses import dataclass, field
 from server.protocol import messages as msg
 
 MASTER_ARMS = ("fts_left", "fts_right")
-ARM_JOINTS = ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow_pitch", "forearm_roll", "wrist_pitch",
-              "wrist_yaw")
 
 
 @dataclass
@@ -28,7 +26,7 @@ class MiniMaster:
         return "minimaster/" + self.arm.removeprefix("fts_")
 
     def joint_names(self) -> list[str]:
-        return [f"{self.arm}_{j}" for j in ARM_JOINTS]
+        return [f"{self.arm}_{j}" for j in msg.MINIMASTER_JOINTS]
 
     def sync_to(self, state: msg.State) -> bool:
         """Puts the master where the slave is (so engaging needs no re-index); False if joints are missing."""
