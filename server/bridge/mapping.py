@@ -30,6 +30,10 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         cameras={name: msg.PtzSample(*ptz) for name, ptz in state.ptz.items()},
         lights=dict(state.light_levels),
         discretes=dict(discretes or {}),
+        hc=msg.HcState(**state.hc) if state.hc else None,  # type: ignore[arg-type]
+        poses={name: tuple(pose) for name, pose in state.poses.items()},  # type: ignore[misc]
+        fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
+                              state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
     )
 
 
@@ -55,6 +59,9 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "cameras": {name: {"pan": p, "tilt": t, "fovy": f} for name, (p, t, f) in state.ptz.items()},
         "lights": state.light_levels,
         "discretes": dict(discretes or {}),
+        "hc": state.hc or None,
+        "poses": state.poses,
+        "fly_to": state.fly_to,
     }
     data["wall_time"] = clock()
     return dumps(data)
@@ -92,4 +99,14 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         },
         lights_on_max=loop.lights.max_on,
         video=video or msg.VideoInfo(cameras=w.cameras),
+        cartesian=cartesian_info(loop),
     )
+
+
+def cartesian_info(loop: SimLoop) -> dict[str, msg.CartesianInfo]:
+    rm = loop.rate_modes
+    fts = msg.CartesianInfo(rm.fts.max_linear, rm.fts.max_angular, rm.fts.vernier, rm.fts.deadband,
+                            rm.fts.stale_after_s)
+    rms = msg.CartesianInfo(rm.rms.max_linear, rm.rms.max_angular, rm.rms.vernier, rm.rms.deadband,
+                            rm.rms.stale_after_s, *rm.loaded_rates)
+    return {"fts_left": fts, "fts_right": fts, "rms": rms}

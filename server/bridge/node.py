@@ -18,7 +18,7 @@ from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
-from server.sim.exceptions import SimError
+from server.sim.exceptions import ModeUnavailableError, SimError
 from server.sim.loop import SimLoop
 
 _log = logging.getLogger(__name__)
@@ -62,10 +62,13 @@ class SimNode:
             "video_request": self._video_request,
             "discretes": self._set_discretes,
             "mode": self._mode,
+            "hand_controller": self._hand_controller,
+            "fly_to": self._fly_to,
         }
         self.seq = 0
         self.authority: str | None = None
         self.discretes: dict[str, bool] = {}
+        self._incoming_discretes: dict[str, bool] = {}
         self._inputs: dict[str, bytes] = {}
         self._inputs_lock = threading.Lock()
         self.rejected: Counter[str] = Counter()
@@ -91,13 +94,20 @@ class SimNode:
         head = f"{self.keys.prefix}/input/"
         for key, payload in inputs.items():
             device = key[len(head):]
-            arm = _MINIMASTERS.get(device)
-            if arm is None:
+            kind = msg.INPUTS.get(device)
+            if kind is None:
                 self.rejected["input_unknown_device"] += 1
                 continue
             try:
-                sample = codec.decode(msg.MinimasterInput, payload)
-                self.loop.teleop_input(arm, sample.q, sample.freeze, sample.grip)
+                sample = codec.decode(kind, payload)
+                if isinstance(sample, msg.MinimasterInput):
+                    self.loop.teleop_input(_MINIMASTERS[device], sample.q, sample.freeze, sample.grip)
+                elif isinstance(sample, msg.TranslationInput):
+                    self.loop.hand_input("thc", sample.v)
+                elif isinstance(sample, msg.RotationInput):
+                    self.loop.hand_input("rhc", sample.w)
+                else:
+                    self.loop.hand_input("rms_joint", [sample.rate], joint=sample.joint)
             except (ProtocolError, SimError) as exc:
                 self.rejected["input"] += 1
                 _log.info("refused input on %s: %s", key, exc)
@@ -138,6 +148,9 @@ class SimNode:
             if not isinstance(body, dict):
                 raise ProtocolError(f"command payload must be a JSON object, got {type(body).__name__}")
             discretes = _discretes(body.pop("discretes", None))
+            # A handler judges the command with the flags it carries (a contingency mode needs its
+            # enable switch on in the same block that asks for it).
+            self._incoming_discretes = self.discretes if discretes is None else discretes
             data = handler(body)
             if discretes is not None:
                 # The station's backup-switch flags ride in the command block (seed WH-28); a refused
@@ -170,8 +183,23 @@ class SimNode:
 
     def _mode(self, body: dict) -> dict:
         cmd = codec.from_data(msg.SetMode, body)
+        enable = _CONTINGENCY_ENABLE.get(cmd.mode) if cmd.arm == "rms" else None
+        if enable is not None and not self._incoming_discretes.get(enable):
+            # Seed ES-03: direct and backup drive are hardwired paths; here their panel enable switch
+            # (WH-28 backup switches) must be on, as the real ones are armed before use.
+            raise ModeUnavailableError(f"{cmd.mode} needs the {enable.upper().replace('_', ' ')} backup switch on")
         self.loop.set_mode(cmd.arm, cmd.mode)
         return {"arm": cmd.arm, "mode": cmd.mode}
+
+    def _hand_controller(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.HandController, body)
+        hc = self.loop.set_hand_controller(cmd.arm, cmd.frame, cmd.camera, cmd.scale)
+        return {"arm": hc.arm, "frame": hc.frame, "camera": hc.camera, "scale": hc.scale}
+
+    def _fly_to(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.FlyToCommand, body)
+        target = self.loop.set_fly_to(cmd.position, cmd.quat)
+        return {"position": target.position_world.tolist(), "status": target.status}
 
     def _set_discretes(self, body: dict) -> dict:
         codec.from_data(msg.SetDiscretes, body)
@@ -213,6 +241,7 @@ class SimNode:
 
 
 _MINIMASTERS = {"minimaster/left": "fts_left", "minimaster/right": "fts_right"}
+_CONTINGENCY_ENABLE = {"direct_drive": "direct_drive_enable", "backup_drive": "backup_drive_enable"}
 
 _DISCRETE_NAME = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 

@@ -86,6 +86,34 @@ class State:
     """Level of every operator-switched light: 0 off, 1 full, in between dimmed."""
     discretes: dict[str, bool] = field(default_factory=dict)
     """Backup-switch flags as last merged into a command block (seed WH-28), echoed back."""
+    hc: HcState | None = None
+    """What the hand controllers fly and how (``hand_controller`` sets it)."""
+    poses: dict[str, tuple[float, float, float, float, float, float, float]] = field(default_factory=dict)
+    """World-frame pose ``(x, y, z, qw, qx, qy, qz)`` of each control point: ``fts_left_tool``,
+    ``fts_right_tool``, ``fts_body``, ``rms_end_effector``; and ``hc_frame``, the point the hand
+    controllers act on with the axes their deflections are in. World: x forward, y port, z up (metres)."""
+    fly_to: FlyToState | None = None
+    """The RMS fly-to target (world frame) and how far along it is, while one is designated."""
+
+
+@dataclass(frozen=True)
+class HcState:
+    """``State.hc``: the arm the hand controllers fly, the FTS rate frame and its camera, the scale."""
+
+    arm: str
+    frame: Literal["body", "tool", "camera"]
+    camera: str | None
+    scale: Literal["coarse", "vernier"]
+
+
+@dataclass(frozen=True)
+class FlyToState:
+    """``State.fly_to``: ``flying`` toward the target, ``settling`` on it, ``arrived`` within the RMS tip
+    accuracy of 2 in and 1 deg (seed TR-07)."""
+
+    position: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    status: Literal["flying", "settling", "arrived"]
 
 
 # --- commands (``<prefix>/cmd/<verb>``, a query whose payload is the JSON below) ------------------------
@@ -211,7 +239,8 @@ class MinimasterInput:
 
 @dataclass(frozen=True)
 class TranslationInput:
-    """``input/thc``: translational hand controller, normalised rate command in [-1, 1] per axis."""
+    """``input/thc``: translational hand controller, deflection in [-1, 1] per axis of the selected frame
+    (full deflection at coarse scale is ``Info.cartesian[arm].max_linear`` m/s)."""
 
     v: tuple[float, float, float]
     station: str | None = None
@@ -219,9 +248,21 @@ class TranslationInput:
 
 @dataclass(frozen=True)
 class RotationInput:
-    """``input/rhc``: rotational hand controller, normalised rate command in [-1, 1] per axis."""
+    """``input/rhc``: rotational hand controller, deflection in [-1, 1] per axis of the selected frame
+    (full deflection at coarse scale is ``Info.cartesian[arm].max_angular`` rad/s)."""
 
     w: tuple[float, float, float]
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class RmsJointInput:
+    """``input/rms_joint``: drive one RMS joint at ``rate`` rad/s in ``single_joint`` (through the
+    software's rate and acceleration limits), or in its direction at the fixed contingency rate in
+    ``direct_drive`` and ``backup_drive`` (seed ES-03)."""
+
+    joint: str
+    rate: float
     station: str | None = None
 
 
@@ -312,6 +353,20 @@ class VideoInfo:
 
 
 @dataclass(frozen=True)
+class CartesianInfo:
+    """``Info.cartesian[arm]``: hand-controller scaling. Rates at coarse scale, full deflection; in the
+    RMS's loaded modes the ``loaded`` rates apply (from the payload's mass, seed ES-03)."""
+
+    max_linear: float  # m/s
+    max_angular: float  # rad/s
+    vernier: float
+    deadband: float
+    stale_after_s: float
+    loaded_linear: float | None = None
+    loaded_angular: float | None = None
+
+
+@dataclass(frozen=True)
 class Info:
     """``<prefix>/info``: what the robot side offers, for clients that discover rather than hard-code."""
 
@@ -332,6 +387,7 @@ class Info:
     video: VideoInfo = field(default_factory=VideoInfo)
     modes_available: dict[str, tuple[str, ...]] = field(default_factory=dict)
     """The subset of ``modes`` this version runs; ``mode`` refuses the rest with a reason."""
+    cartesian: dict[str, CartesianInfo] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -360,6 +416,30 @@ class PdpPress:
     col: int
 
 
+@dataclass(frozen=True)
+class HandController:
+    """``hand_controller``: which arm the THC/RHC fly (``fts_left``, ``fts_right``, ``rms``; entering a
+    hand-controller mode also selects its arm), the FTS reference frame (``body``, ``tool``, ``camera``
+    with ``camera`` naming the viewing camera) and ``coarse`` or ``vernier`` scale. Any subset; replies with
+    the whole setting. Moves nothing, so it is allowed during an emergency stop."""
+
+    arm: str | None = None
+    frame: str | None = None
+    camera: str | None = None
+    scale: str | None = None
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class FlyToCommand:
+    """``fly_to``: fly the RMS end effector to this world-frame pose (RMS in ``auto_sequence`` only);
+    ``quat`` is (w, x, y, z). Rate limited; ``State.fly_to`` reports progress."""
+
+    position: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    station: str | None = None
+
+
 MAX_DISCRETES = 32
 """Every command may carry ``"discretes": {name: bool}``, a station's backup-switch flags (seed WH-28)."""
 
@@ -375,6 +455,8 @@ COMMANDS: dict[str, type] = {
     "video_request": VideoRequest,
     "discretes": SetDiscretes,
     "mode": SetMode,
+    "hand_controller": HandController,
+    "fly_to": FlyToCommand,
 }
 """Verb to command dataclass, for the robot side's dispatcher and for clients."""
 
@@ -383,4 +465,5 @@ INPUTS: dict[str, type] = {
     "minimaster/right": MinimasterInput,
     "thc": TranslationInput,
     "rhc": RotationInput,
+    "rms_joint": RmsJointInput,
 }

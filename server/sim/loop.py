@@ -9,9 +9,11 @@ import mujoco
 import numpy as np
 
 from server.sim.cameras import CameraRig, RenderSnapshot
+from server.sim.cartesian import CartesianConfig
 from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfRangeError, UnknownNameError
 from server.sim.lights import LightBank
 from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES
+from server.sim.rate_modes import FlyTo, HcSettings, RateModes
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import Servos
 from server.sim.teleop import ArmTeleop, TeleopConfig
@@ -33,6 +35,12 @@ class SimState:
     """Actual (pan, tilt, fovy) in degrees of each pan/tilt/zoom camera."""
     light_levels: dict[str, float] = field(default_factory=dict)
     """Level 0..1 of each operator-switched light."""
+    hc: dict[str, str | None] = field(default_factory=dict)
+    """What the hand controllers fly: arm, frame, camera, scale."""
+    poses: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    """World-frame pose (x, y, z, qw, qx, qy, qz) of each control point (tools, FTS body, RMS end effector)."""
+    fly_to: dict[str, object] | None = None
+    """The RMS fly-to target and its status, while one is designated."""
 
 
 class SimLoop:
@@ -67,6 +75,19 @@ class SimLoop:
         index = self.world.joint_index
         self._arm_joints = {arm: np.array([index[f"{arm}_{j}"] for j in ARM_JOINTS]) for arm in self.teleop}
         self._gripper = {arm: index[f"{arm}_gripper"] for arm in self.teleop}
+        rms = self.world.controls["spar_srms"].extra["cartesian"]
+        self.rate_modes = RateModes(
+            self.world, self.servos,
+            fts=CartesianConfig.from_dict(self.world.controls["nasa_fts"].extra["cartesian"]),
+            rms=CartesianConfig.from_dict(rms),
+            payload_momentum=float(rms["payload_momentum"]), payload_body=str(rms["payload_body"]),
+            direct_drive_fraction=float(rms["direct_drive_fraction"]),
+            backup_drive_fraction=float(rms["backup_drive_fraction"]),
+        )
+        # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
+        self._stow_q = self.world.q()
+        self._pose_sites = ("fts_left_tool", "fts_right_tool", "fts_body", "rms_end_effector")
+        self._pose_site_ids = [self.world.model.site(s).id for s in self._pose_sites]
 
     @property
     def sim_time(self) -> float:
@@ -99,9 +120,13 @@ class SimLoop:
                     if self.estop:
                         self.servos.brake(group, q, qd)
                     else:
-                        if self.modes.get(group) == "teleop":
+                        mode = self.modes.get(group)
+                        driven = None
+                        if mode == "teleop":
                             self._teleop_targets(group)
-                        self.servos.primitive(group, self._period_s[group])
+                        elif mode is not None:
+                            driven = self.rate_modes.step(group, mode, self._period_s[group], self.sim_time)
+                        self.servos.primitive(group, self._period_s[group], skip=driven)
                     self._next_due[group] += self._period_steps[group]
             until_due = math.ceil(min(self._next_due.values()) - self._steps - 1e-9)
             k = max(1, min(n, until_due))
@@ -211,7 +236,43 @@ class SimLoop:
             self.servos.set_loaded(group, loaded)
         if mode == "teleop":
             self.teleop[arm].enter()
+        elif mode == "stow":
+            idx = self._arm_joints[arm]
+            self.servos.target[idx] = self._stow_q[idx]
         self.modes[arm] = mode
+        self.rate_modes.enter(arm, mode, self.sim_time)
+
+    def set_hand_controller(self, arm: str | None = None, frame: str | None = None, camera: str | None = None,
+                            scale: str | None = None) -> HcSettings:
+        """Chooses the arm the hand controllers fly, the FTS rate frame (and its camera), coarse or vernier.
+        Allowed during an emergency stop: it moves nothing.
+
+        Raises:
+            UnknownNameError: For an unknown arm, frame, camera or scale.
+            OutOfRangeError: For the camera frame without a camera.
+        """
+        return self.rate_modes.configure(arm, frame, camera, scale)
+
+    def hand_input(self, device: str, value: np.ndarray, joint: str | None = None) -> None:
+        """One sample of ``thc`` (v, m/s), ``rhc`` (w, rad/s) or ``rms_joint`` (rate, rad/s, and a joint).
+
+        Raises:
+            UnknownNameError: For an unknown device or joint.
+            OutOfRangeError: For a wrong size or a non-finite value.
+        """
+        self.rate_modes.offer(device, value, self.sim_time, joint)
+
+    def set_fly_to(self, position: np.ndarray, quat_wxyz: np.ndarray) -> FlyTo:
+        """Flies the RMS end effector to a world-frame pose (``auto_sequence`` only).
+
+        Raises:
+            EstopActiveError: While the emergency stop is latched.
+            ModeUnavailableError: Unless the RMS is in ``auto_sequence``.
+            OutOfRangeError: For a malformed or unreachable target.
+        """
+        if self.estop:
+            raise EstopActiveError("emergency stop is active: send reset first")
+        return self.rate_modes.set_fly_to(self.modes["rms"], position, quat_wxyz)
 
     def emergency_stop(self) -> None:
         """Brakes every joint and latches until :meth:`reset`; every arm goes to hold.
@@ -233,6 +294,8 @@ class SimLoop:
 
     def _all_hold(self) -> None:
         self.modes = dict.fromkeys(ARMS, "hold")
+        for arm in ARMS:
+            self.rate_modes.enter(arm, "hold", self.sim_time)
         for groups in ARM_GROUPS.values():
             for group in groups:
                 self.servos.set_loaded(group, False)
@@ -245,8 +308,18 @@ class SimLoop:
         for arm, teleop in self.teleop.items():
             if self.modes[arm] == "teleop":
                 cautions += teleop.cautions()
+        cautions += self.rate_modes.cautions(self.modes, self.sim_time)
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
+        d = self.world.data
+        poses = {}
+        quat = np.empty(4)
+        for name, sid in zip(self._pose_sites, self._pose_site_ids, strict=True):
+            mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
+            poses[name] = (*d.site_xpos[sid].tolist(), *quat.tolist())
+        r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)
+        mujoco.mju_mat2Quat(quat, r_hc.reshape(9))
+        poses["hc_frame"] = (*p_hc.tolist(), *quat.tolist())
         return SimState(
             sim_time=self.sim_time,
             joint_names=tuple(j.name for j in self.world.joints),
@@ -257,4 +330,7 @@ class SimLoop:
             cautions=tuple(cautions),
             ptz=self.cameras.actual_deg(),
             light_levels=self.lights.levels(),
+            hc=self.rate_modes.hc_state(),
+            poses=poses,
+            fly_to=self.rate_modes.fly_to_state(),
         )

@@ -60,9 +60,17 @@ class Servos:
         self.setpoint_rate[:] = 0.0
         self._write_ctrl(np.arange(len(self.target)))
 
-    def primitive(self, group: str, period_s: float) -> None:
-        """One primitive-level update of ``group``'s setpoints toward their targets."""
+    def primitive(self, group: str, period_s: float, skip: np.ndarray | None = None) -> None:
+        """One primitive-level update of ``group``'s setpoints toward their targets.
+
+        Args:
+            skip: Joints of the group that a rate-driven mode moves this period (:meth:`drive`); the
+                rest (an FTS gripper in Cartesian mode) still follow their position targets.
+        """
         idx, rate_limit, two_accel, dv = self._group_limits(group, period_s)
+        if skip is not None and len(skip):
+            keep = ~np.isin(idx, skip)
+            idx, rate_limit, two_accel, dv = idx[keep], rate_limit[keep], two_accel[keep], dv[keep]
         err = self.target[idx] - self.setpoint[idx]
         direction = np.sign(err)
         distance = np.abs(err)
@@ -77,6 +85,31 @@ class Servos:
         self.setpoint[idx] += rate * period_s
         self.setpoint_rate[idx] = rate
         self._write_ctrl(idx)
+
+    def drive(self, idx: np.ndarray, rate: np.ndarray, period_s: float, accel_limited: bool = True) -> np.ndarray:
+        """Rate mode for the joints ``idx``: their setpoints move at ``rate`` (rad/s) for one period.
+
+        The rate is clipped to each joint's rate limit and, if ``accel_limited``, to what the joint's
+        acceleration limit allows from its previous rate; a setpoint stops at its joint limit. The
+        target follows the setpoint, so leaving rate mode holds where the joint is.
+
+        Returns:
+            The rates applied.
+        """
+        limit = self.rate_limit[idx]
+        rate = np.clip(rate, -limit, limit)
+        if accel_limited:
+            dv = self.accel_limit[idx] * period_s
+            prev = self.setpoint_rate[idx]
+            rate = np.clip(rate, prev - dv, prev + dv)
+        lower, upper = self._world.lower[idx], self._world.upper[idx]
+        new = np.clip(self.setpoint[idx] + rate * period_s, lower, upper)
+        rate = (new - self.setpoint[idx]) / period_s
+        self.setpoint[idx] = new
+        self.target[idx] = new
+        self.setpoint_rate[idx] = rate
+        self._write_ctrl(idx)
+        return rate
 
     def _group_limits(self, group: str, period_s: float) -> tuple[np.ndarray, ...]:
         key = (group, period_s)

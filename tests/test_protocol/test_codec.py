@@ -43,6 +43,13 @@ SAMPLES = [
     m.PtzInfo(pan=(-170.0, 170.0), tilt=(-80.0, 80.0), fovy=(8.0, 60.0), pan_rate=15.0, tilt_rate=15.0,
               zoom_rate=10.0),
     m.VideoInfo(rate_hz=10.0, width=320, height=240, cameras=("fts_head",)),
+    m.HcState(arm="fts_left", frame="camera", camera="fts_head", scale="vernier"),
+    m.FlyToState(position=(-5.0, 1.0, 3.0), quat=(1.0, 0.0, 0.0, 0.0), status="settling"),
+    m.HandController(frame="tool", scale="coarse", station="afd"),
+    m.FlyToCommand(position=(-5.0, 1.0, 3.0), quat=(0.0, 1.0, 0.0, 0.0)),
+    m.RmsJointInput(joint="rms_elbow_pitch", rate=-0.01),
+    m.CartesianInfo(max_linear=0.6, max_angular=0.04, vernier=0.1, deadband=0.02, stale_after_s=0.2,
+                    loaded_linear=0.06, loaded_angular=0.004),
     m.Info(version="0.1.0", contract=1, joints=(m.JointInfo("a", "rms", "hinge", -1.0, 1.0, 0.1),),
            cameras=("rms_wrist",), lights=("bay_flood_fwd_port",), modes={"rms": ("hold",)},
            verbs=("estop",), procedures=(), link={"delay_up_s": 0.0}, state_rate_hz=60.0, physics_dt=0.002),
@@ -63,7 +70,7 @@ def test_every_message_class_has_a_round_trip_sample() -> None:
 def test_state_wire_format_matches_the_contract() -> None:
     data = json.loads(codec.encode(SAMPLES[2]))
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
-                         "lights", "discretes"}
+                         "lights", "discretes", "hc", "poses", "fly_to"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

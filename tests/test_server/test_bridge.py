@@ -105,7 +105,8 @@ def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
     assert info.contract == 1
     assert set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light", "discretes", "mode",
-                               "video_request"}
+                               "video_request", "hand_controller", "fly_to"}
+    assert info.cartesian["rms"].loaded_linear < info.cartesian["rms"].max_linear
     assert len(info.cameras) == 10 and "rms_wrist" in info.cameras
     limits = {j.name: (j.lower, j.upper) for j in info.joints}
     assert limits["rms_elbow_pitch"][0] < limits["rms_elbow_pitch"][1]
@@ -151,7 +152,7 @@ def test_mode_changes_are_reported_and_refusals_say_why(node: SimNode) -> None:
                                                                              "mode": "orbiter_loaded"}
     node.step(0.05)
     assert node.states[-1].mode["rms"] == "orbiter_loaded"
-    for body, fragment in (({"arm": "fts_left", "mode": "cartesian"}, "not available"),
+    for body, fragment in (({"arm": "fts_left", "mode": "auto"}, "not available"),
                            ({"arm": "fts_left", "mode": "orbiter_loaded"}, "has no mode"),
                            ({"arm": "left", "mode": "hold"}, "unknown arm")):
         reply = send(node, "mode", body)
@@ -159,7 +160,7 @@ def test_mode_changes_are_reported_and_refusals_say_why(node: SimNode) -> None:
     node.step(0.05)
     assert node.states[-1].mode == {"fts_left": "hold", "fts_right": "hold", "rms": "orbiter_loaded"}
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
-    assert "orbiter_loaded" in info.modes_available["rms"] and "cartesian" not in info.modes_available["fts_left"]
+    assert "orbiter_loaded" in info.modes_available["rms"] and "auto" not in info.modes_available["fts_left"]
 
 
 def test_the_contract_and_the_sim_name_the_same_modes() -> None:

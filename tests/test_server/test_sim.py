@@ -177,7 +177,7 @@ def test_a_mode_change_is_bumpless_and_refusals_change_nothing(fresh_loop) -> No
     loop.set_mode("rms", "orbiter_unloaded")
     assert loop.servos.target[i] == loop.servos.setpoint[i]  # stops where the setpoint is, no jump
     before = (dict(loop.modes), loop.servos.target.copy())
-    for arm, mode, error in (("fts_left", "cartesian", ModeUnavailableError), ("rms", "teleop", UnknownNameError),
+    for arm, mode, error in (("fts_left", "auto", ModeUnavailableError), ("rms", "teleop", UnknownNameError),
                              ("arm3", "hold", UnknownNameError)):
         with pytest.raises(error):
             loop.set_mode(arm, mode)

@@ -1,0 +1,416 @@
+"""The rate-commanded modes: Cartesian hand-controller control of an FTS arm and of the RMS, RMS single
+joint, direct and backup drive, and the RMS automatic fly-to (seed ES-03, TR-05, TR-06; ARCHITECTURE.md
+section 5).
+
+- One pair of hand controllers, a translational (THC, ``v``) and a rotational (RHC, ``w``), deflections in
+  [-1, 1] per axis,
+  flies one arm at a time: the *hand-controller arm*, which a mode change into a hand-controller mode
+  selects (or :meth:`RateModes.configure` does). Its rates are in a selectable frame: for an FTS arm the
+  FTS body, its tool, or a viewing camera; for the RMS the mode sets it (Orbiter axes in
+  ``orbiter_*``, end-effector axes in ``end_effector``, payload axes about the payload in ``payload``).
+- An arm in a Cartesian mode that the hand controllers are not flying holds its tool pose (in the FTS
+  body frame), still resolved every period.
+- ``single_joint`` drives one RMS joint at a commanded rate through the software's rate and acceleration
+  limits; ``direct_drive`` and ``backup_drive`` drive it at a fixed fraction of its rate limit with no
+  shaping, as hardwired contingency paths do (ES-03, L7440).
+- ``auto_sequence`` flies the end effector to an operator-designated pose ("fly-to", ES-03) on a
+  trapezoidal profile within the unloaded rates, and reports arrival inside the 2 in / 1 deg tip accuracy
+  (TR-07, L7557).
+- Any input stream older than ``stale_after_s`` (having been live since the mode was entered) holds the
+  arm and raises ``input_stale/<device>`` (issue 4 item 5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from server.sim.cartesian import ArmResolver, CartesianConfig, clamp_norm, shape_deadband, so3_log, trapezoid_speed
+from server.sim.exceptions import ModeUnavailableError, OutOfRangeError, UnknownNameError
+from server.sim.modes import ARM_JOINTS
+from server.sim.safety import Caution
+from server.sim.servo import Servos
+from server.sim.world import World
+
+HC_MODES = {"fts_left": ("cartesian",), "fts_right": ("cartesian",),
+            "rms": ("orbiter_unloaded", "orbiter_loaded", "end_effector", "payload")}
+"""Modes the hand controllers fly."""
+RESOLVED_MODES = {"fts_left": ("cartesian",), "fts_right": ("cartesian",),
+                  "rms": HC_MODES["rms"] + ("auto_sequence",)}
+"""Modes that run rate resolution every primitive period."""
+JOINT_DRIVE_MODES = ("single_joint", "direct_drive", "backup_drive")
+BYPASS_MODES = ("direct_drive", "backup_drive")
+"""Hardware contingency modes: they bypass rate resolution and are flagged on the panel (ES-03)."""
+FRAMES = ("body", "tool", "camera")
+SCALES = ("coarse", "vernier")
+RMS_JOINTS = ("rms_shoulder_yaw", "rms_shoulder_pitch", "rms_elbow_pitch", "rms_wrist_pitch", "rms_wrist_yaw",
+              "rms_wrist_roll")
+FLY_TO_TOLERANCE = (0.0508, math.radians(1.0))
+"""The RMS tip positioning accuracy, 2 in and 1 deg (seed TR-07, L7557): fly-to has arrived inside it."""
+RMS_REACH_M = 15.2
+"""50 ft overall length (DIGEST 0.2): a fly-to target farther than this from the shoulder is refused."""
+
+# A MuJoCo camera looks along -z with y up; the hand controllers' camera frame is x into the picture,
+# y to the picture's left, z up, like the body frame, so "push forward" moves away from the viewer.
+_CAMERA_TO_HC = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]])
+
+
+@dataclass
+class HcSettings:
+    """What the hand controllers fly and how; reported in ``fts/state`` as ``hc``."""
+
+    arm: str = "rms"
+    frame: str = "tool"
+    camera: str | None = None
+    scale: str = "coarse"
+
+
+@dataclass
+class InputStream:
+    """The latest sample of one input device and when (sim time) it arrived."""
+
+    value: np.ndarray | None = None
+    joint: str | None = None
+    received: float = -math.inf
+
+    def live(self, now: float, stale_after: float) -> bool:
+        return self.value is not None and now - self.received <= stale_after
+
+
+@dataclass
+class FlyTo:
+    rotation_world: np.ndarray
+    position_world: np.ndarray
+    status: str = "flying"  # flying | settling | arrived
+
+
+@dataclass
+class ArmStatus:
+    """Per-arm outcome of the last resolved period, for caution and warning."""
+
+    sigma_min: float = math.inf
+    ik_failed: bool = False
+    saturated: bool = False
+
+
+@dataclass
+class RateModes:
+    """State and per-period control of every rate-commanded mode; the loop owns one.
+
+    Args:
+        world: The world.
+        servos: The servos the modes drive.
+        fts: ``[cartesian]`` of the FTS.
+        rms: ``[cartesian]`` of the RMS, plus its loaded-rate and contingency numbers.
+        sites: Site names: ``fts_left_tool``, ``fts_right_tool``, ``fts_body``, ``rms_end_effector``.
+    """
+
+    world: World
+    servos: Servos
+    fts: CartesianConfig
+    rms: CartesianConfig
+    payload_momentum: float
+    payload_body: str
+    direct_drive_fraction: float
+    backup_drive_fraction: float
+    hc: HcSettings = field(default_factory=HcSettings)
+    fly_to: FlyTo | None = None
+
+    def __post_init__(self) -> None:
+        w = self.world
+        self.resolvers = {
+            "fts_left": ArmResolver(w, "fts_left", tuple(f"fts_left_{j}" for j in ARM_JOINTS), "fts_body"),
+            "fts_right": ArmResolver(w, "fts_right", tuple(f"fts_right_{j}" for j in ARM_JOINTS), "fts_body"),
+            "rms": ArmResolver(w, "rms", RMS_JOINTS, None),
+        }
+        self.inputs = {"thc": InputStream(), "rhc": InputStream(), "rms_joint": InputStream()}
+        self.status = {arm: ArmStatus() for arm in self.resolvers}
+        self._entered = dict.fromkeys(self.resolvers, -math.inf)
+        self.rms_index = np.array([w.joint_index[j] for j in RMS_JOINTS])
+        bid = mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_BODY, self.payload_body)
+        if bid < 0:
+            raise UnknownNameError(f"[cartesian] payload_body {self.payload_body!r} is not in the scene")
+        self.payload_mass = float(w.model.body_subtreemass[bid])
+        factor = min(1.0, self.payload_momentum / (self.payload_mass * self.rms.max_linear))
+        self.loaded_rates = (self.rms.max_linear * factor, self.rms.max_angular * factor)
+
+    # --- configuration and inputs (validated before anything changes) -----------------------------------
+
+    def configure(self, arm: str | None = None, frame: str | None = None, camera: str | None = None,
+                  scale: str | None = None) -> HcSettings:
+        """Sets any of: which arm the hand controllers fly, the FTS reference frame (and its camera), and
+        coarse or vernier scale.
+
+        Raises:
+            UnknownNameError: For an unknown arm, frame, scale or camera.
+            OutOfRangeError: For ``frame="camera"`` without a camera.
+        """
+        if arm is not None and arm not in self.resolvers:
+            raise UnknownNameError(f"unknown arm {arm!r}; arms: {', '.join(self.resolvers)}")
+        if frame is not None and frame not in FRAMES:
+            raise UnknownNameError(f"unknown frame {frame!r}; frames: {', '.join(FRAMES)}")
+        if scale is not None and scale not in SCALES:
+            raise UnknownNameError(f"unknown scale {scale!r}; scales: {', '.join(SCALES)}")
+        if camera is not None and camera not in self.world.cameras:
+            raise UnknownNameError(f"unknown camera {camera!r}; cameras: {', '.join(self.world.cameras)}")
+        if (frame or self.hc.frame) == "camera" and (camera or self.hc.camera) is None:
+            raise OutOfRangeError("frame 'camera' needs a camera: name the viewing camera")
+        if arm is not None and arm != self.hc.arm:
+            self.resolvers[arm].twist_world[:] = 0.0
+        self.hc = HcSettings(arm or self.hc.arm, frame or self.hc.frame, camera or self.hc.camera,
+                             scale or self.hc.scale)
+        return self.hc
+
+    def offer(self, device: str, value: np.ndarray, now: float, joint: str | None = None) -> None:
+        """One hand-controller (``thc``/``rhc``, 3 values) or ``rms_joint`` (1 value and a joint) sample.
+
+        Raises:
+            UnknownNameError: For an unknown device, or a joint that is not an RMS joint.
+            OutOfRangeError: For a wrong size or a non-finite value.
+        """
+        if device not in self.inputs:
+            raise UnknownNameError(f"unknown input device {device!r}; devices: {', '.join(self.inputs)}")
+        value = np.asarray(value, dtype=float).reshape(-1)
+        size = 1 if device == "rms_joint" else 3
+        if value.shape != (size,) or not np.all(np.isfinite(value)):
+            raise OutOfRangeError(f"{device} sample must be {size} finite number(s), got {value.tolist()!r}")
+        if device != "rms_joint" and np.max(np.abs(value)) > 1.0:
+            raise OutOfRangeError(f"{device} deflections must be in [-1, 1], got {value.tolist()!r}")
+        if device == "rms_joint" and joint not in RMS_JOINTS:
+            raise UnknownNameError(f"rms_joint drives RMS joints only; got {joint!r}; joints: {', '.join(RMS_JOINTS)}")
+        self.inputs[device] = InputStream(value, joint, now)
+
+    def set_fly_to(self, mode: str, position: np.ndarray, quat_wxyz: np.ndarray) -> FlyTo:
+        """Designates the end-effector pose (world frame) the RMS flies to in ``auto_sequence``.
+
+        Raises:
+            ModeUnavailableError: Unless the RMS is in ``auto_sequence``.
+            OutOfRangeError: For non-finite numbers, a quaternion far from unit length, or a target
+                beyond the arm's reach.
+        """
+        if mode != "auto_sequence":
+            raise ModeUnavailableError(f"fly_to needs the RMS in auto_sequence; it is in {mode}")
+        p, q = np.asarray(position, float), np.asarray(quat_wxyz, float)
+        if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+            raise OutOfRangeError("fly_to needs a finite position [3] and quaternion [4] (w, x, y, z)")
+        n = float(np.linalg.norm(q))
+        if not 0.9 < n < 1.1:
+            raise OutOfRangeError(f"fly_to quaternion must be unit length, got norm {n:.3f}")
+        shoulder = self.world.data.xpos[self.world.model.body("rms_shoulder_yaw_link").id]
+        reach = float(np.linalg.norm(p - shoulder))
+        if reach > RMS_REACH_M:
+            raise OutOfRangeError(f"fly_to target is {reach:.1f} m from the RMS shoulder, beyond its {RMS_REACH_M} m")
+        r = np.empty(9)
+        mujoco.mju_quat2Mat(r, q / n)
+        self.fly_to = FlyTo(r.reshape(3, 3), p.copy())
+        return self.fly_to
+
+    # --- mode changes ------------------------------------------------------------------------------------
+
+    def point_site(self, arm: str, mode: str) -> str:
+        if arm == "rms":
+            return "fts_body" if mode == "payload" else "rms_end_effector"
+        return f"{arm}_tool"
+
+    def enter(self, arm: str, mode: str, now: float) -> None:
+        """Called by the loop after a mode change of ``arm`` to ``mode``."""
+        self.status[arm] = ArmStatus()
+        self._entered[arm] = now
+        if arm == "rms":
+            self.fly_to = None
+        if mode in RESOLVED_MODES[arm]:
+            self.resolvers[arm].enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
+            if mode in HC_MODES[arm]:
+                self.hc = HcSettings(arm, self.hc.frame, self.hc.camera, self.hc.scale)
+        if mode in JOINT_DRIVE_MODES:
+            self.servos.setpoint_rate[self.rms_index] = 0.0
+
+    # --- per period ----------------------------------------------------------------------------------------
+
+    def step(self, arm: str, mode: str, period: float, now: float) -> np.ndarray | None:
+        """Runs ``arm``'s rate mode for one primitive period; returns the joints it drove (or ``None``
+        when ``mode`` is not a rate mode, so the loop runs the position primitive as before)."""
+        if mode in RESOLVED_MODES[arm]:
+            self._resolve(arm, mode, period, now)
+            return self.resolvers[arm].index
+        if arm == "rms" and mode in JOINT_DRIVE_MODES:
+            self._joint_drive(mode, period, now)
+            return self.rms_index
+        return None
+
+    def _rates(self, arm: str, mode: str) -> tuple[tuple[float, float], float]:
+        """(max linear, max angular) at coarse scale, and the ramp time that sets the acceleration."""
+        robot = "spar_srms" if arm == "rms" else "nasa_fts"
+        ramp = max(self.world.controls[robot].ramp_time_s, 1e-3)
+        if arm == "rms":
+            rates = self.loaded_rates if mode in ("orbiter_loaded", "payload") else (self.rms.max_linear,
+                                                                                     self.rms.max_angular)
+        else:
+            rates = (self.fts.max_linear, self.fts.max_angular)
+        return rates, ramp
+
+    def frame_rotation(self, arm: str, mode: str) -> np.ndarray:
+        """World-from-frame rotation of the axes the hand-controller rates are in."""
+        resolver = self.resolvers[arm]
+        if arm == "rms":
+            if mode.startswith("orbiter"):
+                return np.eye(3)
+            return resolver.site_pose_world("fts_body" if mode == "payload" else "rms_end_effector")[0]
+        if self.hc.frame == "body":
+            return resolver.site_pose_world("fts_body")[0]
+        if self.hc.frame == "camera" and self.hc.camera is not None:
+            cid = self.world.model.camera(self.hc.camera).id
+            return self.world.data.cam_xmat[cid].reshape(3, 3) @ _CAMERA_TO_HC
+        return resolver.point_pose_world()[0]
+
+    def _hc_twist(self, arm: str, mode: str, now: float, config: CartesianConfig,
+                  rates: tuple[float, float]) -> np.ndarray:
+        """The hand controllers' command for ``arm`` in world axes (zero if they fly another arm)."""
+        if self.hc.arm != arm or mode not in HC_MODES[arm]:
+            return np.zeros(6)
+        if self.stale("thc", arm, now) or self.stale("rhc", arm, now):
+            return np.zeros(6)  # a dead stream holds the arm: stop, whatever the other device says
+        parts = []
+        scale = config.vernier if self.hc.scale == "vernier" else 1.0
+        for device, rate in (("thc", rates[0]), ("rhc", rates[1])):
+            stream = self.inputs[device]
+            if not stream.live(now, config.stale_after_s):
+                parts.append(np.zeros(3))  # never sent since mode entry: at rest
+                continue
+            assert stream.value is not None
+            parts.append(clamp_norm(shape_deadband(stream.value, config.deadband), 1.0) * rate * scale)
+        r = self.frame_rotation(arm, mode)
+        return np.concatenate([r @ parts[0], r @ parts[1]])
+
+    def _fly_twist(self, period: float, rates: tuple[float, float], accel: tuple[float, float]) -> np.ndarray:
+        target = self.fly_to
+        resolver = self.resolvers["rms"]
+        if target is None:
+            return np.zeros(6)
+        r_cmd, p_cmd = resolver.commanded_pose_world()
+        dp = target.position_world - p_cmd
+        dr = so3_log(target.rotation_world @ r_cmd.T)
+        dist, angle = float(np.linalg.norm(dp)), float(np.linalg.norm(dr))
+        if dist < 1e-4 and angle < 1e-4:
+            resolver.set_commanded_world(target.rotation_world, target.position_world)
+            if target.status == "flying":
+                target.status = "settling"
+            return np.zeros(6)
+        # Both motions on one clock, so the end effector moves along a straight line and turns evenly.
+        t_lin = dist / rates[0]
+        t_ang = angle / rates[1]
+        lead = max(t_lin, t_ang, 1e-9)
+        v_max, w_max = dist / lead, angle / lead
+        v = trapezoid_speed(dist, v_max, accel[0] * v_max / rates[0], period)
+        w = trapezoid_speed(angle, w_max, accel[1] * w_max / rates[1], period)
+        return np.concatenate([dp / max(dist, 1e-12) * v, dr / max(angle, 1e-12) * w])
+
+    def _resolve(self, arm: str, mode: str, period: float, now: float) -> None:
+        config = self.rms if arm == "rms" else self.fts
+        rates, ramp = self._rates(arm, mode)
+        accel = (rates[0] / ramp, rates[1] / ramp)
+        if mode == "auto_sequence":
+            twist = self._fly_twist(period, rates, accel)
+            accel = (accel[0] * 1.01, accel[1] * 1.01)  # the profile already respects it; no double shaping
+        else:
+            twist = self._hc_twist(arm, mode, now, config, rates)
+        resolver = self.resolvers[arm]
+        lead = (max(2.0 * rates[0] * period, 0.002), max(2.0 * rates[1] * period, math.radians(0.2)))
+        idx = resolver.index
+        result = resolver.step(self.world.data.qpos, self.servos.setpoint, twist, period, rates, accel,
+                               self.servos.rate_limit[idx], lead)
+        self.status[arm] = ArmStatus(result.sigma_min, not result.ok, result.scaled > 1.0)
+        self.servos.drive(idx, result.qdot, period, accel_limited=False)
+        if mode == "auto_sequence" and self.fly_to is not None and self.fly_to.status == "settling":
+            r_now, p_now = self._site_pose_physics(resolver.point_site or "rms_end_effector")
+            if (np.linalg.norm(self.fly_to.position_world - p_now) < FLY_TO_TOLERANCE[0]
+                    and np.linalg.norm(so3_log(self.fly_to.rotation_world @ r_now.T)) < FLY_TO_TOLERANCE[1]
+                    and np.max(np.abs(self.world.qd()[idx])) < 1e-3):
+                self.fly_to.status = "arrived"
+
+    def _site_pose_physics(self, site: str) -> tuple[np.ndarray, np.ndarray]:
+        sid = self.world.model.site(site).id
+        return self.world.data.site_xmat[sid].reshape(3, 3).copy(), self.world.data.site_xpos[sid].copy()
+
+    def _joint_drive(self, mode: str, period: float, now: float) -> None:
+        stream = self.inputs["rms_joint"]
+        rates = np.zeros(len(self.rms_index))
+        if stream.live(now, self.rms.stale_after_s):
+            assert stream.value is not None and stream.joint is not None
+            i = RMS_JOINTS.index(stream.joint)
+            rate = float(stream.value[0])
+            if mode in BYPASS_MODES:
+                fraction = self.direct_drive_fraction if mode == "direct_drive" else self.backup_drive_fraction
+                limit = self.servos.rate_limit_unloaded[self.rms_index[i]]
+                rate = math.copysign(fraction * limit, rate) if abs(rate) > 1e-9 else 0.0
+            rates[i] = rate
+        self.servos.drive(self.rms_index, rates, period, accel_limited=mode == "single_joint")
+
+    # --- reporting ----------------------------------------------------------------------------------------
+
+    def stale(self, device: str, arm: str, now: float) -> bool:
+        """Whether ``device`` was live for ``arm`` since its mode was entered and has since gone quiet."""
+        stream = self.inputs[device]
+        config = self.rms if arm == "rms" else self.fts
+        return (stream.value is not None and stream.received >= self._entered[arm]
+                and not stream.live(now, config.stale_after_s))
+
+    def cautions(self, modes: dict[str, str], now: float) -> list[Caution]:
+        out = []
+        stale = []
+        hc_arm = self.hc.arm
+        if modes.get(hc_arm) in HC_MODES.get(hc_arm, ()):
+            stale += [d for d in ("thc", "rhc") if self.stale(d, hc_arm, now)]
+        if modes.get("rms") in JOINT_DRIVE_MODES and self.stale("rms_joint", "rms", now):
+            stale.append("rms_joint")
+        for device in stale:
+            out.append(Caution(f"input_stale/{device}", "caution", f"{device.upper().replace('_', ' ')} STALE"))
+        for arm, mode in modes.items():
+            if mode not in RESOLVED_MODES.get(arm, ()):
+                continue
+            status = self.status[arm]
+            config = self.rms if arm == "rms" else self.fts
+            label = arm.upper().replace("_", " ")
+            if status.ik_failed:
+                out.append(Caution(f"ik_failure/{arm}", "warning", f"{label} IK FAILED: HOLDING"))
+            elif status.sigma_min < config.singular_sigma:
+                out.append(Caution(f"singularity/{arm}", "caution", f"{label} NEAR SINGULARITY"))
+        if modes.get("rms") in BYPASS_MODES:
+            out.append(Caution(f"drive_bypass/{modes['rms']}", "caution",
+                               f"RMS {modes['rms'].upper().replace('_', ' ')}: NO RATE RESOLUTION"))
+        return out
+
+    def hc_frame_pose_world(self, modes: dict[str, str]) -> tuple[np.ndarray, np.ndarray]:
+        """Where the hand controllers act, as the physics has it now: the point of resolution of the arm
+        they fly, with the axes their rates are in (what an on-screen controller should be drawn as)."""
+        arm = self.hc.arm
+        mode = modes.get(arm, "hold")
+        resolving = mode in RESOLVED_MODES[arm]
+        site = self.resolvers[arm].point_site if resolving and self.resolvers[arm].point_site else \
+            self.point_site(arm, HC_MODES[arm][0])
+        d, m = self.world.data, self.world.model
+        p = d.site_xpos[m.site(site).id].copy()
+        if arm == "rms":
+            axes = "orbiter" if mode.startswith("orbiter") or not resolving else mode
+            if axes == "orbiter" or axes == "auto_sequence":
+                return np.eye(3), p
+            return d.site_xmat[m.site("fts_body" if axes == "payload" else "rms_end_effector").id].reshape(3, 3).copy(), p
+        if self.hc.frame == "body":
+            return d.site_xmat[m.site("fts_body").id].reshape(3, 3).copy(), p
+        if self.hc.frame == "camera" and self.hc.camera is not None:
+            return d.cam_xmat[m.camera(self.hc.camera).id].reshape(3, 3) @ _CAMERA_TO_HC, p
+        return d.site_xmat[m.site(site).id].reshape(3, 3).copy(), p
+
+    def hc_state(self) -> dict[str, str | None]:
+        return {"arm": self.hc.arm, "frame": self.hc.frame, "camera": self.hc.camera, "scale": self.hc.scale}
+
+    def fly_to_state(self) -> dict[str, object] | None:
+        if self.fly_to is None:
+            return None
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, self.fly_to.rotation_world.reshape(9))
+        return {"position": self.fly_to.position_world.tolist(), "quat": quat.tolist(), "status": self.fly_to.status}
+
