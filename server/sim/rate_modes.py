@@ -397,7 +397,8 @@ class RateModes:
             axes = "orbiter" if mode.startswith("orbiter") or not resolving else mode
             if axes == "orbiter" or axes == "auto_sequence":
                 return np.eye(3), p
-            return d.site_xmat[m.site("fts_body" if axes == "payload" else "rms_end_effector").id].reshape(3, 3).copy(), p
+            frame_site = "fts_body" if axes == "payload" else "rms_end_effector"
+            return d.site_xmat[m.site(frame_site).id].reshape(3, 3).copy(), p
         if self.hc.frame == "body":
             return d.site_xmat[m.site("fts_body").id].reshape(3, 3).copy(), p
         if self.hc.frame == "camera" and self.hc.camera is not None:
