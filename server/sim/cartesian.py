@@ -53,12 +53,13 @@ class CartesianConfig:
     deadband: float  # fraction of full deflection
     stale_after_s: float
     singular_sigma: float  # smallest Jacobian singular value (m/s per rad/s) that counts as regular
+    singular_damping: float  # damped-least-squares damping at a singularity
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> CartesianConfig:
         out = cls(float(d["max_linear"]), float(d["max_angular"]), float(d["vernier"]),
                   float(d["deadband"]), float(d["stale_after_s"]),
-                  float(d["singular_sigma"]))
+                  float(d["singular_sigma"]), float(d["singular_damping"]))
         if min(out.max_linear, out.max_angular, out.stale_after_s) <= 0 or not 0 < out.vernier <= 1:
             raise ValueError("[cartesian]: max rates and stale_after_s must be > 0 and vernier in (0, 1]")
         return out
@@ -104,10 +105,15 @@ class ArmResolver:
         arm: ``fts_left``, ``fts_right`` or ``rms``.
         joints: The arm's joint names, in the order of :attr:`index`.
         base_site: Site whose frame the commanded pose is kept in; ``None`` for the world.
+        singular_sigma: Smallest Jacobian singular value that counts as regular.
+        singular_damping: Damping of the solve at a singularity (it fades to none at ``singular_sigma``).
     """
 
-    def __init__(self, world: World, arm: str, joints: tuple[str, ...], base_site: str | None) -> None:
+    def __init__(self, world: World, arm: str, joints: tuple[str, ...], base_site: str | None,
+                 singular_sigma: float, singular_damping: float) -> None:
         self.arm = arm
+        self.singular_sigma = singular_sigma
+        self.singular_damping = singular_damping
         self.model = world.model
         self.index = np.array([world.joint_index[j] for j in joints])
         self._qpos_adr = world.qpos_adr
@@ -207,9 +213,15 @@ class ArmResolver:
         self._task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(r_cmd), p_cmd))
         jac = self._task.compute_jacobian(self.configuration)[:, self.dofs]
         sigma_min = float(np.linalg.svd(jac, compute_uv=False)[-1])
+        # Damped least squares with damping that grows as the arm nears a singularity (Nakamura and
+        # Hanafusa's variable damping): far from one the solve is exact, at one the singular direction
+        # gets no motion instead of an arbitrarily large, sign-flipping one.
+        damping = 1e-6
+        if sigma_min < self.singular_sigma:
+            damping += self.singular_damping * (1.0 - (sigma_min / self.singular_sigma) ** 2)
         try:
             vel = mink.solve_ik(self.configuration, [self._task, self._posture], dt=period, solver="daqp",
-                                damping=1e-4, limits=self._limits, constraints=[self._frozen])
+                                damping=damping, limits=self._limits, constraints=[self._frozen])
         except mink.NoSolutionFound:
             return ResolveResult(np.zeros(len(self.index)), 1.0, sigma_min, ok=False)
         qdot = np.asarray(vel)[self.dofs]

@@ -121,10 +121,11 @@ class RateModes:
 
     def __post_init__(self) -> None:
         w = self.world
+        fts = (self.fts.singular_sigma, self.fts.singular_damping)
         self.resolvers = {
-            "fts_left": ArmResolver(w, "fts_left", tuple(f"fts_left_{j}" for j in ARM_JOINTS), "fts_body"),
-            "fts_right": ArmResolver(w, "fts_right", tuple(f"fts_right_{j}" for j in ARM_JOINTS), "fts_body"),
-            "rms": ArmResolver(w, "rms", RMS_JOINTS, None),
+            "fts_left": ArmResolver(w, "fts_left", tuple(f"fts_left_{j}" for j in ARM_JOINTS), "fts_body", *fts),
+            "fts_right": ArmResolver(w, "fts_right", tuple(f"fts_right_{j}" for j in ARM_JOINTS), "fts_body", *fts),
+            "rms": ArmResolver(w, "rms", RMS_JOINTS, None, self.rms.singular_sigma, self.rms.singular_damping),
         }
         self.inputs = {"thc": InputStream(), "rhc": InputStream(), "rms_joint": InputStream()}
         self.status = {arm: ArmStatus() for arm in self.resolvers}
