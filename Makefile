@@ -19,6 +19,7 @@ bench: system-deps $(STAMP)
 	$(PY) bench/sim_rtf.py
 	$(PY) bench/telemetry_latency.py
 	$(PY) bench/cameras.py
+	$(PY) bench/ik.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

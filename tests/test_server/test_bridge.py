@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from server.bridge import SimNode
@@ -168,3 +169,49 @@ def test_the_contract_and_the_sim_name_the_same_modes() -> None:
 
     assert modes.ARMS == m.ARMS and modes.FTS_MODES == m.FTS_MODES and modes.RMS_MODES == m.RMS_MODES
     assert modes.ARM_JOINTS == m.MINIMASTER_JOINTS
+
+
+def test_contingency_drive_needs_its_enable_switch_in_the_same_command_block(node: SimNode) -> None:
+    reply = send(node, "mode", {"arm": "rms", "mode": "direct_drive", "discretes": {"direct_drive_enable": False}})
+    assert reply["ok"] is False and "DIRECT DRIVE ENABLE" in reply["error"]
+    assert node.loop.modes["rms"] == "hold" and node.discretes == {}, "a refused command changes nothing"
+    reply = send(node, "mode", {"arm": "rms", "mode": "backup_drive", "discretes": {"direct_drive_enable": True}})
+    assert reply["ok"] is False and "BACKUP DRIVE ENABLE" in reply["error"]
+    reply = send(node, "mode", {"arm": "rms", "mode": "direct_drive", "discretes": {"direct_drive_enable": True}})
+    assert reply == {"ok": True, "arm": "rms", "mode": "direct_drive"}
+    assert node.discretes == {"direct_drive_enable": True}
+
+
+def test_hand_controller_and_fly_to_verbs_reply_with_what_they_set(node: SimNode) -> None:
+    reply = send(node, "hand_controller", {"arm": "fts_right", "frame": "camera", "camera": "fts_head"})
+    assert reply == {"ok": True, "arm": "fts_right", "frame": "camera", "camera": "fts_head", "scale": "coarse"}
+    reply = send(node, "hand_controller", {"frame": "sideways"})
+    assert reply["ok"] is False and "unknown frame" in reply["error"]
+    node.step(0.05)
+    assert node.states[-1].hc == m.HcState("fts_right", "camera", "fts_head", "coarse")
+    ee = node.states[-1].poses["rms_end_effector"]
+    reply = send(node, "fly_to", {"position": list(ee[:3]), "quat": list(ee[3:])})
+    assert reply["ok"] is False and "auto_sequence" in reply["error"]
+    assert send(node, "mode", {"arm": "rms", "mode": "auto_sequence"})["ok"]
+    reply = send(node, "fly_to", {"position": [ee[0], ee[1], ee[2] + 0.5], "quat": list(ee[3:])})
+    assert reply["ok"] is True and reply["status"] == "flying"
+    node.step(0.05)
+    assert node.states[-1].fly_to is not None and node.states[-1].fly_to.position[2] == pytest.approx(ee[2] + 0.5)
+
+
+def test_hand_controller_streams_on_the_bus_drive_the_arm_and_bad_samples_are_counted(node: SimNode) -> None:
+    assert send(node, "mode", {"arm": "fts_left", "mode": "cartesian"})["ok"]
+    tool0 = node.loop.world.data.site("fts_left_tool").xpos.copy()
+    for _ in range(50):
+        node.bus.put("fts/input/thc", json.dumps({"v": [0.0, 0.0, 0.5]}).encode())
+        node.bus.put("fts/input/rhc", json.dumps({"w": [0.0, 0.0, 0.0]}).encode())
+        node.step(0.02)
+    moved = node.loop.world.data.site("fts_left_tool").xpos - tool0
+    assert np.linalg.norm(moved) > 0.05, "0.5 deflection for 1 s at 0.15 m/s full scale"
+    before = node.rejected["input"]
+    for payload in (b'{"v": [2.0, 0.0, 0.0]}', b'{"v": [0.0, 0.0]}', b'{"v": [NaN, 0, 0]}'):
+        node.bus.put("fts/input/thc", payload)
+        node.step(0.02)
+    node.bus.put("fts/input/rms_joint", json.dumps({"joint": "fts_left_elbow_pitch", "rate": 0.1}).encode())
+    node.step(0.02)
+    assert node.rejected["input"] == before + 4
