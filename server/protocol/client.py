@@ -124,6 +124,22 @@ class Client:
             raise CommandRefused(verb, reply.error or "refused")
         return reply.data
 
+    def send_input(self, device: str, sample: object) -> None:
+        """Publishes one input sample (a ``messages.INPUTS`` dataclass) on ``<prefix>/input/<device>``.
+
+        Hand-controller streams are latest-wins and go stale after ``Info.cartesian[arm].stale_after_s``,
+        so a driver sends at a steady rate (20 Hz or more), zeros at rest.
+
+        Raises:
+            ProtocolError: For an unknown device or a sample of the wrong type.
+        """
+        kind = msg.INPUTS.get(device)
+        if kind is None:
+            raise ProtocolError(f"unknown input device {device!r}; devices: {', '.join(msg.INPUTS)}")
+        if not isinstance(sample, kind):
+            raise ProtocolError(f"{device} takes {kind.__name__}, got {type(sample).__name__}")
+        self.bus.put(self.keys.input(device), codec.encode(sample))
+
     def close(self) -> None:
         for sub in self._subs:
             sub.close()

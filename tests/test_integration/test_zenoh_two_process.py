@@ -118,3 +118,28 @@ def test_fts_client_replay_drives_the_arm_in_another_process(sim, tmp_path) -> N
     bad.write_text('{"t": 0, "device": "minimaster/left", "payload": {"q": [1, 2]}}\n')
     refused = run_cli(["server.protocol.cli", "--connect", endpoint, "replay", str(bad)])
     assert refused.returncode == 2 and "bad.jsonl:1" in refused.stderr
+
+
+def test_a_driver_flies_the_rms_over_zenoh_and_a_dead_driver_holds_it(sim) -> None:
+    from server.protocol import messages as m
+
+    _, client, _ = sim
+    client.cmd("reset")
+    client.cmd("mode", arm="rms", mode="orbiter_unloaded")
+    start = client.wait_for_state().poses["rms_end_effector"]
+    assert client.wait_for_state().hc.arm == "rms"
+    t_end = time.monotonic() + 3.0
+    while time.monotonic() < t_end:  # a device driver at 50 Hz: full up-deflection on the THC
+        client.send_input("thc", m.TranslationInput(v=(0.0, 0.0, 1.0)))
+        client.send_input("rhc", m.RotationInput(w=(0.0, 0.0, 0.0)))
+        time.sleep(0.02)
+    moving = client.wait_for_state()
+    assert moving.poses["rms_end_effector"][2] > start[2] + 0.2, "the end effector rose"
+    # The driver dies mid-deflection: the arm holds and the caution says which stream went quiet.
+    held = client.wait_until(lambda s: "input_stale/thc" in {a.id for a in s.cw}, timeout=5.0)
+    client.wait_until(lambda s: max(abs(s.joints[j].qd) for j in s.joints if j.startswith("rms_")) < 2e-3,
+                      timeout=15.0)
+    with pytest.raises(Exception, match="devices"):
+        client.send_input("joystick", m.TranslationInput(v=(0.0, 0.0, 0.0)))
+    client.cmd("mode", arm="rms", mode="hold")
+    assert held.mode["rms"] == "orbiter_unloaded"
