@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless, CPU only
 
+from server.bridge.authority import AuthorityConfig
 from server.bridge.node import SimNode  # noqa: E402
 from server.bridge.video import RenderJob, VideoFeed, VideoSettings, encode_jpeg, parse_size  # noqa: E402
 from server.protocol.bus import Bus  # noqa: E402
@@ -32,6 +33,7 @@ class RobotSideSettings:
         state_rate_hz: Telemetry rate (>= 50 Hz by contract).
         max_catch_up_s: After a stall longer than this, the sim drops the lost time instead of racing.
         video: Camera video (rate 0 turns it off: no render thread, no EGL context).
+        authority: Command-authority rules and timeouts.
     """
 
     tick_hz: float = 100.0
@@ -39,6 +41,7 @@ class RobotSideSettings:
     max_catch_up_s: float = 0.1
     prefix: str = DEFAULT_PREFIX
     video: VideoSettings = field(default_factory=VideoSettings)
+    authority: AuthorityConfig = field(default_factory=AuthorityConfig)
 
 
 class RenderSlot:
@@ -99,7 +102,7 @@ class RobotSide:
         self.settings = settings or RobotSideSettings()
         self.loop = loop or SimLoop()
         self.node = SimNode(self.loop, bus, Keys(self.settings.prefix), self.settings.state_rate_hz,
-                            video=self.settings.video)
+                            video=self.settings.video, authority=self.settings.authority)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._render_thread: threading.Thread | None = None
@@ -227,8 +230,25 @@ def build_parser() -> argparse.ArgumentParser:
                         help="video image size (default %(default)s)")
     parser.add_argument("--video-quality", type=int, default=defaults.jpeg_quality,
                         help="JPEG quality 1-95 (default %(default)s)")
+    add_authority_arguments(parser)
     add_zenoh_arguments(parser, default_listen=(DEFAULT_ENDPOINT,))
     return parser
+
+
+def add_authority_arguments(parser: argparse.ArgumentParser) -> None:
+    d = AuthorityConfig()
+    group = parser.add_argument_group("command authority")
+    group.add_argument("--require-authority", action="store_true",
+                       help="refuse every command (but estop) while no station holds authority")
+    group.add_argument("--takeover-timeout", type=float, default=d.takeover_timeout_s, metavar="S",
+                       help="an unanswered takeover succeeds after S seconds (default %(default)s)")
+    group.add_argument("--holder-timeout", type=float, default=d.holder_timeout_s, metavar="S",
+                       help="a holder silent for S seconds loses authority and the arms hold (default %(default)s)")
+
+
+def authority_from_args(args: argparse.Namespace) -> AuthorityConfig:
+    return AuthorityConfig(takeover_timeout_s=args.takeover_timeout, holder_timeout_s=args.holder_timeout,
+                           required=args.require_authority)
 
 
 def wait_for_signal() -> None:
@@ -252,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     bus = ZenohBus(settings_from_args(args))
     side = RobotSide(bus, RobotSideSettings(state_rate_hz=args.state_rate, prefix=args.prefix,
-                                            video=video)).start()
+                                            video=video, authority=authority_from_args(args))).start()
     _log.info("robot side running; zenoh listen=%s connect=%s", bus.settings.listen, bus.settings.connect)
     try:
         wait_for_signal()

@@ -6,6 +6,7 @@ import time
 from collections.abc import Callable
 from importlib import metadata
 
+from server.bridge.authority import FREE_VERBS, AuthorityConfig
 from server.protocol import messages as msg
 from server.protocol.codec import dumps
 from server.protocol.keys import CONTRACT_VERSION
@@ -14,7 +15,8 @@ from server.sim.modes import AVAILABLE
 
 
 def state_message(state: SimState, seq: int, authority: str | None, wall_time: float | None = None,
-                  discretes: dict[str, bool] | None = None) -> msg.State:
+                  discretes: dict[str, bool] | None = None,
+                  authority_pending: dict[str, object] | None = None) -> msg.State:
     return msg.State(
         seq=seq,
         sim_time=state.sim_time,
@@ -31,6 +33,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         lights=dict(state.light_levels),
         discretes=dict(discretes or {}),
         hc=msg.HcState(**state.hc) if state.hc else None,  # type: ignore[arg-type]
+        authority_pending=msg.AuthorityPending(**authority_pending) if authority_pending else None,  # type: ignore[arg-type]
         poses={name: tuple(pose) for name, pose in state.poses.items()},  # type: ignore[misc]
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
@@ -38,7 +41,8 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
 
 
 def state_payload(state: SimState, seq: int, authority: str | None, clock: Callable[[], float] = time.time,
-                  discretes: dict[str, bool] | None = None) -> bytes:
+                  discretes: dict[str, bool] | None = None,
+                  authority_pending: dict[str, object] | None = None) -> bytes:
     """The JSON of :func:`state_message`, built straight from the arrays: this runs at 60 Hz on the
     robot side's loop thread, and building the dataclasses first costs twice as much. ``wall_time`` is
     stamped last, right before serialising, so it marks the moment of publication.
@@ -62,6 +66,7 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "hc": state.hc or None,
         "poses": state.poses,
         "fly_to": state.fly_to,
+        "authority_pending": authority_pending,
     }
     data["wall_time"] = clock()
     return dumps(data)
@@ -75,7 +80,7 @@ def package_version() -> str:
 
 
 def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
-                 video: msg.VideoInfo | None = None) -> msg.Info:
+                 video: msg.VideoInfo | None = None, authority: AuthorityConfig | None = None) -> msg.Info:
     w = loop.world
     return msg.Info(
         version=package_version(),
@@ -100,6 +105,8 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         lights_on_max=loop.lights.max_on,
         video=video or msg.VideoInfo(cameras=w.cameras),
         cartesian=cartesian_info(loop),
+        authority=msg.AuthorityInfo(a.required, a.takeover_timeout_s, a.request_timeout_s, a.holder_timeout_s,
+                                    FREE_VERBS) if (a := authority) else None,
     )
 
 

@@ -11,6 +11,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 
+from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
 from server.bridge.mapping import info_message, state_payload
 from server.bridge.video import VideoFeed, VideoSettings
 from server.protocol import codec
@@ -20,6 +21,7 @@ from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
 from server.sim.exceptions import ModeUnavailableError, SimError
 from server.sim.loop import SimLoop
+from server.sim.safety import Caution
 
 _log = logging.getLogger(__name__)
 
@@ -41,12 +43,13 @@ class SimNode:
         clock: Wall clock for ``wall_time`` stamps.
         video: Video settings; off (rate 0) by default, since frames need a render thread that only the
             composition root (server/app.py) runs. :attr:`video` routes and hands it render jobs.
-        monotonic: Clock for video routing expiry and feed health.
+        monotonic: Clock for video routing expiry, feed health and authority timeouts.
+        authority: Command-authority rules (:mod:`server.bridge.authority`).
     """
 
     def __init__(self, loop: SimLoop, bus: Bus, keys: Keys | None = None, state_rate_hz: float = 60.0,
                  clock: Callable[[], float] = time.time, video: VideoSettings | None = None,
-                 monotonic: Callable[[], float] = time.monotonic) -> None:
+                 monotonic: Callable[[], float] = time.monotonic, authority: AuthorityConfig | None = None) -> None:
         self.loop = loop
         self.bus = bus
         self.keys = keys or Keys()
@@ -64,9 +67,13 @@ class SimNode:
             "mode": self._mode,
             "hand_controller": self._hand_controller,
             "fly_to": self._fly_to,
+            "authority": self._authority,
         }
         self.seq = 0
-        self.authority: str | None = None
+        self.log_seq = 0
+        self.authority = Authority(authority or AuthorityConfig())
+        self._monotonic = monotonic
+        self._heard: dict[str, float] = {}  # station -> when its panel or heartbeat last arrived
         self.discretes: dict[str, bool] = {}
         self._incoming_discretes: dict[str, bool] = {}
         self._inputs: dict[str, bytes] = {}
@@ -76,11 +83,14 @@ class SimNode:
         self.video = VideoFeed(bus, self.keys, video or VideoSettings(rate_hz=0.0), loop.world.cameras,
                                clock=monotonic, wall_clock=clock)
         self._next_video = loop.sim_time
-        self._info = codec.encode(info_message(loop, tuple(self._handlers), state_rate_hz, self.video.info()))
+        self._info = codec.encode(info_message(loop, tuple(self._handlers), state_rate_hz, self.video.info(),
+                                               self.authority.config))
         self._subs: list[Subscription] = [
             bus.serve(self.keys.cmd_any, self._requests.put),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
             bus.subscribe(self.keys.input_any, self._on_input),
+            bus.subscribe(self.keys.station_any("panel"), self._on_station),
+            bus.subscribe(self.keys.station_any("alive"), self._on_station),
         ]
 
     def _on_input(self, sample: Sample) -> None:
@@ -88,9 +98,18 @@ class SimNode:
         with self._inputs_lock:
             self._inputs[sample.key] = sample.payload
 
+    def _on_station(self, sample: Sample) -> None:
+        station = self.keys.station_of(sample.key)
+        if station:
+            with self._inputs_lock:
+                self._heard[station] = self._monotonic()
+
     def _drain_inputs(self) -> None:
         with self._inputs_lock:
             inputs, self._inputs = self._inputs, {}
+            heard, self._heard = self._heard, {}
+        for station, at in heard.items():
+            self.authority.seen(station, at)
         head = f"{self.keys.prefix}/input/"
         for key, payload in inputs.items():
             device = key[len(head):]
@@ -100,6 +119,10 @@ class SimNode:
                 continue
             try:
                 sample = codec.decode(kind, payload)
+                self.authority.seen(sample.station, self._monotonic())
+                if not self.authority.may_input(sample.station):
+                    self.rejected["input_no_authority"] += 1
+                    continue
                 if isinstance(sample, msg.MinimasterInput):
                     self.loop.teleop_input(_MINIMASTERS[device], sample.q, sample.freeze, sample.grip)
                 elif isinstance(sample, msg.TranslationInput):
@@ -115,6 +138,11 @@ class SimNode:
     def step(self, dt: float) -> None:
         """Serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
         self._drain_inputs()
+        holder = self.authority.holder
+        for event in self.authority.tick(self._monotonic()):
+            self._log_event("authority", None, {"event": event}, True, None)
+        if holder is not None and self.authority.holder is None:
+            self.loop.hold_all()  # the operator's station went silent: nobody is flying the arms
         for _ in range(MAX_COMMANDS_PER_TICK):
             try:
                 request = self._requests.get_nowait()
@@ -143,10 +171,16 @@ class SimNode:
         handler = self._handlers.get(verb)
         if handler is None:
             return self._refuse("unknown_verb", f"unknown verb {verb!r}; known verbs: {', '.join(self._handlers)}")
+        body: object = None
         try:
             body = codec.loads(payload) if payload.strip() else {}
             if not isinstance(body, dict):
                 raise ProtocolError(f"command payload must be a JSON object, got {type(body).__name__}")
+            station = body.get("station")
+            if station is not None and not isinstance(station, str):
+                raise ProtocolError(f"station must be a string, got {type(station).__name__}")
+            self.authority.seen(station, self._monotonic())
+            self.authority.check(station, verb)
             discretes = _discretes(body.pop("discretes", None))
             # A handler judges the command with the flags it carries (a contingency mode needs its
             # enable switch on in the same block that asks for it).
@@ -158,17 +192,40 @@ class SimNode:
                 self.discretes = discretes
             if verb == "discretes":
                 data = {"discretes": dict(self.discretes)}
+            self._log_event(verb, station, body, True, None)
             return msg.Reply(ok=True, data=data)
+        except AuthorityError as exc:
+            self._log_event(verb, body.get("station") if isinstance(body, dict) else None, body, False, str(exc))
+            return self._refuse("no_authority" if verb != "authority" else "authority", str(exc))
         except (ProtocolError, SimError) as exc:
+            args = body if isinstance(body, dict) else None
+            self._log_event(verb, args.get("station") if args else None, args, False, str(exc))
             return self._refuse(verb, str(exc))
+
+    def _log_event(self, verb: str, station: str | None, args: dict | None, ok: bool, error: str | None) -> None:
+        """Publishes one handled command on ``<prefix>/log/cmd``: stations show and store what the others
+        command (seed WH 1A: "display them, act on them, or at least store them")."""
+        self.log_seq += 1
+        entry = {"seq": self.log_seq, "wall_time": self._clock(), "sim_time": self.loop.sim_time, "verb": verb,
+                 "station": station, "args": args, "ok": ok, "error": error}
+        try:
+            self.bus.put(self.keys.command_log, codec.dumps(entry))
+        except ProtocolError:  # args a client sent that JSON cannot carry back: log without them
+            entry["args"] = None
+            self.bus.put(self.keys.command_log, codec.dumps(entry))
 
     def publish_state(self) -> None:
         self.seq += 1
         snap = self.loop.snapshot()
-        lost = self.video.cautions()
-        if lost:
-            snap = dataclasses.replace(snap, cautions=snap.cautions + lost)
-        self.bus.put(self.keys.state, state_payload(snap, self.seq, self.authority, self._clock, self.discretes))
+        extra = list(self.video.cautions())
+        if self.authority.lost is not None:
+            extra.append(Caution(f"authority_lost/{self.authority.lost}", "caution",
+                                 f"AUTHORITY LOST: {self.authority.lost.upper()}"))
+        if extra:
+            snap = dataclasses.replace(snap, cautions=snap.cautions + tuple(extra))
+        self.bus.put(self.keys.state, state_payload(
+            snap, self.seq, self.authority.holder, self._clock, self.discretes,
+            self.authority.pending_state(self._monotonic())))
 
     def close(self) -> None:
         self.video.close()
@@ -190,6 +247,12 @@ class SimNode:
             raise ModeUnavailableError(f"{cmd.mode} needs the {enable.upper().replace('_', ' ')} backup switch on")
         self.loop.set_mode(cmd.arm, cmd.mode)
         return {"arm": cmd.arm, "mode": cmd.mode}
+
+    def _authority(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.AuthorityCommand, body)
+        outcome = self.authority.act(cmd.station, cmd.action, self._monotonic())
+        return {"holder": self.authority.holder, "outcome": outcome,
+                "pending": self.authority.pending_state(self._monotonic())}
 
     def _hand_controller(self, body: dict) -> dict:
         cmd = codec.from_data(msg.HandController, body)

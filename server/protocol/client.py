@@ -11,6 +11,7 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -30,7 +31,8 @@ class Client:
     Args:
         connect: Zenoh endpoints to connect to (ignored when ``bus`` is given).
         prefix: Key prefix of the contract.
-        station: Station id stamped on every command (command authority comes with issue 5).
+        station: Station id stamped on every command and input (the robot side checks it against command
+            authority).
         bus: An existing bus to use instead of opening a Zenoh session; the caller then owns it.
         timeout: Default reply timeout for commands, in seconds.
     """
@@ -51,6 +53,8 @@ class Client:
         self._cond = threading.Condition()
         self._state: msg.State | None = None
         self.bad_states = 0
+        self._closing = threading.Event()
+        self._heartbeat: threading.Thread | None = None
         self._subs: list[Subscription] = [bus.subscribe(self.keys.state, self._on_state)]
 
     @property
@@ -124,6 +128,67 @@ class Client:
             raise CommandRefused(verb, reply.error or "refused")
         return reply.data
 
+    def on_command_log(self, callback: Callable[[msg.CommandLogEntry], None]) -> Subscription:
+        """Calls ``callback`` with every command the robot side handles, from any station or client."""
+        def on_sample(sample: Sample) -> None:
+            try:
+                callback(codec.decode(msg.CommandLogEntry, sample.payload))
+            except ProtocolError:
+                pass
+
+        sub = self.bus.subscribe(self.keys.command_log, on_sample)
+        self._subs.append(sub)
+        return sub
+
+    def on_video(self, camera: str, callback: Callable[[msg.VideoFrame, bytes], None]) -> Subscription:
+        """Calls ``callback(meta, jpeg)`` for every frame of ``camera``. The robot side renders a camera only
+        while a station routes it or a ``video_request`` asked for it (see :meth:`request_video`)."""
+        def on_sample(sample: Sample) -> None:
+            try:
+                meta = codec.decode(msg.VideoFrame, sample.attachment or b"")
+            except ProtocolError:
+                return
+            callback(meta, sample.payload)
+
+        sub = self.bus.subscribe(self.keys.video(camera), on_sample)
+        self._subs.append(sub)
+        return sub
+
+    def request_video(self, *cameras: str, ttl_s: float = 5.0) -> dict[str, Any]:
+        """Asks the robot side to render ``cameras`` for ``ttl_s`` seconds (renew before it runs out)."""
+        return self.cmd("video_request", cameras=list(cameras), ttl_s=ttl_s)
+
+    def authority(self, action: str) -> dict[str, Any]:
+        """``request``, ``release``, ``grant``, ``deny`` or ``takeover`` command authority for this client's
+        station id. While this client might hold authority it sends a heartbeat once a second, so the robot
+        side does not release it as silent.
+
+        Raises:
+            ValueError: Without a station id.
+            CommandRefused: If the authority rules refuse the action, with the reason.
+        """
+        if self.station is None:
+            raise ValueError("authority needs a station id: Client(..., station=ID)")
+        data = self.cmd("authority", action=action)
+        if action in ("request", "takeover"):
+            self._start_heartbeat()
+        return data
+
+    def _start_heartbeat(self, period_s: float = 1.0) -> None:
+        if self._heartbeat is not None:
+            return
+        assert self.station is not None
+        key = self.keys.station(self.station, "alive")
+        beat = codec.encode(msg.Heartbeat(station=self.station))
+
+        def run() -> None:
+            while not self._closing.wait(period_s):
+                self.bus.put(key, beat)
+
+        self.bus.put(key, beat)
+        self._heartbeat = threading.Thread(target=run, name=f"heartbeat-{self.station}", daemon=True)
+        self._heartbeat.start()
+
     def send_input(self, device: str, sample: object) -> None:
         """Publishes one input sample (a ``messages.INPUTS`` dataclass) on ``<prefix>/input/<device>``.
 
@@ -138,9 +203,15 @@ class Client:
             raise ProtocolError(f"unknown input device {device!r}; devices: {', '.join(msg.INPUTS)}")
         if not isinstance(sample, kind):
             raise ProtocolError(f"{device} takes {kind.__name__}, got {type(sample).__name__}")
+        if self.station is not None and getattr(sample, "station", None) is None:
+            sample = dataclasses.replace(sample, station=self.station)  # type: ignore[type-var]
         self.bus.put(self.keys.input(device), codec.encode(sample))
 
     def close(self) -> None:
+        self._closing.set()
+        if self._heartbeat is not None:
+            self._heartbeat.join(timeout=2.0)
+            self._heartbeat = None
         for sub in self._subs:
             sub.close()
         self._subs.clear()

@@ -76,6 +76,15 @@ class Keys:
     def station(self, station_id: str, topic: str) -> str:
         return f"{self.prefix}/station/{check_chunk(station_id, 'station id')}/{check_chunk(topic, 'topic')}"
 
+    @property
+    def command_log(self) -> str:
+        return f"{self.prefix}/log/cmd"
+
+    def station_of(self, key: str) -> str:
+        """The station id of a ``<prefix>/station/<id>/...`` key, or ``""``."""
+        head = f"{self.prefix}/station/"
+        return key[len(head):].split("/", 1)[0] if key.startswith(head) else ""
+
     def verb_of(self, key: str) -> str:
         """The verb of a ``<prefix>/cmd/<verb>`` key, or ``""`` if the key is not a command key."""
         head = f"{self.prefix}/cmd/"

@@ -94,6 +94,18 @@ class State:
     controllers act on with the axes their deflections are in. World: x forward, y port, z up (metres)."""
     fly_to: FlyToState | None = None
     """The RMS fly-to target (world frame) and how far along it is, while one is designated."""
+    authority_pending: AuthorityPending | None = None
+    """A station waiting for command authority from the holder, while one is."""
+
+
+@dataclass(frozen=True)
+class AuthorityPending:
+    """``State.authority_pending``: who asks, how (``request`` lapses, ``takeover`` succeeds when the time
+    runs out unless the holder denies it), and the seconds left."""
+
+    station: str
+    action: Literal["request", "takeover"]
+    expires_in_s: float
 
 
 @dataclass(frozen=True)
@@ -388,6 +400,18 @@ class Info:
     modes_available: dict[str, tuple[str, ...]] = field(default_factory=dict)
     """The subset of ``modes`` this version runs; ``mode`` refuses the rest with a reason."""
     cartesian: dict[str, CartesianInfo] = field(default_factory=dict)
+    authority: AuthorityInfo | None = None
+
+
+@dataclass(frozen=True)
+class AuthorityInfo:
+    """``Info.authority``: the command-authority rules in force (docs/bus.md, "Command authority")."""
+
+    required: bool
+    takeover_timeout_s: float
+    request_timeout_s: float
+    holder_timeout_s: float
+    free_verbs: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -431,6 +455,38 @@ class HandController:
 
 
 @dataclass(frozen=True)
+class AuthorityCommand:
+    """``authority``: ``request``, ``release``, ``grant``, ``deny`` or ``takeover`` command authority for
+    ``station`` (docs/bus.md, "Command authority"). Replies ``{"ok": true, "holder", "outcome", "pending"}``."""
+
+    station: str
+    action: Literal["request", "release", "grant", "deny", "takeover"]
+
+
+@dataclass(frozen=True)
+class CommandLogEntry:
+    """``<prefix>/log/cmd``: one command the robot side handled (or an authority event), for every station
+    to show and store."""
+
+    seq: int
+    wall_time: float
+    sim_time: float
+    verb: str
+    station: str | None
+    args: dict[str, Any] | None
+    ok: bool
+    error: str | None
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """``<prefix>/station/<id>/alive``: a client holding authority without a panel shows it is alive."""
+
+    station: str
+    wall_time: float = 0.0
+
+
+@dataclass(frozen=True)
 class FlyToCommand:
     """``fly_to``: fly the RMS end effector to this world-frame pose (RMS in ``auto_sequence`` only);
     ``quat`` is (w, x, y, z). Rate limited; ``State.fly_to`` reports progress."""
@@ -457,6 +513,7 @@ COMMANDS: dict[str, type] = {
     "mode": SetMode,
     "hand_controller": HandController,
     "fly_to": FlyToCommand,
+    "authority": AuthorityCommand,
 }
 """Verb to command dataclass, for the robot side's dispatcher and for clients."""
 

@@ -292,6 +292,14 @@ class SimLoop:
         self._all_hold()
         self.servos.hold(self.world.q())
 
+    def hold_all(self) -> None:
+        """Every arm to hold where its setpoints are (bumpless), e.g. when the operator's station is lost."""
+        for arm in ARMS:
+            for group in ARM_GROUPS[arm]:
+                idx = self.servos.group_index[group]
+                self.servos.target[idx] = self.servos.setpoint[idx]
+        self._all_hold()
+
     def _all_hold(self) -> None:
         self.modes = dict.fromkeys(ARMS, "hold")
         for arm in ARMS:

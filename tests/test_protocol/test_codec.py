@@ -43,6 +43,13 @@ SAMPLES = [
     m.PtzInfo(pan=(-170.0, 170.0), tilt=(-80.0, 80.0), fovy=(8.0, 60.0), pan_rate=15.0, tilt_rate=15.0,
               zoom_rate=10.0),
     m.VideoInfo(rate_hz=10.0, width=320, height=240, cameras=("fts_head",)),
+    m.AuthorityPending(station="ssf", action="takeover", expires_in_s=4.5),
+    m.AuthorityCommand(station="afd", action="request"),
+    m.CommandLogEntry(seq=3, wall_time=1.7e9, sim_time=2.0, verb="mode", station="afd",
+                      args={"arm": "rms", "mode": "hold"}, ok=False, error="why"),
+    m.Heartbeat(station="script", wall_time=1.7e9),
+    m.AuthorityInfo(required=False, takeover_timeout_s=10.0, request_timeout_s=30.0, holder_timeout_s=5.0,
+                    free_verbs=("estop",)),
     m.HcState(arm="fts_left", frame="camera", camera="fts_head", scale="vernier"),
     m.FlyToState(position=(-5.0, 1.0, 3.0), quat=(1.0, 0.0, 0.0, 0.0), status="settling"),
     m.HandController(frame="tool", scale="coarse", station="afd"),
@@ -70,7 +77,8 @@ def test_every_message_class_has_a_round_trip_sample() -> None:
 def test_state_wire_format_matches_the_contract() -> None:
     data = json.loads(codec.encode(SAMPLES[2]))
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
-                         "lights", "discretes", "hc", "poses", "fly_to"}
+                         "lights", "discretes", "hc", "poses", "fly_to",
+                         "authority_pending"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 
