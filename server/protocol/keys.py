@@ -28,6 +28,13 @@ def check_chunk(chunk: str, what: str = "name") -> str:
     return chunk
 
 
+def versioned_prefix(prefix: str = DEFAULT_PREFIX, version: int = CONTRACT_VERSION) -> str:
+    """The key prefix of contract ``version``: v1 is the bare prefix, v2 and later ``<prefix>/v<N>``."""
+    if version < 1:
+        raise ValueError(f"contract versions start at 1, got {version}")
+    return prefix if version == 1 else f"{prefix}/v{version}"
+
+
 @dataclass(frozen=True)
 class Keys:
     """Builds the contract's key expressions under one prefix."""

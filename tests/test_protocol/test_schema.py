@@ -1,0 +1,96 @@
+"""The committed JSON Schemas are exactly what the dataclasses generate, and real payloads validate."""
+
+from __future__ import annotations
+
+import json
+
+import jsonschema
+import pytest
+
+from server.protocol import codec, schema
+from server.protocol import messages as m
+from tests.test_protocol.test_codec import SAMPLES
+
+
+def load(name: str) -> dict:
+    return json.loads((schema.SCHEMA_DIR / f"{name}.json").read_text())
+
+
+def test_the_committed_schemas_are_the_generated_ones() -> None:
+    generated = schema.generate()
+    committed = {p.name for p in schema.SCHEMA_DIR.glob("*.json")}
+    assert committed == set(generated), "run: python -m server.protocol.schema --write"
+    for name, body in generated.items():
+        assert (schema.SCHEMA_DIR / name).read_text() == schema.render(body), f"{name} is stale"
+
+
+def test_every_schema_is_valid_json_schema() -> None:
+    for path in schema.SCHEMA_DIR.glob("*.json"):
+        jsonschema.Draft202012Validator.check_schema(json.loads(path.read_text()))
+
+
+@pytest.mark.parametrize("message", [s for s in SAMPLES if (schema.SCHEMA_DIR / f"{type(s).__name__}.json").exists()],
+                         ids=lambda s: type(s).__name__)
+def test_sample_messages_validate_against_their_schema(message: object) -> None:
+    jsonschema.validate(json.loads(codec.encode(message)), load(type(message).__name__))
+
+
+def test_live_state_info_and_log_payloads_validate() -> None:
+    from server.bridge import SimNode
+    from server.protocol import Keys, MemoryBus
+    from server.sim import SimLoop
+
+    bus = MemoryBus()
+    seen: dict[str, list[bytes]] = {"state": [], "log": []}
+    bus.subscribe("fts/state", lambda s: seen["state"].append(s.payload))
+    bus.subscribe("fts/log/cmd", lambda s: seen["log"].append(s.payload))
+    node = SimNode(SimLoop(), bus, Keys())
+    try:
+        future = bus.request_async("fts/cmd/mode", b'{"arm": "rms", "mode": "auto_sequence", "station": "afd"}')
+        node.step(0.05)
+        assert json.loads(future.result(1.0))["ok"]
+        node.step(0.05)
+        jsonschema.validate(json.loads(seen["state"][-1]), load("State"))
+        jsonschema.validate(json.loads(bus.request("fts/info", b"")), load("Info"))
+        jsonschema.validate(json.loads(seen["log"][-1]), load("CommandLogEntry"))
+        jsonschema.validate(json.loads(future.result(1.0)), load("Reply"))
+    finally:
+        node.close()
+
+
+@pytest.mark.parametrize(("name", "payload"), [
+    ("SetMode", {"arm": "rms"}),
+    ("SetMode", {"arm": "rms", "mode": "hold", "force": True}),
+    ("JointTarget", {"joint": "rms_elbow_pitch", "q": "0.5"}),
+    ("TranslationInput", {"v": [0.0, 0.0]}),
+    ("AuthorityCommand", {"station": "afd", "action": "steal"}),
+    ("JointTarget", {"joint": "x", "q": 0.0, "discretes": {"Bad Name": True}}),
+    ("Reply", {"ok": False}),
+])
+def test_the_schemas_refuse_what_the_codec_refuses(name: str, payload: dict) -> None:
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(payload, load(name))
+
+
+def test_every_verb_and_device_has_a_schema() -> None:
+    for cls in (*m.COMMANDS.values(), *m.INPUTS.values()):
+        assert (schema.SCHEMA_DIR / f"{cls.__name__}.json").exists(), cls.__name__
+
+
+def test_a_v2_key_space_lives_beside_v1_without_cross_talk() -> None:
+    from server.protocol import Keys, MemoryBus
+    from server.protocol.keys import versioned_prefix
+
+    v1, v2 = Keys(versioned_prefix(version=1)), Keys(versioned_prefix(version=2))
+    assert (v1.state, v2.state) == ("fts/state", "fts/v2/state")
+    bus = MemoryBus()
+    heard: dict[str, list[str]] = {"v1": [], "v2": []}
+    for name, keys in (("v1", v1), ("v2", v2)):
+        for expr in (keys.input_any, keys.cmd_any, keys.video_any, keys.station_any("panel")):
+            bus.subscribe(expr, lambda s, name=name: heard[name].append(s.key))
+    bus.put(v2.input("thc"), b"{}")
+    bus.put(v2.video("fts_head"), b"")
+    bus.put(v2.station("afd", "panel"), b"{}")
+    bus.put(v1.input("thc"), b"{}")
+    assert heard == {"v1": ["fts/input/thc"], "v2": ["fts/v2/input/thc", "fts/v2/video/fts_head",
+                                                     "fts/v2/station/afd/panel"]}
