@@ -116,6 +116,8 @@ class RobotSide:
         self.wall_elapsed = 0.0
         self.sim_elapsed = 0.0
         self.dropped_s = 0.0
+        self.node.extra_diagnostics = lambda: {"real_time_factor": self.real_time_factor, "dropped_s": self.dropped_s,
+                                               "wall_elapsed_s": self.wall_elapsed}
 
     def start(self) -> RobotSide:
         if self._render_model is not None:

@@ -71,6 +71,7 @@ class SimNode:
         }
         self.seq = 0
         self.log_seq = 0
+        self.extra_diagnostics: Callable[[], dict[str, object]] | None = None
         self.authority = Authority(authority or AuthorityConfig())
         self._monotonic = monotonic
         self._heard: dict[str, float] = {}  # station -> when its panel or heartbeat last arrived
@@ -88,6 +89,7 @@ class SimNode:
         self._subs: list[Subscription] = [
             bus.serve(self.keys.cmd_any, self._requests.put),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
+            bus.serve(self.keys.diagnostics, self._serve_diagnostics),
             bus.subscribe(self.keys.input_any, self._on_input),
             bus.subscribe(self.keys.station_any("panel"), self._on_station),
             bus.subscribe(self.keys.station_any("alive"), self._on_station),
@@ -97,6 +99,22 @@ class SimNode:
         # Hand-controller streams are latest-wins: a flood costs one decode per device per tick.
         with self._inputs_lock:
             self._inputs[sample.key] = sample.payload
+
+    def diagnostics(self) -> dict[str, object]:
+        """Counters a maintainer or safety officer reads on ``<prefix>/diagnostics``: refused messages per
+        reason, state and command-log sequence numbers, plus whatever the composition root adds (pacing)."""
+        out: dict[str, object] = {"rejected": dict(self.rejected), "state_seq": self.seq, "log_seq": self.log_seq,
+                                  "sim_time": self.loop.sim_time, "authority": self.authority.holder}
+        if self.extra_diagnostics is not None:
+            out.update(self.extra_diagnostics())
+        return out
+
+    def _serve_diagnostics(self, request: Request) -> None:
+        # Read from a bus thread: counters may be a tick stale, never inconsistent enough to matter.
+        try:
+            request.reply(codec.dumps(self.diagnostics()))
+        except (RuntimeError, ProtocolError) as exc:  # a counter dict resized mid-copy: say so, don't crash
+            request.reply(codec.dumps({"error": str(exc)}))
 
     def _on_station(self, sample: Sample) -> None:
         station = self.keys.station_of(sample.key)
@@ -134,6 +152,9 @@ class SimNode:
             except (ProtocolError, SimError) as exc:
                 self.rejected["input"] += 1
                 _log.info("refused input on %s: %s", key, exc)
+            except Exception:  # as for commands: count it, log it, carry on
+                self.rejected["input_internal_error"] += 1
+                _log.exception("input on %s failed", key)
 
     def step(self, dt: float) -> None:
         """Serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
@@ -201,6 +222,9 @@ class SimNode:
             args = body if isinstance(body, dict) else None
             self._log_event(verb, args.get("station") if args else None, args, False, str(exc))
             return self._refuse(verb, str(exc))
+        except Exception as exc:  # a bug of ours must cost the client one refusal, never the loop
+            _log.exception("command %s failed", verb)
+            return self._refuse("internal_error", f"internal error handling {verb}: {type(exc).__name__}")
 
     def _log_event(self, verb: str, station: str | None, args: dict | None, ok: bool, error: str | None) -> None:
         """Publishes one handled command on ``<prefix>/log/cmd``: stations show and store what the others

@@ -106,6 +106,11 @@ class Client:
         raw = self.bus.request(self.keys.info, b"", self.timeout if timeout is None else timeout)
         return codec.decode(msg.Info, raw)
 
+    def diagnostics(self, timeout: float | None = None) -> dict[str, Any]:
+        """Queries ``<prefix>/diagnostics``: rejected-message counters, sequence numbers, pacing."""
+        raw = self.bus.request(self.keys.diagnostics, b"", self.timeout if timeout is None else timeout)
+        return codec.loads(raw)
+
     def request(self, verb: str, payload: bytes, timeout: float | None = None) -> msg.Reply:
         """Sends raw payload bytes to a verb and returns the reply, whatever it says."""
         raw = self.bus.request(self.keys.cmd(verb), payload, self.timeout if timeout is None else timeout)

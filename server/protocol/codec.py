@@ -33,7 +33,7 @@ def loads(data: bytes | str) -> Any:
         ProtocolError: If the payload is too large, not UTF-8 or not JSON.
     """
     if len(data) > MAX_PAYLOAD_BYTES:
-        raise ProtocolError(f"payload of {len(data)} bytes exceeds the {MAX_PAYLOAD_BYTES} byte limit")
+        raise ProtocolError(f"payload of {len(data)} bytes exceeds the {MAX_PAYLOAD_BYTES} byte (256 KiB) limit")
     if isinstance(data, bytes | bytearray | memoryview):
         try:
             data = bytes(data).decode("utf-8")
@@ -43,6 +43,9 @@ def loads(data: bytes | str) -> Any:
         return json.loads(data, parse_constant=_reject_constant)
     except json.JSONDecodeError as exc:
         raise ProtocolError(f"malformed JSON: {exc}") from None
+    except RecursionError:
+        # "[[[[..." a few thousand deep exhausts the parser's stack; found by the fuzz tests.
+        raise ProtocolError("malformed JSON: nested too deeply") from None
 
 
 def dumps(obj: Any) -> bytes:

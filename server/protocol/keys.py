@@ -84,6 +84,10 @@ class Keys:
         return f"{self.prefix}/station/{check_chunk(station_id, 'station id')}/{check_chunk(topic, 'topic')}"
 
     @property
+    def diagnostics(self) -> str:
+        return f"{self.prefix}/diagnostics"
+
+    @property
     def command_log(self) -> str:
         return f"{self.prefix}/log/cmd"
 
