@@ -22,6 +22,7 @@ from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
 from workstation_ui.model.commands import BusCommandSink  # noqa: E402
 from workstation_ui.model.station import StationModel  # noqa: E402
 from workstation_ui.views.annunciators import AnnunciatorView, history_markdown  # noqa: E402
+from workstation_ui.views.gizmos import FlyToView, HandControllerView  # noqa: E402
 from workstation_ui.views.masters import MastersView  # noqa: E402
 from workstation_ui.views.monitors import MonitorView, diagnostics_markdown, health_markdown  # noqa: E402
 from workstation_ui.views.panel import PanelView, command_log, joint_table  # noqa: E402
@@ -93,6 +94,8 @@ class Station:
         server.initial_camera.look_at = (-7.5, 2.5, 0.0)
         server.initial_camera.up_direction = (0.0, 0.0, 1.0)
         self.scene = RobotSceneView(server, robots.load_scene_model(), root="/bay")
+        self.hand_controller = HandControllerView(server, model)
+        self.fly_to = FlyToView(server, model)
 
         # Main column: stop, status, the PDP matrix, C&W, backup switches (seed WH-22, WH-28, WH-29).
         self.panel = PanelView(server, model)
@@ -205,7 +208,7 @@ class Station:
                 self.model.apply_state(state, received_at=latest[1])
                 self.scene.update({name: j.q for name, j in state.joints.items()})
         self.model.update_conditions()
-        for device, sample in self.model.master_samples():
+        for device, sample in (*self.model.master_samples(), *self.model.input_samples()):
             self.bus.put(self.keys.input(device), codec.encode(sample))
         self._redraw()
         self._publish_panel()
@@ -218,6 +221,8 @@ class Station:
             self._next_text = now + 1.0 / TEXT_HZ
         self.panel.refresh()
         self.pdp.refresh()
+        self.hand_controller.refresh()
+        self.fly_to.refresh()
         self.cw.refresh()
         for view in (self.primary, *self.secondary):
             view.refresh(captions=text_due)

@@ -24,9 +24,10 @@ def build_parser(role: str) -> argparse.ArgumentParser:
     if role == "station":
         add_zenoh_arguments(parser, default_connect=(DEFAULT_ENDPOINT,))
     else:
-        from server.app import add_authority_arguments
+        from server.app import add_authority_arguments, add_link_arguments
 
         add_authority_arguments(parser)
+        add_link_arguments(parser)
         add_zenoh_arguments(parser, default_listen=(DEFAULT_ENDPOINT,))
     return parser
 
@@ -48,11 +49,12 @@ def main(argv: list[str] | None = None) -> int:
     bus = ZenohBus(settings_from_args(args))
     side = None
     if role == "embedded":
-        from server.app import RobotSide, RobotSideSettings, authority_from_args
+        from server.app import RobotSide, RobotSideSettings, authority_from_args, link_from_args
 
         # One Zenoh session serves both: Zenoh delivers a session's own puts and queries locally, so
         # the station talks to the robot side through exactly the contract a remote client uses.
-        side = RobotSide(bus, RobotSideSettings(prefix=args.prefix, authority=authority_from_args(args))).start()
+        side = RobotSide(bus, RobotSideSettings(prefix=args.prefix, authority=authority_from_args(args),
+                                                link=link_from_args(args))).start()
     station = Station(bus, StationSettings(args.station_id, args.host, args.port, prefix=args.prefix)).start()
     print(f"FTS workstation '{args.station_id}' at {station.url}  (zenoh: listen {list(bus.settings.listen)} "
           f"connect {list(bus.settings.connect)})", flush=True)

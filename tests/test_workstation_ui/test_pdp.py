@@ -19,7 +19,7 @@ from workstation_ui.model.panel_config import (
     parse_panel_config,
 )
 
-REQUIRED_PAGES = {"MAIN", "CAMERA", "MODE", "POS CTL", "LIGHTS"}
+REQUIRED_PAGES = {"MAIN", "CAMERA", "MODE", "POS CTL", "RMS JNT", "LIGHTS"}
 
 
 @pytest.fixture
@@ -148,15 +148,17 @@ def test_light_switches_cycle_off_on_dim_and_show_the_level(served) -> None:
         assert sent[-1] == ("light", {"light": "fts_worklight_left", "level": following, "station": "afd"})
 
 
-def test_position_control_frame_and_rate_are_station_settings(served) -> None:
+def test_position_control_frame_and_rate_are_sent_to_the_robot_side(served) -> None:
     model, sent = served
     model.page = "POS CTL"
     model.press(*find(model, "FRAME", "TOOL"))
     model.press(*find(model, "VERNIER"))
     assert (model.frame, model.rate_scale) == ("tool", "vernier")
     faces = model.panel_state().switches
+    # No telemetry yet, so the local settings show (test_rate_inputs.py: robot truth once it reports).
     assert faces[0][1].state == "latched" and faces[0][0].state == "unlit" and faces[1][1].state == "latched"
-    assert sent == []
+    assert sent == [("hand_controller", {"frame": "tool", "station": "afd"}),
+                    ("hand_controller", {"scale": "vernier", "station": "afd"})]
 
 
 def test_presses_off_the_matrix_or_on_blanks_are_refused(served) -> None:
@@ -192,6 +194,20 @@ def test_adding_a_function_is_a_data_change(tmp_path) -> None:
         (lambda d: d["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["TOO LONG X"], "action": "ack"}),
          "longer than"),
         (lambda d: d.update(start_page="NOPE"), "start_page"),
+        (lambda d: d["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["X"], "action": "hc:fts"}),
+         "unknown arm 'fts'"),
+        (lambda d: d["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["X"],
+                                                      "action": "grip:rms:open"}), "unknown gripper arm 'rms'"),
+        (lambda d: d["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["X"],
+                                                      "action": "grip:fts_left:squeeze"}), "open or close"),
+        (lambda d: d["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["X"],
+                                                      "action": "joint:rms_knee"}), "unknown RMS joint 'rms_knee'"),
+        (lambda d: d["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["X"], "action": "drive:++"}),
+         "must be \\+, - or 0"),
+        (lambda d: d["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["X"], "action": "flyto:now"}),
+         "takes 0 argument"),
+        (lambda d: d["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["X"], "action": "ack",
+                                                      "goto": "NOPE"}), "goto: no page 'NOPE'"),
         (lambda d: d["monitors"].update(primary="nope"), "unknown camera 'nope'"),
     ],
 )

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 
+import numpy as np
 import pytest
+import viser
 from viser._gui_handles import GuiEvent
 
 from server.bridge import SimNode
@@ -13,6 +16,7 @@ from server.protocol import messages as m
 from server.sim import SimLoop
 from tests.conftest import free_port
 from workstation_ui.app import Station, StationSettings
+from workstation_ui.model.hand_controllers import quat_to_matrix
 
 
 @pytest.fixture(scope="module")
@@ -138,3 +142,96 @@ def test_the_on_screen_mini_master_drives_the_arm_in_teleop(rig) -> None:
         cycle(node, station, 1)
     assert float(w.q()[elbow]) == pytest.approx(start + 0.1, abs=0.005)
     assert node.rejected["input"] == 0
+
+
+def drag(handle: viser.TransformControlsHandle, phase: str) -> None:
+    # viser awaits async gizmo callbacks on its event loop as the browser's drag messages arrive; run them here.
+    for cb in handle._impl_aux.update_cb:
+        asyncio.run(cb(viser.TransformControlsEvent(client=None, client_id=None, target=handle, phase=phase)))
+
+
+def inputs_of(bus: MemoryBus) -> list[tuple[str, dict]]:
+    heard: list[tuple[str, dict]] = []
+    bus.subscribe("fts/input/**", lambda s: heard.append((s.key.removeprefix("fts/input/"), codec.loads(s.payload))))
+    return heard
+
+
+def set_mode(bus: MemoryBus, node: SimNode, station: Station, arm: str, mode: str) -> None:
+    future = bus.request_async("fts/cmd/mode", json.dumps({"arm": arm, "mode": mode}).encode())
+    cycle(node, station, 3)
+    assert json.loads(future.result(1.0))["ok"]
+
+
+def test_the_hand_controller_gizmo_flies_an_fts_arm_and_springs_back(rig) -> None:
+    bus, node, station, _ = rig
+    heard = inputs_of(bus)
+    cycle(node, station, 3)
+    gizmo = station.hand_controller.handle
+    assert not gizmo.visible and not [d for d, _ in heard if d in ("thc", "rhc")]
+    set_mode(bus, node, station, "fts_left", "cartesian")
+    state = station.model.state
+    assert state.hc.arm == "fts_left"
+    anchor = state.poses["hc_frame"]
+    assert gizmo.visible and np.allclose(gizmo.position, anchor[:3], atol=1e-6)
+    assert ("thc", {"v": [0.0, 0.0, 0.0], "station": "afd"}) in heard  # streaming at rest
+    r = quat_to_matrix(anchor[3:])
+    tool0 = np.array(state.poses["fts_left_tool"][:3])
+    gizmo.position = np.array(anchor[:3]) + r @ (0.075, 0.0, 0.0)  # where the browser's drag put it
+    drag(gizmo, "start")
+    drag(gizmo, "update")
+    for _ in range(30):
+        cycle(node, station, 1)
+    assert [p["v"] for d, p in heard if d == "thc"][-1] == pytest.approx([0.5, 0.0, 0.0])
+    moved = np.array(station.model.state.poses["fts_left_tool"][:3]) - tool0
+    assert moved @ r[:, 0] > 0.01 and np.linalg.norm(moved - (moved @ r[:, 0]) * r[:, 0]) < 0.3 * (moved @ r[:, 0])
+    drag(gizmo, "end")
+    cycle(node, station, 2)
+    assert [p["v"] for d, p in heard if d == "thc"][-1] == [0.0, 0.0, 0.0]
+    assert np.allclose(gizmo.position, station.model.state.poses["hc_frame"][:3], atol=1e-3)  # back to centre
+    assert node.rejected["input"] == 0 and not [a for a in station.model.state.cw if a.id.startswith("input_stale")]
+    set_mode(bus, node, station, "fts_left", "hold")
+    assert not gizmo.visible
+
+
+def test_the_fly_to_gizmo_places_the_target_and_fly_to_sends_it(rig) -> None:
+    bus, node, station, _ = rig
+    cycle(node, station, 3)
+    target = station.fly_to.handle
+    assert not target.visible and station.panel.fly_to.disabled
+    set_mode(bus, node, station, "rms", "auto_sequence")
+    ee = np.array(station.model.state.poses["rms_end_effector"])
+    assert target.visible and np.allclose(target.position, ee[:3]) and not station.panel.fly_to.disabled
+    target.position = ee[:3] + (0.0, 0.0, 0.3)
+    drag(target, "update")
+    drag(target, "end")
+    cycle(node, station, 1)
+    assert station.model.fly_target.position == pytest.approx(tuple(ee[:3] + (0.0, 0.0, 0.3)))
+    for cb in station.panel.fly_to._impl.update_cb:  # the FLY TO button
+        cb(GuiEvent(client=None, client_id=None, target=station.panel.fly_to))
+    cycle(node, station, 3)
+    fly = station.model.state.fly_to
+    assert fly is not None and fly.position == pytest.approx(tuple(ee[:3] + (0.0, 0.0, 0.3)))
+    assert any(e.text == "FLY_TO: ok" for e in station.model.log)
+    assert "Fly-to:" in station.panel.status.content
+
+
+def test_the_rms_jnt_page_drives_one_rms_joint(rig) -> None:
+    bus, node, station, _ = rig
+    heard = inputs_of(bus)
+    cycle(node, station, 3)
+    assert press(bus, node, station, {"station": "afd", "row": 0, "col": 4}) == {"ok": True, "page": "RMS JNT"}
+    for row, col in ((3, 0), (0, 2)):  # SINGLE JOINT, ELBOW PITCH
+        assert press(bus, node, station, {"station": "afd", "row": row, "col": col})["ok"]
+    cycle(node, station, 3)
+    assert station.model.state.mode["rms"] == "single_joint"
+    w = node.loop.world
+    elbow = w.joint_index["rms_elbow_pitch"]
+    start = float(w.q()[elbow])
+    assert press(bus, node, station, {"station": "afd", "row": 2, "col": 2})["ok"]  # DRIVE +
+    for _ in range(100):
+        cycle(node, station, 1)
+    limit = next(j.rate_limit for j in station.model.info.joints if j.name == "rms_elbow_pitch")
+    assert ("rms_joint", {"joint": "rms_elbow_pitch", "rate": limit, "station": "afd"}) in heard
+    assert float(w.q()[elbow]) - start > 0.2 * limit  # 2 s, ramping up over the RMS's 2 s ramp time
+    assert press(bus, node, station, {"station": "afd", "row": 2, "col": 1})["ok"]  # STOP
+    assert heard[-1] == ("rms_joint", {"joint": "rms_elbow_pitch", "rate": 0.0, "station": "afd"})

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from server.protocol.messages import ARMS, FTS_MODES, MONITORS, RMS_MODES
+from workstation_ui.model.hand_controllers import FTS_ARMS, RMS_JOINTS
 
 ROWS, COLS = 4, 5
 """The Litton switch matrix: 4 x 5 programmable display pushbuttons (seed WH-22, L1966)."""
@@ -21,11 +22,14 @@ MAX_LEGEND_CHARS = 7  # a 16 x 35 LED face holds about 7 characters of a 5-dot-w
 DEFAULT_PATH = Path(__file__).with_name("panel.toml")
 
 ACTION_ARITY = {"page": 1, "camera": 1, "route": 1, "ptz": 2, "mode": 2, "frame": 1, "rate": 1, "light": 1,
-                "ack": 0, "estop": 0}
+                "ack": 0, "estop": 0, "hc": 1, "grip": 2, "joint": 1, "drive": 1, "flyto": 0}
 CONDITIONS = ("camera_selected", "ptz")
 FRAMES = ("body", "tool", "camera")
 RATE_SCALES = ("coarse", "vernier")
 PTZ_AXES = ("pan", "tilt", "fovy")
+GRIPS = ("open", "close")
+DRIVES = {"+": 1, "-": -1, "0": 0}
+"""``drive:`` arguments and the direction each commands."""
 
 
 class PanelConfigError(ValueError):
@@ -60,6 +64,8 @@ class SwitchDef:
     action: Action
     enabled_if: str | None = None
     hint: str = ""
+    goto: str | None = None
+    """A page to show after the action, so a mode switch can lead to the page that works the mode."""
 
 
 @dataclass(frozen=True)
@@ -120,6 +126,8 @@ def parse_panel_config(data: dict[str, Any]) -> PanelConfig:
         for sw in page.switches.values():
             if sw.action.kind == "page" and sw.action.args[0] not in pages:
                 raise PanelConfigError(f"page {page.name!r} switch {sw.row},{sw.col}: no page {sw.action.args[0]!r}")
+            if sw.goto is not None and sw.goto not in pages:
+                raise PanelConfigError(f"page {page.name!r} switch {sw.row},{sw.col}: goto: no page {sw.goto!r}")
     monitors = {m: data.get("monitors", {}).get(m) for m in MONITORS}
     for m, cam in monitors.items():
         if cam is not None and cam not in labels:
@@ -161,7 +169,9 @@ def _parse_switches(page: str, items: list[dict[str, Any]], labels: dict[str, st
         cond = item.get("enabled_if")
         if cond is not None and cond not in CONDITIONS:
             raise PanelConfigError(f"{where}: unknown condition {cond!r}; known: {', '.join(CONDITIONS)}")
-        out[(row, col)] = SwitchDef(row, col, legend, action, cond, str(item.get("hint", "")))
+        goto = item.get("goto")
+        out[(row, col)] = SwitchDef(row, col, legend, action, cond, str(item.get("hint", "")),
+                                    None if goto is None else str(goto))
     return out
 
 
@@ -190,5 +200,16 @@ def _check_action(where: str, action: Action, labels: dict[str, str]) -> None:
         bad = f"unknown frame {args[0]!r}"
     elif kind == "rate" and args[0] not in RATE_SCALES:
         bad = f"unknown rate scale {args[0]!r}"
+    elif kind == "hc" and args[0] not in ARMS:
+        bad = f"unknown arm {args[0]!r}; the hand controllers fly {', '.join(ARMS)}"
+    elif kind == "grip":
+        if args[0] not in FTS_ARMS:
+            bad = f"unknown gripper arm {args[0]!r}; grippers: {', '.join(FTS_ARMS)}"
+        elif args[1] not in GRIPS:
+            bad = f"grip {args[1]!r} must be open or close"
+    elif kind == "joint" and args[0] not in RMS_JOINTS:
+        bad = f"unknown RMS joint {args[0]!r}; joints: {', '.join(RMS_JOINTS)}"
+    elif kind == "drive" and args[0] not in DRIVES:
+        bad = f"drive {args[0]!r} must be +, - or 0"
     if bad:
         raise PanelConfigError(f"{where}: {bad}")

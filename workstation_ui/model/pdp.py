@@ -1,9 +1,11 @@
 """Programmable display pushbuttons: the faces a page shows and what a press does (seed WH-22).
 
 A switch's state is derived from the station's state every time, never stored: ``latched`` when its
-function is the one in force (the selected camera, the arm's mode, a light fully on), ``lit`` when it is
-partly so (a dimmed light, a camera on a monitor, a pending alarm to acknowledge), ``disabled`` when its
-condition is false or the position is blank, ``unlit`` otherwise.
+function is the one in force (the selected camera, the arm's mode, a light fully on, the hand-controller
+arm, frame and scale the robot side reports, a gripper at that limit, the selected RMS joint, the drive
+direction), ``lit`` when it is partly so (a dimmed light, a camera on a monitor, a pending alarm to
+acknowledge, a fly-to under way), ``disabled`` when its condition is false or the position is blank,
+``unlit`` otherwise.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from server.protocol.messages import Switch
-from workstation_ui.model.panel_config import COLS, ROWS, SwitchDef
+from workstation_ui.model.panel_config import COLS, DRIVES, ROWS, SwitchDef
 
 if TYPE_CHECKING:
     from workstation_ui.model.station import StationModel
@@ -47,9 +49,24 @@ def state_of(model: StationModel, sw: SwitchDef) -> str:
         arms = list(modes) if args[0] == "all" else [args[0]]
         return "latched" if arms and all(modes.get(a) == args[1] for a in arms) else "unlit"
     if kind == "frame":
-        return "latched" if model.frame == args[0] else "unlit"
+        hc = model.hc_setting()
+        if hc.frame != args[0]:
+            return "unlit"
+        # The camera frame is the primary monitor's camera when pressed; after re-routing it is another one.
+        return "lit" if args[0] == "camera" and hc.camera != model.monitors.get("primary") else "latched"
     if kind == "rate":
-        return "latched" if model.rate_scale == args[0] else "unlit"
+        return "latched" if model.hc_setting().scale == args[0] else "unlit"
+    if kind == "hc":
+        return "latched" if model.hc_setting().arm == args[0] else "unlit"
+    if kind == "grip":
+        return "latched" if model.gripper_at(args[0], args[1]) else "unlit"
+    if kind == "joint":
+        return "latched" if model.rms_joint == args[0] else "unlit"
+    if kind == "drive":
+        return "latched" if args[0] != "0" and model.rms_drive == DRIVES[args[0]] else "unlit"
+    if kind == "flyto":
+        status = model.state.fly_to.status if model.state and model.state.fly_to else None
+        return "latched" if status == "arrived" else "lit" if status is not None else "unlit"
     if kind == "light":
         level = model.light_level(args[0])
         return "latched" if level >= 0.999 else "lit" if level > 0.0 else "unlit"
@@ -59,7 +76,18 @@ def state_of(model: StationModel, sw: SwitchDef) -> str:
 
 
 def enabled(model: StationModel, sw: SwitchDef) -> bool:
-    if sw.action.kind == "mode" and not model.mode_available(*sw.action.args):
+    kind, args = sw.action.kind, sw.action.args
+    if kind == "mode" and not model.mode_available(*args):
+        return False
+    # What an action needs to make sense is checked here, not left to `enabled_if`, so no panel file can
+    # wire a switch that sends a command the robot side must refuse.
+    if kind == "frame" and args[0] == "camera" and model.monitors.get("primary") is None:
+        return False
+    if kind == "grip" and model.gripper_limits(args[0]) is None:
+        return False
+    if kind == "drive" and args[0] != "0" and not model.joint_drive_ready():
+        return False
+    if kind == "flyto" and not model.fly_to_ready():
         return False
     if sw.enabled_if == "camera_selected":
         return model.selected_camera is not None

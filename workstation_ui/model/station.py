@@ -19,14 +19,28 @@ from server.protocol import messages as msg
 from workstation_ui.model import pdp
 from workstation_ui.model.commands import CommandSink
 from workstation_ui.model.cw import CautionWarning
+from workstation_ui.model.hand_controllers import (
+    FLY_TO_MODE,
+    HC_MODES,
+    JOINT_DRIVE_MODES,
+    RMS_JOINTS,
+    ZERO,
+    FlyToTarget,
+    HandControllerGizmo,
+)
 from workstation_ui.model.masters import MASTER_ARMS, MiniMaster
-from workstation_ui.model.panel_config import COLS, DEFAULT_PATH, ROWS, PanelConfig, load_panel_config
+from workstation_ui.model.panel_config import COLS, DEFAULT_PATH, DRIVES, ROWS, PanelConfig, load_panel_config
 
 STALE_AFTER_S = 0.5
 """Telemetry older than this marks the link stale on the panel (assumption; ~25 missed states)."""
 FEED_LOST_AFTER_S = 2.0
 """A routed camera with no frame for this long raises the CAMERA FEED caution (assumption; 20 frames)."""
 DIM_LEVEL = 0.3
+GRIP_AT_LIMIT = 0.1
+"""A gripper within this fraction of its travel from a limit shows that GRIP switch latched (assumption:
+fingers closed on an ORU handle stop short of the closed limit)."""
+
+InputSample = msg.TranslationInput | msg.RotationInput | msg.RmsJointInput
 
 
 @dataclass(frozen=True)
@@ -67,8 +81,16 @@ class StationModel:
         self.page = self.config.start_page
         self.selected_camera: str | None = None
         self.monitors: dict[str, str | None] = dict(self.config.monitors)
+        # Local hand-controller settings: shown only until the robot side reports its own (State.hc).
         self.frame = "body"
         self.rate_scale = "coarse"
+        self.hc_arm = "rms"
+        self.hc_camera: str | None = None
+        self.rms_joint: str | None = None  # the RMS joint DRIVE moves (RMS JNT page)
+        self.rms_drive = 0  # -1, 0, +1
+        self.gizmo = HandControllerGizmo()
+        self.fly_target: FlyToTarget | None = None
+        self.fly_target_serial = 0  # +1 whenever the model, not the operator, moves the target
         self.backup = {b.name: False for b in self.config.backup_switches}
         self.cw = CautionWarning(self.config.annunciators)
         self.frames: dict[str, tuple[int, float, float]] = {}  # camera -> (seq, sim_time, received_at)
@@ -96,7 +118,23 @@ class StationModel:
             # entering teleop never trips the alignment guard by surprise.
             if state.mode.get(arm) != "teleop":
                 master.sync_to(state)
+        self._follow_rate_modes(last, state)
         self.update_conditions()
+
+    def _follow_rate_modes(self, last: msg.State | None, state: msg.State) -> None:
+        rms = state.mode.get("rms")
+        if state.estop or rms not in JOINT_DRIVE_MODES or (last is not None and last.mode.get("rms") != rms):
+            # Any RMS mode change stops the joint drive: direct and backup drive run at a fixed rate, so a
+            # drive carried over from single joint would move faster than the operator set it going.
+            self.rms_drive = 0
+        self.gizmo.set_anchor(state.poses.get("hc_frame"), self.hc_active_arm())
+        if rms != FLY_TO_MODE:
+            self.fly_target = None
+        elif self.fly_target is None and "rms_end_effector" in state.poses:
+            # Entering auto sequence puts the target on the end effector, so the operator moves it from
+            # where the arm is rather than from some stale pose.
+            self.fly_target = FlyToTarget.from_pose(state.poses["rms_end_effector"])
+            self.fly_target_serial += 1
 
     def apply_frame(self, camera: str, seq: int, sim_time: float, received_at: float | None = None) -> None:
         """Records that a video frame of ``camera`` arrived (the view shows the image itself)."""
@@ -140,6 +178,9 @@ class StationModel:
     # --- operator actions -------------------------------------------------------------------------------
 
     def press_estop(self) -> Future[msg.Reply]:
+        # Stop this station's own rate inputs at once, not one telemetry sample later.
+        self.rms_drive = 0
+        self.gizmo.release()
         return self._send("estop", {})
 
     def press_reset(self) -> Future[msg.Reply]:
@@ -184,6 +225,132 @@ class StationModel:
         return [(m.device, m.sample(self.station_id)) for arm, m in self.masters.items()
                 if modes.get(arm) == "teleop"]
 
+    # --- rate-commanded inputs: hand controllers, RMS joint drive, fly-to ----------------------------------
+
+    def hc_setting(self) -> msg.HcState:
+        """What the hand controllers fly, as the robot side reports it (local settings before it does)."""
+        if self.state is not None and self.state.hc is not None:
+            return self.state.hc
+        return msg.HcState(self.hc_arm, self.frame, self.hc_camera, self.rate_scale)  # type: ignore[arg-type]
+
+    def hc_active_arm(self) -> str | None:
+        """The hand controllers' arm while it is in a hand-controller mode (the gizmo shows), else None."""
+        s = self.state
+        if s is None or s.hc is None or s.estop:
+            return None
+        return s.hc.arm if s.mode.get(s.hc.arm) in HC_MODES.get(s.hc.arm, ()) else None
+
+    def gizmo_grab(self) -> None:
+        self.gizmo.grab()
+
+    def gizmo_drag(self, position: Sequence[float], wxyz: Sequence[float]) -> None:
+        """The operator holds the on-screen hand controller at this world pose."""
+        self.gizmo.drag(position, wxyz)
+
+    def gizmo_release(self) -> None:
+        self.gizmo.release()
+        self.revision += 1
+
+    def select_rms_joint(self, joint: str) -> None:
+        """Raises KeyError for a joint that is not an RMS joint."""
+        if joint not in RMS_JOINTS:
+            raise KeyError(f"unknown RMS joint {joint!r}; joints: {', '.join(RMS_JOINTS)}")
+        if joint != self.rms_joint:
+            self.rms_drive = 0  # a drive never carries over to another joint
+            self.rms_joint = joint
+
+    def drive_rms_joint(self, direction: int) -> None:
+        """Drives the selected RMS joint + (1) or - (-1) until stopped (0); only 0 while it cannot drive."""
+        if direction not in (-1, 0, 1):
+            raise ValueError(f"direction must be -1, 0 or 1, not {direction!r}")
+        self.rms_drive = direction if self.joint_drive_ready() else 0
+
+    def rms_joint_rate(self) -> float | None:
+        """Full drive rate (rad/s) of the selected RMS joint: its rate limit, times the RMS vernier factor
+        at vernier scale; None while ``fts/info`` has not said."""
+        joint = self._joint_info.get(self.rms_joint or "")
+        if joint is None:
+            return None
+        if self.hc_setting().scale != "vernier":
+            return joint.rate_limit
+        cart = self.info.cartesian.get("rms") if self.info is not None else None
+        return None if cart is None else joint.rate_limit * cart.vernier
+
+    def joint_drive_ready(self) -> bool:
+        s = self.state
+        return (s is not None and not s.estop and s.mode.get("rms") in JOINT_DRIVE_MODES
+                and self.rms_joint is not None and self.rms_joint_rate() is not None)
+
+    def gripper_limits(self, arm: str) -> tuple[float, float] | None:
+        """(closed, open) positions of an FTS gripper from ``fts/info``, or None before it arrives."""
+        joint = self._joint_info.get(f"{arm}_gripper")
+        return None if joint is None else (joint.lower, joint.upper)
+
+    def gripper_at(self, arm: str, grip: str) -> bool:
+        limits = self.gripper_limits(arm)
+        sample = self.state.joints.get(f"{arm}_gripper") if self.state else None
+        if limits is None or sample is None or limits[1] <= limits[0]:
+            return False
+        limit = limits[1] if grip == "open" else limits[0]
+        return abs(sample.q - limit) <= GRIP_AT_LIMIT * (limits[1] - limits[0])
+
+    def set_fly_target(self, position: Sequence[float], wxyz: Sequence[float]) -> None:
+        """Moves the fly-to target (world frame); ignored outside auto sequence or for a degenerate pose."""
+        if self.fly_target is None:
+            return
+        try:
+            self.fly_target = FlyToTarget.of(position, wxyz)
+        except ValueError:
+            return
+        self.revision += 1
+
+    def fly_to_ready(self) -> bool:
+        s = self.state
+        return self.fly_target is not None and s is not None and not s.estop and s.mode.get("rms") == FLY_TO_MODE
+
+    def fly_to_send(self) -> Future[msg.Reply] | None:
+        """Sends the fly-to target; None (and a log line saying why) when there is nothing to send."""
+        target = self.fly_target
+        if target is None or not self.fly_to_ready():
+            self.log.append(LogEntry(time.time(), "FLY_TO: not sent: the RMS must be in AUTO SEQ", False))
+            self.revision += 1
+            return None
+        return self._send("fly_to", {"position": list(target.position), "quat": list(target.wxyz)})
+
+    def input_samples(self) -> list[tuple[str, InputSample]]:
+        """(device, sample) of every rate input the station streams this refresh: ``thc`` and ``rhc`` while
+        the hand controllers' arm is in a hand-controller mode (zeros at rest, since a stream that stops
+        holds the arm), and ``rms_joint`` while the RMS is driven joint by joint and a joint is selected.
+
+        With stale telemetry every sample is zero: a station that cannot see the arm commands no motion.
+        """
+        out: list[tuple[str, InputSample]] = []
+        live = self.link_ok()
+        if self.hc_active_arm() is not None:
+            v, w = (self.gizmo.v, self.gizmo.w) if live else (ZERO, ZERO)
+            out.append(("thc", msg.TranslationInput(v, station=self.station_id)))
+            out.append(("rhc", msg.RotationInput(w, station=self.station_id)))
+        s = self.state
+        if s is not None and s.mode.get("rms") in JOINT_DRIVE_MODES and self.rms_joint is not None:
+            full = self.rms_joint_rate()
+            rate = float(self.rms_drive * full) if live and full is not None and self.rms_drive else 0.0
+            out.append(("rms_joint", msg.RmsJointInput(self.rms_joint, rate, station=self.station_id)))
+        return out
+
+    def hc_status(self) -> str:
+        """One status line: the hand-controller arm, frame, scale, and whether they fly it now."""
+        hc = self.hc_setting()
+        frame = f"camera {self.camera_label(hc.camera)}" if hc.frame == "camera" else hc.frame
+        flying = "flying" if self.hc_active_arm() is not None else "idle"
+        return f"{hc.arm} · {frame} · {hc.scale} ({flying})"
+
+    def fly_to_status(self) -> str | None:
+        """The fly-to's progress as reported, or None while no fly-to is under way or placed."""
+        reported = self.state.fly_to if self.state is not None else None
+        if reported is not None:
+            return reported.status
+        return "target placed" if self.fly_target is not None else None
+
     def press(self, row: int, col: int) -> str | None:
         """Presses PDP ``row``, ``col`` of the current page, exactly as a click does.
 
@@ -200,6 +367,8 @@ class StationModel:
             return self._refuse_press(row, col, f"switch {row},{col} ({' '.join(sw.legend)}) is disabled "
                                                 f"on page {self.page}")
         self._act(sw.action.kind, sw.action.args)
+        if sw.goto is not None:
+            self.page = sw.goto
         self.revision += 1
         return None
 
@@ -257,9 +426,29 @@ class StationModel:
             for arm in arms:
                 self._send("mode", {"arm": arm, "mode": args[1]})
         elif kind == "frame":
+            body = {"frame": args[0]}
+            if args[0] == "camera":
+                # The viewing camera is the one the operator watches: the primary monitor's (seed WH-19).
+                self.hc_camera = self.monitors.get("primary")
+                body["camera"] = self.hc_camera
             self.frame = args[0]
+            self._send("hand_controller", body)
         elif kind == "rate":
             self.rate_scale = args[0]
+            self._send("hand_controller", {"scale": args[0]})
+        elif kind == "hc":
+            self.hc_arm = args[0]
+            self._send("hand_controller", {"arm": args[0]})
+        elif kind == "grip":
+            limits = self.gripper_limits(args[0])
+            if limits is not None:
+                self.set_joint_target(f"{args[0]}_gripper", limits[1] if args[1] == "open" else limits[0])
+        elif kind == "joint":
+            self.select_rms_joint(args[0])
+        elif kind == "drive":
+            self.drive_rms_joint(DRIVES[args[0]])
+        elif kind == "flyto":
+            self.fly_to_send()
         elif kind == "light":
             level = self.light_level(args[0])
             following = 1.0 if level <= 0.0 else DIM_LEVEL if level >= 0.999 else 0.0  # off -> on -> dim -> off

@@ -1,4 +1,5 @@
-"""The station's control column: E-STOP, RESET, link status, joint readout and command log."""
+"""The station's control column: E-STOP, RESET, FLY TO, link and hand-controller status, joint readout and
+command log."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from workstation_ui.model.station import StationModel
 
 ESTOP_LABEL = "E-STOP"
 RESET_LABEL = "RESET"
+FLY_TO_LABEL = "FLY TO"
 
 
 class PanelView:
@@ -20,8 +22,12 @@ class PanelView:
         self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.HAND_STOP,
                                     hint="Brake every joint of the RMS and the FTS (any station, any mode)")
         self.reset = gui.add_button(RESET_LABEL, color="gray", hint="Clear the emergency stop; arms stay in hold")
+        self.fly_to = gui.add_button(FLY_TO_LABEL, color="gray", icon=viser.Icon.SEND, disabled=True,
+                                     hint="Fly the RMS end effector to the target placed in the 3-D view "
+                                          "(RMS in AUTO SEQ; also FLY TO on the POS CTL page)")
         self.estop.on_click(lambda _: model.post(model.press_estop))
         self.reset.on_click(lambda _: model.post(model.press_reset))
+        self.fly_to.on_click(lambda _: model.post(model.fly_to_send))
         self._shown_revision = -1
 
     def refresh(self) -> None:
@@ -36,13 +42,19 @@ class PanelView:
             link = "OK" if m.link_ok() else f"**STALE** ({age or 0.0:.1f} s)"
             stop = "**EMERGENCY STOP**" if m.estop_active else "clear"
             modes = " · ".join(f"{arm} `{mode}`" for arm, mode in m.state.mode.items())
-            status = f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n{modes}"
+            status = f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n{modes}  \n**HC:** {m.hc_status()}"
+            fly = m.fly_to_status()
+            if fly is not None:
+                status += f" &nbsp; **Fly-to:** {fly}"
         if self.status.content != status:
             self.status.content = status
         if m.revision == self._shown_revision:
             return
         self._shown_revision = m.revision
         self.reset.color = "orange" if m.estop_active else "gray"
+        ready = m.fly_to_ready()
+        if self.fly_to.disabled == ready:
+            self.fly_to.disabled = not ready
 
 
 def command_log(model: StationModel, limit: int = 40) -> str:

@@ -1,0 +1,85 @@
+"""Headless chromium on the embedded workstation: the RMS JNT page drives an RMS joint, and the on-screen
+hand controller shows in a hand-controller mode."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from server.protocol.client import Client
+from tests.conftest import free_port
+from tests.test_integration.procs import running
+
+pytestmark = [pytest.mark.browser, pytest.mark.zenoh]
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture(scope="module")
+def workstation(tmp_path_factory):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    port = free_port()
+    log = tmp_path_factory.mktemp("ws") / "workstation.log"
+    with running(["workstation_ui", "--port", str(port), "--zenoh-listen", endpoint], log):
+        with Client(connect=[endpoint], timeout=3.0) as client:
+            try:
+                client.wait_for_state(timeout=60.0)
+            except Exception:
+                raise AssertionError(f"workstation did not start:\n{log.read_text()}") from None
+            yield f"http://127.0.0.1:{port}", client
+
+
+@pytest.fixture(scope="module")
+def page(workstation):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(workstation[0], wait_until="load")
+        yield page
+        browser.close()
+
+
+def face(page, row: int, col: int):  # noqa: ANN001, ANN201 - playwright types
+    return page.locator(f'.fts-pdp-face[data-row="{row}"][data-col="{col}"]')
+
+
+def wait_state(page, row: int, col: int, state: str) -> None:  # noqa: ANN001
+    page.wait_for_function(f"document.querySelector('.fts-pdp-face[data-row=\"{row}\"][data-col=\"{col}\"]')"
+                           f".dataset.state === '{state}'", timeout=30000)
+
+
+def test_the_rms_jnt_page_drives_the_elbow_and_stops_it(workstation, page, artifacts) -> None:
+    _, client = workstation
+    face(page, 0, 4).click()  # MAIN: RMS JNT
+    page.get_by_text("page RMS JNT").first.wait_for(timeout=30000)
+    face(page, 3, 0).click()  # SINGLE JOINT
+    client.wait_until(lambda s: s.mode["rms"] == "single_joint", timeout=30.0)
+    face(page, 0, 2).click()  # ELBOW PITCH
+    wait_state(page, 0, 2, "latched")
+    wait_state(page, 2, 2, "unlit")  # DRIVE + is enabled once a joint is selected in single joint
+    face(page, 2, 2).click()
+    wait_state(page, 2, 2, "latched")
+    client.wait_until(lambda s: s.joints["rms_elbow_pitch"].qd > 0.01, timeout=30.0)
+    face(page, 2, 1).click()  # STOP
+    wait_state(page, 2, 2, "unlit")
+    client.wait_until(lambda s: abs(s.joints["rms_elbow_pitch"].qd) < 1e-3, timeout=30.0)
+    page.screenshot(path=str(artifacts / "pdp_rms_jnt_page.png"))
+    face(page, 3, 3).click()  # RMS HOLD
+    client.wait_until(lambda s: s.mode["rms"] == "hold", timeout=30.0)
+    face(page, 3, 4).click()
+    page.get_by_text("page MAIN").first.wait_for(timeout=30000)
+
+
+def test_the_hand_controller_status_follows_a_cartesian_mode(workstation, page, artifacts) -> None:
+    _, client = workstation
+    client.cmd("mode", arm="fts_left", mode="cartesian")
+    page.get_by_text("fts_left · tool · coarse (flying)").first.wait_for(timeout=30000)
+    page.wait_for_timeout(1000)  # the gizmo is drawn by three.js: give it a frame or two for the artefact
+    page.screenshot(path=str(artifacts / "hand_controller_gizmo.png"))
+    client.cmd("mode", arm="fts_left", mode="hold")
+    page.get_by_text("fts_left · tool · coarse (idle)").first.wait_for(timeout=30000)
