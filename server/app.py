@@ -16,6 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless
 from server.bridge.authority import AuthorityConfig
 from server.bridge.node import SimNode  # noqa: E402
 from server.bridge.video import RenderJob, VideoFeed, VideoSettings, encode_jpeg, parse_size  # noqa: E402
+from server.link import LinkedBus, LinkModel, LinkParams
 from server.protocol.bus import Bus  # noqa: E402
 from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
 from server.sim.cameras import CameraRenderer  # noqa: E402
@@ -34,6 +35,7 @@ class RobotSideSettings:
         max_catch_up_s: After a stall longer than this, the sim drops the lost time instead of racing.
         video: Camera video (rate 0 turns it off: no render thread, no EGL context).
         authority: Command-authority rules and timeouts.
+        link: The simulated space-ground link at start-up (``link`` changes it at run time).
     """
 
     tick_hz: float = 100.0
@@ -42,6 +44,7 @@ class RobotSideSettings:
     prefix: str = DEFAULT_PREFIX
     video: VideoSettings = field(default_factory=VideoSettings)
     authority: AuthorityConfig = field(default_factory=AuthorityConfig)
+    link: LinkParams = field(default_factory=LinkParams)
 
 
 class RenderSlot:
@@ -101,8 +104,14 @@ class RobotSide:
     def __init__(self, bus: Bus, settings: RobotSideSettings | None = None, loop: SimLoop | None = None) -> None:
         self.settings = settings or RobotSideSettings()
         self.loop = loop or SimLoop()
-        self.node = SimNode(self.loop, bus, Keys(self.settings.prefix), self.settings.state_rate_hz,
-                            video=self.settings.video, authority=self.settings.authority)
+        keys = Keys(self.settings.prefix)
+        # Everything the robot side says or hears crosses the link (ARCHITECTURE.md section 7); with an
+        # ideal link the wrapper passes calls straight through.
+        self.link = LinkModel(self.settings.link)
+        self.link_bus = LinkedBus(bus, self.link, video_prefix=f"{keys.prefix}/video/")
+        self.node = SimNode(self.loop, self.link_bus, keys, self.settings.state_rate_hz,
+                            video=self.settings.video, authority=self.settings.authority, link=self.link,
+                            link_bus=self.link_bus)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._render_thread: threading.Thread | None = None
@@ -135,6 +144,7 @@ class RobotSide:
         if self._render_thread is not None:
             self._render_thread.join(timeout=5.0)
         self.node.close()
+        self.link_bus.close()
 
     def __enter__(self) -> RobotSide:
         return self.start()
@@ -233,8 +243,28 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--video-quality", type=int, default=defaults.jpeg_quality,
                         help="JPEG quality 1-95 (default %(default)s)")
     add_authority_arguments(parser)
+    add_link_arguments(parser)
     add_zenoh_arguments(parser, default_listen=(DEFAULT_ENDPOINT,))
     return parser
+
+
+def add_link_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("space-ground link (fts/cmd/link changes it at run time)")
+    group.add_argument("--delay", type=float, default=None, metavar="S", help="one-way delay each way, s (0..10)")
+    group.add_argument("--delay-up", type=float, default=None, metavar="S", help="uplink delay, s (overrides --delay)")
+    group.add_argument("--delay-down", type=float, default=None, metavar="S",
+                       help="downlink delay, s (overrides --delay)")
+    group.add_argument("--jitter", type=float, default=0.0, metavar="S", help="added uniform 0..S per message")
+    group.add_argument("--loss", type=float, default=0.0, metavar="P", help="message loss probability [0, 1)")
+    group.add_argument("--video-bps", type=float, default=0.0, metavar="BPS", help="video bandwidth cap (0: none)")
+
+
+def link_from_args(args: argparse.Namespace) -> LinkParams:
+    """Raises LinkError for out-of-range values."""
+    both = args.delay or 0.0
+    up = args.delay_up if args.delay_up is not None else both
+    down = args.delay_down if args.delay_down is not None else both
+    return LinkParams(up, down, args.jitter, args.loss, args.video_bps).validated()
 
 
 def add_authority_arguments(parser: argparse.ArgumentParser) -> None:
@@ -269,12 +299,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         width, height = parse_size(args.video_size)
         video = VideoSettings(rate_hz=args.video_rate, width=width, height=height, jpeg_quality=args.video_quality)
+        link = link_from_args(args)
     except ValueError as exc:
         parser.error(str(exc))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     bus = ZenohBus(settings_from_args(args))
     side = RobotSide(bus, RobotSideSettings(state_rate_hz=args.state_rate, prefix=args.prefix,
-                                            video=video, authority=authority_from_args(args))).start()
+                                            video=video, authority=authority_from_args(args),
+                                            link=link)).start()
     _log.info("robot side running; zenoh listen=%s connect=%s", bus.settings.listen, bus.settings.connect)
     try:
         wait_for_signal()

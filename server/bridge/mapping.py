@@ -16,7 +16,8 @@ from server.sim.modes import AVAILABLE
 
 def state_message(state: SimState, seq: int, authority: str | None, wall_time: float | None = None,
                   discretes: dict[str, bool] | None = None,
-                  authority_pending: dict[str, object] | None = None) -> msg.State:
+                  authority_pending: dict[str, object] | None = None,
+                  link: dict[str, float] | None = None) -> msg.State:
     return msg.State(
         seq=seq,
         sim_time=state.sim_time,
@@ -34,6 +35,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         discretes=dict(discretes or {}),
         hc=msg.HcState(**state.hc) if state.hc else None,  # type: ignore[arg-type]
         authority_pending=msg.AuthorityPending(**authority_pending) if authority_pending else None,  # type: ignore[arg-type]
+        link=msg.LinkState(**link) if link else None,  # type: ignore[arg-type]
         poses={name: tuple(pose) for name, pose in state.poses.items()},  # type: ignore[misc]
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
@@ -42,7 +44,8 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
 
 def state_payload(state: SimState, seq: int, authority: str | None, clock: Callable[[], float] = time.time,
                   discretes: dict[str, bool] | None = None,
-                  authority_pending: dict[str, object] | None = None) -> bytes:
+                  authority_pending: dict[str, object] | None = None,
+                  link: dict[str, float] | None = None) -> bytes:
     """The JSON of :func:`state_message`, built straight from the arrays: this runs at 60 Hz on the
     robot side's loop thread, and building the dataclasses first costs twice as much. ``wall_time`` is
     stamped last, right before serialising, so it marks the moment of publication.
@@ -67,6 +70,7 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "poses": state.poses,
         "fly_to": state.fly_to,
         "authority_pending": authority_pending,
+        "link": link,
     }
     data["wall_time"] = clock()
     return dumps(data)
@@ -80,7 +84,8 @@ def package_version() -> str:
 
 
 def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
-                 video: msg.VideoInfo | None = None, authority: AuthorityConfig | None = None) -> msg.Info:
+                 video: msg.VideoInfo | None = None, authority: AuthorityConfig | None = None,
+                 link: dict[str, float] | None = None) -> msg.Info:
     w = loop.world
     return msg.Info(
         version=package_version(),
@@ -95,7 +100,7 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         modes_available={arm: tuple(modes) for arm, modes in AVAILABLE.items()},
         verbs=verbs,
         procedures=(),
-        link={"delay_up_s": 0.0, "delay_down_s": 0.0, "jitter_s": 0.0, "loss": 0.0},
+        link=link or {"delay_up_s": 0.0, "delay_down_s": 0.0, "jitter_s": 0.0, "loss": 0.0, "video_bps": 0.0},
         state_rate_hz=state_rate_hz,
         physics_dt=w.dt,
         ptz={

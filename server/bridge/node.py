@@ -14,6 +14,8 @@ from collections.abc import Callable
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
 from server.bridge.mapping import info_message, state_payload
 from server.bridge.video import VideoFeed, VideoSettings
+from server.link.bus import LinkedBus
+from server.link.model import LinkError, LinkModel
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
@@ -45,11 +47,14 @@ class SimNode:
             composition root (server/app.py) runs. :attr:`video` routes and hands it render jobs.
         monotonic: Clock for video routing expiry, feed health and authority timeouts.
         authority: Command-authority rules (:mod:`server.bridge.authority`).
+        link: The simulated link (``link`` changes it); ``bus`` is then a :class:`LinkedBus` over it.
+        link_bus: That linked bus, for its in-flight count.
     """
 
     def __init__(self, loop: SimLoop, bus: Bus, keys: Keys | None = None, state_rate_hz: float = 60.0,
                  clock: Callable[[], float] = time.time, video: VideoSettings | None = None,
-                 monotonic: Callable[[], float] = time.monotonic, authority: AuthorityConfig | None = None) -> None:
+                 monotonic: Callable[[], float] = time.monotonic, authority: AuthorityConfig | None = None,
+                 link: LinkModel | None = None, link_bus: LinkedBus | None = None) -> None:
         self.loop = loop
         self.bus = bus
         self.keys = keys or Keys()
@@ -68,6 +73,7 @@ class SimNode:
             "hand_controller": self._hand_controller,
             "fly_to": self._fly_to,
             "authority": self._authority,
+            "link": self._link,
         }
         self.seq = 0
         self.log_seq = 0
@@ -84,8 +90,10 @@ class SimNode:
         self.video = VideoFeed(bus, self.keys, video or VideoSettings(rate_hz=0.0), loop.world.cameras,
                                clock=monotonic, wall_clock=clock)
         self._next_video = loop.sim_time
-        self._info = codec.encode(info_message(loop, tuple(self._handlers), state_rate_hz, self.video.info(),
-                                               self.authority.config))
+        self.link = link
+        self._link_bus = link_bus
+        self._info = b""
+        self._rebuild_info()
         self._subs: list[Subscription] = [
             bus.serve(self.keys.cmd_any, self._requests.put),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
@@ -100,11 +108,38 @@ class SimNode:
         with self._inputs_lock:
             self._inputs[sample.key] = sample.payload
 
+    def _rebuild_info(self) -> None:
+        link = self.link.params.as_dict() if self.link is not None else None
+        self._info = codec.encode(info_message(self.loop, tuple(self._handlers), self.state_rate_hz,
+                                               self.video.info(), self.authority.config, link))
+
+    def _link_state(self) -> dict[str, float] | None:
+        if self.link is None:
+            return None
+        out: dict[str, float] = dict(self.link.params.as_dict())
+        out["in_flight"] = self._link_bus.in_flight if self._link_bus is not None else 0
+        return out
+
+    def _link(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.LinkCommand, body)
+        if self.link is None:
+            raise ProtocolError("this robot side runs without a link model")
+        try:
+            params = self.link.update(delay_up_s=cmd.delay_up_s, delay_down_s=cmd.delay_down_s,
+                                      jitter_s=cmd.jitter_s, loss=cmd.loss, video_bps=cmd.video_bps)
+        except LinkError as exc:
+            raise ProtocolError(str(exc)) from None
+        self._rebuild_info()
+        return params.as_dict()
+
     def diagnostics(self) -> dict[str, object]:
         """Counters a maintainer or safety officer reads on ``<prefix>/diagnostics``: refused messages per
         reason, state and command-log sequence numbers, plus whatever the composition root adds (pacing)."""
         out: dict[str, object] = {"rejected": dict(self.rejected), "state_seq": self.seq, "log_seq": self.log_seq,
                                   "sim_time": self.loop.sim_time, "authority": self.authority.holder}
+        if self.link is not None:
+            out["link_lost"] = dict(self.link.lost)
+            out["video_dropped_by_link"] = self.link.video_dropped
         if self.extra_diagnostics is not None:
             out.update(self.extra_diagnostics())
         return out
@@ -249,7 +284,7 @@ class SimNode:
             snap = dataclasses.replace(snap, cautions=snap.cautions + tuple(extra))
         self.bus.put(self.keys.state, state_payload(
             snap, self.seq, self.authority.holder, self._clock, self.discretes,
-            self.authority.pending_state(self._monotonic())))
+            self.authority.pending_state(self._monotonic()), self._link_state()))
 
     def close(self) -> None:
         self.video.close()

@@ -96,6 +96,21 @@ class State:
     """The RMS fly-to target (world frame) and how far along it is, while one is designated."""
     authority_pending: AuthorityPending | None = None
     """A station waiting for command authority from the holder, while one is."""
+    link: LinkState | None = None
+    """The simulated space-ground link in force (``link`` sets it)."""
+
+
+@dataclass(frozen=True)
+class LinkState:
+    """``State.link`` and ``Info.link``: one-way delays and jitter (s), loss probability, video cap (bit/s,
+    0 = none); ``in_flight`` counts messages on the link when it was sampled."""
+
+    delay_up_s: float = 0.0
+    delay_down_s: float = 0.0
+    jitter_s: float = 0.0
+    loss: float = 0.0
+    video_bps: float = 0.0
+    in_flight: int = 0
 
 
 @dataclass(frozen=True)
@@ -391,6 +406,8 @@ class Info:
     verbs: tuple[str, ...]
     procedures: tuple[str, ...] = ()
     link: dict[str, float] = field(default_factory=dict)
+    """The link as at start-up (``State.link`` has it live): delay_up_s, delay_down_s, jitter_s, loss,
+    video_bps."""
     state_rate_hz: float = 0.0
     physics_dt: float = 0.0
     ptz: dict[str, PtzInfo] = field(default_factory=dict)
@@ -487,6 +504,19 @@ class Heartbeat:
 
 
 @dataclass(frozen=True)
+class LinkCommand:
+    """``link``: change the simulated link, any subset (delays 0..10 s, jitter 0..2 s, loss in [0, 1),
+    video_bps >= 0). Replies with the whole setting. The command itself travels the old link."""
+
+    delay_up_s: float | None = None
+    delay_down_s: float | None = None
+    jitter_s: float | None = None
+    loss: float | None = None
+    video_bps: float | None = None
+    station: str | None = None
+
+
+@dataclass(frozen=True)
 class FlyToCommand:
     """``fly_to``: fly the RMS end effector to this world-frame pose (RMS in ``auto_sequence`` only);
     ``quat`` is (w, x, y, z). Rate limited; ``State.fly_to`` reports progress."""
@@ -514,6 +544,7 @@ COMMANDS: dict[str, type] = {
     "hand_controller": HandController,
     "fly_to": FlyToCommand,
     "authority": AuthorityCommand,
+    "link": LinkCommand,
 }
 """Verb to command dataclass, for the robot side's dispatcher and for clients."""
 
