@@ -311,7 +311,7 @@ class SimLoop:
     def snapshot(self) -> SimState:
         q = self.world.q()
         cautions = joint_limit_cautions(self.world, q)
-        cautions += rate_limit_cautions(self.world, self.servos.setpoint_rate, self.servos.rate_limit)
+        cautions += rate_limit_cautions(self.world, self.servos.rate_clipped)
         cautions += self.contacts.cautions()
         for arm, teleop in self.teleop.items():
             if self.modes[arm] == "teleop":

@@ -324,7 +324,8 @@ class RateModes:
         result = resolver.step(self.world.data.qpos, self.servos.setpoint, twist, period, rates, accel,
                                self.servos.rate_limit[idx], lead)
         self.status[arm] = ArmStatus(result.sigma_min, not result.ok, result.scaled > 1.0)
-        self.servos.drive(idx, result.qdot, period, accel_limited=False)
+        saturated = (result.scaled > 1.0) & (np.abs(result.qdot) >= 0.999 * self.servos.rate_limit[idx])
+        self.servos.drive(idx, result.qdot, period, accel_limited=False, saturated=saturated)
         if mode == "auto_sequence" and self.fly_to is not None and self.fly_to.status == "settling":
             r_now, p_now = self._site_pose_physics(resolver.point_site or "rms_end_effector")
             if (np.linalg.norm(self.fly_to.position_world - p_now) < FLY_TO_TOLERANCE[0]

@@ -37,15 +37,12 @@ def joint_limit_cautions(world: World, q: np.ndarray) -> list[Caution]:
     return out
 
 
-RATE_LIMIT_FRACTION = 0.999
-"""A setpoint moving at this fraction of its joint's rate limit is being held back by it."""
-
-
-def rate_limit_cautions(world: World, setpoint_rate: np.ndarray, rate_limit: np.ndarray) -> list[Caution]:
-    """Cautions for joints whose commanded motion is clipped at their rate limit."""
+def rate_limit_cautions(world: World, clipped: np.ndarray) -> list[Caution]:
+    """Cautions for joints whose commanded motion is being clipped at their rate limit (the servos keep the
+    mask: a joint merely driven *at* its limit on purpose, as single-joint drive does, is not clipped)."""
     return [
         Caution(f"rate_limit/{world.joints[i].name}", "caution", f"{world.joints[i].name.upper()} RATE LIMIT")
-        for i in np.flatnonzero(np.abs(setpoint_rate) >= RATE_LIMIT_FRACTION * rate_limit)
+        for i in np.flatnonzero(clipped)
     ]
 
 

@@ -13,6 +13,8 @@ import numpy as np
 
 from server.sim.world import World
 
+RATE_LIMIT_FRACTION = 0.999
+"""A setpoint moving at this fraction of its joint's rate limit is being held back by it."""
 BRAKE_LATCH_RATE = 1e-3
 """Below this rate (rad/s) a braking joint's setpoint latches; above it the servo acts as a pure damper."""
 
@@ -25,6 +27,8 @@ class Servos:
         self.target = world.q()
         self.setpoint = self.target.copy()
         self.setpoint_rate = np.zeros_like(self.target)
+        self.rate_clipped = np.zeros(len(self.target), dtype=bool)
+        """Joints whose commanded motion the rate limit is holding back (the RATE LIMIT caution)."""
         self.rate_limit_unloaded = np.array([j.control.rate_limit for j in world.joints])
         # Loaded limits (RMS, seed ES-03) fall back to the unloaded ones where a joint has none.
         self.rate_limit_loaded = np.array([j.control.rate_limit_loaded or j.control.rate_limit
@@ -58,6 +62,7 @@ class Servos:
         self.target[:] = q_now
         self.setpoint[:] = q_now
         self.setpoint_rate[:] = 0.0
+        self.rate_clipped[:] = False
         self._write_ctrl(np.arange(len(self.target)))
 
     def primitive(self, group: str, period_s: float, skip: np.ndarray | None = None) -> None:
@@ -84,19 +89,30 @@ class Servos:
         rate = direction * speed
         self.setpoint[idx] += rate * period_s
         self.setpoint_rate[idx] = rate
+        # On a position profile, cruising at the limit means the target wants it faster.
+        self.rate_clipped[idx] = speed >= RATE_LIMIT_FRACTION * rate_limit
         self._write_ctrl(idx)
 
-    def drive(self, idx: np.ndarray, rate: np.ndarray, period_s: float, accel_limited: bool = True) -> np.ndarray:
+    def drive(self, idx: np.ndarray, rate: np.ndarray, period_s: float, accel_limited: bool = True,
+              saturated: np.ndarray | None = None) -> np.ndarray:
         """Rate mode for the joints ``idx``: their setpoints move at ``rate`` (rad/s) for one period.
 
         The rate is clipped to each joint's rate limit and, if ``accel_limited``, to what the joint's
         acceleration limit allows from its previous rate; a setpoint stops at its joint limit. The
         target follows the setpoint, so leaving rate mode holds where the joint is.
 
+        Args:
+            saturated: Joints a caller already scaled down onto their limits (Cartesian control scales
+                the whole arm's rates, so none exceeds its limit here, yet the motion is held back).
+
         Returns:
             The rates applied.
         """
         limit = self.rate_limit[idx]
+        clipped = np.abs(rate) > limit * (1.0 + 1e-6)
+        if saturated is not None:
+            clipped |= saturated
+        self.rate_clipped[idx] = clipped
         rate = np.clip(rate, -limit, limit)
         if accel_limited:
             dv = self.accel_limit[idx] * period_s
@@ -131,6 +147,7 @@ class Servos:
         self.setpoint[moving] = q_now[moving]
         self.target[idx] = self.setpoint[idx]
         self.setpoint_rate[idx] = 0.0
+        self.rate_clipped[idx] = False
         self._write_ctrl(idx)
 
     def _write_ctrl(self, idx: np.ndarray) -> None:

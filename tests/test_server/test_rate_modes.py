@@ -364,3 +364,15 @@ def test_estop_in_a_rate_mode_holds_everything(loop: SimLoop) -> None:
     fly(loop, 1.0, v=(0.0, 0.0, 1.0))
     assert np.max(np.abs(loop.world.q()[loop.rate_modes.rms_index] - q[loop.rate_modes.rms_index])) < 1e-4
     assert len(RMS_JOINTS) == 6
+
+
+def test_driving_a_joint_at_its_limit_is_not_a_rate_limit_caution_but_asking_for_more_is(loop: SimLoop) -> None:
+    loop.set_mode("rms", "single_joint")
+    elbow = loop.world.joint_index["rms_elbow_pitch"]
+    limit = float(loop.servos.rate_limit[elbow])
+    for rate, lit in ((limit, False), (2.0 * limit, True)):
+        for _ in range(150):  # 3 s: past the 2 s acceleration ramp
+            loop.hand_input("rms_joint", [-rate], joint="rms_elbow_pitch")
+            loop.tick(0.02)
+        assert loop.servos.setpoint_rate[elbow] == pytest.approx(-limit)
+        assert ("rate_limit/rms_elbow_pitch" in {c.id for c in loop.snapshot().cautions}) is lit
