@@ -108,7 +108,6 @@ class SimLoop:
         budget = self._remainder + dt
         n = int(budget / self.world.dt + 1e-9)
         self._remainder = budget - n * self.world.dt
-        m, d = self.world.model, self.world.data
         # Camera pan/tilt/zoom slews over the sim time this tick covers, before the physics steps, so
         # mj_camlight inside them already sees the new pointing.
         self.cameras.step(n * self.world.dt)
@@ -130,9 +129,14 @@ class SimLoop:
                     self._next_due[group] += self._period_steps[group]
             until_due = math.ceil(min(self._next_due.values()) - self._steps - 1e-9)
             k = max(1, min(n, until_due))
-            mujoco.mj_step(m, d, nstep=k)
+            self._advance(k)
             self._steps += k
             n -= k
+
+    def _advance(self, steps: int) -> None:
+        """The servo level and the plant: ``steps`` physics steps. A predictor replaces it with a cheaper
+        model of the same servos (workstation_ui/predictor.py)."""
+        mujoco.mj_step(self.world.model, self.world.data, nstep=steps)
 
     # --- commands: each validates fully before changing anything -------------------------------------
 
