@@ -20,6 +20,7 @@ bench: system-deps $(STAMP)
 	$(PY) bench/telemetry_latency.py
 	$(PY) bench/cameras.py
 	$(PY) bench/ik.py
+	$(PY) bench/fanout.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
