@@ -250,32 +250,7 @@ class Predictor:
             self._history_q.append(self.loop.q_est.copy())
 
     def _apply(self, e: _Event) -> None:
-        lp, b = self.loop, e.body
-        try:
-            if e.kind == "cmd":
-                if e.name == "joint_target":
-                    lp.set_joint_target(str(b["joint"]), float(b["q"]))
-                elif e.name == "mode":
-                    lp.set_mode(str(b["arm"]), str(b["mode"]))
-                elif e.name == "hand_controller":
-                    lp.set_hand_controller(b.get("arm"), b.get("frame"), b.get("camera"), b.get("scale"))
-                elif e.name == "fly_to":
-                    lp.set_fly_to(np.asarray(b["position"], float), np.asarray(b["quat"], float))
-                elif e.name == "estop":
-                    lp.emergency_stop()
-                elif e.name == "reset":
-                    lp.reset()
-            elif e.kind == "minimaster":
-                arm = "fts_left" if e.name.endswith("left") else "fts_right"
-                lp.teleop_input(arm, np.asarray(b["q"], float), bool(b.get("freeze", False)), b.get("grip"))
-            elif e.kind == "thc":
-                lp.hand_input("thc", np.asarray(b["v"], float))
-            elif e.kind == "rhc":
-                lp.hand_input("rhc", np.asarray(b["w"], float))
-            elif e.kind == "rms_joint":
-                lp.hand_input("rms_joint", [float(b["rate"])], joint=str(b["joint"]))
-        except (SimError, KeyError, TypeError, ValueError):
-            pass  # the robot side refuses it too; telemetry will show what really happened
+        apply(self.loop, e.kind, e.name, e.body)
 
     def _trim(self, now: float) -> None:
         horizon = now - HISTORY_S
@@ -307,3 +282,39 @@ class Predictor:
     def lead_s(self) -> float:
         """How far ahead of the delayed telemetry the phantom is: one round trip."""
         return self.delay_up + self.delay_down
+
+
+def apply(loop: SimLoop, kind: str, name: str, body: dict[str, Any]) -> None:
+    """Applies one command (``kind`` ``"cmd"``, ``name`` its verb) or input (``kind`` from the device) to a
+    sim loop, as the robot side's node would; what the robot side would refuse is ignored."""
+    b = body
+    try:
+        if kind == "cmd":
+            if name == "joint_target":
+                loop.set_joint_target(str(b["joint"]), float(b["q"]))
+            elif name == "mode":
+                loop.set_mode(str(b["arm"]), str(b["mode"]))
+            elif name == "hand_controller":
+                loop.set_hand_controller(b.get("arm"), b.get("frame"), b.get("camera"), b.get("scale"))
+            elif name == "fly_to":
+                loop.set_fly_to(np.asarray(b["position"], float), np.asarray(b["quat"], float))
+            elif name == "estop":
+                loop.emergency_stop()
+            elif name == "reset":
+                loop.reset()
+        elif kind == "minimaster":
+            arm = "fts_left" if name.endswith("left") else "fts_right"
+            loop.teleop_input(arm, np.asarray(b["q"], float), bool(b.get("freeze", False)), b.get("grip"))
+        elif kind == "thc":
+            loop.hand_input("thc", np.asarray(b["v"], float))
+        elif kind == "rhc":
+            loop.hand_input("rhc", np.asarray(b["w"], float))
+        elif kind == "rms_joint":
+            loop.hand_input("rms_joint", [float(b["rate"])], joint=str(b["joint"]))
+    except (SimError, KeyError, TypeError, ValueError):
+        pass  # the robot side refuses it too; telemetry will show what really happened
+
+
+def input_kind(device: str) -> str | None:
+    return _INPUT_KINDS.get(device)
+

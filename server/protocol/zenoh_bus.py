@@ -31,13 +31,13 @@ class ZenohSettings:
     """How a process joins the bus.
 
     Attributes:
-        mode: ``peer`` (default) or ``client`` (through a router).
+        mode: ``peer`` (default) or ``client`` (through a router); ``None`` keeps the config file's.
         listen: Endpoints to listen on. The robot side listens on :data:`DEFAULT_ENDPOINT`.
         connect: Endpoints to connect to. Remote clients connect to the robot side's endpoint.
         config_file: A Zenoh JSON5 config; applied first, then ``listen``/``connect`` if given.
     """
 
-    mode: str = "peer"
+    mode: str | None = "peer"
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     config_file: str | None = None
@@ -55,7 +55,8 @@ class ZenohSettings:
             config.insert_json5("transport/shared_memory/enabled", "false")
             config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
             config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        config.insert_json5("mode", json.dumps(self.mode))
+        if self.mode is not None or not self.config_file:
+            config.insert_json5("mode", json.dumps(self.mode or "peer"))
         if self.config_file and self.listen:
             config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         if self.config_file and self.connect:
@@ -74,7 +75,8 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, default_listen: Sequ
     group.add_argument("--zenoh-connect", "--connect", dest="zenoh_connect", action="append",
                        metavar="ENDPOINT", default=None,
                        help=f"endpoint to connect to (repeatable; default {list(default_connect) or 'none'})")
-    group.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
+    group.add_argument("--zenoh-mode", choices=("peer", "client"), default=None,
+                       help="Zenoh mode (default: the config file's, else peer)")
     group.add_argument("--zenoh-config", metavar="FILE", default=None,
                        help="Zenoh JSON5 config file (its scouting settings are used as written)")
     parser.set_defaults(_zenoh_default_listen=tuple(default_listen),

@@ -5,78 +5,21 @@ re-synchronises after an unmodelled disturbance within one round trip."""
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import numpy as np
 import pytest
 
-from server.bridge.mapping import state_message
 from server.sim import SimLoop
-from workstation_ui.predictor import Predictor
-
-
-class Harness:
-    """A robot-side SimLoop and a Predictor joined by a deterministic delayed link, on one manual clock."""
-
-    def __init__(self, world, d_up: float, d_down: float) -> None:  # noqa: ANN001
-        world.reset()
-        self.t = 1000.0
-        self.d_up, self.d_down = d_up, d_down
-        self.robot = SimLoop(world)
-        self.pred = Predictor(clock=lambda: self.t)
-        self.up: deque = deque()
-        self.down: deque = deque()
-        self.seq = 0
-        self.truth: list[tuple[float, np.ndarray]] = []  # robot wall time, robot q
-        self._next_state = self.t
-        self._publish()
-
-    def command(self, verb: str, body: dict, *, predicted: bool = True) -> None:
-        if predicted:
-            self.pred.on_command(verb, body, sent_at=self.t)
-        fn = {"joint_target": lambda: self.robot.set_joint_target(body["joint"], body["q"]),
-              "mode": lambda: self.robot.set_mode(body["arm"], body["mode"])}[verb]
-        self.up.append((self.t + self.d_up, fn))
-
-    def master(self, arm: str, q: np.ndarray) -> None:
-        body = {"q": q.tolist(), "freeze": False, "grip": None}
-        self.pred.on_input(f"minimaster/{arm.removeprefix('fts_')}", body, sent_at=self.t)
-        self.up.append((self.t + self.d_up, lambda: self.robot.teleop_input(arm, q, False, None)))
-
-    def _publish(self) -> None:
-        self.seq += 1
-        link = {"delay_up_s": self.d_up, "delay_down_s": self.d_down, "jitter_s": 0.0, "loss": 0.0,
-                "video_bps": 0.0, "in_flight": 0}
-        state = state_message(self.robot.snapshot(), self.seq, None, wall_time=self.t, link=link)
-        self.down.append((self.t + self.d_down, state))
-        self.latest_sent = state
-
-    def run(self, seconds: float, each=None, dt: float = 0.01) -> None:  # noqa: ANN001
-        for _ in range(int(round(seconds / dt))):
-            self.t += dt
-            while self.up and self.up[0][0] <= self.t + 1e-9:
-                self.up.popleft()[1]()
-            self.robot.tick(dt)
-            self.truth.append((self.t, self.robot.world.q()))
-            if self.t + 1e-9 >= self._next_state:
-                self._publish()
-                self._next_state += 1 / 60
-            while self.down and self.down[0][0] <= self.t + 1e-9:
-                self.delayed = self.down.popleft()[1]
-                self.pred.on_state(self.delayed)
-            self.pred.step(now=self.t)
-            if each:
-                each()
-
-    def truth_at(self, t: float) -> np.ndarray:
-        times = [tt for tt, _ in self.truth]
-        i = int(np.argmin(np.abs(np.array(times) - t)))
-        return self.truth[i][1]
+from workstation_ui.delay_study import DelayedRobot as Harness
 
 
 @pytest.fixture(scope="module")
 def world():
     return SimLoop().world
+
+
+def master(h: Harness, arm: str, q: np.ndarray) -> None:
+    h.send_input(f"minimaster/{arm.removeprefix('fts_')}", {"q": q.tolist(), "freeze": False, "grip": None})
 
 
 def idx(h: Harness, joint: str) -> int:
@@ -116,7 +59,7 @@ def test_the_prediction_is_where_the_robot_will_be(world) -> None:  # noqa: ANN0
     def each() -> None:
         wave = np.zeros(7)
         wave[3], wave[1] = 0.25, 0.12
-        h.master("fts_left", home + wave * math.sin(2 * math.pi * 0.15 * (h.t - t0)))
+        master(h, "fts_left", home + wave * math.sin(2 * math.pi * 0.15 * (h.t - t0)))
         q = h.pred.joint_q()
         predictions.append((h.t + h.d_up, np.array([q[n] for n in names])))
 
@@ -153,6 +96,6 @@ def test_an_unmodelled_disturbance_is_taken_up_within_one_round_trip(world) -> N
 def test_estop_and_mode_changes_elsewhere_force_a_resync(world) -> None:  # noqa: ANN001
     h = Harness(world, d_up=0.5, d_down=0.5)
     h.run(0.5)
-    h.up.append((h.t + h.d_up, h.robot.emergency_stop))
+    h.command("estop", {}, predicted=False)
     h.run(1.5)
     assert h.pred.loop.estop and h.pred.loop.modes["rms"] == "hold"

@@ -1,0 +1,254 @@
+"""Zenoh's own authentication and access control (config/zenoh/) in front of the robot side, on loopback.
+
+Each test runs twice: against a robot side that listens itself (robot.json5: peers connect to it) and
+behind a router (router.json5, opened here as a zenoh-python router session; the robot side connects
+to it as user ``robot``, everyone in client mode). A station user commands; an observer reads state,
+info and video and is refused everything else; a peer without valid credentials gets nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from server.protocol import BusTimeout, codec
+from server.protocol import messages as m
+from server.protocol.bus import Sample
+from server.protocol.client import Client
+from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
+from tests.test_integration.procs import ROOT, run_cli, running
+
+pytestmark = pytest.mark.zenoh
+
+CONFIG = ROOT / "config" / "zenoh"
+JOINT = "rms_wrist_roll"
+RATE = 0.12  # rad/s, the joint's rate limit: the largest motion a short stream can make
+# Short on purpose: a refused query has no queryable to reach and ends at once, so this only bounds
+# the wait when something is wrong.
+REFUSED_TIMEOUT = 1.0
+
+
+@dataclass
+class Topology:
+    name: str
+    endpoint: str  # where stations and observers connect: the robot side itself, or the router
+    mode: str  # their Zenoh mode: peers to a listening robot side, clients of a router
+    station: Client  # user afd, open for the whole module
+    log: Path
+
+
+@contextmanager
+def session(endpoint: str, config: str | None, *, mode: str = "peer", timeout: float = 3.0,
+            extra: dict[str, str] | None = None) -> Iterator[Client]:
+    """A client whose Zenoh session is configured from ``config/zenoh/<config>`` (None: no credentials)."""
+    settings = ZenohSettings(mode=mode, connect=(endpoint,), config_file=str(CONFIG / config) if config else None,
+                             extra=extra or {})
+    bus = ZenohBus(settings)
+    try:
+        with Client(bus=bus, timeout=timeout) as client:
+            yield client
+    finally:
+        bus.close()
+
+
+@contextmanager
+def direct(tmp: Path) -> Iterator[tuple[str, str]]:
+    from tests.conftest import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with running(["server", "--zenoh-config", "config/zenoh/robot.json5", "--zenoh-listen", endpoint,
+                  "--video-size", "160x120"], tmp / "sim.log"):
+        yield endpoint, "peer"
+
+
+@contextmanager
+def routed(tmp: Path) -> Iterator[tuple[str, str]]:
+    from tests.conftest import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    # zenohd is not installed here; a router-mode session runs the same routing and ACL code in-process.
+    router = ZenohBus(ZenohSettings(mode="router", listen=(endpoint,), config_file=str(CONFIG / "router.json5")))
+    try:
+        # Peers behind a router with gossip off never hear of each other and the router does not relay
+        # between them, so everyone joins the router as a client.
+        with running(["server", "--zenoh-config", "config/zenoh/robot-via-router.json5", "--zenoh-connect",
+                      endpoint, "--zenoh-mode", "client", "--video-size", "160x120"], tmp / "sim.log"):
+            yield endpoint, "client"
+    finally:
+        router.close()
+
+
+@pytest.fixture(scope="module", params=["direct", "routed"])
+def topology(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Topology]:
+    tmp = tmp_path_factory.mktemp(request.param)
+    start = direct if request.param == "direct" else routed
+    with start(tmp) as (endpoint, mode), session(endpoint, "station-afd.json5", mode=mode) as station:
+        try:
+            station.wait_for_state(timeout=60.0)
+        except BusTimeout:
+            raise AssertionError(f"sim did not start:\n{(tmp / 'sim.log').read_text()}") from None
+        yield Topology(request.param, endpoint, mode, station, tmp / "sim.log")
+
+
+def drive_rms_joint(client: Client, seconds: float) -> None:
+    """Streams ``rms_joint`` samples at 50 Hz, as a device driver does."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        client.send_input("rms_joint", m.RmsJointInput(joint=JOINT, rate=RATE))
+        time.sleep(0.02)
+
+
+@contextmanager
+def rms_single_joint(station: Client) -> Iterator[float]:
+    """Puts the RMS in ``single_joint`` at rest and yields ``JOINT``'s angle; back to hold afterwards."""
+    station.cmd("mode", arm="rms", mode="single_joint")
+    try:
+        state = station.wait_until(lambda s: abs(s.joints[JOINT].qd) < 1e-4, timeout=10.0)
+        yield state.joints[JOINT].q
+    finally:
+        station.cmd("mode", arm="rms", mode="hold")
+
+
+def panel(station: str, seq: int, camera: str) -> bytes:
+    return codec.encode(m.PanelState(station=station, page="MAIN", switches=(),
+                                     monitors={"primary": camera, "secondary_1": None, "secondary_2": None},
+                                     master_alarm=False, seq=seq, wall_time=time.time()))
+
+
+def test_a_station_commands_and_its_inputs_drive_the_arm(topology: Topology) -> None:
+    station = topology.station
+    start = station.wait_for_state().joints["fts_head_pan"].q
+    goal = start + 0.2 if start < 0.5 else start - 0.2
+    assert station.cmd("joint_target", joint="fts_head_pan", q=goal)["q"] == goal
+    station.wait_until(lambda s: abs(s.joints["fts_head_pan"].q - goal) < math.radians(0.2), timeout=10.0)
+    assert station.info().joints
+
+    with rms_single_joint(station) as before:
+        drive_rms_joint(station, 0.8)
+        station.wait_until(lambda s: abs(s.joints[JOINT].q - before) > 0.005, timeout=3.0)
+
+
+def test_an_observer_reads_state_and_info_but_its_commands_reach_nothing(topology: Topology) -> None:
+    station = topology.station
+    with session(topology.endpoint, "observer.json5", mode=topology.mode, timeout=REFUSED_TIMEOUT) as observer:
+        state = observer.wait_for_state(timeout=5.0)
+        assert observer.info().joints
+        start = state.joints["fts_head_pan"].q
+        goal = start + 0.2 if start < 0.5 else start - 0.2
+        try:
+            for verb, args in (("joint_target", {"joint": "fts_head_pan", "q": goal}), ("estop", {}),
+                               ("video_request", {"cameras": ["fts_head"], "ttl_s": 5})):
+                with pytest.raises(BusTimeout, match="no reply"):
+                    observer.cmd(verb, **args)
+            time.sleep(0.3)  # several ticks: time for a command that got through to show
+            after = station.wait_for_state()
+            assert not after.estop
+            assert abs(after.joints["fts_head_pan"].q - start) < 1e-3
+        finally:
+            station.cmd("reset")  # if an E-STOP got through, the other tests still see a live arm
+
+
+def test_an_observers_hand_controller_stream_moves_nothing(topology: Topology) -> None:
+    station = topology.station
+    with rms_single_joint(station) as before:
+        with session(topology.endpoint, "observer.json5", mode=topology.mode) as observer:
+            observer.wait_for_state(timeout=5.0)
+            drive_rms_joint(observer, 0.8)
+        time.sleep(0.3)
+        state = station.wait_for_state()
+        assert abs(state.joints[JOINT].q - before) < 1e-4 and abs(state.joints[JOINT].qd) < 1e-4
+        # A stream the robot side had heard and then lost would raise this caution; it never heard one.
+        assert "input_stale/rms_joint" not in {c.id for c in state.cw}
+
+
+def test_an_observer_sees_the_video_a_station_routes_and_its_own_panel_routes_none(topology: Topology) -> None:
+    station = topology.station
+    frames: dict[str, int] = {}
+    lock = threading.Lock()
+
+    def on_frame(sample: Sample) -> None:
+        with lock:
+            camera = sample.key.rsplit("/", 1)[1]
+            frames[camera] = frames.get(camera, 0) + 1
+
+    with session(topology.endpoint, "observer.json5", mode=topology.mode) as observer:
+        observer.wait_for_state(timeout=5.0)
+        observer.bus.subscribe("fts/video/*", on_frame)
+        deadline = time.monotonic() + 15.0
+        seq = 0
+        while time.monotonic() < deadline:  # both publish their panel as stations do, more often
+            seq += 1
+            station.bus.put("fts/station/afd/panel", panel("afd", seq, "fts_head"))
+            observer.bus.put("fts/station/observer/panel", panel("observer", seq, "bay_fwd_port"))
+            time.sleep(0.25)
+            with lock:
+                if frames.get("fts_head", 0) >= 3:
+                    break
+        # Both panels a few frame periods more: had the observer's been heard, its camera would stream.
+        for _ in range(3):
+            seq += 1
+            station.bus.put("fts/station/afd/panel", panel("afd", seq, "fts_head"))
+            observer.bus.put("fts/station/observer/panel", panel("observer", seq, "bay_fwd_port"))
+            time.sleep(0.25)
+        with lock:
+            got = dict(frames)
+    assert got.get("fts_head", 0) >= 3, f"{got}\n{topology.log.read_text()[-2000:]}"
+    assert "bay_fwd_port" not in got, got
+
+
+@pytest.mark.parametrize("credentials", ["none", "wrong password"])
+def test_a_peer_without_valid_credentials_gets_nothing_and_commands_nothing(topology: Topology,
+                                                                            credentials: str) -> None:
+    # The station's user with another password: a known name alone gets nobody in.
+    extra = {} if credentials == "none" else {"transport/auth/usrpwd/user": '"afd"',
+                                              "transport/auth/usrpwd/password": '"not-the-password"'}
+    if topology.mode == "client":
+        # A client that cannot open its one transport fails at once.
+        with pytest.raises(Exception, match="Unable to connect"):
+            with session(topology.endpoint, None, mode="client", extra=extra):
+                pass
+        return
+    # A peer whose handshake was refused still opens a session, with nobody in it.
+    with session(topology.endpoint, None, timeout=REFUSED_TIMEOUT, extra=extra) as stranger:
+        with pytest.raises(BusTimeout):
+            stranger.wait_for_state(timeout=1.5)
+        with pytest.raises(BusTimeout):
+            stranger.info()
+        with pytest.raises(BusTimeout):
+            stranger.cmd("estop")
+    assert not topology.station.wait_for_state().estop
+
+
+def test_fts_client_takes_the_config_files(topology: Topology) -> None:
+    def cli(config: str, *args: str) -> tuple[int, str]:
+        out = run_cli(["server.protocol.cli", "--zenoh-config", f"config/zenoh/{config}", "--zenoh-connect",
+                       topology.endpoint, "--zenoh-mode", topology.mode, "--timeout", "1", *args])
+        return out.returncode, out.stdout + out.stderr
+
+    code, text = cli("observer.json5", "watch", "--count", "2", "--joints", "rms_*")
+    assert code == 0 and text.count("seq=") == 2, text
+    code, text = cli("observer.json5", "cmd", "estop")
+    assert code == 3 and "no reply" in text, text  # exit 3: nothing answered
+    code, text = cli("station-ssf.json5", "cmd", "reset")
+    assert code == 0 and '"ok": true' in text, text
+
+
+@pytest.mark.parametrize("path", sorted(CONFIG.glob("*.json5")), ids=lambda p: p.name)
+def test_every_shipped_config_keeps_scouting_off_and_its_placeholders_give_way(path: Path) -> None:
+    config = ZenohSettings(config_file=str(path)).to_config()
+    assert config.get_json("scouting/multicast/enabled") == "false"
+    assert config.get_json("scouting/gossip/enabled") == "false"
+    for key in ("listen/endpoints", "connect/endpoints"):
+        assert all(e.startswith("tcp/127.0.0.1:") for e in json.loads(config.get_json(key))), key
+    moved = ZenohSettings(listen=("tcp/127.0.0.1:1",), connect=("tcp/127.0.0.1:2",), config_file=str(path))
+    config = moved.to_config()
+    assert json.loads(config.get_json("listen/endpoints")) == ["tcp/127.0.0.1:1"]
+    assert json.loads(config.get_json("connect/endpoints")) == ["tcp/127.0.0.1:2"]

@@ -1,0 +1,95 @@
+"""A robot and a station joined by a deterministic delayed link on one manual clock, for predictor tests
+and bench/delay_tracking.py: no threads, no sockets, so delayed operation can be studied faster than real
+time and reproducibly. The live system uses :mod:`server.link` on the bus instead.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from server.bridge.mapping import state_message
+from server.protocol import messages as msg
+from server.sim import SimLoop
+from server.sim.world import World
+from workstation_ui.predictor import Predictor, apply, input_kind
+
+
+class DelayedRobot:
+    """The robot side (a real :class:`SimLoop`) seen through ``d_up``/``d_down``, with the station's
+    :class:`Predictor` fed exactly what a station would feed it.
+
+    Args:
+        world: The robot's world (reset here); the predictor builds its own.
+        d_up: Uplink delay, s.
+        d_down: Downlink delay, s.
+        state_rate_hz: Telemetry rate.
+    """
+
+    def __init__(self, world: World, d_up: float, d_down: float, state_rate_hz: float = 60.0) -> None:
+        world.reset()
+        self.t = 1000.0
+        self.d_up, self.d_down = d_up, d_down
+        self.robot = SimLoop(world)
+        self.pred = Predictor(clock=lambda: self.t)
+        self._up: deque[tuple[float, Callable[[], None]]] = deque()
+        self._down: deque[tuple[float, msg.State]] = deque()
+        self._period = 1.0 / state_rate_hz
+        self._next_state = self.t
+        self.seq = 0
+        self.truth: list[tuple[float, np.ndarray]] = []
+        self.delayed: msg.State = self._publish()
+
+    def command(self, verb: str, body: dict[str, Any], *, predicted: bool = True) -> None:
+        """The station sends a command (``predicted=False``: someone else did, unknown to the predictor)."""
+        if predicted:
+            self.pred.on_command(verb, body, sent_at=self.t)
+        self._up.append((self.t + self.d_up, lambda: apply(self.robot, "cmd", verb, body)))
+
+    def send_input(self, device: str, body: dict[str, Any]) -> None:
+        kind = input_kind(device)
+        if kind is None:
+            raise KeyError(f"unknown input device {device!r}")
+        self.pred.on_input(device, body, sent_at=self.t)
+        self._up.append((self.t + self.d_up, lambda: apply(self.robot, kind, device, body)))
+
+    def disturb(self, fn: Callable[[SimLoop], None]) -> None:
+        """Something happens to the robot that no station commanded."""
+        fn(self.robot)
+
+    def _publish(self) -> msg.State:
+        self.seq += 1
+        link = {"delay_up_s": self.d_up, "delay_down_s": self.d_down, "jitter_s": 0.0, "loss": 0.0,
+                "video_bps": 0.0, "in_flight": 0}
+        state = state_message(self.robot.snapshot(), self.seq, None, wall_time=self.t, link=link)
+        self._down.append((self.t + self.d_down, state))
+        return state
+
+    def run(self, seconds: float, each: Callable[[], None] | None = None, dt: float = 0.01,
+            predict: bool = True) -> None:
+        """Advances everything by ``seconds`` in ``dt`` steps; ``each`` runs after every step (the
+        operator)."""
+        for _ in range(int(round(seconds / dt))):
+            self.t += dt
+            while self._up and self._up[0][0] <= self.t + 1e-9:
+                self._up.popleft()[1]()
+            self.robot.tick(dt)
+            self.truth.append((self.t, self.robot.world.q()))
+            if self.t + 1e-9 >= self._next_state:
+                self._publish()
+                self._next_state += self._period
+            while self._down and self._down[0][0] <= self.t + 1e-9:
+                self.delayed = self._down.popleft()[1]
+                self.pred.on_state(self.delayed)
+            if predict:
+                self.pred.step(now=self.t)
+            if each is not None:
+                each()
+
+    def truth_at(self, t: float) -> np.ndarray:
+        """The robot's actual joint positions at robot time ``t`` (nearest step)."""
+        times = np.fromiter((tt for tt, _ in self.truth), float, len(self.truth))
+        return self.truth[int(np.argmin(np.abs(times - t)))][1]
