@@ -21,6 +21,7 @@ bench: system-deps $(STAMP)
 	$(PY) bench/cameras.py
 	$(PY) bench/ik.py
 	$(PY) bench/fanout.py
+	$(PY) bench/delay_tracking.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
