@@ -1,4 +1,5 @@
-"""Composition root of one workstation: viser server, bus subscriptions, model, views, refresh loop."""
+"""Composition root of one workstation: viser server, bus subscriptions, model, views, refresh loop and
+input thread."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -19,7 +21,9 @@ from server.protocol import messages as msg  # noqa: E402
 from server.protocol.bus import Bus, Request, Sample  # noqa: E402
 from server.protocol.errors import ProtocolError  # noqa: E402
 from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
+from workstation_ui.command_store import CommandLogFile  # noqa: E402
 from workstation_ui.model.commands import BusCommandSink  # noqa: E402
+from workstation_ui.model.inputs import INPUT_HZ, InputHandoff  # noqa: E402
 from workstation_ui.model.station import StationModel  # noqa: E402
 from workstation_ui.views.annunciators import AnnunciatorView, history_markdown  # noqa: E402
 from workstation_ui.views.gizmos import FlyToView, HandControllerView  # noqa: E402
@@ -45,14 +49,21 @@ class StationSettings:
     port: int = 8080
     refresh_hz: float = 30.0
     prefix: str = DEFAULT_PREFIX
+    input_hz: float = INPUT_HZ
+    log_dir: Path | None = None
+    """Where to store every ``fts/log/cmd`` entry heard, one JSON line each; None: nowhere."""
 
 
 class Station:
     """One operator workstation on a bus.
 
+    Two threads: the refresh thread (``refresh_hz``) is the only one that touches the model and the views;
+    the input thread (``input_hz``) only publishes the input samples each refresh hands it
+    (:class:`InputHandoff`), so a slow redraw cannot starve the robot side's stale-input hold.
+
     Args:
         bus: The bus; the caller owns it and closes it after :meth:`stop`.
-        settings: Station id, web address, refresh rate.
+        settings: Station id, web address, rates, command log folder.
     """
 
     def __init__(self, bus: Bus, settings: StationSettings | None = None) -> None:
@@ -69,11 +80,16 @@ class Station:
         self._frames: dict[str, tuple[int, float, bytes, float]] = {}  # camera -> seq, sim_time, JPEG, received
         self._lock = threading.Lock()
         self._presses: list[Request] = []
+        self._log_payloads: list[bytes] = []
+        self.inputs = InputHandoff()
+        self.command_file = CommandLogFile(s.log_dir, s.station_id) if s.log_dir is not None else None
         self.bad_states = 0
         self.bad_frames = 0
+        self.bad_log_entries = 0
         self._subs = [
             bus.subscribe(self.keys.state, self._on_state),
             bus.subscribe(self.keys.video_any, self._on_video),
+            bus.subscribe(self.keys.command_log, self._on_command_log),
             bus.serve(self.keys.cmd("pdp_press"), self._on_press),
         ]
         self._info_future = None
@@ -82,6 +98,8 @@ class Station:
         self.panel_seq = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._input_thread: threading.Thread | None = None
+        self._stopped = False
 
     def _build_page(self) -> None:
         server, model = self.server, self.model
@@ -138,16 +156,26 @@ class Station:
         return f"http://{self.settings.host}:{self.server.get_port()}"
 
     def start(self) -> Station:
-        self._thread = threading.Thread(target=self._run, name=f"station-{self.settings.station_id}", daemon=True)
+        sid = self.settings.station_id
+        self._thread = threading.Thread(target=self._run, name=f"station-{sid}", daemon=True)
+        self._input_thread = threading.Thread(target=self._stream, name=f"station-{sid}-inputs", daemon=True)
         self._thread.start()
+        self._input_thread.start()
         return self
 
     def stop(self) -> None:
+        """Stops both threads, answers queued presses, closes the command log file; a second call does nothing."""
+        if self._stopped:
+            return
+        self._stopped = True
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        for thread in (self._thread, self._input_thread):
+            if thread is not None:
+                thread.join(timeout=5.0)
         for sub in self._subs:
             sub.close()
+        if self.command_file is not None:
+            self.command_file.close()
         with self._lock:
             presses, self._presses = self._presses, []
         for req in presses:
@@ -176,6 +204,10 @@ class Station:
             return
         with self._lock:
             self._frames[camera] = (seq, sim_time, sample.payload, time.monotonic())
+
+    def _on_command_log(self, sample: Sample) -> None:
+        with self._lock:
+            self._log_payloads.append(sample.payload)
 
     def _on_press(self, request: Request) -> None:
         with self._lock:
@@ -207,11 +239,31 @@ class Station:
             else:
                 self.model.apply_state(state, received_at=latest[1])
                 self.scene.update({name: j.q for name, j in state.joints.items()})
+        self._apply_command_log()
         self.model.update_conditions()
-        for device, sample in (*self.model.master_samples(), *self.model.input_samples()):
-            self.bus.put(self.keys.input(device), codec.encode(sample))
+        self.inputs.offer(self.model.stream_samples())
         self._redraw()
         self._publish_panel()
+
+    def stream_once(self) -> None:
+        """Publishes the input samples the last refresh handed over (the input thread's one step)."""
+        for device, sample in self.inputs.take():
+            self.bus.put(self.keys.input(device), codec.encode(sample))
+
+    def _apply_command_log(self) -> None:
+        with self._lock:
+            payloads, self._log_payloads = self._log_payloads, []
+        for payload in payloads:
+            try:
+                entry = codec.decode(msg.CommandLogEntry, payload)
+            except ProtocolError:
+                self.bad_log_entries += 1
+                continue
+            self.model.apply_command_log(entry)
+            if self.command_file is not None:
+                self.command_file.write(entry)
+        if payloads and self.command_file is not None:
+            self.command_file.flush()
 
     def _redraw(self) -> None:
         m = self.model
@@ -288,3 +340,18 @@ class Station:
             except Exception:
                 _log.exception("station refresh failed")
             self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+
+    def _stream(self) -> None:
+        period = 1.0 / self.settings.input_hz
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self.stream_once()
+            except Exception:
+                _log.exception("station input stream failed")
+            # A fixed schedule keeps the mean rate; after a stall it restarts from now instead of bursting.
+            next_t += period
+            now = time.monotonic()
+            if next_t < now:
+                next_t = now
+            self._stop.wait(next_t - now)

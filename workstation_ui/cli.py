@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from pathlib import Path
 
 from server.protocol.keys import DEFAULT_PREFIX
 
@@ -21,6 +22,9 @@ def build_parser(role: str) -> argparse.ArgumentParser:
     parser.add_argument("--station-id", default="afd", help="this station's id (default %(default)s)")
     parser.add_argument("--host", default="127.0.0.1", help="web address to bind (default %(default)s)")
     parser.add_argument("--port", type=int, default=8080, help="web port (default %(default)s)")
+    parser.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
+                        help="store every command the robot side handles (fts/log/cmd, any station) in "
+                             "DIR/cmdlog-<station>-<time>.jsonl (default: not stored)")
     if role == "station":
         add_zenoh_arguments(parser, default_connect=(DEFAULT_ENDPOINT,))
     else:
@@ -55,9 +59,12 @@ def main(argv: list[str] | None = None) -> int:
         # the station talks to the robot side through exactly the contract a remote client uses.
         side = RobotSide(bus, RobotSideSettings(prefix=args.prefix, authority=authority_from_args(args),
                                                 link=link_from_args(args))).start()
-    station = Station(bus, StationSettings(args.station_id, args.host, args.port, prefix=args.prefix)).start()
+    station = Station(bus, StationSettings(args.station_id, args.host, args.port, prefix=args.prefix,
+                                           log_dir=args.log_dir)).start()
     print(f"FTS workstation '{args.station_id}' at {station.url}  (zenoh: listen {list(bus.settings.listen)} "
           f"connect {list(bus.settings.connect)})", flush=True)
+    if station.command_file is not None:
+        print(f"command log: {station.command_file.path}", flush=True)
     try:
         wait_for_signal()
     finally:

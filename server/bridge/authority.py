@@ -1,4 +1,4 @@
-"""Command authority among cooperative workstations (seed WH 1A: one transmitter active; the other station
+"""Command authority among cooperative workstations (seed WH-31: one transmitter active; the other station
 displays, acts on or stores the first's commands; ARCHITECTURE.md section 4).
 
 Exactly one station, or none, holds authority. ``fts/cmd/authority`` ``{"station": ID, "action": A}``:
@@ -80,6 +80,11 @@ class Authority:
                 return "already held"
             if self.pending is not None and self.pending.station != station:
                 raise AuthorityError(f"{self.pending.station} is already waiting for authority from {self.holder}")
+            if self.pending is not None:
+                # Asking again keeps the clock running, and a request never downgrades a takeover.
+                if action == "takeover" and not self.pending.takeover:
+                    self.pending = Pending(station, True, now)
+                return "pending"
             self.pending = Pending(station, action == "takeover", now)
             return "pending"
         if action == "release":
@@ -119,25 +124,31 @@ class Authority:
             return not self.config.required
         return station == self.holder
 
-    def tick(self, now: float) -> list[str]:
-        """Expires requests and silent holders; returns what happened, for the command log."""
-        events = []
+    def tick(self, now: float) -> list[dict[str, object]]:
+        """Expires requests and silent holders; returns what happened, for the command log: each event has
+        ``kind`` (``takeover``, ``lapsed``, ``silent``), ``from`` and ``to`` station ids (or None) and
+        ``event``, a sentence for people."""
+        events: list[dict[str, object]] = []
         p = self.pending
         if p is not None and self.holder is not None:
             if p.takeover and now - p.since >= self.config.takeover_timeout_s:
-                events.append(f"takeover by {p.station}: {self.holder} did not answer")
+                events.append({"kind": "takeover", "from": self.holder, "to": p.station,
+                               "event": f"takeover by {p.station}: {self.holder} did not answer"})
                 self._give(p.station, now)
             elif not p.takeover and now - p.since >= self.config.request_timeout_s:
-                events.append(f"request by {p.station} lapsed")
+                events.append({"kind": "lapsed", "from": self.holder, "to": self.holder,
+                               "event": f"request by {p.station} lapsed"})
                 self.pending = None
         if self.holder is not None:
             seen = self.last_seen.get(self.holder, now)
             if now - seen > self.config.holder_timeout_s:
-                events.append(f"{self.holder} silent for {now - seen:.1f} s: authority released, arms hold")
-                self.lost = self.holder
+                lost = self.holder
+                self.lost = lost
                 self.holder = None
                 if self.pending is not None:
                     self._give(self.pending.station, now)
+                events.append({"kind": "silent", "from": lost, "to": self.holder,
+                               "event": f"{lost} silent for {now - seen:.1f} s: authority released, arms hold"})
         return events
 
     def pending_state(self, now: float) -> dict[str, object] | None:

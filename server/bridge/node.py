@@ -196,7 +196,7 @@ class SimNode:
         self._drain_inputs()
         holder = self.authority.holder
         for event in self.authority.tick(self._monotonic()):
-            self._log_event("authority", None, {"event": event}, True, None)
+            self._log_event("authority", None, event, True, None)
         if holder is not None and self.authority.holder is None:
             self.loop.hold_all()  # the operator's station went silent: nobody is flying the arms
         for _ in range(MAX_COMMANDS_PER_TICK):
@@ -242,9 +242,10 @@ class SimNode:
             # enable switch on in the same block that asks for it).
             self._incoming_discretes = self.discretes if discretes is None else discretes
             data = handler(body)
-            if discretes is not None:
+            if discretes is not None and (self.authority.holder is None or station == self.authority.holder):
                 # The station's backup-switch flags ride in the command block (seed WH-28); a refused
-                # command changes nothing, its flags included.
+                # command changes nothing, its flags included, and only the holder's flags count: an
+                # estop from another station must not flip the holder's contingency enables.
                 self.discretes = discretes
             if verb == "discretes":
                 data = {"discretes": dict(self.discretes)}
@@ -263,7 +264,7 @@ class SimNode:
 
     def _log_event(self, verb: str, station: str | None, args: dict | None, ok: bool, error: str | None) -> None:
         """Publishes one handled command on ``<prefix>/log/cmd``: stations show and store what the others
-        command (seed WH 1A: "display them, act on them, or at least store them")."""
+        command (seed WH-31: "display them, act on them, or at least store them")."""
         self.log_seq += 1
         entry = {"seq": self.log_seq, "wall_time": self._clock(), "sim_time": self.loop.sim_time, "verb": verb,
                  "station": station, "args": args, "ok": ok, "error": error}

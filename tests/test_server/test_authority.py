@@ -1,4 +1,4 @@
-"""Command authority among cooperative stations (issue 5 item 4; seed WH 1A): one holder or none, request
+"""Command authority among cooperative stations (issue 5 item 4; seed WH-31): one holder or none, request
 and grant, takeover with confirmation or timeout, refusals with reasons, E-stop from anyone, a silent
 holder released with the arms in hold, and the command log every station sees."""
 
@@ -188,3 +188,20 @@ def test_release_hands_authority_to_a_waiting_station() -> None:
         a.act("script", "takeover", 2.0)
     assert a.act("afd", "release", 3.0) == "released to ssf"
     assert a.holder == "ssf"
+
+
+def test_only_the_holders_discretes_count(node: SimNode) -> None:
+    auth(node, "afd", "request")
+    send(node, "discretes", {"station": "afd", "discretes": {"direct_drive_enable": True}})
+    assert send(node, "estop", {"station": "ssf", "discretes": {"direct_drive_enable": False}})["ok"]
+    assert node.discretes == {"direct_drive_enable": True}
+
+
+def test_asking_again_keeps_the_clock_and_never_downgrades_a_takeover() -> None:
+    a = Authority(AuthorityConfig(takeover_timeout_s=10.0))
+    a.act("afd", "request", 0.0)
+    a.act("ssf", "takeover", 1.0)
+    a.act("ssf", "request", 8.0)
+    assert a.pending.takeover and a.pending.since == 1.0
+    events = a.tick(11.5)
+    assert a.holder == "ssf" and events[0]["kind"] == "takeover" and events[0]["from"] == "afd"

@@ -19,7 +19,7 @@ from workstation_ui.model.panel_config import (
     parse_panel_config,
 )
 
-REQUIRED_PAGES = {"MAIN", "CAMERA", "MODE", "POS CTL", "RMS JNT", "LIGHTS"}
+REQUIRED_PAGES = {"MAIN", "CAMERA", "MODE", "POS CTL", "RMS JNT", "LIGHTS", "AUTH"}
 
 
 @pytest.fixture

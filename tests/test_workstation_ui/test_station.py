@@ -38,9 +38,11 @@ def rig(world):
 
 
 def cycle(node: SimNode, station: Station, n: int = 2) -> None:
+    # Station.start() is not called: each cycle does one step of its refresh thread and of its input thread.
     for _ in range(n):
         node.step(0.02)
         station.refresh_once()
+        station.stream_once()
 
 
 def press(bus: MemoryBus, node: SimNode, station: Station, body: dict) -> dict:

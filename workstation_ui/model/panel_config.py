@@ -22,8 +22,12 @@ MAX_LEGEND_CHARS = 7  # a 16 x 35 LED face holds about 7 characters of a 5-dot-w
 DEFAULT_PATH = Path(__file__).with_name("panel.toml")
 
 ACTION_ARITY = {"page": 1, "camera": 1, "route": 1, "ptz": 2, "mode": 2, "frame": 1, "rate": 1, "light": 1,
-                "ack": 0, "estop": 0, "hc": 1, "grip": 2, "joint": 1, "drive": 1, "flyto": 0}
+                "ack": 0, "estop": 0, "hc": 1, "grip": 2, "joint": 1, "drive": 1, "flyto": 0, "authority": 1}
 CONDITIONS = ("camera_selected", "ptz")
+STATION_CONDITIONS = ("telemetry_stale", "camera_feed_lost", "authority_requested")
+"""Conditions only the station can see, which an annunciator may name as ``station``."""
+AUTHORITY_ACTIONS = ("request", "release", "grant", "deny", "takeover")
+"""``authority:`` arguments: the ``authority`` verb's actions (messages.AuthorityCommand; docs/bus.md)."""
 FRAMES = ("body", "tool", "camera")
 RATE_SCALES = ("coarse", "vernier")
 PTZ_AXES = ("pan", "tilt", "fovy")
@@ -143,6 +147,9 @@ def parse_panel_config(data: dict[str, Any]) -> PanelConfig:
     for a in annunciators:
         if a.level not in ("caution", "warning"):
             raise PanelConfigError(f"annunciator {a.id!r}: level must be caution or warning, not {a.level!r}")
+        if a.station is not None and a.station not in STATION_CONDITIONS:
+            raise PanelConfigError(f"annunciator {a.id!r}: unknown station condition {a.station!r}; known: "
+                                   f"{', '.join(STATION_CONDITIONS)}")
     return PanelConfig(start, pages, labels, monitors, backups, annunciators)
 
 
@@ -211,5 +218,7 @@ def _check_action(where: str, action: Action, labels: dict[str, str]) -> None:
         bad = f"unknown RMS joint {args[0]!r}; joints: {', '.join(RMS_JOINTS)}"
     elif kind == "drive" and args[0] not in DRIVES:
         bad = f"drive {args[0]!r} must be +, - or 0"
+    elif kind == "authority" and args[0] not in AUTHORITY_ACTIONS:
+        bad = f"unknown authority action {args[0]!r}; actions: {', '.join(AUTHORITY_ACTIONS)}"
     if bad:
         raise PanelConfigError(f"{where}: {bad}")

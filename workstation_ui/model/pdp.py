@@ -3,9 +3,10 @@
 A switch's state is derived from the station's state every time, never stored: ``latched`` when its
 function is the one in force (the selected camera, the arm's mode, a light fully on, the hand-controller
 arm, frame and scale the robot side reports, a gripper at that limit, the selected RMS joint, the drive
-direction), ``lit`` when it is partly so (a dimmed light, a camera on a monitor, a pending alarm to
-acknowledge, a fly-to under way), ``disabled`` when its condition is false or the position is blank,
-``unlit`` otherwise.
+direction, REQUEST while this station holds command authority), ``lit`` when it is partly so (a dimmed
+light, a camera on a monitor, a pending alarm to acknowledge, a fly-to under way, this station's authority
+request waiting, GRANT and DENY while another station asks), ``disabled`` when its condition is false or
+the position is blank, ``unlit`` otherwise.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from server.protocol.messages import Switch
+from workstation_ui.model.authority import short_id
 from workstation_ui.model.panel_config import COLS, DRIVES, ROWS, SwitchDef
 
 if TYPE_CHECKING:
@@ -72,6 +74,8 @@ def state_of(model: StationModel, sw: SwitchDef) -> str:
         return "latched" if level >= 0.999 else "lit" if level > 0.0 else "unlit"
     if kind == "ack":
         return "lit" if model.cw.master_alarm else "unlit"
+    if kind == "authority":
+        return model.authority().switch_state(args[0])
     return "unlit"
 
 
@@ -89,6 +93,8 @@ def enabled(model: StationModel, sw: SwitchDef) -> bool:
         return False
     if kind == "flyto" and not model.fly_to_ready():
         return False
+    if kind == "authority" and not model.authority().enabled(args[0]):
+        return False
     if sw.enabled_if == "camera_selected":
         return model.selected_camera is not None
     if sw.enabled_if == "ptz":
@@ -99,7 +105,9 @@ def enabled(model: StationModel, sw: SwitchDef) -> bool:
 def _fill(model: StationModel, line: str) -> str:
     if "{" not in line:
         return line
-    values = {"camera": model.camera_label(model.selected_camera)}
+    auth = model.authority()
+    values = {"camera": model.camera_label(model.selected_camera), "holder": short_id(auth.holder),
+              "pending": short_id(auth.pending.station if auth.pending else None)}
     values.update({m: model.camera_label(cam) for m, cam in model.monitors.items()})
     try:
         return line.format(**values)

@@ -17,6 +17,7 @@ from typing import Any
 
 from server.protocol import messages as msg
 from workstation_ui.model import pdp
+from workstation_ui.model.authority import AuthorityView, describe, origin_of
 from workstation_ui.model.commands import CommandSink
 from workstation_ui.model.cw import CautionWarning
 from workstation_ui.model.hand_controllers import (
@@ -28,6 +29,7 @@ from workstation_ui.model.hand_controllers import (
     FlyToTarget,
     HandControllerGizmo,
 )
+from workstation_ui.model.inputs import StreamSample
 from workstation_ui.model.masters import MASTER_ARMS, MiniMaster
 from workstation_ui.model.panel_config import COLS, DEFAULT_PATH, DRIVES, ROWS, PanelConfig, load_panel_config
 
@@ -60,6 +62,9 @@ class LogEntry:
     wall_time: float
     text: str
     ok: bool
+    origin: str | None = None
+    """None for this station's own commands (logged from their replies); else who sent it, as
+    ``fts/log/cmd`` reports it: a station id, ``robot`` (an authority event) or ``no station``."""
 
 
 class StationModel:
@@ -154,7 +159,20 @@ class StationModel:
         if any(self.frame_age(cam) is not None and self.frame_age(cam) > FEED_LOST_AFTER_S  # type: ignore[operator]
                for cam in self.routed_cameras()):
             out.append("camera_feed_lost")
+        if self.authority().asked_here:
+            out.append("authority_requested")
         return out
+
+    def apply_command_log(self, entry: msg.CommandLogEntry) -> None:
+        """Shows one ``fts/log/cmd`` entry from another station, or an authority event, in the command log
+        (seed WH-31: the cooperative station displays the other's commands). This station's own commands
+        are already there, from their replies."""
+        origin = origin_of(entry)
+        if origin == self.station_id:
+            return
+        self.log.append(LogEntry(entry.wall_time, describe(entry), entry.ok, origin))
+        self.revision += 1
+
     def apply_info(self, info: msg.Info) -> None:
         self.info = info
         self._joint_info = {j.name: j for j in info.joints}
@@ -185,6 +203,27 @@ class StationModel:
 
     def press_reset(self) -> Future[msg.Reply]:
         return self._send("reset", {})
+
+    # --- command authority (seed WH-31) ---------------------------------------------------------------
+
+    def authority(self) -> AuthorityView:
+        """Who holds command authority and who waits, as the latest telemetry says."""
+        return AuthorityView.of(self.station_id, self.state, self.info)
+
+    def authority_action(self, action: str) -> Future[msg.Reply] | None:
+        """Sends the ``authority`` verb: ``request``, ``takeover``, ``release``, ``grant`` or ``deny``.
+
+        Returns None (and logs why) for a request or takeover of this station's that is already waiting:
+        sending it again would restart its timeout, so a takeover pressed twice would wait twice as long.
+        """
+        view = self.authority()
+        if action in ("request", "takeover") and view.waiting_here == action and view.pending is not None:
+            left = math.ceil(view.pending.expires_in_s)
+            self.log.append(LogEntry(time.time(), f"AUTHORITY {action.upper()}: already waiting ({left} s left)",
+                                     True))
+            self.revision += 1
+            return None
+        return self._send("authority", {"action": action})
 
     def set_joint_target(self, joint: str, q: float) -> Future[msg.Reply]:
         return self._send("joint_target", {"joint": joint, "q": q})
@@ -219,8 +258,18 @@ class StationModel:
             raise ValueError(f"grip must be open or close, not {grip!r}")
         self.masters[arm].grip = grip
 
+    def stream_samples(self) -> tuple[tuple[str, StreamSample], ...]:
+        """Every input sample to stream now: mini-masters in teleop, then the rate inputs.
+
+        Nothing while the robot side would drop them (another station holds authority, or nobody does and
+        it runs with ``--require-authority``): a second station streaming zeros must not be what flies the
+        arm. Grips pressed meanwhile are dropped, not saved up to fire when authority comes back.
+        """
+        samples = (*self.master_samples(), *self.input_samples())
+        return samples if self.authority().may_command else ()
+
     def master_samples(self) -> list[tuple[str, msg.MinimasterInput]]:
-        """(device, sample) for every arm in teleop: the station streams these each refresh."""
+        """(device, sample) for every arm in teleop; takes a pending grip, so call once a refresh."""
         modes = self.state.mode if self.state else {}
         return [(m.device, m.sample(self.station_id)) for arm, m in self.masters.items()
                 if modes.get(arm) == "teleop"]
@@ -457,6 +506,8 @@ class StationModel:
             self.acknowledge()
         elif kind == "estop":
             self.press_estop()
+        elif kind == "authority":
+            self.authority_action(args[0])
 
     def route(self, monitor: str, camera: str | None) -> None:
         """Shows ``camera`` on ``monitor`` (any camera on any monitor, seed WH-18)."""
@@ -511,14 +562,22 @@ class StationModel:
                               wall_time=wall_time)
 
     def _send(self, verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
-        # Backup-switch discretes are merged into every command block (seed WH-28).
-        body = {**body, "station": self.station_id, "discretes": dict(self.backup)}
+        body = {**body, "station": self.station_id}
+        if not self.authority().held_elsewhere:
+            # Backup-switch discretes are merged into every command block (seed WH-28). Not while another
+            # station holds authority: the robot side merges the flags of any command it accepts, an estop
+            # or an authority request included, and this station's flags must not overwrite the holder's.
+            body["discretes"] = dict(self.backup)
         future = self._sink.send(verb, body)
         # The reply lands on a bus thread; log it via the inbox so the log is only touched in poll().
-        future.add_done_callback(lambda f: self.post(lambda: self._record(verb, f.result())))
+        future.add_done_callback(lambda f: self.post(lambda: self._record(verb, body, f.result())))
         return future
 
-    def _record(self, verb: str, reply: msg.Reply) -> None:
-        text = f"{verb.upper()}: " + ("ok" if reply.ok else f"REFUSED: {reply.error}")
+    def _record(self, verb: str, body: dict[str, Any], reply: msg.Reply) -> None:
+        head = verb.upper()
+        if verb == "authority":
+            head += f" {str(body.get('action', '')).upper()}"
+        outcome = reply.data.get("outcome") if verb == "authority" else None
+        text = f"{head}: " + (str(outcome or "ok") if reply.ok else f"REFUSED: {reply.error}")
         self.log.append(LogEntry(time.time(), text, reply.ok))
         self.revision += 1

@@ -88,7 +88,7 @@ def health_markdown(model: StationModel) -> str:
         f"| sim time | {s.sim_time:.2f} s |",
         f"| emergency stop | {'**ACTIVE**' if s.estop else 'clear'} |",
         *(f"| {arm} mode | `{mode}` |" for arm, mode in s.mode.items()),
-        f"| command authority | {s.authority or 'none'} |",
+        f"| command authority | {model.authority().status()} |",
         f"| station | `{model.station_id}` · page {model.page} |",
     ]
     for monitor, camera in model.monitors.items():

@@ -1,7 +1,10 @@
-"""The station's control column: E-STOP, RESET, FLY TO, link and hand-controller status, joint readout and
-command log."""
+"""The station's control column: E-STOP, RESET, FLY TO, link, authority and hand-controller status, joint
+readout and command log."""
 
 from __future__ import annotations
+
+import html
+import time
 
 import viser
 
@@ -42,7 +45,8 @@ class PanelView:
             link = "OK" if m.link_ok() else f"**STALE** ({age or 0.0:.1f} s)"
             stop = "**EMERGENCY STOP**" if m.estop_active else "clear"
             modes = " · ".join(f"{arm} `{mode}`" for arm, mode in m.state.mode.items())
-            status = f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n{modes}  \n**HC:** {m.hc_status()}"
+            status = (f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n**Authority:** {m.authority().status()}  \n"
+                      f"{modes}  \n**HC:** {m.hc_status()}")
             fly = m.fly_to_status()
             if fly is not None:
                 status += f" &nbsp; **Fly-to:** {fly}"
@@ -58,9 +62,15 @@ class PanelView:
 
 
 def command_log(model: StationModel, limit: int = 40) -> str:
-    """The station's commands and their replies, newest first."""
-    entries = list(model.log)[-limit:]
-    return "  \n".join(e.text for e in reversed(entries)) or "_no commands yet_"
+    """The station's commands and their replies, and other stations' commands marked with their id (seed
+    WH-31), newest first."""
+    lines = []
+    for e in reversed(list(model.log)[-limit:]):
+        stamp = time.strftime("%H:%M:%S", time.localtime(e.wall_time))
+        # Other stations' arguments come off the bus: escape them rather than let them format the page.
+        who = "" if e.origin is None else f"**[{html.escape(e.origin)}]** "
+        lines.append(f"`{stamp}` {who}{html.escape(e.text)}")
+    return "  \n".join(lines) or "_no commands yet_"
 
 
 def joint_table(model: StationModel) -> str:
