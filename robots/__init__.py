@@ -116,9 +116,34 @@ def load_scene_spec() -> mujoco.MjSpec:
         parent.add_frame().attach_body(root, fields.get("prefix", ""), "")
         if fields.get("keyframes"):
             keyframe_sources.append((path.parent / fields["keyframes"]).resolve())
+    _add_grasp_welds(spec)
     if keyframe_sources:
         _merge_keyframes(spec, keyframe_sources)
     return spec
+
+
+_GRASP_PREFIX = "grasp:"
+
+
+def _add_grasp_welds(spec: mujoco.MjSpec) -> None:
+    """One inactive weld equality ``grasp/<hand>/<object>`` per ``grasp:`` custom text's hand and object."""
+    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
+
+    for text in spec.texts:
+        if not text.name.startswith(_GRASP_PREFIX):
+            continue
+        fields = dict(item.split("=", 1) for item in text.data.split())
+        for hand in fields["hands"].split(","):
+            for obj in fields["objects"].split(","):
+                if spec.body(hand) is None or spec.body(obj) is None:
+                    raise ValueError(f"{text.name}: no body {hand!r} or {obj!r} in the scene")
+                eq = spec.add_equality()
+                eq.name = f"grasp/{hand}/{obj}"
+                eq.type = mujoco.mjtEq.mjEQ_WELD
+                eq.objtype = mujoco.mjtObj.mjOBJ_BODY
+                eq.name1 = hand
+                eq.name2 = obj
+                eq.active = False
 
 
 def _merge_keyframes(spec: mujoco.MjSpec, sources: list[Path]) -> None:

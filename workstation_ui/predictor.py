@@ -298,6 +298,13 @@ def apply(loop: SimLoop, kind: str, name: str, body: dict[str, Any]) -> None:
                 loop.set_hand_controller(b.get("arm"), b.get("frame"), b.get("camera"), b.get("scale"))
             elif name == "fly_to":
                 loop.set_fly_to(np.asarray(b["position"], float), np.asarray(b["quat"], float))
+            elif name == "move_tool":
+                position, quat = loop.frame_to_world(str(b.get("frame", "world")), b["position"], b["quat"])
+                loop.set_tool_goal(str(b["arm"]), np.asarray(position), np.asarray(quat), b.get("until_contact"))
+            elif name == "grasp":
+                loop.grasp(str(b["arm"]), str(b["object"]))
+            elif name == "release":
+                loop.release(str(b["arm"]))
             elif name == "estop":
                 loop.emergency_stop()
             elif name == "reset":

@@ -33,6 +33,12 @@
   <custom>
     <text name="attach:nasa_fts"
           data="file=../nasa_fts/fts.xml body=base parent=rms_ee_attach prefix=fts_ keyframes=../nasa_fts/scene.xml"/>
+    <!-- Grasp welds (robots.load_scene_spec adds them, inactive): one weld equality per hand and object,
+         named grasp/<hand>/<object>. The robot side activates one at its current relative pose when a
+         closed gripper holds the object's handle (server/sim/grasp.py): an explicit, documented grasp
+         constraint instead of friction alone (issue 7). -->
+    <text name="grasp:fts"
+          data="hands=fts_left_wrist_yaw_link,fts_right_wrist_yaw_link objects=oru,oru_spare"/>
   </custom>
 
   <keyframe>

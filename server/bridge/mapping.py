@@ -36,6 +36,9 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         hc=msg.HcState(**state.hc) if state.hc else None,  # type: ignore[arg-type]
         authority_pending=msg.AuthorityPending(**authority_pending) if authority_pending else None,  # type: ignore[arg-type]
         link=msg.LinkState(**link) if link else None,  # type: ignore[arg-type]
+        goals={arm: msg.FlyToState(tuple(g["position"]), tuple(g["quat"]), g["status"])  # type: ignore[arg-type]
+               for arm, g in state.goals.items()},
+        grasped=dict(state.grasped),
         poses={name: tuple(pose) for name, pose in state.poses.items()},  # type: ignore[misc]
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
@@ -71,6 +74,8 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "fly_to": state.fly_to,
         "authority_pending": authority_pending,
         "link": link,
+        "goals": state.goals,
+        "grasped": state.grasped,
     }
     data["wall_time"] = clock()
     return dumps(data)

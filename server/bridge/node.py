@@ -74,6 +74,9 @@ class SimNode:
             "fly_to": self._fly_to,
             "authority": self._authority,
             "link": self._link,
+            "move_tool": self._move_tool,
+            "grasp": self._grasp,
+            "release": self._release,
         }
         self.seq = 0
         self.log_seq = 0
@@ -318,6 +321,23 @@ class SimNode:
         cmd = codec.from_data(msg.HandController, body)
         hc = self.loop.set_hand_controller(cmd.arm, cmd.frame, cmd.camera, cmd.scale)
         return {"arm": hc.arm, "frame": hc.frame, "camera": hc.camera, "scale": hc.scale}
+
+    def _move_tool(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.MoveTool, body)
+        position, quat = self.loop.frame_to_world(cmd.frame, cmd.position, cmd.quat)
+        goal = self.loop.set_tool_goal(cmd.arm, position, quat, cmd.until_contact)
+        return {"arm": cmd.arm, "position": goal.position_world.tolist(), "status": goal.status}
+
+    def _grasp(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.GraspCommand, body)
+        if cmd.object is None:
+            raise ProtocolError('grasp needs "object": the object whose handle is between the fingers')
+        self.loop.grasp(cmd.arm, cmd.object)
+        return {"arm": cmd.arm, "object": cmd.object}
+
+    def _release(self, body: dict) -> dict:
+        cmd = codec.from_data(msg.GraspCommand, body)
+        return {"arm": cmd.arm, "released": self.loop.release(cmd.arm)}
 
     def _fly_to(self, body: dict) -> dict:
         cmd = codec.from_data(msg.FlyToCommand, body)

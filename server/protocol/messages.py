@@ -98,6 +98,10 @@ class State:
     """A station waiting for command authority from the holder, while one is."""
     link: LinkState | None = None
     """The simulated space-ground link in force (``link`` sets it)."""
+    goals: dict[str, FlyToState] = field(default_factory=dict)
+    """FTS tool goals (``move_tool``, arm in ``auto``), world frame, per arm that has one."""
+    grasped: dict[str, str | None] = field(default_factory=dict)
+    """What each FTS hand holds (``grasp``/``release``): ``oru``, ``oru_spare`` or null."""
 
 
 @dataclass(frozen=True)
@@ -135,12 +139,14 @@ class HcState:
 
 @dataclass(frozen=True)
 class FlyToState:
-    """``State.fly_to``: ``flying`` toward the target, ``settling`` on it, ``arrived`` within the RMS tip
-    accuracy of 2 in and 1 deg (seed TR-07)."""
+    """``State.fly_to`` and ``State.goals[arm]``: ``flying`` toward the target, ``settling`` on it,
+    ``arrived`` within the tolerance (RMS: the 2 in and 1 deg tip accuracy of seed TR-07; FTS tool: 1 mm and
+    0.5 deg), ``contact`` (a move with ``until_contact`` stopped on that much contact force) or ``stalled``
+    (no progress for 3 s: out of reach, at a joint limit or a singularity; the arm holds)."""
 
     position: tuple[float, float, float]
     quat: tuple[float, float, float, float]
-    status: Literal["flying", "settling", "arrived"]
+    status: Literal["flying", "settling", "arrived", "contact", "stalled"]
 
 
 # --- commands (``<prefix>/cmd/<verb>``, a query whose payload is the JSON below) ------------------------
@@ -517,6 +523,31 @@ class LinkCommand:
 
 
 @dataclass(frozen=True)
+class MoveTool:
+    """``move_tool``: fly an FTS arm's tool (arm in ``auto``) to a pose given in ``frame``: ``world`` or any
+    site of the scene (``receptacle_target``, ``stow_target``, ``fts_body``, ...), rate limited; with
+    ``until_contact`` (N) it stops early once that much contact builds up (a seat move). ``quat`` is
+    (w, x, y, z). ``State.goals[arm]`` reports progress."""
+
+    arm: str
+    position: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    frame: str = "world"
+    until_contact: float | None = None
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class GraspCommand:
+    """``grasp``: close ``arm``'s gripper on ``object``'s handle (it must be between the fingers) and hold
+    it; ``release``: open the gripper and let go (``object`` ignored)."""
+
+    arm: str
+    object: str | None = None
+    station: str | None = None
+
+
+@dataclass(frozen=True)
 class FlyToCommand:
     """``fly_to``: fly the RMS end effector to this world-frame pose (RMS in ``auto_sequence`` only);
     ``quat`` is (w, x, y, z). Rate limited; ``State.fly_to`` reports progress."""
@@ -545,6 +576,9 @@ COMMANDS: dict[str, type] = {
     "fly_to": FlyToCommand,
     "authority": AuthorityCommand,
     "link": LinkCommand,
+    "move_tool": MoveTool,
+    "grasp": GraspCommand,
+    "release": GraspCommand,
 }
 """Verb to command dataclass, for the robot side's dispatcher and for clients."""
 

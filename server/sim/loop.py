@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -11,6 +12,7 @@ import numpy as np
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.cartesian import CartesianConfig
 from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfRangeError, UnknownNameError
+from server.sim.grasp import Grasping
 from server.sim.lights import LightBank
 from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES
 from server.sim.rate_modes import FlyTo, HcSettings, RateModes
@@ -41,6 +43,10 @@ class SimState:
     """World-frame pose (x, y, z, qw, qx, qy, qz) of each control point (tools, FTS body, RMS end effector)."""
     fly_to: dict[str, object] | None = None
     """The RMS fly-to target and its status, while one is designated."""
+    goals: dict[str, dict[str, object]] = field(default_factory=dict)
+    """FTS tool goals (``move_tool`` in ``auto``) and their status, per arm that has one."""
+    grasped: dict[str, str | None] = field(default_factory=dict)
+    """What each FTS hand holds."""
 
 
 class SimLoop:
@@ -84,6 +90,8 @@ class SimLoop:
             direct_drive_fraction=float(rms["direct_drive_fraction"]),
             backup_drive_fraction=float(rms["backup_drive_fraction"]),
         )
+        self.grasping = Grasping(self.world)
+        self.rate_modes.contact_force = self.grasping.contact_force
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
         self._pose_sites = ("fts_left_tool", "fts_right_tool", "fts_body", "rms_end_effector")
@@ -278,6 +286,66 @@ class SimLoop:
             raise EstopActiveError("emergency stop is active: send reset first")
         return self.rate_modes.set_fly_to(self.modes["rms"], position, quat_wxyz)
 
+    def set_tool_goal(self, arm: str, position: np.ndarray, quat_wxyz: np.ndarray,
+                      until_contact: float | None = None) -> FlyTo:
+        """Flies an FTS tool to a world-frame pose (``auto`` only); see :meth:`RateModes.set_tool_goal`.
+
+        Raises:
+            EstopActiveError: While the emergency stop is latched.
+            UnknownNameError, ModeUnavailableError, OutOfRangeError: As RateModes.set_tool_goal.
+        """
+        if self.estop:
+            raise EstopActiveError("emergency stop is active: send reset first")
+        if arm not in self.modes:
+            raise UnknownNameError(f"unknown arm {arm!r}; arms: {', '.join(ARMS)}")
+        return self.rate_modes.set_tool_goal(arm, self.modes[arm], position, quat_wxyz, until_contact)
+
+    def frame_to_world(self, frame: str, position: Sequence[float], quat_wxyz: Sequence[float]) -> tuple[list, list]:
+        """A pose given in ``frame`` (``world`` or any site of the scene) as world position and quaternion.
+
+        Raises:
+            UnknownNameError: For a frame that is neither.
+        """
+        if frame == "world":
+            return list(position), list(quat_wxyz)
+        m, d = self.world.model, self.world.data
+        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, frame)
+        if sid < 0:
+            sites = ", ".join(m.site(i).name for i in range(m.nsite))
+            raise UnknownNameError(f"unknown frame {frame!r}; frames: world, {sites}")
+        p_world = d.site_xpos[sid] + d.site_xmat[sid].reshape(3, 3) @ np.asarray(position, float)
+        q_site, q_world = np.empty(4), np.empty(4)
+        mujoco.mju_mat2Quat(q_site, d.site_xmat[sid])
+        mujoco.mju_mulQuat(q_world, q_site, np.asarray(quat_wxyz, float))
+        return p_world.tolist(), q_world.tolist()
+
+    def grasp(self, arm: str, obj: str) -> None:
+        """Closes ``arm``'s gripper on ``obj``'s handle and holds it (server/sim/grasp.py).
+
+        Raises:
+            EstopActiveError: While the emergency stop is latched.
+            UnknownNameError, OutOfRangeError: As Grasping.grasp.
+        """
+        if self.estop:
+            raise EstopActiveError("emergency stop is active: send reset first")
+        self.grasping.grasp(arm, obj)
+        g = self._gripper[arm]
+        self.servos.target[g] = self.world.lower[g]
+
+    def release(self, arm: str) -> str | None:
+        """Opens ``arm``'s gripper and lets go of what it held; returns that object.
+
+        Raises:
+            EstopActiveError: While the emergency stop is latched (an E-stop never drops a payload).
+            UnknownNameError: For an arm without a hand.
+        """
+        if self.estop:
+            raise EstopActiveError("emergency stop is active: send reset first")
+        obj = self.grasping.release(arm)
+        g = self._gripper[arm]
+        self.servos.target[g] = self.world.upper[g]
+        return obj
+
     def emergency_stop(self) -> None:
         """Brakes every joint and latches until :meth:`reset`; every arm goes to hold.
 
@@ -345,4 +413,6 @@ class SimLoop:
             hc=self.rate_modes.hc_state(),
             poses=poses,
             fly_to=self.rate_modes.fly_to_state(),
+            goals=self.rate_modes.goals_state(),
+            grasped=dict(self.grasping.held),
         )

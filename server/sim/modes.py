@@ -9,12 +9,12 @@ RMS_MODES = ("hold", "orbiter_unloaded", "orbiter_loaded", "end_effector", "payl
 MODES = {"fts_left": FTS_MODES, "fts_right": FTS_MODES, "rms": RMS_MODES}
 
 AVAILABLE = {
-    "fts_left": ("hold", "teleop", "cartesian", "stow"),
-    "fts_right": ("hold", "teleop", "cartesian", "stow"),
+    "fts_left": FTS_MODES,
+    "fts_right": FTS_MODES,
     "rms": RMS_MODES,
 }
-"""Modes with a controller behind them. FTS ``auto`` (procedure-driven) is named in the contract and
-refused with a reason until procedures run it."""
+"""Modes with a controller behind them: all of them. FTS ``auto`` flies the tool to ``move_tool`` goals
+(the E-moves of a procedure)."""
 
 LOADED_MODES = ("orbiter_loaded", "payload")
 """RMS modes whose rate limits come from the payload-specific constants (seed ES-03, L7434)."""

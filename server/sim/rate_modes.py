@@ -23,6 +23,7 @@ section 5).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -38,8 +39,10 @@ from server.sim.world import World
 HC_MODES = {"fts_left": ("cartesian",), "fts_right": ("cartesian",),
             "rms": ("orbiter_unloaded", "orbiter_loaded", "end_effector", "payload")}
 """Modes the hand controllers fly."""
-RESOLVED_MODES = {"fts_left": ("cartesian",), "fts_right": ("cartesian",),
+RESOLVED_MODES = {"fts_left": ("cartesian", "auto"), "fts_right": ("cartesian", "auto"),
                   "rms": HC_MODES["rms"] + ("auto_sequence",)}
+GOAL_MODES = {"fts_left": "auto", "fts_right": "auto", "rms": "auto_sequence"}
+"""The mode in which each arm flies to pose goals (FTS ``move_tool``, RMS ``fly_to``)."""
 """Modes that run rate resolution every primitive period."""
 JOINT_DRIVE_MODES = ("single_joint", "direct_drive", "backup_drive")
 BYPASS_MODES = ("direct_drive", "backup_drive")
@@ -50,6 +53,13 @@ RMS_JOINTS = ("rms_shoulder_yaw", "rms_shoulder_pitch", "rms_elbow_pitch", "rms_
               "rms_wrist_roll")
 FLY_TO_TOLERANCE = (0.0508, math.radians(1.0))
 """The RMS tip positioning accuracy, 2 in and 1 deg (seed TR-07, L7557): fly-to has arrived inside it."""
+STALL_S = 3.0
+"""A goal that has not come 1 mm (or 1 mrad) closer for this long is ``stalled``: out of reach, at a joint
+limit or a singularity; the arm holds where it got to, and a procedure can react (assumption)."""
+TOOL_TOLERANCE = (0.001, math.radians(0.5))
+"""An FTS tool move has arrived inside 1 mm and 0.5 deg (assumption: ORU seating needs 2 mm and 2 deg)."""
+FTS_REACH_M = 2.0
+"""A tool goal farther than this from the arm's shoulder is refused (the arm is about 1.7 m long)."""
 RMS_REACH_M = 15.2
 """50 ft overall length (DIGEST 0.2): a fly-to target farther than this from the shoulder is refused."""
 
@@ -82,9 +92,14 @@ class InputStream:
 
 @dataclass
 class FlyTo:
+    """A pose goal of an arm's point of resolution (world frame): the RMS fly-to, an FTS tool move."""
+
     rotation_world: np.ndarray
     position_world: np.ndarray
-    status: str = "flying"  # flying | settling | arrived
+    status: str = "flying"  # flying | settling | arrived | contact | stalled
+    until_contact: float | None = None  # N: stop early (status "contact") on this much contact force
+    best: float = math.inf  # closest the point has come (m + rad), for stall detection
+    best_at: float = -math.inf  # sim time of that
 
 
 @dataclass
@@ -118,6 +133,9 @@ class RateModes:
     backup_drive_fraction: float
     hc: HcSettings = field(default_factory=HcSettings)
     fly_to: FlyTo | None = None
+    goals: dict[str, FlyTo | None] = field(default_factory=lambda: {"fts_left": None, "fts_right": None})
+    contact_force: Callable[[str], float] | None = None
+    """Contact force on what an FTS arm holds (server/sim/grasp.py), for seat moves; set by the loop."""
 
     def __post_init__(self) -> None:
         w = self.world
@@ -192,22 +210,47 @@ class RateModes:
             OutOfRangeError: For non-finite numbers, a quaternion far from unit length, or a target
                 beyond the arm's reach.
         """
-        if mode != "auto_sequence":
-            raise ModeUnavailableError(f"fly_to needs the RMS in auto_sequence; it is in {mode}")
+        self.fly_to = self._goal("rms", mode, position, quat_wxyz, None, "fly_to")
+        return self.fly_to
+
+    def set_tool_goal(self, arm: str, mode: str, position: np.ndarray, quat_wxyz: np.ndarray,
+                      until_contact: float | None = None) -> FlyTo:
+        """Flies an FTS arm's tool to a world-frame pose in ``auto`` (an E-move of a procedure), stopping
+        early if ``until_contact`` newtons of contact build up (a seat move).
+
+        Raises:
+            UnknownNameError: For an arm without a tool.
+            ModeUnavailableError: Unless the arm is in ``auto``.
+            OutOfRangeError: For a malformed or unreachable goal or a non-positive contact threshold.
+        """
+        if arm not in ("fts_left", "fts_right"):
+            raise UnknownNameError(f"move_tool is for the FTS arms (fts_left, fts_right), not {arm!r}")
+        if until_contact is not None and not (math.isfinite(until_contact) and until_contact > 0):
+            raise OutOfRangeError(f"until_contact must be a positive force in N, got {until_contact!r}")
+        self.goals[arm] = self._goal(arm, mode, position, quat_wxyz, until_contact, "move_tool")
+        return self.goals[arm]
+
+    def _goal(self, arm: str, mode: str, position: np.ndarray, quat_wxyz: np.ndarray, until_contact: float | None,
+              verb: str) -> FlyTo:
+        if mode != GOAL_MODES[arm]:
+            raise ModeUnavailableError(f"{verb} needs {arm} in {GOAL_MODES[arm]}; it is in {mode}")
         p, q = np.asarray(position, float), np.asarray(quat_wxyz, float)
         if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
-            raise OutOfRangeError("fly_to needs a finite position [3] and quaternion [4] (w, x, y, z)")
+            raise OutOfRangeError(f"{verb} needs a finite position [3] and quaternion [4] (w, x, y, z)")
         n = float(np.linalg.norm(q))
         if not 0.9 < n < 1.1:
-            raise OutOfRangeError(f"fly_to quaternion must be unit length, got norm {n:.3f}")
-        shoulder = self.world.data.xpos[self.world.model.body("rms_shoulder_yaw_link").id]
-        reach = float(np.linalg.norm(p - shoulder))
-        if reach > RMS_REACH_M:
-            raise OutOfRangeError(f"fly_to target is {reach:.1f} m from the RMS shoulder, beyond its {RMS_REACH_M} m")
+            raise OutOfRangeError(f"{verb} quaternion must be unit length, got norm {n:.3f}")
+        shoulder_body = "rms_shoulder_yaw_link" if arm == "rms" else f"{arm}_shoulder_yaw_link"
+        limit = RMS_REACH_M if arm == "rms" else FTS_REACH_M
+        reach = float(np.linalg.norm(p - self.world.data.xpos[self.world.model.body(shoulder_body).id]))
+        if reach > limit:
+            raise OutOfRangeError(f"{verb} target is {reach:.2f} m from the {arm} shoulder, beyond its {limit} m")
         r = np.empty(9)
         mujoco.mju_quat2Mat(r, q / n)
-        self.fly_to = FlyTo(r.reshape(3, 3), p.copy())
-        return self.fly_to
+        return FlyTo(r.reshape(3, 3), p.copy(), until_contact=until_contact)
+
+    def goal(self, arm: str) -> FlyTo | None:
+        return self.fly_to if arm == "rms" else self.goals.get(arm)
 
     # --- mode changes ------------------------------------------------------------------------------------
 
@@ -222,6 +265,8 @@ class RateModes:
         self._entered[arm] = now
         if arm == "rms":
             self.fly_to = None
+        else:
+            self.goals[arm] = None
         if mode in RESOLVED_MODES[arm]:
             self.resolvers[arm].enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
             if mode in HC_MODES[arm]:
@@ -286,10 +331,10 @@ class RateModes:
         r = self.frame_rotation(arm, mode)
         return np.concatenate([r @ parts[0], r @ parts[1]])
 
-    def _fly_twist(self, period: float, rates: tuple[float, float], accel: tuple[float, float]) -> np.ndarray:
-        target = self.fly_to
-        resolver = self.resolvers["rms"]
-        if target is None:
+    def _fly_twist(self, arm: str, target: FlyTo | None, period: float, rates: tuple[float, float],
+                   accel: tuple[float, float]) -> np.ndarray:
+        resolver = self.resolvers[arm]
+        if target is None or target.status in ("contact", "stalled"):
             return np.zeros(6)
         r_cmd, p_cmd = resolver.commanded_pose_world()
         dp = target.position_world - p_cmd
@@ -300,7 +345,7 @@ class RateModes:
             if target.status == "flying":
                 target.status = "settling"
             return np.zeros(6)
-        # Both motions on one clock, so the end effector moves along a straight line and turns evenly.
+        # Both motions on one clock, so the point moves along a straight line and turns evenly.
         t_lin = dist / rates[0]
         t_ang = angle / rates[1]
         lead = max(t_lin, t_ang, 1e-9)
@@ -313,8 +358,14 @@ class RateModes:
         config = self.rms if arm == "rms" else self.fts
         rates, ramp = self._rates(arm, mode)
         accel = (rates[0] / ramp, rates[1] / ramp)
-        if mode == "auto_sequence":
-            twist = self._fly_twist(period, rates, accel)
+        goal = self.goal(arm) if mode == GOAL_MODES[arm] else None
+        if mode == GOAL_MODES[arm]:
+            if goal is not None and goal.until_contact is not None and goal.status in ("flying", "settling") \
+                    and self.contact_force is not None and self.contact_force(arm) >= goal.until_contact:
+                # A seat move: stop where the contact built up and hold there.
+                goal.status = "contact"
+                self.resolvers[arm].enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
+            twist = self._fly_twist(arm, goal, period, rates, accel)
             accel = (accel[0] * 1.01, accel[1] * 1.01)  # the profile already respects it; no double shaping
         else:
             twist = self._hc_twist(arm, mode, now, config, rates)
@@ -326,12 +377,19 @@ class RateModes:
         self.status[arm] = ArmStatus(result.sigma_min, not result.ok, result.scaled > 1.0)
         saturated = (result.scaled > 1.0) & (np.abs(result.qdot) >= 0.999 * self.servos.rate_limit[idx])
         self.servos.drive(idx, result.qdot, period, accel_limited=False, saturated=saturated)
-        if mode == "auto_sequence" and self.fly_to is not None and self.fly_to.status == "settling":
-            r_now, p_now = self._site_pose_physics(resolver.point_site or "rms_end_effector")
-            if (np.linalg.norm(self.fly_to.position_world - p_now) < FLY_TO_TOLERANCE[0]
-                    and np.linalg.norm(so3_log(self.fly_to.rotation_world @ r_now.T)) < FLY_TO_TOLERANCE[1]
-                    and np.max(np.abs(self.world.qd()[idx])) < 1e-3):
-                self.fly_to.status = "arrived"
+        if goal is not None and goal.status in ("flying", "settling"):
+            tol = FLY_TO_TOLERANCE if arm == "rms" else TOOL_TOLERANCE
+            r_now, p_now = self._site_pose_physics(resolver.point_site or self.point_site(arm, mode))
+            dist = float(np.linalg.norm(goal.position_world - p_now))
+            angle = float(np.linalg.norm(so3_log(goal.rotation_world @ r_now.T)))
+            if goal.status == "settling" and dist < tol[0] and angle < tol[1] \
+                    and np.max(np.abs(self.world.qd()[idx])) < 1e-3:
+                goal.status = "arrived"
+            elif dist + angle < goal.best - 1e-3:
+                goal.best, goal.best_at = dist + angle, now
+            elif now - goal.best_at > STALL_S and goal.best_at > -math.inf:
+                goal.status = "stalled"
+                resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
 
     def _site_pose_physics(self, site: str) -> tuple[np.ndarray, np.ndarray]:
         sid = self.world.model.site(site).id
@@ -411,9 +469,17 @@ class RateModes:
         return {"arm": self.hc.arm, "frame": self.hc.frame, "camera": self.hc.camera, "scale": self.hc.scale}
 
     def fly_to_state(self) -> dict[str, object] | None:
-        if self.fly_to is None:
-            return None
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, self.fly_to.rotation_world.reshape(9))
-        return {"position": self.fly_to.position_world.tolist(), "quat": quat.tolist(), "status": self.fly_to.status}
+        return _goal_state(self.fly_to)
+
+    def goals_state(self) -> dict[str, dict[str, object]]:
+        """The FTS arms' tool goals, for the arms that have one."""
+        return {arm: state for arm, g in self.goals.items() if (state := _goal_state(g)) is not None}
+
+
+def _goal_state(goal: FlyTo | None) -> dict[str, object] | None:
+    if goal is None:
+        return None
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, goal.rotation_world.reshape(9))
+    return {"position": goal.position_world.tolist(), "quat": quat.tolist(), "status": goal.status}
 

@@ -106,7 +106,8 @@ def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
     assert info.contract == 1
     assert set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light", "discretes", "mode",
-                               "video_request", "hand_controller", "fly_to", "authority", "link"}
+                               "video_request", "hand_controller", "fly_to", "authority", "link", "move_tool",
+                               "grasp", "release"}
     assert info.cartesian["rms"].loaded_linear < info.cartesian["rms"].max_linear
     assert len(info.cameras) == 10 and "rms_wrist" in info.cameras
     limits = {j.name: (j.lower, j.upper) for j in info.joints}
@@ -153,7 +154,7 @@ def test_mode_changes_are_reported_and_refusals_say_why(node: SimNode) -> None:
                                                                              "mode": "orbiter_loaded"}
     node.step(0.05)
     assert node.states[-1].mode["rms"] == "orbiter_loaded"
-    for body, fragment in (({"arm": "fts_left", "mode": "auto"}, "not available"),
+    for body, fragment in (({"arm": "fts_left", "mode": "flying"}, "has no mode"),
                            ({"arm": "fts_left", "mode": "orbiter_loaded"}, "has no mode"),
                            ({"arm": "left", "mode": "hold"}, "unknown arm")):
         reply = send(node, "mode", body)
@@ -161,7 +162,7 @@ def test_mode_changes_are_reported_and_refusals_say_why(node: SimNode) -> None:
     node.step(0.05)
     assert node.states[-1].mode == {"fts_left": "hold", "fts_right": "hold", "rms": "orbiter_loaded"}
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
-    assert "orbiter_loaded" in info.modes_available["rms"] and "auto" not in info.modes_available["fts_left"]
+    assert info.modes_available == info.modes, "every mode has a controller"
 
 
 def test_the_contract_and_the_sim_name_the_same_modes() -> None:
@@ -215,3 +216,20 @@ def test_hand_controller_streams_on_the_bus_drive_the_arm_and_bad_samples_are_co
     node.bus.put("fts/input/rms_joint", json.dumps({"joint": "fts_left_elbow_pitch", "rate": 0.1}).encode())
     node.step(0.02)
     assert node.rejected["input"] == before + 4
+
+
+def test_move_tool_takes_a_pose_in_a_named_frame_and_grasp_verbs_reply(node: SimNode) -> None:
+    assert send(node, "mode", {"arm": "fts_right", "mode": "auto"})["ok"]
+    d = node.loop.world.data
+    site = d.site("receptacle_target")
+    reply = send(node, "move_tool", {"arm": "fts_right", "position": [0.0, 0.0, 0.8], "quat": [1.0, 0.0, 0.0, 0.0],
+                                     "frame": "receptacle_target"})
+    assert reply["ok"] and reply["status"] == "flying"
+    np.testing.assert_allclose(reply["position"], site.xpos + site.xmat.reshape(3, 3) @ [0.0, 0.0, 0.8])
+    bad = send(node, "move_tool", {"arm": "fts_right", "position": [0, 0, 0], "quat": [1, 0, 0, 0], "frame": "moon"})
+    assert not bad["ok"] and "unknown frame 'moon'" in bad["error"]
+    node.step(0.05)
+    assert node.states[-1].goals["fts_right"].status == "flying" and node.states[-1].grasped["fts_right"] is None
+    far = send(node, "grasp", {"arm": "fts_right", "object": "oru"})
+    assert not far["ok"] and "between the fingers" in far["error"]
+    assert send(node, "release", {"arm": "fts_right"}) == {"ok": True, "arm": "fts_right", "released": None}

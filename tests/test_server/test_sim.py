@@ -177,7 +177,7 @@ def test_a_mode_change_is_bumpless_and_refusals_change_nothing(fresh_loop) -> No
     loop.set_mode("rms", "orbiter_unloaded")
     assert loop.servos.target[i] == loop.servos.setpoint[i]  # stops where the setpoint is, no jump
     before = (dict(loop.modes), loop.servos.target.copy())
-    for arm, mode, error in (("fts_left", "auto", ModeUnavailableError), ("rms", "teleop", UnknownNameError),
+    for arm, mode, error in (("fts_left", "flying", UnknownNameError), ("rms", "teleop", UnknownNameError),
                              ("arm3", "hold", UnknownNameError)):
         with pytest.raises(error):
             loop.set_mode(arm, mode)
@@ -187,3 +187,13 @@ def test_a_mode_change_is_bumpless_and_refusals_change_nothing(fresh_loop) -> No
     assert loop.modes["rms"] == "hold" and loop.servos.rate_limit[i] == j.control.rate_limit
     with pytest.raises(EstopActiveError):
         loop.set_mode("rms", "orbiter_unloaded")
+
+
+def test_a_mode_without_a_controller_is_refused_with_the_reason(monkeypatch) -> None:  # noqa: ANN001
+    import server.sim.loop as loop_module
+
+    monkeypatch.setitem(loop_module.AVAILABLE, "fts_left", ("hold", "teleop"))
+    loop = SimLoop()
+    with pytest.raises(ModeUnavailableError, match="not available in this version; available: hold, teleop"):
+        loop.set_mode("fts_left", "auto")
+    assert loop.modes["fts_left"] == "hold"

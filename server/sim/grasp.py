@@ -1,0 +1,113 @@
+"""Grasping ORUs: the FTS closes a gripper on an object's handle and an explicit weld holds it (issue 7).
+
+Friction between two finger pads and a bar is a poor way to hold a 20 kg box through an RMS manoeuvre in
+a 2 ms simulation, so a grasp is modelled as a constraint: the scene has one inactive weld equality per
+hand and object (``grasp/<hand>/<object>``, robots/orbiter_payload_bay/scene.xml); grasping activates it
+at the current relative pose (no jump), releasing deactivates it. A grasp is refused unless the handle is
+between the fingers, i.e. within ``GRASP_RANGE_M`` of the tool site.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from server.sim.exceptions import OutOfRangeError, UnknownNameError
+from server.sim.world import World
+
+GRASP_RANGE_M = 0.04
+"""The handle's centre must be this close to the tool site (between the fingertips)."""
+OBJECTS = ("oru", "oru_spare")
+
+
+class Grasping:
+    """Which object each FTS hand holds, and the welds that hold them."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        m = world.model
+        self.held: dict[str, str | None] = {"fts_left": None, "fts_right": None}
+        self._eq: dict[tuple[str, str], int] = {}
+        for arm in self.held:
+            for obj in OBJECTS:
+                eid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp/{arm}_wrist_yaw_link/{obj}")
+                if eid >= 0:
+                    self._eq[(arm, obj)] = eid
+
+    def handle_distance(self, arm: str, obj: str) -> float:
+        d, m = self.world.data, self.world.model
+        return float(np.linalg.norm(d.geom_xpos[m.geom(f"{obj}_handle").id] - d.site_xpos[m.site(f"{arm}_tool").id]))
+
+    def grasp(self, arm: str, obj: str) -> None:
+        """Holds ``obj`` in ``arm``'s hand where it is now.
+
+        Raises:
+            UnknownNameError: For an arm without a hand or an object that cannot be grasped.
+            OutOfRangeError: If the hand already holds something, or the handle is not between the fingers.
+        """
+        if arm not in self.held:
+            raise UnknownNameError(f"no hand on {arm!r}; hands: {', '.join(self.held)}")
+        if (arm, obj) not in self._eq:
+            raise UnknownNameError(f"{obj!r} cannot be grasped; objects: {', '.join(OBJECTS)}")
+        if self.held[arm] is not None:
+            raise OutOfRangeError(f"{arm} already holds {self.held[arm]}: release it first")
+        holder = next((a for a, o in self.held.items() if o == obj), None)
+        if holder is not None:
+            raise OutOfRangeError(f"{obj} is already held by {holder}")
+        dist = self.handle_distance(arm, obj)
+        if dist > GRASP_RANGE_M:
+            raise OutOfRangeError(f"{obj}'s handle is {dist * 100:.1f} cm from {arm}'s tool; "
+                                  f"it must be within {GRASP_RANGE_M * 100:.0f} cm (between the fingers)")
+        m, d = self.world.model, self.world.data
+        eid = self._eq[(arm, obj)]
+        hand, body = m.body(f"{arm}_wrist_yaw_link").id, m.body(obj).id
+        # relpose: the object's pose in the hand's frame, so activating the weld holds it exactly here.
+        r_hand = d.xmat[hand].reshape(3, 3)
+        rel_pos = r_hand.T @ (d.xpos[body] - d.xpos[hand])
+        q_hand_inv = np.empty(4)
+        mujoco.mju_negQuat(q_hand_inv, d.xquat[hand])
+        rel_quat = np.empty(4)
+        mujoco.mju_mulQuat(rel_quat, q_hand_inv, d.xquat[body])
+        m.eq_data[eid, 0:3] = 0.0  # anchor at the object's origin
+        m.eq_data[eid, 3:6] = rel_pos
+        m.eq_data[eid, 6:10] = rel_quat
+        m.eq_data[eid, 10] = 1.0  # torque scale
+        d.eq_active[eid] = 1
+        self.held[arm] = obj
+
+    def release(self, arm: str) -> str | None:
+        """Lets go; returns what the hand held (``None`` if nothing).
+
+        Raises:
+            UnknownNameError: For an arm without a hand.
+        """
+        if arm not in self.held:
+            raise UnknownNameError(f"no hand on {arm!r}; hands: {', '.join(self.held)}")
+        obj = self.held[arm]
+        if obj is not None:
+            self.world.data.eq_active[self._eq[(arm, obj)]] = 0
+            self.held[arm] = None
+        return obj
+
+    def release_all(self) -> None:
+        for arm in self.held:
+            self.release(arm)
+
+    def contact_force(self, arm: str) -> float:
+        """Normal force (N) between what ``arm`` holds (or its fingers and palm, if nothing) and anything
+        that is not the arm itself: what a seat move stops on."""
+        m, d = self.world.model, self.world.data
+        obj = self.held.get(arm)
+        own = {b for b in range(m.nbody) if m.body(b).name.startswith(f"{arm}_")}
+        probe = {m.body(obj).id} if obj else {m.body(f"{arm}_wrist_yaw_link").id, m.body(f"{arm}_finger").id,
+                                              m.body(f"{arm}_finger_follower").id}
+        force = np.zeros(6)
+        total = 0.0
+        for i in range(d.ncon):
+            c = d.contact[i]
+            b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+            touching = (b1 in probe and b2 not in own | probe) or (b2 in probe and b1 not in own | probe)
+            if touching:
+                mujoco.mj_contactForce(m, d, i, force)
+                total += abs(float(force[0]))
+        return total
