@@ -90,7 +90,8 @@ class State:
     """What the hand controllers fly and how (``hand_controller`` sets it)."""
     poses: dict[str, tuple[float, float, float, float, float, float, float]] = field(default_factory=dict)
     """World-frame pose ``(x, y, z, qw, qx, qy, qz)`` of each control point: ``fts_left_tool``,
-    ``fts_right_tool``, ``fts_body``, ``rms_end_effector``; and ``hc_frame``, the point the hand
+    ``fts_right_tool``, ``fts_body``, ``rms_end_effector``, the ORUs ``oru`` and ``oru_spare`` (their
+    body frames: bottom-face centre, z up); and ``hc_frame``, the point the hand
     controllers act on with the axes their deflections are in. World: x forward, y port, z up (metres)."""
     fly_to: FlyToState | None = None
     """The RMS fly-to target (world frame) and how far along it is, while one is designated."""

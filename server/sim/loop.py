@@ -397,6 +397,9 @@ class SimLoop:
         for name, sid in zip(self._pose_sites, self._pose_site_ids, strict=True):
             mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
             poses[name] = (*d.site_xpos[sid].tolist(), *quat.tolist())
+        for obj in ("oru", "oru_spare"):
+            bid = self.world.model.body(obj).id
+            poses[obj] = (*d.xpos[bid].tolist(), *d.xquat[bid].tolist())
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)
         mujoco.mju_mat2Quat(quat, r_hc.reshape(9))
         poses["hc_frame"] = (*p_hc.tolist(), *quat.tolist())
