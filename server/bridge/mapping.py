@@ -6,6 +6,8 @@ import time
 from collections.abc import Callable
 from importlib import metadata
 
+import numpy as np
+
 from server.bridge.authority import FREE_VERBS, AuthorityConfig
 from server.protocol import messages as msg
 from server.protocol.codec import dumps
@@ -115,9 +117,24 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         lights_on_max=loop.lights.max_on,
         video=video or msg.VideoInfo(cameras=w.cameras),
         cartesian=cartesian_info(loop),
+        sites=fixed_sites(loop),
         authority=msg.AuthorityInfo(a.required, a.takeover_timeout_s, a.request_timeout_s, a.holder_timeout_s,
                                     FREE_VERBS) if (a := authority) else None,
     )
+
+
+def fixed_sites(loop: SimLoop) -> dict[str, tuple[float, ...]]:
+    """Sites on bodies welded to the world: they never move, so ``fts/info`` can carry them once."""
+    import mujoco
+
+    m, d = loop.world.model, loop.world.data
+    out = {}
+    for i in range(m.nsite):
+        if int(m.body_weldid[m.site_bodyid[i]]) == 0:
+            q = np.empty(4)
+            mujoco.mju_mat2Quat(q, d.site_xmat[i])
+            out[m.site(i).name] = (*d.site_xpos[i].tolist(), *q.tolist())
+    return out
 
 
 def cartesian_info(loop: SimLoop) -> dict[str, msg.CartesianInfo]:

@@ -425,6 +425,9 @@ class Info:
     """The subset of ``modes`` this version runs; ``mode`` refuses the rest with a reason."""
     cartesian: dict[str, CartesianInfo] = field(default_factory=dict)
     authority: AuthorityInfo | None = None
+    sites: dict[str, tuple[float, float, float, float, float, float, float]] = field(default_factory=dict)
+    """World poses (x, y, z, qw, qx, qy, qz) of the fixed worksite and bay sites (``receptacle_target``,
+    ``stow_target``, the bay corners): the frames procedures and ``move_tool`` name."""
 
 
 @dataclass(frozen=True)
