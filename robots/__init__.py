@@ -125,25 +125,38 @@ def load_scene_spec() -> mujoco.MjSpec:
 _GRASP_PREFIX = "grasp:"
 
 
+_LATCH_PREFIX = "latch:"
+
+
 def _add_grasp_welds(spec: mujoco.MjSpec) -> None:
-    """One inactive weld equality ``grasp/<hand>/<object>`` per ``grasp:`` custom text's hand and object."""
+    """Inactive weld equalities: ``grasp/<hand>/<object>`` per ``grasp:`` text's hand and object, and
+    ``latch/<site>/<object>`` (the site's body to the object) per ``latch:`` text's site and object."""
     import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
 
+    def weld(name: str, body1: str, body2: str) -> None:
+        if spec.body(body1) is None or spec.body(body2) is None:
+            raise ValueError(f"{name}: no body {body1!r} or {body2!r} in the scene")
+        eq = spec.add_equality()
+        eq.name = name
+        eq.type = mujoco.mjtEq.mjEQ_WELD
+        eq.objtype = mujoco.mjtObj.mjOBJ_BODY
+        eq.name1 = body1
+        eq.name2 = body2
+        eq.active = False
+
     for text in spec.texts:
-        if not text.name.startswith(_GRASP_PREFIX):
-            continue
-        fields = dict(item.split("=", 1) for item in text.data.split())
-        for hand in fields["hands"].split(","):
-            for obj in fields["objects"].split(","):
-                if spec.body(hand) is None or spec.body(obj) is None:
-                    raise ValueError(f"{text.name}: no body {hand!r} or {obj!r} in the scene")
-                eq = spec.add_equality()
-                eq.name = f"grasp/{hand}/{obj}"
-                eq.type = mujoco.mjtEq.mjEQ_WELD
-                eq.objtype = mujoco.mjtObj.mjOBJ_BODY
-                eq.name1 = hand
-                eq.name2 = obj
-                eq.active = False
+        fields = dict(item.split("=", 1) for item in text.data.split()) if ":" in text.name else {}
+        if text.name.startswith(_GRASP_PREFIX):
+            for hand in fields["hands"].split(","):
+                for obj in fields["objects"].split(","):
+                    weld(f"grasp/{hand}/{obj}", hand, obj)
+        elif text.name.startswith(_LATCH_PREFIX):
+            for site_name in fields["sites"].split(","):
+                site = spec.site(site_name)
+                if site is None:
+                    raise ValueError(f"{text.name}: no site {site_name!r} in the scene")
+                for obj in fields["objects"].split(","):
+                    weld(f"latch/{site_name}/{obj}", site.parent.name, obj)
 
 
 def _merge_keyframes(spec: mujoco.MjSpec, sources: list[Path]) -> None:

@@ -41,6 +41,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         goals={arm: msg.FlyToState(tuple(g["position"]), tuple(g["quat"]), g["status"])  # type: ignore[arg-type]
                for arm, g in state.goals.items()},
         grasped=dict(state.grasped),
+        latched=dict(state.latched),
         poses={name: tuple(pose) for name, pose in state.poses.items()},  # type: ignore[misc]
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
@@ -78,6 +79,7 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "link": link,
         "goals": state.goals,
         "grasped": state.grasped,
+        "latched": state.latched,
     }
     data["wall_time"] = clock()
     return dumps(data)

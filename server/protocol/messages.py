@@ -103,6 +103,8 @@ class State:
     """FTS tool goals (``move_tool``, arm in ``auto``), world frame, per arm that has one."""
     grasped: dict[str, str | None] = field(default_factory=dict)
     """What each FTS hand holds (``grasp``/``release``): ``oru``, ``oru_spare`` or null."""
+    latched: dict[str, str | None] = field(default_factory=dict)
+    """Where each ORU is latched (``receptacle_target``, ``stow_target``) or null while held or floating."""
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,8 @@ class SimState:
     """FTS tool goals (``move_tool`` in ``auto``) and their status, per arm that has one."""
     grasped: dict[str, str | None] = field(default_factory=dict)
     """What each FTS hand holds."""
+    latched: dict[str, str | None] = field(default_factory=dict)
+    """Where each ORU is latched (a latch site) or None while it floats or is held."""
 
 
 class SimLoop:
@@ -418,4 +420,5 @@ class SimLoop:
             fly_to=self.rate_modes.fly_to_state(),
             goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held),
+            latched=dict(self.grasping.latched),
         )
