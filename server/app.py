@@ -13,10 +13,12 @@ from dataclasses import dataclass, field
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless, CPU only
 
-from server.bridge.authority import AuthorityConfig
+from procedures import load_library  # noqa: E402
+from procedures.service import ProcedureService  # noqa: E402
+from server.bridge.authority import AuthorityConfig  # noqa: E402
 from server.bridge.node import SimNode  # noqa: E402
 from server.bridge.video import RenderJob, VideoFeed, VideoSettings, encode_jpeg, parse_size  # noqa: E402
-from server.link import LinkedBus, LinkModel, LinkParams
+from server.link import LinkedBus, LinkModel, LinkParams  # noqa: E402
 from server.protocol.bus import Bus  # noqa: E402
 from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
 from server.sim.cameras import CameraRenderer  # noqa: E402
@@ -36,6 +38,7 @@ class RobotSideSettings:
         video: Camera video (rate 0 turns it off: no render thread, no EGL context).
         authority: Command-authority rules and timeouts.
         link: The simulated space-ground link at start-up (``link`` changes it at run time).
+        procedures: Run the procedure service (``fts/cmd/procedure``).
     """
 
     tick_hz: float = 100.0
@@ -45,6 +48,7 @@ class RobotSideSettings:
     video: VideoSettings = field(default_factory=VideoSettings)
     authority: AuthorityConfig = field(default_factory=AuthorityConfig)
     link: LinkParams = field(default_factory=LinkParams)
+    procedures: bool = True
 
 
 class RenderSlot:
@@ -109,9 +113,13 @@ class RobotSide:
         # ideal link the wrapper passes calls straight through.
         self.link = LinkModel(self.settings.link)
         self.link_bus = LinkedBus(bus, self.link, video_prefix=f"{keys.prefix}/video/")
+        library = load_library() if self.settings.procedures else {}
         self.node = SimNode(self.loop, self.link_bus, keys, self.settings.state_rate_hz,
                             video=self.settings.video, authority=self.settings.authority, link=self.link,
-                            link_bus=self.link_bus)
+                            link_bus=self.link_bus, procedures=tuple(library))
+        # The procedure executive is a bus client on this side of the link (local autonomy, seed MS-08);
+        # its commands still go through the node like anyone's, authority and refusals included.
+        self.procedures = ProcedureService(bus, keys, library) if self.settings.procedures else None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._render_thread: threading.Thread | None = None
@@ -134,9 +142,13 @@ class RobotSide:
             self._render_thread.start()
         self._thread = threading.Thread(target=self._run, name="robot-side", daemon=True)
         self._thread.start()
+        if self.procedures is not None:
+            self.procedures.start()
         return self
 
     def stop(self) -> None:
+        if self.procedures is not None and self.procedures._thread.is_alive():
+            self.procedures.stop()
         self._stop.set()
         self._slot.close()
         if self._thread is not None:

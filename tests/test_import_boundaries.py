@@ -16,6 +16,9 @@ CASES = [
     ("server.app", ("viser", "workstation_ui")),
     ("workstation_ui.model", ("viser", "zenoh", "mujoco", "server.sim", "server.bridge")),
     ("robots", ("mujoco", "numpy", "server", "workstation_ui")),
+    # Procedures drive the robot through the contract only, as an operator or a script does.
+    ("procedures", ("zenoh", "viser", "mujoco", "mink", "server.sim", "server.bridge", "workstation_ui")),
+    ("procedures.service", ("zenoh", "viser", "mujoco", "server.sim", "server.bridge", "workstation_ui")),
 ]
 
 

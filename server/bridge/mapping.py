@@ -19,7 +19,7 @@ from server.sim.modes import AVAILABLE
 def state_message(state: SimState, seq: int, authority: str | None, wall_time: float | None = None,
                   discretes: dict[str, bool] | None = None,
                   authority_pending: dict[str, object] | None = None,
-                  link: dict[str, float] | None = None) -> msg.State:
+                  link: dict[str, float] | None = None, procedure: dict[str, object] | None = None) -> msg.State:
     return msg.State(
         seq=seq,
         sim_time=state.sim_time,
@@ -42,6 +42,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
                for arm, g in state.goals.items()},
         grasped=dict(state.grasped),
         latched=dict(state.latched),
+        procedure=msg.ProcedureStatus(**procedure) if procedure else None,  # type: ignore[arg-type]
         poses={name: tuple(pose) for name, pose in state.poses.items()},  # type: ignore[misc]
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
@@ -51,7 +52,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
 def state_payload(state: SimState, seq: int, authority: str | None, clock: Callable[[], float] = time.time,
                   discretes: dict[str, bool] | None = None,
                   authority_pending: dict[str, object] | None = None,
-                  link: dict[str, float] | None = None) -> bytes:
+                  link: dict[str, float] | None = None, procedure: dict[str, object] | None = None) -> bytes:
     """The JSON of :func:`state_message`, built straight from the arrays: this runs at 60 Hz on the
     robot side's loop thread, and building the dataclasses first costs twice as much. ``wall_time`` is
     stamped last, right before serialising, so it marks the moment of publication.
@@ -80,6 +81,7 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "goals": state.goals,
         "grasped": state.grasped,
         "latched": state.latched,
+        "procedure": procedure,
     }
     data["wall_time"] = clock()
     return dumps(data)
@@ -94,7 +96,7 @@ def package_version() -> str:
 
 def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
                  video: msg.VideoInfo | None = None, authority: AuthorityConfig | None = None,
-                 link: dict[str, float] | None = None) -> msg.Info:
+                 link: dict[str, float] | None = None, procedures: tuple[str, ...] = ()) -> msg.Info:
     w = loop.world
     return msg.Info(
         version=package_version(),
@@ -108,7 +110,7 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         modes={"fts_left": msg.FTS_MODES, "fts_right": msg.FTS_MODES, "rms": msg.RMS_MODES},
         modes_available={arm: tuple(modes) for arm, modes in AVAILABLE.items()},
         verbs=verbs,
-        procedures=(),
+        procedures=tuple(procedures),
         link=link or {"delay_up_s": 0.0, "delay_down_s": 0.0, "jitter_s": 0.0, "loss": 0.0, "video_bps": 0.0},
         state_rate_hz=state_rate_hz,
         physics_dt=w.dt,

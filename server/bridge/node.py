@@ -49,12 +49,14 @@ class SimNode:
         authority: Command-authority rules (:mod:`server.bridge.authority`).
         link: The simulated link (``link`` changes it); ``bus`` is then a :class:`LinkedBus` over it.
         link_bus: That linked bus, for its in-flight count.
+        procedures: Names of the procedures the procedure service offers, for ``fts/info``.
     """
 
     def __init__(self, loop: SimLoop, bus: Bus, keys: Keys | None = None, state_rate_hz: float = 60.0,
                  clock: Callable[[], float] = time.time, video: VideoSettings | None = None,
                  monotonic: Callable[[], float] = time.monotonic, authority: AuthorityConfig | None = None,
-                 link: LinkModel | None = None, link_bus: LinkedBus | None = None) -> None:
+                 link: LinkModel | None = None, link_bus: LinkedBus | None = None,
+                 procedures: tuple[str, ...] = ()) -> None:
         self.loop = loop
         self.bus = bus
         self.keys = keys or Keys()
@@ -81,6 +83,8 @@ class SimNode:
         self.seq = 0
         self.log_seq = 0
         self.extra_diagnostics: Callable[[], dict[str, object]] | None = None
+        self.procedure: dict[str, object] | None = None
+        self.procedures: tuple[str, ...] = procedures
         self.authority = Authority(authority or AuthorityConfig())
         self._monotonic = monotonic
         self._heard: dict[str, float] = {}  # station -> when its panel or heartbeat last arrived
@@ -104,6 +108,7 @@ class SimNode:
             bus.subscribe(self.keys.input_any, self._on_input),
             bus.subscribe(self.keys.station_any("panel"), self._on_station),
             bus.subscribe(self.keys.station_any("alive"), self._on_station),
+            bus.subscribe(self.keys.procedure_status, self._on_procedure),
         ]
 
     def _on_input(self, sample: Sample) -> None:
@@ -114,7 +119,8 @@ class SimNode:
     def _rebuild_info(self) -> None:
         link = self.link.params.as_dict() if self.link is not None else None
         self._info = codec.encode(info_message(self.loop, tuple(self._handlers), self.state_rate_hz,
-                                               self.video.info(), self.authority.config, link))
+                                               self.video.info(), self.authority.config, link,
+                                               self.procedures))
 
     def _link_state(self) -> dict[str, float] | None:
         if self.link is None:
@@ -153,6 +159,14 @@ class SimNode:
             request.reply(codec.dumps(self.diagnostics()))
         except (RuntimeError, ProtocolError) as exc:  # a counter dict resized mid-copy: say so, don't crash
             request.reply(codec.dumps({"error": str(exc)}))
+
+    def _on_procedure(self, sample: Sample) -> None:
+        try:
+            status = codec.decode(msg.ProcedureStatus, sample.payload)
+        except ProtocolError:
+            self.rejected["procedure_status"] += 1
+            return
+        self.procedure = dataclasses.asdict(status) if status.name else None
 
     def _on_station(self, sample: Sample) -> None:
         station = self.keys.station_of(sample.key)
@@ -288,7 +302,7 @@ class SimNode:
             snap = dataclasses.replace(snap, cautions=snap.cautions + tuple(extra))
         self.bus.put(self.keys.state, state_payload(
             snap, self.seq, self.authority.holder, self._clock, self.discretes,
-            self.authority.pending_state(self._monotonic()), self._link_state()))
+            self.authority.pending_state(self._monotonic()), self._link_state(), self.procedure))
 
     def close(self) -> None:
         self.video.close()
@@ -325,7 +339,7 @@ class SimNode:
     def _move_tool(self, body: dict) -> dict:
         cmd = codec.from_data(msg.MoveTool, body)
         position, quat = self.loop.frame_to_world(cmd.frame, cmd.position, cmd.quat)
-        goal = self.loop.set_tool_goal(cmd.arm, position, quat, cmd.until_contact)
+        goal = self.loop.set_tool_goal(cmd.arm, position, quat, cmd.until_contact, cmd.max_speed)
         return {"arm": cmd.arm, "position": goal.position_world.tolist(), "status": goal.status}
 
     def _grasp(self, body: dict) -> dict:

@@ -49,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
     rec = sub.add_parser("record", help="record fts/input/* to a file for replay")
     rec.add_argument("file")
     rec.add_argument("--seconds", type=float, default=10.0)
+    run = sub.add_parser("run-procedure", help="run a procedure on the procedure service and follow it")
+    run.add_argument("name", nargs="?", help="procedure name (omit with --list)")
+    run.add_argument("--list", action="store_true", help="list the procedures and their steps")
+    run.add_argument("--yes", action="store_true", help="confirm every confirmation point (scripts, tests)")
+    run.add_argument("--max-seconds", type=float, default=600.0, help="give up (and abort) after this long")
     return parser
 
 
@@ -76,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
 
                 print(f"recorded {record(bus, args.file, args.seconds, client.keys)} samples", flush=True)
                 return 0
+            if args.command == "run-procedure":
+                return _run_procedure(client, args)
             if args.command == "info":
                 print(json.dumps(codec.to_data(client.info()), indent=2))
                 return 0
@@ -98,6 +105,40 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         bus.close()
+
+
+def _run_procedure(client, args: argparse.Namespace) -> int:  # noqa: ANN001 - Client, imported lazily
+    """Starts ``args.name`` on the procedure service, prints each step as it goes, confirms if ``--yes``;
+    0 when it completes, 1 when it fails, is refused or aborted."""
+    if args.list or not args.name:
+        reply = client.request("procedure", codec.dumps({"action": "list"}))
+        for proc in reply.data.get("procedures", []):
+            print(f"{proc['name']}: {proc['title']} ({len(proc['steps'])} steps) - {proc['purpose']}")
+        return 0 if reply.ok else 1
+    reply = client.request("procedure", codec.dumps({"action": "start", "name": args.name, "station": args.station}),
+                           timeout=max(args.timeout, 15.0))
+    if not reply.ok:
+        print(f"fts-client: {reply.error}", file=sys.stderr)
+        return 1
+    deadline = time.monotonic() + args.max_seconds
+    last = None
+    while time.monotonic() < deadline:
+        state = client.wait_for_state(timeout=args.timeout)
+        p = state.procedure
+        if p is None or p.name != args.name:
+            continue
+        line = (p.step, p.state, p.message)
+        if line != last:
+            last = line
+            print(f"[{p.step}/{p.steps}] {p.state}: {p.emove} / {p.step_title} {p.message}".rstrip(), flush=True)
+        if p.state == "confirm" and args.yes:
+            client.request("procedure", codec.dumps({"action": "confirm", "station": args.station}))
+        if p.state in ("done", "failed", "aborted"):
+            return 0 if p.state == "done" else 1
+        time.sleep(0.05)
+    client.request("procedure", codec.dumps({"action": "abort", "station": args.station}))
+    print(f"fts-client: {args.name} did not finish within {args.max_seconds} s: aborted", file=sys.stderr)
+    return 1
 
 
 def _watch(client, args: argparse.Namespace) -> int:  # noqa: ANN001 - Client, imported lazily

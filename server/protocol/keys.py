@@ -84,6 +84,10 @@ class Keys:
         return f"{self.prefix}/station/{check_chunk(station_id, 'station id')}/{check_chunk(topic, 'topic')}"
 
     @property
+    def procedure_status(self) -> str:
+        return f"{self.prefix}/procedure/status"
+
+    @property
     def diagnostics(self) -> str:
         return f"{self.prefix}/diagnostics"
 

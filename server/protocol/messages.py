@@ -105,6 +105,26 @@ class State:
     """What each FTS hand holds (``grasp``/``release``): ``oru``, ``oru_spare`` or null."""
     latched: dict[str, str | None] = field(default_factory=dict)
     """Where each ORU is latched (``receptacle_target``, ``stow_target``) or null while held or floating."""
+    procedure: ProcedureStatus | None = None
+    """The procedure being run (or the last one), as the procedure service reports it."""
+
+
+@dataclass(frozen=True)
+class ProcedureStatus:
+    """``<prefix>/procedure/status`` and ``State.procedure``: ``state`` idle, running, paused, confirm
+    (waiting for the operator), manual (an arm taken over; hand it back by restoring its mode), done,
+    failed or aborted; ``step`` of ``steps`` (0-based: steps done), the E-move and step titles,
+    ``message`` (why it waits or failed), ``progress`` 0..1."""
+
+    name: str = ""
+    title: str = ""
+    state: str = "idle"
+    step: int = 0
+    steps: int = 0
+    emove: str = ""
+    step_title: str = ""
+    message: str = ""
+    progress: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -540,6 +560,8 @@ class MoveTool:
     quat: tuple[float, float, float, float]
     frame: str = "world"
     until_contact: float | None = None
+    max_speed: float | None = None
+    """m/s, below the arm's maximum: a careful insertion."""
     station: str | None = None
 
 
@@ -550,6 +572,17 @@ class GraspCommand:
 
     arm: str
     object: str | None = None
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class ProcedureCommand:
+    """``procedure``: ``list`` the library (with steps), ``start`` ``name``, ``pause``, ``resume``, ``abort``
+    (every arm to hold), ``confirm`` (a confirmation point), ``status``. Served by the procedure service,
+    not the robot side's node."""
+
+    action: Literal["list", "start", "pause", "resume", "abort", "confirm", "status"]
+    name: str | None = None
     station: str | None = None
 
 
@@ -566,8 +599,9 @@ class FlyToCommand:
 MAX_DISCRETES = 32
 """Every command may carry ``"discretes": {name: bool}``, a station's backup-switch flags (seed WH-28)."""
 
-STATION_VERBS = ("pdp_press",)
-"""Verbs a station answers; the robot side declines them so the station's is the one reply."""
+STATION_VERBS = ("pdp_press", "procedure")
+"""Verbs another server answers (a station its ``pdp_press``, the procedure service ``procedure``); the
+robot side's node declines them so that server's is the one reply."""
 
 COMMANDS: dict[str, type] = {
     "estop": Estop,
@@ -585,6 +619,7 @@ COMMANDS: dict[str, type] = {
     "move_tool": MoveTool,
     "grasp": GraspCommand,
     "release": GraspCommand,
+    "procedure": ProcedureCommand,
 }
 """Verb to command dataclass, for the robot side's dispatcher and for clients."""
 

@@ -24,8 +24,9 @@ GRASP_RANGE_M = 0.04
 """The handle's centre must be this close to the tool site (between the fingertips)."""
 OBJECTS = ("oru", "oru_spare")
 LATCH_CAPTURE = (0.005, 0.05)
-"""An ORU within 5 mm and 0.05 rad (about 3 deg) of a latch site is latched there when released: the
-receptacle's capture range (assumption). Outside it, a released ORU floats free (zero g)."""
+"""An ORU within 5 mm and 0.05 rad (about 3 deg) of a latch site is latched there when released, and the
+latch draws it onto the site: the receptacle's capture range (assumption). Outside it, a released ORU
+floats free (zero g)."""
 
 
 class Grasping:
@@ -105,8 +106,14 @@ class Grasping:
                 continue
             dist, angle = self.seat_error(obj, site)
             if dist <= LATCH_CAPTURE[0] and angle <= LATCH_CAPTURE[1]:
-                m = self.world.model
-                self._weld(eid, m.body(int(m.site_bodyid[m.site(site).id])).name, obj)
+                m, d = self.world.model, self.world.data
+                sid = m.site(site).id
+                # The latch draws the ORU into its seat: the weld's pose is the site's, not where it was let go.
+                m.eq_data[eid, 0:3] = 0.0
+                m.eq_data[eid, 3:6] = m.site_pos[sid]
+                m.eq_data[eid, 6:10] = m.site_quat[sid]
+                m.eq_data[eid, 10] = 1.0
+                d.eq_active[eid] = 1
                 self.latched[obj] = site
                 return site
         return None

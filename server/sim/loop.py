@@ -289,7 +289,7 @@ class SimLoop:
         return self.rate_modes.set_fly_to(self.modes["rms"], position, quat_wxyz)
 
     def set_tool_goal(self, arm: str, position: np.ndarray, quat_wxyz: np.ndarray,
-                      until_contact: float | None = None) -> FlyTo:
+                      until_contact: float | None = None, max_speed: float | None = None) -> FlyTo:
         """Flies an FTS tool to a world-frame pose (``auto`` only); see :meth:`RateModes.set_tool_goal`.
 
         Raises:
@@ -300,7 +300,7 @@ class SimLoop:
             raise EstopActiveError("emergency stop is active: send reset first")
         if arm not in self.modes:
             raise UnknownNameError(f"unknown arm {arm!r}; arms: {', '.join(ARMS)}")
-        return self.rate_modes.set_tool_goal(arm, self.modes[arm], position, quat_wxyz, until_contact)
+        return self.rate_modes.set_tool_goal(arm, self.modes[arm], position, quat_wxyz, until_contact, max_speed)
 
     def frame_to_world(self, frame: str, position: Sequence[float], quat_wxyz: Sequence[float]) -> tuple[list, list]:
         """A pose given in ``frame`` (``world`` or any site of the scene) as world position and quaternion.

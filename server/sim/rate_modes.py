@@ -98,6 +98,7 @@ class FlyTo:
     position_world: np.ndarray
     status: str = "flying"  # flying | settling | arrived | contact | stalled
     until_contact: float | None = None  # N: stop early (status "contact") on this much contact force
+    max_speed: float | None = None  # m/s: slower than the arm's maximum (a careful insertion)
     best: float = math.inf  # closest the point has come (m + rad), for stall detection
     best_at: float = -math.inf  # sim time of that
 
@@ -214,7 +215,7 @@ class RateModes:
         return self.fly_to
 
     def set_tool_goal(self, arm: str, mode: str, position: np.ndarray, quat_wxyz: np.ndarray,
-                      until_contact: float | None = None) -> FlyTo:
+                      until_contact: float | None = None, max_speed: float | None = None) -> FlyTo:
         """Flies an FTS arm's tool to a world-frame pose in ``auto`` (an E-move of a procedure), stopping
         early if ``until_contact`` newtons of contact build up (a seat move).
 
@@ -227,8 +228,12 @@ class RateModes:
             raise UnknownNameError(f"move_tool is for the FTS arms (fts_left, fts_right), not {arm!r}")
         if until_contact is not None and not (math.isfinite(until_contact) and until_contact > 0):
             raise OutOfRangeError(f"until_contact must be a positive force in N, got {until_contact!r}")
-        self.goals[arm] = self._goal(arm, mode, position, quat_wxyz, until_contact, "move_tool")
-        return self.goals[arm]
+        if max_speed is not None and not (math.isfinite(max_speed) and max_speed > 0):
+            raise OutOfRangeError(f"max_speed must be a positive speed in m/s, got {max_speed!r}")
+        goal = self._goal(arm, mode, position, quat_wxyz, until_contact, "move_tool")
+        goal.max_speed = max_speed
+        self.goals[arm] = goal
+        return goal
 
     def _goal(self, arm: str, mode: str, position: np.ndarray, quat_wxyz: np.ndarray, until_contact: float | None,
               verb: str) -> FlyTo:
@@ -334,7 +339,8 @@ class RateModes:
     def _fly_twist(self, arm: str, target: FlyTo | None, period: float, rates: tuple[float, float],
                    accel: tuple[float, float]) -> np.ndarray:
         resolver = self.resolvers[arm]
-        if target is None or target.status in ("contact", "stalled"):
+        if target is None or target.status in ("arrived", "contact", "stalled"):
+            # Done: the arm holds in its base frame (an FTS tool rides along if the RMS then moves).
             return np.zeros(6)
         r_cmd, p_cmd = resolver.commanded_pose_world()
         dp = target.position_world - p_cmd
@@ -359,6 +365,10 @@ class RateModes:
         rates, ramp = self._rates(arm, mode)
         accel = (rates[0] / ramp, rates[1] / ramp)
         goal = self.goal(arm) if mode == GOAL_MODES[arm] else None
+        if goal is not None and goal.max_speed is not None and goal.max_speed < rates[0]:
+            scale = goal.max_speed / rates[0]
+            rates = (goal.max_speed, rates[1] * scale)
+            accel = (accel[0] * scale, accel[1] * scale)
         if mode == GOAL_MODES[arm]:
             if goal is not None and goal.until_contact is not None and goal.status in ("flying", "settling") \
                     and self.contact_force is not None and self.contact_force(arm) >= goal.until_contact:

@@ -29,6 +29,8 @@ def joint_limit_cautions(world: World, q: np.ndarray) -> list[Caution]:
     margin = np.minimum(q - world.lower, world.upper - q) / span
     out = []
     for i in np.flatnonzero(margin < NEAR_LIMIT_FRACTION):
+        if world.joints[i].kind == "slide":
+            continue  # a gripper's limits are its open and closed positions, where it rests by design
         name = world.joints[i].name
         if margin[i] < AT_LIMIT_FRACTION:
             out.append(Caution(f"joint_at_limit/{name}", "warning", f"{name.upper()} AT LIMIT"))

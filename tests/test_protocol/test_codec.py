@@ -46,6 +46,9 @@ SAMPLES = [
     m.MoveTool(arm="fts_right", position=(0.0, 0.0, 0.1), quat=(1.0, 0.0, 0.0, 0.0), frame="receptacle_target",
                until_contact=25.0),
     m.GraspCommand(arm="fts_left", object="oru_spare", station="afd"),
+    m.ProcedureCommand(action="start", name="oru_changeout", station="afd"),
+    m.ProcedureStatus(name="oru_changeout", title="ORU changeout", state="confirm", step=3, steps=36,
+                      emove="Take the spare", step_title="Grasp", message="confirm", progress=3 / 36),
     m.LinkState(delay_up_s=2.0, delay_down_s=2.0, jitter_s=0.1, loss=0.01, video_bps=2e5, in_flight=12),
     m.LinkCommand(delay_up_s=4.0, station="afd"),
     m.AuthorityPending(station="ssf", action="takeover", expires_in_s=4.5),
@@ -83,7 +86,7 @@ def test_state_wire_format_matches_the_contract() -> None:
     data = json.loads(codec.encode(SAMPLES[2]))
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
                          "lights", "discretes", "hc", "poses", "fly_to",
-                         "authority_pending", "link", "goals", "grasped", "latched"}
+                         "authority_pending", "link", "goals", "grasped", "latched", "procedure"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

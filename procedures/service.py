@@ -1,0 +1,154 @@
+"""The procedure service: serves ``<prefix>/cmd/procedure`` and runs one procedure at a time, publishing
+its status on ``<prefix>/procedure/status`` (the robot side echoes it in ``fts/state`` ``procedure``).
+
+It is a bus client like any station: its commands carry the ``station`` that started the procedure, so
+command authority applies to them, and on a delayed link they travel it. The robot side's composition
+root starts one (server/app.py); ``fts-client run-procedure NAME`` drives it.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from concurrent.futures import Future
+from typing import Any
+
+import numpy as np
+
+from procedures.model import Procedure, load_library
+from procedures.runner import Runner, matrix_from_quat
+from server.protocol import codec
+from server.protocol import messages as msg
+from server.protocol.bus import Bus, Request
+from server.protocol.client import Client
+from server.protocol.errors import ProtocolError
+from server.protocol.keys import Keys
+
+_log = logging.getLogger(__name__)
+
+ACTIONS = ("list", "start", "pause", "resume", "abort", "confirm", "status")
+
+
+def bus_sender(bus: Bus, keys: Keys, station: str | None, timeout: float = 30.0):  # noqa: ANN201
+    """A ``send(verb, body) -> Future[Reply]`` over ``bus`` that stamps ``station``."""
+    def send(verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
+        out: Future[msg.Reply] = Future()
+        raw = bus.request_async(keys.cmd(verb), codec.dumps({**body, "station": station}), timeout=timeout)
+
+        def done(f: Future[bytes]) -> None:
+            try:
+                out.set_result(msg.Reply.from_obj(codec.loads(f.result())))
+            except Exception as exc:  # a timeout or a malformed reply is a refusal with its reason
+                out.set_result(msg.Reply(ok=False, error=str(exc) or type(exc).__name__))
+
+        raw.add_done_callback(done)
+        return out
+
+    return send
+
+
+def describe(proc: Procedure) -> dict[str, Any]:
+    return {"name": proc.name, "title": proc.title, "purpose": proc.purpose,
+            "preconditions": [c.text for c in proc.preconditions],
+            "steps": [{"emove": proc.emoves[i].name, "title": s.title, "verb": s.verb, "confirm": s.confirm}
+                      for i, s in proc.steps]}
+
+
+class ProcedureService:
+    """Args:
+        bus: The bus (the robot side's own session, before the link).
+        keys: Key expressions.
+        library: Procedures by name (the shipped library by default).
+        rate_hz: How often the runner ticks.
+    """
+
+    def __init__(self, bus: Bus, keys: Keys | None = None, library: dict[str, Procedure] | None = None,
+                 rate_hz: float = 20.0) -> None:
+        self.bus = bus
+        self.keys = keys or Keys()
+        self.library = library if library is not None else load_library()
+        self.client = Client(bus=bus, prefix=self.keys.prefix)
+        self.runner: Runner | None = None
+        self._period = 1.0 / rate_hz
+        self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
+        self._sub = bus.serve(self.keys.cmd("procedure"), self._requests.put)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="procedures", daemon=True)
+        self._sites: dict | None = None
+        self._last_published = 0.0
+        self._last_status: dict[str, Any] | None = None
+
+    def start(self) -> ProcedureService:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._sub.close()
+        self.client.close()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._period):
+            try:
+                self._step()
+            except Exception:  # the service outlives any bug in one step, as the robot side's loop does
+                _log.exception("procedure service step failed")
+
+    def _step(self) -> None:
+        while True:
+            try:
+                req = self._requests.get_nowait()
+            except queue.Empty:
+                break
+            req.reply(codec.dumps(self._handle(req.payload)))
+        state = self.client.latest_state
+        if self.runner is not None and state is not None:
+            self.runner.tick(state)
+        status = self.status()
+        now = time.monotonic()
+        if status != self._last_status or now - self._last_published > 1.0:
+            self.bus.put(self.keys.procedure_status, codec.dumps(status or {"state": "idle"}))
+            self._last_status, self._last_published = status, now
+
+    def status(self) -> dict[str, Any] | None:
+        return self.runner.status.as_dict() if self.runner is not None else None
+
+    def _handle(self, payload: bytes) -> dict[str, Any]:
+        try:
+            body = codec.loads(payload) if payload.strip() else {}
+            cmd = codec.from_data(msg.ProcedureCommand, body)
+        except ProtocolError as exc:
+            return {"ok": False, "error": str(exc)}
+        if cmd.action == "list":
+            return {"ok": True, "procedures": [describe(p) for p in self.library.values()]}
+        if cmd.action == "status":
+            return {"ok": True, "status": self.status()}
+        if cmd.action == "start":
+            return self._start(cmd)
+        if self.runner is None or self.runner.finished:
+            return {"ok": False, "error": f"no procedure is running to {cmd.action}"}
+        getattr(self.runner, cmd.action)()
+        return {"ok": True, "status": self.status()}
+
+    def _start(self, cmd: msg.ProcedureCommand) -> dict[str, Any]:
+        if self.runner is not None and not self.runner.finished:
+            return {"ok": False, "error": f"{self.runner.procedure.name} is running: abort it first"}
+        proc = self.library.get(cmd.name or "")
+        if proc is None:
+            return {"ok": False, "error": f"unknown procedure {cmd.name!r}; procedures: {', '.join(self.library)}"}
+        state = self.client.latest_state
+        if state is None:
+            return {"ok": False, "error": "no telemetry yet"}
+        if self._sites is None:
+            info = self.client.info(timeout=10.0)
+            self._sites = {n: (matrix_from_quat(v[3:]), np.array(v[:3])) for n, v in info.sites.items()}
+        runner = Runner(proc, bus_sender(self.bus, self.keys, cmd.station), self._sites)
+        try:
+            runner.start(state)
+        except RuntimeError as exc:
+            return {"ok": False, "error": str(exc)}
+        self.runner = runner
+        return {"ok": True, "status": self.status()}

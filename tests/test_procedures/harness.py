@@ -1,0 +1,59 @@
+"""A robot side in this process (SimNode on a MemoryBus, stepped by hand) for running procedures faster
+than real time, exactly through the bus contract."""
+
+from __future__ import annotations
+
+from concurrent.futures import Future
+from typing import Any
+
+import numpy as np
+
+from procedures.runner import Runner, matrix_from_quat
+from server.bridge import SimNode
+from server.protocol import Keys, MemoryBus, codec
+from server.protocol import messages as m
+from server.protocol.client import Client
+from server.sim import SimLoop
+
+
+class LocalRobot:
+    def __init__(self, world=None, station: str = "afd") -> None:  # noqa: ANN001
+        if world is not None:
+            world.reset()
+        self.t = 0.0
+        self.bus = MemoryBus()
+        self.node = SimNode(SimLoop(world), self.bus, Keys(), monotonic=lambda: self.t)
+        self.client = Client(bus=self.bus, station=station, timeout=5.0)
+        self.station = station
+        self.node.step(0.02)
+        info = codec.decode(m.Info, self.bus.request("fts/info", b""))
+        self.sites = {name: (matrix_from_quat(v[3:]), np.array(v[:3])) for name, v in info.sites.items()}
+
+    def send(self, verb: str, body: dict[str, Any]) -> Future[m.Reply]:
+        out: Future[m.Reply] = Future()
+        raw = self.bus.request_async(f"fts/cmd/{verb}", codec.dumps({**body, "station": self.station}), timeout=30.0)
+        raw.add_done_callback(lambda f: out.set_result(
+            m.Reply.from_obj(codec.loads(f.result())) if f.exception() is None else m.Reply(False, str(f.exception()))))
+        return out
+
+    @property
+    def state(self) -> m.State:
+        state = self.client.latest_state
+        assert state is not None
+        return state
+
+    def run(self, runner: Runner, max_sim_s: float, dt: float = 0.02, each=None) -> float:  # noqa: ANN001
+        """Steps the robot and the runner until the run finishes; returns the sim seconds it took."""
+        start = self.node.loop.sim_time
+        while not runner.finished and self.node.loop.sim_time - start < max_sim_s:
+            self.t += dt
+            self.node.step(dt)
+            runner.tick(self.state)
+            if each is not None:
+                each()
+        self.node.step(dt)
+        return self.node.loop.sim_time - start
+
+    def close(self) -> None:
+        self.client.close()
+        self.node.close()

@@ -1,0 +1,174 @@
+"""Procedures (issue 7): the library validates, every procedure runs to completion against the sim faster
+than real time with its end state asserted, and the runner's operator controls work: confirmation points,
+pause and resume, abort (every arm holds), refused preconditions, and manual superposition with hand-back."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from procedures import ProcedureError, Runner, load, load_library
+from server.protocol.messages import TranslationInput
+from server.sim import SimLoop
+from tests.test_procedures.harness import LocalRobot
+
+
+@pytest.fixture(scope="module")
+def world():
+    return SimLoop().world
+
+
+@pytest.fixture
+def robot(world):
+    r = LocalRobot(world)
+    yield r
+    r.close()
+
+
+def runner(robot: LocalRobot, name: str) -> Runner:
+    r = Runner(load_library()[name], robot.send, robot.sites, clock=lambda: robot.t)
+    r.start(robot.state)
+    return r
+
+
+def auto_confirm(r: Runner):  # noqa: ANN201
+    def each() -> None:
+        if r.status.state == "confirm":
+            r.confirm()
+    return each
+
+
+def test_every_library_procedure_describes_itself() -> None:
+    library = load_library()
+    assert {"oru_changeout", "camera_survey", "fts_unstow", "fts_stow", "rms_to_worksite"} <= set(library)
+    for proc in library.values():
+        assert proc.title and len(proc.purpose) > 40 and proc.emoves
+        assert all(step.title for _, step in proc.steps)
+
+
+@pytest.mark.parametrize(("text", "fragment"), [
+    ('[procedure]\nname="x"\ntitle="X"\npurpose="p"\n[[emoves]]\nsteps=[{verb="teleport"}]', "unknown verb 'teleport'"),
+    ('[procedure]\nname="x"\ntitle="X"\npurpose="p"\n[[emoves]]\nsteps=[{verb="grasp", arm="fts_left"}]', "missing ['object']"),
+    ('[procedure]\nname="x"\ntitle="X"\npurpose="p"\npreconditions=["moon_up"]\n[[emoves]]\nsteps=[{verb="wait", seconds=1}]',
+     "unknown condition 'moon_up'"),
+    ('[procedure]\nname="x"\ntitle="X"\npurpose="p"\n[[emoves]]\nsteps=[{verb="fly_to", position=[1, 2]}]', "3 finite"),
+    ('[procedure]\nname="x"\ntitle="X"\n[[emoves]]\nsteps=[{verb="wait", seconds=1}]', "needs a purpose"),
+])
+def test_a_bad_procedure_file_is_refused_naming_the_problem(tmp_path: Path, text: str, fragment: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ProcedureError, match="bad.toml") as exc:
+        load(path)
+    assert fragment in str(exc.value)
+
+
+def test_the_oru_changeout_seats_the_spare_within_2_mm_and_2_deg(robot: LocalRobot, monkeypatch) -> None:  # noqa: ANN001
+    grasping = robot.node.loop.grasping
+    seated_at_release: dict[str, tuple[float, float]] = {}
+    release = grasping.release
+
+    def recording_release(arm: str) -> str | None:
+        obj = grasping.held[arm]
+        if obj is not None:
+            site = "receptacle_target" if obj == "oru_spare" else "stow_target"
+            seated_at_release[obj] = grasping.seat_error(obj, site)
+        return release(arm)
+
+    monkeypatch.setattr(grasping, "release", recording_release)
+    r = runner(robot, "oru_changeout")
+    sim_s = robot.run(r, 300.0, each=auto_confirm(r))
+    assert r.status.state == "done", r.status.message
+    state = robot.state
+    assert state.grasped == {"fts_left": None, "fts_right": None}
+    assert state.latched == {"oru": "stow_target", "oru_spare": "receptacle_target"}
+    for obj, site in (("oru_spare", "receptacle_target"), ("oru", "stow_target")):
+        p = np.array(state.poses[obj][:3])
+        assert np.linalg.norm(p - robot.sites[site][1]) < 0.002, f"{obj} within 2 mm of {site}"
+        q = np.array(state.poses[obj][3:])
+        assert math.degrees(2 * math.acos(min(1.0, abs(q[0])))) < 2.0, f"{obj} within 2 deg"
+    # The seat move itself put each ORU inside the latch's capture range; the latch drew it in.
+    for obj, (dist, angle) in seated_at_release.items():
+        assert dist < 0.005 and angle < math.radians(3.0), (obj, dist, angle)
+    assert sim_s > 60.0, "a real sequence, run faster than real time"
+
+
+@pytest.mark.parametrize("name", ["rms_to_worksite", "camera_survey", "fts_unstow", "fts_stow"])
+def test_every_other_procedure_runs_to_completion(robot: LocalRobot, name: str) -> None:
+    r = runner(robot, name)
+    robot.run(r, 120.0, each=auto_confirm(r))
+    assert r.status.state == "done", r.status.message
+    state = robot.state
+    if name == "rms_to_worksite":
+        assert np.linalg.norm(np.array(state.poses["rms_end_effector"][:3]) - [-8.7, 0.0, 0.15]) < 0.0508
+    elif name == "camera_survey":
+        assert state.cameras["bay_aft_port"].fovy == pytest.approx(25.0, abs=0.5)
+        assert state.lights["fts_worklight_left"] == 1.0
+    elif name == "fts_unstow":
+        assert state.mode == {"fts_left": "hold", "fts_right": "hold", "rms": "hold"}
+    else:
+        assert all(m == "hold" for m in state.mode.values())
+
+
+def test_a_confirmation_point_waits_for_the_operator(robot: LocalRobot) -> None:
+    r = runner(robot, "rms_to_worksite")
+    robot.run(r, 5.0)
+    assert r.status.state == "confirm" and r.status.step_title == "Fly the FTS down to the worksite"
+    ee = robot.state.poses["rms_end_effector"]
+    robot.run(r, 3.0)
+    assert robot.state.poses["rms_end_effector"][:3] == pytest.approx(ee[:3], abs=1e-3), "nothing moves unconfirmed"
+    r.confirm()
+    robot.run(r, 60.0)
+    assert r.status.state == "done"
+
+
+def test_pause_resume_and_abort_leaves_every_arm_in_hold(robot: LocalRobot) -> None:
+    r = runner(robot, "fts_unstow")
+    robot.run(r, 3.0)
+    assert r.status.state == "running"
+    r.pause()
+    step = r.status.step
+    robot.run(r, 3.0)
+    assert r.status.step == step and r.status.state == "paused"
+    r.resume()
+    robot.run(r, 2.0)
+    r.abort()
+    robot.run(r, 0.5)
+    assert r.status.state == "aborted"
+    assert robot.state.mode == {"fts_left": "hold", "fts_right": "hold", "rms": "hold"}
+    q = robot.node.loop.servos.setpoint.copy()
+    for _ in range(50):
+        robot.node.step(0.02)
+    assert np.max(np.abs(robot.node.loop.servos.setpoint - q)) < 1e-6, "every arm holds"
+
+
+def test_a_failed_precondition_refuses_with_the_reason(robot: LocalRobot) -> None:
+    robot.node.loop.set_mode("fts_right", "auto")
+    d, m = robot.node.loop.world.data, robot.node.loop.world.model
+    adr = m.jnt_qposadr[m.joint("oru_free").id]
+    robot.node.loop.grasping._unlatch("oru")
+    d.qpos[adr + 2] += 0.05  # someone left the failed ORU half out
+    robot.node.step(0.05)
+    with pytest.raises(RuntimeError, match=r"precondition 'object_at oru receptacle_target' does not hold: oru is"):
+        Runner(load_library()["oru_changeout"], robot.send, robot.sites, clock=lambda: robot.t).start(robot.state)
+
+
+def test_the_operator_takes_an_arm_over_mid_step_and_hands_it_back(robot: LocalRobot) -> None:
+    r = runner(robot, "fts_unstow")
+    robot.run(r, 2.0)
+    assert r.status.step_title == "Left tool to ready" and r.status.state == "running"
+    # Take over with the hand controllers: the procedure waits and the operator nudges the tool.
+    robot.send("mode", {"arm": "fts_left", "mode": "cartesian"})
+    nudged = np.array(robot.state.poses["fts_left_tool"][:3])
+
+    def fly() -> None:
+        robot.client.send_input("thc", TranslationInput(v=(0.0, 0.0, 0.5)))
+    robot.run(r, 2.0, each=fly)
+    assert r.status.state == "manual" and "hand back" in r.status.message
+    assert np.linalg.norm(np.array(robot.state.poses["fts_left_tool"][:3]) - nudged) > 0.03, "manual control moved it"
+    robot.send("mode", {"arm": "fts_left", "mode": "auto"})  # hand back
+    robot.run(r, 60.0)
+    assert r.status.state == "done", r.status.message
+    assert any("handed back" in line for line in r.status.log)
