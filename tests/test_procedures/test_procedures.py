@@ -49,12 +49,14 @@ def test_every_library_procedure_describes_itself() -> None:
         assert all(step.title for _, step in proc.steps)
 
 
+HEAD = '[procedure]\nname="x"\ntitle="X"\npurpose="p"\n'
+
+
 @pytest.mark.parametrize(("text", "fragment"), [
-    ('[procedure]\nname="x"\ntitle="X"\npurpose="p"\n[[emoves]]\nsteps=[{verb="teleport"}]', "unknown verb 'teleport'"),
-    ('[procedure]\nname="x"\ntitle="X"\npurpose="p"\n[[emoves]]\nsteps=[{verb="grasp", arm="fts_left"}]', "missing ['object']"),
-    ('[procedure]\nname="x"\ntitle="X"\npurpose="p"\npreconditions=["moon_up"]\n[[emoves]]\nsteps=[{verb="wait", seconds=1}]',
-     "unknown condition 'moon_up'"),
-    ('[procedure]\nname="x"\ntitle="X"\npurpose="p"\n[[emoves]]\nsteps=[{verb="fly_to", position=[1, 2]}]', "3 finite"),
+    (HEAD + '[[emoves]]\nsteps=[{verb="teleport"}]', "unknown verb 'teleport'"),
+    (HEAD + '[[emoves]]\nsteps=[{verb="grasp", arm="fts_left"}]', "missing ['object']"),
+    (HEAD + 'preconditions=["moon_up"]\n[[emoves]]\nsteps=[{verb="wait", seconds=1}]', "unknown condition 'moon_up'"),
+    (HEAD + '[[emoves]]\nsteps=[{verb="fly_to", position=[1, 2]}]', "3 finite"),
     ('[procedure]\nname="x"\ntitle="X"\n[[emoves]]\nsteps=[{verb="wait", seconds=1}]', "needs a purpose"),
 ])
 def test_a_bad_procedure_file_is_refused_naming_the_problem(tmp_path: Path, text: str, fragment: str) -> None:
