@@ -50,3 +50,21 @@ def wait_for(predicate, timeout: float, what: str) -> None:  # noqa: ANN001
             return
         time.sleep(0.05)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+@contextmanager
+def robot_side(log: Path, *args: str, timeout: float = 3.0) -> Iterator[tuple[str, object, subprocess.Popen]]:
+    """A robot side (``python -m server``) on a free loopback port, with ``args``; yields its endpoint, a
+    connected Client (``timeout`` for replies) and the process, once the first state has arrived."""
+    from server.protocol.client import Client
+    from tests.conftest import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with running(["server", "--zenoh-listen", endpoint, *args], log) as proc:
+        with Client(connect=[endpoint], timeout=timeout) as client:
+            try:
+                client.wait_for_state(timeout=60.0)
+            except Exception:
+                raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
+            yield endpoint, client, proc
+

@@ -8,26 +8,16 @@ import sys
 import pytest
 from PIL import Image
 
-from server.protocol.client import Client
-from tests.test_integration.procs import ROOT, python_env, running
+from tests.test_integration.procs import ROOT, python_env, robot_side
 
 pytestmark = pytest.mark.zenoh
 
 
 @pytest.fixture(scope="module")
 def endpoint(tmp_path_factory):
-    from tests.conftest import free_port
-
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    log = tmp_path_factory.mktemp("sim") / "sim.log"
-    with running(["server", "--zenoh-listen", ep, "--video-rate", "5", "--video-size", "160x120"], log):
-        with Client(connect=[ep], timeout=3.0) as client:
-            try:
-                client.wait_for_state(timeout=60.0)
-            except Exception:
-                raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
+    with robot_side(tmp_path_factory.mktemp("sim") / "sim.log", "--video-rate", "5", "--video-size",
+                    "160x120") as (ep, _, _):
         yield ep
-
 
 def example(name: str, endpoint: str, *args: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
     out = subprocess.run([sys.executable, str(ROOT / "examples" / name), "--connect", endpoint, *args], cwd=ROOT,

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from server.protocol.client import Client
-from tests.test_integration.procs import running
+from tests.test_integration.procs import robot_side
 
 pytestmark = pytest.mark.zenoh
 
@@ -18,18 +18,9 @@ DELAY_S = 0.5
 
 @pytest.fixture(scope="module")
 def delayed(tmp_path_factory):
-    from tests.conftest import free_port
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    log = tmp_path_factory.mktemp("sim") / "sim.log"
-    with running(["server", "--zenoh-listen", endpoint, "--video-rate", "0", "--delay", str(DELAY_S)], log):
-        with Client(connect=[endpoint], timeout=4 * DELAY_S + 2.0) as client:
-            try:
-                client.wait_for_state(timeout=60.0)
-            except Exception:
-                raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
-            yield client
-
+    with robot_side(tmp_path_factory.mktemp("sim") / "sim.log", "--video-rate", "0", "--delay", str(DELAY_S),
+                    timeout=4 * DELAY_S + 2.0) as (_, client, _):
+        yield client
 
 def test_telemetry_arrives_one_downlink_delay_late(delayed: Client) -> None:
     ages: list[float] = []

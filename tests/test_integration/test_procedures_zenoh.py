@@ -7,26 +7,15 @@ import json
 
 import pytest
 
-from server.protocol.client import Client
-from tests.test_integration.procs import run_cli, running
+from tests.test_integration.procs import robot_side, run_cli
 
 pytestmark = pytest.mark.zenoh
 
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    from tests.conftest import free_port
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    log = tmp_path_factory.mktemp("sim") / "sim.log"
-    with running(["server", "--zenoh-listen", endpoint, "--video-rate", "0"], log):
-        with Client(connect=[endpoint], timeout=5.0) as client:
-            try:
-                client.wait_for_state(timeout=60.0)
-            except Exception:
-                raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
-            yield endpoint, client
-
+    with robot_side(tmp_path_factory.mktemp("sim") / "sim.log", "--video-rate", "0", timeout=5.0) as (ep, client, _):
+        yield ep, client
 
 def test_run_procedure_runs_it_to_completion_and_state_reports_it(sim) -> None:
     endpoint, client = sim

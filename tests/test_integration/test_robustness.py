@@ -11,8 +11,7 @@ import time
 
 import pytest
 
-from server.protocol.client import Client
-from tests.test_integration.procs import ROOT, python_env, running
+from tests.test_integration.procs import ROOT, python_env, robot_side
 
 pytestmark = pytest.mark.zenoh
 
@@ -21,19 +20,9 @@ HOLDER_TIMEOUT_S = 2.0
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    from tests.conftest import free_port
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    log = tmp_path_factory.mktemp("sim") / "sim.log"
-    with running(["server", "--zenoh-listen", endpoint, "--video-rate", "0", "--holder-timeout",
-                  str(HOLDER_TIMEOUT_S)], log) as proc:
-        with Client(connect=[endpoint], timeout=3.0) as client:
-            try:
-                client.wait_for_state(timeout=60.0)
-            except Exception:
-                raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
-            yield endpoint, client, proc
-
+    with robot_side(tmp_path_factory.mktemp("sim") / "sim.log", "--video-rate", "0", "--holder-timeout",
+                    str(HOLDER_TIMEOUT_S)) as running_sim:
+        yield running_sim
 
 def driver(endpoint: str, *args: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "tests.test_integration.driver", *args, "--connect", endpoint],

@@ -9,26 +9,15 @@ import time
 import pytest
 
 from server.protocol import CommandRefused
-from server.protocol.client import Client
-from tests.test_integration.procs import run_cli, running
+from tests.test_integration.procs import robot_side, run_cli
 
 pytestmark = pytest.mark.zenoh
 
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    from tests.conftest import free_port
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    log = tmp_path_factory.mktemp("sim") / "sim.log"
-    with running(["server", "--zenoh-listen", endpoint], log) as proc:
-        with Client(connect=[endpoint], timeout=3.0) as client:
-            try:
-                client.wait_for_state(timeout=60.0)
-            except Exception:
-                raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
-            yield endpoint, client, proc
-
+    with robot_side(tmp_path_factory.mktemp("sim") / "sim.log") as running_sim:
+        yield running_sim
 
 def test_state_arrives_at_50_hz_or_more_with_every_v1_field(sim) -> None:
     _, client, _ = sim
