@@ -12,8 +12,9 @@ Staunton: predictive displays; Sheridan's and Bejczy's phantom robot; ARCHITECTU
   with what the predictor said for that instant. If they disagree by more than a tolerance (an
   unmodelled disturbance, a command from another station, a refusal), or every ``resync_interval_s``,
   the predictor re-synchronises: it restarts from the sample and replays every command and input the
-  station sent since, each at its arrival time (sent + delay_up). So it recovers within one downlink delay
-  of the disturbance's first sample.
+  station sent since, each at its arrival time (sent + delay_up), and re-applies the station's joint
+  targets the sample was still moving toward (targets are not in telemetry). So it recovers within one
+  downlink delay of the disturbance's first sample.
 
 Clocks: station and robot stamp with ``time.time()``; on one machine they are one clock, across machines
 they need NTP (docs/deploy.md).
@@ -44,6 +45,12 @@ TICK_S = 0.01
 """The predictor advances in the robot side's tick (100 Hz): inputs take effect per tick, latest wins."""
 HISTORY_S = 25.0
 """How much predicted history to keep for comparison: more than the longest round trip (2 x 10 s) + jitter."""
+
+MOVING_RAD_S = 1e-3
+"""A joint slower than this (rad/s, or m/s for a slide) in a telemetry sample is at rest."""
+_TARGET_RESETS = frozenset({"mode", "estop", "reset"})
+"""Commands after which the robot side holds every servo where it is, dropping earlier joint targets (a mode
+change is bumpless per arm; treating it as every arm's only means re-applying fewer targets)."""
 
 _INPUT_KINDS = {"minimaster/left": "minimaster", "minimaster/right": "minimaster", "thc": "thc", "rhc": "rhc",
                 "rms_joint": "rms_joint"}
@@ -218,6 +225,8 @@ class Predictor:
         for e in self._latest_input.values():
             self._apply(e)
         self._latest_input.clear()
+        for e in _targets_in_force(events[: self._next_event], state):
+            self._apply(e)
         self._last_resync = now
         self.resyncs += 1
 
@@ -284,6 +293,35 @@ class Predictor:
         return self.delay_up + self.delay_down
 
 
+def _targets_in_force(applied: list[_Event], state: msg.State) -> list[_Event]:
+    """This station's joint targets the sampled robot was still moving toward.
+
+    Targets are not in telemetry, so a seed puts every servo's target at its setpoint: a re-sync during a
+    slew (timing jitter on a live link is enough to trigger one) would stop the phantom short and it would
+    stop leading. Re-applied: the last ``joint_target`` per joint that had arrived by the sample, after the
+    last command that drops targets, whose joint the sample shows moving toward it (one that someone else
+    redirected is not, and is left to telemetry).
+    """
+    targets: dict[str, _Event] = {}
+    for e in applied:
+        if e.kind != "cmd":
+            continue
+        if e.name in _TARGET_RESETS:
+            targets.clear()
+        elif e.name == "joint_target":
+            targets[str(e.body.get("joint"))] = e
+    out = []
+    for joint, e in targets.items():
+        sample = state.joints.get(joint)
+        try:
+            goal = float(e.body["q"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        if sample is not None and abs(sample.qd) > MOVING_RAD_S and (goal - sample.q) * sample.qd > 0.0:
+            out.append(e)
+    return out
+
+
 def apply(loop: SimLoop, kind: str, name: str, body: dict[str, Any]) -> None:
     """Applies one command (``kind`` ``"cmd"``, ``name`` its verb) or input (``kind`` from the device) to a
     sim loop, as the robot side's node would; what the robot side would refuse is ignored."""
@@ -300,7 +338,8 @@ def apply(loop: SimLoop, kind: str, name: str, body: dict[str, Any]) -> None:
                 loop.set_fly_to(np.asarray(b["position"], float), np.asarray(b["quat"], float))
             elif name == "move_tool":
                 position, quat = loop.frame_to_world(str(b.get("frame", "world")), b["position"], b["quat"])
-                loop.set_tool_goal(str(b["arm"]), np.asarray(position), np.asarray(quat), b.get("until_contact"))
+                loop.set_tool_goal(str(b["arm"]), np.asarray(position), np.asarray(quat), b.get("until_contact"),
+                                   b.get("max_speed"))
             elif name == "grasp":
                 loop.grasp(str(b["arm"]), str(b["object"]))
             elif name == "release":

@@ -99,3 +99,26 @@ def test_estop_and_mode_changes_elsewhere_force_a_resync(world) -> None:  # noqa
     h.command("estop", {}, predicted=False)
     h.run(1.5)
     assert h.pred.loop.estop and h.pred.loop.modes["rms"] == "hold"
+
+
+def test_a_resync_during_a_slew_keeps_the_stations_joint_target(world) -> None:  # noqa: ANN001
+    """Targets are not in telemetry: a re-sync from a sample taken mid-slew (timing jitter on a live link is
+    enough to force one) must not stop the phantom short of where the station sent the joint."""
+    h = Harness(world, d_up=0.75, d_down=0.75)
+    h.pred.resync_interval_s = 0.25
+    h.run(1.0)
+    pan = idx(h, "fts_head_pan")
+    start = h.robot.world.q()[pan]
+    h.command("joint_target", {"joint": "fts_head_pan", "q": start + 0.3})
+    h.run(1.75)
+    seen = h.delayed.joints["fts_head_pan"]
+    assert seen.qd > 0.1 and seen.q < start + 0.2, "the delayed robot is seen on its way"
+    before = h.pred.resyncs
+    h.run(0.3)
+    assert h.pred.resyncs > before
+    assert h.pred.joint_q()["fts_head_pan"] == pytest.approx(start + 0.3, abs=math.radians(0.2)), "still ahead"
+    # Someone else sends it back: moving away from this station's target, the target is not re-applied.
+    h.command("joint_target", {"joint": "fts_head_pan", "q": start}, predicted=False)
+    h.run(6.0)
+    assert h.delayed.joints["fts_head_pan"].q == pytest.approx(start, abs=math.radians(0.1))
+    assert h.pred.joint_q()["fts_head_pan"] == pytest.approx(start, abs=math.radians(0.1))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, Protocol
 
@@ -11,10 +12,15 @@ from server.protocol.bus import Bus
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
 
+NO_REPLY = "no_reply"
+"""Set in ``Reply.data`` of the ``ok: false`` reply a sink makes up when no reply came (timeout or transport
+error), so a round-trip measurement can tell a lost command from a refused one."""
+
 
 class CommandSink(Protocol):
-    def send(self, verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
-        """Sends one command; the future holds its one reply (a timeout becomes an ``ok: false`` reply)."""
+    def send(self, verb: str, body: dict[str, Any], timeout: float | None = None) -> Future[msg.Reply]:
+        """Sends one command; the future holds its one reply (a timeout becomes an ``ok: false`` reply).
+        ``timeout`` (s) overrides the sink's default for this command."""
         ...
 
 
@@ -26,9 +32,10 @@ class BusCommandSink:
         self._keys = keys or Keys()
         self._timeout = timeout
 
-    def send(self, verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
+    def send(self, verb: str, body: dict[str, Any], timeout: float | None = None) -> Future[msg.Reply]:
         out: Future[msg.Reply] = Future()
-        raw = self._bus.request_async(self._keys.cmd(verb), codec.dumps(body), self._timeout)
+        raw = self._bus.request_async(self._keys.cmd(verb), codec.dumps(body),
+                                      self._timeout if timeout is None else timeout)
 
         def done(f: Future[bytes]) -> None:
             try:
@@ -36,7 +43,25 @@ class BusCommandSink:
             except ProtocolError as exc:
                 out.set_result(msg.Reply(ok=False, error=f"malformed reply: {exc}"))
             except Exception as exc:  # BusTimeout and transport errors become a refused reply
-                out.set_result(msg.Reply(ok=False, error=str(exc)))
+                out.set_result(msg.Reply(ok=False, error=str(exc), data={NO_REPLY: True}))
 
         raw.add_done_callback(done)
         return out
+
+
+class ObservedSink:
+    """A sink that tells ``observer`` about every command just before it goes out: the station's predictor
+    sees exactly what the robot side will be sent, from every control that sends (panel, PDP, gizmos).
+
+    Args:
+        inner: The sink that sends.
+        observer: Called with (verb, body) on the sending thread; it must be quick and thread-safe.
+    """
+
+    def __init__(self, inner: CommandSink, observer: Callable[[str, dict[str, Any]], None]) -> None:
+        self._inner = inner
+        self._observer = observer
+
+    def send(self, verb: str, body: dict[str, Any], timeout: float | None = None) -> Future[msg.Reply]:
+        self._observer(verb, body)
+        return self._inner.send(verb, body, timeout)

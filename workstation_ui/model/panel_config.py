@@ -6,6 +6,7 @@ view code changes (seed WH-22). The loader validates the whole file and names th
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +23,8 @@ MAX_LEGEND_CHARS = 7  # a 16 x 35 LED face holds about 7 characters of a 5-dot-w
 DEFAULT_PATH = Path(__file__).with_name("panel.toml")
 
 ACTION_ARITY = {"page": 1, "camera": 1, "route": 1, "ptz": 2, "mode": 2, "frame": 1, "rate": 1, "light": 1,
-                "ack": 0, "estop": 0, "hc": 1, "grip": 2, "joint": 1, "drive": 1, "flyto": 0, "authority": 1}
+                "ack": 0, "estop": 0, "hc": 1, "grip": 2, "joint": 1, "drive": 1, "flyto": 0, "authority": 1,
+                "link_delay": 1, "link_jitter": 1, "toggle": 1}
 CONDITIONS = ("camera_selected", "ptz")
 STATION_CONDITIONS = ("telemetry_stale", "camera_feed_lost", "authority_requested")
 """Conditions only the station can see, which an annunciator may name as ``station``."""
@@ -34,6 +36,12 @@ PTZ_AXES = ("pan", "tilt", "fovy")
 GRIPS = ("open", "close")
 DRIVES = {"+": 1, "-": -1, "0": 0}
 """``drive:`` arguments and the direction each commands."""
+TOGGLES = {"predict": "PREDICT", "filter": "FILTER", "rate_limit": "RATE LIM"}
+"""``toggle:`` arguments (the station's local delay compensations, seed MS-06, MS-07) and their names."""
+MAX_LOOP_DELAY_S = 20.0
+MAX_JITTER_S = 2.0
+"""The robot side's link limits (docs/bus.md, "The link": each delay 0..10 s, jitter 0..2 s), so no panel
+file can wire a preset the robot side must refuse."""
 
 
 class PanelConfigError(ValueError):
@@ -220,5 +228,15 @@ def _check_action(where: str, action: Action, labels: dict[str, str]) -> None:
         bad = f"drive {args[0]!r} must be +, - or 0"
     elif kind == "authority" and args[0] not in AUTHORITY_ACTIONS:
         bad = f"unknown authority action {args[0]!r}; actions: {', '.join(AUTHORITY_ACTIONS)}"
+    elif kind in ("link_delay", "link_jitter"):
+        top = MAX_LOOP_DELAY_S if kind == "link_delay" else MAX_JITTER_S
+        try:
+            value = float(args[0])
+        except ValueError:
+            value = math.nan
+        if not 0.0 <= value <= top:  # NaN fails too
+            bad = f"{kind} {args[0]!r} must be a number of seconds in [0, {top:g}]"
+    elif kind == "toggle" and args[0] not in TOGGLES:
+        bad = f"unknown switch {args[0]!r}; switches: {', '.join(TOGGLES)}"
     if bad:
         raise PanelConfigError(f"{where}: {bad}")

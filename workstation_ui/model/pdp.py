@@ -3,10 +3,12 @@
 A switch's state is derived from the station's state every time, never stored: ``latched`` when its
 function is the one in force (the selected camera, the arm's mode, a light fully on, the hand-controller
 arm, frame and scale the robot side reports, a gripper at that limit, the selected RMS joint, the drive
-direction, REQUEST while this station holds command authority), ``lit`` when it is partly so (a dimmed
-light, a camera on a monitor, a pending alarm to acknowledge, a fly-to under way, this station's authority
-request waiting, GRANT and DENY while another station asks), ``disabled`` when its condition is false or
-the position is blank, ``unlit`` otherwise.
+direction, REQUEST while this station holds command authority, the link preset telemetry reports, a
+compensation switched on and acting), ``lit`` when it is partly so (a dimmed light, a camera on a monitor,
+a pending alarm to acknowledge, a fly-to under way, this station's authority request waiting, GRANT and
+DENY while another station asks, a link preset asked for and not yet reported, a compensation switched on
+with no delay to act on), ``disabled`` when its condition is false or the position is blank, ``unlit``
+otherwise.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import TYPE_CHECKING
 
 from server.protocol.messages import Switch
 from workstation_ui.model.authority import short_id
+from workstation_ui.model.delay import SETTING_TOL, link_preset, loop_delay_configured
 from workstation_ui.model.panel_config import COLS, DRIVES, ROWS, SwitchDef
 
 if TYPE_CHECKING:
@@ -76,6 +79,27 @@ def state_of(model: StationModel, sw: SwitchDef) -> str:
         return "lit" if model.cw.master_alarm else "unlit"
     if kind == "authority":
         return model.authority().switch_state(args[0])
+    if kind in ("link_delay", "link_jitter"):
+        return _link_state(model, kind, args[0])
+    if kind == "toggle":
+        # Lit: on but idle (no delay to compensate); latched: on and acting.
+        return "unlit" if not model.toggles[args[0]] else "latched" if model.toggle_effective(args[0]) else "lit"
+    return "unlit"
+
+
+def _link_state(model: StationModel, kind: str, value: str) -> str:
+    """Latched when telemetry reports the preset in force; lit while this station's request for it is on its
+    way, or (a loop delay) when the same round trip is split otherwise."""
+    want = link_preset(kind, value)
+    link = model.configured_link()
+    if link is not None and all(abs(getattr(link, k) - v) <= SETTING_TOL for k, v in want.items()):
+        return "latched"
+    asked = model.link_request or {}
+    if all(k in asked and abs(asked[k] - v) <= SETTING_TOL for k, v in want.items()):
+        return "lit"
+    if kind == "link_delay" and link is not None and \
+            abs(link.delay_up_s + link.delay_down_s - float(value)) <= SETTING_TOL:
+        return "lit"
     return "unlit"
 
 
@@ -95,6 +119,8 @@ def enabled(model: StationModel, sw: SwitchDef) -> bool:
         return False
     if kind == "authority" and not model.authority().enabled(args[0]):
         return False
+    if kind in ("link_delay", "link_jitter") and model.configured_link() is None:
+        return False  # no telemetry yet, or a robot side without a link model: `link` would be refused
     if sw.enabled_if == "camera_selected":
         return model.selected_camera is not None
     if sw.enabled_if == "ptz":
@@ -106,10 +132,18 @@ def _fill(model: StationModel, line: str) -> str:
     if "{" not in line:
         return line
     auth = model.authority()
+    rtt = model.delay.round_trip_s(any_setting=True)
     values = {"camera": model.camera_label(model.selected_camera), "holder": short_id(auth.holder),
-              "pending": short_id(auth.pending.station if auth.pending else None)}
+              "pending": short_id(auth.pending.station if auth.pending else None),
+              "loop": seconds_label(loop_delay_configured(model.configured_link())),
+              "rtt": "--" if rtt is None else f"{rtt:.1f} s"}
     values.update({m: model.camera_label(cam) for m, cam in model.monitors.items()})
     try:
         return line.format(**values)
     except (KeyError, IndexError, ValueError):
         return line
+
+
+def seconds_label(value: float | None) -> str:
+    """A delay on a 7-character LED line: ``2 s``, ``0.75 s``, ``--`` when unknown."""
+    return "--" if value is None else f"{round(value, 2):g} s"

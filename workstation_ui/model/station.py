@@ -6,6 +6,7 @@ telemetry, and :meth:`poll` applies them at a fixed point of each refresh (ARCHI
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import time
@@ -18,8 +19,18 @@ from typing import Any
 from server.protocol import messages as msg
 from workstation_ui.model import pdp
 from workstation_ui.model.authority import AuthorityView, describe, origin_of
-from workstation_ui.model.commands import CommandSink
+from workstation_ui.model.commands import NO_REPLY, CommandSink
 from workstation_ui.model.cw import CautionWarning
+from workstation_ui.model.delay import (
+    DelayMonitor,
+    LowPass,
+    filter_tau_s,
+    link_key,
+    link_preset,
+    loop_delay_configured,
+    rate_limit_scale,
+    reply_timeout_s,
+)
 from workstation_ui.model.hand_controllers import (
     FLY_TO_MODE,
     HC_MODES,
@@ -31,7 +42,15 @@ from workstation_ui.model.hand_controllers import (
 )
 from workstation_ui.model.inputs import StreamSample
 from workstation_ui.model.masters import MASTER_ARMS, MiniMaster
-from workstation_ui.model.panel_config import COLS, DEFAULT_PATH, DRIVES, ROWS, PanelConfig, load_panel_config
+from workstation_ui.model.panel_config import (
+    COLS,
+    DEFAULT_PATH,
+    DRIVES,
+    ROWS,
+    TOGGLES,
+    PanelConfig,
+    load_panel_config,
+)
 
 STALE_AFTER_S = 0.5
 """Telemetry older than this marks the link stale on the panel (assumption; ~25 missed states)."""
@@ -75,13 +94,15 @@ class StationModel:
         sink: Where commands go.
         clock: Monotonic clock, injectable for tests.
         config: The panel definition (``panel.toml`` by default).
+        wall_clock: Unix clock that telemetry ``wall_time`` is compared with, injectable for tests.
     """
 
     def __init__(self, station_id: str, sink: CommandSink, clock: Callable[[], float] = time.monotonic,
-                 config: PanelConfig | None = None) -> None:
+                 config: PanelConfig | None = None, wall_clock: Callable[[], float] = time.time) -> None:
         self.station_id = station_id
         self._sink = sink
         self._clock = clock
+        self._wall_clock = wall_clock
         self.config = config or load_panel_config(DEFAULT_PATH)
         self.page = self.config.start_page
         self.selected_camera: str | None = None
@@ -108,16 +129,31 @@ class StationModel:
         self._joint_info: dict[str, msg.JointInfo] = {}
         self.log: deque[LogEntry] = deque(maxlen=200)
         self.revision = 0  # bumps on every change a view should redraw
+        # Delay compensation (seed MS-06, MS-07): measurements, and the LINK page's local switches.
+        self.delay = DelayMonitor(clock)
+        self.toggles: dict[str, bool] = {"predict": True, "filter": False, "rate_limit": False}
+        self._filter = LowPass()
+        self._displayed_q: dict[str, float] = {}
+        self.link_request: dict[str, float] | None = None
+        """The link setting this station asked for and telemetry does not show yet."""
 
     # --- inputs from the bus ---------------------------------------------------------------------------
 
-    def apply_state(self, state: msg.State, received_at: float | None = None) -> None:
+    def apply_state(self, state: msg.State, received_at: float | None = None,
+                    received_wall: float | None = None) -> None:
+        """Takes a telemetry sample; ``received_at`` (model clock) and ``received_wall`` (unix) are when it
+        arrived, if earlier than now (the bus thread stamps it; the refresh applies it later)."""
         last = self.state
         if last is not None and state.seq <= last.seq and state.wall_time <= last.wall_time:
             return  # a late duplicate; a lower seq stamped later means the robot side restarted
         self.state = state
         self.state_received_at = self._clock() if received_at is None else received_at
         self.revision += 1
+        # Downlink delay from the time tag (seed MS-06 d: measured from time-tagged telemetry).
+        self.delay.state_age((self._wall_clock() if received_wall is None else received_wall) - state.wall_time)
+        self._filter_display(state)
+        if self.link_request is not None and state.link is not None and _link_matches(state.link, self.link_request):
+            self.link_request = None
         for arm, master in self.masters.items():
             # A master starts where its slave is, and is re-synced whenever the arm is not in teleop, so
             # entering teleop never trips the alignment guard by surprise.
@@ -156,8 +192,7 @@ class StationModel:
         out = []
         if self.state is not None and not self.link_ok():
             out.append("telemetry_stale")
-        if any(self.frame_age(cam) is not None and self.frame_age(cam) > FEED_LOST_AFTER_S  # type: ignore[operator]
-               for cam in self.routed_cameras()):
+        if any(self.feed_lost(cam) for cam in self.routed_cameras()):
             out.append("camera_feed_lost")
         if self.authority().asked_here:
             out.append("authority_requested")
@@ -372,19 +407,113 @@ class StationModel:
         holds the arm), and ``rms_joint`` while the RMS is driven joint by joint and a joint is selected.
 
         With stale telemetry every sample is zero: a station that cannot see the arm commands no motion.
+        With RATE LIM on, every deflection and drive rate is scaled by :meth:`rate_limit_factor`.
         """
         out: list[tuple[str, InputSample]] = []
         live = self.link_ok()
+        k = self.rate_limit_factor()
         if self.hc_active_arm() is not None:
             v, w = (self.gizmo.v, self.gizmo.w) if live else (ZERO, ZERO)
+            if k != 1.0:
+                v, w = _scaled(v, k), _scaled(w, k)
             out.append(("thc", msg.TranslationInput(v, station=self.station_id)))
             out.append(("rhc", msg.RotationInput(w, station=self.station_id)))
         s = self.state
         if s is not None and s.mode.get("rms") in JOINT_DRIVE_MODES and self.rms_joint is not None:
             full = self.rms_joint_rate()
-            rate = float(self.rms_drive * full) if live and full is not None and self.rms_drive else 0.0
+            rate = float(self.rms_drive * full * k) if live and full is not None and self.rms_drive else 0.0
             out.append(("rms_joint", msg.RmsJointInput(self.rms_joint, rate, station=self.station_id)))
         return out
+
+    # --- the link and delay compensation (seed MS-05..07) ----------------------------------------------
+
+    def configured_link(self) -> msg.LinkState | None:
+        """The link setting telemetry reports (None before telemetry, or from a robot side without a link)."""
+        return self.state.link if self.state is not None else None
+
+    def loop_delay(self) -> tuple[float | None, str]:
+        """The loop delay the compensation uses and where it comes from (seed MS-06 d: the current delay,
+        measured): the median round trip of this station's latest commands under the link setting in force;
+        before any reply under it, the measured downlink delay plus the configured uplink delay."""
+        link = self.configured_link()
+        rtt = self.delay.round_trip_s(link_key(link))
+        if rtt is not None:
+            return rtt, "measured round trip"
+        if link is None:
+            return None, "no link reported"
+        down = self.delay.downlink_s()
+        if down is None:
+            return link.delay_up_s + link.delay_down_s, "configured"
+        return down + link.delay_up_s, "measured downlink + configured uplink"
+
+    def loop_delay_s(self) -> float | None:
+        return self.loop_delay()[0]
+
+    def reply_timeout_s(self, link_change: dict[str, Any] | None = None) -> float | None:
+        """How long a command waits for its reply under the link (delay_up + delay_down + 2 x jitter + 2 s),
+        also over the setting this station asked for and telemetry does not show yet, and over
+        ``link_change`` (a ``link`` command's own reply comes down the link it sets)."""
+        link = self.configured_link()
+        candidates = [link]
+        for change in (self.link_request, link_change):
+            if change:
+                candidates.append(_with_link(link, change))
+        return reply_timeout_s(*candidates)
+
+    def set_link(self, **changes: float) -> Future[msg.Reply]:
+        """Sends ``link`` with any of ``delay_up_s``, ``delay_down_s``, ``jitter_s`` (the LINK page)."""
+        self.link_request = {**(self.link_request or {}), **changes}
+        return self._send("link", dict(changes))
+
+    def set_toggle(self, name: str, on: bool) -> None:
+        """Switches a local compensation on or off: ``predict``, ``filter``, ``rate_limit`` (LINK page).
+
+        Raises:
+            KeyError: For another name.
+        """
+        if name not in self.toggles:
+            raise KeyError(f"unknown switch {name!r}; switches: {', '.join(self.toggles)}")
+        if self.toggles[name] == on:
+            return
+        self.toggles[name] = on
+        if name == "filter" and self.state is not None:
+            self._filter_display(self.state)  # on: starts from the value shown; off: the raw value at once
+        self.log.append(LogEntry(time.time(), f"{TOGGLES[name]}: {'ON' if on else 'OFF'} (this station)", True))
+        self.revision += 1
+
+    def toggle_effective(self, name: str) -> bool:
+        """Whether a switched-on compensation acts now: the phantom shows, the filter filters, the rate
+        limit scales (each needs a delay)."""
+        if name == "predict":
+            return self.phantom_wanted()
+        if name == "filter":
+            return self.filter_tau_s() > 0.0
+        return self.rate_limit_factor() < 1.0
+
+    def phantom_wanted(self) -> bool:
+        """The phantom (3-D and video overlay) shows while PREDICT is on and the link has a delay (MS-07)."""
+        delay = loop_delay_configured(self.configured_link())
+        return self.toggles["predict"] and delay is not None and delay > 0.0
+
+    def filter_tau_s(self) -> float:
+        """The display filter's time constant now: 0.25 x the loop delay with FILTER on, else 0 (MS-06 a, d)."""
+        return filter_tau_s(self.loop_delay_s()) if self.toggles["filter"] else 0.0
+
+    def rate_limit_factor(self) -> float:
+        """The factor on hand-controller commands: 1 / (1 + T / 1 s) with RATE LIM on, else 1 (MS-06 b, d)."""
+        return rate_limit_scale(self.loop_delay_s()) if self.toggles["rate_limit"] else 1.0
+
+    def displayed_q(self) -> dict[str, float]:
+        """The joint positions the readout and the 3-D robot show: telemetry, low-pass filtered with FILTER."""
+        return dict(self._displayed_q)
+
+    def _filter_display(self, state: msg.State) -> None:
+        raw = {name: j.q for name, j in state.joints.items()}
+        if not self.toggles["filter"]:
+            self._filter.reset()
+            self._displayed_q = raw
+            return
+        self._displayed_q = self._filter.update(raw, self.state_received_at or self._clock(), self.filter_tau_s())
 
     def hc_status(self) -> str:
         """One status line: the hand-controller arm, frame, scale, and whether they fly it now."""
@@ -453,9 +582,11 @@ class StationModel:
             scale, unit = (1000.0, "mm") if slide else (180.0 / math.pi, "deg")
             fraction = None
             if info is not None and info.upper > info.lower:
-                fraction = min(1.0, max(0.0, (sample.q - info.lower) / (info.upper - info.lower)))
+                shown = self._displayed_q.get(name, sample.q)
+                fraction = min(1.0, max(0.0, (shown - info.lower) / (info.upper - info.lower)))
             group = info.group if info is not None else name.split("_")[0]
-            rows.append(JointRow(name, group, sample.q * scale, sample.qd * scale, unit, fraction))
+            q = self._displayed_q.get(name, sample.q)
+            rows.append(JointRow(name, group, q * scale, sample.qd * scale, unit, fraction))
         return rows
 
     def _act(self, kind: str, args: tuple[str, ...]) -> None:
@@ -508,6 +639,10 @@ class StationModel:
             self.press_estop()
         elif kind == "authority":
             self.authority_action(args[0])
+        elif kind in ("link_delay", "link_jitter"):
+            self.set_link(**link_preset(kind, args[0]))
+        elif kind == "toggle":
+            self.set_toggle(args[0], not self.toggles[args[0]])
 
     def route(self, monitor: str, camera: str | None) -> None:
         """Shows ``camera`` on ``monitor`` (any camera on any monitor, seed WH-18)."""
@@ -548,6 +683,17 @@ class StationModel:
     def routed_cameras(self) -> list[str]:
         return sorted({c for c in self.monitors.values() if c is not None})
 
+    def feed_lost(self, camera: str) -> bool:
+        """No frame of a routed ``camera`` for :data:`FEED_LOST_AFTER_S`. A camera waiting for its first
+        frame gets a loop delay more: the route goes up the link and the frames come down it."""
+        age = self.frame_age(camera)
+        if age is None:
+            return False
+        grace = FEED_LOST_AFTER_S
+        if camera not in self.frames:
+            grace += loop_delay_configured(self.configured_link()) or 0.0
+        return age > grace
+
     def frame_age(self, camera: str) -> float | None:
         """Seconds since ``camera``'s last frame; since it was routed if none came yet."""
         now = self._clock()
@@ -568,10 +714,29 @@ class StationModel:
             # station holds authority: the robot side merges the flags of any command it accepts, an estop
             # or an authority request included, and this station's flags must not overwrite the holder's.
             body["discretes"] = dict(self.backup)
-        future = self._sink.send(verb, body)
-        # The reply lands on a bus thread; log it via the inbox so the log is only touched in poll().
-        future.add_done_callback(lambda f: self.post(lambda: self._record(verb, body, f.result())))
+        link = self.configured_link()
+        # A link command goes up the old link and its reply comes down the new one: neither setting's
+        # round trip, so it is shown in flight but not measured.
+        expected = None
+        if verb == "link" and link is not None:
+            expected = link.delay_up_s + float(body.get("delay_down_s", link.delay_down_s))
+        token = self.delay.sent(verb, link, measure=verb != "link", expected_s=expected)
+        future = self._sink.send(verb, body, timeout=self.reply_timeout_s(body if verb == "link" else None))
+
+        def done(f: Future[msg.Reply]) -> None:
+            at = self._clock()  # stamped on arrival, not when the refresh gets round to it
+            reply = f.result()
+            # The reply lands on a bus thread; log it via the inbox so the log is only touched in poll().
+            self.post(lambda: self._replied(token, at, verb, body, reply))
+
+        future.add_done_callback(done)
         return future
+
+    def _replied(self, token: int, at: float, verb: str, body: dict[str, Any], reply: msg.Reply) -> None:
+        self.delay.replied(token, at, answered=not reply.data.get(NO_REPLY, False))
+        if verb == "link" and not reply.ok:
+            self.link_request = None
+        self._record(verb, body, reply)
 
     def _record(self, verb: str, body: dict[str, Any], reply: msg.Reply) -> None:
         head = verb.upper()
@@ -581,3 +746,16 @@ class StationModel:
         text = f"{head}: " + (str(outcome or "ok") if reply.ok else f"REFUSED: {reply.error}")
         self.log.append(LogEntry(time.time(), text, reply.ok))
         self.revision += 1
+
+
+def _scaled(v: tuple[float, float, float], k: float) -> tuple[float, float, float]:
+    return (v[0] * k, v[1] * k, v[2] * k)
+
+
+def _link_matches(link: msg.LinkState, request: dict[str, float]) -> bool:
+    return all(abs(float(getattr(link, name)) - value) <= 1e-3 for name, value in request.items())
+
+
+def _with_link(link: msg.LinkState | None, change: dict[str, Any]) -> msg.LinkState:
+    fields = {k: float(v) for k, v in change.items() if k in ("delay_up_s", "delay_down_s", "jitter_s")}
+    return dataclasses.replace(link or msg.LinkState(), **fields)

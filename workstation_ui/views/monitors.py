@@ -4,7 +4,7 @@ camera's name burned in and its frame age beside it."""
 from __future__ import annotations
 
 import io
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import viser
@@ -39,8 +39,9 @@ class MonitorView:
     """One monitor: the routed camera's newest frame and a caption with the camera and frame age."""
 
     def __init__(self, gui: viser.GuiApi, model: StationModel, monitor: str, title: str,
-                 frames: FrameSource) -> None:
+                 frames: FrameSource, note: Callable[[], str] | None = None) -> None:
         self._model, self.monitor, self._title, self._frames = model, monitor, title, frames
+        self._note = note  # appended to the caption: what the picture carries besides video
         self.caption = gui.add_markdown(f"**{title}**")
         self.image = gui.add_image(blank("NO CAMERA"), format="jpeg", jpeg_quality=80)
         self._shown: tuple[str | None, int] | None = None
@@ -72,12 +73,15 @@ class MonitorView:
         else:
             stale = " · **NO SIGNAL**" if age is not None and age > 2.0 else ""
             text = f"**{self._title}** · {label} (`{camera}`) · frame age {age:.1f} s{stale}"
+        note = self._note() if self._note is not None else ""
+        if note:
+            text += f" · {note}"
         if self.caption.content != text:
             self.caption.content = text
 
 
-def health_markdown(model: StationModel) -> str:
-    """The primary display's HEALTH & STATUS page (seed WH-19 a)."""
+def health_markdown(model: StationModel, extra: Sequence[tuple[str, str]] = ()) -> str:
+    """The primary display's HEALTH & STATUS page (seed WH-19 a); ``extra`` adds (item, status) rows."""
     s = model.state
     if s is None:
         return "_waiting for telemetry_"
@@ -97,11 +101,20 @@ def health_markdown(model: StationModel) -> str:
                     + (f" · frame age {fa:.1f} s |" if fa is not None and camera in model.frames else " |"))
     on = [name for name, value in model.backup.items() if value]
     rows.append(f"| backup discretes | {', '.join(on) or 'none set'} |")
+    link = model.configured_link()
+    if link is not None:
+        down = model.delay.downlink_s()
+        rtt = model.delay.round_trip_s(any_setting=True)
+        rows.append(f"| link | loop {link.delay_up_s + link.delay_down_s:.2f} s set · measured round trip "
+                    f"{'--' if rtt is None else f'{rtt:.2f} s'} · downlink "
+                    f"{'--' if down is None else f'{down:.2f} s'} · {link.in_flight} in flight |")
+    rows += [f"| {item} | {status} |" for item, status in extra]
     return "\n".join(rows)
 
 
-def diagnostics_markdown(model: StationModel, bad_states: int) -> str:
-    """Safety messages and system diagnostics (seed WH-19 c): active C&W with their sources."""
+def diagnostics_markdown(model: StationModel, bad_states: int, extra: Sequence[str] = ()) -> str:
+    """Safety messages and system diagnostics (seed WH-19 c): active C&W with their sources; ``extra`` adds
+    lines (the station's own threads: predictor, video overlay)."""
     lines = ["**Active conditions**", ""]
     active = [a for a in model.cw.annunciators.values() if a.lit]
     if not active:
@@ -110,4 +123,5 @@ def diagnostics_markdown(model: StationModel, bad_states: int) -> str:
         lines.append(f"- **{a.definition.legend}** ({a.definition.level}, {a.state}): "
                      + (", ".join(a.sources) or "cleared, not yet acknowledged"))
     lines += ["", f"Malformed telemetry messages dropped: {bad_states}"]
+    lines += [f"  \n{line}" for line in extra]
     return "\n".join(lines)

@@ -47,6 +47,9 @@ class PanelView:
             modes = " · ".join(f"{arm} `{mode}`" for arm, mode in m.state.mode.items())
             status = (f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n**Authority:** {m.authority().status()}  \n"
                       f"{modes}  \n**HC:** {m.hc_status()}")
+            delay = delay_status(m)
+            if delay:
+                status += f"  \n{delay}"
             fly = m.fly_to_status()
             if fly is not None:
                 status += f" &nbsp; **Fly-to:** {fly}"
@@ -59,6 +62,22 @@ class PanelView:
         ready = m.fly_to_ready()
         if self.fly_to.disabled == ready:
             self.fly_to.disabled = not ready
+
+
+def delay_status(model: StationModel) -> str:
+    """The status line's delay part: the loop delay set, and the compensations acting on it (RATE LIM shows
+    its factor, seed MS-06 b: the operator should know his inputs are impeded)."""
+    link = model.configured_link()
+    if link is None or link.delay_up_s + link.delay_down_s <= 0.0:
+        return ""
+    parts = [f"**Delay:** loop {link.delay_up_s + link.delay_down_s:.1f} s"]
+    if model.phantom_wanted():
+        parts.append("PREDICT")
+    if model.filter_tau_s() > 0.0:
+        parts.append(f"FILTER tau {model.filter_tau_s():.1f} s")
+    if model.rate_limit_factor() < 1.0:
+        parts.append(f"**RATE LIM x{model.rate_limit_factor():.2f}**")
+    return " · ".join(parts)
 
 
 def command_log(model: StationModel, limit: int = 40) -> str:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import NamedTuple
 
 import mujoco
@@ -12,7 +12,7 @@ import numpy.typing as npt
 import trimesh
 import viser
 
-__all__ = ["RobotSceneView", "body_visual_mesh"]
+__all__ = ["AddBodyNode", "RobotSceneView", "apply_couplings", "body_visual_mesh", "joint_couplings"]
 
 POSE_EPS = 1e-6
 """A body is re-sent only when a position component (m) or quaternion component moves more than this."""
@@ -25,6 +25,9 @@ _DEFAULT_GEOM_RGBA = np.array([0.5, 0.5, 0.5, 1.0], dtype=np.float32)
 
 _FloatArray = npt.NDArray[np.float64]
 _Part = tuple[_FloatArray, npt.NDArray[np.int64], npt.NDArray[np.uint8]]
+
+AddBodyNode = Callable[[str, trimesh.Trimesh, _FloatArray, _FloatArray], viser.SceneNodeHandle]
+"""Adds one moving body's node: (node name, mesh in the body frame, position, wxyz) -> its handle."""
 
 
 class _Coupling(NamedTuple):
@@ -135,10 +138,53 @@ def body_visual_mesh(model: mujoco.MjModel, body_id: int) -> trimesh.Trimesh | N
     return _merge(parts) if parts else None
 
 
-class RobotSceneView:
-    """Draws every body of an MjModel as a viser mesh and poses the moving ones from joint positions."""
+def joint_couplings(model: mujoco.MjModel) -> list[_Coupling]:
+    """Active joint equalities, ordered so a follower that leads another is resolved first."""
+    qpos0 = model.qpos0
+    pending: list[_Coupling] = []
+    for e in range(model.neq):
+        if int(model.eq_type[e]) != mujoco.mjtEq.mjEQ_JOINT or not bool(model.eq_active0[e]):
+            continue
+        j1, j2 = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
+        a1 = int(model.jnt_qposadr[j1])
+        a2 = int(model.jnt_qposadr[j2]) if j2 >= 0 else -1
+        ref2 = float(qpos0[a2]) if a2 >= 0 else 0.0
+        pending.append(_Coupling(a1, a2, float(qpos0[a1]), ref2, np.array(model.eq_data[e, :5])))
+    ordered: list[_Coupling] = []
+    while pending:
+        followers = {c.follower for c in pending}
+        ready = [i for i, c in enumerate(pending) if c.leader not in followers] or [0]  # a cycle: as written
+        ordered.extend(pending[i] for i in ready)
+        pending = [c for i, c in enumerate(pending) if i not in ready]
+    return ordered
 
-    def __init__(self, server: viser.ViserServer, model: mujoco.MjModel, root: str = "/world") -> None:
+
+def apply_couplings(qpos: _FloatArray, couplings: Sequence[_Coupling]) -> None:
+    """Sets each follower joint in `qpos` from its leader, as the joint equalities of `joint_couplings` say."""
+    for follower, leader, ref1, ref2, coef in couplings:
+        # MuJoCo's joint equality couples offsets from qpos0, not raw positions (checked on efc_pos).
+        d = qpos[leader] - ref2 if leader >= 0 else 0.0
+        qpos[follower] = ref1 + coef[0] + d * (coef[1] + d * (coef[2] + d * (coef[3] + d * coef[4])))
+
+
+class RobotSceneView:
+    """Draws every body of an MjModel as a viser mesh and poses the moving ones from joint positions.
+
+    Both options default to drawing the whole model in its own colours. `bodies` chooses the bodies
+    drawn (static or moving; the rest are left out of the scene entirely) and `add_body_node` makes each
+    moving body's node, so a view of some bodies in another style (the phantom robot,
+    `views/phantom.py`) shares this FK and push logic instead of repeating it.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        model: mujoco.MjModel,
+        root: str = "/world",
+        *,
+        bodies: Callable[[int], bool] | None = None,
+        add_body_node: AddBodyNode | None = None,
+    ) -> None:
         self._server = server
         self._model = model
         self._data = mujoco.MjData(model)
@@ -157,7 +203,7 @@ class RobotSceneView:
                 self._qpos_adr[model.joint(j).name] = int(model.jnt_qposadr[j])
             elif jtype == jnt.mjJNT_FREE:
                 self._free_adr[model.body(int(model.jnt_bodyid[j])).name] = int(model.jnt_qposadr[j])
-        self._couplings = self._joint_couplings()
+        self._couplings = joint_couplings(model)
 
         self._apply_couplings()
         mujoco.mj_kinematics(model, self._data)
@@ -165,6 +211,8 @@ class RobotSceneView:
         static_geoms: list[int] = []
         moving: list[tuple[int, trimesh.Trimesh]] = []
         for b in range(model.nbody):
+            if bodies is not None and not bodies(b):
+                continue
             if int(model.body_weldid[b]) == 0 or int(model.body_mocapid[b]) >= 0:
                 first = int(model.body_geomadr[b])
                 static_geoms.extend(
@@ -184,7 +232,11 @@ class RobotSceneView:
         )
         self._body_ids = np.array([b for b, _ in moving], dtype=np.int64)
         self._names = tuple(model.body(b).name or f"body{b}" for b, _ in moving)
-        self._handles: dict[str, viser.GlbHandle] = {}
+        self._handles: dict[str, viser.SceneNodeHandle] = {}
+        if add_body_node is None:
+            def add_body_node(node: str, mesh: trimesh.Trimesh, position: _FloatArray,
+                              wxyz: _FloatArray) -> viser.SceneNodeHandle:
+                return server.scene.add_mesh_trimesh(node, mesh, position=tuple(position), wxyz=tuple(wxyz))
         used = {"static"}
         with server.atomic():
             if static_parts:
@@ -197,11 +249,8 @@ class RobotSceneView:
                 while node in used:
                     node = f"{node}_"
                 used.add(node)
-                self._handles[name] = server.scene.add_mesh_trimesh(
-                    f"{self._root}/{node}",
-                    mesh,
-                    position=tuple(self._data.xpos[b]),
-                    wxyz=tuple(self._data.xquat[b]),
+                self._handles[name] = add_body_node(
+                    f"{self._root}/{node}", mesh, np.array(self._data.xpos[b]), np.array(self._data.xquat[b])
                 )
         self._sent_pos = np.array(self._data.xpos[self._body_ids]).reshape(-1, 3)
         self._sent_quat = np.array(self._data.xquat[self._body_ids]).reshape(-1, 4)
@@ -212,8 +261,9 @@ class RobotSceneView:
         return self._names
 
     @property
-    def handles(self) -> Mapping[str, viser.GlbHandle]:
-        """The scene node of each moving body, by body name."""
+    def handles(self) -> Mapping[str, viser.SceneNodeHandle]:
+        """The scene node of each moving body, by body name (a `viser.GlbHandle` unless `add_body_node`
+        made another kind)."""
         return self._handles
 
     @property
@@ -274,35 +324,8 @@ class RobotSceneView:
             self._sent_pos = self._sent_pos[:0]
             self._sent_quat = self._sent_quat[:0]
 
-    def _joint_couplings(self) -> list[_Coupling]:
-        """Active joint equalities, ordered so a follower that leads another is resolved first."""
-        model = self._model
-        qpos0 = model.qpos0
-        pending: list[_Coupling] = []
-        for e in range(model.neq):
-            if int(model.eq_type[e]) != mujoco.mjtEq.mjEQ_JOINT or not bool(model.eq_active0[e]):
-                continue
-            j1, j2 = int(model.eq_obj1id[e]), int(model.eq_obj2id[e])
-            a1 = int(model.jnt_qposadr[j1])
-            a2 = int(model.jnt_qposadr[j2]) if j2 >= 0 else -1
-            ref2 = float(qpos0[a2]) if a2 >= 0 else 0.0
-            pending.append(_Coupling(a1, a2, float(qpos0[a1]), ref2, np.array(model.eq_data[e, :5])))
-        ordered: list[_Coupling] = []
-        while pending:
-            followers = {c.follower for c in pending}
-            ready = [i for i, c in enumerate(pending) if c.leader not in followers] or [
-                0
-            ]  # a cycle: as written
-            ordered.extend(pending[i] for i in ready)
-            pending = [c for i, c in enumerate(pending) if i not in ready]
-        return ordered
-
     def _apply_couplings(self) -> None:
-        qpos = self._data.qpos
-        for follower, leader, ref1, ref2, coef in self._couplings:
-            # MuJoCo's joint equality couples offsets from qpos0, not raw positions (checked on efc_pos).
-            d = qpos[leader] - ref2 if leader >= 0 else 0.0
-            qpos[follower] = ref1 + coef[0] + d * (coef[1] + d * (coef[2] + d * (coef[3] + d * coef[4])))
+        apply_couplings(self._data.qpos, self._couplings)
 
     def _push(self) -> None:
         mujoco.mj_kinematics(self._model, self._data)
