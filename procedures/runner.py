@@ -162,6 +162,7 @@ class Runner:
         self._paused = False
         self._handback: dict[str, str] = {}
         self._expect: dict[str, Any] = {}
+        self._goal_position: np.ndarray | None = None
 
     # --- operator controls (call from the thread that ticks) ----------------------------------------------
 
@@ -269,7 +270,18 @@ class Runner:
     # --- steps ---------------------------------------------------------------------------------------------
 
     def _cmd(self, verb: str, **body: Any) -> None:
-        self._pending.append(self._send(verb, body))
+        future = self._send(verb, body)
+        if verb in ("move_tool", "fly_to"):
+            # The goal this step waits for is the one the reply names: until telemetry shows that goal, a
+            # status in it is the previous goal's (a state published before the command took effect).
+            self._goal_position = None
+            future.add_done_callback(self._note_goal)
+        self._pending.append(future)
+
+    def _note_goal(self, future: Future[msg.Reply]) -> None:
+        reply = future.result() if future.exception() is None else None
+        if reply is not None and reply.ok and "position" in reply.data:
+            self._goal_position = np.asarray(reply.data["position"], float)
 
     def _begin(self, step: Step, state: msg.State) -> None:
         self._started = True
@@ -359,7 +371,7 @@ class Runner:
             return True if self._clock() - self._step_started_at > 4.0 else None
         if verb in ("move_tool", "approach", "lift", "place", "seat"):
             goal = state.goals.get(a["arm"])
-            if goal is None:
+            if goal is None or not self._is_current(goal.position):
                 return None
             if goal.status == "stalled":
                 return "the tool cannot get there (stalled: out of reach, a joint limit or a singularity)"
@@ -372,7 +384,7 @@ class Runner:
             return True if state.grasped.get(a["arm"]) is None and self._clock() - self._step_started_at > 1.5 else None
         if verb in ("fly_to", "rms_offset"):
             f = state.fly_to
-            if f is None:
+            if f is None or not self._is_current(f.position):
                 return None
             if f.status == "stalled":
                 return "the RMS cannot get there (stalled)"
@@ -393,6 +405,10 @@ class Runner:
         if verb == "verify":
             return self._verify(step, state)
         return f"unknown verb {verb}"
+
+    def _is_current(self, position: tuple[float, ...]) -> bool:
+        goal = self._goal_position
+        return goal is not None and float(np.max(np.abs(np.asarray(position) - goal))) < 1e-6
 
     def _verify(self, step: Step, state: msg.State) -> bool | str:
         a = step.args

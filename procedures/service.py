@@ -12,6 +12,7 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
@@ -56,19 +57,52 @@ def describe(proc: Procedure) -> dict[str, Any]:
                       for i, s in proc.steps]}
 
 
+class LocalLink:
+    """The procedure service's path to a robot side in the same process: commands handed straight to the
+    node and state taken straight from it, on the robot's side of the space-ground link (the executive is
+    local autonomy, seed MS-08; stations reach the service itself through the link)."""
+
+    def __init__(self, submit: Callable[[str, bytes], Future[bytes]],
+                 add_state_listener: Callable[[Callable[[bytes], None]], None],
+                 set_status: Callable[[dict[str, Any] | None], None] | None = None) -> None:
+        self._submit = submit
+        self._latest: bytes | None = None
+        self.set_status = set_status
+        add_state_listener(self._on_state)
+
+    def _on_state(self, payload: bytes) -> None:
+        self._latest = payload
+
+    def latest_state(self) -> msg.State | None:
+        raw = self._latest
+        return codec.decode(msg.State, raw) if raw is not None else None
+
+    def sender(self, station: str | None) -> Callable[[str, dict[str, Any]], Future[msg.Reply]]:
+        def send(verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
+            out: Future[msg.Reply] = Future()
+            raw = self._submit(verb, codec.dumps({**body, "station": station}))
+            raw.add_done_callback(lambda f: out.set_result(msg.Reply.from_obj(codec.loads(f.result()))))
+            return out
+
+        return send
+
+
 class ProcedureService:
     """Args:
-        bus: The bus (the robot side's own session, before the link).
+        bus: The bus its own verb and status travel on (the robot side's linked view of it).
         keys: Key expressions.
         library: Procedures by name (the shipped library by default).
         rate_hz: How often the runner ticks.
+        local: A direct path to the robot side in this process; without one the service commands and
+            listens over ``bus`` like any client.
     """
 
     def __init__(self, bus: Bus, keys: Keys | None = None, library: dict[str, Procedure] | None = None,
-                 rate_hz: float = 20.0) -> None:
+                 rate_hz: float = 20.0, local: LocalLink | None = None) -> None:
         self.bus = bus
         self.keys = keys or Keys()
         self.library = library if library is not None else load_library()
+        self.local = local
         self.client = Client(bus=bus, prefix=self.keys.prefix)
         self.runner: Runner | None = None
         self._period = 1.0 / rate_hz
@@ -104,14 +138,19 @@ class ProcedureService:
             except queue.Empty:
                 break
             req.reply(codec.dumps(self._handle(req.payload)))
-        state = self.client.latest_state
+        state = self._state()
         if self.runner is not None and state is not None:
             self.runner.tick(state)
         status = self.status()
         now = time.monotonic()
         if status != self._last_status or now - self._last_published > 1.0:
+            if self.local is not None and self.local.set_status is not None:
+                self.local.set_status(status)  # into fts/state at once; the bus copy crosses the link
             self.bus.put(self.keys.procedure_status, codec.dumps(status or {"state": "idle"}))
             self._last_status, self._last_published = status, now
+
+    def _state(self) -> msg.State | None:
+        return self.local.latest_state() if self.local is not None else self.client.latest_state
 
     def status(self) -> dict[str, Any] | None:
         return self.runner.status.as_dict() if self.runner is not None else None
@@ -119,6 +158,8 @@ class ProcedureService:
     def _handle(self, payload: bytes) -> dict[str, Any]:
         try:
             body = codec.loads(payload) if payload.strip() else {}
+            if isinstance(body, dict):
+                body.pop("discretes", None)  # every station command carries them; they mean nothing here
             cmd = codec.from_data(msg.ProcedureCommand, body)
         except ProtocolError as exc:
             return {"ok": False, "error": str(exc)}
@@ -139,13 +180,15 @@ class ProcedureService:
         proc = self.library.get(cmd.name or "")
         if proc is None:
             return {"ok": False, "error": f"unknown procedure {cmd.name!r}; procedures: {', '.join(self.library)}"}
-        state = self.client.latest_state
+        state = self._state()
         if state is None:
             return {"ok": False, "error": "no telemetry yet"}
         if self._sites is None:
             info = self.client.info(timeout=10.0)
             self._sites = {n: (matrix_from_quat(v[3:]), np.array(v[:3])) for n, v in info.sites.items()}
-        runner = Runner(proc, bus_sender(self.bus, self.keys, cmd.station), self._sites)
+        send = self.local.sender(cmd.station) if self.local is not None else bus_sender(self.bus, self.keys,
+                                                                                          cmd.station)
+        runner = Runner(proc, send, self._sites)
         try:
             runner.start(state)
         except RuntimeError as exc:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless, CPU only
 
 from procedures import load_library  # noqa: E402
-from procedures.service import ProcedureService  # noqa: E402
+from procedures.service import LocalLink, ProcedureService  # noqa: E402
 from server.bridge.authority import AuthorityConfig  # noqa: E402
 from server.bridge.node import SimNode  # noqa: E402
 from server.bridge.video import RenderJob, VideoFeed, VideoSettings, encode_jpeg, parse_size  # noqa: E402
@@ -117,9 +117,13 @@ class RobotSide:
         self.node = SimNode(self.loop, self.link_bus, keys, self.settings.state_rate_hz,
                             video=self.settings.video, authority=self.settings.authority, link=self.link,
                             link_bus=self.link_bus, procedures=tuple(library))
-        # The procedure executive is a bus client on this side of the link (local autonomy, seed MS-08);
-        # its commands still go through the node like anyone's, authority and refusals included.
-        self.procedures = ProcedureService(bus, keys, library) if self.settings.procedures else None
+        # The procedure executive sits on the robot's side of the link (local autonomy, seed MS-08): it
+        # commands the node directly, authority and refusals included, while stations reach the service
+        # itself (its verb and status) through the link like everything else.
+        self.procedures = ProcedureService(
+            self.link_bus, keys, library,
+            local=LocalLink(self.node.submit, self.node.add_state_listener, self.node.set_procedure_status),
+        ) if self.settings.procedures else None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._render_thread: threading.Thread | None = None

@@ -1,5 +1,5 @@
 """Composition root of one workstation: viser server, bus subscriptions, model, views, and four threads:
-refresh, input, predictor and video overlay."""
+refresh, input, predictor and video overlay; a fifth, the procedure review's, starts with the first REVIEW."""
 
 from __future__ import annotations
 
@@ -31,6 +31,7 @@ from workstation_ui.model.delay import CostMeter  # noqa: E402
 from workstation_ui.model.inputs import INPUT_HZ, InputHandoff  # noqa: E402
 from workstation_ui.model.station import StationModel  # noqa: E402
 from workstation_ui.predictor import Predictor  # noqa: E402
+from workstation_ui.review import REVIEW_SPEED, ProcedureReview  # noqa: E402
 from workstation_ui.views.annunciators import AnnunciatorView, history_markdown  # noqa: E402
 from workstation_ui.views.delay import DelayView  # noqa: E402
 from workstation_ui.views.gizmos import FlyToView, HandControllerView  # noqa: E402
@@ -38,6 +39,7 @@ from workstation_ui.views.masters import MastersView  # noqa: E402
 from workstation_ui.views.monitors import MonitorView, diagnostics_markdown, health_markdown  # noqa: E402
 from workstation_ui.views.panel import PanelView, command_log, joint_table  # noqa: E402
 from workstation_ui.views.pdp import PdpView  # noqa: E402
+from workstation_ui.views.procedure import ProcedureView  # noqa: E402
 from workstation_ui.views.scene3d import RobotSceneView  # noqa: E402
 
 _log = logging.getLogger(__name__)
@@ -47,9 +49,10 @@ try:  # the phantom views were written alongside this wiring: a station without 
         OverlayUnavailableError,
         PhantomSceneView,
         VideoOverlay,
+        is_robot_body,
     )
 except ImportError as _exc:
-    PhantomSceneView = VideoOverlay = None  # type: ignore[assignment,misc]
+    PhantomSceneView = VideoOverlay = is_robot_body = None  # type: ignore[assignment,misc]
     OverlayUnavailableError = RuntimeError  # type: ignore[assignment,misc]
     _PHANTOM_MISSING: str | None = f"phantom views not importable: {_exc}"
 else:
@@ -68,6 +71,10 @@ frame as it was when the frame was taken."""
 OVERLAY_MAX_LAG_FRAMES = 3
 """The primary monitor shows the newest composite while it is at most this many frames behind the newest
 raw frame, so the phantom does not flicker on and off when compositing is slower than the video."""
+REVIEW_COLOR = (140, 255, 120)
+"""The review phantom's green: not the predictive phantom's cyan, so the two are never confused."""
+ORUS = ("oru", "oru_spare")
+"""The free bodies telemetry poses (``State.poses``) and a procedure moves."""
 
 
 class _Newest:
@@ -120,6 +127,8 @@ class StationSettings:
     predict_hz: float = PREDICT_HZ
     video_overlay: bool = True
     """Composite the phantom over the primary monitor's video while the phantom shows (needs EGL)."""
+    review_speed: float = REVIEW_SPEED
+    """Review time per wall second of a procedure review (REVIEW on the PROC page)."""
 
 
 class Station:
@@ -131,7 +140,10 @@ class Station:
     predictor thread (``predict_hz``) steps the :class:`Predictor`, whose re-sync replays up to a round trip
     of commands and so must not stall the refresh, and leaves a snapshot of the phantom's joints; the
     overlay thread owns the video overlay's EGL context and composites the phantom over the primary
-    monitor's newest frame (a render, 10-30 ms on llvmpipe, would eat most of a refresh period).
+    monitor's newest frame (a render, 10-30 ms on llvmpipe, would eat most of a refresh period). A fifth, the
+    procedure review's (:class:`ProcedureReview`), starts with the first REVIEW and plays one procedure at a
+    time on its own local robot side; the refresh takes its status and pose for the model and the green
+    review phantom.
 
     The predictor is fed everything this station sends: every command through the model's sink
     (:class:`ObservedSink`), every input sample as the input thread publishes it, and every state the
@@ -147,7 +159,13 @@ class Station:
         self.bus = bus
         self.keys = Keys(s.prefix)
         self.predictor = Predictor()
-        self.model = StationModel(s.station_id, ObservedSink(BusCommandSink(bus, self.keys), self._on_sent))
+        # The graphical review of procedures (seed WH: "graphics generated review of task sequences").
+        self.review = ProcedureReview(station=s.station_id, speed=s.review_speed)
+        self.model = StationModel(s.station_id, ObservedSink(BusCommandSink(bus, self.keys), self._on_sent),
+                                  reviewer=self.review)
+        self._review_drawn = -1
+        self._review_shown = False
+        self._procedure_key: tuple[Any, ...] | None = None
         self.predict_cost = CostMeter()
         self.composite_cost = CostMeter()
         self._phantom_q: tuple[int, dict[str, float]] | None = None  # serial, joints: the predictor's snapshot
@@ -213,6 +231,17 @@ class Station:
             except Exception as exc:  # the station is still usable without it; HEALTH says why
                 _log.exception("phantom view failed")
                 self.phantom_error = f"phantom view failed: {exc}"
+        # The review phantom: the review's robot and the ORUs it moves, in green, while a review shows.
+        self.review_phantom = None
+        if PhantomSceneView is not None:
+            try:
+                scene_model = robots.load_scene_model()
+                self.review_phantom = PhantomSceneView(
+                    server, scene_model, root="/review", color=REVIEW_COLOR, opacity=0.4,
+                    bodies=lambda b: is_robot_body(scene_model, b) or scene_model.body(b).name in ORUS)
+                self.review_phantom.set_visible(False)
+            except Exception:  # the review still runs and the step list still follows it
+                _log.exception("review phantom view failed")
         self.hand_controller = HandControllerView(server, model)
         self.fly_to = FlyToView(server, model)
 
@@ -238,6 +267,8 @@ class Station:
         with self.primary_panel.add_tab("VIDEO", viser.Icon.DEVICE_TV):
             self.primary = MonitorView(server.gui, model, "primary", "PRIMARY", self._primary_frame_of,
                                        note=lambda: "phantom overlay" if self._overlay_shown() else "")
+            # The selected, reviewed or running procedure beside the picture the operator watches.
+            self.procedure = ProcedureView(server.gui, model)
         with self.primary_panel.add_tab("HEALTH", viser.Icon.HEART_RATE_MONITOR):
             self.health = server.gui.add_markdown("")
         with self.primary_panel.add_tab("JOINTS", viser.Icon.ADJUSTMENTS):
@@ -279,6 +310,7 @@ class Station:
         self._stopped = True
         self._stop.set()
         self._overlay_jobs.close()
+        self.review.close()
         for thread in (self._thread, self._input_thread, self._predict_thread, self._overlay_thread):
             if thread is not None:
                 thread.join(timeout=5.0)
@@ -350,6 +382,7 @@ class Station:
         self._poll_info()
         self._serve_presses()
         self.model.poll()
+        self.model.apply_review(self.review.status())
         with self._lock:
             latest, self._latest = self._latest, None
             frames = dict(self._frames)
@@ -367,6 +400,13 @@ class Station:
                 self._remember(state)
                 self.model.apply_state(state, received_at=latest[1], received_wall=latest[2])
                 self.scene.update(self.model.displayed_q())  # the delayed robot, filtered with FILTER
+                for obj in ORUS:  # a procedure moves them; without this the bay shows them where they started
+                    pose = state.poses.get(obj)
+                    if pose is not None:
+                        try:
+                            self.scene.update_free(obj, pose[:3], pose[3:])
+                        except (KeyError, ValueError):
+                            pass  # a scene without that body, or a degenerate quaternion: keep the last pose
         self._offer_overlay_job(frames)
         self._apply_command_log()
         self.model.update_conditions()
@@ -490,6 +530,15 @@ class Station:
         self.panel.refresh()
         self.pdp.refresh()
         self._refresh_phantom()
+        self._refresh_review_phantom()
+        # The step list redraws at the text rate (its step clock ticks) and at once when a step changes.
+        run = m.state.procedure if m.state is not None else None
+        review = m.review
+        key = (m.selected_procedure, run and (run.name, run.state, run.step),
+               review and (review.review_id, review.state, review.step), m.procedure_listing is None)
+        if text_due or key != self._procedure_key:
+            self._procedure_key = key
+            self.procedure.refresh()
         self.hand_controller.refresh()
         self.fly_to.refresh()
         self.cw.refresh()
@@ -520,6 +569,20 @@ class Station:
             self._phantom_drawn = snapshot[0]
             self.phantom.update(snapshot[1])  # hidden, it only keeps the values
 
+    def _refresh_review_phantom(self) -> None:
+        if self.review_phantom is None:
+            return
+        wanted = self.model.review_phantom_wanted()
+        pose = self.review.pose()
+        if pose is not None and pose[0] != self._review_drawn:
+            self._review_drawn = pose[0]
+            self.review_phantom.update(pose[1])  # hidden, it only keeps the values
+            for obj, p in pose[2].items():
+                self.review_phantom.update_free(obj, p[:3], p[3:])
+        if wanted != self._review_shown:
+            self.review_phantom.set_visible(wanted)
+            self._review_shown = wanted
+
     def _health_rows(self) -> list[tuple[str, str]]:
         p = self.predictor
         if self.phantom_error is not None:
@@ -530,9 +593,14 @@ class Station:
             phantom = "hidden (PREDICT off or no delay)"
         overlay = (f"**{self.overlay_error}**" if self.overlay_error is not None
                    else "on the primary monitor" if self._overlay_shown() else "idle (shows with the phantom)")
+        review = self.model.review
+        reviewed = "none" if review is None else (
+            f"{review.name} · {review.state} · {review.sim_s:.1f} s reviewed in {review.wall_s:.1f} s "
+            f"({review.speed:g}x)")
         return [("predictor", f"{p.resyncs} re-syncs · divergence {math.degrees(p.divergence):.2f} deg · step "
                               f"{1000 * self.predict_cost.mean_s:.1f} ms mean"),
-                ("phantom", phantom), ("video overlay", overlay)]
+                ("phantom", phantom), ("video overlay", overlay),
+                ("procedure review", f"{reviewed} · thread busy {self.review.wall_busy_s:.1f} s in all")]
 
     def _diagnostics(self) -> list[str]:
         lines = [f"Predictor step: {self.predict_cost.describe()}",

@@ -10,6 +10,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from concurrent.futures import Future
 
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
 from server.bridge.mapping import info_message, state_payload
@@ -84,6 +85,8 @@ class SimNode:
         self.log_seq = 0
         self.extra_diagnostics: Callable[[], dict[str, object]] | None = None
         self.procedure: dict[str, object] | None = None
+        self._local_listeners: list[Callable[[bytes], None]] = []
+        self._local_procedures = False
         self.procedures: tuple[str, ...] = procedures
         self.authority = Authority(authority or AuthorityConfig())
         self._monotonic = monotonic
@@ -161,12 +164,19 @@ class SimNode:
             request.reply(codec.dumps({"error": str(exc)}))
 
     def _on_procedure(self, sample: Sample) -> None:
+        if self._local_procedures:
+            return  # a service in this process reports directly (set_procedure_status)
         try:
             status = codec.decode(msg.ProcedureStatus, sample.payload)
         except ProtocolError:
             self.rejected["procedure_status"] += 1
             return
         self.procedure = dataclasses.asdict(status) if status.name else None
+
+    def set_procedure_status(self, status: dict[str, object] | None) -> None:
+        """A procedure service in this process reports here, not across the link (thread-safe: one swap)."""
+        self._local_procedures = True
+        self.procedure = dict(status) if status else None
 
     def _on_station(self, sample: Sample) -> None:
         station = self.keys.station_of(sample.key)
@@ -300,9 +310,25 @@ class SimNode:
                                  f"AUTHORITY LOST: {self.authority.lost.upper()}"))
         if extra:
             snap = dataclasses.replace(snap, cautions=snap.cautions + tuple(extra))
-        self.bus.put(self.keys.state, state_payload(
-            snap, self.seq, self.authority.holder, self._clock, self.discretes,
-            self.authority.pending_state(self._monotonic()), self._link_state(), self.procedure))
+        payload = state_payload(snap, self.seq, self.authority.holder, self._clock, self.discretes,
+                                self.authority.pending_state(self._monotonic()), self._link_state(), self.procedure)
+        self.bus.put(self.keys.state, payload)
+        for listener in self._local_listeners:
+            listener(payload)
+
+    def submit(self, verb: str, payload: bytes) -> Future[bytes]:
+        """Hands a command to the node from this process without crossing the bus or the link, e.g. from
+        the procedure service (local autonomy, seed MS-08); it is applied and answered like any other, in
+        the next tick, authority and refusals included. Thread-safe."""
+        future: Future[bytes] = Future()
+        self._requests.put(Request(self.keys.cmd(verb), payload, future.set_result,
+                                   lambda: future.set_result(codec.dumps({"ok": False, "error": "declined"}))))
+        return future
+
+    def add_state_listener(self, listener: Callable[[bytes], None]) -> None:
+        """Calls ``listener(state_payload)`` at every publication, on the loop thread, before the link: it
+        must only store what it gets."""
+        self._local_listeners.append(listener)
 
     def close(self) -> None:
         self.video.close()

@@ -17,12 +17,12 @@ from server.sim import SimLoop
 
 
 class LocalRobot:
-    def __init__(self, world=None, station: str = "afd") -> None:  # noqa: ANN001
+    def __init__(self, world=None, station: str = "afd", state_rate_hz: float = 60.0) -> None:  # noqa: ANN001
         if world is not None:
             world.reset()
         self.t = 0.0
         self.bus = MemoryBus()
-        self.node = SimNode(SimLoop(world), self.bus, Keys(), monotonic=lambda: self.t)
+        self.node = SimNode(SimLoop(world), self.bus, Keys(), state_rate_hz=state_rate_hz, monotonic=lambda: self.t)
         self.client = Client(bus=self.bus, station=station, timeout=5.0)
         self.station = station
         self.node.step(0.02)

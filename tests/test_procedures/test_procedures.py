@@ -174,3 +174,26 @@ def test_the_operator_takes_an_arm_over_mid_step_and_hands_it_back(robot: LocalR
     robot.run(r, 60.0)
     assert r.status.state == "done", r.status.message
     assert any("handed back" in line for line in r.status.log)
+
+
+def test_a_step_is_judged_on_its_own_goal_not_the_previous_ones(world, tmp_path: Path) -> None:  # noqa: ANN001
+    """With slow telemetry the first state after a new move still shows the last goal ``arrived``; the
+    runner must wait for the goal it commanded."""
+    robot = LocalRobot(world, state_rate_hz=20.0)
+    try:
+        tool = np.array(robot.state.poses["fts_right_tool"][:3])
+        path = tmp_path / "two_moves.toml"
+        first, second = (tool + [0.0, 0.0, -0.05]).tolist(), (tool + [0.0, 0.08, -0.05]).tolist()
+        path.write_text(
+            '[procedure]\nname = "two_moves"\ntitle = "Two moves"\npurpose = "p"\n[[emoves]]\nsteps = [\n'
+            '  { verb = "mode", arm = "fts_right", mode = "auto" },\n'
+            f'  {{ verb = "move_tool", arm = "fts_right", position = {first} }},\n'
+            f'  {{ verb = "move_tool", arm = "fts_right", position = {second} }},\n]\n')
+        r = Runner(load(path), robot.send, robot.sites, clock=lambda: robot.t)
+        r.start(robot.state)
+        robot.run(r, 60.0)
+        assert r.status.state == "done", r.status.message
+        reached = np.array(robot.state.poses["fts_right_tool"][:3])
+        assert np.linalg.norm(reached - second) < 0.002, "the run ended at the second goal, not on the first one's status"
+    finally:
+        robot.close()

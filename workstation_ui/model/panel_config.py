@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from server.protocol.messages import ARMS, FTS_MODES, MONITORS, RMS_MODES
 from workstation_ui.model.hand_controllers import FTS_ARMS, RMS_JOINTS
+from workstation_ui.model.procedures import PROC_ACTIONS
 
 ROWS, COLS = 4, 5
 """The Litton switch matrix: 4 x 5 programmable display pushbuttons (seed WH-22, L1966)."""
@@ -24,7 +25,7 @@ DEFAULT_PATH = Path(__file__).with_name("panel.toml")
 
 ACTION_ARITY = {"page": 1, "camera": 1, "route": 1, "ptz": 2, "mode": 2, "frame": 1, "rate": 1, "light": 1,
                 "ack": 0, "estop": 0, "hc": 1, "grip": 2, "joint": 1, "drive": 1, "flyto": 0, "authority": 1,
-                "link_delay": 1, "link_jitter": 1, "toggle": 1}
+                "link_delay": 1, "link_jitter": 1, "toggle": 1, "proc_select": 1, "proc": 1}
 CONDITIONS = ("camera_selected", "ptz")
 STATION_CONDITIONS = ("telemetry_stale", "camera_feed_lost", "authority_requested")
 """Conditions only the station can see, which an annunciator may name as ``station``."""
@@ -109,6 +110,8 @@ class PanelConfig:
     monitors: dict[str, str | None]
     backup_switches: tuple[BackupSwitchDef, ...]
     annunciators: tuple[AnnunciatorDef, ...]
+    procedure_labels: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    """Legends of the PROC page's procedure switches by procedure name; others are made from the name."""
 
 
 def load_panel_config(path: Path | str = DEFAULT_PATH) -> PanelConfig:
@@ -158,7 +161,14 @@ def parse_panel_config(data: dict[str, Any]) -> PanelConfig:
         if a.station is not None and a.station not in STATION_CONDITIONS:
             raise PanelConfigError(f"annunciator {a.id!r}: unknown station condition {a.station!r}; known: "
                                    f"{', '.join(STATION_CONDITIONS)}")
-    return PanelConfig(start, pages, labels, monitors, backups, annunciators)
+    procedure_labels: dict[str, tuple[str, ...]] = {}
+    for name, lines in data.get("procedure_labels", {}).items():
+        legend = tuple(str(line) for line in lines) if isinstance(lines, list) else (str(lines),)
+        if not 1 <= len(legend) <= MAX_LEGEND_LINES or any(len(line) > MAX_LEGEND_CHARS for line in legend):
+            raise PanelConfigError(f"procedure_labels.{name}: 1 to {MAX_LEGEND_LINES} lines of at most "
+                                   f"{MAX_LEGEND_CHARS} characters, got {list(legend)}")
+        procedure_labels[str(name)] = legend
+    return PanelConfig(start, pages, labels, monitors, backups, annunciators, procedure_labels)
 
 
 def _parse_switches(page: str, items: list[dict[str, Any]], labels: dict[str, str]) -> dict[tuple[int, int], SwitchDef]:
@@ -238,5 +248,9 @@ def _check_action(where: str, action: Action, labels: dict[str, str]) -> None:
             bad = f"{kind} {args[0]!r} must be a number of seconds in [0, {top:g}]"
     elif kind == "toggle" and args[0] not in TOGGLES:
         bad = f"unknown switch {args[0]!r}; switches: {', '.join(TOGGLES)}"
+    elif kind == "proc_select" and not (args[0].isdigit() and int(args[0]) < ROWS * COLS):
+        bad = f"proc_select {args[0]!r} must be a procedure slot 0..{ROWS * COLS - 1}"
+    elif kind == "proc" and args[0] not in PROC_ACTIONS:
+        bad = f"unknown procedure action {args[0]!r}; actions: {', '.join(PROC_ACTIONS)}"
     if bad:
         raise PanelConfigError(f"{where}: {bad}")

@@ -4,10 +4,12 @@ A switch's state is derived from the station's state every time, never stored: `
 function is the one in force (the selected camera, the arm's mode, a light fully on, the hand-controller
 arm, frame and scale the robot side reports, a gripper at that limit, the selected RMS joint, the drive
 direction, REQUEST while this station holds command authority, the link preset telemetry reports, a
-compensation switched on and acting), ``lit`` when it is partly so (a dimmed light, a camera on a monitor,
+compensation switched on and acting, the selected procedure, RUN while it runs, REVIEW while its review
+plays, PAUSE while paused), ``lit`` when it is partly so (a dimmed light, a camera on a monitor,
 a pending alarm to acknowledge, a fly-to under way, this station's authority request waiting, GRANT and
 DENY while another station asks, a link preset asked for and not yet reported, a compensation switched on
-with no delay to act on), ``disabled`` when its condition is false or the position is blank, ``unlit``
+with no delay to act on, REVIEW once the review succeeded, CONFIRM and RESUME when the run waits for them, a
+procedure the robot side runs), ``disabled`` when its condition is false or the position is blank, ``unlit``
 otherwise.
 """
 
@@ -19,6 +21,7 @@ from server.protocol.messages import Switch
 from workstation_ui.model.authority import short_id
 from workstation_ui.model.delay import SETTING_TOL, link_preset, loop_delay_configured
 from workstation_ui.model.panel_config import COLS, DRIVES, ROWS, SwitchDef
+from workstation_ui.model.procedures import procedure_label
 
 if TYPE_CHECKING:
     from workstation_ui.model.station import StationModel
@@ -36,6 +39,11 @@ def faces(model: StationModel) -> tuple[tuple[Switch, ...], ...]:
 
 
 def face(model: StationModel, sw: SwitchDef) -> Switch:
+    if sw.action.kind == "proc_select":
+        # The procedures come from the robot side at run time: the face names the one in its slot.
+        name = model.procedure_controls().slot(int(sw.action.args[0]))
+        if name is not None:
+            return Switch(legend=procedure_label(name, model.config.procedure_labels), state=state_of(model, sw))
     return Switch(legend=tuple(_fill(model, line) for line in sw.legend), state=state_of(model, sw))
 
 
@@ -84,6 +92,10 @@ def state_of(model: StationModel, sw: SwitchDef) -> str:
     if kind == "toggle":
         # Lit: on but idle (no delay to compensate); latched: on and acting.
         return "unlit" if not model.toggles[args[0]] else "latched" if model.toggle_effective(args[0]) else "lit"
+    if kind == "proc_select":
+        return model.procedure_controls().select_state(int(args[0]))
+    if kind == "proc":
+        return model.procedure_controls().switch_state(args[0])
     return "unlit"
 
 
@@ -121,6 +133,10 @@ def enabled(model: StationModel, sw: SwitchDef) -> bool:
         return False
     if kind in ("link_delay", "link_jitter") and model.configured_link() is None:
         return False  # no telemetry yet, or a robot side without a link model: `link` would be refused
+    if kind == "proc_select" and model.procedure_controls().slot(int(args[0])) is None:
+        return False
+    if kind == "proc" and not model.procedure_controls().enabled(args[0]):
+        return False
     if sw.enabled_if == "camera_selected":
         return model.selected_camera is not None
     if sw.enabled_if == "ptz":
@@ -136,7 +152,7 @@ def _fill(model: StationModel, line: str) -> str:
     values = {"camera": model.camera_label(model.selected_camera), "holder": short_id(auth.holder),
               "pending": short_id(auth.pending.station if auth.pending else None),
               "loop": seconds_label(loop_delay_configured(model.configured_link())),
-              "rtt": "--" if rtt is None else f"{rtt:.1f} s"}
+              "rtt": "--" if rtt is None else f"{rtt:.1f} s", "proc": model.procedure_controls().status_label()}
     values.update({m: model.camera_label(cam) for m, cam in model.monitors.items()})
     try:
         return line.format(**values)

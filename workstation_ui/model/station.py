@@ -51,6 +51,16 @@ from workstation_ui.model.panel_config import (
     PanelConfig,
     load_panel_config,
 )
+from workstation_ui.model.procedures import (
+    ACTIVE,
+    ProcedureControls,
+    ProcedureDisplay,
+    ProcedureInfo,
+    Reviewer,
+    ReviewSeed,
+    ReviewStatus,
+    build_display,
+)
 
 STALE_AFTER_S = 0.5
 """Telemetry older than this marks the link stale on the panel (assumption; ~25 missed states)."""
@@ -60,6 +70,12 @@ DIM_LEVEL = 0.3
 GRIP_AT_LIMIT = 0.1
 """A gripper within this fraction of its travel from a limit shows that GRIP switch latched (assumption:
 fingers closed on an ORU handle stop short of the closed limit)."""
+LIST_RETRY_S = 10.0
+"""A procedure listing that failed (no service yet, a lost reply) is asked for again this much later."""
+UNMEASURED_VERBS = ("link", "procedure")
+"""Commands whose round trip is not the link's: a ``link`` command goes up the old link and comes down the new
+one; ``procedure`` is answered by the procedure service, which today sits before the robot side's link
+(server/app.py) and so answers at once whatever the delay."""
 
 InputSample = msg.TranslationInput | msg.RotationInput | msg.RmsJointInput
 
@@ -95,10 +111,12 @@ class StationModel:
         clock: Monotonic clock, injectable for tests.
         config: The panel definition (``panel.toml`` by default).
         wall_clock: Unix clock that telemetry ``wall_time`` is compared with, injectable for tests.
+        reviewer: Plays a procedure on the station's local model (REVIEW); None: no review, so no RUN.
     """
 
     def __init__(self, station_id: str, sink: CommandSink, clock: Callable[[], float] = time.monotonic,
-                 config: PanelConfig | None = None, wall_clock: Callable[[], float] = time.time) -> None:
+                 config: PanelConfig | None = None, wall_clock: Callable[[], float] = time.time,
+                 reviewer: Reviewer | None = None) -> None:
         self.station_id = station_id
         self._sink = sink
         self._clock = clock
@@ -136,6 +154,21 @@ class StationModel:
         self._displayed_q: dict[str, float] = {}
         self.link_request: dict[str, float] | None = None
         """The link setting this station asked for and telemetry does not show yet."""
+        # Procedures (issue 7): the robot side's listing, the PROC page's selection and the local review.
+        self._reviewer = reviewer
+        self.procedure_listing: dict[str, ProcedureInfo] | None = None
+        self._listing_asked_at: float | None = None
+        self._listing_in_flight = False
+        self.selected_procedure: str | None = None
+        self.review: ReviewStatus | None = None
+        """The latest review of the selected procedure (None once its run started: a review is used once)."""
+        self._review_id = 0
+        self._review_seed: ReviewSeed | None = None
+        self.review_expected: dict[str, tuple[float, ...]] = {}
+        """Review seconds per step of each procedure reviewed successfully: the run's step bar measure."""
+        self._run_step: tuple[str, int, str] | None = None
+        self._run_step_since: float | None = None
+        self._controls_cache: tuple[tuple[Any, ...], ProcedureControls] | None = None
 
     # --- inputs from the bus ---------------------------------------------------------------------------
 
@@ -160,6 +193,7 @@ class StationModel:
             if state.mode.get(arm) != "teleop":
                 master.sync_to(state)
         self._follow_rate_modes(last, state)
+        self._follow_procedure(state)
         self.update_conditions()
 
     def _follow_rate_modes(self, last: msg.State | None, state: msg.State) -> None:
@@ -212,6 +246,7 @@ class StationModel:
         self.info = info
         self._joint_info = {j.name: j for j in info.joints}
         self.revision += 1
+        self._ask_procedure_listing()
 
     # --- inputs from views (any thread) ----------------------------------------------------------------
 
@@ -529,6 +564,184 @@ class StationModel:
             return reported.status
         return "target placed" if self.fly_target is not None else None
 
+    # --- procedures (issue 7; seed WH: graphics generated review of task sequences) -----------------------
+
+    def procedure_names(self) -> tuple[str, ...]:
+        """The procedures the robot side offers, in PROC switch order (``fts/info`` ``procedures``)."""
+        names = tuple(self.info.procedures) if self.info is not None else ()
+        return names or tuple(self.procedure_listing or ())
+
+    def procedure_controls(self) -> ProcedureControls:
+        """The PROC page's state now (cached while nothing it depends on changed: a page of switches asks
+        for it several times per face)."""
+        key = (self.state, self.review, self.selected_procedure, self.procedure_listing, self.info, self._reviewer)
+        cached = self._controls_cache
+        if cached is not None and all(a is b for a, b in zip(cached[0], key, strict=True)):
+            return cached[1]
+        review = self.review
+        changed = None
+        if review is not None and review.state == "done" and self.state is not None and self._review_seed is not None:
+            changed = self._review_seed.changed_in(self.state)
+        controls = ProcedureControls(
+            names=self.procedure_names(), listing=self.procedure_listing, selected=self.selected_procedure,
+            run=self.state.procedure if self.state is not None else None, review=review, review_changed=changed,
+            can_review=self._reviewer is not None and self.state is not None)
+        self._controls_cache = (key, controls)
+        return controls
+
+    def procedure_display(self) -> ProcedureDisplay | None:
+        """The step list and progress the primary display shows, or None with nothing selected or running."""
+        return build_display(self.procedure_controls(), self.review_expected, self.run_step_elapsed_s())
+
+    def run_step_elapsed_s(self) -> float | None:
+        """Seconds since the run's current step began, as this station saw it begin."""
+        return None if self._run_step_since is None else max(0.0, self._clock() - self._run_step_since)
+
+    def select_procedure(self, name: str) -> None:
+        """Selects a procedure on the PROC page; a review of another one is cancelled and dropped (its phantom
+        would show a sequence that is no longer the one selected).
+
+        Raises:
+            KeyError: For a procedure the robot side does not offer.
+        """
+        if name not in self.procedure_names():
+            raise KeyError(f"unknown procedure {name!r}; procedures: {', '.join(self.procedure_names())}")
+        if name == self.selected_procedure:
+            return
+        self._drop_review()
+        self.selected_procedure = name
+        self.revision += 1
+
+    def procedure_command(self, action: str) -> Future[msg.Reply] | None:
+        """One PROC switch: ``review``, ``run``, ``pause``, ``resume``, ``confirm`` or ``abort``.
+
+        Returns the command's future, or None when nothing was sent (a review is local; a press that would
+        only be refused or repeated logs why instead).
+        """
+        controls = self.procedure_controls()
+        if action == "review":
+            self.start_review()
+            return None
+        if action == "abort" and self.review is not None and self.review.busy:
+            self.cancel_review()
+        if action == "run":
+            if controls.running_selected:
+                return self._note(f"RUN: {self.selected_procedure} is already running")
+            blocked = controls.run_blocked()
+            if blocked is not None:
+                return self._note(f"RUN: not sent: {blocked}")
+            return self._send("procedure", {"action": "start", "name": self.selected_procedure})
+        run = controls.run
+        if run is None or not controls.enabled(action) or (action == "abort" and not controls.run_active):
+            return None if action == "abort" else self._note(f"PROCEDURE {action.upper()}: nothing to {action}")
+        if action == "pause" and run.state == "paused":
+            return self._note(f"PAUSE: {run.name} is already paused")
+        return self._send("procedure", {"action": action, "name": run.name})
+
+    def start_review(self) -> None:
+        """Plays the selected procedure on the station's local model from the robot as telemetry shows it now
+        (REVIEW): one review at a time, a new one replacing any still playing."""
+        name, listing, state = self.selected_procedure, self.procedure_listing, self.state
+        why = None
+        if self._reviewer is None:
+            why = "no review on this station"
+        elif state is None:
+            why = "no telemetry yet"
+        elif name is None:
+            why = "select a procedure"
+        elif listing is None or name not in listing:
+            why = "the robot side's listing has not arrived"
+        elif not self.procedure_controls().enabled("review"):
+            why = "a procedure is running"
+        if why is not None or self._reviewer is None or state is None or name is None or listing is None:
+            self._note(f"REVIEW: not started: {why}")
+            return
+        info = listing[name]
+        self._review_id += 1
+        self.review = ReviewStatus(self._review_id, name, "starting", steps=len(info.steps),
+                                   message="building the station's model of the robot")
+        self._review_seed = ReviewSeed.of(state)
+        self._reviewer.start(self._review_id, name, info, state)
+        self._note(f"REVIEW {name}: playing it on the station's model", ok=True)
+
+    def cancel_review(self) -> None:
+        """Stops the review that plays (ABORT); what it showed so far stays, marked cancelled."""
+        if self._reviewer is not None:
+            self._reviewer.cancel()
+        if self.review is not None and self.review.busy:
+            self.review = dataclasses.replace(self.review, state="cancelled", message="review cancelled")
+            self._note(f"REVIEW {self.review.name}: cancelled", ok=True)
+
+    def apply_review(self, status: ReviewStatus | None) -> None:
+        """Takes the review thread's latest status; one of an older review is ignored."""
+        if status is None or self.review is None or status.review_id != self._review_id or status == self.review:
+            return
+        if self.review.state == "cancelled" and status.state != "cancelled":
+            return  # the thread has not seen the cancel yet
+        was_busy = self.review.busy
+        self.review = status
+        self.revision += 1
+        if was_busy and not status.busy:
+            if status.state == "done":
+                self.review_expected[status.name] = status.durations
+            self._note(f"REVIEW {status.name}: {status.message}", ok=status.state == "done")
+
+    def review_phantom_wanted(self) -> bool:
+        """The review phantom shows the selected procedure's review while no run holds the robot (it hides
+        when the real run starts)."""
+        controls = self.procedure_controls()
+        return (self.review is not None and self.review.name == self.selected_procedure
+                and self.review.state != "starting" and not controls.run_active)
+
+    def _drop_review(self) -> None:
+        if self.review is not None and self.review.busy and self._reviewer is not None:
+            self._reviewer.cancel()
+        self.review = None
+        self._review_seed = None
+
+    def _follow_procedure(self, state: msg.State) -> None:
+        p = state.procedure
+        if p is not None and p.state in ACTIVE and self.review is not None and self.review.name == p.name:
+            self._drop_review()  # the run has started: a review is good for one run, from where it was made
+        key = (p.name, p.step, p.state) if p is not None else None
+        last = self._run_step
+        if key != last:
+            # The step's clock starts when its index changes, or when a confirmation point is answered.
+            if key is None or last is None or key[:2] != last[:2] or (last[2] == "confirm" and key[2] == "running"):
+                self._run_step_since = self._clock() if key is not None else None
+            self._run_step = key
+        self._ask_procedure_listing()
+
+    def _ask_procedure_listing(self) -> None:
+        """Asks the procedure service for its listing (titles, E-moves, steps) once the robot side says it
+        offers procedures; again a while after a failure."""
+        if self.procedure_listing is not None or self._listing_in_flight or not self.procedure_names():
+            return
+        now = self._clock()
+        if self._listing_asked_at is not None and now - self._listing_asked_at < LIST_RETRY_S:
+            return
+        self._listing_asked_at = now
+        self._listing_in_flight = True
+        future = self._send("procedure", {"action": "list"})
+        future.add_done_callback(lambda f: self.post(lambda: self._listed(f.result())))
+
+    def _listed(self, reply: msg.Reply) -> None:
+        self._listing_in_flight = False
+        if not reply.ok:
+            return  # logged with the reply; asked again after LIST_RETRY_S
+        try:
+            entries = [ProcedureInfo.from_listing(obj) for obj in reply.data.get("procedures", [])]
+        except ValueError as exc:
+            self._note(f"PROCEDURE LIST: malformed: {exc}")
+            return
+        self.procedure_listing = {p.name: p for p in entries}
+        self.revision += 1
+
+    def _note(self, text: str, ok: bool = False) -> None:
+        """A line in the command log for something the station did or would not do by itself."""
+        self.log.append(LogEntry(time.time(), text, ok))
+        self.revision += 1
+
     def press(self, row: int, col: int) -> str | None:
         """Presses PDP ``row``, ``col`` of the current page, exactly as a click does.
 
@@ -643,6 +856,12 @@ class StationModel:
             self.set_link(**link_preset(kind, args[0]))
         elif kind == "toggle":
             self.set_toggle(args[0], not self.toggles[args[0]])
+        elif kind == "proc_select":
+            name = self.procedure_controls().slot(int(args[0]))
+            if name is not None:
+                self.select_procedure(name)
+        elif kind == "proc":
+            self.procedure_command(args[0])
 
     def route(self, monitor: str, camera: str | None) -> None:
         """Shows ``camera`` on ``monitor`` (any camera on any monitor, seed WH-18)."""
@@ -709,7 +928,8 @@ class StationModel:
 
     def _send(self, verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
         body = {**body, "station": self.station_id}
-        if not self.authority().held_elsewhere:
+        # The procedure service reads its commands strictly and merges no flags: discretes stay off them.
+        if verb != "procedure" and not self.authority().held_elsewhere:
             # Backup-switch discretes are merged into every command block (seed WH-28). Not while another
             # station holds authority: the robot side merges the flags of any command it accepts, an estop
             # or an authority request included, and this station's flags must not overwrite the holder's.
@@ -720,7 +940,7 @@ class StationModel:
         expected = None
         if verb == "link" and link is not None:
             expected = link.delay_up_s + float(body.get("delay_down_s", link.delay_down_s))
-        token = self.delay.sent(verb, link, measure=verb != "link", expected_s=expected)
+        token = self.delay.sent(verb, link, measure=verb not in UNMEASURED_VERBS, expected_s=expected)
         future = self._sink.send(verb, body, timeout=self.reply_timeout_s(body if verb == "link" else None))
 
         def done(f: Future[msg.Reply]) -> None:
@@ -740,9 +960,13 @@ class StationModel:
 
     def _record(self, verb: str, body: dict[str, Any], reply: msg.Reply) -> None:
         head = verb.upper()
-        if verb == "authority":
+        if verb in ("authority", "procedure"):
             head += f" {str(body.get('action', '')).upper()}"
+        if verb == "procedure" and body.get("action") == "start":
+            head += f" {body.get('name')}"
         outcome = reply.data.get("outcome") if verb == "authority" else None
+        if verb == "procedure" and body.get("action") == "list" and reply.ok:
+            outcome = f"{len(reply.data.get('procedures', []))} procedures"
         text = f"{head}: " + (str(outcome or "ok") if reply.ok else f"REFUSED: {reply.error}")
         self.log.append(LogEntry(time.time(), text, reply.ok))
         self.revision += 1

@@ -53,6 +53,9 @@ class PanelView:
             fly = m.fly_to_status()
             if fly is not None:
                 status += f" &nbsp; **Fly-to:** {fly}"
+            proc = procedure_status(m)
+            if proc:
+                status += f"  \n{proc}"
         if self.status.content != status:
             self.status.content = status
         if m.revision == self._shown_revision:
@@ -78,6 +81,22 @@ def delay_status(model: StationModel) -> str:
     if model.rate_limit_factor() < 1.0:
         parts.append(f"**RATE LIM x{model.rate_limit_factor():.2f}**")
     return " · ".join(parts)
+
+
+def procedure_status(model: StationModel) -> str:
+    """The status line's procedure part: the run while one holds the robot (with what it waits for), else a
+    review while one plays; empty otherwise."""
+    controls = model.procedure_controls()
+    run = controls.run
+    if controls.run_active and run is not None:
+        text = f"**Procedure:** {html.escape(run.title or run.name)} · {run.state} · step {run.step + 1} of {run.steps}"
+        if run.state in ("confirm", "manual", "paused") and run.message:
+            text += f" · {html.escape(run.message)}"
+        return text
+    review = model.review
+    if review is not None and review.busy:
+        return f"**Review:** {html.escape(review.name)} · step {min(review.step + 1, review.steps)} of {review.steps}"
+    return ""
 
 
 def command_log(model: StationModel, limit: int = 40) -> str:

@@ -19,7 +19,7 @@ import io
 import math
 import os
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 
 import mujoco
 import numpy as np
@@ -74,16 +74,20 @@ class PhantomSceneView:
         root: Scene path under which the nodes are added (one per body).
         color: RGB of every phantom mesh.
         opacity: 0..1; low enough that the real robot stays visible through the phantom.
+        bodies: Which bodies to draw (body id -> bool); the robots' moving bodies by default. The review
+            phantom adds the ORUs, which a procedure moves (placed with :meth:`update_free`).
     """
 
     def __init__(self, server: viser.ViserServer, model: mujoco.MjModel, root: str = "/phantom",
-                 color: tuple[int, int, int] = (120, 220, 255), opacity: float = 0.35) -> None:
+                 color: tuple[int, int, int] = (120, 220, 255), opacity: float = 0.35,
+                 bodies: Callable[[int], bool] | None = None) -> None:
         if not 0.0 <= opacity <= 1.0:
             raise ValueError(f"phantom opacity {opacity!r} is outside [0, 1]")
         self._server = server
         self._lock = threading.Lock()
         self._visible = True
         self._pending: dict[str, float] = {}
+        self._pending_free: dict[str, tuple[Sequence[float], Sequence[float]]] = {}
 
         def add_node(name: str, mesh: trimesh.Trimesh, position: _FloatArray,
                      wxyz: _FloatArray) -> viser.SceneNodeHandle:
@@ -94,7 +98,8 @@ class PhantomSceneView:
                 color=color, opacity=opacity, flat_shading=True, cast_shadow=False, receive_shadow=False,
                 position=tuple(position), wxyz=tuple(wxyz))
 
-        self._view = RobotSceneView(server, model, root, bodies=lambda b: is_robot_body(model, b),
+        self._view = RobotSceneView(server, model, root,
+                                    bodies=bodies if bodies is not None else lambda b: is_robot_body(model, b),
                                     add_body_node=add_node)
 
     @property
@@ -123,12 +128,29 @@ class PhantomSceneView:
             else:
                 self._pending.update(joint_q)
 
+    def update_free(self, body_name: str, pos: Sequence[float], wxyz: Sequence[float]) -> None:
+        """Places a free-floating body (an ORU) in the world frame; kept, like joints, while hidden.
+
+        Raises:
+            KeyError: If the phantom has no such free body (while hidden: when it is shown).
+            ValueError: For a quaternion that cannot be normalised (likewise).
+        """
+        with self._lock:
+            if self._visible:
+                self._view.update_free(body_name, pos, wxyz)
+            else:
+                self._pending_free[body_name] = (tuple(pos), tuple(wxyz))
+
     def set_visible(self, visible: bool) -> None:
         """Shows or hides every phantom node (showing first brings the pose up to date)."""
         with self._lock, self._server.atomic():
             if visible and self._pending:
                 self._view.update(self._pending)
                 self._pending = {}
+            if visible and self._pending_free:
+                for name, (pos, wxyz) in self._pending_free.items():
+                    self._view.update_free(name, pos, wxyz)
+                self._pending_free = {}
             self._visible = visible
             for handle in self._view.handles.values():
                 handle.visible = visible
@@ -138,6 +160,7 @@ class PhantomSceneView:
         with self._lock:
             self._view.remove()
             self._pending = {}
+            self._pending_free = {}
 
 
 class OverlayUnavailableError(RuntimeError):

@@ -1,0 +1,108 @@
+"""The procedure beside the primary monitor: title, purpose, E-moves and steps with the current one
+highlighted and the confirmation points marked, a bar for the step and one for the whole procedure, and the
+operator's messages (why it waits, why it failed). It shows while a procedure is selected, reviewed or run
+(``StationModel.procedure_display``); the logic is in ``workstation_ui/model/procedures.py``."""
+
+from __future__ import annotations
+
+import html
+
+import viser
+
+from workstation_ui.model.procedures import ProcedureDisplay, StepRow
+from workstation_ui.model.station import StationModel
+
+_MARK = {"done": "✓", "current": "▶", "waiting": "⏸", "failed": "✗", "pending": "·"}
+_ROW_STYLE = {
+    "done": "color:#8a8f98",
+    "current": "background:#4a3600;color:#ffe27a;font-weight:bold",
+    "waiting": "background:#4a3600;color:#ffe27a;font-weight:bold;outline:1px solid #ffb000",
+    "failed": "background:#4a0c0c;color:#ff8a8a;font-weight:bold",
+    "pending": "color:#d0d4da",
+}
+_SOURCE_COLOUR = {"run": "#ffb000", "review": "#8cff78", "selected": "#a8873a"}
+"""The review's badge is the review phantom's green (app.REVIEW_COLOR)."""
+
+
+def _bar(fraction: float | None, colour: str) -> str:
+    width = 0.0 if fraction is None else max(0.0, min(1.0, fraction)) * 100.0
+    return (f'<div style="height:8px;background:#1b1d21;border:1px solid #3a3a3a;border-radius:2px">'
+            f'<div style="height:100%;width:{width:.1f}%;background:{colour}"></div></div>')
+
+
+def _step(row: StepRow) -> str:
+    confirm = (' <span title="the run waits here for CONFIRM" style="color:#ffb000;font-weight:bold">'
+               '◆ CONFIRM</span>') if row.confirm else ""
+    expected = f' <span style="color:#8a8f98">~{row.expected_s:.1f} s</span>' if row.expected_s else ""
+    return (f'<div class="fts-proc-step" data-index="{row.index}" data-status="{row.status}" '
+            f'style="padding:1px 4px;{_ROW_STYLE[row.status]}">{_MARK[row.status]} {row.index + 1}. '
+            f'{html.escape(row.title)} <code style="font-size:10px">{html.escape(row.verb)}</code>'
+            f'{confirm}{expected}</div>')
+
+
+def procedure_html(d: ProcedureDisplay) -> str:
+    """The block as HTML; every text from the robot side is escaped."""
+    colour = _SOURCE_COLOUR.get(d.source, "#a8873a")
+    parts = [f'<div class="fts-proc" data-name="{html.escape(d.name)}" data-source="{d.source}" '
+             f'data-state="{html.escape(d.state)}" style="font:12px/16px sans-serif;color:#d0d4da">',
+             f'<div style="display:flex;justify-content:space-between;gap:6px"><b>{html.escape(d.title)}</b>'
+             f'<span class="fts-proc-headline" style="color:{colour};font-weight:bold;white-space:nowrap">'
+             f'{html.escape(d.headline)}</span></div>']
+    if d.message:
+        tone = "#4a0c0c;color:#ff8a8a" if d.failed else "#241a00;color:#ffe27a"
+        parts.append(f'<div class="fts-proc-message" style="margin:4px 0;padding:3px 5px;background:{tone};'
+                     f'border-radius:3px">{html.escape(d.message)}</div>')
+    shown = min(d.step + (0 if d.done else 1), len(d.steps))
+    parts += [f'<div style="margin-top:4px">procedure: step {shown} of {len(d.steps)} · {d.progress * 100:.0f} %</div>',
+              f'<div class="fts-proc-bar" data-progress="{d.progress:.3f}">{_bar(d.progress, colour)}</div>']
+    if d.source != "selected":
+        step_fill = "" if d.step_progress is None else f"{d.step_progress:.3f}"
+        parts += [f'<div>step: {html.escape(d.step_label)}</div>',
+                  f'<div class="fts-proc-step-bar" data-progress="{step_fill}">{_bar(d.step_progress, colour)}</div>']
+    parts.append('<div style="margin-top:4px;max-height:300px;overflow-y:auto">')
+    groups = d.emoves or (("", tuple(r.index for r in d.steps)),)
+    current_group = next((g for g, (_, ix) in enumerate(groups) if d.step in ix), len(groups))
+    for g, (emove, indices) in enumerate(groups):
+        rows = [d.steps[i] for i in indices if i < len(d.steps)]
+        # The E-move at work and the next one show their steps; the rest fold into one line, so a long
+        # procedure (the ORU changeout has 36 steps) keeps the current step in view.
+        expanded = d.source == "selected" or g in (current_group, current_group + 1)
+        done = all(r.status == "done" for r in rows)
+        confirms = sum(r.confirm for r in rows)
+        head = f"{'✓ ' if done else ''}E-move {g + 1}: {html.escape(emove)}" if emove else ""
+        if not expanded:
+            marks = f' · <span style="color:#ffb000">◆ {confirms}</span>' if confirms else ""
+            parts.append(f'<div class="fts-proc-emove" data-folded="1" style="color:#8a8f98">{head} · '
+                         f'{len(rows)} steps{marks}</div>')
+            continue
+        if head:
+            parts.append(f'<div class="fts-proc-emove" style="margin-top:2px;color:#a8873a">{head}</div>')
+        parts += [_step(r) for r in rows]
+    parts.append("</div>")
+    note_colour = "#8cff78" if d.run_note.startswith(("reviewed", "running")) else "#8a8f98"
+    parts.append(f'<div class="fts-proc-run-note" style="margin-top:4px;color:{note_colour}">'
+                 f'{html.escape(d.run_note)}</div>')
+    # What it is for comes last: under the monitor, the message, the bars and the current step come first.
+    if d.purpose:
+        parts.append(f'<div style="margin-top:4px;color:#8a8f98;font-size:11px">{html.escape(d.purpose)}</div>')
+    if d.preconditions:
+        parts.append('<div style="color:#8a8f98;font-size:11px">needs: '
+                     + ", ".join(f"<code>{html.escape(p)}</code>" for p in d.preconditions) + "</div>")
+    parts.append("</div>")
+    return "".join(parts)
+
+
+class ProcedureView:
+    """The block under the primary monitor; hidden while no procedure is selected, reviewed or running."""
+
+    def __init__(self, gui: viser.GuiApi, model: StationModel) -> None:
+        self._model = model
+        self.block = gui.add_html("", visible=False)
+
+    def refresh(self) -> None:
+        d = self._model.procedure_display()
+        content = "" if d is None else procedure_html(d)
+        if self.block.content != content:
+            self.block.content = content
+        if self.block.visible != (d is not None):
+            self.block.visible = d is not None
