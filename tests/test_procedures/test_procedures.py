@@ -194,6 +194,6 @@ def test_a_step_is_judged_on_its_own_goal_not_the_previous_ones(world, tmp_path:
         robot.run(r, 60.0)
         assert r.status.state == "done", r.status.message
         reached = np.array(robot.state.poses["fts_right_tool"][:3])
-        assert np.linalg.norm(reached - second) < 0.002, "the run ended at the second goal, not on the first one's status"
+        assert np.linalg.norm(reached - second) < 0.002, "ended at the second goal, not on the first one's status"
     finally:
         robot.close()
