@@ -77,9 +77,6 @@ Pose = tuple[float, float, float, float, float, float, float]
 def seed_loop(loop: SimLoop, state: msg.State) -> list[str]:
     """Puts a fresh ``loop`` (its world just reset) where ``state`` says the robot is; returns what could not
     be seeded (empty when everything was).
-
-    Seeding reaches into ``Grasping``'s latch bookkeeping (``_unlatch``, ``_try_latch``): the robot side
-    has no public "be in this state" helper yet (docs/procedures.md, the review).
     """
     w = loop.world
     m, d = w.model, w.data
@@ -96,14 +93,10 @@ def seed_loop(loop: SimLoop, state: msg.State) -> list[str]:
     d.qvel[:] = 0.0
     mujoco.mj_forward(m, d)
     loop.servos.hold(w.q())
-    grasping = loop.grasping
-    for obj in OBJECTS:
-        # The reset world latched both ORUs where the keyframe has them; latch each again only where the
-        # robot side says it is latched now.
-        grasping._unlatch(obj)
-        site = state.latched.get(obj)
-        if site is not None and grasping._try_latch(obj) != site:
-            notes.append(f"{obj} is reported latched at {site} but is not within its capture range here")
+    # The reset world latched both ORUs where the keyframe has them; latch each only where the robot side
+    # says it is latched now.
+    for obj in loop.grasping.relatch(dict(state.latched)):
+        notes.append(f"{obj} is reported latched at {state.latched[obj]} but is not within its capture range here")
     for arm, obj in state.grasped.items():
         if obj is not None:
             try:

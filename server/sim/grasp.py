@@ -118,6 +118,18 @@ class Grasping:
                 return site
         return None
 
+    def relatch(self, latched: dict[str, str | None]) -> list[str]:
+        """Sets every ORU's latch as ``latched`` says (object -> site or None), e.g. when a local model is
+        seeded from telemetry; returns the objects it could not latch where asked (not in capture range)."""
+        failed = []
+        for obj in OBJECTS:
+            self._unlatch(obj)
+            site = latched.get(obj)
+            if site is not None and self._try_latch(obj) != site:
+                self._unlatch(obj)
+                failed.append(obj)
+        return failed
+
     def _unlatch(self, obj: str) -> None:
         site = self.latched.get(obj)
         if site is not None:

@@ -164,7 +164,9 @@ def test_an_observers_hand_controller_stream_moves_nothing(topology: Topology) -
             drive_rms_joint(observer, 0.8)
         time.sleep(0.3)
         state = station.wait_for_state()
-        assert abs(state.joints[JOINT].q - before) < 1e-4 and abs(state.joints[JOINT].qd) < 1e-4
+        # A stream that got through would move the joint by RATE x 0.8 s; 1 mrad leaves room for the
+        # last of an earlier test's motion settling out.
+        assert abs(state.joints[JOINT].q - before) < 1e-3 and abs(state.joints[JOINT].qd) < 1e-3
         # A stream the robot side had heard and then lost would raise this caution; it never heard one.
         assert "input_stale/rms_joint" not in {c.id for c in state.cw}
 
