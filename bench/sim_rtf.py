@@ -24,6 +24,7 @@ def bare_step_seconds(loop: SimLoop, steps: int) -> float:
     d = mujoco.MjData(m)
     d.qpos[:] = loop.world.data.qpos
     d.ctrl[:] = loop.world.data.ctrl
+    d.eq_active[:] = loop.world.data.eq_active  # the same constraints (ORU latches) as the full tick
     mujoco.mj_forward(m, d)
     t0 = time.perf_counter()
     for _ in range(steps):
