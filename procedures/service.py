@@ -103,7 +103,9 @@ class ProcedureService:
         self.keys = keys or Keys()
         self.library = library if library is not None else load_library()
         self.local = local
-        self.client = Client(bus=bus, prefix=self.keys.prefix)
+        # With a local path the service must not also decode every state the bus carries (60 Hz of GIL
+        # time that showed up in the telemetry latency of everything else).
+        self.client = None if local is not None else Client(bus=bus, prefix=self.keys.prefix)
         self.runner: Runner | None = None
         self._period = 1.0 / rate_hz
         self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
@@ -122,7 +124,8 @@ class ProcedureService:
         self._stop.set()
         self._thread.join(timeout=5.0)
         self._sub.close()
-        self.client.close()
+        if self.client is not None:
+            self.client.close()
 
     def _run(self) -> None:
         while not self._stop.wait(self._period):
@@ -138,9 +141,11 @@ class ProcedureService:
             except queue.Empty:
                 break
             req.reply(codec.dumps(self._handle(req.payload)))
-        state = self._state()
-        if self.runner is not None and state is not None:
-            self.runner.tick(state)
+        if self.runner is not None and not self.runner.finished:
+            # Decoding a state costs about a millisecond of GIL; only a running procedure needs one.
+            state = self._state()
+            if state is not None:
+                self.runner.tick(state)
         status = self.status()
         now = time.monotonic()
         if status != self._last_status or now - self._last_published > 1.0:
@@ -150,7 +155,10 @@ class ProcedureService:
             self._last_status, self._last_published = status, now
 
     def _state(self) -> msg.State | None:
-        return self.local.latest_state() if self.local is not None else self.client.latest_state
+        if self.local is not None:
+            return self.local.latest_state()
+        assert self.client is not None
+        return self.client.latest_state
 
     def status(self) -> dict[str, Any] | None:
         return self.runner.status.as_dict() if self.runner is not None else None
@@ -184,7 +192,7 @@ class ProcedureService:
         if state is None:
             return {"ok": False, "error": "no telemetry yet"}
         if self._sites is None:
-            info = self.client.info(timeout=10.0)
+            info = codec.decode(msg.Info, self.bus.request(self.keys.info, b"", 10.0))
             self._sites = {n: (matrix_from_quat(v[3:]), np.array(v[:3])) for n, v in info.sites.items()}
         send = self.local.sender(cmd.station) if self.local is not None else bus_sender(self.bus, self.keys,
                                                                                           cmd.station)

@@ -55,7 +55,7 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
                   link: dict[str, float] | None = None, procedure: dict[str, object] | None = None) -> bytes:
     """The JSON of :func:`state_message`, built straight from the arrays: this runs at 60 Hz on the
     robot side's loop thread, and building the dataclasses first costs twice as much. ``wall_time`` is
-    stamped last, right before serialising, so it marks the moment of publication.
+    stamped last, into the serialised bytes, so it marks the moment of publication.
     tests/test_server/test_bridge.py checks that it decodes to exactly :func:`state_message`."""
     joints = {
         name: {"q": q, "qd": qd}
@@ -83,8 +83,10 @@ def state_payload(state: SimState, seq: int, authority: str | None, clock: Calla
         "latched": state.latched,
         "procedure": procedure,
     }
-    data["wall_time"] = clock()
-    return dumps(data)
+    # Stamp after serialising: ``wall_time`` marks publication, so the encoding of a 3 KB state must not
+    # count as transport latency. The placeholder is the third key, so the first match is it.
+    payload = dumps(data)
+    return payload.replace(b'"wall_time":0.0', b'"wall_time":' + repr(float(clock())).encode(), 1)
 
 
 def package_version() -> str:
