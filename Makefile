@@ -32,7 +32,8 @@ system-deps:
 system-deps-browser:
 	@bash .ci/system-deps.sh --browser
 
-$(STAMP): pyproject.toml
+# The editable install maps the top-level packages once: a new package (its __init__.py) must reinstall.
+$(STAMP): pyproject.toml $(wildcard */__init__.py)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
