@@ -14,20 +14,13 @@ from _args import parser
 
 from server.protocol import messages as m
 from server.protocol.client import Client
-
-
-def rotation(qw: float, qx: float, qy: float, qz: float) -> np.ndarray:
-    return np.array([
-        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
-        [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
-        [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)],
-    ])
+from server.protocol.poses import pose_rp
 
 
 def tool_in_body(state: m.State) -> np.ndarray:
     """The left tool's position in the FTS body frame (the frame the rates are commanded in)."""
-    body, tool = state.poses["fts_body"], state.poses["fts_left_tool"]
-    return rotation(*body[3:]).T @ (np.array(tool[:3]) - np.array(body[:3]))
+    r_body, p_body = pose_rp(state.poses["fts_body"])
+    return r_body.T @ (pose_rp(state.poses["fts_left_tool"])[1] - p_body)
 
 
 def main() -> None:

@@ -30,6 +30,7 @@ import numpy as np
 
 from procedures.model import Condition, Procedure, Step, parse_condition
 from server.protocol import messages as msg
+from server.protocol.poses import matrix_to_quat, pose_rp, quat_to_matrix
 
 Send = Callable[[str, dict[str, Any]], "Future[msg.Reply]"]
 
@@ -42,33 +43,6 @@ STEP_MODE = {"move_tool": "auto", "approach": "auto", "lift": "auto", "place": "
 """The mode an arm must be in while a step of this verb drives it."""
 
 
-def quat_from_matrix(r: np.ndarray) -> list[float]:
-    """(w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    m = np.asarray(r, float)
-    t = m[0, 0] + m[1, 1] + m[2, 2]
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    n = math.sqrt(sum(v * v for v in q))
-    return [v / n for v in q]
-
-
-def matrix_from_quat(q: tuple[float, ...] | list[float]) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
 def matrix_from_rpy(rpy_deg: list[float]) -> np.ndarray:
     r, p, y = (math.radians(v) for v in rpy_deg)
     rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
@@ -79,8 +53,7 @@ def matrix_from_rpy(rpy_deg: list[float]) -> np.ndarray:
 
 def pose(state: msg.State, name: str) -> tuple[np.ndarray, np.ndarray]:
     """(R, p) of a pose in ``state.poses``."""
-    v = state.poses[name]
-    return matrix_from_quat(v[3:]), np.array(v[:3], float)
+    return pose_rp(state.poses[name])
 
 
 def tool_down(yaw_deg: float = 0.0) -> np.ndarray:
@@ -294,8 +267,8 @@ class Runner:
             self._cmd("mode", arm=a["arm"], mode="stow")
         elif verb == "move_tool":
             r = matrix_from_rpy(a["rpy_deg"]) if "rpy_deg" in a else (
-                matrix_from_quat(a["quat"]) if "quat" in a else pose(state, f"{a['arm']}_tool")[0])
-            body: dict[str, Any] = {"arm": a["arm"], "position": list(a["position"]), "quat": quat_from_matrix(r),
+                quat_to_matrix(a["quat"]) if "quat" in a else pose(state, f"{a['arm']}_tool")[0])
+            body: dict[str, Any] = {"arm": a["arm"], "position": list(a["position"]), "quat": matrix_to_quat(r),
                                     "frame": a.get("frame", "world")}
             if "until_contact" in a:
                 body["until_contact"] = float(a["until_contact"])
@@ -307,7 +280,7 @@ class Runner:
             yaw = math.degrees(math.atan2(r_obj[1, 0], r_obj[0, 0])) + float(a.get("yaw_deg", 0.0))
             height = float(a.get("height", APPROACH_HEIGHT_M))
             target = p_obj + r_obj @ np.array([0.0, 0.0, HANDLE_HEIGHT_M]) + np.array([0.0, 0.0, height])
-            self._cmd("move_tool", arm=a["arm"], position=target.tolist(), quat=quat_from_matrix(tool_down(yaw)))
+            self._cmd("move_tool", arm=a["arm"], position=target.tolist(), quat=matrix_to_quat(tool_down(yaw)))
         elif verb == "grasp":
             self._cmd("grasp", arm=a["arm"], object=a["object"])
         elif verb == "release":
@@ -315,16 +288,16 @@ class Runner:
         elif verb == "lift":
             r, p = pose(state, f"{a['arm']}_tool")
             target = p + np.array([0.0, 0.0, float(a.get("height", 0.2))])
-            self._cmd("move_tool", arm=a["arm"], position=target.tolist(), quat=quat_from_matrix(r))
+            self._cmd("move_tool", arm=a["arm"], position=target.tolist(), quat=matrix_to_quat(r))
         elif verb in ("place", "seat"):
             self._place(step, state)
         elif verb == "fly_to":
             r = matrix_from_rpy(a["rpy_deg"]) if "rpy_deg" in a else (
-                matrix_from_quat(a["quat"]) if "quat" in a else pose(state, "rms_end_effector")[0])
-            self._cmd("fly_to", position=list(a["position"]), quat=quat_from_matrix(r))
+                quat_to_matrix(a["quat"]) if "quat" in a else pose(state, "rms_end_effector")[0])
+            self._cmd("fly_to", position=list(a["position"]), quat=matrix_to_quat(r))
         elif verb == "rms_offset":
             r, p = pose(state, "rms_end_effector")
-            self._cmd("fly_to", position=(p + np.asarray(a["offset"], float)).tolist(), quat=quat_from_matrix(r))
+            self._cmd("fly_to", position=(p + np.asarray(a["offset"], float)).tolist(), quat=matrix_to_quat(r))
         elif verb == "point_camera":
             body = {"camera": a["camera"], **{k: float(a[k]) for k in ("pan", "tilt", "fovy") if k in a}}
             self._cmd("camera_ptz", **body)
@@ -354,7 +327,7 @@ class Runner:
         # Keep the object's yaw square with the site: its goal orientation is the site's.
         r_tool_goal = r_site @ r_rel.T
         p_tool_goal = p_goal - r_tool_goal @ p_rel
-        body: dict[str, Any] = {"arm": arm, "position": p_tool_goal.tolist(), "quat": quat_from_matrix(r_tool_goal)}
+        body: dict[str, Any] = {"arm": arm, "position": p_tool_goal.tolist(), "quat": matrix_to_quat(r_tool_goal)}
         if step.verb == "seat":
             body["until_contact"] = float(a.get("until_contact", 30.0))
             body["max_speed"] = float(a.get("speed", 0.02))

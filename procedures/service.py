@@ -16,16 +16,15 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
-import numpy as np
-
 from procedures.model import Procedure, load_library
-from procedures.runner import Runner, matrix_from_quat
+from procedures.runner import Runner
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request
 from server.protocol.client import Client
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
+from server.protocol.poses import poses_rp
 
 _log = logging.getLogger(__name__)
 
@@ -193,7 +192,7 @@ class ProcedureService:
             return {"ok": False, "error": "no telemetry yet"}
         if self._sites is None:
             info = codec.decode(msg.Info, self.bus.request(self.keys.info, b"", 10.0))
-            self._sites = {n: (matrix_from_quat(v[3:]), np.array(v[:3])) for n, v in info.sites.items()}
+            self._sites = poses_rp(info.sites)
         send = self.local.sender(cmd.station) if self.local is not None else bus_sender(self.bus, self.keys,
                                                                                           cmd.station)
         runner = Runner(proc, send, self._sites)

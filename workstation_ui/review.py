@@ -29,7 +29,6 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,11 +36,13 @@ import mujoco
 import numpy as np
 
 from procedures.model import Procedure, load_library
-from procedures.runner import Runner, matrix_from_quat
+from procedures.runner import Runner
+from procedures.service import bus_sender
 from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as msg
 from server.protocol.client import Client
+from server.protocol.poses import poses_rp
 from server.sim import SimLoop
 from server.sim.exceptions import SimError
 from server.sim.grasp import OBJECTS
@@ -287,8 +288,8 @@ class ProcedureReview:
             t[0] += REVIEW_DT
             if self._sites is None:
                 info = codec.decode(msg.Info, bus.request("fts/info", b""))
-                self._sites = {n: (matrix_from_quat(v[3:]), np.array(v[:3])) for n, v in info.sites.items()}
-            runner = Runner(proc, self._sender(bus), self._sites, clock=lambda: t[0])
+                self._sites = poses_rp(info.sites)
+            runner = Runner(proc, bus_sender(bus, Keys(), self.station), self._sites, clock=lambda: t[0])
             state = client.latest_state
             assert state is not None, "the local robot side publishes on its first step"
             try:
@@ -368,22 +369,4 @@ class ProcedureReview:
         with self._cond:
             serial = self._pose[0] + 1 if self._pose is not None else 0
             self._pose = (serial, q, objects)
-
-    def _sender(self, bus: MemoryBus) -> Callable[[str, dict[str, Any]], Future[msg.Reply]]:
-        station = self.station
-
-        def send(verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
-            out: Future[msg.Reply] = Future()
-            raw = bus.request_async(f"fts/cmd/{verb}", codec.dumps({**body, "station": station}), timeout=30.0)
-
-            def done(f: Future[bytes]) -> None:
-                try:
-                    out.set_result(msg.Reply.from_obj(codec.loads(f.result())))
-                except Exception as exc:  # a timeout or a malformed reply is a refusal, as the service's is
-                    out.set_result(msg.Reply(ok=False, error=str(exc) or type(exc).__name__))
-
-            raw.add_done_callback(done)
-            return out
-
-        return send
 

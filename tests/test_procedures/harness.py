@@ -6,13 +6,13 @@ from __future__ import annotations
 from concurrent.futures import Future
 from typing import Any
 
-import numpy as np
-
-from procedures.runner import Runner, matrix_from_quat
+from procedures.runner import Runner
+from procedures.service import bus_sender
 from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from server.protocol.client import Client
+from server.protocol.poses import poses_rp
 from server.sim import SimLoop
 
 
@@ -25,16 +25,13 @@ class LocalRobot:
         self.node = SimNode(SimLoop(world), self.bus, Keys(), state_rate_hz=state_rate_hz, monotonic=lambda: self.t)
         self.client = Client(bus=self.bus, station=station, timeout=5.0)
         self.station = station
+        self._send = bus_sender(self.bus, Keys(), station)
         self.node.step(0.02)
         info = codec.decode(m.Info, self.bus.request("fts/info", b""))
-        self.sites = {name: (matrix_from_quat(v[3:]), np.array(v[:3])) for name, v in info.sites.items()}
+        self.sites = poses_rp(info.sites)
 
     def send(self, verb: str, body: dict[str, Any]) -> Future[m.Reply]:
-        out: Future[m.Reply] = Future()
-        raw = self.bus.request_async(f"fts/cmd/{verb}", codec.dumps({**body, "station": self.station}), timeout=30.0)
-        raw.add_done_callback(lambda f: out.set_result(
-            m.Reply.from_obj(codec.loads(f.result())) if f.exception() is None else m.Reply(False, str(f.exception()))))
-        return out
+        return self._send(verb, body)
 
     @property
     def state(self) -> m.State:

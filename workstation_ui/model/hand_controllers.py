@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from server.protocol.poses import quat_to_matrix, unit_quat
+
 Pose = tuple[float, float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
 _Array = npt.NDArray[np.float64]
@@ -47,25 +49,6 @@ FLY_TO_MODE = "auto_sequence"
 def full_scale(arm: str) -> tuple[float, float]:
     """(metres, radians) of gizmo motion that make a full deflection for ``arm``."""
     return (RMS_FULL_SCALE_M if arm == "rms" else FTS_FULL_SCALE_M), FULL_SCALE_RAD
-
-
-def unit_quat(wxyz: Sequence[float]) -> _Array:
-    """``wxyz`` normalised; raises ValueError for a zero or non-finite quaternion."""
-    q = np.asarray(wxyz, dtype=np.float64).reshape(4)
-    n = float(np.linalg.norm(q))
-    if not math.isfinite(n) or n < 1e-12:
-        raise ValueError(f"quaternion {tuple(wxyz)} cannot be normalised")
-    return q / n
-
-
-def quat_to_matrix(wxyz: Sequence[float]) -> _Array:
-    """World-from-local rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = unit_quat(wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def quat_multiply(a: Sequence[float], b: Sequence[float]) -> _Array:
