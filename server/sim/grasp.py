@@ -45,6 +45,11 @@ class Grasping:
                 self._eq[(parts[1].removesuffix("_wrist_yaw_link"), parts[2])] = i
             elif parts[0] == "latch" and parts[2] in OBJECTS:
                 self._latch[(parts[1], parts[2])] = i
+        # Bodies of each arm, and what a seat move probes when the hand is empty (fingers and palm): fixed
+        # by the model, so found once rather than every primitive period of a seat move.
+        self._own = {arm: {b for b in range(m.nbody) if m.body(b).name.startswith(f"{arm}_")} for arm in self.held}
+        self._hand = {arm: {m.body(f"{arm}_{b}").id for b in ("wrist_yaw_link", "finger", "finger_follower")}
+                      for arm in self.held}
         for obj in OBJECTS:
             self._try_latch(obj)
 
@@ -160,9 +165,8 @@ class Grasping:
         that is not the arm itself: what a seat move stops on."""
         m, d = self.world.model, self.world.data
         obj = self.held.get(arm)
-        own = {b for b in range(m.nbody) if m.body(b).name.startswith(f"{arm}_")}
-        probe = {m.body(obj).id} if obj else {m.body(f"{arm}_wrist_yaw_link").id, m.body(f"{arm}_finger").id,
-                                              m.body(f"{arm}_finger_follower").id}
+        own = self._own[arm]
+        probe = {m.body(obj).id} if obj else self._hand[arm]
         force = np.zeros(6)
         total = 0.0
         for i in range(d.ncon):

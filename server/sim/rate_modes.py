@@ -304,18 +304,28 @@ class RateModes:
         return rates, ramp
 
     def frame_rotation(self, arm: str, mode: str) -> np.ndarray:
-        """World-from-frame rotation of the axes the hand-controller rates are in."""
+        """World-from-frame rotation of the axes the hand-controller rates are in (at the setpoints)."""
         resolver = self.resolvers[arm]
+        return self._axes(arm, mode, resolver.configuration.data, resolver.point_site or self.point_site(arm, mode))
+
+    def _axes(self, arm: str, mode: str, data: mujoco.MjData, point_site: str) -> np.ndarray:
+        """The hand-controller axes in ``data``: the RMS's by its mode (Orbiter axes unless end-effector or
+        payload), an FTS arm's by the selected frame (body, camera, or the tool itself)."""
+        m = self.world.model
+
+        def site_axes(name: str) -> np.ndarray:
+            return data.site_xmat[m.site(name).id].reshape(3, 3).copy()
+
         if arm == "rms":
-            if mode.startswith("orbiter"):
-                return np.eye(3)
-            return resolver.site_pose_world("fts_body" if mode == "payload" else "rms_end_effector")[0]
+            if mode in ("end_effector", "payload"):
+                return site_axes("fts_body" if mode == "payload" else "rms_end_effector")
+            return np.eye(3)
         if self.hc.frame == "body":
-            return resolver.site_pose_world("fts_body")[0]
+            return site_axes("fts_body")
         if self.hc.frame == "camera" and self.hc.camera is not None:
-            cid = self.world.model.camera(self.hc.camera).id
-            return self.world.data.cam_xmat[cid].reshape(3, 3) @ _CAMERA_TO_HC
-        return resolver.point_pose_world()[0]
+            # Cameras are posed by the physics only (the resolver's kinematics skip mj_camlight).
+            return self.world.data.cam_xmat[m.camera(self.hc.camera).id].reshape(3, 3) @ _CAMERA_TO_HC
+        return site_axes(point_site)
 
     def _hc_twist(self, arm: str, mode: str, now: float, config: CartesianConfig,
                   rates: tuple[float, float]) -> np.ndarray:
@@ -461,19 +471,9 @@ class RateModes:
         resolving = mode in RESOLVED_MODES[arm]
         site = self.resolvers[arm].point_site if resolving and self.resolvers[arm].point_site else \
             self.point_site(arm, HC_MODES[arm][0])
-        d, m = self.world.data, self.world.model
-        p = d.site_xpos[m.site(site).id].copy()
-        if arm == "rms":
-            axes = "orbiter" if mode.startswith("orbiter") or not resolving else mode
-            if axes == "orbiter" or axes == "auto_sequence":
-                return np.eye(3), p
-            frame_site = "fts_body" if axes == "payload" else "rms_end_effector"
-            return d.site_xmat[m.site(frame_site).id].reshape(3, 3).copy(), p
-        if self.hc.frame == "body":
-            return d.site_xmat[m.site("fts_body").id].reshape(3, 3).copy(), p
-        if self.hc.frame == "camera" and self.hc.camera is not None:
-            return d.cam_xmat[m.camera(self.hc.camera).id].reshape(3, 3) @ _CAMERA_TO_HC, p
-        return d.site_xmat[m.site(site).id].reshape(3, 3).copy(), p
+        d = self.world.data
+        p = d.site_xpos[self.world.model.site(site).id].copy()
+        return self._axes(arm, mode if resolving else "hold", d, site), p
 
     def hc_state(self) -> dict[str, str | None]:
         return {"arm": self.hc.arm, "frame": self.hc.frame, "camera": self.hc.camera, "scale": self.hc.scale}
