@@ -20,7 +20,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-ACTIONS = ("request", "release", "grant", "deny", "takeover")
+from server.protocol.vocabulary import AUTHORITY_ACTIONS
+
+ACTIONS = AUTHORITY_ACTIONS
 FREE_VERBS = ("estop", "authority", "video_request")
 """Verbs that need no authority: stopping is everyone's right, negotiating authority must be possible
 without it, and asking for video changes no robot state."""

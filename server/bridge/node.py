@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import queue
-import re
 import threading
 import time
 from collections import Counter
@@ -22,6 +21,7 @@ from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
+from server.protocol.vocabulary import CONTINGENCY_ENABLE, DISCRETE_NAME, MASTER_DEVICES
 from server.sim.exceptions import ModeUnavailableError, SimError
 from server.sim.loop import SimLoop
 from server.sim.safety import Caution
@@ -423,10 +423,9 @@ class SimNode:
         return self.video.request(codec.from_data(msg.VideoRequest, body))
 
 
-_MINIMASTERS = {"minimaster/left": "fts_left", "minimaster/right": "fts_right"}
-_CONTINGENCY_ENABLE = {"direct_drive": "direct_drive_enable", "backup_drive": "backup_drive_enable"}
-
-_DISCRETE_NAME = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
+_MINIMASTERS = {device: arm for arm, device in MASTER_DEVICES.items()}
+_CONTINGENCY_ENABLE = CONTINGENCY_ENABLE
+_DISCRETE_NAME = DISCRETE_NAME
 
 
 def _discretes(obj: object) -> dict[str, bool] | None:

@@ -11,8 +11,7 @@ import random
 import threading
 from dataclasses import dataclass, replace
 
-MAX_DELAY_S = 10.0
-MAX_JITTER_S = 2.0
+from server.protocol.vocabulary import MAX_DELAY_S, MAX_JITTER_S
 
 
 class LinkError(ValueError):

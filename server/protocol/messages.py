@@ -12,18 +12,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-ARMS = ("fts_left", "fts_right", "rms")
-FTS_MODES = ("hold", "teleop", "cartesian", "auto", "stow")
-RMS_MODES = (
-    "hold",
-    "orbiter_unloaded",
-    "orbiter_loaded",
-    "end_effector",
-    "payload",
-    "auto_sequence",
-    "single_joint",
-    "direct_drive",
-    "backup_drive",
+from server.protocol.vocabulary import (  # noqa: F401  (re-exported: the contract's names, defined once)
+    ARMS,
+    FTS_MODES,
+    LIGHT_DIM_LEVEL,
+    MAX_DISCRETES,
+    MINIMASTER_JOINTS,
+    MONITORS,
+    RMS_MODES,
 )
 
 Level = Literal["caution", "warning"]
@@ -216,10 +212,6 @@ class CameraPtz:
         _finite("pan/tilt/fovy", *(v for v in (self.pan, self.tilt, self.fovy) if v is not None))
 
 
-LIGHT_DIM_LEVEL = 0.3
-"""The level a panel's DIM switch position sends (a convention of the stations, assumption)."""
-
-
 @dataclass(frozen=True)
 class LightLevel:
     """``light``: set an operator light's level: 0 off, 1 full, in between dimmed (``LIGHT_DIM_LEVEL``)."""
@@ -276,11 +268,6 @@ class Reply:
 
 
 # --- hand-controller inputs (``<prefix>/input/<device>``) ------------------------------------------------
-
-
-MINIMASTER_JOINTS = ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow_pitch", "forearm_roll",
-                     "wrist_pitch", "wrist_yaw")
-"""The order of a mini-master sample's ``q``: an FTS arm's joints base to tip (``fts_<side>_<joint>``)."""
 
 
 @dataclass(frozen=True)
@@ -341,7 +328,6 @@ class VideoFrame:
 # --- station panel state (``<prefix>/station/<id>/panel``) ------------------------------------------------
 
 SwitchState = Literal["unlit", "lit", "latched", "disabled"]
-MONITORS = ("primary", "secondary_1", "secondary_2")
 
 
 @dataclass(frozen=True)
@@ -595,9 +581,6 @@ class FlyToCommand:
     quat: tuple[float, float, float, float]
     station: str | None = None
 
-
-MAX_DISCRETES = 32
-"""Every command may carry ``"discretes": {name: bool}``, a station's backup-switch flags (seed WH-28)."""
 
 STATION_VERBS = ("pdp_press", "procedure")
 """Verbs another server answers (a station its ``pdp_press``, the procedure service ``procedure``); the

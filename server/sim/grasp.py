@@ -18,11 +18,12 @@ import mujoco
 import numpy as np
 
 from server.sim.exceptions import OutOfRangeError, UnknownNameError
+from server.sim.modes import ORUS
 from server.sim.world import World
 
 GRASP_RANGE_M = 0.04
 """The handle's centre must be this close to the tool site (between the fingertips)."""
-OBJECTS = ("oru", "oru_spare")
+OBJECTS = ORUS
 LATCH_CAPTURE = (0.005, 0.05)
 """An ORU within 5 mm and 0.05 rad (about 3 deg) of a latch site is latched there when released, and the
 latch draws it onto the site: the receptacle's capture range (assumption). Outside it, a released ORU

@@ -14,7 +14,7 @@ from server.sim.cartesian import CartesianConfig
 from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfRangeError, UnknownNameError
 from server.sim.grasp import Grasping
 from server.sim.lights import LightBank
-from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES
+from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES, ORUS, POSE_SITES
 from server.sim.rate_modes import FlyTo, HcSettings, RateModes
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import Servos
@@ -96,7 +96,7 @@ class SimLoop:
         self.rate_modes.contact_force = self.grasping.contact_force
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
-        self._pose_sites = ("fts_left_tool", "fts_right_tool", "fts_body", "rms_end_effector")
+        self._pose_sites = POSE_SITES
         self._pose_site_ids = [self.world.model.site(s).id for s in self._pose_sites]
 
     @property
@@ -399,7 +399,7 @@ class SimLoop:
         for name, sid in zip(self._pose_sites, self._pose_site_ids, strict=True):
             mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
             poses[name] = (*d.site_xpos[sid].tolist(), *quat.tolist())
-        for obj in ("oru", "oru_spare"):
+        for obj in ORUS:
             bid = self.world.model.body(obj).id
             poses[obj] = (*d.xpos[bid].tolist(), *d.xquat[bid].tolist())
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)

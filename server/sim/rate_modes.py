@@ -31,26 +31,24 @@ import numpy as np
 
 from server.sim.cartesian import ArmResolver, CartesianConfig, clamp_norm, shape_deadband, so3_log, trapezoid_speed
 from server.sim.exceptions import ModeUnavailableError, OutOfRangeError, UnknownNameError
-from server.sim.modes import ARM_JOINTS
+from server.sim.modes import (  # noqa: F401  (HC_MODES, JOINT_DRIVE_MODES re-exported for the sim's users)
+    ARM_JOINTS,
+    BYPASS_MODES,
+    FRAMES,
+    HC_MODES,
+    JOINT_DRIVE_MODES,
+    RMS_JOINTS,
+    SCALES,
+)
 from server.sim.safety import Caution
 from server.sim.servo import Servos
 from server.sim.world import World
 
-HC_MODES = {"fts_left": ("cartesian",), "fts_right": ("cartesian",),
-            "rms": ("orbiter_unloaded", "orbiter_loaded", "end_effector", "payload")}
-"""Modes the hand controllers fly."""
 RESOLVED_MODES = {"fts_left": ("cartesian", "auto"), "fts_right": ("cartesian", "auto"),
                   "rms": HC_MODES["rms"] + ("auto_sequence",)}
 GOAL_MODES = {"fts_left": "auto", "fts_right": "auto", "rms": "auto_sequence"}
 """The mode in which each arm flies to pose goals (FTS ``move_tool``, RMS ``fly_to``)."""
 """Modes that run rate resolution every primitive period."""
-JOINT_DRIVE_MODES = ("single_joint", "direct_drive", "backup_drive")
-BYPASS_MODES = ("direct_drive", "backup_drive")
-"""Hardware contingency modes: they bypass rate resolution and are flagged on the panel (ES-03)."""
-FRAMES = ("body", "tool", "camera")
-SCALES = ("coarse", "vernier")
-RMS_JOINTS = ("rms_shoulder_yaw", "rms_shoulder_pitch", "rms_elbow_pitch", "rms_wrist_pitch", "rms_wrist_yaw",
-              "rms_wrist_roll")
 FLY_TO_TOLERANCE = (0.0508, math.radians(1.0))
 """The RMS tip positioning accuracy, 2 in and 1 deg (seed TR-07, L7557): fly-to has arrived inside it."""
 STALL_S = 3.0

@@ -1,0 +1,84 @@
+"""The contract's fixed names, once: arms, modes, frames, scales, RMS joints, authority actions, link limits,
+light levels, monitors, ORUs and the discrete-name rule.
+
+Every layer that names these reads them from here. The sim core may not import the contract
+(docs/architecture.md, "Layers"), so :mod:`server.sim.modes` keeps its own copy of what it needs, and
+``tests/test_protocol/test_vocabulary.py`` holds the two equal. Where a name list can be discovered at run
+time (joints, cameras, lights, procedures, sites), a client reads ``fts/info`` instead of this module.
+"""
+
+from __future__ import annotations
+
+import re
+
+# --- arms and their modes (seed ES-03 for the RMS) ---------------------------------------------------------
+
+FTS_ARMS = ("fts_left", "fts_right")
+ARMS = (*FTS_ARMS, "rms")
+FTS_MODES = ("hold", "teleop", "cartesian", "auto", "stow")
+RMS_MODES = ("hold", "orbiter_unloaded", "orbiter_loaded", "end_effector", "payload", "auto_sequence",
+             "single_joint", "direct_drive", "backup_drive")
+MODES = {"fts_left": FTS_MODES, "fts_right": FTS_MODES, "rms": RMS_MODES}
+HC_MODES = {"fts_left": ("cartesian",), "fts_right": ("cartesian",),
+            "rms": ("orbiter_unloaded", "orbiter_loaded", "end_effector", "payload")}
+"""Modes the hand controllers (THC, RHC) fly."""
+LOADED_MODES = ("orbiter_loaded", "payload")
+"""RMS modes whose rate limits come from the grappled payload's mass (seed ES-03)."""
+JOINT_DRIVE_MODES = ("single_joint", "direct_drive", "backup_drive")
+"""RMS modes driven joint by joint (``input/rms_joint``)."""
+BYPASS_MODES = ("direct_drive", "backup_drive")
+"""The hardwired contingency modes: they bypass the computer and need their backup switch (ES-03, WH-28)."""
+CONTINGENCY_ENABLE = {"direct_drive": "direct_drive_enable", "backup_drive": "backup_drive_enable"}
+"""The backup-switch discrete each contingency mode needs on in the command block that asks for it."""
+FLY_TO_MODE = "auto_sequence"
+"""The RMS mode in which ``fly_to`` flies the end effector."""
+MASTER_DEVICES = {"fts_left": "minimaster/left", "fts_right": "minimaster/right"}
+"""The mini-master input device of each FTS arm (``<prefix>/input/<device>``)."""
+
+# --- joints ------------------------------------------------------------------------------------------------
+
+RMS_JOINTS = ("rms_shoulder_yaw", "rms_shoulder_pitch", "rms_elbow_pitch", "rms_wrist_pitch", "rms_wrist_yaw",
+              "rms_wrist_roll")
+MINIMASTER_JOINTS = ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow_pitch", "forearm_roll",
+                     "wrist_pitch", "wrist_yaw")
+"""The order of a mini-master sample's ``q``: an FTS arm's joints base to tip (``fts_<side>_<joint>``)."""
+
+# --- hand controllers ------------------------------------------------------------------------------------
+
+FRAMES = ("body", "tool", "camera")
+"""FTS rate frames of the hand controllers (``hand_controller``)."""
+SCALES = ("coarse", "vernier")
+GRIPS = ("open", "close")
+
+# --- command authority (seed WH-31) -------------------------------------------------------------------------
+
+AUTHORITY_ACTIONS = ("request", "release", "grant", "deny", "takeover")
+
+# --- the simulated link ---------------------------------------------------------------------------------------
+
+MAX_DELAY_S = 10.0
+"""Each one-way delay of the link is in [0, MAX_DELAY_S] s."""
+MAX_JITTER_S = 2.0
+MAX_LOOP_DELAY_S = 2 * MAX_DELAY_S
+
+# --- cameras, monitors and lights ---------------------------------------------------------------------------
+
+MONITORS = ("primary", "secondary_1", "secondary_2")
+"""The aft-deck monitors: the 9 in primary and two 5 in secondaries (seed WH-19, WH-20)."""
+PTZ_AXES = ("pan", "tilt", "fovy")
+LIGHT_DIM_LEVEL = 0.3
+"""The level a panel's DIM position sends (a convention of the stations, assumption)."""
+
+# --- objects ----------------------------------------------------------------------------------------------------
+
+ORUS = ("oru", "oru_spare")
+"""The free orbital replacement units of the scene: what a hand grasps and ``State.poses`` reports."""
+POSE_SITES = ("fts_left_tool", "fts_right_tool", "fts_body", "rms_end_effector")
+"""The control points whose world pose ``State.poses`` reports (besides the ORUs and ``hc_frame``)."""
+
+# --- backup-switch discretes (seed WH-28) -------------------------------------------------------------------
+
+MAX_DISCRETES = 32
+"""Every command may carry ``"discretes": {name: bool}``, a station's backup-switch flags."""
+DISCRETE_NAME = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
+"""A discrete's name: lower-case letters, digits and ``_``, starting with a letter, at most 40 characters."""

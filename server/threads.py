@@ -1,0 +1,80 @@
+"""One helper for every thread that paces itself: the robot loop, a station's refresh, input, predictor and
+overlay threads (docs/architecture.md, "Threads").
+
+Standard library only, so any layer may use it. A step that raises is logged and the loop goes on: a bug in
+one tick must never end the loop that keeps the arms safe or the page alive.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+_log = logging.getLogger(__name__)
+
+
+class Periodic:
+    """Calls ``step()`` every ``period_s`` on a daemon thread named ``name`` until :meth:`stop`.
+
+    Pacing sleeps (``Event.wait``), never spins: a spinning Python thread starves Zenoh's callback threads of
+    the GIL (STACK-NOTES, Zenoh).
+
+    Args:
+        name: The thread's name, as the thread list in docs/architecture.md gives it.
+        period_s: Target period; ``0`` calls ``step`` back to back (a step that blocks on its own work).
+        step: One iteration.
+        fixed_schedule: Keep the mean rate (deadlines advance by ``period_s``; after a stall they restart
+            from now instead of bursting). Otherwise wait ``period_s`` minus the step's own duration.
+        stop_event: Share a stop event with other threads (one ``set`` stops them all); a new one by default.
+    """
+
+    def __init__(self, name: str, period_s: float, step: Callable[[], object], fixed_schedule: bool = False,
+                 stop_event: threading.Event | None = None) -> None:
+        if not period_s >= 0.0:
+            raise ValueError(f"{name}: period must be >= 0 s, got {period_s!r}")
+        self.name = name
+        self.period_s = period_s
+        self._step = step
+        self._fixed = fixed_schedule
+        self.stop_event = stop_event or threading.Event()
+        self._thread: threading.Thread | None = None
+        self.failures = 0
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> Periodic:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stops and joins the thread; safe before :meth:`start` and twice."""
+        self.stop_event.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=timeout)
+
+    def _run(self) -> None:
+        period = self.period_s
+        next_t = time.monotonic()
+        while not self.stop_event.is_set():
+            t0 = time.monotonic()
+            try:
+                self._step()
+            except Exception:
+                self.failures += 1
+                _log.exception("%s: step failed", self.name)
+            if self._fixed:
+                next_t += period
+                now = time.monotonic()
+                if next_t < now:
+                    next_t = now
+                wait = next_t - now
+            else:
+                wait = period - (time.monotonic() - t0)
+            if wait > 0.0:
+                self.stop_event.wait(wait)
