@@ -9,41 +9,20 @@ exactly as an operator or a remote script does.
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from procedures.conditions import CONDITIONS, Condition, ProcedureError, parse_condition
+from procedures.verbs import VERBS
+
+__all__ = ["CONDITIONS", "LIBRARY", "VERBS", "Condition", "EMove", "Procedure", "ProcedureError", "Step", "load",
+           "load_library", "parse_condition"]
+
 LIBRARY = Path(__file__).resolve().parent / "library"
-
-VERBS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    # verb: (required arguments, optional arguments)
-    "mode": (("arm", "mode"), ()),
-    "move_tool": (("arm", "position"), ("frame", "rpy_deg", "quat", "until_contact", "speed")),
-    "approach": (("arm", "object"), ("height", "yaw_deg")),
-    "grasp": (("arm", "object"), ()),
-    "release": (("arm",), ()),
-    "lift": (("arm",), ("height",)),
-    "place": (("arm", "target"), ("height", "speed")),
-    "seat": (("arm", "target"), ("until_contact", "depth", "speed")),
-    "fly_to": (("position",), ("frame", "rpy_deg", "quat")),
-    "rms_offset": (("offset",), ()),
-    "point_camera": (("camera",), ("pan", "tilt", "fovy")),
-    "lights": (("levels",), ()),
-    "confirm": (("prompt",), ()),
-    "check": (("condition",), ()),
-    "verify": (("object", "target"), ("tolerance_mm", "tolerance_deg")),
-    "wait": (("seconds",), ()),
-    "stow": (("arm",), ()),
-}
-"""What a step may do (docs/procedures.md describes each)."""
-
-CONDITIONS = ("estop_clear", "arm_mode", "hand_empty", "holding", "object_at", "link_ok")
-
-
-class ProcedureError(ValueError):
-    """A procedure file that does not validate; the message names the file and the step."""
+STEP_KEYS = ("verb", "title", "confirm")
+"""Keys of a step table that are not the verb's arguments."""
 
 
 @dataclass(frozen=True)
@@ -57,23 +36,20 @@ class Step:
     @property
     def arms(self) -> tuple[str, ...]:
         """The arms this step drives: an operator taking one of them over suspends the step."""
-        if self.verb in ("fly_to", "rms_offset"):
-            return ("rms",)
-        arm = self.args.get("arm")
-        return (arm,) if isinstance(arm, str) and self.verb not in ("mode", "stow") else ()
+        spec = VERBS.get(self.verb)
+        return spec.arms(self.args) if spec is not None else ()
+
+    @property
+    def waits_for_operator(self) -> bool:
+        """A confirmation point: marked ``confirm = true``, or a verb that always is one (``confirm``)."""
+        spec = VERBS.get(self.verb)
+        return self.confirm or (spec is not None and spec.waits_for_operator)
 
 
 @dataclass(frozen=True)
 class EMove:
     name: str
     steps: tuple[Step, ...]
-
-
-@dataclass(frozen=True)
-class Condition:
-    kind: str
-    args: tuple[str, ...]
-    text: str
 
 
 @dataclass(frozen=True)
@@ -91,37 +67,14 @@ class Procedure:
         return tuple((i, s) for i, e in enumerate(self.emoves) for s in e.steps)
 
 
-def parse_condition(text: str, where: str) -> Condition:
-    """``"estop_clear"``, ``"arm_mode rms hold"``, ``"hand_empty fts_left"``, ``"holding fts_left oru"``,
-    ``"object_at oru receptacle_target"``, ``"link_ok"``."""
-    parts = text.split()
-    if not parts or parts[0] not in CONDITIONS:
-        raise ProcedureError(f"{where}: unknown condition {text!r}; conditions: {', '.join(CONDITIONS)}")
-    need = {"estop_clear": 0, "link_ok": 0, "arm_mode": 2, "hand_empty": 1, "holding": 2, "object_at": 2}[parts[0]]
-    if len(parts) - 1 != need:
-        raise ProcedureError(f"{where}: condition {parts[0]} takes {need} argument(s), got {text!r}")
-    return Condition(parts[0], tuple(parts[1:]), text)
-
-
 def _check_step(d: dict[str, Any], where: str) -> Step:
     verb = d.get("verb")
-    if verb not in VERBS:
+    spec = VERBS.get(verb) if isinstance(verb, str) else None
+    if spec is None:
         raise ProcedureError(f"{where}: unknown verb {verb!r}; verbs: {', '.join(VERBS)}")
-    required, optional = VERBS[verb]
-    args = {k: v for k, v in d.items() if k not in ("verb", "title", "confirm")}
-    missing = [k for k in required if k not in args]
-    unknown = [k for k in args if k not in required + optional]
-    if missing or unknown:
-        raise ProcedureError(f"{where} ({verb}): missing {missing} / unknown {unknown} argument(s)")
-    for key in ("position", "offset", "rpy_deg"):
-        if key in args:
-            v = args[key]
-            if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, int | float) and math.isfinite(x)
-                                                                 for x in v)):
-                raise ProcedureError(f"{where} ({verb}): {key} must be 3 finite numbers, got {v!r}")
-    if verb == "check":
-        parse_condition(str(args["condition"]), where)
-    return Step(verb=verb, args=args, title=str(d.get("title", verb)), confirm=bool(d.get("confirm", False)))
+    args = {k: v for k, v in d.items() if k not in STEP_KEYS}
+    spec.validate(args, where)
+    return Step(verb=spec.name, args=args, title=str(d.get("title", verb)), confirm=bool(d.get("confirm", False)))
 
 
 def load(path: Path) -> Procedure:

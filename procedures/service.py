@@ -3,14 +3,12 @@ its status on ``<prefix>/procedure/status`` (the robot side echoes it in ``fts/s
 
 It is a bus client like any station: its commands carry the ``station`` that started the procedure, so
 command authority applies to them, and on a delayed link they travel it. The robot side's composition
-root starts one (server/app.py); ``fts-client run-procedure NAME`` drives it.
+root starts one with the robot side (fts_workstation/robot.py); ``fts-client run-procedure NAME`` drives it.
 """
 
 from __future__ import annotations
 
-import logging
 import queue
-import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -25,10 +23,7 @@ from server.protocol.client import Client
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
 from server.protocol.poses import poses_rp
-
-_log = logging.getLogger(__name__)
-
-ACTIONS = ("list", "start", "pause", "resume", "abort", "confirm", "status")
+from server.threads import Periodic
 
 
 def bus_sender(bus: Bus, keys: Keys, station: str | None, timeout: float = 30.0):  # noqa: ANN201
@@ -106,32 +101,33 @@ class ProcedureService:
         # time that showed up in the telemetry latency of everything else).
         self.client = None if local is not None else Client(bus=bus, prefix=self.keys.prefix)
         self.runner: Runner | None = None
-        self._period = 1.0 / rate_hz
         self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
         self._sub = bus.serve(self.keys.cmd("procedure"), self._requests.put)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="procedures", daemon=True)
+        # The service outlives any bug in one step (logged and counted), as the robot side's loop does.
+        self._loop = Periodic("procedures", 1.0 / rate_hz, self._step)
+        self._closed = False
         self._sites: dict | None = None
         self._last_published = 0.0
         self._last_status: dict[str, Any] | None = None
 
+    @property
+    def running(self) -> bool:
+        """Whether the service's thread is alive (started and not stopped)."""
+        return self._loop.running
+
     def start(self) -> ProcedureService:
-        self._thread.start()
+        self._loop.start()
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
+        """Stops the thread and closes the service's verb and client; safe before :meth:`start` and twice."""
+        self._loop.stop()
+        if self._closed:
+            return
+        self._closed = True
         self._sub.close()
         if self.client is not None:
             self.client.close()
-
-    def _run(self) -> None:
-        while not self._stop.wait(self._period):
-            try:
-                self._step()
-            except Exception:  # the service outlives any bug in one step, as the robot side's loop does
-                _log.exception("procedure service step failed")
 
     def _step(self) -> None:
         while True:
