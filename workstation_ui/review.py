@@ -2,10 +2,11 @@
 sequences"): REVIEW on the PROC page plays the whole selected procedure on a robot side built inside the
 station's process, faster than real time, and the operator watches it as the review phantom.
 
-- The local robot side is the robot side's own code, not a model of it: :class:`server.sim.SimLoop` under
-  :class:`server.bridge.SimNode` on a :class:`MemoryBus`, stepped by hand on this module's thread (exactly as
-  ``tests/test_procedures/harness.py`` does), driven by :class:`procedures.runner.Runner` through the bus
-  contract: the runner the procedure service will run, on the same physics (contacts, grasp welds, latches).
+- The local robot side is the robot side's own code, not a model of it:
+  :class:`server.bridge.local.LocalRobot` (a :class:`server.sim.SimLoop` under a :class:`server.bridge.SimNode`
+  on a :class:`MemoryBus`, the one the procedure tests use), stepped by hand on this module's thread, driven
+  by :class:`procedures.runner.Runner` through the bus contract: the runner the procedure service will run,
+  on the same physics (contacts, grasp welds, latches).
   A step that would stall, a refused command or a failed ``verify`` fails the review the way it would fail
   the run.
 - It starts from the robot as the latest telemetry shows it (:func:`seed_loop`): joint positions, the ORUs'
@@ -38,11 +39,8 @@ import numpy as np
 from procedures.model import Procedure, load_library
 from procedures.runner import Runner
 from procedures.service import bus_sender
-from server.bridge import SimNode
-from server.protocol import Keys, MemoryBus, codec
+from server.bridge.local import LocalRobot
 from server.protocol import messages as msg
-from server.protocol.client import Client
-from server.protocol.poses import poses_rp
 from server.sim import SimLoop
 from server.sim.exceptions import SimError
 from server.sim.grasp import OBJECTS
@@ -130,7 +128,7 @@ def seed_loop(loop: SimLoop, state: msg.State) -> list[str]:
 def listing_mismatch(proc: Procedure, listed: ProcedureInfo) -> str | None:
     """None if the station's copy of a procedure has the steps the robot side lists, else the first
     difference."""
-    local = [(proc.emoves[i].name, s.title, s.verb, s.confirm or s.verb == "confirm") for i, s in proc.steps]
+    local = [(proc.emoves[i].name, s.title, s.verb, s.waits_for_operator) for i, s in proc.steps]
     remote = [(s.emove, s.title, s.verb, s.confirm) for s in listed.steps]
     if len(local) != len(remote):
         return f"{len(local)} steps here, {len(remote)} on the robot side"
@@ -279,34 +277,27 @@ class ProcedureReview:
         loop = SimLoop(world)
         notes = seed_loop(loop, job.state)
         self._publish_pose(loop)  # the phantom starts where the robot is, not where the last review ended
-        t = [0.0]  # review time: the local robot side's clocks and the runner's
-        bus = MemoryBus()
-        node = SimNode(loop, bus, Keys(), state_rate_hz=REVIEW_STATE_HZ, monotonic=lambda: t[0])
-        client = Client(bus=bus, station=self.station, timeout=5.0)
+        # Review time: the local robot side's clock and the runner's; it stood at 0 through the first step.
+        robot = LocalRobot(loop=loop, station=self.station, state_rate_hz=REVIEW_STATE_HZ, first_step_s=REVIEW_DT)
         try:
-            node.step(REVIEW_DT)
-            t[0] += REVIEW_DT
+            robot.t += REVIEW_DT
             if self._sites is None:
-                info = codec.decode(msg.Info, bus.request("fts/info", b""))
-                self._sites = poses_rp(info.sites)
-            runner = Runner(proc, bus_sender(bus, Keys(), self.station), self._sites, clock=lambda: t[0])
-            state = client.latest_state
-            assert state is not None, "the local robot side publishes on its first step"
+                self._sites = robot.sites
+            runner = Runner(proc, bus_sender(robot.bus, robot.keys, self.station), self._sites,
+                            clock=lambda: robot.t)
             try:
-                runner.start(state)
+                runner.start(robot.state)
             except RuntimeError as exc:
                 self._set(job, state="failed", message=f"review failed: {exc}")
                 self._publish_pose(loop)
                 return
-            self._step_through(job, loop, node, client, runner, t, notes)
+            self._step_through(job, robot, runner, notes)
         finally:
-            client.close()
-            node.close()
-            bus.close()
+            robot.close()
 
-    def _step_through(self, job: _Job, loop: SimLoop, node: SimNode, client: Client, runner: Runner,
-                      t: list[float], notes: list[str]) -> None:
-        start_t = t[0]
+    def _step_through(self, job: _Job, robot: LocalRobot, runner: Runner, notes: list[str]) -> None:
+        loop = robot.loop
+        start_t = robot.t
         durations: list[float] = []
         step_started = start_t
         confirms = 0
@@ -314,7 +305,7 @@ class ProcedureReview:
         self._set(job, state="running", message="; ".join(notes), steps=runner.status.steps)
         while not runner.finished:
             self._live(job)
-            review_s = t[0] - start_t
+            review_s = robot.t - start_t
             lead = review_s - (self._clock() - wall0) * self.speed
             if lead > 0.0:
                 time.sleep(min(lead / self.speed, 0.05))  # ahead of speed x real time: never faster
@@ -323,30 +314,26 @@ class ProcedureReview:
                 wall0 = self._clock() - (review_s + BATCH_S) / self.speed  # behind: no burst to catch up
             t_busy = self._clock()
             for _ in range(max(1, round(BATCH_S / REVIEW_DT))):
-                t[0] += REVIEW_DT
-                node.step(REVIEW_DT)
-                state = client.latest_state
-                assert state is not None
-                runner.tick(state)
+                runner.tick(robot.step(REVIEW_DT))
                 if runner.status.state == "confirm":
                     runner.confirm()  # the review passes each marked point itself; the run will wait there
                     confirms += 1
                 while len(durations) < min(runner.status.step, runner.status.steps):
-                    durations.append(t[0] - step_started)
-                    step_started = t[0]
-                if runner.finished or t[0] - start_t > self.max_review_s:
+                    durations.append(robot.t - step_started)
+                    step_started = robot.t
+                if runner.finished or robot.t - start_t > self.max_review_s:
                     break
             self.wall_busy_s += self._clock() - t_busy
             self._publish_pose(loop)
             st = runner.status
-            self._set(job, step=st.step, emove=st.emove, step_title=st.step_title, sim_s=t[0] - start_t,
-                      wall_s=self._clock() - wall0, step_elapsed_s=t[0] - step_started, durations=tuple(durations),
+            self._set(job, step=st.step, emove=st.emove, step_title=st.step_title, sim_s=robot.t - start_t,
+                      wall_s=self._clock() - wall0, step_elapsed_s=robot.t - step_started, durations=tuple(durations),
                       confirms=confirms)
-            if not runner.finished and t[0] - start_t > self.max_review_s:
+            if not runner.finished and robot.t - start_t > self.max_review_s:
                 runner.abort(f"not finished after {self.max_review_s:g} s of review time")
                 break
         st = runner.status
-        total = t[0] - start_t
+        total = robot.t - start_t
         if st.state == "done":
             message = f"review complete: {st.steps} steps, {total:.1f} s"
             if confirms:

@@ -12,23 +12,10 @@ import pytest
 
 from procedures import ProcedureError, Runner, load, load_library
 from server.protocol.messages import TranslationInput
-from server.sim import SimLoop
-from tests.test_procedures.harness import LocalRobot
+from tests.test_procedures.harness import ProcedureRobot
 
 
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
-
-
-@pytest.fixture
-def robot(world):
-    r = LocalRobot(world)
-    yield r
-    r.close()
-
-
-def runner(robot: LocalRobot, name: str) -> Runner:
+def runner(robot: ProcedureRobot, name: str) -> Runner:
     r = Runner(load_library()[name], robot.send, robot.sites, clock=lambda: robot.t)
     r.start(robot.state)
     return r
@@ -67,7 +54,7 @@ def test_a_bad_procedure_file_is_refused_naming_the_problem(tmp_path: Path, text
     assert fragment in str(exc.value)
 
 
-def test_the_oru_changeout_seats_the_spare_within_2_mm_and_2_deg(robot: LocalRobot, monkeypatch) -> None:  # noqa: ANN001
+def test_the_oru_changeout_seats_the_spare_within_2_mm_and_2_deg(robot: ProcedureRobot, monkeypatch) -> None:  # noqa: ANN001
     grasping = robot.node.loop.grasping
     seated_at_release: dict[str, tuple[float, float]] = {}
     release = grasping.release
@@ -98,7 +85,7 @@ def test_the_oru_changeout_seats_the_spare_within_2_mm_and_2_deg(robot: LocalRob
 
 
 @pytest.mark.parametrize("name", ["rms_to_worksite", "camera_survey", "fts_unstow", "fts_stow"])
-def test_every_other_procedure_runs_to_completion(robot: LocalRobot, name: str) -> None:
+def test_every_other_procedure_runs_to_completion(robot: ProcedureRobot, name: str) -> None:
     r = runner(robot, name)
     robot.run(r, 120.0, each=auto_confirm(r))
     assert r.status.state == "done", r.status.message
@@ -114,7 +101,7 @@ def test_every_other_procedure_runs_to_completion(robot: LocalRobot, name: str) 
         assert all(m == "hold" for m in state.mode.values())
 
 
-def test_a_confirmation_point_waits_for_the_operator(robot: LocalRobot) -> None:
+def test_a_confirmation_point_waits_for_the_operator(robot: ProcedureRobot) -> None:
     r = runner(robot, "rms_to_worksite")
     robot.run(r, 5.0)
     assert r.status.state == "confirm" and r.status.step_title == "Fly the FTS down to the worksite"
@@ -126,7 +113,7 @@ def test_a_confirmation_point_waits_for_the_operator(robot: LocalRobot) -> None:
     assert r.status.state == "done"
 
 
-def test_pause_resume_and_abort_leaves_every_arm_in_hold(robot: LocalRobot) -> None:
+def test_pause_resume_and_abort_leaves_every_arm_in_hold(robot: ProcedureRobot) -> None:
     r = runner(robot, "fts_unstow")
     robot.run(r, 3.0)
     assert r.status.state == "running"
@@ -146,7 +133,7 @@ def test_pause_resume_and_abort_leaves_every_arm_in_hold(robot: LocalRobot) -> N
     assert np.max(np.abs(robot.node.loop.servos.setpoint - q)) < 1e-6, "every arm holds"
 
 
-def test_a_failed_precondition_refuses_with_the_reason(robot: LocalRobot) -> None:
+def test_a_failed_precondition_refuses_with_the_reason(robot: ProcedureRobot) -> None:
     robot.node.loop.set_mode("fts_right", "auto")
     d, m = robot.node.loop.world.data, robot.node.loop.world.model
     adr = m.jnt_qposadr[m.joint("oru_free").id]
@@ -157,7 +144,7 @@ def test_a_failed_precondition_refuses_with_the_reason(robot: LocalRobot) -> Non
         Runner(load_library()["oru_changeout"], robot.send, robot.sites, clock=lambda: robot.t).start(robot.state)
 
 
-def test_the_operator_takes_an_arm_over_mid_step_and_hands_it_back(robot: LocalRobot) -> None:
+def test_the_operator_takes_an_arm_over_mid_step_and_hands_it_back(robot: ProcedureRobot) -> None:
     r = runner(robot, "fts_unstow")
     robot.run(r, 2.0)
     assert r.status.step_title == "Left tool to ready" and r.status.state == "running"
@@ -179,7 +166,7 @@ def test_the_operator_takes_an_arm_over_mid_step_and_hands_it_back(robot: LocalR
 def test_a_step_is_judged_on_its_own_goal_not_the_previous_ones(world, tmp_path: Path) -> None:  # noqa: ANN001
     """With slow telemetry the first state after a new move still shows the last goal ``arrived``; the
     runner must wait for the goal it commanded."""
-    robot = LocalRobot(world, state_rate_hz=20.0)
+    robot = ProcedureRobot(world, state_rate_hz=20.0)
     try:
         tool = np.array(robot.state.poses["fts_right_tool"][:3])
         path = tmp_path / "two_moves.toml"

@@ -15,7 +15,7 @@ from procedures import Runner, load_library
 from procedures.service import describe
 from server.protocol import messages as m
 from server.sim import SimLoop
-from tests.test_procedures.harness import LocalRobot
+from tests.test_procedures.harness import ProcedureRobot
 from workstation_ui.model.procedures import ProcedureInfo, ReviewStatus
 from workstation_ui.review import ProcedureReview, seed_loop
 
@@ -33,7 +33,7 @@ def world():
 
 @pytest.fixture
 def robot(world):
-    r = LocalRobot(world)
+    r = ProcedureRobot(world)
     yield r
     r.close()
 
@@ -55,7 +55,7 @@ def wait_end(rev: ProcedureReview, timeout: float = 30.0) -> ReviewStatus:
     raise AssertionError(f"review still {rev.status()} after {timeout} s")
 
 
-def test_a_review_plays_the_procedure_paced_and_auto_confirmed(robot: LocalRobot, review: ProcedureReview) -> None:
+def test_a_review_plays_the_procedure_paced_and_auto_confirmed(robot: ProcedureRobot, review: ProcedureReview) -> None:
     review.start(1, "camera_survey", listed("camera_survey"), robot.state)
     assert review.status().state == "starting"
     status = wait_end(review)
@@ -69,7 +69,7 @@ def test_a_review_plays_the_procedure_paced_and_auto_confirmed(robot: LocalRobot
           f"{review.wall_busy_s:.2f} s")
 
 
-def test_seeding_puts_the_review_where_telemetry_says_the_robot_is(robot: LocalRobot) -> None:
+def test_seeding_puts_the_review_where_telemetry_says_the_robot_is(robot: ProcedureRobot) -> None:
     # Take the spare out of its slot with the left hand, leave the failed ORU floating half out of the receptacle.
     r = Runner(LIBRARY["oru_changeout"], robot.send, robot.sites, clock=lambda: robot.t)
     r.start(robot.state)
@@ -104,7 +104,7 @@ def test_seeding_puts_the_review_where_telemetry_says_the_robot_is(robot: LocalR
 
 
 def test_the_oru_pose_matters_a_displaced_oru_fails_the_review_at_its_precondition(
-        robot: LocalRobot, review: ProcedureReview) -> None:
+        robot: ProcedureRobot, review: ProcedureReview) -> None:
     loop = robot.node.loop
     loop.grasping._unlatch("oru")
     d, mdl = loop.world.data, loop.world.model
@@ -116,7 +116,7 @@ def test_the_oru_pose_matters_a_displaced_oru_fails_the_review_at_its_preconditi
     assert "precondition 'object_at oru receptacle_target' does not hold: oru is 5.0 cm" in status.message
 
 
-def test_a_review_is_cancelled_or_replaced_within_a_batch(robot: LocalRobot, review: ProcedureReview) -> None:
+def test_a_review_is_cancelled_or_replaced_within_a_batch(robot: ProcedureRobot, review: ProcedureReview) -> None:
     review.start(1, "oru_changeout", listed("oru_changeout"), robot.state)
     deadline = time.monotonic() + 20.0
     while review.status().state != "running" and time.monotonic() < deadline:
@@ -131,7 +131,7 @@ def test_a_review_is_cancelled_or_replaced_within_a_batch(robot: LocalRobot, rev
     assert (status.review_id, status.name, status.state) == (3, "camera_survey", "done")
 
 
-def test_a_copy_that_differs_from_the_robot_sides_listing_is_not_reviewed(robot: LocalRobot,
+def test_a_copy_that_differs_from_the_robot_sides_listing_is_not_reviewed(robot: ProcedureRobot,
                                                                            review: ProcedureReview) -> None:
     info = listed("fts_stow")
     other = dataclasses.replace(info, steps=info.steps[:-1])
@@ -143,7 +143,7 @@ def test_a_copy_that_differs_from_the_robot_sides_listing_is_not_reviewed(robot:
     assert "no copy of make_tea" in wait_end(review).message
 
 
-def test_an_estopped_robot_is_reviewed_estopped(robot: LocalRobot, review: ProcedureReview) -> None:
+def test_an_estopped_robot_is_reviewed_estopped(robot: ProcedureRobot, review: ProcedureReview) -> None:
     state = dataclasses.replace(robot.state, estop=True)
     assert isinstance(state, m.State)
     review.start(1, "camera_survey", listed("camera_survey"), state)
