@@ -1,28 +1,31 @@
-"""Composition root of the robot side: the only place with threads, pacing and bus sessions."""
+"""The robot side's runtime: the loop thread, the render thread and their pacing around a :class:`SimNode` on
+the simulated link.
+
+It imports no layer above ``server``: services that run beside the node (the procedure service) are built
+by the composition root (``fts_workstation/robot.py``) and handed in with :meth:`RobotSide.add_service`.
+"""
 
 from __future__ import annotations
 
-import argparse
 import copy
 import logging
 import os
-import signal
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless, CPU only
 
-from procedures import load_library  # noqa: E402
-from procedures.service import LocalLink, ProcedureService  # noqa: E402
 from server.bridge.authority import AuthorityConfig  # noqa: E402
 from server.bridge.node import SimNode  # noqa: E402
-from server.bridge.video import RenderJob, VideoFeed, VideoSettings, encode_jpeg, parse_size  # noqa: E402
+from server.bridge.video import RenderJob, VideoFeed, VideoSettings, encode_jpeg  # noqa: E402
 from server.link import LinkedBus, LinkModel, LinkParams  # noqa: E402
 from server.protocol.bus import Bus  # noqa: E402
 from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
 from server.sim.cameras import CameraRenderer  # noqa: E402
 from server.sim.loop import SimLoop  # noqa: E402
+from server.threads import Periodic  # noqa: E402
 
 _log = logging.getLogger(__name__)
 
@@ -38,7 +41,6 @@ class RobotSideSettings:
         video: Camera video (rate 0 turns it off: no render thread, no EGL context).
         authority: Command-authority rules and timeouts.
         link: The simulated space-ground link at start-up (``link`` changes it at run time).
-        procedures: Run the procedure service (``fts/cmd/procedure``).
     """
 
     tick_hz: float = 100.0
@@ -48,7 +50,6 @@ class RobotSideSettings:
     video: VideoSettings = field(default_factory=VideoSettings)
     authority: AuthorityConfig = field(default_factory=AuthorityConfig)
     link: LinkParams = field(default_factory=LinkParams)
-    procedures: bool = True
 
 
 class RenderSlot:
@@ -96,6 +97,18 @@ class RenderStats:
     errors: int = 0
 
 
+class Service(Protocol):
+    """Something that runs beside the robot side and starts and stops with it (the procedure service)."""
+
+    @property
+    def running(self) -> bool: ...
+
+    def start(self) -> object: ...
+
+    def stop(self) -> None:
+        """Stops it; safe before ``start``."""
+
+
 class RobotSide:
     """Runs a :class:`SimNode` on a bus in real time on its own thread.
 
@@ -103,29 +116,26 @@ class RobotSide:
         bus: The bus to serve on; the caller owns it and closes it after :meth:`stop`.
         settings: Rates.
         loop: A prepared sim loop (a fresh one by default).
+        procedure_names: The procedures ``fts/info`` lists (served by a service added with :meth:`add_service`).
     """
 
-    def __init__(self, bus: Bus, settings: RobotSideSettings | None = None, loop: SimLoop | None = None) -> None:
+    def __init__(self, bus: Bus, settings: RobotSideSettings | None = None, loop: SimLoop | None = None,
+                 procedure_names: tuple[str, ...] = ()) -> None:
         self.settings = settings or RobotSideSettings()
         self.loop = loop or SimLoop()
-        keys = Keys(self.settings.prefix)
+        self.keys = Keys(self.settings.prefix)
         # Everything the robot side says or hears crosses the link (ARCHITECTURE.md section 7); with an
         # ideal link the wrapper passes calls straight through.
         self.link = LinkModel(self.settings.link)
-        self.link_bus = LinkedBus(bus, self.link, video_prefix=f"{keys.prefix}/video/")
-        library = load_library() if self.settings.procedures else {}
-        self.node = SimNode(self.loop, self.link_bus, keys, self.settings.state_rate_hz,
+        self.link_bus = LinkedBus(bus, self.link, video_prefix=f"{self.keys.prefix}/video/")
+        self.node = SimNode(self.loop, self.link_bus, self.keys, self.settings.state_rate_hz,
                             video=self.settings.video, authority=self.settings.authority, link=self.link,
-                            link_bus=self.link_bus, procedures=tuple(library))
-        # The procedure executive sits on the robot's side of the link (local autonomy, seed MS-08): it
-        # commands the node directly, authority and refusals included, while stations reach the service
-        # itself (its verb and status) through the link like everything else.
-        self.procedures = ProcedureService(
-            self.link_bus, keys, library,
-            local=LocalLink(self.node.submit, self.node.add_state_listener, self.node.set_procedure_status),
-        ) if self.settings.procedures else None
+                            link_bus=self.link_bus, procedures=tuple(procedure_names))
+        self.services: list[Service] = []
         self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        # Fixed schedule: the mean rate holds, and after a stall the deadlines restart from now (no burst).
+        self._ticker = Periodic("robot-side-loop", 1.0 / self.settings.tick_hz, self._tick, fixed_schedule=True,
+                                stop_event=self._stop)
         self._render_thread: threading.Thread | None = None
         self.render_stats = RenderStats()
         self._slot = RenderSlot()
@@ -134,29 +144,41 @@ class RobotSide:
         self._render_model = copy.deepcopy(self.loop.world.model) if self.settings.video.enabled else None
         if self._render_model is not None:
             self.node.video.sink = self._slot.put
+        self._t_start = self._t_last = 0.0
         self.wall_elapsed = 0.0
         self.sim_elapsed = 0.0
         self.dropped_s = 0.0
         self.node.extra_diagnostics = lambda: {"real_time_factor": self.real_time_factor, "dropped_s": self.dropped_s,
                                                "wall_elapsed_s": self.wall_elapsed}
 
+    def add_service(self, service: Service) -> Service:
+        """Runs ``service`` with the robot side: started after the loop thread (at once if that already
+        runs), stopped before it, in the reverse order of adding."""
+        self.services.append(service)
+        if self._ticker.running:
+            service.start()
+        return service
+
+    @property
+    def running(self) -> bool:
+        return self._ticker.running
+
     def start(self) -> RobotSide:
         if self._render_model is not None:
             self._render_thread = threading.Thread(target=self._render, name="robot-side-render", daemon=True)
             self._render_thread.start()
-        self._thread = threading.Thread(target=self._run, name="robot-side", daemon=True)
-        self._thread.start()
-        if self.procedures is not None:
-            self.procedures.start()
+        self._t_start = self._t_last = time.monotonic()
+        self._ticker.start()
+        for service in self.services:
+            service.start()
         return self
 
     def stop(self) -> None:
-        if self.procedures is not None and self.procedures._thread.is_alive():
-            self.procedures.stop()
+        for service in reversed(self.services):
+            service.stop()
         self._stop.set()
         self._slot.close()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        self._ticker.stop()
         if self._render_thread is not None:
             self._render_thread.join(timeout=5.0)
         self.node.close()
@@ -172,33 +194,22 @@ class RobotSide:
     def real_time_factor(self) -> float:
         return self.sim_elapsed / self.wall_elapsed if self.wall_elapsed > 0 else 0.0
 
-    def _run(self) -> None:
-        period = 1.0 / self.settings.tick_hz
-        start = last = time.monotonic()
-        next_wake = start + period
-        while not self._stop.is_set():
-            now = time.monotonic()
-            dt = now - last
-            last = now
-            if dt > self.settings.max_catch_up_s:
-                self.dropped_s += dt - self.settings.max_catch_up_s
-                dt = self.settings.max_catch_up_s
-            t0 = self.loop.sim_time
-            try:
-                self.node.step(dt)
-            except Exception:  # the loop must outlive any bug in one tick; it is logged, never silent
-                _log.exception("robot-side tick failed")
+    def _tick(self) -> None:
+        """One tick of the loop thread: the sim advances by the wall time since the last tick, capped after a
+        stall (the rest is dropped and counted). A failing tick is logged by :class:`Periodic`, and the loop
+        goes on."""
+        now = time.monotonic()
+        dt = now - self._t_last
+        self._t_last = now
+        if dt > self.settings.max_catch_up_s:
+            self.dropped_s += dt - self.settings.max_catch_up_s
+            dt = self.settings.max_catch_up_s
+        t0 = self.loop.sim_time
+        try:
+            self.node.step(dt)
+        finally:
             self.sim_elapsed += self.loop.sim_time - t0
-            self.wall_elapsed = time.monotonic() - start
-            # Pace with sleep, never a busy wait: a spinning thread starves Zenoh's callback threads
-            # of the GIL (STACK-NOTES, Zenoh GIL pitfall).
-            next_wake += period
-            delay = next_wake - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_wake = time.monotonic()
-
+            self.wall_elapsed = time.monotonic() - self._t_start
 
     def _render(self) -> None:
         """The render thread: the only thread that touches the renderer (EGL binds it to its creator), and
@@ -243,90 +254,3 @@ class RobotSide:
                     stats.encode_s += t3 - t2
         finally:
             renderer.close()
-
-
-def build_parser() -> argparse.ArgumentParser:
-    from server.protocol.zenoh_bus import DEFAULT_ENDPOINT, add_zenoh_arguments
-
-    parser = argparse.ArgumentParser(prog="fts-workstation sim", description="Run the robot side only.")
-    parser.add_argument("--prefix", default=DEFAULT_PREFIX, help="key prefix (default %(default)s)")
-    parser.add_argument("--state-rate", type=float, default=60.0, help="telemetry rate in Hz")
-    defaults = VideoSettings()
-    parser.add_argument("--video-rate", type=float, default=defaults.rate_hz,
-                        help="frames per second per routed camera; 0 turns video off (default %(default)s)")
-    parser.add_argument("--video-size", default=f"{defaults.width}x{defaults.height}", metavar="WxH",
-                        help="video image size (default %(default)s)")
-    parser.add_argument("--video-quality", type=int, default=defaults.jpeg_quality,
-                        help="JPEG quality 1-95 (default %(default)s)")
-    add_authority_arguments(parser)
-    add_link_arguments(parser)
-    add_zenoh_arguments(parser, default_listen=(DEFAULT_ENDPOINT,))
-    return parser
-
-
-def add_link_arguments(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_argument_group("space-ground link (fts/cmd/link changes it at run time)")
-    group.add_argument("--delay", type=float, default=None, metavar="S", help="one-way delay each way, s (0..10)")
-    group.add_argument("--delay-up", type=float, default=None, metavar="S", help="uplink delay, s (overrides --delay)")
-    group.add_argument("--delay-down", type=float, default=None, metavar="S",
-                       help="downlink delay, s (overrides --delay)")
-    group.add_argument("--jitter", type=float, default=0.0, metavar="S", help="added uniform 0..S per message")
-    group.add_argument("--loss", type=float, default=0.0, metavar="P", help="message loss probability [0, 1)")
-    group.add_argument("--video-bps", type=float, default=0.0, metavar="BPS", help="video bandwidth cap (0: none)")
-
-
-def link_from_args(args: argparse.Namespace) -> LinkParams:
-    """Raises LinkError for out-of-range values."""
-    both = args.delay or 0.0
-    up = args.delay_up if args.delay_up is not None else both
-    down = args.delay_down if args.delay_down is not None else both
-    return LinkParams(up, down, args.jitter, args.loss, args.video_bps).validated()
-
-
-def add_authority_arguments(parser: argparse.ArgumentParser) -> None:
-    d = AuthorityConfig()
-    group = parser.add_argument_group("command authority")
-    group.add_argument("--require-authority", action="store_true",
-                       help="refuse every command (but estop) while no station holds authority")
-    group.add_argument("--takeover-timeout", type=float, default=d.takeover_timeout_s, metavar="S",
-                       help="an unanswered takeover succeeds after S seconds (default %(default)s)")
-    group.add_argument("--holder-timeout", type=float, default=d.holder_timeout_s, metavar="S",
-                       help="a holder silent for S seconds loses authority and the arms hold (default %(default)s)")
-
-
-def authority_from_args(args: argparse.Namespace) -> AuthorityConfig:
-    return AuthorityConfig(takeover_timeout_s=args.takeover_timeout, holder_timeout_s=args.holder_timeout,
-                           required=args.require_authority)
-
-
-def wait_for_signal() -> None:
-    """Blocks until SIGINT or SIGTERM."""
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
-    done.wait()
-
-
-def main(argv: list[str] | None = None) -> int:
-    from server.protocol.zenoh_bus import ZenohBus, settings_from_args
-
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        width, height = parse_size(args.video_size)
-        video = VideoSettings(rate_hz=args.video_rate, width=width, height=height, jpeg_quality=args.video_quality)
-        link = link_from_args(args)
-    except ValueError as exc:
-        parser.error(str(exc))
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    bus = ZenohBus(settings_from_args(args))
-    side = RobotSide(bus, RobotSideSettings(state_rate_hz=args.state_rate, prefix=args.prefix,
-                                            video=video, authority=authority_from_args(args),
-                                            link=link)).start()
-    _log.info("robot side running; zenoh listen=%s connect=%s", bus.settings.listen, bus.settings.connect)
-    try:
-        wait_for_signal()
-    finally:
-        side.stop()
-        bus.close()
-    return 0

@@ -1,0 +1,5 @@
+"""``python -m fts_workstation [sim|station] ...``: same as ``fts-workstation``."""
+
+from fts_workstation.cli import main
+
+raise SystemExit(main())
