@@ -4,7 +4,7 @@ One run, the embedded default as an operator uses it (ARCHITECTURE.md s.8: "the 
 real time on 2 cores with 3 camera streams and one browser"):
 
 1. in this process, the cost of one frame per camera (render + JPEG) on an idle renderer, for reference;
-2. ``python -m workstation_ui --port P --zenoh-listen tcp/127.0.0.1:Q`` (sim + station) in a subprocess;
+2. ``python -m fts_workstation --port P --zenoh-listen tcp/127.0.0.1:Q`` (sim + station) in a subprocess;
 3. one headless Debian chromium (playwright, never ``playwright install``) loads the station page;
 4. this process publishes a PanelState (station ``bench``) routing three cameras, twice a second, and
    subscribes to ``fts/video/*`` and ``fts/state`` over Zenoh;
@@ -127,7 +127,7 @@ def main() -> None:
     (ROOT / "artifacts").mkdir(exist_ok=True)
     log = open(ROOT / "artifacts" / "bench_cameras_workstation.log", "wb")  # noqa: SIM115
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONUNBUFFERED": "1"}
-    ws = subprocess.Popen([sys.executable, "-m", "workstation_ui", "--port", str(web), "--zenoh-listen", endpoint],
+    ws = subprocess.Popen([sys.executable, "-m", "fts_workstation", "--port", str(web), "--zenoh-listen", endpoint],
                           cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     bus = ZenohBus(ZenohSettings(connect=(endpoint,)))
     lock = threading.Lock()

@@ -242,7 +242,8 @@ class CountingBus(ZenohBus):
 
 
 def sim_phase(per_proc: list[int], seconds: float) -> SimRun:
-    from server.app import RobotSide, RobotSideSettings
+    from fts_workstation.robot import build_robot_side
+    from server.app import RobotSideSettings
     from server.bridge.video import VideoSettings
 
     endpoint = free_endpoint()
@@ -250,7 +251,7 @@ def sim_phase(per_proc: list[int], seconds: float) -> SimRun:
     try:
         # Video off: a render thread would spend its first second bringing up EGL/llvmpipe on the 2 cores
         # that the fan-out is being measured on, and with no station routing cameras it renders nothing.
-        side = RobotSide(bus, RobotSideSettings(state_rate_hz=RATE_HZ, video=VideoSettings(rate_hz=0.0)))
+        side = build_robot_side(bus, RobotSideSettings(state_rate_hz=RATE_HZ, video=VideoSettings(rate_hz=0.0)))
         assert side.node.keys.state == STATE_KEY
         with subscribers(endpoint, STATE_KEY, per_proc) as children:
             time.sleep(SETTLE_S)

@@ -66,7 +66,8 @@ def main() -> None:
 
     import zenoh
 
-    from server.app import RobotSide, RobotSideSettings
+    from fts_workstation.robot import build_robot_side
+    from server.app import RobotSideSettings
     from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 
     with socket.socket() as s:
@@ -76,7 +77,7 @@ def main() -> None:
     count = int(args.seconds * rate)
 
     bus = ZenohBus(ZenohSettings(listen=(endpoint,)))
-    side = RobotSide(bus, RobotSideSettings(state_rate_hz=rate))
+    side = build_robot_side(bus, RobotSideSettings(state_rate_hz=rate))
     sizes: list[int] = []
     bus_put = bus.put
     bus.put = lambda key, payload, attachment=None: (sizes.append(len(payload)), bus_put(key, payload, attachment))[1]  # type: ignore[method-assign]

@@ -9,7 +9,7 @@ import pytest
 
 from server.protocol.client import Client
 from tests.conftest import free_port
-from tests.test_integration.procs import running
+from tests.test_integration.procs import EMBEDDED, running
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -21,7 +21,7 @@ def workstation(tmp_path_factory):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     port = free_port()
     log = tmp_path_factory.mktemp("ws") / "workstation.log"
-    with running(["workstation_ui", "--port", str(port), "--zenoh-listen", endpoint], log):
+    with running([*EMBEDDED, "--port", str(port), "--zenoh-listen", endpoint], log):
         with Client(connect=[endpoint], timeout=3.0) as client:
             try:
                 client.wait_for_state(timeout=60.0)

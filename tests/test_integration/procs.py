@@ -12,11 +12,19 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
+# ``python -m`` arguments of the ``fts-workstation`` roles (fts_workstation/cli.py).
+EMBEDDED = ("fts_workstation",)
+SIM = ("fts_workstation", "sim")
+STATION = ("fts_workstation", "station")
+
 
 def python_env() -> dict[str, str]:
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
     env["PYTHONUNBUFFERED"] = "1"
+    # This checkout's packages first, whichever checkout the virtualenv's editable install maps: a child
+    # must run the code under test (and find a top-level package the install does not know yet).
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
     return env
 
 
@@ -53,14 +61,23 @@ def wait_for(predicate, timeout: float, what: str) -> None:  # noqa: ANN001
 
 
 @contextmanager
-def robot_side(log: Path, *args: str, timeout: float = 3.0) -> Iterator[tuple[str, object, subprocess.Popen]]:
-    """A robot side (``python -m server``) on a free loopback port, with ``args``; yields its endpoint, a
-    connected Client (``timeout`` for replies) and the process, once the first state has arrived."""
-    from server.protocol.client import Client
+def sim_process(log: Path, *args: str) -> Iterator[tuple[str, subprocess.Popen]]:
+    """The robot side in another process (``fts-workstation sim``, with ``args``) listening on a free loopback
+    endpoint; yields the endpoint and the process as soon as it runs (it may not publish yet)."""
     from tests.conftest import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with running(["server", "--zenoh-listen", endpoint, *args], log) as proc:
+    with running([*SIM, "--zenoh-listen", endpoint, *args], log) as proc:
+        yield endpoint, proc
+
+
+@contextmanager
+def robot_side(log: Path, *args: str, timeout: float = 3.0) -> Iterator[tuple[str, object, subprocess.Popen]]:
+    """:func:`sim_process` with a connected Client (``timeout`` for replies); yields the endpoint, the client
+    and the process once the first state has arrived (else fails with the robot side's log)."""
+    from server.protocol.client import Client
+
+    with sim_process(log, *args) as (endpoint, proc):
         with Client(connect=[endpoint], timeout=timeout) as client:
             try:
                 client.wait_for_state(timeout=60.0)

@@ -24,7 +24,7 @@ from server.protocol import messages as m
 from server.protocol.bus import Sample
 from server.protocol.client import Client
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
-from tests.test_integration.procs import ROOT, run_cli, running
+from tests.test_integration.procs import ROOT, SIM, run_cli, running, sim_process
 
 pytestmark = pytest.mark.zenoh
 
@@ -61,11 +61,8 @@ def session(endpoint: str, config: str | None, *, mode: str = "peer", timeout: f
 
 @contextmanager
 def direct(tmp: Path) -> Iterator[tuple[str, str]]:
-    from tests.conftest import free_port
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with running(["server", "--zenoh-config", "config/zenoh/robot.json5", "--zenoh-listen", endpoint,
-                  "--video-size", "160x120"], tmp / "sim.log"):
+    with sim_process(tmp / "sim.log", "--zenoh-config", "config/zenoh/robot.json5", "--video-size",
+                     "160x120") as (endpoint, _):
         yield endpoint, "peer"
 
 
@@ -79,7 +76,7 @@ def routed(tmp: Path) -> Iterator[tuple[str, str]]:
     try:
         # Peers behind a router with gossip off never hear of each other and the router does not relay
         # between them, so everyone joins the router as a client.
-        with running(["server", "--zenoh-config", "config/zenoh/robot-via-router.json5", "--zenoh-connect",
+        with running([*SIM, "--zenoh-config", "config/zenoh/robot-via-router.json5", "--zenoh-connect",
                       endpoint, "--zenoh-mode", "client", "--video-size", "160x120"], tmp / "sim.log"):
             yield endpoint, "client"
     finally:

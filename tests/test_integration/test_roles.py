@@ -18,7 +18,7 @@ from server.protocol import messages as m
 from server.protocol.bus import Sample
 from server.protocol.client import Client
 from tests.conftest import free_port
-from tests.test_integration.procs import running, wait_for
+from tests.test_integration.procs import STATION, running, sim_process, wait_for
 
 pytestmark = pytest.mark.zenoh
 
@@ -30,15 +30,15 @@ REFUSED = "station ssf does not hold command authority; afd does"
 def station(sid: str, endpoint: str, listen: str, port: int, *extra: str) -> list[str]:
     # Each station also listens, so the test's client can reach its pdp_press queryable and hear its panel
     # directly: with gossip scouting off, peers do not relay for each other.
-    return ["workstation_ui.cli", "station", "--station-id", sid, "--connect", endpoint, "--zenoh-listen", listen,
+    return [*STATION, "--station-id", sid, "--connect", endpoint, "--zenoh-listen", listen,
             "--port", str(port), *extra]
 
 
 def test_two_stations_and_a_client_share_one_robot_under_command_authority(tmp_path: Path) -> None:
-    endpoint, afd_ep, ssf_ep = (f"tcp/127.0.0.1:{free_port()}" for _ in range(3))
+    afd_ep, ssf_ep = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
     logs = tmp_path / "ssf-logs"
     t0 = time.monotonic()
-    with running(["server", "--zenoh-listen", endpoint, "--video-rate", "0"], tmp_path / "sim.log"), \
+    with sim_process(tmp_path / "sim.log", "--video-rate", "0") as (endpoint, _), \
             running(station("afd", endpoint, afd_ep, free_port()), tmp_path / "afd.log"), \
             running(station("ssf", endpoint, ssf_ep, free_port(), "--log-dir", str(logs)), tmp_path / "ssf.log"), \
             Client(connect=[endpoint, afd_ep, ssf_ep], timeout=3.0) as client:

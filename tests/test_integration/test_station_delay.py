@@ -13,7 +13,7 @@ import pytest
 
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 from tests.conftest import free_port
-from tests.test_integration.procs import running, wait_for
+from tests.test_integration.procs import sim_process, wait_for
 from workstation_ui.app import Station, StationSettings
 
 pytestmark = pytest.mark.zenoh
@@ -25,10 +25,9 @@ MAIN_LINK, LINK_LOOP_2 = (1, 3), (0, 1)
 
 @pytest.fixture(scope="module")
 def station(tmp_path_factory):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
     log = tmp_path_factory.mktemp("sim") / "sim.log"
     # 5 frames/s keeps the robot side's renderer from crowding the 2 cores; the overlay needs only a few.
-    with running(["server", "--zenoh-listen", endpoint, "--video-rate", "5", "--delay", str(DELAY_S)], log):
+    with sim_process(log, "--video-rate", "5", "--delay", str(DELAY_S)) as (endpoint, _):
         bus = ZenohBus(ZenohSettings(connect=(endpoint,)))
         st = Station(bus, StationSettings(station_id="afd", port=free_port())).start()
         try:

@@ -13,7 +13,7 @@ import pytest
 from server.protocol.client import Client
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 from tests.conftest import free_port
-from tests.test_integration.procs import running, wait_for
+from tests.test_integration.procs import sim_process, wait_for
 from workstation_ui.app import Station, StationSettings
 
 pytestmark = pytest.mark.zenoh
@@ -24,9 +24,9 @@ REVIEW, RUN, CONFIRM, MAIN = (2, 0), (2, 1), (2, 4), (3, 4)
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    endpoint, station_ep = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
+    station_ep = f"tcp/127.0.0.1:{free_port()}"
     log = tmp_path_factory.mktemp("sim") / "sim.log"
-    with running(["server", "--zenoh-listen", endpoint, "--video-rate", "0"], log):
+    with sim_process(log, "--video-rate", "0") as (endpoint, _):
         # The station listens too, so the script's client reaches its pdp_press queryable (peers do not route).
         bus = ZenohBus(ZenohSettings(connect=(endpoint,), listen=(station_ep,)))
         station = Station(bus, StationSettings(station_id="afd", port=free_port())).start()

@@ -12,8 +12,7 @@ from PIL import Image
 from server.protocol import codec
 from server.protocol import messages as m
 from server.protocol.bus import Sample
-from server.protocol.client import Client
-from tests.test_integration.procs import running
+from tests.test_integration.procs import robot_side
 
 pytestmark = pytest.mark.zenoh
 
@@ -25,16 +24,8 @@ def panel_state(seq: int, **monitors: str | None) -> bytes:
 
 
 def test_a_routed_camera_streams_jpeg_frames_and_an_unrouted_one_does_not(tmp_path) -> None:
-    from tests.conftest import free_port
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
     log = tmp_path / "sim.log"
-    with running(["server", "--zenoh-listen", endpoint, "--video-rate", "10"], log), \
-            Client(connect=[endpoint], timeout=3.0) as client:
-        try:
-            client.wait_for_state(timeout=60.0)
-        except Exception:
-            raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
+    with robot_side(log, "--video-rate", "10") as (_, client, _):
         info = client.info()
         assert info.video.rate_hz == 10.0 and (info.video.width, info.video.height) == (320, 240)
         assert "camera_ptz" in info.verbs and "fts_head" in info.video.cameras
