@@ -329,7 +329,8 @@ class RmsMove(StepVerb):
 class FlyTo(RmsMove):
     name = "fly_to"
     required = ("position",)
-    optional = ("frame", "rpy_deg", "quat")
+    # World frame only, as the bus verb is (a ``frame`` argument used to be accepted here and ignored).
+    optional = ("rpy_deg", "quat")
 
     def begin(self, ctx: StepContext, step: Step, state: msg.State) -> None:
         a = step.args

@@ -184,3 +184,35 @@ def test_a_step_is_judged_on_its_own_goal_not_the_previous_ones(world, tmp_path:
         assert np.linalg.norm(reached - second) < 0.002, "ended at the second goal, not on the first one's status"
     finally:
         robot.close()
+
+
+def test_the_step_verb_table_in_the_docs_is_the_registry() -> None:
+    """docs/procedures.md lists every verb of procedures/verbs.py with its arguments (``name``? optional)."""
+    import re
+
+    from procedures.verbs import VERBS
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "procedures.md").read_text()
+    table = doc[doc.index("## Step verbs"):doc.index("Conditions (")]
+    rows = [line.split("|")[1:3] for line in table.splitlines() if line.startswith("| `")]
+    documented = {}
+    for verb_cell, args_cell in rows:
+        (verb,) = re.findall(r"`(\w+)`", verb_cell)
+        required = tuple(re.findall(r"`(\w+)`(?!\?)", args_cell))
+        optional = tuple(re.findall(r"`(\w+)`\?", args_cell))
+        documented[verb] = (set(required), set(optional))
+    assert list(documented) == list(VERBS)
+    for name, spec in VERBS.items():
+        assert documented[name] == (set(spec.required), set(spec.optional)), name
+
+
+def test_each_verb_declares_its_mode_and_the_arms_it_drives() -> None:
+    from procedures.verbs import VERBS
+
+    assert {n: v.mode for n, v in VERBS.items() if v.mode} == {
+        "move_tool": "auto", "approach": "auto", "lift": "auto", "place": "auto", "seat": "auto",
+        "fly_to": "auto_sequence", "rms_offset": "auto_sequence"}
+    assert VERBS["fly_to"].arms({"position": [0, 0, 0]}) == ("rms",)
+    assert VERBS["grasp"].arms({"arm": "fts_left", "object": "oru"}) == ("fts_left",)
+    assert VERBS["mode"].arms({"arm": "fts_left", "mode": "auto"}) == ()
+    assert [n for n, v in VERBS.items() if v.waits_for_operator] == ["confirm"]
