@@ -5,22 +5,27 @@ time and reproducibly. The live system uses :mod:`server.link` on the bus instea
 
 from __future__ import annotations
 
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from server.bridge.mapping import state_message
+from server.bridge.verbs import INPUT_APPLY, VerbContext, decode_input, execute
 from server.protocol import messages as msg
+from server.protocol.errors import ProtocolError
 from server.sim import SimLoop
+from server.sim.exceptions import SimError
 from server.sim.world import World
-from workstation_ui.predictor import Predictor, apply, input_kind
+from workstation_ui.predictor import Predictor
 
 
 class DelayedRobot:
     """The robot side (a real :class:`SimLoop`) seen through ``d_up``/``d_down``, with the station's
-    :class:`Predictor` fed exactly what a station would feed it.
+    :class:`Predictor` fed exactly what a station would feed it. Commands and inputs reach the robot through
+    the robot side's own dispatch (:mod:`server.bridge.verbs`), without authority; what it refuses is
+    counted in :attr:`refused`.
 
     Args:
         world: The robot's world (reset here); the predictor builds its own.
@@ -41,20 +46,41 @@ class DelayedRobot:
         self._next_state = self.t
         self.seq = 0
         self.truth: list[tuple[float, np.ndarray]] = []
+        self.discretes: dict[str, bool] = {}
+        self.refused: Counter[str] = Counter()
         self.delayed: msg.State = self._publish()
 
     def command(self, verb: str, body: dict[str, Any], *, predicted: bool = True) -> None:
         """The station sends a command (``predicted=False``: someone else did, unknown to the predictor)."""
         if predicted:
             self.pred.on_command(verb, body, sent_at=self.t)
-        self._up.append((self.t + self.d_up, lambda: apply(self.robot, "cmd", verb, body)))
+        self._up.append((self.t + self.d_up, lambda: self._robot_command(verb, dict(body))))
 
     def send_input(self, device: str, body: dict[str, Any]) -> None:
-        kind = input_kind(device)
-        if kind is None:
+        """The station streams one input sample.
+
+        Raises:
+            KeyError: For an unknown input device.
+        """
+        if device not in msg.INPUTS:
             raise KeyError(f"unknown input device {device!r}")
         self.pred.on_input(device, body, sent_at=self.t)
-        self._up.append((self.t + self.d_up, lambda: apply(self.robot, kind, device, body)))
+        self._up.append((self.t + self.d_up, lambda: self._robot_input(device, body)))
+
+    def _robot_command(self, verb: str, body: dict[str, Any]) -> None:
+        try:
+            outcome = execute(VerbContext(self.robot, self.discretes), verb, body)
+        except (ProtocolError, SimError):
+            self.refused[verb] += 1  # as the node would: the command changes nothing
+            return
+        if outcome.discretes is not None:
+            self.discretes = outcome.discretes
+
+    def _robot_input(self, device: str, body: dict[str, Any]) -> None:
+        try:
+            INPUT_APPLY[device](self.robot, decode_input(device, body))
+        except (ProtocolError, SimError):
+            self.refused[device] += 1
 
     def disturb(self, fn: Callable[[SimLoop], None]) -> None:
         """Something happens to the robot that no station commanded."""

@@ -15,6 +15,11 @@ Staunton: predictive displays; Sheridan's and Bejczy's phantom robot; ARCHITECTU
   station sent since, each at its arrival time (sent + delay_up), and re-applies the station's joint
   targets the sample was still moving toward (targets are not in telemetry). So it recovers within one
   downlink delay of the disturbance's first sample.
+- Commands and inputs go through the robot side's own dispatch (:func:`server.bridge.verbs.execute`,
+  ``INPUT_APPLY``): the same decoding, validation and contingency-enable check. Verbs whose spec is not
+  ``predicted`` (cameras, lights, the link, authority, video) change nothing it models and are skipped; what
+  the robot side would refuse is refused here too, counted in :attr:`Predictor.refused` and logged, and
+  telemetry shows what really happened.
 
 Clocks: station and robot stamp with ``time.time()``; on one machine they are one clock, across machines
 they need NTP (docs/deploy.md).
@@ -23,10 +28,11 @@ they need NTP (docs/deploy.md).
 from __future__ import annotations
 
 import bisect
+import logging
 import math
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -34,12 +40,16 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from server.bridge.verbs import INPUT_APPLY, VerbContext, decode_input, execute, take_discretes
+from server.protocol import codec, verbs
 from server.protocol import messages as msg
+from server.protocol.errors import ProtocolError
 from server.sim.exceptions import SimError
 from server.sim.loop import SimLoop
-from server.sim.modes import ARM_GROUPS, LOADED_MODES
 from server.sim.rate_modes import FlyTo, HcSettings
 from server.sim.world import World
+
+_log = logging.getLogger(__name__)
 
 TICK_S = 0.01
 """The predictor advances in the robot side's tick (100 Hz): inputs take effect per tick, latest wins."""
@@ -51,9 +61,6 @@ MOVING_RAD_S = 1e-3
 _TARGET_RESETS = frozenset({"mode", "estop", "reset"})
 """Commands after which the robot side holds every servo where it is, dropping earlier joint targets (a mode
 change is bumpless per arm; treating it as every arm's only means re-applying fewer targets)."""
-
-_INPUT_KINDS = {"minimaster/left": "minimaster", "minimaster/right": "minimaster", "thc": "thc", "rhc": "rhc",
-                "rms_joint": "rms_joint"}
 
 
 class ServoLagLoop(SimLoop):
@@ -94,7 +101,7 @@ class ServoLagLoop(SimLoop):
 @dataclass(frozen=True)
 class _Event:
     arrival: float  # robot wall time the robot side applies it
-    kind: str  # "cmd" or an input kind
+    kind: str  # "cmd", or the input device without its side ("minimaster" for minimaster/left)
     name: str  # verb or device
     body: dict[str, Any]
 
@@ -103,6 +110,9 @@ class Predictor:
     """Runs the local model ahead; feed it the station's commands, inputs and the delayed telemetry.
 
     Thread-safe: bus and view threads call the ``on_*`` methods; one thread calls :meth:`step`.
+
+    A command or input the model refuses (as the robot side would) is counted per verb or device in
+    :attr:`refused`, and :attr:`last_refusal` says which and why.
 
     Args:
         world: The model (a fresh scene by default).
@@ -135,6 +145,11 @@ class Predictor:
         self.resyncs = 0
         self.divergence = 0.0  # rad, telemetry vs prediction at the last comparison (weighted by _tol)
         self._latest_input: dict[str, _Event] = {}
+        self.discretes: dict[str, bool] = {}
+        """The backup-switch flags a command without its own is judged with: the last sample's, then each
+        applied block's (as the robot side keeps the last accepted ones)."""
+        self.refused: Counter[str] = Counter()
+        self.last_refusal: str | None = None
 
     # --- what the station tells it (any thread) -----------------------------------------------------------
 
@@ -142,9 +157,10 @@ class Predictor:
         self._add(_Event(self._sent(sent_at) + self.delay_up, "cmd", verb, dict(body)))
 
     def on_input(self, device: str, body: dict[str, Any], sent_at: float | None = None) -> None:
-        kind = _INPUT_KINDS.get(device)
-        if kind is not None:
-            self._add(_Event(self._sent(sent_at) + self.delay_up, kind, device, dict(body)))
+        if device not in msg.INPUTS:
+            self._refuse(device, f"unknown input device {device!r}; devices: {', '.join(msg.INPUTS)}")
+            return
+        self._add(_Event(self._sent(sent_at) + self.delay_up, device.partition("/")[0], device, dict(body)))
 
     def on_state(self, state: msg.State) -> None:
         with self._lock:
@@ -202,8 +218,12 @@ class Predictor:
         qd = np.array([state.joints[n].qd if n in state.joints else 0.0 for n in names])
         lp.seed(q, qd)
         lp.estop = state.estop
+        self.discretes = dict(state.discretes)
         for arm, mode in state.mode.items():
-            self._enter(arm, mode)
+            try:
+                lp.restore_mode(arm, mode)
+            except SimError as exc:  # a robot side with more arms or modes than this model
+                self._refuse("resync", str(exc))
         if state.hc is not None:
             lp.rate_modes.hc = HcSettings(state.hc.arm, state.hc.frame, state.hc.camera, state.hc.scale)
         if state.fly_to is not None:
@@ -230,21 +250,6 @@ class Predictor:
         self._last_resync = now
         self.resyncs += 1
 
-    def _enter(self, arm: str, mode: str) -> None:
-        """Puts ``arm`` in ``mode`` from the seeded setpoints, as the robot side's mode entry does, and
-        re-indexes teleop on the next master sample (the robot's index is not in telemetry)."""
-        lp = self.loop
-        for group in ARM_GROUPS.get(arm, ()):
-            lp.servos.set_loaded(group, arm == "rms" and mode in LOADED_MODES)
-        lp.modes[arm] = mode
-        if mode == "teleop" and arm in lp.teleop:
-            lp.teleop[arm].enter()
-            lp.teleop[arm].frozen = True  # the first unfrozen sample re-indexes: no jump
-        lp.rate_modes.enter(arm, mode, lp.sim_time)
-        if mode == "stow":
-            idx = lp._arm_joints[arm]
-            lp.servos.target[idx] = lp._stow_q[idx]
-
     def _run_to(self, t_end: float, events: list[_Event]) -> None:
         assert self.t_robot is not None
         while self.t_robot < t_end - 1e-9:
@@ -259,7 +264,28 @@ class Predictor:
             self._history_q.append(self.loop.q_est.copy())
 
     def _apply(self, e: _Event) -> None:
-        apply(self.loop, e.kind, e.name, e.body)
+        """Applies one event to the model through the robot side's dispatch; a refusal is counted."""
+        try:
+            if e.kind == "cmd":
+                spec = verbs.VERBS.get(e.name)
+                if spec is not None and not spec.predicted:
+                    return  # changes nothing the model has, or another server answers it
+                outcome = execute(VerbContext(self.loop, self.discretes), e.name, dict(e.body))
+                if outcome.discretes is not None:
+                    self.discretes = outcome.discretes
+            else:
+                INPUT_APPLY[e.name](self.loop, decode_input(e.name, e.body))
+        except (ProtocolError, SimError) as exc:  # the robot side refuses it too; telemetry will show it
+            self._refuse(e.name, str(exc))
+        except Exception as exc:  # a bug of ours: one refused prediction, never a dead predictor thread
+            _log.exception("predicting %s %s failed", e.kind, e.name)
+            self._refuse(e.name, f"internal error: {type(exc).__name__}")
+
+    def _refuse(self, name: str, reason: str) -> None:
+        with self._lock:
+            self.refused[name] += 1
+            self.last_refusal = f"{name}: {reason}"
+        _log.debug("prediction refused %s: %s", name, reason)
 
     def _trim(self, now: float) -> None:
         horizon = now - HISTORY_S
@@ -300,67 +326,26 @@ def _targets_in_force(applied: list[_Event], state: msg.State) -> list[_Event]:
     slew (timing jitter on a live link is enough to trigger one) would stop the phantom short and it would
     stop leading. Re-applied: the last ``joint_target`` per joint that had arrived by the sample, after the
     last command that drops targets, whose joint the sample shows moving toward it (one that someone else
-    redirected is not, and is left to telemetry).
+    redirected is not, and is left to telemetry). A malformed one was refused and counted when it was first
+    applied, and is not re-applied.
     """
-    targets: dict[str, _Event] = {}
+    targets: dict[str, tuple[_Event, msg.JointTarget]] = {}
     for e in applied:
         if e.kind != "cmd":
             continue
         if e.name in _TARGET_RESETS:
             targets.clear()
         elif e.name == "joint_target":
-            targets[str(e.body.get("joint"))] = e
+            body = dict(e.body)
+            try:
+                take_discretes(body)
+                cmd = codec.from_data(msg.JointTarget, body)
+            except ProtocolError:
+                continue
+            targets[cmd.joint] = (e, cmd)
     out = []
-    for joint, e in targets.items():
+    for joint, (e, cmd) in targets.items():
         sample = state.joints.get(joint)
-        try:
-            goal = float(e.body["q"])
-        except (KeyError, TypeError, ValueError):
-            continue
-        if sample is not None and abs(sample.qd) > MOVING_RAD_S and (goal - sample.q) * sample.qd > 0.0:
+        if sample is not None and abs(sample.qd) > MOVING_RAD_S and (cmd.q - sample.q) * sample.qd > 0.0:
             out.append(e)
     return out
-
-
-def apply(loop: SimLoop, kind: str, name: str, body: dict[str, Any]) -> None:
-    """Applies one command (``kind`` ``"cmd"``, ``name`` its verb) or input (``kind`` from the device) to a
-    sim loop, as the robot side's node would; what the robot side would refuse is ignored."""
-    b = body
-    try:
-        if kind == "cmd":
-            if name == "joint_target":
-                loop.set_joint_target(str(b["joint"]), float(b["q"]))
-            elif name == "mode":
-                loop.set_mode(str(b["arm"]), str(b["mode"]))
-            elif name == "hand_controller":
-                loop.set_hand_controller(b.get("arm"), b.get("frame"), b.get("camera"), b.get("scale"))
-            elif name == "fly_to":
-                loop.set_fly_to(np.asarray(b["position"], float), np.asarray(b["quat"], float))
-            elif name == "move_tool":
-                position, quat = loop.frame_to_world(str(b.get("frame", "world")), b["position"], b["quat"])
-                loop.set_tool_goal(str(b["arm"]), np.asarray(position), np.asarray(quat), b.get("until_contact"),
-                                   b.get("max_speed"))
-            elif name == "grasp":
-                loop.grasp(str(b["arm"]), str(b["object"]))
-            elif name == "release":
-                loop.release(str(b["arm"]))
-            elif name == "estop":
-                loop.emergency_stop()
-            elif name == "reset":
-                loop.reset()
-        elif kind == "minimaster":
-            arm = "fts_left" if name.endswith("left") else "fts_right"
-            loop.teleop_input(arm, np.asarray(b["q"], float), bool(b.get("freeze", False)), b.get("grip"))
-        elif kind == "thc":
-            loop.hand_input("thc", np.asarray(b["v"], float))
-        elif kind == "rhc":
-            loop.hand_input("rhc", np.asarray(b["w"], float))
-        elif kind == "rms_joint":
-            loop.hand_input("rms_joint", [float(b["rate"])], joint=str(b["joint"]))
-    except (SimError, KeyError, TypeError, ValueError):
-        pass  # the robot side refuses it too; telemetry will show what really happened
-
-
-def input_kind(device: str) -> str | None:
-    return _INPUT_KINDS.get(device)
-

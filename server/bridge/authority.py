@@ -20,12 +20,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from server.protocol import verbs
 from server.protocol.vocabulary import AUTHORITY_ACTIONS
 
 ACTIONS = AUTHORITY_ACTIONS
-FREE_VERBS = ("estop", "authority", "video_request")
-"""Verbs that need no authority: stopping is everyone's right, negotiating authority must be possible
-without it, and asking for video changes no robot state."""
 
 
 class AuthorityError(Exception):
@@ -111,7 +109,7 @@ class Authority:
 
     def check(self, station: str | None, verb: str) -> None:
         """Raises :class:`AuthorityError` if ``station`` may not send ``verb`` now."""
-        if verb in FREE_VERBS:
+        if verbs.is_free(verb):  # VerbSpec.free: estop, authority, video_request
             return
         if self.holder is None:
             if self.config.required:

@@ -8,8 +8,9 @@ from importlib import metadata
 
 import numpy as np
 
-from server.bridge.authority import FREE_VERBS, AuthorityConfig
+from server.bridge.authority import AuthorityConfig
 from server.protocol import messages as msg
+from server.protocol import verbs as verb_registry
 from server.protocol.codec import dumps
 from server.protocol.keys import CONTRACT_VERSION
 from server.sim.loop import SimLoop, SimState
@@ -125,7 +126,7 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         cartesian=cartesian_info(loop),
         sites=fixed_sites(loop),
         authority=msg.AuthorityInfo(a.required, a.takeover_timeout_s, a.request_timeout_s, a.holder_timeout_s,
-                                    FREE_VERBS) if (a := authority) else None,
+                                    verb_registry.free_verbs()) if (a := authority) else None,
     )
 
 

@@ -13,16 +13,16 @@ from concurrent.futures import Future
 
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
 from server.bridge.mapping import info_message, state_payload
+from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, execute, lookup, station_of
 from server.bridge.video import VideoFeed, VideoSettings
 from server.link.bus import LinkedBus
-from server.link.model import LinkError, LinkModel
-from server.protocol import codec
+from server.link.model import LinkModel
+from server.protocol import codec, verbs
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
-from server.protocol.vocabulary import CONTINGENCY_ENABLE, DISCRETE_NAME, MASTER_DEVICES
-from server.sim.exceptions import ModeUnavailableError, SimError
+from server.sim.exceptions import SimError
 from server.sim.loop import SimLoop
 from server.sim.safety import Caution
 
@@ -36,7 +36,9 @@ class SimNode:
     """Connects one :class:`SimLoop` to a :class:`Bus`.
 
     Bus callbacks only enqueue; :meth:`step` drains the queue at the start of each tick, so a command
-    takes effect in the next control tick after it arrives (ARCHITECTURE.md section 8).
+    takes effect in the next control tick after it arrives (ARCHITECTURE.md section 8). Commands are
+    dispatched through the verb registry (:mod:`server.protocol.verbs`, handlers in
+    :mod:`server.bridge.verbs`); this class adds authority, the merged discretes, the command log and replies.
 
     Args:
         loop: The sim loop to drive.
@@ -64,23 +66,6 @@ class SimNode:
         self.state_rate_hz = state_rate_hz
         self._clock = clock
         self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
-        self._handlers: dict[str, Callable[[dict], dict]] = {
-            "estop": self._estop,
-            "reset": self._reset,
-            "joint_target": self._joint_target,
-            "camera_ptz": self._camera_ptz,
-            "light": self._light,
-            "video_request": self._video_request,
-            "discretes": self._set_discretes,
-            "mode": self._mode,
-            "hand_controller": self._hand_controller,
-            "fly_to": self._fly_to,
-            "authority": self._authority,
-            "link": self._link,
-            "move_tool": self._move_tool,
-            "grasp": self._grasp,
-            "release": self._release,
-        }
         self.seq = 0
         self.log_seq = 0
         self.extra_diagnostics: Callable[[], dict[str, object]] | None = None
@@ -92,7 +77,6 @@ class SimNode:
         self._monotonic = monotonic
         self._heard: dict[str, float] = {}  # station -> when its panel or heartbeat last arrived
         self.discretes: dict[str, bool] = {}
-        self._incoming_discretes: dict[str, bool] = {}
         self._inputs: dict[str, bytes] = {}
         self._inputs_lock = threading.Lock()
         self.rejected: Counter[str] = Counter()
@@ -104,6 +88,9 @@ class SimNode:
         self._link_bus = link_bus
         self._info = b""
         self._rebuild_info()
+        # Handlers reach the robot side's services through this; each command gets it with its discretes.
+        self._context = VerbContext(loop, authority=self.authority, video=self.video, link=link,
+                                    rebuild_info=self._rebuild_info, monotonic=monotonic)
         self._subs: list[Subscription] = [
             bus.serve(self.keys.cmd_any, self._requests.put),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
@@ -121,7 +108,7 @@ class SimNode:
 
     def _rebuild_info(self) -> None:
         link = self.link.params.as_dict() if self.link is not None else None
-        self._info = codec.encode(info_message(self.loop, tuple(self._handlers), self.state_rate_hz,
+        self._info = codec.encode(info_message(self.loop, verbs.robot_verbs(), self.state_rate_hz,
                                                self.video.info(), self.authority.config, link,
                                                self.procedures))
 
@@ -131,18 +118,6 @@ class SimNode:
         out: dict[str, float] = dict(self.link.params.as_dict())
         out["in_flight"] = self._link_bus.in_flight if self._link_bus is not None else 0
         return out
-
-    def _link(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.LinkCommand, body)
-        if self.link is None:
-            raise ProtocolError("this robot side runs without a link model")
-        try:
-            params = self.link.update(delay_up_s=cmd.delay_up_s, delay_down_s=cmd.delay_down_s,
-                                      jitter_s=cmd.jitter_s, loss=cmd.loss, video_bps=cmd.video_bps)
-        except LinkError as exc:
-            raise ProtocolError(str(exc)) from None
-        self._rebuild_info()
-        return params.as_dict()
 
     def diagnostics(self) -> dict[str, object]:
         """Counters a maintainer or safety officer reads on ``<prefix>/diagnostics``: refused messages per
@@ -203,14 +178,7 @@ class SimNode:
                 if not self.authority.may_input(sample.station):
                     self.rejected["input_no_authority"] += 1
                     continue
-                if isinstance(sample, msg.MinimasterInput):
-                    self.loop.teleop_input(_MINIMASTERS[device], sample.q, sample.freeze, sample.grip)
-                elif isinstance(sample, msg.TranslationInput):
-                    self.loop.hand_input("thc", sample.v)
-                elif isinstance(sample, msg.RotationInput):
-                    self.loop.hand_input("rhc", sample.w)
-                else:
-                    self.loop.hand_input("rms_joint", [sample.rate], joint=sample.joint)
+                INPUT_APPLY[device](self.loop, sample)
             except (ProtocolError, SimError) as exc:
                 self.rejected["input"] += 1
                 _log.info("refused input on %s: %s", key, exc)
@@ -231,8 +199,8 @@ class SimNode:
                 request = self._requests.get_nowait()
             except queue.Empty:
                 break
-            if self.keys.verb_of(request.key) in msg.STATION_VERBS:
-                request.decline()  # a station's verb: that station replies
+            if verbs.declined_by_robot(self.keys.verb_of(request.key)):
+                request.decline()  # a station's or the procedure service's verb: that server replies
                 continue
             request.reply(codec.dumps(self.handle(request.key, request.payload).to_data()))
         self.loop.tick(dt)
@@ -251,37 +219,29 @@ class SimNode:
     def handle(self, key: str, payload: bytes) -> msg.Reply:
         """Decodes, validates and applies one command; every failure becomes an ``ok: false`` reply."""
         verb = self.keys.verb_of(key)
-        handler = self._handlers.get(verb)
-        if handler is None:
-            return self._refuse("unknown_verb", f"unknown verb {verb!r}; known verbs: {', '.join(self._handlers)}")
+        try:
+            lookup(verb)
+        except UnknownVerbError as exc:
+            return self._refuse("unknown_verb", str(exc))
         body: object = None
         try:
             body = codec.loads(payload) if payload.strip() else {}
-            if not isinstance(body, dict):
-                raise ProtocolError(f"command payload must be a JSON object, got {type(body).__name__}")
-            station = body.get("station")
-            if station is not None and not isinstance(station, str):
-                raise ProtocolError(f"station must be a string, got {type(station).__name__}")
+            station = station_of(body)
             self.authority.seen(station, self._monotonic())
-            self.authority.check(station, verb)
-            discretes = _discretes(body.pop("discretes", None))
-            # A handler judges the command with the flags it carries (a contingency mode needs its
-            # enable switch on in the same block that asks for it).
-            self._incoming_discretes = self.discretes if discretes is None else discretes
-            data = handler(body)
-            if discretes is not None and (self.authority.holder is None or station == self.authority.holder):
+            try:
+                self.authority.check(station, verb)
+            except AuthorityError as exc:
+                self._log_event(verb, station, body, False, str(exc))  # type: ignore[arg-type]
+                return self._refuse("no_authority", str(exc))
+            outcome = execute(dataclasses.replace(self._context, discretes=self.discretes), verb, body)
+            if outcome.discretes is not None and (self.authority.holder is None or station == self.authority.holder):
                 # The station's backup-switch flags ride in the command block (seed WH-28); a refused
                 # command changes nothing, its flags included, and only the holder's flags count: an
                 # estop from another station must not flip the holder's contingency enables.
-                self.discretes = discretes
-            if verb == "discretes":
-                data = {"discretes": dict(self.discretes)}
-            self._log_event(verb, station, body, True, None)
-            return msg.Reply(ok=True, data=data)
-        except AuthorityError as exc:
-            self._log_event(verb, body.get("station") if isinstance(body, dict) else None, body, False, str(exc))
-            return self._refuse("no_authority" if verb != "authority" else "authority", str(exc))
-        except (ProtocolError, SimError) as exc:
+                self.discretes = outcome.discretes
+            self._log_event(verb, station, body, True, None)  # type: ignore[arg-type]
+            return msg.Reply(ok=True, data=outcome.data)
+        except (AuthorityError, ProtocolError, SimError) as exc:  # AuthorityError: the authority verb's rules
             args = body if isinstance(body, dict) else None
             self._log_event(verb, args.get("station") if args else None, args, False, str(exc))
             return self._refuse(verb, str(exc))
@@ -341,101 +301,7 @@ class SimNode:
             except queue.Empty:
                 break
 
-    def _mode(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.SetMode, body)
-        enable = _CONTINGENCY_ENABLE.get(cmd.mode) if cmd.arm == "rms" else None
-        if enable is not None and not self._incoming_discretes.get(enable):
-            # Seed ES-03: direct and backup drive are hardwired paths; here their panel enable switch
-            # (WH-28 backup switches) must be on, as the real ones are armed before use.
-            raise ModeUnavailableError(f"{cmd.mode} needs the {enable.upper().replace('_', ' ')} backup switch on")
-        self.loop.set_mode(cmd.arm, cmd.mode)
-        return {"arm": cmd.arm, "mode": cmd.mode}
-
-    def _authority(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.AuthorityCommand, body)
-        outcome = self.authority.act(cmd.station, cmd.action, self._monotonic())
-        return {"holder": self.authority.holder, "outcome": outcome,
-                "pending": self.authority.pending_state(self._monotonic())}
-
-    def _hand_controller(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.HandController, body)
-        hc = self.loop.set_hand_controller(cmd.arm, cmd.frame, cmd.camera, cmd.scale)
-        return {"arm": hc.arm, "frame": hc.frame, "camera": hc.camera, "scale": hc.scale}
-
-    def _move_tool(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.MoveTool, body)
-        position, quat = self.loop.frame_to_world(cmd.frame, cmd.position, cmd.quat)
-        goal = self.loop.set_tool_goal(cmd.arm, position, quat, cmd.until_contact, cmd.max_speed)
-        return {"arm": cmd.arm, "position": goal.position_world.tolist(), "status": goal.status}
-
-    def _grasp(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.GraspCommand, body)
-        if cmd.object is None:
-            raise ProtocolError('grasp needs "object": the object whose handle is between the fingers')
-        self.loop.grasp(cmd.arm, cmd.object)
-        return {"arm": cmd.arm, "object": cmd.object}
-
-    def _release(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.GraspCommand, body)
-        return {"arm": cmd.arm, "released": self.loop.release(cmd.arm)}
-
-    def _fly_to(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.FlyToCommand, body)
-        target = self.loop.set_fly_to(cmd.position, cmd.quat)
-        return {"position": target.position_world.tolist(), "status": target.status}
-
-    def _set_discretes(self, body: dict) -> dict:
-        codec.from_data(msg.SetDiscretes, body)
-        return {}  # handle() merges the flags and replies with them
-
     def _refuse(self, reason: str, error: str) -> msg.Reply:
         self.rejected[reason] += 1
         _log.info("refused %s: %s", reason, error)
         return msg.Reply(ok=False, error=error)
-
-    # --- verbs ---------------------------------------------------------------------------------------
-
-    def _estop(self, body: dict) -> dict:
-        codec.from_data(msg.Estop, body)
-        self.loop.emergency_stop()
-        return {"estop": True}
-
-    def _reset(self, body: dict) -> dict:
-        codec.from_data(msg.Reset, body)
-        self.loop.reset()
-        return {"estop": False}
-
-    def _joint_target(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.JointTarget, body)
-        self.loop.set_joint_target(cmd.joint, cmd.q)
-        return {"joint": cmd.joint, "q": cmd.q}
-
-    def _camera_ptz(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.CameraPtz, body)
-        pan, tilt, fovy = self.loop.set_camera_ptz(cmd.camera, cmd.pan, cmd.tilt, cmd.fovy)
-        return {"camera": cmd.camera, "pan": pan, "tilt": tilt, "fovy": fovy}
-
-    def _light(self, body: dict) -> dict:
-        cmd = codec.from_data(msg.LightLevel, body)
-        return {"light": cmd.light, "level": self.loop.set_light(cmd.light, cmd.level)}
-
-    def _video_request(self, body: dict) -> dict:
-        return self.video.request(codec.from_data(msg.VideoRequest, body))
-
-
-_MINIMASTERS = {device: arm for arm, device in MASTER_DEVICES.items()}
-_CONTINGENCY_ENABLE = CONTINGENCY_ENABLE
-_DISCRETE_NAME = DISCRETE_NAME
-
-
-def _discretes(obj: object) -> dict[str, bool] | None:
-    """Validates a command block's ``discretes``: up to 32 ``snake_case`` names, each true or false."""
-    if obj is None:
-        return None
-    flags = codec.from_data(dict[str, bool], obj)
-    if len(flags) > msg.MAX_DISCRETES:
-        raise ProtocolError(f"discretes: at most {msg.MAX_DISCRETES} flags, got {len(flags)}")
-    for name in flags:
-        if not _DISCRETE_NAME.match(name):
-            raise ProtocolError(f"discretes: invalid name {name!r} (lower-case letters, digits, '_')")
-    return flags

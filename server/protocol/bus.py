@@ -161,7 +161,6 @@ class MemoryBus(Bus):
         self._lock = threading.Lock()
         self._subs: list[tuple[str, Callable[[Sample], None]]] = []
         self._servers: list[tuple[str, Callable[[Request], None]]] = []
-        self._closed = False
 
     def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         with self._lock:
@@ -216,4 +215,3 @@ class MemoryBus(Bus):
         with self._lock:
             self._subs.clear()
             self._servers.clear()
-            self._closed = True

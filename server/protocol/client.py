@@ -12,6 +12,7 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+import logging
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -23,6 +24,8 @@ from server.protocol.errors import BusTimeout, CommandRefused, ProtocolError
 from server.protocol.keys import DEFAULT_PREFIX, Keys
 
 DEFAULT_CONNECT = ("tcp/127.0.0.1:7447",)
+
+_log = logging.getLogger(__name__)
 
 
 class Client:
@@ -53,6 +56,8 @@ class Client:
         self._cond = threading.Condition()
         self._state: msg.State | None = None
         self.bad_states = 0
+        self.bad_log_entries = 0
+        """Command-log entries that did not decode (logged at warning level, then dropped)."""
         self._closing = threading.Event()
         self._heartbeat: threading.Thread | None = None
         self._subs: list[Subscription] = [bus.subscribe(self.keys.state, self._on_state)]
@@ -137,9 +142,13 @@ class Client:
         """Calls ``callback`` with every command the robot side handles, from any station or client."""
         def on_sample(sample: Sample) -> None:
             try:
-                callback(codec.decode(msg.CommandLogEntry, sample.payload))
-            except ProtocolError:
-                pass
+                entry = codec.decode(msg.CommandLogEntry, sample.payload)
+            except ProtocolError as exc:
+                # A robot side speaking another contract version, or a corrupted entry: say so, count it.
+                self.bad_log_entries += 1
+                _log.warning("dropped a command-log entry on %s: %s", sample.key, exc)
+                return
+            callback(entry)
 
         sub = self.bus.subscribe(self.keys.command_log, on_sample)
         self._subs.append(sub)

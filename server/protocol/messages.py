@@ -582,29 +582,167 @@ class FlyToCommand:
     station: str | None = None
 
 
-STATION_VERBS = ("pdp_press", "procedure")
-"""Verbs another server answers (a station its ``pdp_press``, the procedure service ``procedure``); the
-robot side's node declines them so that server's is the one reply."""
+# --- command replies: the fields beside ``"ok": true`` (server/protocol/verbs.py names each verb's) ------
 
-COMMANDS: dict[str, type] = {
-    "estop": Estop,
-    "reset": Reset,
-    "joint_target": JointTarget,
-    "camera_ptz": CameraPtz,
-    "light": LightLevel,
-    "video_request": VideoRequest,
-    "discretes": SetDiscretes,
-    "mode": SetMode,
-    "hand_controller": HandController,
-    "fly_to": FlyToCommand,
-    "authority": AuthorityCommand,
-    "link": LinkCommand,
-    "move_tool": MoveTool,
-    "grasp": GraspCommand,
-    "release": GraspCommand,
-    "procedure": ProcedureCommand,
-}
-"""Verb to command dataclass, for the robot side's dispatcher and for clients."""
+
+@dataclass(frozen=True)
+class EstopReply:
+    """``estop`` and ``reset``: whether the emergency stop is latched now."""
+
+    estop: bool
+
+
+@dataclass(frozen=True)
+class JointTargetReply:
+    """``joint_target``: the joint and its new target (rad, or m for a slide)."""
+
+    joint: str
+    q: float
+
+
+@dataclass(frozen=True)
+class CameraPtzReply:
+    """``camera_ptz``: the camera's whole target, degrees (the axes not sent keep theirs)."""
+
+    camera: str
+    pan: float
+    tilt: float
+    fovy: float
+
+
+@dataclass(frozen=True)
+class LightReply:
+    """``light``: the light and the level it is at now (0 off, 1 full)."""
+
+    light: str
+    level: float
+
+
+@dataclass(frozen=True)
+class VideoRequestReply:
+    """``video_request``: the cameras granted, for how long (s), at what rate (Hz) and size (px)."""
+
+    cameras: tuple[str, ...]
+    ttl_s: float
+    rate_hz: float
+    width: int
+    height: int
+
+
+@dataclass(frozen=True)
+class DiscretesReply:
+    """``discretes``: the backup-switch flags in force after the merge."""
+
+    discretes: dict[str, bool]
+
+
+@dataclass(frozen=True)
+class ModeReply:
+    """``mode``: the arm and the mode it is in now."""
+
+    arm: str
+    mode: str
+
+
+@dataclass(frozen=True)
+class HandControllerReply:
+    """``hand_controller``: the whole setting after the change (as ``State.hc``)."""
+
+    arm: str
+    frame: Literal["body", "tool", "camera"]
+    camera: str | None
+    scale: Literal["coarse", "vernier"]
+
+
+@dataclass(frozen=True)
+class FlyToReply:
+    """``fly_to``: the world-frame target position (m) and its status (``flying`` when accepted)."""
+
+    position: tuple[float, float, float]
+    status: Literal["flying", "settling", "arrived", "contact", "stalled"]
+
+
+@dataclass(frozen=True)
+class MoveToolReply:
+    """``move_tool``: the arm, the goal position in the world frame (m) and its status."""
+
+    arm: str
+    position: tuple[float, float, float]
+    status: Literal["flying", "settling", "arrived", "contact", "stalled"]
+
+
+@dataclass(frozen=True)
+class GraspReply:
+    """``grasp``: the arm and the object it now holds."""
+
+    arm: str
+    object: str
+
+
+@dataclass(frozen=True)
+class ReleaseReply:
+    """``release``: the arm and what it let go of (null: it held nothing)."""
+
+    arm: str
+    released: str | None
+
+
+@dataclass(frozen=True)
+class AuthorityReply:
+    """``authority``: who holds authority now, what the action did, and the request still pending."""
+
+    holder: str | None
+    outcome: str
+    pending: AuthorityPending | None
+
+
+@dataclass(frozen=True)
+class LinkReply:
+    """``link``: the whole link setting in force after the change (s, probability, bit/s)."""
+
+    delay_up_s: float
+    delay_down_s: float
+    jitter_s: float
+    loss: float
+    video_bps: float
+
+
+@dataclass(frozen=True)
+class ProcedureStepInfo:
+    """One step of a listed procedure: its E-move, title, step verb and whether it waits for a confirm."""
+
+    emove: str
+    title: str
+    verb: str
+    confirm: bool
+
+
+@dataclass(frozen=True)
+class ProcedureInfo:
+    """One procedure of the library, as ``procedure`` ``list`` describes it."""
+
+    name: str
+    title: str
+    purpose: str
+    preconditions: tuple[str, ...]
+    steps: tuple[ProcedureStepInfo, ...]
+
+
+@dataclass(frozen=True)
+class ProcedureReply:
+    """``procedure``: ``status`` (null when none ran yet) for every action but ``list``, which replies with
+    the ``procedures`` of the library instead."""
+
+    status: ProcedureStatus | None = None
+    procedures: tuple[ProcedureInfo, ...] | None = None
+
+
+@dataclass(frozen=True)
+class PdpPressReply:
+    """``pdp_press``: the page the pressed station's panel shows after the press."""
+
+    page: str
+
 
 INPUTS: dict[str, type] = {
     "minimaster/left": MinimasterInput,
@@ -613,3 +751,5 @@ INPUTS: dict[str, type] = {
     "rhc": RotationInput,
     "rms_joint": RmsJointInput,
 }
+"""Input device to sample dataclass; ``server/bridge/verbs.py`` ``INPUT_APPLY`` applies each device's samples
+to the sim loop, for the robot side's node and the station's predictor alike. Commands: :mod:`server.protocol.verbs`."""

@@ -256,6 +256,32 @@ class SimLoop:
         self.modes[arm] = mode
         self.rate_modes.enter(arm, mode, self.sim_time)
 
+    def restore_mode(self, arm: str, mode: str) -> None:
+        """Puts ``arm`` back in ``mode`` as a telemetry sample reports it, from the current setpoints: what a
+        re-synchronising model (the station's predictor) needs after seeding its plant. Unlike
+        :meth:`set_mode` it refuses nothing the robot side already accepted (an emergency stop may be
+        latched); rate limits, the stow target and the mode's rate controller are set as entering it sets
+        them, and teleop re-indexes on the next unfrozen master sample (the robot's index is not in
+        telemetry), so the arm does not jump.
+
+        Raises:
+            UnknownNameError: For an unknown arm or a mode that arm does not have.
+        """
+        if arm not in MODES:
+            raise UnknownNameError(f"unknown arm {arm!r}; arms: {', '.join(ARMS)}")
+        if mode not in MODES[arm]:
+            raise UnknownNameError(f"{arm} has no mode {mode!r}; its modes: {', '.join(MODES[arm])}")
+        for group in ARM_GROUPS[arm]:
+            self.servos.set_loaded(group, arm == "rms" and mode in LOADED_MODES)
+        self.modes[arm] = mode
+        if mode == "teleop":
+            self.teleop[arm].enter()
+            self.teleop[arm].frozen = True  # the first unfrozen sample re-indexes: no jump
+        self.rate_modes.enter(arm, mode, self.sim_time)
+        if mode == "stow":
+            idx = self._arm_joints[arm]
+            self.servos.target[idx] = self._stow_q[idx]
+
     def set_hand_controller(self, arm: str | None = None, frame: str | None = None, camera: str | None = None,
                             scale: str | None = None) -> HcSettings:
         """Chooses the arm the hand controllers fly, the FTS rate frame (and its camera), coarse or vernier.

@@ -68,6 +68,27 @@ SAMPLES = [
     m.Info(version="0.1.0", contract=1, joints=(m.JointInfo("a", "rms", "hinge", -1.0, 1.0, 0.1),),
            cameras=("rms_wrist",), lights=("bay_flood_fwd_port",), modes={"rms": ("hold",)},
            verbs=("estop",), procedures=(), link={"delay_up_s": 0.0}, state_rate_hz=60.0, physics_dt=0.002),
+    # command replies (the fields beside "ok": true)
+    m.EstopReply(estop=True),
+    m.JointTargetReply(joint="rms_elbow_pitch", q=-0.5),
+    m.CameraPtzReply(camera="bay_aft_port", pan=10.0, tilt=0.0, fovy=20.0),
+    m.LightReply(light="bay_flood_aft_port", level=m.LIGHT_DIM_LEVEL),
+    m.VideoRequestReply(cameras=("fts_head",), ttl_s=5.0, rate_hz=10.0, width=320, height=240),
+    m.DiscretesReply(discretes={"direct_drive_enable": True}),
+    m.ModeReply(arm="rms", mode="single_joint"),
+    m.HandControllerReply(arm="rms", frame="body", camera=None, scale="coarse"),
+    m.FlyToReply(position=(-5.0, 1.0, 3.0), status="flying"),
+    m.MoveToolReply(arm="fts_left", position=(0.1, 0.2, 0.3), status="flying"),
+    m.GraspReply(arm="fts_left", object="oru"),
+    m.ReleaseReply(arm="fts_left", released=None),
+    m.AuthorityReply(holder="afd", outcome="granted", pending=m.AuthorityPending("ssf", "request", 29.0)),
+    m.LinkReply(delay_up_s=1.0, delay_down_s=1.0, jitter_s=0.0, loss=0.0, video_bps=0.0),
+    m.ProcedureReply(status=m.ProcedureStatus(name="oru_changeout", state="running", steps=36)),
+    m.ProcedureReply(procedures=(m.ProcedureInfo("oru_changeout", "ORU changeout", "swap it", ("estop clear",),
+                                                 (m.ProcedureStepInfo("Approach", "Fly", "move_tool", False),)),)),
+    m.ProcedureStepInfo("Seat", "Seat the ORU", "move_tool", True),
+    m.ProcedureInfo("stow", "Stow", "both arms home", (), ()),
+    m.PdpPressReply(page="MAIN"),
 ]
 
 

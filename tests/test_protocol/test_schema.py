@@ -7,7 +7,7 @@ import json
 import jsonschema
 import pytest
 
-from server.protocol import codec, schema
+from server.protocol import codec, schema, verbs
 from server.protocol import messages as m
 from tests.test_protocol.test_codec import SAMPLES
 
@@ -32,7 +32,10 @@ def test_every_schema_is_valid_json_schema() -> None:
 @pytest.mark.parametrize("message", [s for s in SAMPLES if (schema.SCHEMA_DIR / f"{type(s).__name__}.json").exists()],
                          ids=lambda s: type(s).__name__)
 def test_sample_messages_validate_against_their_schema(message: object) -> None:
-    jsonschema.validate(json.loads(codec.encode(message)), load(type(message).__name__))
+    data = json.loads(codec.encode(message))
+    if type(message) in {spec.reply for spec in verbs.VERBS.values()}:
+        data = m.Reply(ok=True, data=data).to_data()  # a reply's fields sit beside "ok": true
+    jsonschema.validate(data, load(type(message).__name__))
 
 
 def test_live_state_info_and_log_payloads_validate() -> None:
@@ -73,8 +76,21 @@ def test_the_schemas_refuse_what_the_codec_refuses(name: str, payload: dict) -> 
 
 
 def test_every_verb_and_device_has_a_schema() -> None:
-    for cls in (*m.COMMANDS.values(), *m.INPUTS.values()):
+    for cls in (*verbs.commands().values(), *(s.reply for s in verbs.VERBS.values()), *m.INPUTS.values()):
         assert (schema.SCHEMA_DIR / f"{cls.__name__}.json").exists(), cls.__name__
+
+
+def test_the_committed_verb_table_of_bus_md_is_the_generated_one() -> None:
+    doc = schema.BUS_MD.read_text()
+    assert schema.with_verb_table(doc) == doc, "run: python -m server.protocol.schema --write"
+    table = schema.verb_table()
+    for name in verbs.VERBS:
+        assert f"| `{name}` |" in table
+
+
+def test_the_verb_table_needs_its_markers() -> None:
+    with pytest.raises(ValueError, match="markers"):
+        schema.with_verb_table("# Bus contract\n\nno table here\n")
 
 
 def test_a_v2_key_space_lives_beside_v1_without_cross_talk() -> None:

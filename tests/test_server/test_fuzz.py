@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from server.bridge import SimNode
-from server.protocol import Keys, MemoryBus, codec
+from server.protocol import Keys, MemoryBus, codec, verbs
 from server.protocol import messages as m
 from server.sim import SimLoop
 
@@ -24,7 +24,7 @@ FIELDS = st.sampled_from(["arm", "mode", "joint", "q", "camera", "pan", "light",
 BODIES = st.dictionaries(FIELDS, JSON, max_size=4) | JSON
 PAYLOADS = BODIES.map(lambda b: json.dumps(b).encode()) | st.binary(max_size=200) | st.sampled_from(
     [b'{"q": NaN}', b'{"level": Infinity}', b"[" * 10000, b"\xff\xfe", b'{"a": 1, "a": 2}'])
-VERBS = st.sampled_from([*m.COMMANDS, "teleport", "", "cmd/extra"])
+VERBS = st.sampled_from([*verbs.VERBS, "teleport", "", "cmd/extra"])
 DEVICES = st.sampled_from([*m.INPUTS, "joystick", "thc/extra"])
 
 LOOP = SimLoop()

@@ -1,0 +1,220 @@
+"""The command verbs of bus contract v1, each declared once: what it takes, what it replies, who serves it,
+whether it needs command authority and whether a station's predictor models it.
+
+This is the contract half of the registry. The robot side's handlers are registered by verb name in
+:mod:`server.bridge.verbs`, which checks at import that every verb served by the robot has exactly one; the
+node (``server/bridge/node.py``) and the station's predictor (``workstation_ui/predictor.py``) both dispatch
+through it. ``Info.verbs``, ``Info.authority.free_verbs``, the JSON Schemas and the verb table of
+``docs/bus.md`` are generated from :data:`VERBS` (``python -m server.protocol.schema --write``).
+
+A spec names its request and reply types and goes through :mod:`server.protocol.codec` to decode and
+encode them, so it does not care how a type is decoded (a dataclass today).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from server.protocol import codec
+from server.protocol import messages as msg
+
+ServedBy = Literal["robot", "station", "procedures"]
+"""Who answers ``<prefix>/cmd/<verb>``: the robot side's node, the station named in the command (its
+``pdp_press``) or the procedure service. Every other server declines the request (docs/bus.md)."""
+
+
+@dataclass(frozen=True)
+class VerbSpec:
+    """One command verb.
+
+    Args:
+        name: The verb, the last chunk of ``<prefix>/cmd/<verb>``.
+        request: The type its payload decodes to (without ``discretes``, which any verb but a station's
+            may carry and the dispatcher takes off first).
+        reply: The type of the fields beside ``"ok": true`` in a successful reply.
+        served_by: Who answers it.
+        free: Needs no command authority (stopping is everyone's right, negotiating authority must be
+            possible without it, asking for video changes no robot state).
+        predicted: A station's predictor applies it to its local model; the others change nothing the
+            predictor models (cameras, lights, the link, authority) or are not the robot's.
+        payload: The payload column of the verb table in docs/bus.md (markdown).
+        effect: Its "reply on success" column (markdown).
+    """
+
+    name: str
+    request: type
+    reply: type
+    served_by: ServedBy = "robot"
+    free: bool = False
+    predicted: bool = False
+    payload: str = ""
+    effect: str = ""
+
+    @property
+    def carries_discretes(self) -> bool:
+        """A station's backup-switch flags may ride in the command block (seed WH-28); a station's own verb
+        (``pdp_press``) is read strictly and takes none."""
+        return self.served_by != "station"
+
+    def decode(self, body: Any) -> Any:
+        """Validates an already-parsed payload (``discretes`` taken off) as the request type.
+
+        Raises:
+            ProtocolError: Naming the field and the problem.
+        """
+        return codec.from_data(self.request, body)
+
+    def reply_data(self, reply: Any) -> dict[str, Any]:
+        """The reply's fields as plain data, for ``messages.Reply(ok=True, data=...)``.
+
+        Raises:
+            TypeError: If ``reply`` is not of this verb's reply type (a handler bug, not bad input).
+        """
+        if not isinstance(reply, self.reply):
+            raise TypeError(f"{self.name} replies {self.reply.__name__}, the handler returned {type(reply).__name__}")
+        data = codec.to_data(reply)
+        assert isinstance(data, dict)
+        return data
+
+
+_VERBS: dict[str, VerbSpec] = {}
+VERBS: Mapping[str, VerbSpec] = _VERBS  # read-only view: register() is the one way in
+"""Every verb of the contract, in the order ``fts/info`` and docs/bus.md list them."""
+
+
+def register(spec: VerbSpec) -> VerbSpec:
+    """Adds a verb to the contract; returns it.
+
+    Raises:
+        ValueError: If the verb is already declared, or its name cannot be a key chunk.
+    """
+    if spec.name in _VERBS:
+        raise ValueError(f"verb {spec.name!r} is already declared")
+    if not spec.name or "/" in spec.name or "*" in spec.name:
+        raise ValueError(f"verb {spec.name!r} is not a single key chunk")
+    _VERBS[spec.name] = spec
+    return spec
+
+
+def unregister(name: str) -> None:
+    """Takes a verb out again (for tests that declare a toy verb).
+
+    Raises:
+        KeyError: For a verb that is not declared.
+    """
+    del _VERBS[name]
+
+
+def served_by(who: ServedBy) -> tuple[str, ...]:
+    """The verbs ``who`` answers, in registry order."""
+    return tuple(name for name, spec in _VERBS.items() if spec.served_by == who)
+
+
+def robot_verbs() -> tuple[str, ...]:
+    """The verbs the robot side's node answers: ``fts/info`` ``verbs``."""
+    return served_by("robot")
+
+
+def declined_by_robot(verb: str) -> bool:
+    """Whether another server answers ``verb``, so the robot side declines it (exactly one reply)."""
+    spec = _VERBS.get(verb)
+    return spec is not None and spec.served_by != "robot"
+
+
+def free_verbs() -> tuple[str, ...]:
+    """The verbs that need no command authority: ``fts/info`` ``authority.free_verbs``."""
+    return tuple(name for name, spec in _VERBS.items() if spec.free)
+
+
+def is_free(verb: str) -> bool:
+    spec = _VERBS.get(verb)
+    return spec is not None and spec.free
+
+
+def commands() -> dict[str, type]:
+    """Verb to request type, for every verb (what ``messages.COMMANDS`` was)."""
+    return {name: spec.request for name, spec in _VERBS.items()}
+
+
+# --- the verbs (docs/bus.md, "Commands"; the table there is generated from these) --------------------------
+
+register(VerbSpec(
+    "estop", msg.Estop, msg.EstopReply, free=True, predicted=True, payload="`{}`",
+    effect='`{"ok": true, "estop": true}`; brakes every joint and latches; every arm goes to hold'))
+register(VerbSpec(
+    "reset", msg.Reset, msg.EstopReply, predicted=True, payload="`{}`",
+    effect='`{"ok": true, "estop": false}`; clears the latch, arms stay in hold where they are'))
+register(VerbSpec(
+    "joint_target", msg.JointTarget, msg.JointTargetReply, predicted=True,
+    payload='`{"joint": NAME, "q": RAD}`',
+    effect='`{"ok": true, "joint": NAME, "q": RAD}`; the joint slews there at its rate limit'))
+register(VerbSpec(
+    "camera_ptz", msg.CameraPtz, msg.CameraPtzReply,
+    payload='`{"camera": NAME, "pan": DEG?, "tilt": DEG?, "fovy": DEG?}`, any non-empty subset',
+    effect='`{"ok": true, "camera": NAME, "pan": DEG, "tilt": DEG, "fovy": DEG}` (the whole target); the camera '
+           'slews there'))
+register(VerbSpec(
+    "light", msg.LightLevel, msg.LightReply, payload='`{"light": NAME, "level": 0..1}`',
+    effect='`{"ok": true, "light": NAME, "level": L}`'))
+register(VerbSpec(
+    "video_request", msg.VideoRequest, msg.VideoRequestReply, free=True,
+    payload='`{"cameras": [NAME, ...], "ttl_s": S}` (ttl default 5, 0 < S <= 60)',
+    effect='`{"ok": true, "cameras": [...], "ttl_s": S, "rate_hz", "width", "height"}`'))
+register(VerbSpec(
+    "discretes", msg.SetDiscretes, msg.DiscretesReply, payload='`{"discretes": {NAME: BOOL, ...}}`',
+    effect='`{"ok": true, "discretes": {...}}`; merges the flags and does nothing else'))
+register(VerbSpec(
+    "mode", msg.SetMode, msg.ModeReply, predicted=True,
+    payload='`{"arm": "fts_left"\\|"fts_right"\\|"rms", "mode": NAME}`',
+    effect='`{"ok": true, "arm", "mode"}`; bumpless: the arm holds where its setpoints are. RMS `orbiter_loaded` '
+           '(and `payload`) use the loaded rate limits (seed ES-03). `direct_drive` and `backup_drive` are '
+           'refused unless the same command block carries `discretes` `direct_drive_enable` / '
+           '`backup_drive_enable` true (or the last accepted block did). Modes not in `fts/info` '
+           '`modes_available` are refused with the reason'))
+register(VerbSpec(
+    "hand_controller", msg.HandController, msg.HandControllerReply, predicted=True,
+    payload='`{"arm"?, "frame"?, "camera"?, "scale"?}`, any subset',
+    effect='`{"ok": true, "arm", "frame", "camera", "scale"}` (the whole setting); moves nothing, so it is '
+           'accepted during an emergency stop. `frame: "camera"` needs a camera (the viewing camera)'))
+register(VerbSpec(
+    "fly_to", msg.FlyToCommand, msg.FlyToReply, predicted=True,
+    payload='`{"position": [x, y, z], "quat": [w, x, y, z]}`, world frame',
+    effect='`{"ok": true, "position", "status": "flying"}`; RMS in `auto_sequence` only; refused for a non-unit '
+           'quaternion or a target beyond the 15.2 m reach'))
+register(VerbSpec(
+    "authority", msg.AuthorityCommand, msg.AuthorityReply, free=True,
+    payload='`{"station": ID, "action": "request"\\|"release"\\|"grant"\\|"deny"\\|"takeover"}`',
+    effect='`{"ok": true, "holder", "outcome", "pending"}`; see [Command authority](#command-authority)'))
+register(VerbSpec(
+    "link", msg.LinkCommand, msg.LinkReply,
+    payload='`{"delay_up_s"?, "delay_down_s"?, "jitter_s"?, "loss"?, "video_bps"?}`',
+    effect='`{"ok": true, ...}` the whole link setting; see [The link](#the-link)'))
+register(VerbSpec(
+    "move_tool", msg.MoveTool, msg.MoveToolReply, predicted=True,
+    payload='`{"arm": "fts_left"\\|"fts_right", "position": [3], "quat": [w, x, y, z], "frame": "world"\\|SITE, '
+            '"until_contact"?: N}`',
+    effect='`{"ok": true, "arm", "position" (world), "status": "flying"}`; the arm must be in `auto`; the tool '
+           'flies there rate limited (1 mm / 0.5 deg arrival); with `until_contact` it stops on that much '
+           'contact force (a seat move); `fts/state` `goals[arm]` reports `flying`, `settling`, `arrived`, '
+           '`contact` or `stalled` (no progress for 3 s: the arm holds)'))
+register(VerbSpec(
+    "grasp", msg.GraspCommand, msg.GraspReply, predicted=True,
+    payload='`{"arm", "object": "oru"\\|"oru_spare"}`',
+    effect='`{"ok": true, "arm", "object"}`; refused unless the handle is within 4 cm of the tool (between the '
+           'fingers); closes the gripper and activates the grasp weld at the current relative pose '
+           '(`server/sim/grasp.py`)'))
+register(VerbSpec(
+    "release", msg.GraspCommand, msg.ReleaseReply, predicted=True, payload='`{"arm"}`',
+    effect='`{"ok": true, "arm", "released": OBJECT\\|null}`; opens the gripper and drops the weld'))
+register(VerbSpec(
+    "procedure", msg.ProcedureCommand, msg.ProcedureReply, served_by="procedures",
+    payload='`{"action": "list"\\|"start"\\|"pause"\\|"resume"\\|"abort"\\|"confirm"\\|"status", "name"?}`',
+    effect='answered by the procedure service: `{"ok": true, "status": {...}}` (`list`: `{"procedures": [{name, '
+           'title, purpose, preconditions, steps}]}`); a refused start says which precondition failed and why '
+           '([procedures.md](procedures.md))'))
+register(VerbSpec(
+    "pdp_press", msg.PdpPress, msg.PdpPressReply, served_by="station",
+    payload='`{"station": ID, "row": R, "col": C}` (from 0, row 0 at the top)',
+    effect='answered by station ID only: `{"ok": true, "page": PAGE}`; see [Stations](#stations)'))
