@@ -13,26 +13,14 @@ from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from server.sim import SimLoop
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
+from tests.test_server.conftest import ManualClock, send
 
 
 @pytest.fixture
 def node(world):
     world.reset()
     bus = MemoryBus()
-    clock = Clock()
+    clock = ManualClock()
     n = SimNode(SimLoop(world), bus, Keys(), clock=lambda: 1.7e9, monotonic=clock,
                 authority=AuthorityConfig(takeover_timeout_s=10.0, request_timeout_s=30.0, holder_timeout_s=5.0))
     n.clock = clock  # type: ignore[attr-defined]
@@ -42,12 +30,6 @@ def node(world):
     bus.subscribe("fts/log/cmd", lambda s: n.log.append(codec.decode(m.CommandLogEntry, s.payload)))
     yield n
     n.close()
-
-
-def send(node: SimNode, verb: str, body: dict) -> dict:
-    future = node.bus.request_async(f"fts/cmd/{verb}", json.dumps(body).encode(), timeout=2.0)
-    node.step(0.01)
-    return json.loads(future.result(1.0))
 
 
 def auth(node: SimNode, station: str, action: str) -> dict:

@@ -11,11 +11,7 @@ from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from server.sim import SimLoop
-
-
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
+from tests.test_server.conftest import send
 
 
 @pytest.fixture
@@ -28,14 +24,6 @@ def node(world):
     n.states = states  # type: ignore[attr-defined]
     yield n
     n.close()
-
-
-def send(node: SimNode, verb: str, body: object) -> dict:
-    payload = body if isinstance(body, bytes) else json.dumps(body).encode()
-    future = node.bus.request_async(f"fts/cmd/{verb}", payload, timeout=2.0)
-    assert not future.done()  # nothing is applied on the bus thread
-    node.step(0.01)
-    return json.loads(future.result(1.0))
 
 
 def test_joint_target_is_applied_in_the_next_tick(node: SimNode) -> None:

@@ -19,15 +19,8 @@ FLOODS = ("bay_flood_fwd_port", "bay_flood_fwd_stbd", "bay_flood_mid_port", "bay
 WORKLIGHTS = ("fts_worklight_left", "fts_worklight_right")
 
 
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
-
-
-@pytest.fixture
-def loop(world) -> SimLoop:
-    world.reset()
-    return SimLoop(world)  # a new loop on the reused world starts with cameras and lights as modelled
+# ``loop`` (tests/test_server/conftest.py): a new loop on the reused world starts with cameras and lights as
+# modelled.
 
 
 @pytest.fixture(scope="module")

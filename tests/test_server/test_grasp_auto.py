@@ -15,17 +15,6 @@ from server.sim.grasp import GRASP_RANGE_M
 from server.sim.rate_modes import TOOL_TOLERANCE
 
 
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
-
-
-@pytest.fixture
-def loop(world):
-    world.reset()
-    return SimLoop(world)
-
-
 def quat(r: np.ndarray) -> np.ndarray:
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(r).reshape(9))

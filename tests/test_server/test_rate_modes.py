@@ -15,17 +15,6 @@ from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfR
 from server.sim.rate_modes import FLY_TO_TOLERANCE, RMS_JOINTS
 
 
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
-
-
-@pytest.fixture
-def loop(world):
-    world.reset()
-    return SimLoop(world)
-
-
 def site_pose(loop: SimLoop, site: str) -> tuple[np.ndarray, np.ndarray]:
     d = loop.world.data
     return d.site(site).xmat.reshape(3, 3).copy(), d.site(site).xpos.copy()

@@ -197,3 +197,28 @@ def test_a_mode_without_a_controller_is_refused_with_the_reason(monkeypatch) -> 
     with pytest.raises(ModeUnavailableError, match="not available in this version; available: hold, teleop"):
         loop.set_mode("fts_left", "auto")
     assert loop.modes["fts_left"] == "hold"
+
+
+def test_restore_mode_enters_a_reported_mode_from_the_setpoints_even_in_estop(fresh_loop) -> None:
+    """What a re-synchronising predictor needs: the mode telemetry reports, without set_mode's refusals."""
+    loop = fresh_loop()
+    idx = loop.world.joint_index["fts_left_elbow_pitch"]
+    home = float(loop.world.q()[idx])  # the world starts at the stow pose (the home keyframe)
+    loop.servos.setpoint[idx] += 0.2  # the arm is away from stow, as a seeded plant may be
+    loop.servos.target[:] = loop.servos.setpoint
+    loop.emergency_stop()
+    loop.restore_mode("fts_left", "stow")
+    assert loop.modes["fts_left"] == "stow"
+    assert loop.servos.target[idx] == pytest.approx(home), "stow drives the arm to its stow pose"
+    rms = loop.servos.group_index["rms"]
+    loop.restore_mode("rms", "orbiter_loaded")
+    assert loop.modes["rms"] == "orbiter_loaded"
+    assert np.all(loop.servos.rate_limit[rms] == loop.servos.rate_limit_loaded[rms])
+    loop.restore_mode("rms", "hold")
+    assert np.all(loop.servos.rate_limit[rms] == loop.servos.rate_limit_unloaded[rms])
+    loop.restore_mode("fts_right", "teleop")
+    assert loop.teleop["fts_right"].frozen, "the first unfrozen master sample re-indexes: no jump"
+    with pytest.raises(UnknownNameError, match="no mode"):
+        loop.restore_mode("rms", "teleop")
+    with pytest.raises(UnknownNameError, match="unknown arm"):
+        loop.restore_mode("ssrms", "hold")

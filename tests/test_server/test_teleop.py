@@ -18,11 +18,6 @@ ARM = "fts_left"
 ELBOW = 3  # fts_left_elbow_pitch in a master sample
 
 
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
-
-
 @pytest.fixture
 def loop(world):
     world.reset()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import json
 import time
 
 import pytest
@@ -16,6 +15,7 @@ from server.bridge.video import RenderJob, VideoRouter, VideoSettings, encode_jp
 from server.protocol import Keys, MemoryBus, ProtocolError, codec
 from server.protocol import messages as m
 from server.sim import SimLoop
+from tests.test_server.conftest import ManualClock, send
 
 CAMERAS = ("bay_fwd_port", "bay_aft_port", "rms_wrist", "fts_head")
 
@@ -91,24 +91,11 @@ def test_jpeg_encoding_round_trips_the_size() -> None:
 # --- SimNode over a MemoryBus --------------------------------------------------------------------------------
 
 
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
-
-
 @pytest.fixture
 def node(world):
     world.reset()
     bus = MemoryBus()
-    clock = FakeClock()
+    clock = ManualClock()
     n = SimNode(SimLoop(world), bus, Keys(), state_rate_hz=60.0, clock=lambda: 1.7e9, video=VideoSettings(),
                 monotonic=clock)
     n.fake_clock = clock  # type: ignore[attr-defined]
@@ -118,13 +105,6 @@ def node(world):
     bus.subscribe("fts/state", lambda s: n.states.append(codec.decode(m.State, s.payload)))  # type: ignore[attr-defined]
     yield n
     n.close()
-
-
-def send(node: SimNode, verb: str, body: object) -> dict:
-    payload = body if isinstance(body, bytes) else json.dumps(body).encode()
-    future = node.bus.request_async(f"fts/cmd/{verb}", payload, timeout=2.0)
-    node.step(0.01)
-    return json.loads(future.result(1.0))
 
 
 def run(node: SimNode, seconds: float, tick: float = 0.02) -> None:

@@ -1,16 +1,28 @@
 """The station's predictor (issue 6 items 2 and 4) against the real sim core behind a simulated delay:
 it leads the delayed robot during motion, predicts where the robot will be, converges at rest, and
-re-synchronises after an unmodelled disturbance within one round trip."""
+re-synchronises after an unmodelled disturbance within one round trip. It dispatches through the robot
+side's verb registry (issue 11 item 2): the same validation and refusals as the node, each refusal counted."""
 
 from __future__ import annotations
 
+import json
+import logging
 import math
+from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
+from server.bridge import SimNode
+from server.bridge import verbs as handlers
+from server.bridge.mapping import state_message
+from server.protocol import Keys, MemoryBus, codec, schema, verbs
+from server.protocol import messages as m
 from server.sim import SimLoop
+from server.sim.world import World
 from workstation_ui.delay_study import DelayedRobot as Harness
+from workstation_ui.predictor import Predictor
 
 
 @pytest.fixture(scope="module")
@@ -122,3 +134,164 @@ def test_a_resync_during_a_slew_keeps_the_stations_joint_target(world) -> None: 
     h.run(6.0)
     assert h.delayed.joints["fts_head_pan"].q == pytest.approx(start, abs=math.radians(0.1))
     assert h.pred.joint_q()["fts_head_pan"] == pytest.approx(start, abs=math.radians(0.1))
+
+
+# --- one dispatch for the node and the predictor (issue 11 item 2) ------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def model_world() -> World:
+    """The predictor's own model (a station has its own copy of the robot model)."""
+    return World()
+
+
+class Pair:
+    """A robot-side node and a predictor synchronised to its first sample, on one manual clock."""
+
+    def __init__(self, world: World, model_world: World) -> None:
+        world.reset()
+        model_world.reset()
+        self.t = 1000.0
+        self.node = SimNode(SimLoop(world), MemoryBus(), Keys(), clock=lambda: self.t)
+        self.pred = Predictor(model_world, clock=lambda: self.t)
+        self.pred.on_state(state_message(self.node.loop.snapshot(), 1, None, wall_time=self.t))
+        self.pred.step(now=self.t)
+
+    def command(self, verb: str, body: dict) -> tuple[m.Reply, str | None]:
+        """The same command to both: the node's reply, and the predictor's refusal if it refused."""
+        reply = self.node.handle(f"fts/cmd/{verb}", json.dumps(body).encode())
+        refused_before = sum(self.pred.refused.values())
+        self.pred.on_command(verb, body, sent_at=self.t)
+        self.t += 0.02
+        self.pred.step(now=self.t)
+        refused = sum(self.pred.refused.values()) > refused_before
+        return reply, self.pred.last_refusal if refused else None
+
+
+@pytest.fixture
+def pair(world: World, model_world: World) -> Iterator[Pair]:
+    p = Pair(world, model_world)
+    yield p
+    p.node.close()
+
+
+MALFORMED = [
+    ("joint_target", {"joint": "rms_elbow_pitch"}),
+    ("joint_target", {"joint": "rms_elbow_pitch", "q": "0.5"}),
+    ("joint_target", {"joint": "rms_elbow_pitch", "q": 0.1, "station": 7}),
+    ("joint_target", {"joint": "rms_elbow", "q": 0.1}),
+    ("joint_target", {"joint": "rms_elbow_pitch", "q": 40.0}),
+    ("mode", {"arm": "rms", "mode": "hold", "force": True}),
+    ("mode", {"arm": "rms", "mode": "warp"}),
+    ("mode", {"arm": "rms", "mode": "direct_drive", "discretes": {"direct_drive_enable": False}}),
+    ("mode", {"arm": "rms", "mode": "hold", "discretes": {"Bad Name": True}}),
+    ("hand_controller", {"frame": "sideways"}),
+    ("fly_to", {"position": [0.0, 0.0, 1.0], "quat": [1.0, 0.0, 0.0, 0.0]}),  # RMS not in auto_sequence
+    ("move_tool", {"arm": "fts_left", "position": [0.0, 0.0, 1.0]}),
+    ("grasp", {"arm": "fts_left"}),
+    ("release", {"arm": "rms"}),
+    ("teleport", {}),
+]
+
+
+@pytest.mark.parametrize(("verb", "body"), MALFORMED, ids=[f"{v}-{i}" for i, (v, _) in enumerate(MALFORMED)])
+def test_node_and_predictor_refuse_the_same_commands_with_the_same_reason(pair: Pair, verb: str, body: dict) -> None:
+    reply, refusal = pair.command(verb, body)
+    assert not reply.ok and reply.error
+    assert refusal == f"{verb}: {reply.error}"
+    assert pair.pred.refused[verb] == 1
+
+
+def test_the_contingency_enable_is_checked_alike_and_an_accepted_mode_is_predicted(pair: Pair) -> None:
+    reply, refusal = pair.command("mode", {"arm": "rms", "mode": "direct_drive"})
+    assert not reply.ok and refusal == f"mode: {reply.error}" and "DIRECT DRIVE ENABLE" in reply.error
+    reply, refusal = pair.command("mode", {"arm": "rms", "mode": "direct_drive",
+                                           "discretes": {"direct_drive_enable": True}})
+    assert reply.ok and refusal is None
+    assert pair.pred.loop.modes["rms"] == "direct_drive" and pair.node.loop.modes["rms"] == "direct_drive"
+    assert pair.pred.discretes == {"direct_drive_enable": True}
+    # The flags stay in force for a later block without its own, on both sides.
+    reply, refusal = pair.command("mode", {"arm": "rms", "mode": "hold"})
+    reply, refusal = pair.command("mode", {"arm": "rms", "mode": "direct_drive"})
+    assert reply.ok and refusal is None and pair.pred.loop.modes["rms"] == "direct_drive"
+
+
+def test_a_refused_prediction_is_counted_and_logged_never_silent(pair: Pair, caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.DEBUG, logger="workstation_ui.predictor"):
+        pair.command("joint_target", {"joint": "fts_head_pan", "q": 99.0})
+        pair.command("joint_target", {"joint": "fts_head_pan", "q": 99.0})
+    assert pair.pred.refused["joint_target"] == 2
+    assert pair.pred.last_refusal is not None and pair.pred.last_refusal.startswith("joint_target: target 99")
+    assert any("prediction refused joint_target" in r.getMessage() for r in caplog.records)
+    pair.pred.on_input("joystick", {"v": [0.0, 0.0, 0.0]})
+    assert pair.pred.refused["joystick"] == 1 and "unknown input device" in (pair.pred.last_refusal or "")
+    pair.pred.on_input("thc", {"v": [0.0, 0.0]})
+    pair.t += 0.02
+    pair.pred.step(now=pair.t)
+    assert pair.pred.refused["thc"] == 1 and "expected 3 items" in (pair.pred.last_refusal or "")
+
+
+def test_verbs_the_predictor_does_not_model_are_skipped_by_their_spec_not_refused(pair: Pair) -> None:
+    skipped = [("light", {"light": "fts_worklight_left", "level": 0.3}), ("camera_ptz", {"camera": "bay_aft_port",
+               "pan": 5.0}), ("link", {"delay_up_s": 1.0}), ("authority", {"station": "afd", "action": "request"}),
+               ("video_request", {"cameras": ["fts_head"]}), ("discretes", {"discretes": {"x": True}}),
+               ("pdp_press", {"station": "afd", "row": 0, "col": 0}), ("procedure", {"action": "status"})]
+    for verb, body in skipped:
+        assert not verbs.VERBS[verb].predicted
+        pair.pred.on_command(verb, body, sent_at=pair.t)
+    pair.t += 0.02
+    pair.pred.step(now=pair.t)
+    assert not pair.pred.refused and pair.pred.last_refusal is None
+
+
+# A verb made up for the test: nudge a joint's target by dq.
+
+
+@dataclass(frozen=True)
+class Nudge:
+    joint: str
+    dq: float
+    station: str | None = None
+
+
+@dataclass(frozen=True)
+class NudgeReply:
+    joint: str
+    q: float
+
+
+@pytest.fixture
+def toy_verb() -> Iterator[verbs.VerbSpec]:
+    spec = verbs.register(verbs.VerbSpec("nudge", Nudge, NudgeReply, predicted=True, payload='`{"joint", "dq"}`',
+                                         effect='`{"ok": true, "joint", "q"}`'))
+
+    @handlers.handler("nudge")
+    def _nudge(ctx: handlers.VerbContext, cmd: Nudge) -> NudgeReply:
+        q = float(ctx.loop.servos.target[ctx.loop.world.joint_index[cmd.joint]]) + cmd.dq
+        ctx.loop.set_joint_target(cmd.joint, q)
+        return NudgeReply(cmd.joint, q)
+
+    yield spec
+    handlers.unregister_handler("nudge")
+    verbs.unregister("nudge")
+    handlers.check_registry()
+
+
+def test_a_new_verb_registered_once_is_served_by_the_node_and_applied_by_the_predictor(
+        toy_verb: verbs.VerbSpec, world: World, model_world: World) -> None:
+    handlers.check_registry()
+    pair = Pair(world, model_world)  # nodes made after the registration list it
+    try:
+        info = codec.decode(m.Info, pair.node.bus.request("fts/info", b""))
+        assert "nudge" in info.verbs
+        i = pair.node.loop.world.joint_index["fts_head_pan"]
+        start = float(pair.node.loop.servos.target[i])
+        reply, refusal = pair.command("nudge", {"joint": "fts_head_pan", "dq": 0.2, "station": "afd"})
+        assert reply.ok and reply.data == {"joint": "fts_head_pan", "q": pytest.approx(start + 0.2)}
+        assert refusal is None
+        assert pair.pred.loop.servos.target[i] == pytest.approx(start + 0.2), "the predictor applied it too"
+        reply, refusal = pair.command("nudge", {"joint": "fts_head_pan"})
+        assert not reply.ok and refusal == f"nudge: {reply.error}" and "missing field 'dq'" in reply.error
+        assert "| `nudge` |" in schema.verb_table()
+    finally:
+        pair.node.close()
