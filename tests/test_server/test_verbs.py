@@ -59,7 +59,8 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
     tool = node.loop.snapshot().poses["fts_left_tool"]
     commands = [
         ("estop", {}), ("reset", {}), ("joint_target", {"joint": "fts_head_pan", "q": 0.1}),
-        ("camera_ptz", {"camera": "bay_aft_port", "pan": 10.0}), ("light", {"light": "fts_worklight_left", "level": 0.3}),
+        ("camera_ptz", {"camera": "bay_aft_port", "pan": 10.0}),
+        ("light", {"light": "fts_worklight_left", "level": 0.3}),
         ("video_request", {"cameras": ["fts_head"], "ttl_s": 5.0}),
         ("discretes", {"discretes": {"direct_drive_enable": True}}),
         ("hand_controller", {"arm": "fts_right"}),
