@@ -32,6 +32,7 @@ import logging
 import math
 import threading
 import time
+import weakref
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -98,7 +99,7 @@ class ServoLagLoop(SimLoop):
         mujoco.mj_camlight(w.model, w.data)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # identity: a replay must recognise the very event it refused before
 class _Event:
     arrival: float  # robot wall time the robot side applies it
     kind: str  # "cmd", or the input device without its side ("minimaster" for minimaster/left)
@@ -150,6 +151,7 @@ class Predictor:
         applied block's (as the robot side keeps the last accepted ones)."""
         self.refused: Counter[str] = Counter()
         self.last_refusal: str | None = None
+        self._refused_events: weakref.WeakSet[_Event] = weakref.WeakSet()  # counted once, however often replayed
 
     # --- what the station tells it (any thread) -----------------------------------------------------------
 
@@ -276,13 +278,18 @@ class Predictor:
             else:
                 INPUT_APPLY[e.name](self.loop, decode_input(e.name, e.body))
         except (ProtocolError, SimError) as exc:  # the robot side refuses it too; telemetry will show it
-            self._refuse(e.name, str(exc))
+            self._refuse(e.name, str(exc), e)
         except Exception as exc:  # a bug of ours: one refused prediction, never a dead predictor thread
             _log.exception("predicting %s %s failed", e.kind, e.name)
-            self._refuse(e.name, f"internal error: {type(exc).__name__}")
+            self._refuse(e.name, f"internal error: {type(exc).__name__}", e)
 
-    def _refuse(self, name: str, reason: str) -> None:
+    def _refuse(self, name: str, reason: str, event: _Event | None = None) -> None:
+        """Counts a refused prediction; an event a re-sync replays is counted the first time only."""
         with self._lock:
+            if event is not None:
+                if event in self._refused_events:
+                    return
+                self._refused_events.add(event)
             self.refused[name] += 1
             self.last_refusal = f"{name}: {reason}"
         _log.debug("prediction refused %s: %s", name, reason)

@@ -17,6 +17,7 @@ import dataclasses
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from server.protocol import codec, verbs
@@ -79,7 +80,8 @@ Handler = Callable[[VerbContext, Any], Any]
 H = TypeVar("H", bound=Handler)
 
 _HANDLERS: dict[str, Handler] = {}
-HANDLERS: Mapping[str, Handler] = _HANDLERS
+HANDLERS: Mapping[str, Handler] = MappingProxyType(_HANDLERS)
+"""Verb to the robot side's handler (read-only: :func:`handler` is the one way in)."""
 
 
 def register_handler(verb: str, fn: Handler) -> None:

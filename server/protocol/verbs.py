@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any, Literal
 
 from server.protocol import codec
@@ -80,7 +81,7 @@ class VerbSpec:
 
 
 _VERBS: dict[str, VerbSpec] = {}
-VERBS: Mapping[str, VerbSpec] = _VERBS  # read-only view: register() is the one way in
+VERBS: Mapping[str, VerbSpec] = MappingProxyType(_VERBS)  # read-only: register() is the one way in
 """Every verb of the contract, in the order ``fts/info`` and docs/bus.md list them."""
 
 

@@ -221,6 +221,12 @@ def test_a_refused_prediction_is_counted_and_logged_never_silent(pair: Pair, cap
         pair.command("joint_target", {"joint": "fts_head_pan", "q": 99.0})
         pair.command("joint_target", {"joint": "fts_head_pan", "q": 99.0})
     assert pair.pred.refused["joint_target"] == 2
+    pair.pred.resync_interval_s = 0.0  # every step re-syncs and replays what arrived since the sample
+    # A newer sample from before the second refused command arrived: the re-sync replays that command.
+    pair.pred.on_state(state_message(pair.node.loop.snapshot(), 2, None, wall_time=1000.01))
+    pair.t += 0.02
+    pair.pred.step(now=pair.t)
+    assert pair.pred.resyncs >= 2 and pair.pred.refused["joint_target"] == 2, "a replay does not count it again"
     assert pair.pred.last_refusal is not None and pair.pred.last_refusal.startswith("joint_target: target 99")
     assert any("prediction refused joint_target" in r.getMessage() for r in caplog.records)
     pair.pred.on_input("joystick", {"v": [0.0, 0.0, 0.0]})
