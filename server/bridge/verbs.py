@@ -7,8 +7,9 @@ Both the robot side's node (``server/bridge/node.py``) and a station's predictor
 At import, :func:`check_registry` fails if a robot-served verb has no handler or a handler has no verb.
 
 A new robot-side verb: its request and reply types in ``server/protocol/messages.py``, its
-:class:`~server.protocol.verbs.VerbSpec` in ``server/protocol/verbs.py``, its ``@handler`` here, a test;
-then ``python -m server.protocol.schema --write`` for the schemas and the docs/bus.md table.
+:class:`~server.protocol.verbs.VerbSpec` in ``server/protocol/verbs.py``, its ``@handler`` here, one accepted
+command in ``tests/test_server/test_verbs.py``; then ``python -m server.protocol.schema --write`` for the
+schemas and the docs/bus.md table. Neither the node nor the predictor changes.
 """
 
 from __future__ import annotations

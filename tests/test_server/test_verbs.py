@@ -87,7 +87,7 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
         served.add(verb)
     refused = send(node, "grasp", {"arm": "fts_left", "object": "oru", "station": "afd"})
     assert refused["ok"] is False and refused["error"]
-    assert served | {"grasp"} == set(verbs.robot_verbs())
+    assert served | {"grasp"} == set(verbs.robot_verbs()), "a new verb adds one accepted command to this list"
 
 
 def test_the_node_declines_exactly_the_verbs_other_servers_answer(node: SimNode) -> None:
