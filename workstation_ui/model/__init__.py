@@ -2,5 +2,5 @@
 
 from workstation_ui.model.commands import BusCommandSink as BusCommandSink
 from workstation_ui.model.commands import CommandSink as CommandSink
-from workstation_ui.model.station import JointRow as JointRow
+from workstation_ui.model.features.link import JointRow as JointRow
 from workstation_ui.model.station import StationModel as StationModel

@@ -16,7 +16,7 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from workstation_ui.model.panel_config import AnnunciatorDef
+from workstation_ui.model.panel_types import AnnunciatorDef
 
 HISTORY_LENGTH = 500
 

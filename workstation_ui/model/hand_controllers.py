@@ -32,19 +32,6 @@ RMS_FULL_SCALE_M = 1.5
 FULL_SCALE_RAD = math.radians(30.0)
 """Gizmo rotation for full RHC deflection, every arm (assumption: about a real RHC's throw)."""
 
-HC_MODES: dict[str, tuple[str, ...]] = {
-    "fts_left": ("cartesian",),
-    "fts_right": ("cartesian",),
-    "rms": ("orbiter_unloaded", "orbiter_loaded", "end_effector", "payload"),
-}
-"""Modes in which the hand controllers fly the arm (mirrors the robot side, which the model may not import)."""
-JOINT_DRIVE_MODES = ("single_joint", "direct_drive", "backup_drive")
-"""RMS modes driven one joint at a time by ``rms_joint`` samples (seed ES-03)."""
-RMS_JOINTS = ("rms_shoulder_yaw", "rms_shoulder_pitch", "rms_elbow_pitch", "rms_wrist_pitch", "rms_wrist_yaw",
-              "rms_wrist_roll")
-FTS_ARMS = ("fts_left", "fts_right")
-FLY_TO_MODE = "auto_sequence"
-
 
 def full_scale(arm: str) -> tuple[float, float]:
     """(metres, radians) of gizmo motion that make a full deflection for ``arm``."""

@@ -9,8 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from server.protocol import messages as msg
-
-MASTER_ARMS = ("fts_left", "fts_right")
+from server.protocol.vocabulary import MASTER_DEVICES
 
 
 @dataclass
@@ -23,7 +22,7 @@ class MiniMaster:
 
     @property
     def device(self) -> str:
-        return "minimaster/" + self.arm.removeprefix("fts_")
+        return MASTER_DEVICES[self.arm]
 
     def joint_names(self) -> list[str]:
         return [f"{self.arm}_{j}" for j in msg.MINIMASTER_JOINTS]

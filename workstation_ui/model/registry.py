@@ -1,0 +1,23 @@
+"""The action registry assembled from the feature models' classes: each feature module lists its own action
+kinds (``<Feature>.ACTIONS``), so a new kind in an existing feature touches that module only."""
+
+from __future__ import annotations
+
+from workstation_ui.model.actions import ActionRegistry, Feature
+from workstation_ui.model.features.arms import Arms
+from workstation_ui.model.features.authority import Authority
+from workstation_ui.model.features.backup import BackupSwitches
+from workstation_ui.model.features.cameras import Cameras
+from workstation_ui.model.features.cw import CautionAndWarning
+from workstation_ui.model.features.lights import Lights
+from workstation_ui.model.features.link import LinkDisplay
+from workstation_ui.model.features.pages import Pages
+from workstation_ui.model.features.procedures import Procedures
+from workstation_ui.model.features.rms import RmsDrive
+
+FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, Arms, RmsDrive, Authority, LinkDisplay, Procedures,
+                                       CautionAndWarning, BackupSwitches)
+"""Every feature model of a station, in the order they follow telemetry."""
+
+REGISTRY = ActionRegistry(FEATURES)
+"""Every action kind, ``enabled_if`` condition and station C&W condition a panel file may name."""
