@@ -13,7 +13,7 @@ from functools import cache
 
 import viser
 
-from workstation_ui.model.station import StationModel
+from workstation_ui.model.features.cw import CautionAndWarning
 
 # state -> (text, background, border); "alarm" flashes
 _COLORS = {
@@ -45,20 +45,20 @@ def alarm_tone_data_uri() -> str:
     return "data:audio/wav;base64," + base64.b64encode(buf.getvalue()).decode()
 
 
-def annunciator_html(model: StationModel) -> str:
+def annunciator_html(cw: CautionAndWarning) -> str:
     cells = []
-    for a in model.cw.annunciators.values():
+    for a in cw.annunciators.values():
         fg, bg, border = _COLORS[a.definition.level][a.state]
         cls = "fts-cw fts-cw-alarm" if a.state == "alarm" else "fts-cw"
         cells.append(f'<div class="{cls}" data-id="{a.definition.id}" data-state="{a.state}" '
                      f'style="{_CELL} {border};color:{fg};background:{bg}">{html.escape(a.definition.legend)}</div>')
-    master = model.cw.master_alarm
+    master = cw.master_alarm
     flash = " fts-cw-alarm" if master else ""
     master_cell = (f'<div class="fts-master-alarm{flash}" data-state="{"on" if master else "off"}" '
                    f'style="{_CELL} {"#fff" if master else "#2a2a2a"};color:{"#fff" if master else "#442"};'
                    f'background:{"#d01010" if master else "#141414"};grid-column:span 3">MASTER ALARM</div>')
     audio = (f'<audio class="fts-audible-alarm" src="{alarm_tone_data_uri()}" autoplay loop></audio>'
-             if model.cw.audible else "")
+             if cw.audible else "")
     return (f'{_FLASH}<div style="display:grid;grid-template-columns:repeat(3,1fr);gap:4px">{master_cell}'
             f'{"".join(cells)}</div>{audio}')
 
@@ -66,29 +66,29 @@ def annunciator_html(model: StationModel) -> str:
 class AnnunciatorView:
     """The annunciator panel, its ACK button and the time-stamped C&W history."""
 
-    def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
-        self._model = model
+    def __init__(self, server: viser.ViserServer, cw: CautionAndWarning) -> None:
+        self._cw = cw
         self.panel = server.gui.add_html("")
         self.ack = server.gui.add_button("C&W ACK", color="yellow", icon=viser.Icon.BELL_OFF,
                                          hint="Acknowledge: silence the master alarm; legends stay lit while active")
-        self.ack.on_click(lambda _: model.post(model.acknowledge))
+        self.ack.on_click(lambda _: cw.core.post(cw.acknowledge))
         self._shown = ""
         self.refresh()
 
     def refresh(self) -> None:
-        content = annunciator_html(self._model)
+        content = annunciator_html(self._cw)
         if content != self._shown:
             self._shown = content
             self.panel.content = content
 
 
-def history_markdown(model: StationModel, limit: int = 30) -> str:
-    entries = list(model.cw.history)[-limit:]
+def history_markdown(cw: CautionAndWarning, limit: int = 30) -> str:
+    entries = list(cw.history)[-limit:]
     if not entries:
         return "_no caution or warning events_"
     lines = ["| time | legend | event | detail |", "|:--|:--|:--|:--|"]
     for h in reversed(entries):
         stamp = time.strftime("%H:%M:%S", time.localtime(h.wall_time)) + f".{int(h.wall_time * 10) % 10}"
-        legend = model.cw.annunciators[h.annunciator].definition.legend
+        legend = cw.annunciators[h.annunciator].definition.legend
         lines.append(f"| {stamp} | {legend} | {h.event.upper()} | {html.escape(h.detail)[:60]} |")
     return "\n".join(lines)

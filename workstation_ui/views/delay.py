@@ -8,7 +8,7 @@ import html
 import viser
 
 from workstation_ui.model.delay import InFlight
-from workstation_ui.model.station import StationModel
+from workstation_ui.model.features.link import LinkDisplay
 
 _BAR_CSS = ("position:relative;height:9px;background:#1b1b1b;border:1px solid #3a3a3a;border-radius:2px;"
             "overflow:hidden")
@@ -19,40 +19,41 @@ def _s(value: float | None, digits: int = 2) -> str:
     return "--" if value is None else f"{value:.{digits}f} s"
 
 
-def delay_markdown(model: StationModel) -> str:
+def delay_markdown(link_display: LinkDisplay) -> str:
     """Configured against measured, and what the compensations do with the measurement."""
-    link = model.configured_link()
+    core = link_display.core
+    link = core.configured_link()
     if link is None:
-        configured = "no link reported" if model.state is not None else "waiting for telemetry"
+        configured = "no link reported" if core.state is not None else "waiting for telemetry"
     else:
         configured = (f"{_s(link.delay_up_s + link.delay_down_s)} (up {_s(link.delay_up_s)} · down "
                       f"{_s(link.delay_down_s)} · jitter {_s(link.jitter_s)}"
                       + (f" · loss {100 * link.loss:.0f} %" if link.loss else "") + ")")
-    d = model.delay
+    d = link_display.delay
     spread = d.downlink_range_s()
     downlink = _s(d.downlink_s()) + (f" ({spread[0]:.2f}..{spread[1]:.2f})" if spread else "")
     last = d.last_round_trip
-    loop, source = model.loop_delay()
+    loop, source = link_display.loop_delay()
     lines = [
         f"**Loop delay** set {configured}",
         f"**Measured** round trip **{_s(d.round_trip_s(any_setting=True))}**"
         + (f" (last {html.escape(last[0].upper())} {_s(last[1])})" if last else "")
         + f" · downlink **{downlink}**" + (f" · {d.lost} lost" if d.lost else ""),
-        f"**Compensating for** {_s(loop)} ({source}) · reply timeout {_s(model.reply_timeout_s(), 1)}",
-        "**" + " · ".join(_toggle(model, name) for name in ("predict", "filter", "rate_limit")) + "**",
+        f"**Compensating for** {_s(loop)} ({source}) · reply timeout {_s(core.reply_timeout_s(), 1)}",
+        "**" + " · ".join(_toggle(link_display, name) for name in ("predict", "filter", "rate_limit")) + "**",
     ]
     return "  \n".join(lines)
 
 
-def _toggle(model: StationModel, name: str) -> str:
-    on = model.toggles[name]
+def _toggle(link: LinkDisplay, name: str) -> str:
+    on = link.toggles[name]
     if name == "predict":
-        shown = "phantom shown" if model.phantom_wanted() else "no delay: phantom hidden"
+        shown = "phantom shown" if link.phantom_wanted() else "no delay: phantom hidden"
         return f"PREDICT {'on, ' + shown if on else 'off'}"
     if name == "filter":
-        tau = model.filter_tau_s()
+        tau = link.filter_tau_s()
         return f"FILTER {'off' if not on else f'on, tau {tau:.2f} s' if tau > 0 else 'on, idle'}"
-    k = model.rate_limit_factor()
+    k = link.rate_limit_factor()
     return f"RATE LIM {'off' if not on else f'on, x{k:.2f}' if k < 1.0 else 'on, idle'}"
 
 
@@ -78,17 +79,17 @@ def in_flight_html(commands: list[InFlight], limit: int = 8) -> str:
 
 
 class DelayView:
-    """The control column's LINK & DELAY folder, bound to a :class:`StationModel`."""
+    """The control column's LINK & DELAY folder."""
 
-    def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
-        self._model = model
+    def __init__(self, server: viser.ViserServer, link: LinkDisplay) -> None:
+        self._link = link
         with server.gui.add_folder("Link & delay"):
             self.numbers = server.gui.add_markdown("")
             self.timeline = server.gui.add_html("")
         self.refresh()
 
     def refresh(self) -> None:
-        for handle, content in ((self.numbers, delay_markdown(self._model)),
-                                (self.timeline, in_flight_html(self._model.delay.in_flight()))):
+        for handle, content in ((self.numbers, delay_markdown(self._link)),
+                                (self.timeline, in_flight_html(self._link.delay.in_flight()))):
             if handle.content != content:
                 handle.content = content

@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 import viser
 
+from workstation_ui.model.features.arms import Arms
+from workstation_ui.model.features.rms import RmsDrive
 from workstation_ui.model.hand_controllers import Pose
-from workstation_ui.model.station import StationModel
 
 HC_NODE = "/controls/hand_controller"
 FLY_TO_NODE = "/controls/fly_to"
@@ -37,8 +38,8 @@ class HandControllerView:
     Dragging deflects it; letting go snaps it back to its anchor (spring-centred), so the arm stops.
     """
 
-    def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
-        self._model = model
+    def __init__(self, server: viser.ViserServer, arms: Arms) -> None:
+        self._arms = arms
         # Drawn over the arm it sits on (no depth test): the control point is usually inside a link.
         self.handle = server.scene.add_transform_controls(HC_NODE, scale=HC_SCALE["rms"], line_width=3.0,
                                                           depth_test=False, visible=False)
@@ -47,17 +48,17 @@ class HandControllerView:
         self.handle.on_update(self._on_update)
 
     async def _on_update(self, event: viser.TransformControlsEvent) -> None:
-        m = self._model
+        arms, post = self._arms, self._arms.core.post
         if event.phase == "start":
-            m.post(m.gizmo_grab)
+            post(arms.gizmo_grab)
         elif event.phase == "update":
             pos, wxyz = tuple(map(float, event.target.position)), tuple(map(float, event.target.wxyz))
-            m.post(lambda: m.gizmo_drag(pos, wxyz))
+            post(lambda: arms.gizmo_drag(pos, wxyz))
         else:
-            m.post(m.gizmo_release)
+            post(arms.gizmo_release)
 
     def refresh(self) -> None:
-        g = self._model.gizmo
+        g = self._arms.gizmo
         if g.active and g.anchor is not None:
             scale = HC_SCALE.get(g.arm or "", HC_SCALE["rms"])
             if self.handle.scale != scale:
@@ -70,8 +71,8 @@ class HandControllerView:
 class FlyToView:
     """The fly-to target gizmo, shown while the RMS is in auto sequence; FLY TO sends where it is."""
 
-    def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
-        self._model = model
+    def __init__(self, server: viser.ViserServer, rms: RmsDrive) -> None:
+        self._rms = rms
         self.handle = server.scene.add_transform_controls(FLY_TO_NODE, scale=FLY_TO_SCALE, line_width=3.0,
                                                           depth_test=False, visible=False)
         self.handle.on_update(self._on_update)
@@ -80,16 +81,16 @@ class FlyToView:
     async def _on_update(self, event: viser.TransformControlsEvent) -> None:
         if event.phase == "start":
             return
-        m = self._model
+        rms = self._rms
         pos, wxyz = tuple(map(float, event.target.position)), tuple(map(float, event.target.wxyz))
-        m.post(lambda: m.set_fly_target(pos, wxyz))
+        rms.core.post(lambda: rms.set_fly_target(pos, wxyz))
 
     def refresh(self) -> None:
-        m = self._model
-        target = m.fly_target
-        if target is not None and m.fly_target_serial != self._serial:
+        rms = self._rms
+        target = rms.fly_target
+        if target is not None and rms.fly_target_serial != self._serial:
             # Only when the model placed it (entering auto sequence): otherwise the operator's drag is the
             # truth and re-placing it would fight the hand.
-            self._serial = m.fly_target_serial
+            self._serial = rms.fly_target_serial
             _place(self.handle, (*target.position, *target.wxyz))
         self.handle.visible = target is not None

@@ -6,49 +6,50 @@ import math
 
 import viser
 
-from workstation_ui.model.station import StationModel
+from workstation_ui.model.features.arms import Arms
 
 
 class MastersView:
     """One folder per arm; the sliders follow the slave until the arm is in teleop, then drive it."""
 
-    def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
-        self._model = model
+    def __init__(self, server: viser.ViserServer, arms: Arms) -> None:
+        self._arms = arms
+        post = arms.core.post
         self.sliders: dict[str, list[viser.GuiSliderHandle]] = {}
         self.freeze: dict[str, viser.GuiCheckboxHandle] = {}
-        for arm, master in model.masters.items():
+        for arm, master in arms.masters.items():
             with server.gui.add_folder(f"Mini-master {arm.removeprefix('fts_').upper()}", expand_by_default=False):
                 sliders = []
                 for i, name in enumerate(master.joint_names()):
                     slider = server.gui.add_slider(name.removeprefix(f"{arm}_"), min=-math.pi, max=math.pi,
                                                    step=0.001, initial_value=0.0,
                                                    hint=f"{name}, rad; drives the arm in teleop (MODE page)")
-                    slider.on_update(lambda ev, arm=arm, i=i: model.post(
-                        lambda: model.set_master_joint(arm, i, ev.target.value)))
+                    slider.on_update(lambda ev, arm=arm, i=i: post(
+                        lambda: arms.set_master_joint(arm, i, ev.target.value)))
                     sliders.append(slider)
                 self.sliders[arm] = sliders
                 box = server.gui.add_checkbox("FREEZE", initial_value=False,
                                               hint="the slave holds while the master moves; re-indexes on release")
-                box.on_update(lambda ev, arm=arm: model.post(lambda: model.set_master_freeze(arm, ev.target.value)))
+                box.on_update(lambda ev, arm=arm: post(lambda: arms.set_master_freeze(arm, ev.target.value)))
                 self.freeze[arm] = box
                 grips = server.gui.add_button_group("Gripper", ["OPEN", "CLOSE"])
-                grips.on_click(lambda ev, arm=arm: model.post(
-                    lambda: model.master_grip(arm, ev.target.value.lower())))
+                grips.on_click(lambda ev, arm=arm: post(lambda: arms.master_grip(arm, ev.target.value.lower())))
         self._limits_applied = False
 
     def refresh(self) -> None:
-        m = self._model
-        if not self._limits_applied and m.info is not None:
-            limits = {j.name: (j.lower, j.upper) for j in m.info.joints}
+        arms, info = self._arms, self._arms.core.info
+        if not self._limits_applied and info is not None:
+            limits = {j.name: (j.lower, j.upper) for j in info.joints}
             for arm, sliders in self.sliders.items():
-                for slider, name in zip(sliders, m.masters[arm].joint_names(), strict=True):
+                for slider, name in zip(sliders, arms.masters[arm].joint_names(), strict=True):
                     if name in limits:
                         slider.min, slider.max = limits[name]
             self._limits_applied = True
-        modes = m.state.mode if m.state else {}
+        state = arms.core.state
+        modes = state.mode if state else {}
         for arm, sliders in self.sliders.items():
             if modes.get(arm) == "teleop":
                 continue  # the operator drives the sliders now
-            for slider, q in zip(sliders, m.masters[arm].q, strict=True):
+            for slider, q in zip(sliders, arms.masters[arm].q, strict=True):
                 if abs(slider.value - q) > 1e-3:
                     slider.value = round(q, 3)

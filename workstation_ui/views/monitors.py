@@ -4,13 +4,13 @@ camera's name burned in and its frame age beside it."""
 from __future__ import annotations
 
 import io
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import numpy as np
 import viser
 from PIL import Image, ImageDraw
 
-from workstation_ui.model.station import StationModel
+from workstation_ui.model.features.cameras import Cameras
 
 BLANK_SIZE = (240, 320)
 FrameSource = Callable[[str], "tuple[int, bytes] | None"]
@@ -38,9 +38,9 @@ def with_label(jpeg: bytes, label: str) -> np.ndarray:
 class MonitorView:
     """One monitor: the routed camera's newest frame and a caption with the camera and frame age."""
 
-    def __init__(self, gui: viser.GuiApi, model: StationModel, monitor: str, title: str,
+    def __init__(self, gui: viser.GuiApi, cameras: Cameras, monitor: str, title: str,
                  frames: FrameSource, note: Callable[[], str] | None = None) -> None:
-        self._model, self.monitor, self._title, self._frames = model, monitor, title, frames
+        self._cameras, self.monitor, self._title, self._frames = cameras, monitor, title, frames
         self._note = note  # appended to the caption: what the picture carries besides video
         self.caption = gui.add_markdown(f"**{title}**")
         self.image = gui.add_image(blank("NO CAMERA"), format="jpeg", jpeg_quality=80)
@@ -48,8 +48,8 @@ class MonitorView:
 
     def refresh(self, captions: bool = True) -> None:
         """Shows a new frame if one came; the caption (frame age) only when ``captions``."""
-        camera = self._model.monitors.get(self.monitor)
-        label = self._model.camera_label(camera)
+        camera = self._cameras.monitors.get(self.monitor)
+        label = self._cameras.camera_label(camera)
         frame = self._frames(camera) if camera else None
         key = (camera, frame[0] if frame else -1)
         if key != self._shown:
@@ -65,10 +65,10 @@ class MonitorView:
                     pass
         if not captions and self.caption.content.startswith(f"**{self._title}** · {label} "):
             return
-        age = self._model.frame_age(camera) if camera else None
+        age = self._cameras.frame_age(camera) if camera else None
         if camera is None:
             text = f"**{self._title}** · no camera"
-        elif camera not in self._model.frames:
+        elif camera not in self._cameras.frames:
             text = f"**{self._title}** · {label} (`{camera}`) · waiting for video"
         else:
             stale = " · **NO SIGNAL**" if age is not None and age > 2.0 else ""
@@ -78,50 +78,3 @@ class MonitorView:
             text += f" · {note}"
         if self.caption.content != text:
             self.caption.content = text
-
-
-def health_markdown(model: StationModel, extra: Sequence[tuple[str, str]] = ()) -> str:
-    """The primary display's HEALTH & STATUS page (seed WH-19 a); ``extra`` adds (item, status) rows."""
-    s = model.state
-    if s is None:
-        return "_waiting for telemetry_"
-    age = model.telemetry_age() or 0.0
-    rows = [
-        "| item | status |", "|:--|:--|",
-        f"| telemetry | {'OK' if model.link_ok() else '**STALE**'} · age {age:.1f} s · seq {s.seq} |",
-        f"| sim time | {s.sim_time:.2f} s |",
-        f"| emergency stop | {'**ACTIVE**' if s.estop else 'clear'} |",
-        *(f"| {arm} mode | `{mode}` |" for arm, mode in s.mode.items()),
-        f"| command authority | {model.authority().status()} |",
-        f"| station | `{model.station_id}` · page {model.page} |",
-    ]
-    for monitor, camera in model.monitors.items():
-        fa = model.frame_age(camera) if camera else None
-        rows.append(f"| {monitor} | {model.camera_label(camera)}"
-                    + (f" · frame age {fa:.1f} s |" if fa is not None and camera in model.frames else " |"))
-    on = [name for name, value in model.backup.items() if value]
-    rows.append(f"| backup discretes | {', '.join(on) or 'none set'} |")
-    link = model.configured_link()
-    if link is not None:
-        down = model.delay.downlink_s()
-        rtt = model.delay.round_trip_s(any_setting=True)
-        rows.append(f"| link | loop {link.delay_up_s + link.delay_down_s:.2f} s set · measured round trip "
-                    f"{'--' if rtt is None else f'{rtt:.2f} s'} · downlink "
-                    f"{'--' if down is None else f'{down:.2f} s'} · {link.in_flight} in flight |")
-    rows += [f"| {item} | {status} |" for item, status in extra]
-    return "\n".join(rows)
-
-
-def diagnostics_markdown(model: StationModel, bad_states: int, extra: Sequence[str] = ()) -> str:
-    """Safety messages and system diagnostics (seed WH-19 c): active C&W with their sources; ``extra`` adds
-    lines (the station's own threads: predictor, video overlay)."""
-    lines = ["**Active conditions**", ""]
-    active = [a for a in model.cw.annunciators.values() if a.lit]
-    if not active:
-        lines.append("_none_")
-    for a in active:
-        lines.append(f"- **{a.definition.legend}** ({a.definition.level}, {a.state}): "
-                     + (", ".join(a.sources) or "cleared, not yet acknowledged"))
-    lines += ["", f"Malformed telemetry messages dropped: {bad_states}"]
-    lines += [f"  \n{line}" for line in extra]
-    return "\n".join(lines)

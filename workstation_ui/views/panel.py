@@ -30,27 +30,27 @@ class PanelView:
                                           "(RMS in AUTO SEQ; also FLY TO on the POS CTL page)")
         self.estop.on_click(lambda _: model.post(model.press_estop))
         self.reset.on_click(lambda _: model.post(model.press_reset))
-        self.fly_to.on_click(lambda _: model.post(model.fly_to_send))
+        self.fly_to.on_click(lambda _: model.post(model.rms.fly_to_send))
         self._shown_revision = -1
 
     def refresh(self) -> None:
         """Pushes what changed in the model to the widgets; cheap when nothing did."""
         m = self._model
-        age = m.telemetry_age()
+        age = m.core.telemetry_age()
         if m.state is None:
             status = "**Link:** waiting for telemetry"
         else:
             # Only what changes on events: text that changes every refresh costs the browser a
             # re-render 30 times a second (seq, sim time and ages are on the HEALTH page).
-            link = "OK" if m.link_ok() else f"**STALE** ({age or 0.0:.1f} s)"
-            stop = "**EMERGENCY STOP**" if m.estop_active else "clear"
+            link = "OK" if m.core.link_ok() else f"**STALE** ({age or 0.0:.1f} s)"
+            stop = "**EMERGENCY STOP**" if m.core.estop_active else "clear"
             modes = " · ".join(f"{arm} `{mode}`" for arm, mode in m.state.mode.items())
-            status = (f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n**Authority:** {m.authority().status()}  \n"
-                      f"{modes}  \n**HC:** {m.hc_status()}")
+            status = (f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n**Authority:** {m.authority.view().status()}  \n"
+                      f"{modes}  \n**HC:** {m.arms.hc_status()}")
             delay = delay_status(m)
             if delay:
                 status += f"  \n{delay}"
-            fly = m.fly_to_status()
+            fly = m.rms.fly_to_status()
             if fly is not None:
                 status += f" &nbsp; **Fly-to:** {fly}"
             proc = procedure_status(m)
@@ -61,8 +61,8 @@ class PanelView:
         if m.revision == self._shown_revision:
             return
         self._shown_revision = m.revision
-        self.reset.color = "orange" if m.estop_active else "gray"
-        ready = m.fly_to_ready()
+        self.reset.color = "orange" if m.core.estop_active else "gray"
+        ready = m.rms.fly_to_ready()
         if self.fly_to.disabled == ready:
             self.fly_to.disabled = not ready
 
@@ -70,30 +70,30 @@ class PanelView:
 def delay_status(model: StationModel) -> str:
     """The status line's delay part: the loop delay set, and the compensations acting on it (RATE LIM shows
     its factor, seed MS-06 b: the operator should know his inputs are impeded)."""
-    link = model.configured_link()
+    link = model.core.configured_link()
     if link is None or link.delay_up_s + link.delay_down_s <= 0.0:
         return ""
     parts = [f"**Delay:** loop {link.delay_up_s + link.delay_down_s:.1f} s"]
-    if model.phantom_wanted():
+    if model.link.phantom_wanted():
         parts.append("PREDICT")
-    if model.filter_tau_s() > 0.0:
-        parts.append(f"FILTER tau {model.filter_tau_s():.1f} s")
-    if model.rate_limit_factor() < 1.0:
-        parts.append(f"**RATE LIM x{model.rate_limit_factor():.2f}**")
+    if model.link.filter_tau_s() > 0.0:
+        parts.append(f"FILTER tau {model.link.filter_tau_s():.1f} s")
+    if model.link.rate_limit_factor() < 1.0:
+        parts.append(f"**RATE LIM x{model.link.rate_limit_factor():.2f}**")
     return " · ".join(parts)
 
 
 def procedure_status(model: StationModel) -> str:
     """The status line's procedure part: the run while one holds the robot (with what it waits for), else a
     review while one plays; empty otherwise."""
-    controls = model.procedure_controls()
+    controls = model.procedures.controls()
     run = controls.run
     if controls.run_active and run is not None:
         text = f"**Procedure:** {html.escape(run.title or run.name)} · {run.state} · step {run.step + 1} of {run.steps}"
         if run.state in ("confirm", "manual", "paused") and run.message:
             text += f" · {html.escape(run.message)}"
         return text
-    review = model.review
+    review = model.procedures.review
     if review is not None and review.busy:
         return f"**Review:** {html.escape(review.name)} · step {min(review.step + 1, review.steps)} of {review.steps}"
     return ""
@@ -113,7 +113,7 @@ def command_log(model: StationModel, limit: int = 40) -> str:
 
 def joint_table(model: StationModel) -> str:
     """The joint readout as a markdown table (position, rate and a text limit bar)."""
-    rows = model.joint_rows()
+    rows = model.link.joint_rows()
     if not rows:
         return "_no telemetry_"
     lines = ["| joint | q | rate | travel |", "|:--|--:|--:|:--|"]

@@ -1,7 +1,7 @@
 """The procedure beside the primary monitor: title, purpose, E-moves and steps with the current one
 highlighted and the confirmation points marked, a bar for the step and one for the whole procedure, and the
 operator's messages (why it waits, why it failed). It shows while a procedure is selected, reviewed or run
-(``StationModel.procedure_display``); the logic is in ``workstation_ui/model/procedures.py``."""
+(``Procedures.display``); the logic is in ``workstation_ui/model/procedures.py``."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import html
 
 import viser
 
+from workstation_ui.model.features.procedures import Procedures
 from workstation_ui.model.procedures import ProcedureDisplay, StepRow
-from workstation_ui.model.station import StationModel
 
 _MARK = {"done": "✓", "current": "▶", "waiting": "⏸", "failed": "✗", "pending": "·"}
 _ROW_STYLE = {
@@ -95,12 +95,12 @@ def procedure_html(d: ProcedureDisplay) -> str:
 class ProcedureView:
     """The block under the primary monitor; hidden while no procedure is selected, reviewed or running."""
 
-    def __init__(self, gui: viser.GuiApi, model: StationModel) -> None:
-        self._model = model
+    def __init__(self, gui: viser.GuiApi, procedures: Procedures) -> None:
+        self._procedures = procedures
         self.block = gui.add_html("", visible=False)
 
     def refresh(self) -> None:
-        d = self._model.procedure_display()
+        d = self._procedures.display()
         content = "" if d is None else procedure_html(d)
         if self.block.content != content:
             self.block.content = content

@@ -1,0 +1,317 @@
+"""The phantoms (seed MS-07) and the video overlay: the predicted robots beside the delayed ones in the bay,
+the green review phantom, and the predicted arm composited over the primary monitor's video.
+
+:class:`Phantoms` owns the phantom views, the history of received states (to pose a delayed frame's camera as
+it was when the frame was taken), the newest predicted joints, and the overlay thread's job slot and body.
+The refresh thread calls :meth:`Phantoms.remember`, :meth:`Phantoms.offer` and :meth:`Phantoms.refresh`; the
+predictor thread :meth:`Phantoms.set_phantom_q`; the overlay thread :meth:`Phantoms.composite_step`.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import viser
+
+import robots
+from server.protocol import messages as msg
+from server.protocol.vocabulary import ORUS
+from server.threads import Periodic
+from workstation_ui.model.delay import CostMeter
+from workstation_ui.model.station import StationModel
+from workstation_ui.predictor import Predictor
+from workstation_ui.review import ProcedureReview
+from workstation_ui.views.monitors import FrameSource
+from workstation_ui.views.phantom import OverlayUnavailableError, PhantomSceneView, VideoOverlay, is_robot_body
+
+_log = logging.getLogger(__name__)
+
+STATE_HISTORY = 600
+"""Received states kept by sim time (about 20 s at the refresh rate), to pose the camera of a delayed video
+frame as it was when the frame was taken."""
+OVERLAY_MAX_LAG_FRAMES = 3
+"""The primary monitor shows the newest composite while it is at most this many frames behind the newest
+raw frame, so the phantom does not flicker on and off when compositing is slower than the video."""
+REVIEW_COLOR = (140, 255, 120)
+"""The review phantom's green: not the predictive phantom's cyan, so the two are never confused."""
+JOB_WAIT_S = 0.25
+"""The overlay thread waits this long for a job before it looks at its stop flag again."""
+
+Frames = Mapping[str, tuple[int, float, bytes, float]]
+"""camera -> (seq, sim_time, JPEG, received) of its newest frame."""
+
+
+class _Newest:
+    """A one-item handoff: the newest item wins, a taker waits for one (the overlay thread's job slot)."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._item: Any = None
+        self.closed = False
+
+    def put(self, item: Any) -> None:
+        with self._cond:
+            self._item = item
+            self._cond.notify()
+
+    def take(self, timeout: float) -> Any:
+        with self._cond:
+            self._cond.wait_for(lambda: self._item is not None or self.closed, timeout)
+            item, self._item = self._item, None
+            return None if self.closed else item
+
+    def close(self) -> None:
+        with self._cond:
+            self.closed = True
+            self._cond.notify_all()
+
+
+@dataclass(frozen=True)
+class OverlayJob:
+    camera: str
+    seq: int
+    jpeg: bytes
+    width: int
+    height: int
+    q_camera: dict[str, float]
+    q_phantom: dict[str, float]
+    ptz: dict[str, float] | None
+
+
+class Phantoms:
+    """The predictive phantom, the review phantom and the video overlay of one station.
+
+    Args:
+        server: The viser server the phantoms are drawn in.
+        model: The station model (PREDICT, the primary monitor, ``fts/info``'s video size, the review).
+        predictor: What the HEALTH rows report of the predictor.
+        predict_cost: The predictor step's cost, for HEALTH.
+        review: The procedure review, whose pose the review phantom shows.
+        video_overlay: Composite the phantom over the primary monitor's video (needs EGL).
+    """
+
+    def __init__(self, server: viser.ViserServer, model: StationModel, predictor: Predictor,
+                 predict_cost: CostMeter, review: ProcedureReview, video_overlay: bool = True) -> None:
+        self._model = model
+        self._predictor = predictor
+        self._predict_cost = predict_cost
+        self._review = review
+        self.composite_cost = CostMeter()
+        self.phantom_error: str | None = None
+        self.overlay_error: str | None = None if video_overlay else "off (StationSettings.video_overlay)"
+        self.overlay_frame_errors = 0
+        self._lock = threading.Lock()
+        self._phantom_q: tuple[int, dict[str, float]] | None = None  # serial, joints: the predictor's snapshot
+        self._phantom_drawn = -1
+        self._phantom_shown = False
+        self._review_drawn = -1
+        self._review_shown = False
+        self.history_t: deque[float] = deque(maxlen=STATE_HISTORY)  # sim_time of each state taken
+        self.history: deque[tuple[dict[str, float], dict[str, dict[str, float]]]] = deque(maxlen=STATE_HISTORY)
+        self.jobs = _Newest()
+        self._overlay_seq: tuple[str, int] | None = None
+        self.composites: dict[str, tuple[int, bytes]] = {}
+        self._overlay: VideoOverlay | None = None
+        self._loop: Periodic | None = None
+        self.phantom: PhantomSceneView | None = None
+        try:
+            self.phantom = PhantomSceneView(server, robots.load_scene_model(), root="/phantom")
+            self.phantom.set_visible(False)
+        except Exception as exc:  # the station is still usable without it; HEALTH says why
+            _log.exception("phantom view failed")
+            self.phantom_error = f"phantom view failed: {exc}"
+        self.review_phantom: PhantomSceneView | None = None
+        try:
+            scene_model = robots.load_scene_model()
+            self.review_phantom = PhantomSceneView(
+                server, scene_model, root="/review", color=REVIEW_COLOR, opacity=0.4,
+                bodies=lambda b: is_robot_body(scene_model, b) or scene_model.body(b).name in ORUS)
+            self.review_phantom.set_visible(False)
+        except Exception:  # the review still runs and the step list still follows it
+            _log.exception("review phantom view failed")
+
+    # --- the predictor's snapshot (predictor thread) -------------------------------------------------------
+
+    def set_phantom_q(self, q: dict[str, float]) -> None:
+        with self._lock:
+            serial = self._phantom_q[0] + 1 if self._phantom_q is not None else 0
+            self._phantom_q = (serial, q)
+
+    def phantom_q(self) -> dict[str, float] | None:
+        """The newest snapshot of the predicted joints (what the phantom shows), None before the first."""
+        with self._lock:
+            return dict(self._phantom_q[1]) if self._phantom_q is not None else None
+
+    # --- received states (refresh thread) -------------------------------------------------------------
+
+    def remember(self, state: msg.State) -> None:
+        if self.history_t and state.sim_time < self.history_t[-1]:
+            self.history_t.clear()  # the robot side restarted: its sim time began again
+            self.history.clear()
+        cameras = {name: {"pan": c.pan, "tilt": c.tilt, "fovy": c.fovy} for name, c in state.cameras.items()}
+        self.history_t.append(state.sim_time)
+        self.history.append(({name: j.q for name, j in state.joints.items()}, cameras))
+
+    def delayed_at(self, sim_time: float) -> tuple[dict[str, float], dict[str, dict[str, float]]] | None:
+        """Joint positions and camera pointing of the received state nearest ``sim_time``, or None."""
+        times = self.history_t
+        if not times:
+            return None
+        i = bisect.bisect_left(times, sim_time)
+        if i == len(times) or (i > 0 and sim_time - times[i - 1] <= times[i] - sim_time):
+            i -= 1
+        return self.history[i]
+
+    # --- the video overlay ----------------------------------------------------------------------------
+
+    def overlay_shown(self) -> bool:
+        return self.overlay_error is None and self._model.link.phantom_wanted()
+
+    def offer(self, frames: Frames) -> None:
+        """Hands the overlay thread the primary monitor's newest frame, once per frame, while it shows."""
+        info = self._model.info
+        if not self.overlay_shown() or info is None or info.video is None:
+            return
+        camera = self._model.cameras.primary
+        frame = frames.get(camera) if camera else None
+        snapshot = self._phantom_q
+        if camera is None or frame is None or snapshot is None or self._overlay_seq == (camera, frame[0]):
+            return
+        delayed = self.delayed_at(frame[1])
+        if delayed is None:
+            return
+        self._overlay_seq = (camera, frame[0])
+        self.jobs.put(OverlayJob(camera, frame[0], frame[2], info.video.width, info.video.height, delayed[0],
+                                 snapshot[1], delayed[1].get(camera)))
+
+    def primary_frame_of(self, raw: FrameSource) -> FrameSource:
+        """The primary monitor's frame source: the newest composite with the phantom while the overlay is on."""
+
+        def frame_of(camera: str) -> tuple[int, bytes] | None:
+            frame = raw(camera)
+            if frame is not None and self.overlay_shown():
+                composite = self.composites.get(camera)
+                if composite is not None and frame[0] - composite[0] <= OVERLAY_MAX_LAG_FRAMES:
+                    return composite
+            return frame
+
+        return frame_of
+
+    def composite_once(self, job: OverlayJob, overlay: Any) -> None:
+        t0 = time.perf_counter()
+        out = overlay.composite(job.jpeg, job.camera, job.q_camera, job.q_phantom, job.ptz)
+        self.composite_cost.add(time.perf_counter() - t0)
+        self.composites[job.camera] = (job.seq, out)
+
+    def overlay_loop(self, name: str) -> Periodic | None:
+        """The overlay thread (None with the overlay off): the only one that touches the overlay, whose EGL
+        context is bound to it."""
+        if self.overlay_error is not None:
+            return None
+        self._loop = Periodic(name, 0.0, self.composite_step)
+        return self._loop
+
+    def composite_step(self) -> None:
+        """One step of the overlay thread: waits for a job and composites it."""
+        job = self.jobs.take(JOB_WAIT_S)
+        if self.jobs.closed:
+            self._close_overlay()
+            return
+        if job is None:
+            return
+        try:
+            if self._overlay is None:
+                self._overlay = VideoOverlay(robots.load_scene_model(), job.width, job.height)
+            self.composite_once(job, self._overlay)
+        except OverlayUnavailableError as exc:
+            self.overlay_error = f"off: {exc}"
+            _log.warning("video overlay off: %s", exc)
+            self._close_overlay()
+            if self._loop is not None:
+                self._loop.stop_event.set()  # nothing more to do on this thread
+        except Exception as exc:  # one bad frame (corrupt JPEG, odd size): skip it, keep going
+            self.overlay_frame_errors += 1
+            if self.overlay_frame_errors == 1:
+                _log.warning("video overlay: frame skipped: %s", exc)
+
+    def _close_overlay(self) -> None:
+        if self._overlay is not None:
+            self._overlay.close()
+            self._overlay = None
+
+    def close(self) -> None:
+        """Stops the overlay thread's wait; it releases the overlay on its own thread."""
+        if self._loop is not None:
+            self._loop.stop_event.set()
+        self.jobs.close()
+
+    # --- drawing (refresh thread) -----------------------------------------------------------------------
+
+    def refresh(self) -> None:
+        self._refresh_phantom()
+        self._refresh_review_phantom()
+
+    def _refresh_phantom(self) -> None:
+        if self.phantom is None:
+            return
+        wanted = self._model.link.phantom_wanted()
+        if wanted != self._phantom_shown:
+            self.phantom.set_visible(wanted)
+            self._phantom_shown = wanted
+        snapshot = self._phantom_q
+        if snapshot is not None and snapshot[0] != self._phantom_drawn:
+            self._phantom_drawn = snapshot[0]
+            self.phantom.update(snapshot[1])  # hidden, it only keeps the values
+
+    def _refresh_review_phantom(self) -> None:
+        if self.review_phantom is None:
+            return
+        wanted = self._model.procedures.review_phantom_wanted()
+        pose = self._review.pose()
+        if pose is not None and pose[0] != self._review_drawn:
+            self._review_drawn = pose[0]
+            self.review_phantom.update(pose[1])  # hidden, it only keeps the values
+            for obj, p in pose[2].items():
+                self.review_phantom.update_free(obj, p[:3], p[3:])
+        if wanted != self._review_shown:
+            self.review_phantom.set_visible(wanted)
+            self._review_shown = wanted
+
+    # --- HEALTH and diagnostics ---------------------------------------------------------------------------
+
+    def health_rows(self) -> list[tuple[str, str]]:
+        p = self._predictor
+        if self.phantom_error is not None:
+            phantom = f"**{self.phantom_error}**"
+        elif self._model.link.phantom_wanted():
+            phantom = f"shown, leading by {p.lead_s:.1f} s"
+        else:
+            phantom = "hidden (PREDICT off or no delay)"
+        overlay = (f"**{self.overlay_error}**" if self.overlay_error is not None
+                   else "on the primary monitor" if self.overlay_shown() else "idle (shows with the phantom)")
+        review = self._model.procedures.review
+        reviewed = "none" if review is None else (
+            f"{review.name} · {review.state} · {review.sim_s:.1f} s reviewed in {review.wall_s:.1f} s "
+            f"({review.speed:g}x)")
+        return [("predictor", f"{p.resyncs} re-syncs · divergence {math.degrees(p.divergence):.2f} deg · step "
+                              f"{1000 * self._predict_cost.mean_s:.1f} ms mean"),
+                ("phantom", phantom), ("video overlay", overlay),
+                ("procedure review", f"{reviewed} · thread busy {self._review.wall_busy_s:.1f} s in all")]
+
+    def diagnostics(self) -> list[str]:
+        lines = [f"Predictor step: {self._predict_cost.describe()}",
+                 f"Video overlay composite: {self.composite_cost.describe()}"
+                 + (f"; {self.overlay_frame_errors} frames skipped" if self.overlay_frame_errors else "")]
+        if self.overlay_error is not None:
+            lines.append(f"Video overlay: {self.overlay_error}")
+        if self.phantom_error is not None:
+            lines.append(f"Phantom: {self.phantom_error}")
+        return lines
