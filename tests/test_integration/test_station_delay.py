@@ -45,32 +45,32 @@ def delayed_q(st: Station, joint: str = JOINT) -> float:
 
 
 def test_the_station_measures_the_downlink_delay_from_time_tagged_telemetry(station: Station) -> None:
-    link = station.model.configured_link()
+    link = station.model.core.configured_link()
     assert (link.delay_up_s, link.delay_down_s) == (DELAY_S, DELAY_S)
     time.sleep(1.2)  # a full window of ages at the refresh rate
-    down = station.model.delay.downlink_s()
+    down = station.model.link.delay.downlink_s()
     print(f"downlink measured {down:.3f} s, configured {DELAY_S} s")
     assert down == pytest.approx(DELAY_S, rel=0.10)
-    assert station.model.reply_timeout_s() == pytest.approx(2 * DELAY_S + 2.0)
+    assert station.model.core.reply_timeout_s() == pytest.approx(2 * DELAY_S + 2.0)
 
 
 def test_the_phantom_leads_after_a_command_and_coincides_at_rest_and_the_round_trip_is_measured(
         station: Station) -> None:
     m = station.model
     q0 = delayed_q(station)
-    m.post(lambda: m.set_joint_target(JOINT, q0 + 0.3))
+    m.post(lambda: m.arms.set_joint_target(JOINT, q0 + 0.3))
     time.sleep(0.6)  # the command is still on its way up
-    flying = m.delay.in_flight()
+    flying = m.link.delay.in_flight()
     assert [c.verb for c in flying] == ["joint_target"] and 0.2 < flying[0].progress < 0.6
     assert abs(delayed_q(station) - q0) < 1e-3, "the delayed robot has not even received it"
     lead = station.phantom_q()[JOINT] - q0
     assert lead > 0.1, f"the phantom moves as soon as the operator commands (moved {lead:.3f} rad)"
     assert station.phantom is not None and station.phantom.visible
-    wait_for(lambda: m.delay.last_round_trip is not None, 5.0, "the reply")
-    verb, rtt = m.delay.last_round_trip
+    wait_for(lambda: m.link.delay.last_round_trip is not None, 5.0, "the reply")
+    verb, rtt = m.link.delay.last_round_trip
     print(f"round trip measured {rtt:.3f} s ({verb}), configured {2 * DELAY_S} s")
     assert verb == "joint_target" and rtt == pytest.approx(2 * DELAY_S, rel=0.10)
-    assert m.delay.in_flight() == []
+    assert m.link.delay.in_flight() == []
     wait_for(lambda: delayed_q(station) - q0 > 0.1, 5.0, "the delayed robot to be seen a third of the way")
     ahead, moving = station.phantom_q()[JOINT] - (q0 + 0.3), m.state.joints[JOINT].qd
     print(f"while the delayed robot moves ({math.degrees(delayed_q(station) - q0):.1f} of 17.2 deg, "
@@ -91,26 +91,27 @@ def test_the_phantom_leads_after_a_command_and_coincides_at_rest_and_the_round_t
 
 
 def test_the_primary_monitor_is_composited_with_the_phantom(station: Station) -> None:
-    camera = station.model.monitors["primary"]
-    wait_for(lambda: station.composite_cost.count >= 3 or station.overlay_error is not None, 20.0, "composites")
-    assert station.overlay_error is None
+    camera = station.model.cameras.monitors["primary"]
+    phantoms = station.phantoms
+    wait_for(lambda: phantoms.composite_cost.count >= 3 or phantoms.overlay_error is not None, 20.0, "composites")
+    assert station.phantoms.overlay_error is None
     print(f"video composite ({camera}, {station.model.info.video.width}x{station.model.info.video.height}): "
-          f"{station.composite_cost.describe()}")
+          f"{station.phantoms.composite_cost.describe()}")
     seq, picture = station._primary_frame_of(camera)
-    assert picture == station._composites[camera][1] and picture[:2] == b"\xff\xd8"
+    assert picture == station.phantoms.composites[camera][1] and picture[:2] == b"\xff\xd8"
 
 
 def test_a_loop_delay_preset_on_the_link_page_is_measured_at_the_station(station: Station) -> None:
     m = station.model
     m.post(lambda: m.press(*MAIN_LINK))
     m.post(lambda: m.press(*LINK_LOOP_2))
-    wait_for(lambda: m.configured_link().delay_down_s == 1.0, 10.0, "the link preset in telemetry")
-    assert m.configured_link().delay_up_s == 1.0 and m.panel_state().switches[0][1].state == "latched"
+    wait_for(lambda: m.core.configured_link().delay_down_s == 1.0, 10.0, "the link preset in telemetry")
+    assert m.core.configured_link().delay_up_s == 1.0 and m.panel_state().switches[0][1].state == "latched"
     time.sleep(1.2)
-    down = m.delay.downlink_s()
+    down = m.link.delay.downlink_s()
     m.post(m.press_reset)
-    wait_for(lambda: m.delay.round_trip_s((1.0, 1.0, 0.0)) is not None, 5.0, "the reply under the new link")
-    rtt = m.delay.round_trip_s((1.0, 1.0, 0.0))
+    wait_for(lambda: m.link.delay.round_trip_s((1.0, 1.0, 0.0)) is not None, 5.0, "the reply under the new link")
+    rtt = m.link.delay.round_trip_s((1.0, 1.0, 0.0))
     print(f"after LOOP 2 s: downlink {down:.3f} s, round trip {rtt:.3f} s")
     assert down == pytest.approx(1.0, rel=0.10) and rtt == pytest.approx(2.0, rel=0.10)
-    assert m.loop_delay()[1] == "measured round trip"
+    assert m.link.loop_delay()[1] == "measured round trip"

@@ -33,7 +33,7 @@ def rig(tmp_path_factory):
         try:
             with Client(connect=[endpoint, station_ep], timeout=5.0) as client:
                 try:
-                    wait_for(lambda: station.model.procedure_listing is not None, 60.0, "the procedure listing")
+                    wait_for(lambda: station.model.procedures.listing is not None, 60.0, "the procedure listing")
                 except AssertionError:
                     raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
                 yield station, client
@@ -59,8 +59,8 @@ def test_proc_review_run_confirm_from_the_pdp_runs_the_procedure_to_done(rig) ->
 
     t0 = time.monotonic()
     assert press(client, *REVIEW)["ok"]
-    wait_for(lambda: m.review is not None and not m.review.busy, 30.0, "the review to end")
-    review = m.review
+    wait_for(lambda: m.procedures.review is not None and not m.procedures.review.busy, 30.0, "the review to end")
+    review = m.procedures.review
     print(f"review of camera_survey: {review.sim_s:.1f} s of review time in {time.monotonic() - t0:.2f} s "
           f"({review.speed:g}x; thread busy {station.review.wall_busy_s:.2f} s)")
     assert review.state == "done" and review.message.startswith("review complete: 5 steps"), review.message
@@ -74,7 +74,7 @@ def test_proc_review_run_confirm_from_the_pdp_runs_the_procedure_to_done(rig) ->
     assert state.procedure.name == "camera_survey" and state.procedure.step_title == "Operator inspection"
     wait_for(lambda: m.panel_state().switches[CONFIRM[0]][CONFIRM[1]].state == "lit", 5.0, "CONFIRM to light")
     assert not station.review_phantom.visible, "the review phantom hides once the real run starts"
-    assert m.procedure_display().steps[4].status == "waiting"
+    assert m.procedures.display().steps[4].status == "waiting"
     assert press(client, *CONFIRM)["ok"]
     state = client.wait_until(lambda s: s.procedure is not None and s.procedure.state in ("done", "failed"),
                               timeout=30.0)
@@ -82,6 +82,6 @@ def test_proc_review_run_confirm_from_the_pdp_runs_the_procedure_to_done(rig) ->
     assert state.procedure.state == "done", state.procedure.message
     assert state.procedure.progress == 1.0 and state.cameras["bay_aft_port"].fovy == pytest.approx(25.0, abs=0.5)
     wait_for(lambda: m.state.procedure is not None and m.state.procedure.state == "done", 5.0, "the station to see it")
-    assert m.procedure_display().done and m.panel_state().switches[RUN[0]][RUN[1]].state == "disabled"
+    assert m.procedures.display().done and m.panel_state().switches[RUN[0]][RUN[1]].state == "disabled"
     assert press(client, *MAIN) == {"ok": True, "page": "MAIN"}
     assert m.panel_state().switches[MAIN_PROC[0]][MAIN_PROC[1]].legend == ("PROC", "DONE")

@@ -85,7 +85,7 @@ def test_the_station_raises_telemetry_stale_and_camera_feed_lost_itself() -> Non
     model.apply_state(m.State(seq=1, sim_time=0.0, wall_time=1.0, joints={}, mode={}, estop=False))
     model.update_conditions()
     assert model.cw.annunciators["link"].state == "dead"
-    for cam in model.routed_cameras():
+    for cam in model.cameras.routed_cameras():
         model.apply_frame(cam, 1, 0.0)
     clock.t += 1.0
     model.update_conditions()

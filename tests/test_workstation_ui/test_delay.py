@@ -22,7 +22,8 @@ from workstation_ui.model.delay import (
     rate_limit_scale,
     reply_timeout_s,
 )
-from workstation_ui.model.panel_config import COLS, DEFAULT_PATH, ROWS, PanelConfigError, parse_panel_config
+from workstation_ui.model.panel_config import DEFAULT_PATH, parse_panel_config
+from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
 from workstation_ui.views.delay import delay_markdown, in_flight_html
 from workstation_ui.views.panel import delay_status, joint_table
 
@@ -98,66 +99,66 @@ def test_the_downlink_delay_is_the_age_of_time_tagged_telemetry(rig) -> None:
     for i in range(40):
         wall.t = 2000.0 + 0.02 * i
         state(model, wall_time=wall.t - 1.0 - (0.1 if i % 2 else 0.0))  # 1 s down, every other one 0.1 s more
-    assert model.delay.downlink_s() == pytest.approx(1.05, abs=0.051)
-    assert model.delay.downlink_range_s() == pytest.approx((1.0, 1.1))
+    assert model.link.delay.downlink_s() == pytest.approx(1.05, abs=0.051)
+    assert model.link.delay.downlink_range_s() == pytest.approx((1.0, 1.1))
     state(model, wall_time=wall.t - 3600.0)  # another machine's clock, an hour off: not a delay
-    assert model.delay.implausible_ages == 1 and model.delay.downlink_s() < 1.2
+    assert model.link.delay.implausible_ages == 1 and model.link.delay.downlink_s() < 1.2
 
 
 def test_the_round_trip_is_measured_from_replies_and_commands_in_flight_are_shown(rig) -> None:
     model, sink, mono, wall = rig
     state(model, wall_time=wall.t - 1.0)
-    model.set_joint_target("rms_elbow_pitch", -0.5)
+    model.arms.set_joint_target("rms_elbow_pitch", -0.5)
     mono.t += 0.5
     model.press_estop()
     mono.t += 0.3
-    flying = model.delay.in_flight()
+    flying = model.link.delay.in_flight()
     assert [(c.verb, round(c.age_s, 3), round(c.progress, 3)) for c in flying] == [
         ("joint_target", 0.8, 0.4), ("estop", 0.3, 0.15)]
     html = in_flight_html(flying)
     assert 'data-count="2"' in html and "JOINT_TARGET" in html and "width:40%" in html
     mono.t += 1.2  # the joint target's reply comes back 2.0 s after it went
     sink.answer(0)
-    assert [c.verb for c in model.delay.in_flight()] == ["joint_target", "estop"], "applied at the next poll"
+    assert [c.verb for c in model.link.delay.in_flight()] == ["joint_target", "estop"], "applied at the next poll"
     model.poll()
-    assert [c.verb for c in model.delay.in_flight()] == ["estop"]
-    assert model.delay.round_trip_s(any_setting=True) == pytest.approx(2.0)
+    assert [c.verb for c in model.link.delay.in_flight()] == ["estop"]
+    assert model.link.delay.round_trip_s(any_setting=True) == pytest.approx(2.0)
     mono.t += 0.5
     sink.answer(0, m.Reply(ok=False, error="no reply on 'fts/cmd/estop' within 4 s", data={NO_REPLY: True}))
     model.poll()
-    assert model.delay.in_flight() == [] and model.delay.lost == 1
-    assert model.delay.round_trip_s(any_setting=True) == pytest.approx(2.0), "a timeout is not a round trip"
+    assert model.link.delay.in_flight() == [] and model.link.delay.lost == 1
+    assert model.link.delay.round_trip_s(any_setting=True) == pytest.approx(2.0), "a timeout is not a round trip"
     assert in_flight_html([]).count('data-count="0"') == 1
 
 
 def test_a_refused_command_still_measures_the_round_trip(rig) -> None:
     model, sink, mono, wall = rig
     state(model, wall_time=wall.t - 1.0)
-    model.set_joint_target("rms_elbow_pitch", 9.0)
+    model.arms.set_joint_target("rms_elbow_pitch", 9.0)
     mono.t += 2.1
     sink.answer(0, m.Reply(ok=False, error="outside its limits"))
     model.poll()
-    assert model.delay.round_trip_s(any_setting=True) == pytest.approx(2.1)
+    assert model.link.delay.round_trip_s(any_setting=True) == pytest.approx(2.1)
     assert "REFUSED" in model.log[-1].text
 
 
 def test_the_loop_delay_used_is_measured_under_the_setting_in_force(rig) -> None:
     model, sink, mono, wall = rig
-    assert model.loop_delay() == (None, "no link reported")
+    assert model.link.loop_delay() == (None, "no link reported")
     state(model, wall_time=wall.t - 1.02)
-    assert model.loop_delay() == (pytest.approx(2.02), "measured downlink + configured uplink")
+    assert model.link.loop_delay() == (pytest.approx(2.02), "measured downlink + configured uplink")
     for rtt in (2.1, 2.0, 2.2):
-        model.set_joint_target("rms_elbow_pitch", -0.1)
+        model.arms.set_joint_target("rms_elbow_pitch", -0.1)
         mono.t += rtt
         sink.answer(0)
         model.poll()
-    assert model.loop_delay() == (pytest.approx(2.1), "measured round trip")
+    assert model.link.loop_delay() == (pytest.approx(2.1), "measured round trip")
     # The link changes: round trips taken under the old setting no longer count.
     state(model, wall_time=wall.t - 2.0, link=m.LinkState(delay_up_s=2.0, delay_down_s=2.0))
-    value, source = model.loop_delay()
+    value, source = model.link.loop_delay()
     assert source == "measured downlink + configured uplink"
     assert value == pytest.approx(statistics.median([1.02, 2.0]) + 2.0), "the downlink median catches up in ~1 s"
-    assert model.delay.round_trip_s(any_setting=True) == pytest.approx(2.1)
+    assert model.link.delay.round_trip_s(any_setting=True) == pytest.approx(2.1)
 
 
 def test_the_reply_timeout_adapts_to_the_link(rig) -> None:
@@ -168,14 +169,14 @@ def test_the_reply_timeout_adapts_to_the_link(rig) -> None:
     model.press_reset()
     assert sink.answer(0)[2] == pytest.approx(1.0 + 1.5 + 2 * 0.2 + 2.0)
     # A link command's reply comes down the link it sets: it waits for the longer of the two.
-    model.set_link(delay_up_s=4.0, delay_down_s=4.0)
+    model.link.set_link(delay_up_s=4.0, delay_down_s=4.0)
     verb, body, timeout = sink.answer(0)
     assert verb == "link" and body["delay_up_s"] == 4.0 and timeout == pytest.approx(8.0 + 0.4 + 2.0)
     # Until telemetry shows the new setting, every command waits for it too.
     model.press_reset()
     assert sink.answer(0)[2] == pytest.approx(10.4)
     state(model, wall_time=wall.t - 4.0, link=m.LinkState(delay_up_s=4.0, delay_down_s=4.0, jitter_s=0.2))
-    assert model.link_request is None
+    assert model.link.link_request is None
     assert reply_timeout_s(None) is None and reply_timeout_s(m.LinkState()) == 2.0
 
 
@@ -217,17 +218,17 @@ def test_filter_smooths_the_displayed_joints_with_a_time_constant_of_a_quarter_r
     model, _, mono, wall = rig
     model.apply_info(INFO)
     state(model, wall_time=wall.t - 1.0, q=0.0)
-    assert not model.toggles["filter"] and model.filter_tau_s() == 0.0, "off by default"
-    model.set_toggle("filter", True)
-    assert model.filter_tau_s() == pytest.approx(0.25 * 2.0)  # 1.0 s measured down + 1.0 s configured up
+    assert not model.link.toggles["filter"] and model.link.filter_tau_s() == 0.0, "off by default"
+    model.link.set_toggle("filter", True)
+    assert model.link.filter_tau_s() == pytest.approx(0.25 * 2.0)  # 1.0 s measured down + 1.0 s configured up
     mono.t += 0.5
     state(model, wall_time=wall.t - 1.0, q=-1.0)  # a step in telemetry
-    shown = model.displayed_q()["rms_elbow_pitch"]
+    shown = model.link.displayed_q()["rms_elbow_pitch"]
     assert shown == pytest.approx(-(1.0 - math.exp(-1.0)))
     assert model.state.joints["rms_elbow_pitch"].q == -1.0, "the telemetry itself is untouched"
     assert f"{math.degrees(shown):+.1f} deg" in joint_table(model)
-    model.set_toggle("filter", False)
-    assert model.displayed_q()["rms_elbow_pitch"] == -1.0 and "FILTER: OFF" in model.log[-1].text
+    model.link.set_toggle("filter", False)
+    assert model.link.displayed_q()["rms_elbow_pitch"] == -1.0 and "FILTER: OFF" in model.log[-1].text
 
 
 # --- RATE LIM (MS-06 b, d) ----------------------------------------------------------------------------------------
@@ -239,19 +240,19 @@ def test_rate_limit_scales_hand_controller_and_joint_drive_commands_by_the_delay
     hc = m.HcState("rms", "body", None, "coarse")
     state(model, wall_time=wall.t - 1.0, hc=hc, mode={"fts_left": "hold", "fts_right": "hold",
                                                        "rms": "orbiter_unloaded"})
-    model.gizmo.v, model.gizmo.w = (0.5, 0.0, 0.0), (0.0, 0.0, 1.0)  # as a drag leaves them
+    model.arms.gizmo.v, model.arms.gizmo.w = (0.5, 0.0, 0.0), (0.0, 0.0, 1.0)  # as a drag leaves them
     assert dict(model.input_samples())["thc"].v == (0.5, 0.0, 0.0), "off by default"
-    model.set_toggle("rate_limit", True)
+    model.link.set_toggle("rate_limit", True)
     k = rate_limit_scale(2.0)
-    assert k == pytest.approx(1.0 / 3.0) and model.rate_limit_factor() == pytest.approx(k)
+    assert k == pytest.approx(1.0 / 3.0) and model.link.rate_limit_factor() == pytest.approx(k)
     samples = dict(model.input_samples())
     assert samples["thc"].v == pytest.approx((0.5 * k, 0.0, 0.0)) and samples["rhc"].w == pytest.approx((0, 0, k))
     assert "RATE LIM x0.33" in delay_status(model)
     # Single-joint drive is impeded the same way.
     state(model, wall_time=wall.t - 1.0, mode={"fts_left": "hold", "fts_right": "hold", "rms": "single_joint"},
           hc=hc)
-    model.select_rms_joint("rms_elbow_pitch")
-    model.drive_rms_joint(1)
+    model.rms.select_rms_joint("rms_elbow_pitch")
+    model.rms.drive_rms_joint(1)
     assert dict(model.input_samples())["rms_joint"].rate == pytest.approx(0.03 * k)
     assert rate_limit_scale(0.0) == 1.0 and rate_limit_scale(4.0) == pytest.approx(0.2)
 
@@ -289,7 +290,7 @@ def test_a_loop_delay_preset_sends_half_each_way_and_latches_once_telemetry_show
     model.press(*find(model, "LOOP", "8 s"))
     sink.answer(0, m.Reply(ok=False, error="station afd does not hold command authority; ssf does"))
     model.poll()
-    assert model.link_request is None and face_state(model, "LOOP", "8 s") == "unlit"
+    assert model.link.link_request is None and face_state(model, "LOOP", "8 s") == "unlit"
     assert "REFUSED" in model.log[-1].text
 
 
@@ -297,24 +298,24 @@ def test_the_compensation_switches_are_local_and_show_whether_they_act(rig) -> N
     model, sink, mono, wall = rig
     model.page = "LINK"
     state(model, wall_time=wall.t, link=m.LinkState())  # no delay
-    assert model.toggles == {"predict": True, "filter": False, "rate_limit": False}
-    assert face_state(model, "PREDICT") == "lit" and not model.phantom_wanted(), "on, nothing to predict"
+    assert model.link.toggles == {"predict": True, "filter": False, "rate_limit": False}
+    assert face_state(model, "PREDICT") == "lit" and not model.link.phantom_wanted(), "on, nothing to predict"
     assert face_state(model, "FILTER") == "unlit" and face_state(model, "RATE", "LIM") == "unlit"
     model.press(*find(model, "FILTER"))
     model.press(*find(model, "RATE", "LIM"))
     assert face_state(model, "FILTER") == "lit" and face_state(model, "RATE", "LIM") == "lit"
     for _ in range(3):  # the measured downlink (a median) moves to the new delay
         state(model, wall_time=wall.t - 1.0)
-    assert model.phantom_wanted()
+    assert model.link.phantom_wanted()
     assert [face_state(model, *legend) for legend in (("PREDICT",), ("FILTER",), ("RATE", "LIM"))] == ["latched"] * 3
     model.press(*find(model, "PREDICT"))
-    assert not model.phantom_wanted() and face_state(model, "PREDICT") == "unlit"
+    assert not model.link.phantom_wanted() and face_state(model, "PREDICT") == "unlit"
     assert sink.pending == [], "local switches send nothing"
-    text = delay_markdown(model)
+    text = delay_markdown(model.link)
     assert "PREDICT off" in text and "FILTER on, tau 0.50 s" in text and "RATE LIM on, x0.33" in text
     assert "set 2.00 s (up 1.00 s · down 1.00 s · jitter 0.00 s)" in text
     with pytest.raises(KeyError, match="unknown switch"):
-        model.set_toggle("warp", True)
+        model.link.set_toggle("warp", True)
 
 
 @pytest.mark.parametrize(("action", "fragment"), [
@@ -341,23 +342,23 @@ def test_the_status_line_names_the_delay_only_when_there_is_one(rig) -> None:
 def test_a_link_command_is_expected_back_up_the_old_link_and_down_the_new_one(rig) -> None:
     model, sink, mono, wall = rig
     state(model, wall_time=wall.t - 1.0)
-    model.set_link(delay_up_s=4.0, delay_down_s=4.0)
+    model.link.set_link(delay_up_s=4.0, delay_down_s=4.0)
     mono.t += 2.5
-    (flying,) = model.delay.in_flight()
+    (flying,) = model.link.delay.in_flight()
     assert flying.verb == "link" and flying.expected_s == pytest.approx(1.0 + 4.0) and flying.progress == 0.5
 
 
 def test_a_new_route_waits_a_loop_delay_more_for_its_first_frame(rig) -> None:
     model, _, mono, wall = rig
     state(model, wall_time=wall.t - 1.0)
-    model.route("primary", "bay_aft_port")
+    model.cameras.route("primary", "bay_aft_port")
     model.update_conditions()
     mono.t += 3.5  # 2 s + the 2 s round trip has not passed
     model.update_conditions()
     assert "camera_feed_lost" not in model.station_conditions()
     mono.t += 1.0
     assert "camera_feed_lost" in model.station_conditions()
-    for camera in model.routed_cameras():
+    for camera in model.cameras.routed_cameras():
         model.apply_frame(camera, 1, 0.0)
     mono.t += 2.1  # once it streams, a gap is a gap whatever the delay
     assert "camera_feed_lost" in model.station_conditions()

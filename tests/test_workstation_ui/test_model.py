@@ -61,19 +61,19 @@ def test_estop_and_reset_send_commands_stamped_with_the_station(served) -> None:
 def test_a_backup_switch_sends_its_discretes_at_once_and_in_every_later_block(served) -> None:
     bus, received = served
     model = StationModel("afd", BusCommandSink(bus))
-    model.set_backup("rms_brakes", True)
-    model.set_backup("rms_brakes", True)  # no change: nothing sent
+    model.backup.set("rms_brakes", True)
+    model.backup.set("rms_brakes", True)  # no change: nothing sent
     model.press_estop()
     assert [v for v, _ in received] == ["discretes", "estop"]
     assert all(body["discretes"]["rms_brakes"] is True for _, body in received)
     with pytest.raises(KeyError, match="unknown backup switch"):
-        model.set_backup("warp_drive", True)
+        model.backup.set("warp_drive", True)
 
 
 def test_replies_are_logged_only_when_the_station_loop_polls(served) -> None:
     bus, _ = served
     model = StationModel("afd", BusCommandSink(bus))
-    model.set_joint_target("rms_elbow_pitch", 0.5).result(1.0)
+    model.arms.set_joint_target("rms_elbow_pitch", 0.5).result(1.0)
     assert not model.log  # the reply arrived on the bus thread; nothing changed yet
     model.poll()
     assert len(model.log) == 1 and not model.log[0].ok and "outside its limits" in model.log[0].text
@@ -98,25 +98,25 @@ def test_a_timeout_becomes_a_refused_reply() -> None:
 def test_state_reduction_keeps_the_newest_and_tracks_age() -> None:
     clock = Clock()
     model = StationModel("afd", BusCommandSink(MemoryBus()), clock=clock)
-    assert model.telemetry_age() is None and not model.link_ok()
+    assert model.core.telemetry_age() is None and not model.core.link_ok()
     model.apply_state(state(5, 1.0))
     model.apply_state(state(4, 0.9))  # late duplicate: ignored
     assert model.state is not None and model.state.seq == 5
     clock.t += 0.2
-    assert model.telemetry_age() == pytest.approx(0.2) and model.link_ok()
+    assert model.core.telemetry_age() == pytest.approx(0.2) and model.core.link_ok()
     clock.t += 1.0
-    assert not model.link_ok()
+    assert not model.core.link_ok()
     model.apply_state(state(1, 0.0, estop=True, wall_time=2000.0))  # restarted: seq back, stamped later
-    assert model.state.seq == 1 and model.estop_active
+    assert model.state.seq == 1 and model.core.estop_active
 
 
 def test_joint_rows_use_display_units_and_travel_fraction() -> None:
     model = StationModel("afd", BusCommandSink(MemoryBus()))
     model.apply_state(state(1, 0.0, q=-0.5))
-    rows = {r.name: r for r in model.joint_rows()}
+    rows = {r.name: r for r in model.link.joint_rows()}
     assert rows["rms_elbow_pitch"].fraction is None  # no info yet
     model.apply_info(INFO)
-    rows = {r.name: r for r in model.joint_rows()}
+    rows = {r.name: r for r in model.link.joint_rows()}
     elbow, grip = rows["rms_elbow_pitch"], rows["fts_left_gripper"]
     assert elbow.unit == "deg" and elbow.q == pytest.approx(math.degrees(-0.5))
     assert elbow.fraction == pytest.approx(0.75)

@@ -10,14 +10,8 @@ import pytest
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from workstation_ui.model import BusCommandSink, StationModel
-from workstation_ui.model.panel_config import (
-    COLS,
-    DEFAULT_PATH,
-    ROWS,
-    PanelConfigError,
-    load_panel_config,
-    parse_panel_config,
-)
+from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config, parse_panel_config
+from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
 
 REQUIRED_PAGES = {"MAIN", "CAMERA", "MODE", "POS CTL", "RMS JNT", "LIGHTS", "AUTH"}
 
@@ -86,13 +80,13 @@ def test_camera_selection_latches_and_routing_changes_legends(served) -> None:
     route = find(model, "TO SEC2", "--")
     assert model.panel_state().switches[route[0]][route[1]].state == "disabled"
     assert model.press(*route) is not None  # nothing selected yet: pressing does nothing
-    assert model.monitors["secondary_2"] == "fts_right_wrist"
+    assert model.cameras.monitors["secondary_2"] == "fts_right_wrist"
 
     model.press(*find(model, "BAY", "AFT P"))
     faces = model.panel_state().switches
-    assert faces[1][3].state == "latched" and model.selected_camera == "bay_aft_port"
+    assert faces[1][3].state == "latched" and model.cameras.selected_camera == "bay_aft_port"
     assert model.press(*find(model, "TO SEC2", "AFT P")) is None
-    assert model.monitors["secondary_2"] == "bay_aft_port"
+    assert model.cameras.monitors["secondary_2"] == "bay_aft_port"
     assert model.panel_state().switches[route[0]][route[1]].state == "latched"
     model.press(*find(model, "MAIN"))
     assert find(model, "SEC 2", "AFT P")  # the MAIN page shows what each monitor carries
@@ -104,9 +98,14 @@ def test_a_disabled_switch_does_nothing_even_when_pressed_directly(served) -> No
     model.press(*find(model, "HEAD"))  # fts_head has no pan/tilt/zoom (it follows the head joints)
     zoom = find(model, "ZOOM", "IN")
     assert model.panel_state().switches[zoom[0]][zoom[1]].state == "disabled"
-    before = (model.page, dict(model.monitors), model.selected_camera, model.frame, model.rate_scale)
+
+    def shown() -> tuple:
+        return (model.page, dict(model.cameras.monitors), model.cameras.selected_camera, model.arms.frame,
+                model.arms.rate_scale)
+
+    before = shown()
     assert "disabled" in (model.press(*zoom) or "")
-    assert (model.page, dict(model.monitors), model.selected_camera, model.frame, model.rate_scale) == before
+    assert shown() == before
     assert sent == []
     assert not model.log[-1].ok and "ZOOM IN" in model.log[-1].text  # the operator can see why
 
@@ -153,7 +152,7 @@ def test_position_control_frame_and_rate_are_sent_to_the_robot_side(served) -> N
     model.page = "POS CTL"
     model.press(*find(model, "FRAME", "TOOL"))
     model.press(*find(model, "VERNIER"))
-    assert (model.frame, model.rate_scale) == ("tool", "vernier")
+    assert (model.arms.frame, model.arms.rate_scale) == ("tool", "vernier")
     faces = model.panel_state().switches
     # No telemetry yet, so the local settings show (test_rate_inputs.py: robot truth once it reports).
     assert faces[0][1].state == "latched" and faces[0][0].state == "unlit" and faces[1][1].state == "latched"
@@ -175,7 +174,7 @@ def test_adding_a_function_is_a_data_change(tmp_path) -> None:
     data["pages"][0]["switches"].append({"row": 3, "col": 4, "legend": ["AFT P"], "action": "camera:bay_aft_port"})
     config = parse_panel_config(data)
     model = StationModel("afd", BusCommandSink(MemoryBus()), config=config)
-    assert model.press(3, 4) is None and model.selected_camera == "bay_aft_port"
+    assert model.press(3, 4) is None and model.cameras.selected_camera == "bay_aft_port"
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,8 @@ from procedures import load_library
 from procedures.service import describe
 from server.protocol import messages as m
 from workstation_ui.model import StationModel
-from workstation_ui.model.panel_config import COLS, DEFAULT_PATH, ROWS, PanelConfigError, parse_panel_config
+from workstation_ui.model.panel_config import DEFAULT_PATH, parse_panel_config
+from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
 from workstation_ui.model.procedures import ProcedureInfo, ReviewStatus, procedure_label
 from workstation_ui.views.procedure import procedure_html
 
@@ -112,7 +113,7 @@ def done_review(model: StationModel, reviewer: FakeReviewer, name: str = "camera
     status = ReviewStatus(review_id, name, "done", step=steps, steps=steps, sim_s=4.4, wall_s=0.8, speed=6.0,
                           durations=(0.05,) * (steps - 1) + (1.0,), confirms=1,
                           message=f"review complete: {steps} steps, 4.4 s")
-    model.apply_review(status)
+    model.procedures.apply_review(status)
     return status
 
 
@@ -132,8 +133,8 @@ def test_one_switch_per_procedure_from_info_with_the_listing_asked_once(station)
     asked = [(v, b) for v, b in sink.sent if v == "procedure"]
     # No backup discretes: the procedure service reads its commands strictly.
     assert asked == [("procedure", {"action": "list", "station": "afd"})]
-    assert set(model.procedure_listing) == set(NAMES)
-    assert model.procedure_listing["oru_changeout"].steps[1].confirm, "confirmation points come with the listing"
+    assert set(model.procedures.listing) == set(NAMES)
+    assert model.procedures.listing["oru_changeout"].steps[1].confirm, "confirmation points come with the listing"
     model.page = "PROC"
     legends = [faces(model)[r][c].legend for r in range(2) for c in range(COLS)]
     assert legends[:5] == [("CAMERA", "SURVEY"), ("FTS", "STOW"), ("FTS", "UNSTOW"), ("ORU", "CHG OUT"),
@@ -152,17 +153,18 @@ def test_review_then_run_and_run_is_enabled_only_after_a_successful_review(stati
     assert state_at(model, slot_of("camera_survey")) == "latched"
     assert state_at(model, REVIEW) == "unlit" and state_at(model, RUN) == "disabled"
     assert "disabled" in (model.press(*RUN) or "")
-    assert model.procedure_controls().run_blocked().startswith("REVIEW it first")
+    assert model.procedures.controls().run_blocked().startswith("REVIEW it first")
     assert model.press(*REVIEW) is None
     review_id, name, listed, seeded = reviewer.started[-1]
-    assert name == "camera_survey" and listed == model.procedure_listing[name] and seeded is model.state
+    assert name == "camera_survey" and listed == model.procedures.listing[name] and seeded is model.state
     assert state_at(model, REVIEW) == "latched" and state_at(model, ABORT) == "unlit"
     assert state_at(model, RUN) == "disabled", "not while the review plays"
     assert faces(model)[0][0].state == "latched"
     model.page = "MAIN"
     assert faces(model)[MAIN_PROC[0]][MAIN_PROC[1]].legend == ("PROC", "REVIEW")
     model.page = "PROC"
-    model.apply_review(ReviewStatus(review_id, name, "failed", step=2, steps=5, message="review failed at step 3"))
+    model.procedures.apply_review(ReviewStatus(review_id, name, "failed", step=2, steps=5,
+                                               message="review failed at step 3"))
     assert state_at(model, REVIEW) == "unlit" and state_at(model, RUN) == "disabled", "a failed review runs nothing"
     model.press(*REVIEW)
     done_review(model, reviewer)
@@ -181,7 +183,7 @@ def test_run_pause_resume_confirm_and_abort_follow_the_runs_state(station) -> No
     done_review(model, reviewer)
     model.press(*RUN)
     telemetry(model, run("camera_survey", "running"))
-    assert model.review is None, "a review is good for one run: the run consumed it"
+    assert model.procedures.review is None, "a review is good for one run: the run consumed it"
     assert state_at(model, RUN) == "latched" and state_at(model, PAUSE) == "unlit"
     assert state_at(model, RESUME) == "disabled" and state_at(model, CONFIRM) == "disabled"
     assert state_at(model, ABORT) == "unlit" and state_at(model, REVIEW) == "disabled"
@@ -222,8 +224,8 @@ def test_a_review_no_longer_stands_once_the_robot_has_moved(station) -> None:
     assert state_at(model, RUN) == "unlit"
     telemetry(model, q=math.radians(1.0))
     assert state_at(model, RUN) == "disabled"
-    assert "rms_elbow_pitch moved 1.0 deg" in model.procedure_controls().run_blocked()
-    assert "REVIEW again" in model.procedure_display().run_note
+    assert "rms_elbow_pitch moved 1.0 deg" in model.procedures.controls().run_blocked()
+    assert "REVIEW again" in model.procedures.display().run_note
 
 
 def test_selecting_another_procedure_or_abort_cancels_the_review(station) -> None:
@@ -233,15 +235,16 @@ def test_selecting_another_procedure_or_abort_cancels_the_review(station) -> Non
     model.press(*REVIEW)
     first = reviewer.started[-1][0]
     model.press(*slot_of("fts_stow"))
-    assert reviewer.cancels == 1 and model.review is None
-    model.apply_review(ReviewStatus(first, "oru_changeout", "running", step=3, steps=36))
-    assert model.review is None, "the old review's status is ignored"
+    assert reviewer.cancels == 1 and model.procedures.review is None
+    model.procedures.apply_review(ReviewStatus(first, "oru_changeout", "running", step=3, steps=36))
+    assert model.procedures.review is None, "the old review's status is ignored"
     model.press(*REVIEW)
     n = len(sink.sent)
     assert model.press(*ABORT) is None
-    assert reviewer.cancels == 2 and model.review.state == "cancelled" and len(sink.sent) == n, "nothing to abort"
-    model.apply_review(ReviewStatus(reviewer.started[-1][0], "fts_stow", "running", step=1, steps=5))
-    assert model.review.state == "cancelled", "a status from before the cancel took effect"
+    assert reviewer.cancels == 2 and model.procedures.review.state == "cancelled"
+    assert len(sink.sent) == n, "nothing to abort"
+    model.procedures.apply_review(ReviewStatus(reviewer.started[-1][0], "fts_stow", "running", step=1, steps=5))
+    assert model.procedures.review.state == "cancelled", "a status from before the cancel took effect"
     assert state_at(model, ABORT) == "disabled"
 
 
@@ -252,24 +255,24 @@ def test_another_stations_run_lights_its_switch_and_blocks_review_and_run(statio
     telemetry(model, run("oru_changeout", "running", 3))
     assert state_at(model, slot_of("oru_changeout")) == "lit" and state_at(model, slot_of("fts_stow")) == "latched"
     assert state_at(model, REVIEW) == "disabled" and state_at(model, RUN) == "disabled"
-    assert "oru_changeout is running" in model.procedure_controls().run_blocked()
-    display = model.procedure_display()
+    assert "oru_changeout is running" in model.procedures.controls().run_blocked()
+    display = model.procedures.display()
     assert display.name == "oru_changeout" and display.source == "run", "the run holding the robot is shown"
 
 
 def test_the_step_list_marks_the_current_step_confirmation_points_and_progress(station) -> None:
     model, _, reviewer, clock = station
     model.page = "PROC"
-    assert model.procedure_display() is None, "nothing selected or running: nothing shown"
+    assert model.procedures.display() is None, "nothing selected or running: nothing shown"
     model.press(*slot_of("camera_survey"))
-    d = model.procedure_display()
+    d = model.procedures.display()
     assert d.source == "selected" and d.title == "Worksite camera survey" and "RUN disabled: REVIEW" in d.run_note
     assert [r.status for r in d.steps] == ["pending"] * 5 and d.steps[4].confirm
     assert [e for e, _ in d.emoves] == ["Light the worksite", "Point the cameras"]
     model.press(*REVIEW)
-    model.apply_review(ReviewStatus(reviewer.started[-1][0], "camera_survey", "running", step=2, steps=5, speed=6.0,
-                                    step_elapsed_s=0.7))
-    d = model.procedure_display()
+    model.procedures.apply_review(ReviewStatus(reviewer.started[-1][0], "camera_survey", "running", step=2, steps=5,
+                                               speed=6.0, step_elapsed_s=0.7))
+    d = model.procedures.display()
     assert d.headline == "REVIEW 6x · running" and [r.status for r in d.steps] == \
         ["done", "done", "current", "pending", "pending"]
     assert d.progress == pytest.approx(0.4) and d.step_label == "0.7 s (review time)"
@@ -277,25 +280,25 @@ def test_the_step_list_marks_the_current_step_confirmation_points_and_progress(s
     model.press(*RUN)
     telemetry(model, run("camera_survey", "running", 3))
     clock.t += 0.66
-    d = model.procedure_display()
+    d = model.procedures.display()
     assert d.source == "run" and d.steps[3].status == "current" and d.steps[3].expected_s == pytest.approx(0.05)
     assert d.step_progress == 1.0 and "as reviewed" in d.step_label
     telemetry(model, run("camera_survey", "confirm", 4))
-    d = model.procedure_display()
+    d = model.procedures.display()
     assert d.steps[4].status == "waiting" and d.message == "Inspect the worksite" and d.step_label == \
         "waiting for CONFIRM"
     page = procedure_html(d)
     assert 'data-index="4" data-status="waiting"' in page and "◆ CONFIRM" in page
     assert "Inspect the worksite" in page and 'data-progress="0.800"' in page
     telemetry(model, dataclasses.replace(run("camera_survey", "failed", 4), message="Operator inspection: refused"))
-    d = model.procedure_display()
+    d = model.procedures.display()
     assert d.failed and d.steps[4].status == "failed" and "refused" in procedure_html(d)
 
 
 def test_a_long_procedure_folds_the_e_moves_away_from_the_current_one(station) -> None:
     model, _, _, _ = station
     telemetry(model, run("oru_changeout", "running", 12))
-    page = procedure_html(model.procedure_display())
+    page = procedure_html(model.procedures.display())
     assert page.count('data-folded="1"') == 4 and 'data-index="12" data-status="current"' in page
     assert "✓ E-move 1: RMS to the worksite" in page
 

@@ -14,7 +14,8 @@ from server.protocol import messages as m
 from workstation_ui.model import BusCommandSink, StationModel
 from workstation_ui.model.cw import CautionWarning
 from workstation_ui.model.hand_controllers import quat_to_matrix
-from workstation_ui.model.panel_config import COLS, ROWS, load_panel_config
+from workstation_ui.model.panel_config import load_panel_config
+from workstation_ui.model.panel_types import COLS, ROWS
 
 RMS_RATES = {"rms_shoulder_yaw": 0.02, "rms_shoulder_pitch": 0.02, "rms_elbow_pitch": 0.03,
              "rms_wrist_pitch": 0.04, "rms_wrist_yaw": 0.04, "rms_wrist_roll": 0.05}
@@ -106,12 +107,12 @@ def test_frame_and_rate_switches_send_hand_controller_commands(served) -> None:
 
 def test_frame_camera_is_disabled_while_the_primary_monitor_shows_nothing(served) -> None:
     model, sent = served
-    model.route("primary", None)
+    model.cameras.route("primary", None)
     model.page = "POS CTL"
     assert state_of(model, "FRAME", "CAMERA") == "disabled"
     assert "disabled" in (model.press(*find(model, "FRAME", "CAMERA")) or "")
     assert sent == []
-    model.route("primary", "bay_aft_port")
+    model.cameras.route("primary", "bay_aft_port")
     assert model.press(*find(model, "FRAME", "CAMERA")) is None
     assert sent[-1] == ("hand_controller", {"frame": "camera", "camera": "bay_aft_port", "station": "afd"})
 
@@ -143,19 +144,19 @@ def test_switch_states_follow_the_robot_sides_hc_once_it_reports_it(served) -> N
     # A camera frame on the primary's camera is latched; on another camera (primary re-routed) only lit.
     telemetry(model, hc=m.HcState("fts_right", "camera", "fts_head", "vernier"))
     assert state_of(model, "FRAME", "CAMERA") == "latched" and state_of(model, "VERNIER") == "latched"
-    model.route("primary", "bay_fwd_port")
+    model.cameras.route("primary", "bay_fwd_port")
     assert state_of(model, "FRAME", "CAMERA") == "lit"
 
 
 def test_status_line_shows_the_hc_setting_and_the_fly_to(served) -> None:
     model, _ = served
     telemetry(model, left="cartesian", hc=m.HcState("fts_left", "camera", "bay_aft_port", "vernier"))
-    assert model.hc_status() == "fts_left · camera AFT P · vernier (flying)"
-    assert model.fly_to_status() is None
+    assert model.arms.hc_status() == "fts_left · camera AFT P · vernier (flying)"
+    assert model.rms.fly_to_status() is None
     telemetry(model, rms="auto_sequence", hc=m.HcState("fts_left", "tool", None, "coarse"))
-    assert model.hc_status() == "fts_left · tool · coarse (idle)" and model.fly_to_status() == "target placed"
+    assert model.arms.hc_status() == "fts_left · tool · coarse (idle)" and model.rms.fly_to_status() == "target placed"
     telemetry(model, rms="auto_sequence", fly_to=m.FlyToState((1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0), "settling"))
-    assert model.fly_to_status() == "settling"
+    assert model.rms.fly_to_status() == "settling"
 
 
 # --- grippers ----------------------------------------------------------------------------------------------
@@ -217,8 +218,8 @@ def test_vernier_scales_the_joint_drive_by_the_rms_vernier_factor(served) -> Non
     model, _ = served
     model.apply_info(INFO)
     telemetry(model, rms="single_joint", hc=m.HcState("rms", "tool", None, "vernier"))
-    model.select_rms_joint("rms_wrist_roll")
-    model.drive_rms_joint(-1)
+    model.rms.select_rms_joint("rms_wrist_roll")
+    model.rms.drive_rms_joint(-1)
     assert samples(model)["rms_joint"].rate == pytest.approx(-0.05 * 0.1)
     telemetry(model, rms="single_joint", hc=m.HcState("rms", "tool", None, "coarse"))
     assert samples(model)["rms_joint"].rate == pytest.approx(-0.05)
@@ -242,14 +243,14 @@ def test_leaving_the_joint_drive_modes_stops_the_drive_and_the_stream(served) ->
     model, _ = served
     model.apply_info(INFO)
     telemetry(model, rms="single_joint")
-    model.select_rms_joint("rms_elbow_pitch")
-    model.drive_rms_joint(1)
+    model.rms.select_rms_joint("rms_elbow_pitch")
+    model.rms.drive_rms_joint(1)
     telemetry(model, rms="hold")
     assert "rms_joint" not in samples(model)
-    model.drive_rms_joint(1)  # DRIVE outside the modes does nothing
+    model.rms.drive_rms_joint(1)  # DRIVE outside the modes does nothing
     telemetry(model, rms="single_joint")
     assert samples(model)["rms_joint"].rate == 0.0  # back in the mode: at rest, not resuming
-    model.drive_rms_joint(1)
+    model.rms.drive_rms_joint(1)
     telemetry(model, rms="backup_drive")  # one joint-drive mode to another also stops it
     assert samples(model)["rms_joint"].rate == 0.0
 
@@ -258,22 +259,22 @@ def test_estop_stops_the_drive_at_once_and_while_latched(served) -> None:
     model, sent = served
     model.apply_info(INFO)
     telemetry(model, rms="single_joint")
-    model.select_rms_joint("rms_elbow_pitch")
-    model.drive_rms_joint(1)
+    model.rms.select_rms_joint("rms_elbow_pitch")
+    model.rms.drive_rms_joint(1)
     model.press_estop()
     assert sent[-1][0] == "estop" and samples(model)["rms_joint"].rate == 0.0
-    model.drive_rms_joint(1)
+    model.rms.drive_rms_joint(1)
     telemetry(model, rms="single_joint", estop=True)
-    model.drive_rms_joint(1)
-    assert model.rms_drive == 0
+    model.rms.drive_rms_joint(1)
+    assert model.rms.rms_drive == 0
 
 
 def test_joint_drive_needs_the_rate_limits_from_info(served) -> None:
     model, _ = served
     telemetry(model, rms="single_joint")
-    model.select_rms_joint("rms_elbow_pitch")
-    model.drive_rms_joint(1)
-    assert samples(model)["rms_joint"].rate == 0.0 and not model.joint_drive_ready()
+    model.rms.select_rms_joint("rms_elbow_pitch")
+    model.rms.drive_rms_joint(1)
+    assert samples(model)["rms_joint"].rate == 0.0 and not model.rms.joint_drive_ready()
 
 
 # --- the hand-controller gizmo's stream ----------------------------------------------------------------------
@@ -286,13 +287,13 @@ def test_thc_and_rhc_stream_while_the_hc_arm_is_in_a_hand_controller_mode(served
     telemetry(model, left="cartesian", hc=m.HcState("fts_left", "tool", None, "coarse"))
     assert samples(model) == {"thc": m.TranslationInput((0.0, 0.0, 0.0), "afd"),
                               "rhc": m.RotationInput((0.0, 0.0, 0.0), "afd")}
-    assert model.gizmo.anchor == YAWED
+    assert model.arms.gizmo.anchor == YAWED
     r = quat_to_matrix(YAWED[3:])
-    model.gizmo_grab()
-    model.gizmo_drag(np.asarray(YAWED[:3]) + r @ (0.075, 0.0, -0.03), YAWED[3:])
+    model.arms.gizmo_grab()
+    model.arms.gizmo_drag(np.asarray(YAWED[:3]) + r @ (0.075, 0.0, -0.03), YAWED[3:])
     np.testing.assert_allclose(samples(model)["thc"].v, (0.5, 0.0, -0.2), atol=1e-12)
     assert samples(model)["rhc"].w == (0.0, 0.0, 0.0)
-    model.gizmo_release()
+    model.arms.gizmo_release()
     assert samples(model)["thc"].v == (0.0, 0.0, 0.0)
 
 
@@ -300,19 +301,19 @@ def test_thc_and_rhc_stream_while_the_hc_arm_is_in_a_hand_controller_mode(served
 def test_every_rms_hand_controller_mode_streams(served, mode: str) -> None:
     model, _ = served
     telemetry(model, rms=mode)
-    model.gizmo_drag(np.asarray(YAWED[:3]) + quat_to_matrix(YAWED[3:]) @ (0.0, 0.75, 0.0), YAWED[3:])
+    model.arms.gizmo_drag(np.asarray(YAWED[:3]) + quat_to_matrix(YAWED[3:]) @ (0.0, 0.75, 0.0), YAWED[3:])
     np.testing.assert_allclose(samples(model)["thc"].v, (0.0, 0.5, 0.0), atol=1e-12)  # RMS: 1.5 m full scale
 
 
 def test_leaving_the_hand_controller_mode_or_estop_lets_go(served) -> None:
     model, _ = served
     telemetry(model, rms="end_effector")
-    model.gizmo_drag(np.asarray(YAWED[:3]) + (0.0, 0.3, 0.0), YAWED[3:])
-    assert model.gizmo.dragging
+    model.arms.gizmo_drag(np.asarray(YAWED[:3]) + (0.0, 0.3, 0.0), YAWED[3:])
+    assert model.arms.gizmo.dragging
     telemetry(model, rms="auto_sequence")
-    assert not model.gizmo.dragging and "thc" not in samples(model)
+    assert not model.arms.gizmo.dragging and "thc" not in samples(model)
     telemetry(model, rms="end_effector")
-    model.gizmo_drag(np.asarray(YAWED[:3]) + (0.0, 0.3, 0.0), YAWED[3:])
+    model.arms.gizmo_drag(np.asarray(YAWED[:3]) + (0.0, 0.3, 0.0), YAWED[3:])
     model.press_estop()
     assert samples(model)["thc"].v == (0.0, 0.0, 0.0)
 
@@ -321,12 +322,12 @@ def test_stale_telemetry_zeroes_every_rate_input(served) -> None:
     model, _ = served
     model.apply_info(INFO)
     telemetry(model, rms="single_joint", left="cartesian", hc=m.HcState("fts_left", "tool", None, "coarse"))
-    model.gizmo_drag(np.asarray(YAWED[:3]) + (0.0, 0.03, 0.0), YAWED[3:])
-    model.select_rms_joint("rms_wrist_pitch")
-    model.drive_rms_joint(1)
+    model.arms.gizmo_drag(np.asarray(YAWED[:3]) + (0.0, 0.03, 0.0), YAWED[3:])
+    model.rms.select_rms_joint("rms_wrist_pitch")
+    model.rms.drive_rms_joint(1)
     assert samples(model)["thc"].v != (0.0, 0.0, 0.0) and samples(model)["rms_joint"].rate > 0.0
     model.clock.t += 1.0  # type: ignore[attr-defined]
-    assert not model.link_ok()
+    assert not model.core.link_ok()
     out = samples(model)
     assert out["thc"].v == (0.0, 0.0, 0.0) and out["rms_joint"].rate == 0.0
 
@@ -338,16 +339,16 @@ def test_the_fly_to_target_starts_on_the_end_effector_and_fly_to_sends_it(served
     model, sent = served
     model.page = "POS CTL"
     telemetry(model, rms="hold")
-    assert model.fly_target is None and state_of(model, "FLY TO") == "disabled"
-    assert model.fly_to_send() is None and sent == [] and "AUTO SEQ" in model.log[-1].text
+    assert model.rms.fly_target is None and state_of(model, "FLY TO") == "disabled"
+    assert model.rms.fly_to_send() is None and sent == [] and "AUTO SEQ" in model.log[-1].text
     telemetry(model, rms="auto_sequence")
-    assert model.fly_target is not None and model.fly_target.position == EE[:3]
-    serial = model.fly_target_serial
+    assert model.rms.fly_target is not None and model.rms.fly_target.position == EE[:3]
+    serial = model.rms.fly_target_serial
     turn = (math.cos(0.1), 0.0, math.sin(0.1), 0.0)
-    model.set_fly_target((-2.5, 2.0, 4.5), turn)
+    model.rms.set_fly_target((-2.5, 2.0, 4.5), turn)
     telemetry(model, rms="auto_sequence", poses={"rms_end_effector": (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)})
-    assert model.fly_target.position == (-2.5, 2.0, 4.5)  # the arm moving does not move the operator's target
-    assert model.fly_target_serial == serial
+    assert model.rms.fly_target.position == (-2.5, 2.0, 4.5)  # the arm moving does not move the operator's target
+    assert model.rms.fly_target_serial == serial
     assert model.press(*find(model, "FLY TO")) is None
     verb, body = sent[-1]
     assert verb == "fly_to" and body["position"] == [-2.5, 2.0, 4.5]
@@ -358,19 +359,19 @@ def test_the_fly_to_target_starts_on_the_end_effector_and_fly_to_sends_it(served
     telemetry(model, rms="auto_sequence", fly_to=m.FlyToState((-2.5, 2.0, 4.5), turn, "arrived"))
     assert state_of(model, "FLY TO") == "latched"
     telemetry(model, rms="hold")
-    assert model.fly_target is None
+    assert model.rms.fly_target is None
     telemetry(model, rms="auto_sequence")  # entering again starts from the end effector again
-    assert model.fly_target.position == EE[:3] and model.fly_target_serial == serial + 1
+    assert model.rms.fly_target.position == EE[:3] and model.rms.fly_target_serial == serial + 1
 
 
 def test_the_fly_to_target_ignores_drags_outside_auto_sequence_and_bad_poses(served) -> None:
     model, _ = served
     telemetry(model, rms="hold")
-    model.set_fly_target((1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0))
-    assert model.fly_target is None
+    model.rms.set_fly_target((1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0))
+    assert model.rms.fly_target is None
     telemetry(model, rms="auto_sequence")
-    model.set_fly_target((math.inf, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0))
-    assert model.fly_target.position == EE[:3]
+    model.rms.set_fly_target((math.inf, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0))
+    assert model.rms.fly_target.position == EE[:3]
 
 
 # --- caution and warning -----------------------------------------------------------------------------------
@@ -391,4 +392,4 @@ def test_a_replaced_hc_state_keeps_the_gizmo_anchor_current(served) -> None:
     s = telemetry(model, rms="payload")
     moved = (*YAWED[:2], 5.0, *YAWED[3:])
     model.apply_state(replace(s, seq=s.seq + 1, wall_time=s.wall_time + 1, poses={"hc_frame": moved}))
-    assert model.gizmo.anchor == moved and model.hc_active_arm() == "rms"
+    assert model.arms.gizmo.anchor == moved and model.arms.hc_active_arm() == "rms"

@@ -121,7 +121,7 @@ def test_robot_side_cw_lights_the_annunciator_and_ack_silences_it(rig) -> None:
     assert limit.state == "alarm" and station.model.cw.audible
     assert 'data-id="joint_limit" data-state="alarm"' in station.cw.panel.content
     assert "fts-audible-alarm" in station.cw.panel.content
-    station.model.post(station.model.acknowledge)
+    station.model.post(station.model.cw.acknowledge)
     cycle(node, station, 1)
     assert limit.state == "active" and "fts-audible-alarm" not in station.cw.panel.content
 
@@ -132,7 +132,7 @@ def test_the_on_screen_mini_master_drives_the_arm_in_teleop(rig) -> None:
     w = node.loop.world
     elbow = w.joint_index["fts_left_elbow_pitch"]
     start = float(w.q()[elbow])
-    assert station.model.masters["fts_left"].q[3] == pytest.approx(start, abs=1e-6)
+    assert station.model.arms.masters["fts_left"].q[3] == pytest.approx(start, abs=1e-6)
     future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "teleop"}')
     cycle(node, station, 2)
     assert json.loads(future.result(1.0))["ok"]
@@ -207,7 +207,7 @@ def test_the_fly_to_gizmo_places_the_target_and_fly_to_sends_it(rig) -> None:
     drag(target, "update")
     drag(target, "end")
     cycle(node, station, 1)
-    assert station.model.fly_target.position == pytest.approx(tuple(ee[:3] + (0.0, 0.0, 0.3)))
+    assert station.model.rms.fly_target.position == pytest.approx(tuple(ee[:3] + (0.0, 0.0, 0.3)))
     for cb in station.panel.fly_to._impl.update_cb:  # the FLY TO button
         cb(GuiEvent(client=None, client_id=None, target=station.panel.fly_to))
     cycle(node, station, 3)

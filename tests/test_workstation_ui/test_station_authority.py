@@ -11,17 +11,11 @@ import pytest
 
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
+from server.protocol.vocabulary import AUTHORITY_ACTIONS
 from workstation_ui.model import BusCommandSink, StationModel
 from workstation_ui.model.authority import ROBOT, AuthorityView, describe
-from workstation_ui.model.panel_config import (
-    AUTHORITY_ACTIONS,
-    COLS,
-    DEFAULT_PATH,
-    ROWS,
-    PanelConfigError,
-    load_panel_config,
-    parse_panel_config,
-)
+from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config, parse_panel_config
+from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
 from workstation_ui.views.panel import command_log
 
 SWITCHES = {"REQUEST": ("REQUEST",), "TAKEOVER": ("TAKE", "OVER"), "RELEASE": ("RELEASE",)}
@@ -68,7 +62,7 @@ def auth_faces(model: StationModel) -> dict[str, str]:
     """State of every AUTH switch (GRANT and DENY show the asking station on their second line)."""
     model.page = "AUTH"
     out = {name: face(model, *legend)[1] for name, legend in SWITCHES.items()}
-    pending = model.authority().pending
+    pending = model.authority.view().pending
     who = pending.station.upper() if pending else "--"
     out["GRANT"] = face(model, "GRANT", who)[1]
     out["DENY"] = face(model, "DENY", who)[1]
@@ -119,7 +113,7 @@ def test_auth_switches_send_the_authority_verb_without_discretes_while_another_h
     model.page = "AUTH"
     assert model.press(*face(model, "REQUEST")[0]) is None
     assert sent[-1] == ("authority", {"action": "request", "station": "afd",
-                                      "discretes": {b: False for b in model.backup}})
+                                      "discretes": {b: False for b in model.backup.flags}})
     telemetry(model, holder="ssf")
     assert model.press(*face(model, "TAKE", "OVER")[0]) is None
     # The robot side merges the flags of any command it accepts: a non-holder's must not reach it.
@@ -131,9 +125,9 @@ def test_auth_switches_send_the_authority_verb_without_discretes_while_another_h
 def test_a_waiting_takeover_is_not_sent_again_so_its_timer_does_not_restart(served) -> None:
     model, sent = served
     telemetry(model, holder="ssf", pending=m.AuthorityPending("afd", "takeover", 6.2))
-    assert model.authority_action("takeover") is None
+    assert model.authority.act("takeover") is None
     assert sent == [] and model.log[-1].text == "AUTHORITY TAKEOVER: already waiting (7 s left)"
-    assert model.authority_action("request") is not None  # the robot side says what it makes of that
+    assert model.authority.act("request") is not None  # the robot side says what it makes of that
 
 
 def test_a_disabled_auth_switch_sends_nothing_and_says_why(served) -> None:
@@ -153,7 +147,7 @@ def test_auth_req_lights_when_another_station_asks_this_holder_and_clears_after(
     req = model.cw.annunciators["auth_request"]
     assert req.state == "alarm" and model.cw.master_alarm and not model.cw.audible  # a caution
     assert req.sources == ("authority_requested",)
-    model.acknowledge()
+    model.cw.acknowledge()
     telemetry(model, holder="afd")  # denied or lapsed
     assert req.state == "dead"
     # The station that asks does not see AUTH REQ: it is the holder who must answer.
@@ -200,7 +194,7 @@ def test_no_inputs_stream_while_another_station_holds_authority_and_pressed_grip
     samples = dict(model.stream_samples())
     assert set(samples) == {"minimaster/left", "thc", "rhc"}
     assert all(s.station == "afd" for s in samples.values())  # the robot side checks it against the holder
-    model.master_grip("fts_left", "open")
+    model.arms.master_grip("fts_left", "open")
     telemetry(model, holder="ssf", mode=teleop, hc=hc, poses=poses, joints=joints)
     assert model.stream_samples() == ()
     telemetry(model, holder=None, mode=teleop, hc=hc, poses=poses, joints=joints)
@@ -267,6 +261,6 @@ def test_no_inputs_stream_under_require_authority_until_this_station_holds_it() 
     rate = {"fts_left": "hold", "fts_right": "hold", "rms": "orbiter_unloaded"}
     telemetry(model, holder=None, mode=rate, hc=hc, poses=poses)
     assert model.stream_samples() == ()
-    assert "refused until a station holds it" in model.authority().status()
+    assert "refused until a station holds it" in model.authority.view().status()
     telemetry(model, holder="afd", mode=rate, hc=hc, poses=poses)
     assert [d for d, _ in model.stream_samples()] == ["thc", "rhc"]

@@ -118,7 +118,7 @@ def test_inputs_keep_streaming_at_50_hz_while_the_refresh_thread_is_slow(pair, m
     cycle(node, afd, n=3)
     future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian", "station": "afd"}')
     cycle(node, afd, n=3)
-    assert json.loads(future.result(1.0))["ok"] and afd.model.hc_active_arm() == "fts_left"
+    assert json.loads(future.result(1.0))["ok"] and afd.model.arms.hc_active_arm() == "fts_left"
 
     heard: list[tuple[float, dict]] = []
     bus.subscribe("fts/input/thc", lambda s: heard.append((time.monotonic(), codec.loads(s.payload))))

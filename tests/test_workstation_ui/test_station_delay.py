@@ -11,7 +11,7 @@ import json
 import pytest
 from PIL import Image
 
-import workstation_ui.app as app
+import workstation_ui.views.phantoms as phantoms
 from server.bridge import SimNode
 from server.link import LinkModel, LinkParams
 from server.protocol import Keys, MemoryBus
@@ -65,7 +65,7 @@ def test_the_predictor_hears_every_command_input_and_state(rig) -> None:
     assert station.predictor.t_robot is not None and station.predictor.delay_up == 1.0, "states reach it"
     assert station.phantom_q() is not None
     m = station.model
-    m.post(lambda: m.set_joint_target("fts_head_pan", 0.3))
+    m.post(lambda: m.arms.set_joint_target("fts_head_pan", 0.3))
     m.post(m.press_reset)
     cycle(node, station, 2)
     assert ("cmd", "joint_target") in events(station) and ("cmd", "reset") in events(station)
@@ -79,9 +79,9 @@ def test_the_predictor_hears_every_command_input_and_state(rig) -> None:
 
 def test_the_phantom_shows_with_predict_on_and_a_delay(rig) -> None:
     bus, node, station = rig
-    assert station.phantom is not None and station.phantom_error is None
+    assert station.phantom is not None and station.phantoms.phantom_error is None
     cycle(node, station, 3)
-    assert station.model.phantom_wanted() and station.phantom.visible
+    assert station.model.link.phantom_wanted() and station.phantom.visible
     station._next_text = 0.0  # HEALTH redraws at 5 Hz: make this refresh one that does
     station.refresh_once()
     assert "| phantom | shown, leading by 2.0 s |" in station.health.content
@@ -105,7 +105,7 @@ def test_a_loop_delay_preset_on_the_link_page_sets_the_robot_sides_link(rig) -> 
     cycle(node, station, 3)
     assert (node.link.params.delay_up_s, node.link.params.delay_down_s) == (2.0, 2.0)
     assert station.model.panel_state().switches[0][2].state == "latched"
-    assert station.model.reply_timeout_s() == pytest.approx(6.0)
+    assert station.model.core.reply_timeout_s() == pytest.approx(6.0)
     assert any(e.text == "LINK: ok" for e in station.model.log)
 
 
@@ -131,26 +131,26 @@ def test_the_overlay_composites_the_primary_monitor_at_the_frames_own_pose(rig) 
     bus, node, station = rig
     cycle(node, station, 3)
     m = station.model
-    m.route("primary", "bay_aft_port")  # a pan/tilt/zoom camera: its pointing goes with the frame
+    m.cameras.route("primary", "bay_aft_port")  # a pan/tilt/zoom camera: its pointing goes with the frame
     cycle(node, station, 1)
-    sim_time = station._history_t[-2]
+    sim_time = station.phantoms.history_t[-2]
     raw = jpeg((10, 10, 10))
     with station._lock:
         station._frames["bay_aft_port"] = (7, sim_time, raw, 0.0)
     station.refresh_once()
-    job = station._overlay_jobs.take(0.0)
+    job = station.phantoms.jobs.take(0.0)
     assert job is not None and (job.camera, job.seq, job.width, job.height) == ("bay_aft_port", 7, 320, 240)
     assert job.q_camera == station.delayed_at(sim_time)[0] and job.q_phantom == station.phantom_q()
     assert set(job.ptz) == {"pan", "tilt", "fovy"}
     station.refresh_once()
-    assert station._overlay_jobs.take(0.0) is None, "one job per frame"
+    assert station.phantoms.jobs.take(0.0) is None, "one job per frame"
     overlay = FakeOverlay()
     station.composite_once(job, overlay)
     assert station._primary_frame_of("bay_aft_port") == (7, jpeg((0, 255, 0)))
-    assert station.composite_cost.count == 1
+    assert station.phantoms.composite_cost.count == 1
     station.refresh_once()
     assert "phantom overlay" in station.primary.caption.content
-    m.set_toggle("predict", False)
+    m.link.set_toggle("predict", False)
     assert station._primary_frame_of("bay_aft_port") == (7, raw), "no phantom, raw video"
 
 
@@ -159,15 +159,15 @@ def test_an_overlay_that_cannot_render_turns_itself_off_and_says_why(rig, monkey
 
     class NoEgl(FakeOverlay):
         def composite(self, *args: object) -> bytes:
-            raise app.OverlayUnavailableError("no EGL here")
+            raise phantoms.OverlayUnavailableError("no EGL here")
 
-    monkeypatch.setattr(app, "VideoOverlay", NoEgl)
+    monkeypatch.setattr(phantoms, "VideoOverlay", NoEgl)
     cycle(node, station, 3)
     with station._lock:
-        station._frames["fts_head"] = (3, station._history_t[-1], jpeg((10, 10, 10)), 0.0)
+        station._frames["fts_head"] = (3, station.phantoms.history_t[-1], jpeg((10, 10, 10)), 0.0)
     station.refresh_once()
-    station._composite()  # the overlay thread's body: returns once the overlay is off
-    assert station.overlay_error == "off: no EGL here"
+    station.phantoms.composite_step()  # the overlay thread's step: it turns the overlay off
+    assert station.phantoms.overlay_error == "off: no EGL here"
     assert station._primary_frame_of("fts_head")[0] == 3
     station._next_text = 0.0
     station.refresh_once()

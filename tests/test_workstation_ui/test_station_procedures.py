@@ -17,7 +17,8 @@ from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus
 from server.sim import SimLoop
 from tests.conftest import free_port
-from workstation_ui.app import REVIEW_COLOR, Station, StationSettings
+from workstation_ui.app import Station, StationSettings
+from workstation_ui.views.phantoms import REVIEW_COLOR
 
 LIBRARY = load_library()
 MAIN_PROC = (2, 1)
@@ -71,7 +72,7 @@ def until(node: SimNode, station: Station, predicate, timeout: float, what: str)
 def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(rig) -> None:
     bus, node, station = rig
     m = station.model
-    until(node, station, lambda: m.procedure_listing is not None, 5.0, "the procedure listing")
+    until(node, station, lambda: m.procedures.listing is not None, 5.0, "the procedure listing")
     assert press(bus, node, station, *MAIN_PROC) == {"ok": True, "page": "PROC"}
     assert press(bus, node, station, *SLOT["rms_to_worksite"])["ok"]
     cycle(node, station)
@@ -84,12 +85,13 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
     assert phantom is not None and not phantom.visible
     assert press(bus, node, station, *REVIEW)["ok"]
     t0 = time.monotonic()
-    until(node, station, lambda: m.review is not None and m.review.state == "running", 10.0, "the review to play")
+    procs = m.procedures
+    until(node, station, lambda: procs.review is not None and procs.review.state == "running", 10.0, "the review to play")
     assert phantom.visible, "the review phantom shows while the review plays"
     start = {name: np.array(h.position) for name, h in phantom.handles.items()}
-    until(node, station, lambda: not m.review.busy, 30.0, "the review to end")
+    until(node, station, lambda: not m.procedures.review.busy, 30.0, "the review to end")
     wall = time.monotonic() - t0
-    review = m.review
+    review = m.procedures.review
     assert review.state == "done", review.message
     assert review.message.startswith("review complete: 5 steps, ")
     print(f"review of rms_to_worksite: {review.sim_s:.1f} s in {wall:.2f} s wall ({review.speed:g}x), "
@@ -110,7 +112,7 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
     assert press(bus, node, station, *RUN)["ok"]
     until(node, station, lambda: m.state.procedure is not None and m.state.procedure.state == "confirm", 20.0,
           "the run to reach its confirmation point")
-    assert not phantom.visible and m.review is None, "the review phantom hides when the real run starts"
+    assert not phantom.visible and m.procedures.review is None, "the review phantom hides when the real run starts"
     assert m.panel_state().switches[RUN[0]][RUN[1]].state == "latched"
     assert m.panel_state().switches[CONFIRM[0]][CONFIRM[1]].state == "lit"
     station._next_text = 0.0
