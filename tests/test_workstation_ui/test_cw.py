@@ -6,6 +6,7 @@ import pytest
 
 from server.protocol import MemoryBus
 from server.protocol import messages as m
+from tests.test_workstation_ui.conftest import Clock
 from workstation_ui.model import BusCommandSink, StationModel
 from workstation_ui.model.cw import CautionWarning
 from workstation_ui.model.panel_config import load_panel_config
@@ -70,13 +71,6 @@ def test_history_records_on_off_and_ack_with_times(cw: CautionWarning) -> None:
     events = [(h.wall_time, h.annunciator, h.event) for h in cw.history]
     assert events == [(10.0, "rate_limit", "on"), (10.0, "link", "on"), (11.0, "rate_limit", "ack"),
                       (11.0, "link", "ack"), (12.0, "rate_limit", "off"), (12.0, "link", "off")]
-
-
-class Clock:
-    t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 def test_the_station_raises_telemetry_stale_and_camera_feed_lost_itself() -> None:

@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 from server.protocol import messages as m
+from tests.test_workstation_ui.conftest import Clock
 from workstation_ui.model import StationModel
 from workstation_ui.model.commands import NO_REPLY
 from workstation_ui.model.delay import (
@@ -31,14 +32,6 @@ LINK_2S = m.LinkState(delay_up_s=1.0, delay_down_s=1.0)
 INFO = m.Info(version="t", contract=1, cameras=(), lights=(), modes={}, verbs=(),
               joints=(m.JointInfo("rms_elbow_pitch", "rms", "hinge", -3.0, 3.0, 0.03),),
               cartesian={"rms": m.CartesianInfo(0.6, 0.04, 0.1, 0.02, 0.2)})
-
-
-class Clock:
-    def __init__(self, t: float) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
 
 
 class HeldSink:

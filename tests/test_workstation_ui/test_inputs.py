@@ -6,21 +6,14 @@ from __future__ import annotations
 import threading
 
 from server.protocol import messages as m
+from tests.test_workstation_ui.conftest import Clock
 from workstation_ui.model.inputs import SNAPSHOT_MAX_AGE_S, InputHandoff
 
 Q = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 50.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
 def test_the_newest_snapshot_is_streamed_again_until_the_next_one() -> None:
-    handoff = InputHandoff(Clock())
+    handoff = InputHandoff(Clock(50.0))
     assert handoff.take() == ()  # nothing offered yet
     first = (("thc", m.TranslationInput((0.5, 0.0, 0.0), station="afd")),)
     handoff.offer(first)
@@ -31,7 +24,7 @@ def test_the_newest_snapshot_is_streamed_again_until_the_next_one() -> None:
 
 
 def test_a_grip_goes_out_with_exactly_one_sample_even_if_its_snapshot_is_missed() -> None:
-    handoff = InputHandoff(Clock())
+    handoff = InputHandoff(Clock(50.0))
     handoff.offer([("minimaster/left", m.MinimasterInput(Q, grip="close", station="afd"))])
     # The refresh thread runs again before the input thread: the next snapshot has no grip of its own.
     handoff.offer([("minimaster/left", m.MinimasterInput(Q, station="afd"))])
@@ -41,7 +34,7 @@ def test_a_grip_goes_out_with_exactly_one_sample_even_if_its_snapshot_is_missed(
 
 
 def test_a_grip_for_an_arm_that_left_teleop_is_dropped() -> None:
-    handoff = InputHandoff(Clock())
+    handoff = InputHandoff(Clock(50.0))
     handoff.offer([("minimaster/left", m.MinimasterInput(Q, grip="open", station="afd"))])
     handoff.offer([])  # the arm left teleop before the input thread ran
     assert handoff.take() == ()
@@ -50,7 +43,7 @@ def test_a_grip_for_an_arm_that_left_teleop_is_dropped() -> None:
 
 
 def test_a_snapshot_older_than_the_limit_is_not_streamed() -> None:
-    clock = Clock()
+    clock = Clock(50.0)
     handoff = InputHandoff(clock)
     handoff.offer([("rhc", m.RotationInput((0.0, 0.2, 0.0), station="afd"))])
     clock.t += SNAPSHOT_MAX_AGE_S - 0.01

@@ -8,16 +8,9 @@ import pytest
 
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
+from tests.test_workstation_ui.conftest import Clock
 from workstation_ui.model import BusCommandSink, StationModel
 from workstation_ui.views.panel import limit_bar
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 def state(seq: int, sim_time: float, estop: bool = False, q: float = 0.0, wall_time: float | None = None) -> m.State:

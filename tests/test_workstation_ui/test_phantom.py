@@ -49,11 +49,6 @@ def model() -> mujoco.MjModel:
 
 
 @pytest.fixture(scope="module")
-def world() -> World:
-    return World()
-
-
-@pytest.fixture(scope="module")
 def home(world: World) -> dict[str, float]:
     """The robot side's actuated joints at the home keyframe, as telemetry names them."""
     return {j.name: float(world.data.qpos[j.qpos_adr]) for j in world.joints}

@@ -17,6 +17,7 @@ import pytest
 from procedures import load_library
 from procedures.service import describe
 from server.protocol import messages as m
+from tests.test_workstation_ui.conftest import Clock
 from workstation_ui.model import StationModel
 from workstation_ui.model.panel_config import DEFAULT_PATH, parse_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
@@ -54,14 +55,6 @@ class FakeReviewer:
 
     def cancel(self) -> None:
         self.cancels += 1
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 INFO = m.Info(version="t", contract=1, joints=(), cameras=(), lights=(), modes={}, verbs=(), procedures=NAMES)

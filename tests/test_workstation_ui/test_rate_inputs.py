@@ -11,6 +11,7 @@ import pytest
 
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
+from tests.test_workstation_ui.conftest import Clock
 from workstation_ui.model import BusCommandSink, StationModel
 from workstation_ui.model.cw import CautionWarning
 from workstation_ui.model.hand_controllers import quat_to_matrix
@@ -30,14 +31,6 @@ INFO = m.Info(
 # A hand-controller frame yawed 90 deg: its x is the world's y.
 YAWED = (0.5, 1.0, 2.0, math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
 EE = (-3.0, 2.0, 4.0, 1.0, 0.0, 0.0, 0.0)
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 @pytest.fixture

@@ -15,13 +15,9 @@ from server.protocol import BusTimeout, Keys, MemoryBus, codec
 from server.protocol import messages as m
 from server.sim import SimLoop
 from tests.conftest import free_port
+from tests.test_workstation_ui.conftest import cycle
 from workstation_ui.app import Station, StationSettings
 from workstation_ui.model.hand_controllers import quat_to_matrix
-
-
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
 
 
 @pytest.fixture
@@ -37,17 +33,9 @@ def rig(world):
     node.close()
 
 
-def cycle(node: SimNode, station: Station, n: int = 2) -> None:
-    # Station.start() is not called: each cycle does one step of its refresh thread and of its input thread.
-    for _ in range(n):
-        node.step(0.02)
-        station.refresh_once()
-        station.stream_once()
-
-
 def press(bus: MemoryBus, node: SimNode, station: Station, body: dict) -> dict:
     future = bus.request_async("fts/cmd/pdp_press", json.dumps(body).encode(), timeout=2.0)
-    cycle(node, station, 1)
+    cycle(node, station, n=1)
     return json.loads(future.result(1.0))
 
 
@@ -62,7 +50,7 @@ def test_pdp_press_from_the_bus_acts_like_a_click_and_gets_one_reply(rig) -> Non
 def test_a_press_for_another_station_is_declined_by_everyone(rig) -> None:
     bus, node, station, _ = rig
     future = bus.request_async("fts/cmd/pdp_press", b'{"station": "ssf", "row": 0, "col": 0}', timeout=2.0)
-    cycle(node, station, 1)
+    cycle(node, station, n=1)
     with pytest.raises(BusTimeout, match="declined"):
         future.result(1.0)
     assert station.model.page == "MAIN"
@@ -91,7 +79,7 @@ def test_clicking_a_key_in_the_page_presses_the_switch(rig) -> None:
     for cb in keys._impl.update_cb:  # viser has no test client; fire its click callbacks directly
         cb(GuiEvent(client=None, client_id=None, target=keys))
     assert station.model.page == "MAIN"  # queued, not yet applied
-    cycle(node, station, 1)
+    cycle(node, station, n=1)
     assert station.model.page == "LIGHTS"
     content = station.pdp.rows[0].content
     assert "FLOOD" in content
@@ -101,11 +89,11 @@ def test_clicking_a_key_in_the_page_presses_the_switch(rig) -> None:
 
 def test_the_panel_is_published_on_change_but_not_repeated_while_unchanged(rig) -> None:
     bus, node, station, panels = rig
-    cycle(node, station, 3)
+    cycle(node, station, n=3)
     count = len(panels)
     assert count == 1 and panels[0].station == "afd" and set(panels[0].monitors) == set(m.MONITORS)
     press(bus, node, station, {"station": "afd", "row": 0, "col": 1})
-    cycle(node, station, 1)
+    cycle(node, station, n=1)
     assert len(panels) == count + 1 and panels[-1].page == "MODE" and panels[-1].seq == panels[0].seq + 1
 
 
@@ -122,26 +110,26 @@ def test_robot_side_cw_lights_the_annunciator_and_ack_silences_it(rig) -> None:
     assert 'data-id="joint_limit" data-state="alarm"' in station.cw.panel.content
     assert "fts-audible-alarm" in station.cw.panel.content
     station.model.post(station.model.cw.acknowledge)
-    cycle(node, station, 1)
+    cycle(node, station, n=1)
     assert limit.state == "active" and "fts-audible-alarm" not in station.cw.panel.content
 
 
 def test_the_on_screen_mini_master_drives_the_arm_in_teleop(rig) -> None:
     bus, node, station, _ = rig
-    cycle(node, station, 3)  # telemetry arrives; the masters sit where the slaves are
+    cycle(node, station, n=3)  # telemetry arrives; the masters sit where the slaves are
     w = node.loop.world
     elbow = w.joint_index["fts_left_elbow_pitch"]
     start = float(w.q()[elbow])
     assert station.model.arms.masters["fts_left"].q[3] == pytest.approx(start, abs=1e-6)
     future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "teleop"}')
-    cycle(node, station, 2)
+    cycle(node, station, n=2)
     assert json.loads(future.result(1.0))["ok"]
     slider = station.masters.sliders["fts_left"][3]
     slider.value = start + 0.1
     for cb in slider._impl.update_cb:  # as viser does when the operator drags the slider
         cb(GuiEvent(client=None, client_id=None, target=slider))
     for _ in range(100):
-        cycle(node, station, 1)
+        cycle(node, station, n=1)
     assert float(w.q()[elbow]) == pytest.approx(start + 0.1, abs=0.005)
     assert node.rejected["input"] == 0
 
@@ -160,14 +148,14 @@ def inputs_of(bus: MemoryBus) -> list[tuple[str, dict]]:
 
 def set_mode(bus: MemoryBus, node: SimNode, station: Station, arm: str, mode: str) -> None:
     future = bus.request_async("fts/cmd/mode", json.dumps({"arm": arm, "mode": mode}).encode())
-    cycle(node, station, 3)
+    cycle(node, station, n=3)
     assert json.loads(future.result(1.0))["ok"]
 
 
 def test_the_hand_controller_gizmo_flies_an_fts_arm_and_springs_back(rig) -> None:
     bus, node, station, _ = rig
     heard = inputs_of(bus)
-    cycle(node, station, 3)
+    cycle(node, station, n=3)
     gizmo = station.hand_controller.handle
     assert not gizmo.visible and not [d for d, _ in heard if d in ("thc", "rhc")]
     set_mode(bus, node, station, "fts_left", "cartesian")
@@ -182,12 +170,12 @@ def test_the_hand_controller_gizmo_flies_an_fts_arm_and_springs_back(rig) -> Non
     drag(gizmo, "start")
     drag(gizmo, "update")
     for _ in range(30):
-        cycle(node, station, 1)
+        cycle(node, station, n=1)
     assert [p["v"] for d, p in heard if d == "thc"][-1] == pytest.approx([0.5, 0.0, 0.0])
     moved = np.array(station.model.state.poses["fts_left_tool"][:3]) - tool0
     assert moved @ r[:, 0] > 0.01 and np.linalg.norm(moved - (moved @ r[:, 0]) * r[:, 0]) < 0.3 * (moved @ r[:, 0])
     drag(gizmo, "end")
-    cycle(node, station, 2)
+    cycle(node, station, n=2)
     assert [p["v"] for d, p in heard if d == "thc"][-1] == [0.0, 0.0, 0.0]
     assert np.allclose(gizmo.position, station.model.state.poses["hc_frame"][:3], atol=1e-3)  # back to centre
     assert node.rejected["input"] == 0 and not [a for a in station.model.state.cw if a.id.startswith("input_stale")]
@@ -197,7 +185,7 @@ def test_the_hand_controller_gizmo_flies_an_fts_arm_and_springs_back(rig) -> Non
 
 def test_the_fly_to_gizmo_places_the_target_and_fly_to_sends_it(rig) -> None:
     bus, node, station, _ = rig
-    cycle(node, station, 3)
+    cycle(node, station, n=3)
     target = station.fly_to.handle
     assert not target.visible and station.panel.fly_to.disabled
     set_mode(bus, node, station, "rms", "auto_sequence")
@@ -206,11 +194,11 @@ def test_the_fly_to_gizmo_places_the_target_and_fly_to_sends_it(rig) -> None:
     target.position = ee[:3] + (0.0, 0.0, 0.3)
     drag(target, "update")
     drag(target, "end")
-    cycle(node, station, 1)
+    cycle(node, station, n=1)
     assert station.model.rms.fly_target.position == pytest.approx(tuple(ee[:3] + (0.0, 0.0, 0.3)))
     for cb in station.panel.fly_to._impl.update_cb:  # the FLY TO button
         cb(GuiEvent(client=None, client_id=None, target=station.panel.fly_to))
-    cycle(node, station, 3)
+    cycle(node, station, n=3)
     fly = station.model.state.fly_to
     assert fly is not None and fly.position == pytest.approx(tuple(ee[:3] + (0.0, 0.0, 0.3)))
     assert any(e.text == "FLY_TO: ok" for e in station.model.log)
@@ -220,18 +208,18 @@ def test_the_fly_to_gizmo_places_the_target_and_fly_to_sends_it(rig) -> None:
 def test_the_rms_jnt_page_drives_one_rms_joint(rig) -> None:
     bus, node, station, _ = rig
     heard = inputs_of(bus)
-    cycle(node, station, 3)
+    cycle(node, station, n=3)
     assert press(bus, node, station, {"station": "afd", "row": 0, "col": 4}) == {"ok": True, "page": "RMS JNT"}
     for row, col in ((3, 0), (0, 2)):  # SINGLE JOINT, ELBOW PITCH
         assert press(bus, node, station, {"station": "afd", "row": row, "col": col})["ok"]
-    cycle(node, station, 3)
+    cycle(node, station, n=3)
     assert station.model.state.mode["rms"] == "single_joint"
     w = node.loop.world
     elbow = w.joint_index["rms_elbow_pitch"]
     start = float(w.q()[elbow])
     assert press(bus, node, station, {"station": "afd", "row": 2, "col": 2})["ok"]  # DRIVE +
     for _ in range(100):
-        cycle(node, station, 1)
+        cycle(node, station, n=1)
     limit = next(j.rate_limit for j in station.model.info.joints if j.name == "rms_elbow_pitch")
     assert ("rms_joint", {"joint": "rms_elbow_pitch", "rate": limit, "station": "afd"}) in heard
     assert float(w.q()[elbow]) - start > 0.2 * limit  # 2 s, ramping up over the RMS's 2 s ramp time

@@ -14,17 +14,13 @@ from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
 from server.sim import SimLoop
 from tests.conftest import free_port
+from tests.test_workstation_ui.conftest import cycle
 from workstation_ui.app import Station, StationSettings
 
 MAIN_AUTH = (1, 4)
 REQUEST, TAKEOVER, GRANT = (0, 0), (0, 1), (1, 0)
 MAIN = (3, 4)
 MAIN_MODE, MODE_RMS_SINGLE_JOINT, MODE_L_CART = (0, 1), (3, 1), (0, 2)
-
-
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
 
 
 @pytest.fixture
@@ -38,14 +34,6 @@ def pair(world, tmp_path: Path):
     afd.stop()
     ssf.stop()
     node.close()
-
-
-def cycle(node: SimNode, *stations: Station, n: int = 2) -> None:
-    for _ in range(n):
-        node.step(0.02)
-        for station in stations:
-            station.refresh_once()
-            station.stream_once()
 
 
 def press(bus: MemoryBus, node: SimNode, stations: tuple[Station, ...], who: str, row: int, col: int) -> dict:

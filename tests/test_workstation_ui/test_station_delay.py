@@ -17,14 +17,10 @@ from server.link import LinkModel, LinkParams
 from server.protocol import Keys, MemoryBus
 from server.sim import SimLoop
 from tests.conftest import free_port
+from tests.test_workstation_ui.conftest import cycle
 from workstation_ui.app import Station, StationSettings
 
 MAIN_LINK, LINK_LOOP_4, LINK_PREDICT = (1, 3), (0, 2), (2, 0)
-
-
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
 
 
 @pytest.fixture
@@ -40,18 +36,9 @@ def rig(world):
     node.close()
 
 
-def cycle(node: SimNode, station: Station, n: int = 2) -> None:
-    # Station.start() is not called: each cycle is one step of the refresh, input and predictor threads.
-    for _ in range(n):
-        node.step(0.02)
-        station.refresh_once()
-        station.stream_once()
-        station.predict_once()
-
-
 def press(bus: MemoryBus, node: SimNode, station: Station, row: int, col: int) -> dict:
     future = bus.request_async("fts/cmd/pdp_press", json.dumps({"station": "afd", "row": row, "col": col}).encode())
-    cycle(node, station, 1)
+    cycle(node, station, n=1, predict=True)
     return json.loads(future.result(1.0))
 
 
@@ -61,16 +48,16 @@ def events(station: Station) -> list[tuple[str, str]]:
 
 def test_the_predictor_hears_every_command_input_and_state(rig) -> None:
     bus, node, station = rig
-    cycle(node, station, 3)
+    cycle(node, station, n=3, predict=True)
     assert station.predictor.t_robot is not None and station.predictor.delay_up == 1.0, "states reach it"
     assert station.phantom_q() is not None
     m = station.model
     m.post(lambda: m.arms.set_joint_target("fts_head_pan", 0.3))
     m.post(m.press_reset)
-    cycle(node, station, 2)
+    cycle(node, station, n=2, predict=True)
     assert ("cmd", "joint_target") in events(station) and ("cmd", "reset") in events(station)
     future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian"}')
-    cycle(node, station, 3)
+    cycle(node, station, n=3, predict=True)
     assert json.loads(future.result(1.0))["ok"]
     assert ("cmd", "mode") not in events(station), "another client's command is not this station's"
     assert ("thc", "thc") in events(station) and ("rhc", "rhc") in events(station), "streamed inputs reach it"
@@ -80,29 +67,29 @@ def test_the_predictor_hears_every_command_input_and_state(rig) -> None:
 def test_the_phantom_shows_with_predict_on_and_a_delay(rig) -> None:
     bus, node, station = rig
     assert station.phantom is not None and station.phantoms.phantom_error is None
-    cycle(node, station, 3)
+    cycle(node, station, n=3, predict=True)
     assert station.model.link.phantom_wanted() and station.phantom.visible
     station._next_text = 0.0  # HEALTH redraws at 5 Hz: make this refresh one that does
     station.refresh_once()
     assert "| phantom | shown, leading by 2.0 s |" in station.health.content
     assert press(bus, node, station, *MAIN_LINK) == {"ok": True, "page": "LINK"}
     assert press(bus, node, station, *LINK_PREDICT) == {"ok": True, "page": "LINK"}
-    cycle(node, station, 1)
+    cycle(node, station, n=1, predict=True)
     assert not station.phantom.visible and station.model.panel_state().switches[2][0].state == "unlit"
     assert press(bus, node, station, *LINK_PREDICT)["ok"]
-    cycle(node, station, 1)
+    cycle(node, station, n=1, predict=True)
     assert station.phantom.visible
     node.link.update(delay_up_s=0.0, delay_down_s=0.0)  # no delay: nothing to predict
-    cycle(node, station, 2)
+    cycle(node, station, n=2, predict=True)
     assert not station.phantom.visible and station.model.panel_state().switches[2][0].state == "lit"
 
 
 def test_a_loop_delay_preset_on_the_link_page_sets_the_robot_sides_link(rig) -> None:
     bus, node, station = rig
-    cycle(node, station, 2)
+    cycle(node, station, n=2, predict=True)
     press(bus, node, station, *MAIN_LINK)
     assert press(bus, node, station, *LINK_LOOP_4)["ok"]
-    cycle(node, station, 3)
+    cycle(node, station, n=3, predict=True)
     assert (node.link.params.delay_up_s, node.link.params.delay_down_s) == (2.0, 2.0)
     assert station.model.panel_state().switches[0][2].state == "latched"
     assert station.model.core.reply_timeout_s() == pytest.approx(6.0)
@@ -129,10 +116,10 @@ class FakeOverlay:
 
 def test_the_overlay_composites_the_primary_monitor_at_the_frames_own_pose(rig) -> None:
     bus, node, station = rig
-    cycle(node, station, 3)
+    cycle(node, station, n=3, predict=True)
     m = station.model
     m.cameras.route("primary", "bay_aft_port")  # a pan/tilt/zoom camera: its pointing goes with the frame
-    cycle(node, station, 1)
+    cycle(node, station, n=1, predict=True)
     sim_time = station.phantoms.history_t[-2]
     raw = jpeg((10, 10, 10))
     with station._lock:
@@ -162,7 +149,7 @@ def test_an_overlay_that_cannot_render_turns_itself_off_and_says_why(rig, monkey
             raise phantoms.OverlayUnavailableError("no EGL here")
 
     monkeypatch.setattr(phantoms, "VideoOverlay", NoEgl)
-    cycle(node, station, 3)
+    cycle(node, station, n=3, predict=True)
     with station._lock:
         station._frames["fts_head"] = (3, station.phantoms.history_t[-1], jpeg((10, 10, 10)), 0.0)
     station.refresh_once()

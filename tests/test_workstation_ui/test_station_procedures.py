@@ -17,6 +17,7 @@ from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus
 from server.sim import SimLoop
 from tests.conftest import free_port
+from tests.test_workstation_ui.conftest import cycle
 from workstation_ui.app import Station, StationSettings
 from workstation_ui.views.phantoms import REVIEW_COLOR
 
@@ -24,11 +25,6 @@ LIBRARY = load_library()
 MAIN_PROC = (2, 1)
 REVIEW, RUN, CONFIRM = (2, 0), (2, 1), (2, 4)
 SLOT = {name: divmod(i, 5) for i, name in enumerate(LIBRARY)}
-
-
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
 
 
 @pytest.fixture
@@ -44,25 +40,16 @@ def rig(world):
     node.close()
 
 
-def cycle(node: SimNode, station: Station, n: int = 1) -> None:
-    # Station.start() is not called: each cycle is one step of its refresh and input threads. The review and
-    # the procedure service run on their own threads, in real time.
-    for _ in range(n):
-        node.step(0.02)
-        station.refresh_once()
-        station.stream_once()
-
-
 def press(bus: MemoryBus, node: SimNode, station: Station, row: int, col: int) -> dict:
     future = bus.request_async("fts/cmd/pdp_press", json.dumps({"station": "afd", "row": row, "col": col}).encode())
-    cycle(node, station)
+    cycle(node, station, n=1)
     return json.loads(future.result(1.0))
 
 
 def until(node: SimNode, station: Station, predicate, timeout: float, what: str) -> None:  # noqa: ANN001
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        cycle(node, station)
+        cycle(node, station, n=1)
         if predicate():
             return
         time.sleep(0.005)  # the review's and the service's threads get the GIL
@@ -75,7 +62,7 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
     until(node, station, lambda: m.procedures.listing is not None, 5.0, "the procedure listing")
     assert press(bus, node, station, *MAIN_PROC) == {"ok": True, "page": "PROC"}
     assert press(bus, node, station, *SLOT["rms_to_worksite"])["ok"]
-    cycle(node, station)
+    cycle(node, station, n=1)
     assert station.procedure.block.visible, "the selected procedure shows beside the primary monitor"
     assert "RMS fly-to the worksite" in station.procedure.block.content
     reply = press(bus, node, station, *RUN)
@@ -86,7 +73,8 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
     assert press(bus, node, station, *REVIEW)["ok"]
     t0 = time.monotonic()
     procs = m.procedures
-    until(node, station, lambda: procs.review is not None and procs.review.state == "running", 10.0, "the review to play")
+    until(node, station, lambda: procs.review is not None and procs.review.state == "running", 10.0,
+          "the review to play")
     assert phantom.visible, "the review phantom shows while the review plays"
     start = {name: np.array(h.position) for name, h in phantom.handles.items()}
     until(node, station, lambda: not m.procedures.review.busy, 30.0, "the review to end")
@@ -96,7 +84,7 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
     assert review.message.startswith("review complete: 5 steps, ")
     print(f"review of rms_to_worksite: {review.sim_s:.1f} s in {wall:.2f} s wall ({review.speed:g}x), "
           f"thread busy {station.review.wall_busy_s:.2f} s")
-    cycle(node, station, 2)
+    cycle(node, station, n=2)
     moved = {name: float(np.linalg.norm(np.array(h.position) - start[name])) for name, h in phantom.handles.items()}
     assert max(moved.values()) > 0.3, f"the review phantom flew the RMS down to the worksite (moved {moved})"
     assert {"oru", "oru_spare"} <= set(phantom.handles), "the review phantom carries the ORUs a procedure moves"
@@ -104,7 +92,7 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
     assert np.linalg.norm(ee - [-8.7, 0.0, 0.15]) > 0.3, "the real robot has not moved"
     assert phantom.handles[next(iter(phantom.handles))].color == REVIEW_COLOR
     station._next_text = 0.0
-    cycle(node, station)
+    cycle(node, station, n=1)
     assert "review complete: 5 steps" in station.procedure.block.content
     assert "reviewed: RUN enabled" in station.procedure.block.content
     assert m.panel_state().switches[RUN[0]][RUN[1]].state == "unlit"
@@ -116,7 +104,7 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
     assert m.panel_state().switches[RUN[0]][RUN[1]].state == "latched"
     assert m.panel_state().switches[CONFIRM[0]][CONFIRM[1]].state == "lit"
     station._next_text = 0.0
-    cycle(node, station)
+    cycle(node, station, n=1)
     assert 'data-status="waiting"' in station.procedure.block.content and "◆ CONFIRM" in station.procedure.block.content
     assert press(bus, node, station, *CONFIRM)["ok"]
     until(node, station, lambda: m.state.procedure.state in ("done", "failed"), 30.0, "the run to end")

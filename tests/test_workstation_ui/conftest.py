@@ -1,0 +1,44 @@
+"""Shared fixtures of the workstation tests: a manual clock, the sim world, and one step of a station's
+threads (``cycle``), for tests that drive a :class:`Station` without starting it."""
+
+from __future__ import annotations
+
+import pytest
+
+from server.bridge import SimNode
+from server.sim import SimLoop
+from server.sim.world import World
+from workstation_ui.app import Station
+
+
+class Clock:
+    """A clock the test sets (``t``, seconds); pass it where a model takes ``clock`` or ``wall_clock``."""
+
+    def __init__(self, t: float = 100.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def clock() -> Clock:
+    return Clock()
+
+
+@pytest.fixture(scope="module")
+def world() -> World:
+    """One sim world per test module (building it takes a while); tests that step it call ``world.reset()``."""
+    return SimLoop().world
+
+
+def cycle(node: SimNode, *stations: Station, n: int = 2, predict: bool = False) -> None:
+    """``n`` lock steps of the robot side and of each station's threads: refresh, input, and with ``predict``
+    the predictor (``Station.start()`` is not called, so nothing else runs them)."""
+    for _ in range(n):
+        node.step(0.02)
+        for station in stations:
+            station.refresh_once()
+            station.stream_once()
+            if predict:
+                station.predict_once()
