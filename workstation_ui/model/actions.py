@@ -100,11 +100,14 @@ class ActionRegistry:
     def __init__(self, features: Iterable[type[Feature]]) -> None:
         self.features = tuple(features)
         self.kinds: dict[str, type[Action[Any]]] = {}
+        self.owners: dict[str, type[Feature]] = {}
+        """Each action kind's feature class."""
         self.conditions: dict[str, type[Feature]] = {}
         self.station_conditions: dict[str, type[Feature]] = {}
         for feature in self.features:
             for cls in feature.ACTIONS:
-                _claim(self.kinds, cls.kind, cls, "action kind")
+                _claim(self.owners, cls.kind, feature, "action kind")
+                self.kinds[cls.kind] = cls
             for name in feature.CONDITIONS:
                 _claim(self.conditions, name, feature, "condition")
             for name in feature.STATION_CONDITIONS:

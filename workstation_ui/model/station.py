@@ -15,7 +15,7 @@ from concurrent.futures import Future
 from typing import Any
 
 from server.protocol import messages as msg
-from workstation_ui.model import pdp
+from workstation_ui.model.pdp import faces
 from workstation_ui.model.actions import Feature, LiveActions
 from workstation_ui.model.authority import describe, origin_of
 from workstation_ui.model.commands import CommandSink
@@ -212,6 +212,6 @@ class StationModel:
     def panel_state(self, seq: int = 0, wall_time: float = 0.0) -> msg.PanelState:
         """What ``<prefix>/station/<id>/panel`` publishes."""
         return msg.PanelState(station=self.station_id, page=self.page,
-                              switches=pdp.faces(self.config.pages[self.page], self.actions),
+                              switches=faces(self.config.pages[self.page], self.actions),
                               monitors=dict(self.cameras.monitors), master_alarm=self.cw.master_alarm, seq=seq,
                               wall_time=wall_time)
