@@ -21,8 +21,6 @@ from workstation_ui.model.panel_types import ActionRef, PanelConfigError, PanelF
 
 F = TypeVar("F", bound="Feature")
 
-SWITCH_STATES = ("disabled", "unlit", "lit", "latched")
-
 
 class Action(ABC, Generic[F]):
     """One PDP action kind, bound to the feature model that owns it.

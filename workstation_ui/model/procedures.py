@@ -197,7 +197,7 @@ def procedure_label(name: str, labels: Mapping[str, Sequence[str]] | None = None
 
 @dataclass(frozen=True)
 class ProcedureControls:
-    """The PROC page's switches derived from what the station knows (never stored; pdp.py asks it).
+    """The PROC page's switches derived from what the station knows (never stored; the PROC actions ask it).
 
     Args:
         names: The procedures in switch order (``fts/info`` ``procedures``).

@@ -15,7 +15,6 @@ from concurrent.futures import Future
 from typing import Any
 
 from server.protocol import messages as msg
-from workstation_ui.model.pdp import faces
 from workstation_ui.model.actions import Feature, LiveActions
 from workstation_ui.model.authority import describe, origin_of
 from workstation_ui.model.commands import CommandSink
@@ -33,6 +32,7 @@ from workstation_ui.model.features.rms import RmsDrive
 from workstation_ui.model.inputs import StreamSample
 from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfig
+from workstation_ui.model.pdp import faces
 from workstation_ui.model.procedures import Reviewer
 
 InputSample = msg.TranslationInput | msg.RotationInput | msg.RmsJointInput
