@@ -97,8 +97,10 @@ def test_the_primary_monitor_is_composited_with_the_phantom(station: Station) ->
     assert station.phantoms.overlay_error is None
     print(f"video composite ({camera}, {station.model.info.video.width}x{station.model.info.video.height}): "
           f"{station.phantoms.composite_cost.describe()}")
-    seq, picture = station._primary_frame_of(camera)
-    assert picture == station.phantoms.composites[camera][1] and picture[:2] == b"\xff\xd8"
+    # The overlay thread may store a newer composite between two reads: the picture is one of the two.
+    before = phantoms.composites[camera]
+    shown = station._primary_frame_of(camera)
+    assert shown in (before, phantoms.composites[camera]) and shown is not None and shown[1][:2] == b"\xff\xd8"
 
 
 def test_a_loop_delay_preset_on_the_link_page_is_measured_at_the_station(station: Station) -> None:
