@@ -13,7 +13,7 @@ import html
 import viser
 
 from server.protocol.messages import Switch
-from workstation_ui.model.panel_config import COLS, ROWS
+from workstation_ui.model.panel_types import COLS, ROWS
 from workstation_ui.model.station import StationModel
 
 # Amber LED faces: (text, background, glow) per state.
