@@ -6,6 +6,7 @@ import pytest
 
 from server.protocol import MemoryBus
 from server.protocol import messages as m
+from tests.test_workstation_ui.conftest import Clock
 from workstation_ui.model import BusCommandSink, StationModel
 from workstation_ui.model.cw import CautionWarning
 from workstation_ui.model.panel_config import load_panel_config
@@ -72,20 +73,13 @@ def test_history_records_on_off_and_ack_with_times(cw: CautionWarning) -> None:
                       (11.0, "link", "ack"), (12.0, "rate_limit", "off"), (12.0, "link", "off")]
 
 
-class Clock:
-    t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
 def test_the_station_raises_telemetry_stale_and_camera_feed_lost_itself() -> None:
     clock = Clock()
     model = StationModel("afd", BusCommandSink(MemoryBus()), clock=clock)
     model.apply_state(m.State(seq=1, sim_time=0.0, wall_time=1.0, joints={}, mode={}, estop=False))
     model.update_conditions()
     assert model.cw.annunciators["link"].state == "dead"
-    for cam in model.routed_cameras():
+    for cam in model.cameras.routed_cameras():
         model.apply_frame(cam, 1, 0.0)
     clock.t += 1.0
     model.update_conditions()

@@ -14,17 +14,13 @@ from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
 from server.sim import SimLoop
 from tests.conftest import free_port
+from tests.test_workstation_ui.conftest import cycle
 from workstation_ui.app import Station, StationSettings
 
 MAIN_AUTH = (1, 4)
 REQUEST, TAKEOVER, GRANT = (0, 0), (0, 1), (1, 0)
 MAIN = (3, 4)
 MAIN_MODE, MODE_RMS_SINGLE_JOINT, MODE_L_CART = (0, 1), (3, 1), (0, 2)
-
-
-@pytest.fixture(scope="module")
-def world():
-    return SimLoop().world
 
 
 @pytest.fixture
@@ -38,14 +34,6 @@ def pair(world, tmp_path: Path):
     afd.stop()
     ssf.stop()
     node.close()
-
-
-def cycle(node: SimNode, *stations: Station, n: int = 2) -> None:
-    for _ in range(n):
-        node.step(0.02)
-        for station in stations:
-            station.refresh_once()
-            station.stream_once()
 
 
 def press(bus: MemoryBus, node: SimNode, stations: tuple[Station, ...], who: str, row: int, col: int) -> dict:
@@ -118,7 +106,7 @@ def test_inputs_keep_streaming_at_50_hz_while_the_refresh_thread_is_slow(pair, m
     cycle(node, afd, n=3)
     future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian", "station": "afd"}')
     cycle(node, afd, n=3)
-    assert json.loads(future.result(1.0))["ok"] and afd.model.hc_active_arm() == "fts_left"
+    assert json.loads(future.result(1.0))["ok"] and afd.model.arms.hc_active_arm() == "fts_left"
 
     heard: list[tuple[float, dict]] = []
     bus.subscribe("fts/input/thc", lambda s: heard.append((time.monotonic(), codec.loads(s.payload))))
