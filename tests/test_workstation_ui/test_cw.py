@@ -7,9 +7,10 @@ import pytest
 from server.protocol import MemoryBus
 from server.protocol import messages as m
 from tests.test_workstation_ui.conftest import Clock
-from workstation_ui.model import BusCommandSink, StationModel
+from workstation_ui.model.commands import BusCommandSink
 from workstation_ui.model.cw import CautionWarning
 from workstation_ui.model.panel_config import load_panel_config
+from workstation_ui.model.station import StationModel
 
 
 @pytest.fixture

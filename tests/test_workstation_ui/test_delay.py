@@ -14,7 +14,6 @@ import pytest
 
 from server.protocol import messages as m
 from tests.test_workstation_ui.conftest import Clock
-from workstation_ui.model import StationModel
 from workstation_ui.model.commands import NO_REPLY
 from workstation_ui.model.delay import (
     DelayMonitor,
@@ -25,6 +24,7 @@ from workstation_ui.model.delay import (
 )
 from workstation_ui.model.panel_config import DEFAULT_PATH, parse_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
+from workstation_ui.model.station import StationModel
 from workstation_ui.views.delay import delay_markdown, in_flight_html
 from workstation_ui.views.panel import delay_status, joint_table
 

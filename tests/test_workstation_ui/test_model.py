@@ -9,7 +9,8 @@ import pytest
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from tests.test_workstation_ui.conftest import Clock
-from workstation_ui.model import BusCommandSink, StationModel
+from workstation_ui.model.commands import BusCommandSink
+from workstation_ui.model.station import StationModel
 from workstation_ui.views.panel import limit_bar
 
 

@@ -9,7 +9,8 @@ from viser._gui_handles import GuiEvent
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from tests.conftest import free_port
-from workstation_ui.model import BusCommandSink, StationModel
+from workstation_ui.model.commands import BusCommandSink
+from workstation_ui.model.station import StationModel
 from workstation_ui.views.panel import PanelView, command_log, joint_table
 
 

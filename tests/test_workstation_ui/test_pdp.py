@@ -9,9 +9,10 @@ import pytest
 
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
-from workstation_ui.model import BusCommandSink, StationModel
+from workstation_ui.model.commands import BusCommandSink
 from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config, parse_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
+from workstation_ui.model.station import StationModel
 
 REQUIRED_PAGES = {"MAIN", "CAMERA", "MODE", "POS CTL", "RMS JNT", "LIGHTS", "AUTH"}
 

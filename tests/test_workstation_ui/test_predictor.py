@@ -301,3 +301,14 @@ def test_a_new_verb_registered_once_is_served_by_the_node_and_applied_by_the_pre
         assert "| `nudge` |" in schema.verb_table()
     finally:
         pair.node.close()
+
+
+def test_the_station_health_says_what_the_predictor_refused(pair: Pair) -> None:
+    from workstation_ui.views.phantoms import refusals_text
+
+    assert refusals_text(pair.pred.refused, pair.pred.last_refusal) == "none"
+    pair.command("joint_target", {"joint": "fts_head_pan", "q": 99.0})
+    pair.command("mode", {"arm": "rms", "mode": "direct_drive"})
+    pair.command("joint_target", {"joint": "fts_head_pan", "q": 99.0})
+    text = refusals_text(pair.pred.refused, pair.pred.last_refusal)
+    assert text.startswith("3 (joint_target 2, mode 1) · last: joint_target: target 99"), text

@@ -18,10 +18,10 @@ from procedures import load_library
 from procedures.service import describe
 from server.protocol import messages as m
 from tests.test_workstation_ui.conftest import Clock
-from workstation_ui.model import StationModel
 from workstation_ui.model.panel_config import DEFAULT_PATH, parse_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
 from workstation_ui.model.procedures import ProcedureInfo, ReviewStatus, procedure_label
+from workstation_ui.model.station import StationModel
 from workstation_ui.views.procedure import procedure_html
 
 LIBRARY = load_library()

@@ -12,11 +12,12 @@ import pytest
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from tests.test_workstation_ui.conftest import Clock
-from workstation_ui.model import BusCommandSink, StationModel
+from workstation_ui.model.commands import BusCommandSink
 from workstation_ui.model.cw import CautionWarning
 from workstation_ui.model.hand_controllers import quat_to_matrix
 from workstation_ui.model.panel_config import load_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS
+from workstation_ui.model.station import StationModel
 
 RMS_RATES = {"rms_shoulder_yaw": 0.02, "rms_shoulder_pitch": 0.02, "rms_elbow_pitch": 0.03,
              "rms_wrist_pitch": 0.04, "rms_wrist_yaw": 0.04, "rms_wrist_roll": 0.05}

@@ -12,10 +12,11 @@ import pytest
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from server.protocol.vocabulary import AUTHORITY_ACTIONS
-from workstation_ui.model import BusCommandSink, StationModel
 from workstation_ui.model.authority import ROBOT, AuthorityView, describe
+from workstation_ui.model.commands import BusCommandSink
 from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config, parse_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
+from workstation_ui.model.station import StationModel
 from workstation_ui.views.panel import command_log
 
 SWITCHES = {"REQUEST": ("REQUEST",), "TAKEOVER": ("TAKE", "OVER"), "RELEASE": ("RELEASE",)}

@@ -303,6 +303,7 @@ class Phantoms:
             f"({review.speed:g}x)")
         return [("predictor", f"{p.resyncs} re-syncs · divergence {math.degrees(p.divergence):.2f} deg · step "
                               f"{1000 * self._predict_cost.mean_s:.1f} ms mean"),
+                ("predictions refused", refusals_text(p.refused, p.last_refusal)),
                 ("phantom", phantom), ("video overlay", overlay),
                 ("procedure review", f"{reviewed} · thread busy {self._review.wall_busy_s:.1f} s in all")]
 
@@ -315,3 +316,22 @@ class Phantoms:
         if self.phantom_error is not None:
             lines.append(f"Phantom: {self.phantom_error}")
         return lines
+
+
+def refusals_text(refused: Mapping[str, int], last: str | None) -> str:
+    """What the predictor would not apply (the robot side refuses the same), so a phantom that does not move
+    says why instead of looking like a stuck display. ``refused`` is the predictor's live counter, written by
+    its own thread: copied under a retry, since a dict that grows while copied raises."""
+    for _ in range(3):
+        try:
+            counts = dict(refused)
+            break
+        except RuntimeError:
+            continue
+    else:
+        return "busy"
+    if not counts:
+        return "none"
+    total = sum(counts.values())
+    by_verb = ", ".join(f"{verb} {n}" for verb, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+    return f"{total} ({by_verb})" + (f" · last: {last}" if last else "")
