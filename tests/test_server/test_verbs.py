@@ -84,6 +84,10 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
         # The reply is exactly its type's fields beside "ok": nothing more, nothing less.
         fields = {k: v for k, v in reply.items() if k != "ok"}
         assert codec.to_data(codec.from_data(spec.reply, fields)) == fields
+        # The request round-trips too: this list is every robot verb's round-trip sample (test_codec.py
+        # leaves their types to it, so a new verb adds one line here and no sample there).
+        request = spec.decode({k: v for k, v in body.items() if k != "discretes"})
+        assert codec.decode(spec.request, codec.encode(request)) == request
         served.add(verb)
     refused = send(node, "grasp", {"arm": "fts_left", "object": "oru", "station": "afd"})
     assert refused["ok"] is False and refused["error"]
