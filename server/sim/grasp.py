@@ -157,10 +157,6 @@ class Grasping:
             self._try_latch(obj)
         return obj
 
-    def release_all(self) -> None:
-        for arm in self.held:
-            self.release(arm)
-
     def contact_force(self, arm: str) -> float:
         """Normal force (N) between what ``arm`` holds (or its fingers and palm, if nothing) and anything
         that is not the arm itself: what a seat move stops on."""
