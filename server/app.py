@@ -15,6 +15,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import numpy as np
+
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless, CPU only
 
 from server.bridge.authority import AuthorityConfig  # noqa: E402
@@ -93,8 +95,15 @@ class RenderStats:
     frames: int = 0
     render_s: float = 0.0
     encode_s: float = 0.0
+    publish_s: float = 0.0
     init_s: float = 0.0
     errors: int = 0
+
+    def as_dict(self, replaced: int) -> dict[str, float | int]:
+        """For ``fts/diagnostics`` ``video``: counts, and CPU seconds spent per stage since start (the bench
+        reads it to say where a frame's time goes); ``replaced``: jobs the slot dropped unstarted."""
+        return {"jobs": self.jobs, "frames": self.frames, "replaced": replaced, "errors": self.errors,
+                "render_s": self.render_s, "encode_s": self.encode_s, "publish_s": self.publish_s}
 
 
 class Service(Protocol):
@@ -149,7 +158,8 @@ class RobotSide:
         self.sim_elapsed = 0.0
         self.dropped_s = 0.0
         self.node.extra_diagnostics = lambda: {"real_time_factor": self.real_time_factor, "dropped_s": self.dropped_s,
-                                               "wall_elapsed_s": self.wall_elapsed}
+                                               "wall_elapsed_s": self.wall_elapsed,
+                                               "video": self.render_stats.as_dict(self._slot.replaced)}
 
     def add_service(self, service: Service) -> Service:
         """Runs ``service`` with the robot side: started after the loop thread (at once if that already
@@ -227,6 +237,8 @@ class RobotSide:
         stats.init_s = time.perf_counter() - t0
         _log.info("renderer ready in %.0f ms: %dx%d at %g Hz per routed camera", 1e3 * stats.init_s, s.width,
                   s.height, s.rate_hz)
+        # One image buffer for every frame: it is encoded before the next render overwrites it.
+        rgb = np.empty((s.height, s.width, 3), dtype=np.uint8)
         try:
             while not self._stop.is_set():
                 job = self._slot.take(timeout=0.25)
@@ -239,11 +251,12 @@ class RobotSide:
                         break
                     try:
                         t1 = time.perf_counter()
-                        rgb = renderer.render(camera)
+                        renderer.render(camera, out=rgb)
                         t2 = time.perf_counter()
                         jpeg = encode_jpeg(rgb, s.jpeg_quality)
                         t3 = time.perf_counter()
                         video.publish_frame(camera, jpeg, job.snapshot.time, s.width, s.height)
+                        t4 = time.perf_counter()
                     except Exception:  # one bad frame must not end the video
                         stats.errors += 1
                         if stats.errors <= 3:
@@ -252,5 +265,6 @@ class RobotSide:
                     stats.frames += 1
                     stats.render_s += t2 - t1
                     stats.encode_s += t3 - t2
+                    stats.publish_s += t4 - t3
         finally:
             renderer.close()

@@ -13,7 +13,6 @@ rendering needs) to the sink the composition root installed; the render thread r
 
 from __future__ import annotations
 
-import io
 import logging
 import queue
 import re
@@ -23,7 +22,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
-from PIL import Image
+import simplejpeg
 
 from server.protocol import codec
 from server.protocol import messages as msg
@@ -48,13 +47,13 @@ class VideoSettings:
         rate_hz: Frames per second per routed camera, in sim time; 0 turns video off.
         width: Image width, pixels.
         height: Image height, pixels.
-        jpeg_quality: Pillow JPEG quality (1-95).
+        jpeg_quality: JPEG quality (1-95, the libjpeg scale Pillow uses too).
         panel_ttl_s: A station's monitors count for this long after its last panel state.
         feed_lost_s: A routed camera without a frame for this long raises ``camera_feed_lost/<name>``
             (at least two frame periods at low rates).
     """
 
-    rate_hz: float = 10.0
+    rate_hz: float = 15.0
     width: int = 320
     height: int = 240
     jpeg_quality: int = 70
@@ -90,11 +89,25 @@ def parse_size(text: str) -> tuple[int, int]:
     return int(match[1]), int(match[2])
 
 
+JPEG_SUBSAMPLING = "420"
+"""Chroma subsampling of the frames: 4:2:0, what Pillow wrote by default (the frames keep their size and look),
+and what a browser decodes fastest."""
+
+
 def encode_jpeg(rgb: np.ndarray, quality: int = 70) -> bytes:
-    """JPEG bytes of an (H, W, 3) uint8 image (about 1-5 ms at 320 x 240)."""
-    out = io.BytesIO()
-    Image.fromarray(rgb).save(out, format="JPEG", quality=quality)
-    return out.getvalue()
+    """JPEG bytes of an (H, W, 3) uint8 RGB image, through libjpeg-turbo (simplejpeg): about 0.3 ms at
+    320 x 240 against Pillow's 0.7 (``bench/cameras.py`` measures both on the same frames).
+
+    Raises:
+        ValueError: For an image that is not (H, W, 3) uint8, or a quality outside 1..95.
+    """
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"image to encode must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    if not 1 <= quality <= 95:
+        raise ValueError(f"JPEG quality {quality!r} is outside 1..95")
+    # simplejpeg reads the buffer as is: a strided view (a crop, a flip) must be made contiguous first.
+    return simplejpeg.encode_jpeg(np.ascontiguousarray(rgb), quality=quality, colorspace="RGB",
+                                  colorsubsampling=JPEG_SUBSAMPLING)
 
 
 class VideoRouter:

@@ -244,12 +244,22 @@ class CameraRenderer:
         mujoco.mj_comPos(m, d)  # camera and light modes that track a centre of mass need it
         mujoco.mj_camlight(m, d)
 
-    def render(self, camera: str) -> np.ndarray:
+    def render(self, camera: str, out: np.ndarray | None = None) -> np.ndarray:
         """The (height, width, 3) uint8 RGB image of ``camera`` in the last loaded snapshot.
+
+        Args:
+            camera: The camera's name.
+            out: A C-contiguous (height, width, 3) uint8 array to draw into and return (the render thread
+                reuses one, rather than allocating an image per frame); a new array if None.
 
         Raises:
             UnknownNameError: For a camera the model does not have.
+            ValueError: For an ``out`` of another shape or type (nothing is drawn).
         """
+        if out is not None and (out.shape != (self.height, self.width, 3) or out.dtype != np.uint8
+                                or not out.flags.c_contiguous):
+            raise ValueError(f"out must be a C-contiguous ({self.height}, {self.width}, 3) uint8 array, got "
+                             f"{out.shape} {out.dtype}")
         cid = self._camera_ids.get(camera)
         if cid is None:
             raise UnknownNameError(f"unknown camera {camera!r}; cameras: {', '.join(self._camera_ids)}")
@@ -260,7 +270,7 @@ class CameraRenderer:
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         if r.scene.nlight > MAX_RENDER_LIGHTS:
             self.dropped_light_frames += 1
-        return r.render()
+        return r.render(out=out)
 
     def close(self) -> None:
         """Releases the GL context; call it on the thread that created the renderer."""

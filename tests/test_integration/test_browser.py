@@ -47,7 +47,7 @@ def test_paging_through_the_pdps_in_the_browser(workstation, page, artifacts) ->
 
 
 def test_routing_a_camera_to_a_secondary_monitor_changes_its_image(workstation, page, artifacts) -> None:
-    sec2 = page.locator('img[src^="blob:"]').nth(2)  # primary, SEC 1, SEC 2 in page order
+    sec2 = monitor_image(page, 2)
     page.get_by_text("SEC 2 · R WRST").first.wait_for(timeout=20000)
     page.wait_for_timeout(1500)
     before = sec2.screenshot()
@@ -59,10 +59,51 @@ def test_routing_a_camera_to_a_secondary_monitor_changes_its_image(workstation, 
     face(page, 2, 2).click()  # TO SEC2
     page.get_by_text("SEC 2 · AFT P").first.wait_for(timeout=30000)
     page.get_by_text(re.compile(r"SEC 2 · AFT P .*frame age")).first.wait_for(timeout=20000)
+    assert monitor_label(page, 2).inner_text() == "AFT P"  # the page's label over the picture moved too
     page.wait_for_timeout(1500)
     after = sec2.screenshot()
     page.screenshot(path=str(artifacts / "routed_bay_aft_port.png"))
     assert image_difference(before, after) > 20.0
+    face(page, 3, 4).click()
+    wait_page(page, "MAIN")
+
+
+def monitor_image(page, index: int):  # noqa: ANN001, ANN201 - playwright types
+    return page.locator('img[src^="blob:"]').nth(index)  # primary, SEC 1, SEC 2 in page order
+
+
+def monitor_label(page, index: int):  # noqa: ANN001, ANN201
+    # viser draws an image element's label as the text just above the picture, in the same element.
+    return monitor_image(page, index).locator("xpath=../preceding-sibling::*[1]")
+
+
+def test_each_monitor_label_is_drawn_by_the_page_above_its_picture_and_follows_a_reroute(workstation, page,
+                                                                                        artifacts) -> None:
+    from playwright.sync_api import expect
+
+    expect(monitor_label(page, 0)).to_have_text("HEAD", timeout=30000)
+    sec1, label = monitor_image(page, 1), monitor_label(page, 1)
+    expect(label).to_have_text("L WRST", timeout=30000)
+    expect(label).to_be_visible()
+    face(page, 0, 0).click()
+    wait_page(page, "CAMERA")
+    face(page, 1, 0).click()  # RMS WRIST
+    page.wait_for_function("document.querySelector('.fts-pdp-face[data-row=\"1\"][data-col=\"0\"]')"
+                           ".dataset.state === 'latched'", timeout=30000)
+    face(page, 2, 1).click()  # TO SEC1
+    expect(label).to_have_text("RMS WR", timeout=30000)
+    expect(label).to_be_visible()
+    box, picture = label.bounding_box(), sec1.bounding_box()
+    assert box is not None and picture is not None
+    assert box["height"] > 5 and box["y"] + box["height"] <= picture["y"] + 2, (box, picture)  # right above it
+    assert box["x"] < picture["x"] + picture["width"] and picture["x"] < box["x"] + box["width"]
+    page.get_by_text(re.compile(r"SEC 1 · RMS WR .*frame age")).first.wait_for(timeout=20000)
+    page.screenshot(path=str(artifacts / "monitor_label_rerouted.png"))
+    face(page, 0, 1).click()  # L WRST back on SEC 1, as the other tests expect
+    page.wait_for_function("document.querySelector('.fts-pdp-face[data-row=\"0\"][data-col=\"1\"]')"
+                           ".dataset.state === 'latched'", timeout=30000)
+    face(page, 2, 1).click()
+    expect(label).to_have_text("L WRST", timeout=30000)
     face(page, 3, 4).click()
     wait_page(page, "MAIN")
 

@@ -197,6 +197,19 @@ def test_frames_have_the_requested_shape(loop: SimLoop, renderer: CameraRenderer
         renderer.render("bay_keel")
 
 
+def test_rendering_into_a_given_buffer_draws_the_same_image_there(loop: SimLoop, renderer: CameraRenderer) -> None:
+    fresh = frame(loop, renderer, "bay_aft_port")
+    out = np.zeros((240, 320, 3), dtype=np.uint8)
+    assert renderer.render("bay_aft_port", out=out) is out
+    assert np.array_equal(out, fresh)
+    for bad in (np.zeros((240, 320, 3), dtype=np.float32), np.zeros((120, 160, 3), dtype=np.uint8),
+                np.zeros((240, 640, 3), dtype=np.uint8)[:, ::2]):
+        before = bad.copy()
+        with pytest.raises(ValueError, match=r"out must be a C-contiguous \(240, 320, 3\) uint8 array"):
+            renderer.render("bay_aft_port", out=bad)
+        assert np.array_equal(bad, before)
+
+
 def test_worklights_brighten_the_worksite_and_dimming_is_in_between(loop: SimLoop, renderer: CameraRenderer) -> None:
     on = frame(loop, renderer, "fts_head").mean()
     for light in WORKLIGHTS:

@@ -34,6 +34,7 @@ def test_video_size_and_settings_are_validated() -> None:
         VideoSettings(width=8)
     assert not VideoSettings(rate_hz=0.0).enabled and VideoSettings().enabled
     assert VideoSettings().lost_after_s == 1.0 and VideoSettings(rate_hz=1.0).lost_after_s == 2.0
+    assert VideoSettings().rate_hz == 15.0  # the default: three routed cameras at 15 frames/s (issue 12)
 
 
 def test_routed_set_is_the_union_of_fresh_station_monitors() -> None:
@@ -86,6 +87,25 @@ def test_jpeg_encoding_round_trips_the_size() -> None:
     rgb[:, 160:] = 200
     img = Image.open(io.BytesIO(encode_jpeg(rgb, 70)))
     assert img.format == "JPEG" and img.size == (320, 240)
+    back = np.asarray(img.convert("RGB"), dtype=float)
+    assert abs(back[:, :150].mean()) < 3 and abs(back[:, 170:].mean() - 200) < 3  # the picture, not just a size
+    flipped = Image.open(io.BytesIO(encode_jpeg(rgb[::-1, ::-1], 70)))  # a strided view encodes as the image
+    assert np.asarray(flipped.convert("L"), dtype=float)[:, :150].mean() > 190
+
+
+@pytest.mark.parametrize(("shape", "dtype", "quality", "fragment"), [
+    ((240, 320), "uint8", 70, r"\(H, W, 3\) uint8, got \(240, 320\)"),
+    ((240, 320, 4), "uint8", 70, r"got \(240, 320, 4\)"),
+    ((240, 320, 3), "float32", 70, "float32"),
+    ((240, 320, 3), "uint8", 0, "JPEG quality 0 is outside 1..95"),
+    ((240, 320, 3), "uint8", 96, "JPEG quality 96"),
+])
+def test_jpeg_encoding_refuses_what_is_not_an_rgb_image(shape: tuple[int, ...], dtype: str, quality: int,
+                                                        fragment: str) -> None:
+    import numpy as np
+
+    with pytest.raises(ValueError, match=fragment):
+        encode_jpeg(np.zeros(shape, dtype=dtype), quality)
 
 
 # --- SimNode over a MemoryBus --------------------------------------------------------------------------------
@@ -173,7 +193,8 @@ def test_station_panels_route_cameras_to_the_render_sink(node: SimNode) -> None:
     node.bus.put("fts/station/ssf/panel", b"{not a panel")
     run(node, 0.3)
     assert node.jobs and all(job.cameras == ("fts_head",) for job in node.jobs)  # type: ignore[attr-defined]
-    assert 2 <= len(node.jobs) <= 4 and node.video.bad_panels == 1  # type: ignore[attr-defined]
+    expected = 0.3 * node.video.settings.rate_hz  # one job per video period of sim time, give or take one
+    assert expected - 1 <= len(node.jobs) <= expected + 1 and node.video.bad_panels == 1  # type: ignore[attr-defined]
     seqs = [job.seq for job in node.jobs]  # type: ignore[attr-defined]
     assert seqs == sorted(seqs) and node.jobs[-1].snapshot.qpos.shape == node.loop.world.data.qpos.shape  # type: ignore[attr-defined]
     run(node, 3.2)  # afd falls silent: its routing expires
@@ -184,7 +205,7 @@ def test_station_panels_route_cameras_to_the_render_sink(node: SimNode) -> None:
 
 def test_video_request_streams_without_a_station_until_its_ttl(node: SimNode) -> None:
     reply = send(node, "video_request", {"cameras": ["rms_wrist", "bay_aft_port"], "ttl_s": 1.0})
-    assert reply == {"ok": True, "cameras": ["rms_wrist", "bay_aft_port"], "ttl_s": 1.0, "rate_hz": 10.0,
+    assert reply == {"ok": True, "cameras": ["rms_wrist", "bay_aft_port"], "ttl_s": 1.0, "rate_hz": 15.0,
                      "width": 320, "height": 240}
     run(node, 0.5)
     assert node.jobs[-1].cameras == ("bay_aft_port", "rms_wrist")  # type: ignore[attr-defined]
@@ -221,7 +242,7 @@ def test_a_routed_camera_without_frames_raises_feed_lost_until_frames_come(node:
 def test_info_describes_video_ptz_and_the_light_limit(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
     assert {"camera_ptz", "light", "video_request"} <= set(info.verbs)
-    assert info.video == m.VideoInfo(rate_hz=10.0, width=320, height=240, format="jpeg", cameras=info.cameras,
+    assert info.video == m.VideoInfo(rate_hz=15.0, width=320, height=240, format="jpeg", cameras=info.cameras,
                                      panel_ttl_s=3.0, request_max_ttl_s=60.0)
     assert len(info.video.cameras) == 10
     assert info.ptz["bay_fwd_port"] == m.PtzInfo((-170.0, 170.0), (-80.0, 80.0), (8.0, 60.0), 15.0, 15.0, 10.0)

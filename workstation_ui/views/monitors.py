@@ -1,12 +1,20 @@
 """The primary (9 in) and two secondary (5 in) monitors (seed WH-09, WH-17..20): camera video with the
-camera's name burned in and its frame age beside it."""
+camera's name drawn by the page over the picture and its frame age beside it.
+
+A frame goes to the browser as the robot side's JPEG bytes, untouched: the station neither decodes nor
+re-encodes video. The name a CCTV character generator would burn into the picture is the image element's
+label instead, which the page draws above the picture and which follows a re-route at once. (Burning it in
+cost a decode, a draw and a re-encode per frame and monitor, 2-3 ms at 320 x 240; ``bench/cameras.py``
+measures both.)
+"""
 
 from __future__ import annotations
 
-import io
 from collections.abc import Callable
+from functools import cache
 
 import numpy as np
+import simplejpeg
 import viser
 from PIL import Image, ImageDraw
 
@@ -17,39 +25,63 @@ FrameSource = Callable[[str], "tuple[int, bytes] | None"]
 """camera -> (seq, JPEG bytes) of its newest frame, or None."""
 
 
+@cache
 def blank(text: str) -> np.ndarray:
+    """A dark picture with ``text`` in the middle (shown while a monitor has no camera or no video); cached,
+    since the same few are shown again and again. Treat it as read-only."""
     img = Image.new("RGB", (BLANK_SIZE[1], BLANK_SIZE[0]), (8, 10, 12))
     draw = ImageDraw.Draw(img)
     draw.text((BLANK_SIZE[1] // 2 - 4 * len(text), BLANK_SIZE[0] // 2 - 6), text, fill=(110, 120, 110))
-    return np.asarray(img)
+    out = np.asarray(img)
+    out.flags.writeable = False
+    return out
 
 
-def with_label(jpeg: bytes, label: str) -> np.ndarray:
-    """Decodes a frame and burns the camera label into its top-left corner, as a CCTV character generator
-    would, so the name travels with the picture."""
-    img = Image.open(io.BytesIO(jpeg)).convert("RGB")
-    draw = ImageDraw.Draw(img)
-    w = 7 * len(label) + 8
-    draw.rectangle((2, 2, 2 + w, 16), fill=(0, 0, 0))
-    draw.text((6, 4), label, fill=(255, 255, 255))
-    return np.asarray(img)
+def is_complete_jpeg(data: bytes) -> bool:
+    """Whether ``data`` has a readable JPEG header and ends with the end-of-image marker: the cheap check
+    (microseconds, no decoding) that keeps a corrupt or truncated frame off a monitor."""
+    if len(data) < 4 or data[:2] != b"\xff\xd8" or data[-2:] != b"\xff\xd9":
+        return False
+    try:
+        simplejpeg.decode_jpeg_header(data)
+    except ValueError:
+        return False
+    return True
+
+
+def show_jpeg(image: viser.GuiImageHandle, jpeg: bytes) -> None:
+    """Sends ``jpeg`` to the browser as the image's content, as it came.
+
+    viser's public ``image`` setter takes only an array and encodes it again; this sets the two image
+    properties that setter ends with (``_format``, ``_data``: the wire format of viser 1.1.1, pinned in
+    pyproject.toml), so a frame costs the station no decode and no encode.
+    """
+    image._format = "jpeg"
+    image._data = jpeg
 
 
 class MonitorView:
-    """One monitor: the routed camera's newest frame and a caption with the camera and frame age."""
+    """One monitor: the routed camera's newest frame, labelled by the page with the camera's name, and a
+    caption with the monitor, the camera and the frame age."""
 
     def __init__(self, gui: viser.GuiApi, cameras: Cameras, monitor: str, title: str,
                  frames: FrameSource, note: Callable[[], str] | None = None) -> None:
         self._cameras, self.monitor, self._title, self._frames = cameras, monitor, title, frames
         self._note = note  # appended to the caption: what the picture carries besides video
         self.caption = gui.add_markdown(f"**{title}**")
-        self.image = gui.add_image(blank("NO CAMERA"), format="jpeg", jpeg_quality=80)
+        self.image = gui.add_image(blank("NO CAMERA"), label=cameras.camera_label(None), format="jpeg",
+                                   jpeg_quality=80)
         self._shown: tuple[str | None, int] | None = None
+        self.bad_frames = 0
+        """Frames that were not complete JPEGs (the monitor kept its last good picture)."""
 
     def refresh(self, captions: bool = True) -> None:
-        """Shows a new frame if one came; the caption (frame age) only when ``captions``."""
+        """Shows a new frame if one came, and the camera's label; the caption (frame age) only when
+        ``captions``."""
         camera = self._cameras.monitors.get(self.monitor)
         label = self._cameras.camera_label(camera)
+        if self.image.label != label:
+            self.image.label = label
         frame = self._frames(camera) if camera else None
         key = (camera, frame[0] if frame else -1)
         if key != self._shown:
@@ -58,11 +90,10 @@ class MonitorView:
                 self.image.image = blank("NO CAMERA")
             elif frame is None:
                 self.image.image = blank(f"{label}: NO SIGNAL")
-            else:
-                try:
-                    self.image.image = with_label(frame[1], label)
-                except (OSError, ValueError):  # a corrupt frame: keep the last good picture
-                    pass
+            elif is_complete_jpeg(frame[1]):
+                show_jpeg(self.image, frame[1])
+            else:  # a corrupt frame: keep the last good picture
+                self.bad_frames += 1
         if not captions and self.caption.content.startswith(f"**{self._title}** · {label} "):
             return
         age = self._cameras.frame_age(camera) if camera else None
