@@ -105,15 +105,23 @@ def reference_costs(width: int, height: int, quality: int, frames: int = 20) -> 
             ms = median_ms(lambda c=camera: r.render(c, out=out), frames)
             images[camera] = out.copy()
             print(f"  render {camera:16s} {ms:5.1f}")
-    pil = [median_ms(lambda im=im: pillow_jpeg(im, quality), frames) for im in images.values()]
-    turbo = [median_ms(lambda im=im: encode_jpeg(im, quality), frames) for im in images.values()]
-    pil_b = [len(pillow_jpeg(im, quality)) for im in images.values()]
-    turbo_b = [len(encode_jpeg(im, quality)) for im in images.values()]
+    # Interleaved, so both encoders see the same machine load; medians over every frame and repeat.
+    pil_t, turbo_t = [], []
+    for _ in range(frames):
+        for im in images.values():
+            pil_t.append(median_ms(lambda im=im: pillow_jpeg(im, quality), 1))
+            turbo_t.append(median_ms(lambda im=im: encode_jpeg(im, quality), 1))
+    pil, turbo = sorted(pil_t)[len(pil_t) // 2], sorted(turbo_t)[len(turbo_t) // 2]
     n = len(images)
-    print(f"JPEG q{quality} on the same {n} frames (mean over cameras of the median):")
-    print(f"  Pillow                 {sum(pil) / n:5.2f} ms  {sum(pil_b) / n / 1e3:5.1f} kB")
-    print(f"  simplejpeg (turbo)     {sum(turbo) / n:5.2f} ms  {sum(turbo_b) / n / 1e3:5.1f} kB   "
-          f"(used: {sum(pil) / max(sum(turbo), 1e-9):.1f}x faster)")
+    pil_b = sum(len(pillow_jpeg(im, quality)) for im in images.values()) / n
+    turbo_b = sum(len(encode_jpeg(im, quality)) for im in images.values()) / n
+    from PIL import features
+
+    print(f"JPEG q{quality}, 4:2:0, on the same {n} frames, interleaved (median ms, mean bytes):")
+    pillow_name = f"Pillow (its own libjpeg-turbo {features.version_feature('libjpeg_turbo')})"
+    print(f"  {pillow_name:40s} {pil:5.2f} ms  {pil_b / 1e3:5.1f} kB")
+    print(f"  {'simplejpeg (libjpeg-turbo; used)':40s} {turbo:5.2f} ms  {turbo_b / 1e3:5.1f} kB   "
+          f"({pil / max(turbo, 1e-9):.1f}x faster)")
     jpegs = [encode_jpeg(im, quality) for im in images.values()]
     burn = [median_ms(lambda j=j: cv2_imencode_with_fallback("jpeg", burn_in_label(j, "AFT P"), 80, "rgb"), frames)
             for j in jpegs]

@@ -1,6 +1,6 @@
 """Robot-side video: which cameras to render, the handoff to the render thread, JPEG frames on the bus.
 
-Only cameras that someone watches are rendered (each costs 10-15 ms of CPU at 320 x 240 on llvmpipe):
+Only cameras that someone watches are rendered (each costs 5-15 ms of CPU at 320 x 240 on llvmpipe):
 the union of the monitors of every station heard from in the last ``panel_ttl_s`` (stations publish
 ``<prefix>/station/<id>/panel``; seed WH-18: any camera on any of the three monitors, WH-20: the video
 distribution unit), plus the cameras of unexpired ``video_request`` commands, for headless clients.
@@ -95,8 +95,8 @@ and what a browser decodes fastest."""
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 70) -> bytes:
-    """JPEG bytes of an (H, W, 3) uint8 RGB image, through libjpeg-turbo (simplejpeg): about 0.3 ms at
-    320 x 240 against Pillow's 0.7 (``bench/cameras.py`` measures both on the same frames).
+    """JPEG bytes of an (H, W, 3) uint8 RGB image, through libjpeg-turbo (simplejpeg): about 0.2 ms at
+    320 x 240, against Pillow's 0.3 for the same bytes (``bench/cameras.py`` measures both on the same frames).
 
     Raises:
         ValueError: For an image that is not (H, W, 3) uint8, or a quality outside 1..95.
