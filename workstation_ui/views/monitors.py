@@ -54,7 +54,8 @@ def show_jpeg(image: viser.GuiImageHandle, jpeg: bytes) -> None:
 
     viser's public ``image`` setter takes only an array and encodes it again; this sets the two image
     properties that setter ends with (``_format``, ``_data``: the wire format of viser 1.1.1, pinned in
-    pyproject.toml), so a frame costs the station no decode and no encode.
+    pyproject.toml), so a frame costs the station no decode and no encode. The handle's ``image`` array
+    keeps the last picture set through the setter (a blank): frames are read from the frame source.
     """
     image._format = "jpeg"
     image._data = jpeg
