@@ -100,8 +100,9 @@ class RenderStats:
     errors: int = 0
 
     def as_dict(self, replaced: int) -> dict[str, float | int]:
-        """For ``fts/diagnostics`` ``video``: counts, and CPU seconds spent per stage since start (the bench
-        reads it to say where a frame's time goes); ``replaced``: jobs the slot dropped unstarted."""
+        """For ``fts/diagnostics`` ``video``: counts, and the render thread's (wall) seconds per stage since
+        start (the bench reads it to say where a frame's time goes); ``replaced``: jobs the slot dropped
+        unstarted."""
         return {"jobs": self.jobs, "frames": self.frames, "replaced": replaced, "errors": self.errors,
                 "render_s": self.render_s, "encode_s": self.encode_s, "publish_s": self.publish_s}
 

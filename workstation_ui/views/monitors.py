@@ -1,10 +1,10 @@
 """The primary (9 in) and two secondary (5 in) monitors (seed WH-09, WH-17..20): camera video with the
-camera's name drawn by the page over the picture and its frame age beside it.
+camera's name drawn by the page above the picture and its frame age in the caption.
 
 A frame goes to the browser as the robot side's JPEG bytes, untouched: the station neither decodes nor
 re-encodes video. The name a CCTV character generator would burn into the picture is the image element's
 label instead, which the page draws above the picture and which follows a re-route at once. (Burning it in
-cost a decode, a draw and a re-encode per frame and monitor, 2-3 ms at 320 x 240; ``bench/cameras.py``
+cost a decode, a draw and a re-encode per frame and monitor, 1.3-1.8 ms at 320 x 240; ``bench/cameras.py``
 measures both.)
 """
 
