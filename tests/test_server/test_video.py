@@ -292,3 +292,6 @@ def test_robot_side_renders_requested_cameras_on_its_render_thread() -> None:
     assert Image.open(io.BytesIO(got[-1].payload)).size == (160, 120) and meta[-1].width == 160
     stats = side.render_stats
     assert stats.frames >= 6 and stats.errors == 0 and stats.init_s > 0
+    video = side.node.diagnostics()["video"]  # fts/diagnostics: where a frame's time goes
+    assert video["frames"] == stats.frames and video["jobs"] == stats.jobs and video["errors"] == 0
+    assert video["render_s"] > 0 and video["encode_s"] > 0 and video["publish_s"] > 0
