@@ -10,9 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from server.protocol import ProtocolError, codec
+from server.protocol import ProtocolError, codec, verbs
 from server.protocol import messages as m
-from server.protocol import verbs
 
 SAMPLES = [
     m.JointSample(q=0.25, qd=-0.5),
