@@ -1,30 +1,50 @@
-"""Real-time factor of the full robot-side tick, and its cost against bare ``mj_step`` on the same model.
+"""Cost of the full robot-side tick against bare ``mj_step`` on the same model, in three scenarios, one run.
 
-The full tick is what the robot side runs: command drain, primitive-level servo slewing for every joint
-group, physics, safety checks and state publication (JSON encode + Zenoh put) at 60 Hz. Run:
-``python bench/sim_rtf.py [--seconds 20]``.
+The full tick is what the robot side runs: input and command drain, the primitive level for every joint
+group (position servos, or rate resolution through the IK), physics, safety checks and state publication
+(snapshot, the state Struct, JSON encode and Zenoh put) at 60 Hz. Scenarios, each full then bare on the
+same model and state:
+
+- ``hold``: nothing commanded;
+- ``servo moves``: three joints slewing to new targets (the scenario of issue 8);
+- ``heavy``: both FTS arms in ``cartesian`` (resolved rate through the IK every 25 ms period), THC and RHC
+  streaming at 50 Hz to the left arm, the RMS in ``single_joint`` with ``rms_joint`` streaming.
+
+Per scenario: bare and full us per physics step, their ratio, and the share of the full tick spent in
+``mj_step``, publishing, the primitives and the IK, measured with perf_counter accumulators wrapped around
+those calls here (the product has none on its hot path); "rest" is everything else the tick does. Budgets
+(docs/architecture.md, "Sim time and pacing"): ratio <= 1.5 in hold and servo moves, <= 2.0 in heavy.
+Run: ``python bench/sim_rtf.py [--seconds 20] [--profile heavy]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from collections.abc import Callable
+from typing import Any
 
 import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
 import mujoco
 
 from server.bridge import SimNode
+from server.protocol.bus import Bus, Sample
 from server.protocol.keys import Keys
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 from server.sim import SimLoop
+
+BUDGETS = {"hold": 1.5, "servo moves": 1.5, "heavy": 2.0}
+INPUT_HZ = 50.0
 
 
 def bare_step_seconds(loop: SimLoop, steps: int) -> float:
     m = loop.world.model
     d = mujoco.MjData(m)
     d.qpos[:] = loop.world.data.qpos
+    d.qvel[:] = loop.world.data.qvel
     d.ctrl[:] = loop.world.data.ctrl
-    d.eq_active[:] = loop.world.data.eq_active  # the same constraints (ORU latches) as the full tick
+    d.eq_active[:] = loop.world.data.eq_active  # the same constraints (ORU latches, grasps) as the full tick
     mujoco.mj_forward(m, d)
     t0 = time.perf_counter()
     for _ in range(steps):
@@ -32,40 +52,136 @@ def bare_step_seconds(loop: SimLoop, steps: int) -> float:
     return (time.perf_counter() - t0) / steps
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--seconds", type=float, default=20.0, help="sim seconds for each measurement")
-    parser.add_argument("--tick", type=float, default=0.01, help="robot-side tick, s (the app runs 100 Hz)")
-    args = parser.parse_args()
+class Timers:
+    """perf_counter accumulators wrapped around named calls of one loop and node."""
 
-    from _common import peak_rss_mib
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
 
-    loop = SimLoop()
-    steps = int(args.seconds / loop.world.dt)
-    bus = ZenohBus(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
-    node = SimNode(loop, bus, Keys(), state_rate_hz=60.0)
-    # Move something so the servos and the safety check do real work.
+    def wrap(self, owner: Any, attr: str, name: str) -> None:
+        inner: Callable[..., Any] = getattr(owner, attr)
+        self.seconds.setdefault(name, 0.0)
+        clock = time.perf_counter
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = clock()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                self.seconds[name] += clock() - t0
+
+        setattr(owner, attr, timed)
+
+
+def setup_hold(node: SimNode) -> Callable[[int], None]:
+    return lambda tick: None
+
+
+def setup_servo_moves(node: SimNode) -> Callable[[int], None]:
+    loop = node.loop
     for name in ("rms_shoulder_yaw", "fts_left_elbow_pitch", "fts_right_wrist_pitch"):
         j = loop.world.joint(name)
         now = float(loop.world.q()[loop.world.joint_index[name]])
         loop.set_joint_target(name, now + 0.3 * (0.5 * (j.lower + j.upper) - now))
-    ticks = int(args.seconds / args.tick)
-    t0 = time.perf_counter()
-    for _ in range(ticks):
-        node.step(args.tick)
-    full_wall = time.perf_counter() - t0
-    sim_s = ticks * args.tick
-    full_per_step = full_wall / (sim_s / loop.world.dt)
-    bare = bare_step_seconds(loop, steps)
-    node.close()
-    bus.close()
+    return lambda tick: None
 
-    print(f"model: nq={loop.world.model.nq} nv={loop.world.model.nv} nu={loop.world.model.nu} "
-          f"ngeom={loop.world.model.ngeom} dt={loop.world.dt * 1000:.1f} ms")
-    print(f"bare mj_step:        {bare * 1e6:8.1f} us/step   real-time factor {loop.world.dt / bare:8.1f}")
-    print(f"full robot-side tick:{full_per_step * 1e6:8.1f} us/step   real-time factor {sim_s / full_wall:8.1f} "
-          f"({node.seq} states published)")
-    print(f"ratio full/bare: {full_per_step / bare:.2f}  (budget <= 2.0, ARCHITECTURE.md s.8)")
+
+def setup_heavy(node: SimNode, tick_s: float) -> Callable[[int], None]:
+    for body in ({"arm": "fts_left", "mode": "cartesian"}, {"arm": "fts_right", "mode": "cartesian"},
+                 {"arm": "rms", "mode": "single_joint"}, {"arm": "fts_left", "frame": "tool"}):
+        verb = "hand_controller" if "frame" in body else "mode"
+        reply = node.handle(node.keys.cmd(verb), json.dumps(body).encode())
+        assert reply.ok, reply.error
+    every = max(1, round(1.0 / (INPUT_HZ * tick_s)))
+    keys = node.keys
+
+    def stream(tick: int) -> None:
+        # As a station's inputs arrive from the bus: handed to the node's subscriber callback, decoded and
+        # applied on the loop thread in the next tick (the delivery itself is the bus's thread, not the tick).
+        if tick % every:
+            return
+        s = 0.4 if (tick // 200) % 2 == 0 else -0.4  # back and forth every 2 s, so the arms keep moving
+        node._on_input(Sample(keys.input("thc"), json.dumps({"v": [0.0, s, 0.5 * s]}).encode()))
+        node._on_input(Sample(keys.input("rhc"), json.dumps({"w": [0.2 * s, 0.0, 0.0]}).encode()))
+        node._on_input(Sample(keys.input("rms_joint"),
+                              json.dumps({"joint": "rms_shoulder_pitch", "rate": 0.005 * s}).encode()))
+
+    return stream
+
+
+def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bool) -> dict[str, float]:
+    loop = SimLoop()
+    node = SimNode(loop, bus, Keys(), state_rate_hz=60.0)
+    stream = {"hold": lambda: setup_hold(node), "servo moves": lambda: setup_servo_moves(node),
+              "heavy": lambda: setup_heavy(node, tick_s)}[name]()
+    timers = Timers()
+    timers.wrap(loop, "_advance", "mj_step")
+    timers.wrap(node, "publish_state", "publish")
+    timers.wrap(loop.servos, "primitive", "primitive")
+    timers.wrap(loop.rate_modes, "step", "rate modes")
+    for arm, resolver in loop.rate_modes.resolvers.items():
+        timers.wrap(resolver, "step", "ik")
+    ticks = int(seconds / tick_s)
+    profiler = None
+    if profile:
+        import cProfile
+
+        profiler = cProfile.Profile()
+        profiler.enable()
+    t0 = time.perf_counter()
+    for i in range(ticks):
+        stream(i)
+        node.step(tick_s)
+    full_wall = time.perf_counter() - t0
+    if profiler is not None:
+        import pstats
+
+        profiler.disable()
+        print(f"--- profile of the full tick, {name} (cumulative) ---")
+        pstats.Stats(profiler).sort_stats("tottime").print_stats(18)
+    steps = round(ticks * tick_s / loop.world.dt)
+    bare = bare_step_seconds(loop, steps)
+    published = node.seq
+    node.close()
+    t = timers.seconds
+    rate_modes_own = t["rate modes"] - t["ik"]  # rate resolution around the IK: twists, limits, servo drive
+    shares = {"mj_step": t["mj_step"], "publish": t["publish"], "primitive": t["primitive"] + rate_modes_own,
+              "ik": t["ik"]}
+    shares["rest"] = full_wall - sum(shares.values())
+    return {"bare": bare, "full": full_wall / steps, "rtf": ticks * tick_s / full_wall, "published": published,
+            **{f"share_{k}": v / full_wall for k, v in shares.items()},
+            **{f"per_publish_us_{k}": v / max(1, published) * 1e6 for k, v in (("publish", t["publish"]),)},
+            "model": f"nq={loop.world.model.nq} nv={loop.world.model.nv} nu={loop.world.model.nu} "
+                     f"ngeom={loop.world.model.ngeom} dt={loop.world.dt * 1000:.1f} ms"}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=20.0, help="sim seconds of each full measurement")
+    parser.add_argument("--tick", type=float, default=0.01, help="robot-side tick, s (the app runs 100 Hz)")
+    parser.add_argument("--profile", choices=sorted(BUDGETS), help="also print a cProfile of that scenario "
+                                                                   "(its timings then include the profiler)")
+    args = parser.parse_args()
+
+    from _common import peak_rss_mib
+
+    bus = ZenohBus(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
+    results = {}
+    try:
+        for name in BUDGETS:
+            results[name] = run_scenario(name, bus, args.seconds, args.tick, args.profile == name)
+    finally:
+        bus.close()
+    print(f"model: {results['hold']['model']}; {args.seconds:.0f} sim s per scenario, tick {args.tick * 1000:.0f} ms, "
+          f"state at 60 Hz on a ZenohBus")
+    print(f"{'scenario':<12} {'bare us/step':>12} {'full us/step':>12} {'ratio':>6} {'budget':>6} {'RTF':>6}   "
+          f"share of the full tick: mj_step / publish / primitive / IK / rest   publish us")
+    for name, r in results.items():
+        verdict = "ok" if r["full"] / r["bare"] <= BUDGETS[name] else "OVER"
+        shares = " / ".join(f"{100 * r[f'share_{k}']:4.1f}%" for k in ("mj_step", "publish", "primitive", "ik",
+                                                                      "rest"))
+        print(f"{name:<12} {r['bare'] * 1e6:12.1f} {r['full'] * 1e6:12.1f} {r['full'] / r['bare']:6.2f} "
+              f"{BUDGETS[name]:6.1f} {r['rtf']:6.1f}   {shares}   {r['per_publish_us_publish']:6.0f}  {verdict}")
     print(f"peak RSS: {peak_rss_mib():.0f} MiB")
 
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import viser  # noqa: E402
@@ -428,7 +430,7 @@ class Station:
             return
         self._panel_published = (state, now)
         self.panel_seq += 1
-        stamped = msg.PanelState(**{**state.__dict__, "seq": self.panel_seq, "wall_time": time.time()})
+        stamped = msgspec.structs.replace(state, seq=self.panel_seq, wall_time=time.time())
         self.bus.put(self.keys.station(self.settings.station_id, "panel"), codec.encode(stamped))
 
     def _poll_info(self) -> None:

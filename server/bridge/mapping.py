@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from importlib import metadata
@@ -9,9 +10,10 @@ from importlib import metadata
 import numpy as np
 
 from server.bridge.authority import AuthorityConfig
+from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol import verbs as verb_registry
-from server.protocol.codec import dumps
+from server.protocol.errors import ProtocolError
 from server.protocol.keys import CONTRACT_VERSION
 from server.sim.loop import SimLoop, SimState
 from server.sim.modes import AVAILABLE
@@ -21,14 +23,15 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
                   discretes: dict[str, bool] | None = None,
                   authority_pending: dict[str, object] | None = None,
                   link: dict[str, float] | None = None, procedure: dict[str, object] | None = None) -> msg.State:
+    """The contract's state message of a snapshot. This runs at the telemetry rate on the robot side's loop
+    thread, so it builds the Struct straight from the snapshot's lists and tuples (msgspec encodes it
+    without a second, hand-built dict); the snapshot's values are already plain floats and strings."""
+    sample = msg.JointSample
     return msg.State(
         seq=seq,
         sim_time=state.sim_time,
         wall_time=time.time() if wall_time is None else wall_time,
-        joints={
-            name: msg.JointSample(float(q), float(qd))
-            for name, q, qd in zip(state.joint_names, state.q, state.qd, strict=True)
-        },
+        joints=dict(zip(state.joint_names, map(sample, state.q.tolist(), state.qd.tolist()), strict=True)),
         mode=dict(state.modes),
         estop=state.estop,
         cw=tuple(msg.Annunciation(c.id, c.level, c.text) for c in state.cautions),  # type: ignore[arg-type]
@@ -44,50 +47,59 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         grasped=dict(state.grasped),
         latched=dict(state.latched),
         procedure=msg.ProcedureStatus(**procedure) if procedure else None,  # type: ignore[arg-type]
-        poses={name: tuple(pose) for name, pose in state.poses.items()},  # type: ignore[misc]
+        poses=state.poses,  # type: ignore[arg-type]  # tuples of 7 floats, fresh from each snapshot
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
     )
+
+
+def _finite(state: msg.State, snap: SimState) -> bool:
+    """Whether every float of ``state`` is finite, in one vectorised step for the joint arrays and one sum
+    for the rest (a NaN or an infinity anywhere makes the sum non-finite; finite telemetry values are far
+    too small to overflow it). A float field added to :class:`messages.State` belongs here too."""
+    if not (np.isfinite(snap.q).all() and np.isfinite(snap.qd).all()):
+        return False
+    total = state.sim_time + sum(map(sum, state.poses.values())) + sum(state.lights.values())
+    total += sum(c.pan + c.tilt + c.fovy for c in state.cameras.values())
+    for goal in (*state.goals.values(), *((state.fly_to,) if state.fly_to else ())):
+        total += sum(goal.position) + sum(goal.quat)
+    if state.link is not None:
+        link = state.link
+        total += link.delay_up_s + link.delay_down_s + link.jitter_s + link.loss + link.video_bps
+    if state.authority_pending is not None:
+        total += state.authority_pending.expires_in_s
+    if state.procedure is not None:
+        total += state.procedure.progress
+    return math.isfinite(total)
+
+
+def encode_state(state: msg.State, snap: SimState) -> bytes:
+    """The JSON of ``state`` (of ``snap``, built with ``wall_time`` 0.0: the placeholder :func:`stamp` fills).
+
+    Raises:
+        ProtocolError: If a value is NaN or infinite (JSON has neither).
+    """
+    if not _finite(state, snap):
+        where = codec.non_finite(state) or "q/qd"  # name it: this is a fault worth a clear message
+        raise ProtocolError(f"cannot encode the state: non-finite number at {where}")
+    return codec.encode(state, assume_finite=True)
+
+
+def stamp(payload: bytes, wall_time: float) -> bytes:
+    """``payload`` (from :func:`encode_state`) with ``wall_time`` set: the placeholder is the third key, so
+    the first match is it. Stamping after encoding makes ``wall_time`` mark publication, so the encoding of a
+    3 KB state does not count as transport latency."""
+    return payload.replace(b'"wall_time":0.0', b'"wall_time":' + repr(float(wall_time)).encode(), 1)
 
 
 def state_payload(state: SimState, seq: int, authority: str | None, clock: Callable[[], float] = time.time,
                   discretes: dict[str, bool] | None = None,
                   authority_pending: dict[str, object] | None = None,
                   link: dict[str, float] | None = None, procedure: dict[str, object] | None = None) -> bytes:
-    """The JSON of :func:`state_message`, built straight from the arrays: this runs at 60 Hz on the
-    robot side's loop thread, and building the dataclasses first costs twice as much. ``wall_time`` is
-    stamped last, into the serialised bytes, so it marks the moment of publication.
+    """The JSON of :func:`state_message`, ``wall_time`` stamped from ``clock`` after encoding.
     tests/test_server/test_bridge.py checks that it decodes to exactly :func:`state_message`."""
-    joints = {
-        name: {"q": q, "qd": qd}
-        for name, q, qd in zip(state.joint_names, state.q.tolist(), state.qd.tolist(), strict=True)
-    }
-    data = {
-        "seq": seq,
-        "sim_time": state.sim_time,
-        "wall_time": 0.0,
-        "joints": joints,
-        "mode": dict(state.modes),
-        "estop": state.estop,
-        "cw": [{"id": c.id, "level": c.level, "text": c.text} for c in state.cautions],
-        "authority": authority,
-        "cameras": {name: {"pan": p, "tilt": t, "fovy": f} for name, (p, t, f) in state.ptz.items()},
-        "lights": state.light_levels,
-        "discretes": dict(discretes or {}),
-        "hc": state.hc or None,
-        "poses": state.poses,
-        "fly_to": state.fly_to,
-        "authority_pending": authority_pending,
-        "link": link,
-        "goals": state.goals,
-        "grasped": state.grasped,
-        "latched": state.latched,
-        "procedure": procedure,
-    }
-    # Stamp after serialising: ``wall_time`` marks publication, so the encoding of a 3 KB state must not
-    # count as transport latency. The placeholder is the third key, so the first match is it.
-    payload = dumps(data)
-    return payload.replace(b'"wall_time":0.0', b'"wall_time":' + repr(float(clock())).encode(), 1)
+    message = state_message(state, seq, authority, 0.0, discretes, authority_pending, link, procedure)
+    return stamp(encode_state(message, state), clock())
 
 
 def package_version() -> str:

@@ -11,6 +11,8 @@ from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import Future
 
+import msgspec
+
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
 from server.bridge.mapping import info_message, state_payload
 from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, execute, lookup, station_of
@@ -146,7 +148,7 @@ class SimNode:
         except ProtocolError:
             self.rejected["procedure_status"] += 1
             return
-        self.procedure = dataclasses.asdict(status) if status.name else None
+        self.procedure = msgspec.structs.asdict(status) if status.name else None
 
     def set_procedure_status(self, status: dict[str, object] | None) -> None:
         """A procedure service in this process reports here, not across the link (thread-safe: one swap)."""

@@ -11,11 +11,12 @@ Example::
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
+
+import msgspec
 
 from server.protocol import codec
 from server.protocol import messages as msg
@@ -218,7 +219,7 @@ class Client:
         if not isinstance(sample, kind):
             raise ProtocolError(f"{device} takes {kind.__name__}, got {type(sample).__name__}")
         if self.station is not None and getattr(sample, "station", None) is None:
-            sample = dataclasses.replace(sample, station=self.station)  # type: ignore[type-var]
+            sample = msgspec.structs.replace(sample, station=self.station)  # type: ignore[type-var]
         self.bus.put(self.keys.input(device), codec.encode(sample))
 
     def close(self) -> None:

@@ -1,16 +1,19 @@
-"""Message dataclasses of bus contract v1 (ARCHITECTURE.md section 4, documented in docs/bus.md).
+"""Messages of bus contract v1 (ARCHITECTURE.md section 4, documented in docs/bus.md).
 
 Units: angles in rad, rates in rad/s, lengths in m, times in s, except camera pan/tilt/zoom, which is in
 degrees (operators think of camera angles in degrees). ``sim_time`` is the simulation clock,
-``wall_time`` is unix time at publication. Every message is a frozen dataclass that
-:mod:`server.protocol.codec` encodes to and decodes from JSON.
+``wall_time`` is unix time at publication. Every message is a frozen :class:`msgspec.Struct` (a value:
+copy one with ``msgspec.structs.replace``) that :mod:`server.protocol.codec` encodes to and decodes from
+JSON; msgspec validates on decode, and the JSON Schemas are generated from these classes
+(:mod:`server.protocol.schema`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+import msgspec
 
 from server.protocol.vocabulary import (  # noqa: F401  (re-exported: the contract's names, defined once)
     ARMS,
@@ -24,6 +27,15 @@ from server.protocol.vocabulary import (  # noqa: F401  (re-exported: the contra
 
 Level = Literal["caution", "warning"]
 
+Int = Annotated[int, msgspec.Meta(ge=-(2**63), le=2**63 - 1)]
+"""Every integer of the contract fits 64 bits: a client's 400-digit number is refused on decode, naming the
+field, instead of overflowing later in numpy or a C library."""
+
+
+class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Base of every contract message: a value (frozen) that refuses fields it does not declare on decode
+    (the contract says a misspelt field is an error, not something to ignore)."""
+
 
 def _finite(name: str, *values: float) -> None:
     for v in values:
@@ -34,16 +46,14 @@ def _finite(name: str, *values: float) -> None:
 # --- telemetry -------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class JointSample:
+class JointSample(Message, gc=False):
     """One joint's measured position (rad, or m for the gripper slides) and rate."""
 
     q: float
     qd: float
 
 
-@dataclass(frozen=True)
-class Annunciation:
+class Annunciation(Message, gc=False):
     """An active caution-and-warning condition (seed WH-29: dead legends until active)."""
 
     id: str
@@ -51,8 +61,7 @@ class Annunciation:
     text: str
 
 
-@dataclass(frozen=True)
-class PtzSample:
+class PtzSample(Message, gc=False):
     """A pan/tilt/zoom camera's actual pointing, in degrees: pan and tilt are offsets from its modelled
     pointing (pan + turns the view left, tilt + raises it), ``fovy`` is the vertical field of view."""
 
@@ -61,14 +70,13 @@ class PtzSample:
     fovy: float
 
 
-@dataclass(frozen=True)
-class State:
+class State(Message):
     """``<prefix>/state``: the robot side's state, published at >= 50 Hz.
 
     ``cameras`` and ``lights`` came after the first v1 payloads; their defaults keep old payloads decoding.
     """
 
-    seq: int
+    seq: Int
     sim_time: float
     wall_time: float
     joints: dict[str, JointSample]
@@ -76,15 +84,15 @@ class State:
     estop: bool
     cw: tuple[Annunciation, ...] = ()
     authority: str | None = None
-    cameras: dict[str, PtzSample] = field(default_factory=dict)
+    cameras: dict[str, PtzSample] = msgspec.field(default_factory=dict)
     """Actual pointing of every pan/tilt/zoom camera (degrees)."""
-    lights: dict[str, float] = field(default_factory=dict)
+    lights: dict[str, float] = msgspec.field(default_factory=dict)
     """Level of every operator-switched light: 0 off, 1 full, in between dimmed."""
-    discretes: dict[str, bool] = field(default_factory=dict)
+    discretes: dict[str, bool] = msgspec.field(default_factory=dict)
     """Backup-switch flags as last merged into a command block (seed WH-28), echoed back."""
     hc: HcState | None = None
     """What the hand controllers fly and how (``hand_controller`` sets it)."""
-    poses: dict[str, tuple[float, float, float, float, float, float, float]] = field(default_factory=dict)
+    poses: dict[str, tuple[float, float, float, float, float, float, float]] = msgspec.field(default_factory=dict)
     """World-frame pose ``(x, y, z, qw, qx, qy, qz)`` of each control point: ``fts_left_tool``,
     ``fts_right_tool``, ``fts_body``, ``rms_end_effector``, the ORUs ``oru`` and ``oru_spare`` (their
     body frames: bottom-face centre, z up); and ``hc_frame``, the point the hand
@@ -95,18 +103,17 @@ class State:
     """A station waiting for command authority from the holder, while one is."""
     link: LinkState | None = None
     """The simulated space-ground link in force (``link`` sets it)."""
-    goals: dict[str, FlyToState] = field(default_factory=dict)
+    goals: dict[str, FlyToState] = msgspec.field(default_factory=dict)
     """FTS tool goals (``move_tool``, arm in ``auto``), world frame, per arm that has one."""
-    grasped: dict[str, str | None] = field(default_factory=dict)
+    grasped: dict[str, str | None] = msgspec.field(default_factory=dict)
     """What each FTS hand holds (``grasp``/``release``): ``oru``, ``oru_spare`` or null."""
-    latched: dict[str, str | None] = field(default_factory=dict)
+    latched: dict[str, str | None] = msgspec.field(default_factory=dict)
     """Where each ORU is latched (``receptacle_target``, ``stow_target``) or null while held or floating."""
     procedure: ProcedureStatus | None = None
     """The procedure being run (or the last one), as the procedure service reports it."""
 
 
-@dataclass(frozen=True)
-class ProcedureStatus:
+class ProcedureStatus(Message):
     """``<prefix>/procedure/status`` and ``State.procedure``: ``state`` idle, running, paused, confirm
     (waiting for the operator), manual (an arm taken over; hand it back by restoring its mode), done,
     failed or aborted; ``step`` of ``steps`` (0-based: steps done), the E-move and step titles,
@@ -115,16 +122,15 @@ class ProcedureStatus:
     name: str = ""
     title: str = ""
     state: str = "idle"
-    step: int = 0
-    steps: int = 0
+    step: Int = 0
+    steps: Int = 0
     emove: str = ""
     step_title: str = ""
     message: str = ""
     progress: float = 0.0
 
 
-@dataclass(frozen=True)
-class LinkState:
+class LinkState(Message):
     """``State.link`` and ``Info.link``: one-way delays and jitter (s), loss probability, video cap (bit/s,
     0 = none); ``in_flight`` counts messages on the link when it was sampled."""
 
@@ -133,11 +139,10 @@ class LinkState:
     jitter_s: float = 0.0
     loss: float = 0.0
     video_bps: float = 0.0
-    in_flight: int = 0
+    in_flight: Int = 0
 
 
-@dataclass(frozen=True)
-class AuthorityPending:
+class AuthorityPending(Message):
     """``State.authority_pending``: who asks, how (``request`` lapses, ``takeover`` succeeds when the time
     runs out unless the holder denies it), and the seconds left."""
 
@@ -146,8 +151,7 @@ class AuthorityPending:
     expires_in_s: float
 
 
-@dataclass(frozen=True)
-class HcState:
+class HcState(Message):
     """``State.hc``: the arm the hand controllers fly, the FTS rate frame and its camera, the scale."""
 
     arm: str
@@ -156,8 +160,7 @@ class HcState:
     scale: Literal["coarse", "vernier"]
 
 
-@dataclass(frozen=True)
-class FlyToState:
+class FlyToState(Message):
     """``State.fly_to`` and ``State.goals[arm]``: ``flying`` toward the target, ``settling`` on it,
     ``arrived`` within the tolerance (RMS: the 2 in and 1 deg tip accuracy of seed TR-07; FTS tool: 1 mm and
     0.5 deg), ``contact`` (a move with ``until_contact`` stopped on that much contact force) or ``stalled``
@@ -171,22 +174,19 @@ class FlyToState:
 # --- commands (``<prefix>/cmd/<verb>``, a query whose payload is the JSON below) ------------------------
 
 
-@dataclass(frozen=True)
-class Estop:
+class Estop(Message):
     """``estop``: brake every joint, from any station, in any mode, until ``reset``."""
 
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class Reset:
+class Reset(Message):
     """``reset``: clear an emergency stop; every arm stays in hold at its current pose."""
 
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class JointTarget:
+class JointTarget(Message):
     """``joint_target``: move one joint to ``q`` (rad), slewing at the joint's rate limit."""
 
     joint: str
@@ -197,8 +197,7 @@ class JointTarget:
         _finite("q", self.q)
 
 
-@dataclass(frozen=True)
-class CameraPtz:
+class CameraPtz(Message):
     """``camera_ptz``: absolute pan/tilt (degrees from the modelled pointing) and/or fovy (degrees) targets
     for a pan/tilt/zoom camera; any non-empty subset. The camera slews there at its rates (fts/info ``ptz``)."""
 
@@ -212,8 +211,7 @@ class CameraPtz:
         _finite("pan/tilt/fovy", *(v for v in (self.pan, self.tilt, self.fovy) if v is not None))
 
 
-@dataclass(frozen=True)
-class LightLevel:
+class LightLevel(Message):
     """``light``: set an operator light's level: 0 off, 1 full, in between dimmed (``LIGHT_DIM_LEVEL``)."""
 
     light: str
@@ -227,8 +225,7 @@ class LightLevel:
 VIDEO_REQUEST_MAX_TTL_S = 60.0
 
 
-@dataclass(frozen=True)
-class VideoRequest:
+class VideoRequest(Message):
     """``video_request``: stream these cameras for ``ttl_s`` seconds (0 < ttl_s <= 60), with or without a
     station routing them; repeat it to keep them streaming (each request can only extend the time)."""
 
@@ -240,13 +237,12 @@ class VideoRequest:
         _finite("ttl_s", self.ttl_s)
 
 
-@dataclass(frozen=True)
-class Reply:
+class Reply(Message):
     """The one reply to every command: ``{"ok": true, ...}`` or ``{"ok": false, "error": why}``."""
 
     ok: bool
     error: str | None = None
-    data: dict[str, Any] = field(default_factory=dict)
+    data: dict[str, Any] = msgspec.field(default_factory=dict)
 
     def to_data(self) -> dict[str, Any]:
         """Flattens ``data`` into the reply object, as the contract shows it."""
@@ -270,8 +266,7 @@ class Reply:
 # --- hand-controller inputs (``<prefix>/input/<device>``) ------------------------------------------------
 
 
-@dataclass(frozen=True)
-class MinimasterInput:
+class MinimasterInput(Message):
     """``input/minimaster/{left,right}``: one replica mini-master sample (seed WH-25, WH-26)."""
 
     q: tuple[float, float, float, float, float, float, float]
@@ -280,8 +275,7 @@ class MinimasterInput:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class TranslationInput:
+class TranslationInput(Message):
     """``input/thc``: translational hand controller, deflection in [-1, 1] per axis of the selected frame
     (full deflection at coarse scale is ``Info.cartesian[arm].max_linear`` m/s)."""
 
@@ -289,8 +283,7 @@ class TranslationInput:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class RotationInput:
+class RotationInput(Message):
     """``input/rhc``: rotational hand controller, deflection in [-1, 1] per axis of the selected frame
     (full deflection at coarse scale is ``Info.cartesian[arm].max_angular`` rad/s)."""
 
@@ -298,8 +291,7 @@ class RotationInput:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class RmsJointInput:
+class RmsJointInput(Message):
     """``input/rms_joint``: drive one RMS joint at ``rate`` rad/s in ``single_joint`` (through the
     software's rate and acceleration limits), or in its direction at the fixed contingency rate in
     ``direct_drive`` and ``backup_drive`` (seed ES-03)."""
@@ -312,16 +304,15 @@ class RmsJointInput:
 # --- video (``<prefix>/video/<camera>``: payload = JPEG bytes, attachment = this, JSON) -------------------
 
 
-@dataclass(frozen=True)
-class VideoFrame:
+class VideoFrame(Message):
     """The attachment of one JPEG frame. ``seq`` counts up by one per frame of that camera since the robot
     side started; ``sim_time`` is when the scene was as shown; ``wall_time`` (unix s) when it was sent."""
 
-    seq: int
+    seq: Int
     sim_time: float
     camera: str
-    width: int
-    height: int
+    width: Int
+    height: Int
     wall_time: float = 0.0
 
 
@@ -330,16 +321,14 @@ class VideoFrame:
 SwitchState = Literal["unlit", "lit", "latched", "disabled"]
 
 
-@dataclass(frozen=True)
-class Switch:
+class Switch(Message):
     """One programmable display pushbutton as shown: legend lines (seed WH-22: 16 x 35 LED face) and state."""
 
     legend: tuple[str, ...]
     state: SwitchState = "unlit"
 
 
-@dataclass(frozen=True)
-class PanelState:
+class PanelState(Message):
     """``station/<id>/panel``: a station's panel, published on change and at least once a second.
 
     ``monitors`` maps each monitor to the camera it shows (or null); the robot side renders only cameras
@@ -351,15 +340,14 @@ class PanelState:
     switches: tuple[tuple[Switch, ...], ...]
     monitors: dict[str, str | None]
     master_alarm: bool
-    seq: int = 0
+    seq: Int = 0
     wall_time: float = 0.0
 
 
 # --- self-description (``<prefix>/info``) --------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class JointInfo:
+class JointInfo(Message):
     name: str
     group: str
     kind: Literal["hinge", "slide"]
@@ -368,8 +356,7 @@ class JointInfo:
     rate_limit: float
 
 
-@dataclass(frozen=True)
-class PtzInfo:
+class PtzInfo(Message):
     """Limits (degrees) and slew rates (deg/s) of a pan/tilt/zoom camera; assumptions (robots/*/README.md)."""
 
     pan: tuple[float, float]
@@ -380,22 +367,20 @@ class PtzInfo:
     zoom_rate: float
 
 
-@dataclass(frozen=True)
-class VideoInfo:
+class VideoInfo(Message):
     """How the robot side streams video: ``rate_hz`` per routed camera (0: video off), image size, format,
     the cameras that can stream, and the routing timings."""
 
     rate_hz: float = 0.0
-    width: int = 0
-    height: int = 0
+    width: Int = 0
+    height: Int = 0
     format: str = "jpeg"
     cameras: tuple[str, ...] = ()
     panel_ttl_s: float = 3.0
     request_max_ttl_s: float = VIDEO_REQUEST_MAX_TTL_S
 
 
-@dataclass(frozen=True)
-class CartesianInfo:
+class CartesianInfo(Message):
     """``Info.cartesian[arm]``: hand-controller scaling. Rates at coarse scale, full deflection; in the
     RMS's loaded modes the ``loaded`` rates apply (from the payload's mass, seed ES-03)."""
 
@@ -408,38 +393,36 @@ class CartesianInfo:
     loaded_angular: float | None = None
 
 
-@dataclass(frozen=True)
-class Info:
+class Info(Message):
     """``<prefix>/info``: what the robot side offers, for clients that discover rather than hard-code."""
 
     version: str
-    contract: int
+    contract: Int
     joints: tuple[JointInfo, ...]
     cameras: tuple[str, ...]
     lights: tuple[str, ...]
     modes: dict[str, tuple[str, ...]]
     verbs: tuple[str, ...]
     procedures: tuple[str, ...] = ()
-    link: dict[str, float] = field(default_factory=dict)
+    link: dict[str, float] = msgspec.field(default_factory=dict)
     """The link as at start-up (``State.link`` has it live): delay_up_s, delay_down_s, jitter_s, loss,
     video_bps."""
     state_rate_hz: float = 0.0
     physics_dt: float = 0.0
-    ptz: dict[str, PtzInfo] = field(default_factory=dict)
-    lights_on_max: int = 0
+    ptz: dict[str, PtzInfo] = msgspec.field(default_factory=dict)
+    lights_on_max: Int = 0
     """How many of ``lights`` can be on (or dimmed) at once: the renderer shows 8 lights, the sun is one."""
-    video: VideoInfo = field(default_factory=VideoInfo)
-    modes_available: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    video: VideoInfo = msgspec.field(default_factory=VideoInfo)
+    modes_available: dict[str, tuple[str, ...]] = msgspec.field(default_factory=dict)
     """The subset of ``modes`` this version runs; ``mode`` refuses the rest with a reason."""
-    cartesian: dict[str, CartesianInfo] = field(default_factory=dict)
+    cartesian: dict[str, CartesianInfo] = msgspec.field(default_factory=dict)
     authority: AuthorityInfo | None = None
-    sites: dict[str, tuple[float, float, float, float, float, float, float]] = field(default_factory=dict)
+    sites: dict[str, tuple[float, float, float, float, float, float, float]] = msgspec.field(default_factory=dict)
     """World poses (x, y, z, qw, qx, qy, qz) of the fixed worksite and bay sites (``receptacle_target``,
     ``stow_target``, the bay corners): the frames procedures and ``move_tool`` name."""
 
 
-@dataclass(frozen=True)
-class AuthorityInfo:
+class AuthorityInfo(Message):
     """``Info.authority``: the command-authority rules in force (docs/bus.md, "Command authority")."""
 
     required: bool
@@ -449,8 +432,7 @@ class AuthorityInfo:
     free_verbs: tuple[str, ...]
 
 
-@dataclass(frozen=True)
-class SetMode:
+class SetMode(Message):
     """``mode``: change one arm's mode (``fts_left``, ``fts_right`` or ``rms``); bumpless, the arm holds."""
 
     arm: str
@@ -458,25 +440,22 @@ class SetMode:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class SetDiscretes:
+class SetDiscretes(Message):
     """``discretes``: merge a station's backup-switch flags (``"discretes"`` in the payload) and nothing
     else; sent when a backup switch changes. Replies ``{"ok": true, "discretes": {...}}``."""
 
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class PdpPress:
+class PdpPress(Message):
     """``pdp_press``: press a station's PDP, exactly as a click does; answered by that station only."""
 
     station: str
-    row: int
-    col: int
+    row: Int
+    col: Int
 
 
-@dataclass(frozen=True)
-class HandController:
+class HandController(Message):
     """``hand_controller``: which arm the THC/RHC fly (``fts_left``, ``fts_right``, ``rms``; entering a
     hand-controller mode also selects its arm), the FTS reference frame (``body``, ``tool``, ``camera``
     with ``camera`` naming the viewing camera) and ``coarse`` or ``vernier`` scale. Any subset; replies with
@@ -489,8 +468,7 @@ class HandController:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class AuthorityCommand:
+class AuthorityCommand(Message):
     """``authority``: ``request``, ``release``, ``grant``, ``deny`` or ``takeover`` command authority for
     ``station`` (docs/bus.md, "Command authority"). Replies ``{"ok": true, "holder", "outcome", "pending"}``."""
 
@@ -498,12 +476,11 @@ class AuthorityCommand:
     action: Literal["request", "release", "grant", "deny", "takeover"]
 
 
-@dataclass(frozen=True)
-class CommandLogEntry:
+class CommandLogEntry(Message):
     """``<prefix>/log/cmd``: one command the robot side handled (or an authority event), for every station
     to show and store."""
 
-    seq: int
+    seq: Int
     wall_time: float
     sim_time: float
     verb: str
@@ -513,16 +490,14 @@ class CommandLogEntry:
     error: str | None
 
 
-@dataclass(frozen=True)
-class Heartbeat:
+class Heartbeat(Message):
     """``<prefix>/station/<id>/alive``: a client holding authority without a panel shows it is alive."""
 
     station: str
     wall_time: float = 0.0
 
 
-@dataclass(frozen=True)
-class LinkCommand:
+class LinkCommand(Message):
     """``link``: change the simulated link, any subset (delays 0..10 s, jitter 0..2 s, loss in [0, 1),
     video_bps >= 0). Replies with the whole setting. The command itself travels the old link."""
 
@@ -534,8 +509,7 @@ class LinkCommand:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class MoveTool:
+class MoveTool(Message):
     """``move_tool``: fly an FTS arm's tool (arm in ``auto``) to a pose given in ``frame``: ``world`` or any
     site of the scene (``receptacle_target``, ``stow_target``, ``fts_body``, ...), rate limited; with
     ``until_contact`` (N) it stops early once that much contact builds up (a seat move). ``quat`` is
@@ -551,8 +525,7 @@ class MoveTool:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class GraspCommand:
+class GraspCommand(Message):
     """``grasp``: close ``arm``'s gripper on ``object``'s handle (it must be between the fingers) and hold
     it; ``release``: open the gripper and let go (``object`` ignored)."""
 
@@ -561,8 +534,7 @@ class GraspCommand:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class ProcedureCommand:
+class ProcedureCommand(Message):
     """``procedure``: ``list`` the library (with steps), ``start`` ``name``, ``pause``, ``resume``, ``abort``
     (every arm to hold), ``confirm`` (a confirmation point), ``status``. Served by the procedure service,
     not the robot side's node."""
@@ -572,8 +544,7 @@ class ProcedureCommand:
     station: str | None = None
 
 
-@dataclass(frozen=True)
-class FlyToCommand:
+class FlyToCommand(Message):
     """``fly_to``: fly the RMS end effector to this world-frame pose (RMS in ``auto_sequence`` only);
     ``quat`` is (w, x, y, z). Rate limited; ``State.fly_to`` reports progress."""
 
@@ -585,23 +556,20 @@ class FlyToCommand:
 # --- command replies: the fields beside ``"ok": true`` (server/protocol/verbs.py names each verb's) ------
 
 
-@dataclass(frozen=True)
-class EstopReply:
+class EstopReply(Message):
     """``estop`` and ``reset``: whether the emergency stop is latched now."""
 
     estop: bool
 
 
-@dataclass(frozen=True)
-class JointTargetReply:
+class JointTargetReply(Message):
     """``joint_target``: the joint and its new target (rad, or m for a slide)."""
 
     joint: str
     q: float
 
 
-@dataclass(frozen=True)
-class CameraPtzReply:
+class CameraPtzReply(Message):
     """``camera_ptz``: the camera's whole target, degrees (the axes not sent keep theirs)."""
 
     camera: str
@@ -610,42 +578,37 @@ class CameraPtzReply:
     fovy: float
 
 
-@dataclass(frozen=True)
-class LightReply:
+class LightReply(Message):
     """``light``: the light and the level it is at now (0 off, 1 full)."""
 
     light: str
     level: float
 
 
-@dataclass(frozen=True)
-class VideoRequestReply:
+class VideoRequestReply(Message):
     """``video_request``: the cameras granted, for how long (s), at what rate (Hz) and size (px)."""
 
     cameras: tuple[str, ...]
     ttl_s: float
     rate_hz: float
-    width: int
-    height: int
+    width: Int
+    height: Int
 
 
-@dataclass(frozen=True)
-class DiscretesReply:
+class DiscretesReply(Message):
     """``discretes``: the backup-switch flags in force after the merge."""
 
     discretes: dict[str, bool]
 
 
-@dataclass(frozen=True)
-class ModeReply:
+class ModeReply(Message):
     """``mode``: the arm and the mode it is in now."""
 
     arm: str
     mode: str
 
 
-@dataclass(frozen=True)
-class HandControllerReply:
+class HandControllerReply(Message):
     """``hand_controller``: the whole setting after the change (as ``State.hc``)."""
 
     arm: str
@@ -654,16 +617,14 @@ class HandControllerReply:
     scale: Literal["coarse", "vernier"]
 
 
-@dataclass(frozen=True)
-class FlyToReply:
+class FlyToReply(Message):
     """``fly_to``: the world-frame target position (m) and its status (``flying`` when accepted)."""
 
     position: tuple[float, float, float]
     status: Literal["flying", "settling", "arrived", "contact", "stalled"]
 
 
-@dataclass(frozen=True)
-class MoveToolReply:
+class MoveToolReply(Message):
     """``move_tool``: the arm, the goal position in the world frame (m) and its status."""
 
     arm: str
@@ -671,24 +632,21 @@ class MoveToolReply:
     status: Literal["flying", "settling", "arrived", "contact", "stalled"]
 
 
-@dataclass(frozen=True)
-class GraspReply:
+class GraspReply(Message):
     """``grasp``: the arm and the object it now holds."""
 
     arm: str
     object: str
 
 
-@dataclass(frozen=True)
-class ReleaseReply:
+class ReleaseReply(Message):
     """``release``: the arm and what it let go of (null: it held nothing)."""
 
     arm: str
     released: str | None
 
 
-@dataclass(frozen=True)
-class AuthorityReply:
+class AuthorityReply(Message):
     """``authority``: who holds authority now, what the action did, and the request still pending."""
 
     holder: str | None
@@ -696,8 +654,7 @@ class AuthorityReply:
     pending: AuthorityPending | None
 
 
-@dataclass(frozen=True)
-class LinkReply:
+class LinkReply(Message):
     """``link``: the whole link setting in force after the change (s, probability, bit/s)."""
 
     delay_up_s: float
@@ -707,8 +664,7 @@ class LinkReply:
     video_bps: float
 
 
-@dataclass(frozen=True)
-class ProcedureStepInfo:
+class ProcedureStepInfo(Message):
     """One step of a listed procedure: its E-move, title, step verb and whether it waits for a confirm."""
 
     emove: str
@@ -717,8 +673,7 @@ class ProcedureStepInfo:
     confirm: bool
 
 
-@dataclass(frozen=True)
-class ProcedureInfo:
+class ProcedureInfo(Message):
     """One procedure of the library, as ``procedure`` ``list`` describes it."""
 
     name: str
@@ -728,8 +683,7 @@ class ProcedureInfo:
     steps: tuple[ProcedureStepInfo, ...]
 
 
-@dataclass(frozen=True)
-class ProcedureReply:
+class ProcedureReply(Message):
     """``procedure``: ``status`` (null when none ran yet) for every action but ``list``, which replies with
     the ``procedures`` of the library instead."""
 
@@ -737,8 +691,7 @@ class ProcedureReply:
     procedures: tuple[ProcedureInfo, ...] | None = None
 
 
-@dataclass(frozen=True)
-class PdpPressReply:
+class PdpPressReply(Message):
     """``pdp_press``: the page the pressed station's panel shows after the press."""
 
     page: str
@@ -751,5 +704,5 @@ INPUTS: dict[str, type] = {
     "rhc": RotationInput,
     "rms_joint": RmsJointInput,
 }
-"""Input device to sample dataclass; ``server/bridge/verbs.py`` ``INPUT_APPLY`` applies each device's samples
+"""Input device to sample type; ``server/bridge/verbs.py`` ``INPUT_APPLY`` applies each device's samples
 to the sim loop, for the robot side's node and the station's predictor alike. Commands: :mod:`server.protocol.verbs`."""

@@ -8,7 +8,7 @@ through it. ``Info.verbs``, ``Info.authority.free_verbs``, the JSON Schemas and 
 ``docs/bus.md`` are generated from :data:`VERBS` (``python -m server.protocol.schema --write``).
 
 A spec names its request and reply types and goes through :mod:`server.protocol.codec` to decode and
-encode them, so it does not care how a type is decoded (a dataclass today).
+encode them, so it does not care how a type is decoded (a msgspec Struct today).
 """
 
 from __future__ import annotations

@@ -96,8 +96,20 @@ class SimLoop:
         self.rate_modes.contact_force = self.grasping.contact_force
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
-        self._pose_sites = POSE_SITES
-        self._pose_site_ids = [self.world.model.site(s).id for s in self._pose_sites]
+        self._joint_names = tuple(j.name for j in self.world.joints)
+        # Telemetry poses in one vectorised step: a site's world quaternion is its body's times the site's
+        # fixed local one (q_world = q_body * q_local = R(q_local) @ q_body), an ORU's is its body's.
+        m = self.world.model
+        site_ids = np.array([m.site(s).id for s in POSE_SITES], dtype=np.intp)
+        oru_ids = np.array([m.body(b).id for b in ORUS], dtype=np.intp)
+        self._pose_names = (*POSE_SITES, *ORUS)
+        self._pose_site_ids = site_ids
+        self._pose_oru_ids = oru_ids
+        self._pose_bodies = np.concatenate([m.site_bodyid[site_ids], oru_ids]).astype(np.intp)
+        self._pose_right = np.stack([_right_multiplication(q) for q in m.site_quat[site_ids]]
+                                    + [np.eye(4)] * len(oru_ids))
+        self._pose_buffer = np.empty((len(self._pose_names), 7))  # scratch: snapshots copy out of it
+        self._hc_quat = np.empty(4)
 
     @property
     def sim_time(self) -> float:
@@ -409,6 +421,8 @@ class SimLoop:
                 self.servos.set_loaded(group, False)
 
     def snapshot(self) -> SimState:
+        """The robot side's state now, copied out (a snapshot stays valid after the next tick). Runs at the
+        telemetry rate on the loop thread, so it copies only what telemetry carries, in a few numpy steps."""
         q = self.world.q()
         cautions = joint_limit_cautions(self.world, q)
         cautions += rate_limit_cautions(self.world, self.servos.rate_clipped)
@@ -420,20 +434,18 @@ class SimLoop:
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
         d = self.world.data
-        poses = {}
-        quat = np.empty(4)
-        for name, sid in zip(self._pose_sites, self._pose_site_ids, strict=True):
-            mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
-            poses[name] = (*d.site_xpos[sid].tolist(), *quat.tolist())
-        for obj in ORUS:
-            bid = self.world.model.body(obj).id
-            poses[obj] = (*d.xpos[bid].tolist(), *d.xquat[bid].tolist())
+        buf = self._pose_buffer
+        ns = len(self._pose_site_ids)
+        buf[:ns, :3] = d.site_xpos[self._pose_site_ids]
+        buf[ns:, :3] = d.xpos[self._pose_oru_ids]
+        np.einsum("nij,nj->ni", self._pose_right, d.xquat[self._pose_bodies], out=buf[:, 3:])
+        poses: dict[str, tuple[float, ...]] = dict(zip(self._pose_names, map(tuple, buf.tolist()), strict=True))
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)
-        mujoco.mju_mat2Quat(quat, r_hc.reshape(9))
-        poses["hc_frame"] = (*p_hc.tolist(), *quat.tolist())
+        mujoco.mju_mat2Quat(self._hc_quat, r_hc.reshape(9))
+        poses["hc_frame"] = (*p_hc.tolist(), *self._hc_quat.tolist())
         return SimState(
             sim_time=self.sim_time,
-            joint_names=tuple(j.name for j in self.world.joints),
+            joint_names=self._joint_names,
             q=q,
             qd=self.world.qd(),
             modes=dict(self.modes),
@@ -448,3 +460,12 @@ class SimLoop:
             grasped=dict(self.grasping.held),
             latched=dict(self.grasping.latched),
         )
+
+
+def _right_multiplication(s: np.ndarray) -> np.ndarray:
+    """The 4x4 matrix R with ``q * s == R @ q`` for quaternions (w, x, y, z) (Hamilton product)."""
+    w, x, y, z = s
+    return np.array([[w, -x, -y, -z],
+                     [x, w, z, -y],
+                     [y, -z, w, x],
+                     [z, y, -x, w]])

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
+import msgspec
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from server.protocol import ProtocolError, codec
+from server.protocol import ProtocolError, codec, verbs
 from server.protocol import messages as m
-from server.protocol import verbs
 
 SAMPLES = [
     m.JointSample(q=0.25, qd=-0.5),
@@ -99,8 +98,9 @@ def test_every_message_round_trips(message: object) -> None:
 
 
 def test_every_message_class_has_a_round_trip_sample() -> None:
-    classes = {obj for obj in vars(m).values() if isinstance(obj, type) and dataclasses.is_dataclass(obj)}
+    classes = {obj for obj in vars(m).values() if isinstance(obj, type) and issubclass(obj, msgspec.Struct)}
     classes.discard(m.Reply)  # flattened on the wire; tested below
+    classes.discard(m.Message)  # the base every message derives from
     # Robot verbs' requests and replies round-trip from live commands in tests/test_server/test_verbs.py.
     classes -= {t for spec in verbs.VERBS.values() if spec.served_by == "robot" for t in (spec.request, spec.reply)}
     assert classes <= {type(s) for s in SAMPLES}

@@ -7,9 +7,9 @@ import math
 import statistics
 import tomllib
 from concurrent.futures import Future
-from dataclasses import replace
 from typing import Any
 
+import msgspec
 import pytest
 
 from server.protocol import messages as m
@@ -328,7 +328,7 @@ def test_the_status_line_names_the_delay_only_when_there_is_one(rig) -> None:
     model, _, _, wall = rig
     state(model, wall_time=wall.t, link=m.LinkState())
     assert delay_status(model) == ""
-    state(model, wall_time=wall.t - 1.0, link=replace(LINK_2S, jitter_s=0.0))
+    state(model, wall_time=wall.t - 1.0, link=msgspec.structs.replace(LINK_2S, jitter_s=0.0))
     assert delay_status(model) == "**Delay:** loop 2.0 s · PREDICT"
 
 

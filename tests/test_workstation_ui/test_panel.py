@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import msgspec
 import pytest
 import viser
 from viser._gui_handles import GuiEvent
@@ -65,6 +66,6 @@ def test_refresh_shows_estop_joints_and_the_command_log(panel) -> None:
     assert view.reset.color == "orange"
     assert "rms_wrist_roll" in joint_table(model) and "+28.6 deg" in joint_table(model)
     assert "ESTOP: ok" in command_log(model)
-    model.apply_state(m.State(**{**state(estop=False).__dict__, "seq": 4, "wall_time": 2.0}))
+    model.apply_state(msgspec.structs.replace(state(estop=False), seq=4, wall_time=2.0))
     view.refresh()
     assert "clear" in view.status.content and view.reset.color == "gray"

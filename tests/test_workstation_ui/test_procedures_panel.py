@@ -6,12 +6,12 @@ task sequences"), and the step list the primary display shows."""
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import tomllib
 from concurrent.futures import Future
 from typing import Any
 
+import msgspec
 import pytest
 
 from procedures import load_library
@@ -283,7 +283,7 @@ def test_the_step_list_marks_the_current_step_confirmation_points_and_progress(s
     page = procedure_html(d)
     assert 'data-index="4" data-status="waiting"' in page and "◆ CONFIRM" in page
     assert "Inspect the worksite" in page and 'data-progress="0.800"' in page
-    telemetry(model, dataclasses.replace(run("camera_survey", "failed", 4), message="Operator inspection: refused"))
+    telemetry(model, msgspec.structs.replace(run("camera_survey", "failed", 4), message="Operator inspection: refused"))
     d = model.procedures.display()
     assert d.failed and d.steps[4].status == "failed" and "refused" in procedure_html(d)
 

@@ -4,8 +4,8 @@ and its rms_joint stream, the hand-controller gizmo's thc/rhc stream, the fly-to
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -385,5 +385,5 @@ def test_a_replaced_hc_state_keeps_the_gizmo_anchor_current(served) -> None:
     model, _ = served
     s = telemetry(model, rms="payload")
     moved = (*YAWED[:2], 5.0, *YAWED[3:])
-    model.apply_state(replace(s, seq=s.seq + 1, wall_time=s.wall_time + 1, poses={"hc_frame": moved}))
+    model.apply_state(msgspec.structs.replace(s, seq=s.seq + 1, wall_time=s.wall_time + 1, poses={"hc_frame": moved}))
     assert model.arms.gizmo.anchor == moved and model.arms.hc_active_arm() == "rms"

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -144,7 +145,7 @@ def test_a_copy_that_differs_from_the_robot_sides_listing_is_not_reviewed(robot:
 
 
 def test_an_estopped_robot_is_reviewed_estopped(robot: ProcedureRobot, review: ProcedureReview) -> None:
-    state = dataclasses.replace(robot.state, estop=True)
+    state = msgspec.structs.replace(robot.state, estop=True)
     assert isinstance(state, m.State)
     review.start(1, "camera_survey", listed("camera_survey"), state)
     status = wait_end(review)

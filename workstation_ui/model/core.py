@@ -8,7 +8,6 @@ or hand in telemetry, and :meth:`StationCore.poll` applies them at a fixed point
 
 from __future__ import annotations
 
-import dataclasses
 import queue
 import time
 from collections import deque
@@ -16,6 +15,8 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
+
+import msgspec
 
 from server.protocol import messages as msg
 from workstation_ui.model.authority import AuthorityView
@@ -208,4 +209,4 @@ def _link_matches(link: msg.LinkState, request: dict[str, float]) -> bool:
 
 def _with_link(link: msg.LinkState | None, change: dict[str, Any]) -> msg.LinkState:
     fields = {k: float(v) for k, v in change.items() if k in ("delay_up_s", "delay_down_s", "jitter_s")}
-    return dataclasses.replace(link or msg.LinkState(), **fields)
+    return msgspec.structs.replace(link or msg.LinkState(), **fields)

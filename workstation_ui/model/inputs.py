@@ -10,10 +10,11 @@ own rate (:meth:`InputHandoff.take`).
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
 from collections.abc import Callable, Iterable
+
+import msgspec
 
 from server.protocol import messages as msg
 
@@ -56,7 +57,7 @@ class InputHandoff:
         for device, sample in samples:
             if isinstance(sample, msg.MinimasterInput) and sample.grip is not None:
                 grips[device] = sample.grip
-                kept.append((device, dataclasses.replace(sample, grip=None)))
+                kept.append((device, msgspec.structs.replace(sample, grip=None)))
             else:
                 kept.append((device, sample))
         now = self._clock()
@@ -75,5 +76,5 @@ class InputHandoff:
             if not self._grips:
                 return self._samples
             grips, self._grips = self._grips, {}
-            return tuple((d, dataclasses.replace(s, grip=grips[d]) if d in grips else s)  # type: ignore[arg-type]
+            return tuple((d, msgspec.structs.replace(s, grip=grips[d]) if d in grips else s)  # type: ignore[arg-type]
                          for d, s in self._samples)
