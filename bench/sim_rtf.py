@@ -11,8 +11,10 @@ same model and state:
   streaming at 50 Hz to the left arm, the RMS in ``single_joint`` with ``rms_joint`` streaming.
 
 Per scenario: bare and full us per physics step, their ratio, and the share of the full tick spent in
-``mj_step``, publishing, the primitives and the IK, measured with perf_counter accumulators wrapped around
-those calls here (the product has none on its hot path); "rest" is everything else the tick does. Budgets
+``mj_step``, publishing (the loop thread's half; the publisher thread's work is shown beside), the
+primitives and the IK, measured with perf_counter accumulators wrapped around those calls here (the product
+has none on its hot path); "rest" is everything else the tick does (command and input drain, authority,
+the tick's own scheduling, camera slewing, video offers). Budgets
 (docs/architecture.md, "Sim time and pacing"): ratio <= 1.5 in hold and servo moves, <= 2.0 in heavy.
 Run: ``python bench/sim_rtf.py [--seconds 20] [--profile heavy]``.
 """
@@ -38,7 +40,8 @@ BUDGETS = {"hold": 1.5, "servo moves": 1.5, "heavy": 2.0}
 INPUT_HZ = 50.0
 
 
-def bare_step_seconds(loop: SimLoop, steps: int) -> float:
+def bare_step_seconds(loop: SimLoop, steps: int) -> tuple[float, float]:
+    """Wall and thread-CPU seconds per bare ``mj_step`` from the loop's current state."""
     m = loop.world.model
     d = mujoco.MjData(m)
     d.qpos[:] = loop.world.data.qpos
@@ -46,10 +49,10 @@ def bare_step_seconds(loop: SimLoop, steps: int) -> float:
     d.ctrl[:] = loop.world.data.ctrl
     d.eq_active[:] = loop.world.data.eq_active  # the same constraints (ORU latches, grasps) as the full tick
     mujoco.mj_forward(m, d)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     for _ in range(steps):
         mujoco.mj_step(m, d)
-    return (time.perf_counter() - t0) / steps
+    return (time.perf_counter() - t0) / steps, (time.thread_time() - c0) / steps
 
 
 class Timers:
@@ -111,12 +114,14 @@ def setup_heavy(node: SimNode, tick_s: float) -> Callable[[int], None]:
 
 def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bool) -> dict[str, float]:
     loop = SimLoop()
-    node = SimNode(loop, bus, Keys(), state_rate_hz=60.0)
+    # As the robot side runs it (server/app.py): the state is finished, encoded and put on a publisher thread.
+    node = SimNode(loop, bus, Keys(), state_rate_hz=60.0, publisher_thread=True)
     stream = {"hold": lambda: setup_hold(node), "servo moves": lambda: setup_servo_moves(node),
               "heavy": lambda: setup_heavy(node, tick_s)}[name]()
     timers = Timers()
     timers.wrap(loop, "_advance", "mj_step")
     timers.wrap(node, "publish_state", "publish")
+    timers.wrap(node, "_emit", "publisher thread")
     timers.wrap(loop.servos, "primitive", "primitive")
     timers.wrap(loop.rate_modes, "step", "rate modes")
     for arm, resolver in loop.rate_modes.resolvers.items():
@@ -128,11 +133,11 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
 
         profiler = cProfile.Profile()
         profiler.enable()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     for i in range(ticks):
         stream(i)
         node.step(tick_s)
-    full_wall = time.perf_counter() - t0
+    full_wall, full_cpu = time.perf_counter() - t0, time.thread_time() - c0
     if profiler is not None:
         import pstats
 
@@ -140,17 +145,17 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
         print(f"--- profile of the full tick, {name} (cumulative) ---")
         pstats.Stats(profiler).sort_stats("tottime").print_stats(18)
     steps = round(ticks * tick_s / loop.world.dt)
-    bare = bare_step_seconds(loop, steps)
     published = node.seq
-    node.close()
+    node.close()  # flushes the publisher thread before the bare run has the cores
+    bare, bare_cpu = bare_step_seconds(loop, steps)
     t = timers.seconds
     rate_modes_own = t["rate modes"] - t["ik"]  # rate resolution around the IK: twists, limits, servo drive
     shares = {"mj_step": t["mj_step"], "publish": t["publish"], "primitive": t["primitive"] + rate_modes_own,
               "ik": t["ik"]}
     shares["rest"] = full_wall - sum(shares.values())
     return {"bare": bare, "full": full_wall / steps, "rtf": ticks * tick_s / full_wall, "published": published,
+            "cpu_ratio": full_cpu / steps / bare_cpu, "share_publisher_thread": t["publisher thread"] / full_wall,
             **{f"share_{k}": v / full_wall for k, v in shares.items()},
-            **{f"per_publish_us_{k}": v / max(1, published) * 1e6 for k, v in (("publish", t["publish"]),)},
             "model": f"nq={loop.world.model.nq} nv={loop.world.model.nv} nu={loop.world.model.nu} "
                      f"ngeom={loop.world.model.ngeom} dt={loop.world.dt * 1000:.1f} ms"}
 
@@ -174,14 +179,18 @@ def main() -> None:
         bus.close()
     print(f"model: {results['hold']['model']}; {args.seconds:.0f} sim s per scenario, tick {args.tick * 1000:.0f} ms, "
           f"state at 60 Hz on a ZenohBus")
-    print(f"{'scenario':<12} {'bare us/step':>12} {'full us/step':>12} {'ratio':>6} {'budget':>6} {'RTF':>6}   "
-          f"share of the full tick: mj_step / publish / primitive / IK / rest   publish us")
+    print(f"{'scenario':<12} {'bare us/step':>12} {'full us/step':>12} {'ratio':>6} {'budget':>6} {'CPU ratio':>9} "
+          f"{'RTF':>6}   share of the full tick: mj_step / publish / primitive / IK / rest   (publisher thread)")
     for name, r in results.items():
         verdict = "ok" if r["full"] / r["bare"] <= BUDGETS[name] else "OVER"
         shares = " / ".join(f"{100 * r[f'share_{k}']:4.1f}%" for k in ("mj_step", "publish", "primitive", "ik",
                                                                       "rest"))
         print(f"{name:<12} {r['bare'] * 1e6:12.1f} {r['full'] * 1e6:12.1f} {r['full'] / r['bare']:6.2f} "
-              f"{BUDGETS[name]:6.1f} {r['rtf']:6.1f}   {shares}   {r['per_publish_us_publish']:6.0f}  {verdict}")
+              f"{BUDGETS[name]:6.1f} {r['cpu_ratio']:9.2f} {r['rtf']:6.1f}   {shares}   "
+              f"({100 * r['share_publisher_thread']:4.1f}%)  {verdict}")
+    print("ratio: wall time per physics step, full / bare; CPU ratio: the same in loop-thread CPU time (less "
+          "sensitive to other load); publish: the loop thread's half (capture, hand-off); publisher thread: "
+          "finishing, encoding and putting the state, on the other core, as a share of the full tick's wall time")
     print(f"peak RSS: {peak_rss_mib():.0f} MiB")
 
 

@@ -10,11 +10,12 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import Future
+from dataclasses import dataclass
 
 import msgspec
 
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
-from server.bridge.mapping import info_message, state_payload
+from server.bridge.mapping import encode_state, info_message, stamp, state_message
 from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, execute, lookup, station_of
 from server.bridge.video import VideoFeed, VideoSettings
 from server.link.bus import LinkedBus
@@ -25,13 +26,27 @@ from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
 from server.sim.exceptions import SimError
-from server.sim.loop import SimLoop
+from server.sim.loop import Capture, SimLoop
 from server.sim.safety import Caution
 
 _log = logging.getLogger(__name__)
 
 MAX_COMMANDS_PER_TICK = 64
 """A flood of commands is served over several ticks instead of stalling one."""
+
+
+@dataclass(frozen=True)
+class _StateJob:
+    """One state to publish: the loop's capture and the node's own fields, as they were at ``seq``."""
+
+    capture: Capture
+    extra: tuple[Caution, ...]
+    seq: int
+    authority: str | None
+    discretes: dict[str, bool]
+    pending: dict[str, object] | None
+    link: dict[str, float] | None
+    procedure: dict[str, object] | None
 
 
 class SimNode:
@@ -55,13 +70,17 @@ class SimNode:
         link: The simulated link (``link`` changes it); ``bus`` is then a :class:`LinkedBus` over it.
         link_bus: That linked bus, for its in-flight count.
         procedures: Names of the procedures the procedure service offers, for ``fts/info``.
+        publisher_thread: Finish the state snapshot, encode it and put it on a thread of its own, fed in
+            ``seq`` order from the loop thread (which then only copies what the state carries); the
+            composition root turns it on. Off, :meth:`step` has published by the time it returns, which
+            tests on a manual clock rely on.
     """
 
     def __init__(self, loop: SimLoop, bus: Bus, keys: Keys | None = None, state_rate_hz: float = 60.0,
                  clock: Callable[[], float] = time.time, video: VideoSettings | None = None,
                  monotonic: Callable[[], float] = time.monotonic, authority: AuthorityConfig | None = None,
                  link: LinkModel | None = None, link_bus: LinkedBus | None = None,
-                 procedures: tuple[str, ...] = ()) -> None:
+                 procedures: tuple[str, ...] = (), publisher_thread: bool = False) -> None:
         self.loop = loop
         self.bus = bus
         self.keys = keys or Keys()
@@ -93,6 +112,13 @@ class SimNode:
         # Handlers reach the robot side's services through this; each command gets it with its discretes.
         self._context = VerbContext(loop, authority=self.authority, video=self.video, link=link,
                                     rebuild_info=self._rebuild_info, monotonic=monotonic)
+        self._publisher: queue.SimpleQueue[_StateJob | None] | None = None
+        self._publisher_thread: threading.Thread | None = None
+        if publisher_thread:
+            self._publisher = queue.SimpleQueue()
+            self._publisher_thread = threading.Thread(target=self._publish_forever, name="state-publisher",
+                                                      daemon=True)
+            self._publisher_thread.start()
         self._subs: list[Subscription] = [
             bus.serve(self.keys.cmd_any, self._requests.put),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
@@ -264,19 +290,43 @@ class SimNode:
             self.bus.put(self.keys.command_log, codec.dumps(entry))
 
     def publish_state(self) -> None:
+        """Publishes ``fts/state`` now: takes the loop-thread half of the snapshot here and hands it, in
+        ``seq`` order, to the publisher thread (or finishes it here without one)."""
         self.seq += 1
-        snap = self.loop.snapshot()
+        capture = self.loop.capture()
         extra = list(self.video.cautions())
         if self.authority.lost is not None:
             extra.append(Caution(f"authority_lost/{self.authority.lost}", "caution",
                                  f"AUTHORITY LOST: {self.authority.lost.upper()}"))
-        if extra:
-            snap = dataclasses.replace(snap, cautions=snap.cautions + tuple(extra))
-        payload = state_payload(snap, self.seq, self.authority.holder, self._clock, self.discretes,
-                                self.authority.pending_state(self._monotonic()), self._link_state(), self.procedure)
+        job = _StateJob(capture, tuple(extra), self.seq, self.authority.holder, dict(self.discretes),
+                        self.authority.pending_state(self._monotonic()), self._link_state(), self.procedure)
+        if self._publisher is None:
+            self._emit(job)
+        else:
+            while self._publisher.qsize() > 2:  # the publisher is behind (a stalled bus): wait, keep every seq
+                time.sleep(0.001)
+            self._publisher.put(job)
+
+    def _emit(self, job: _StateJob) -> None:
+        snap = job.capture.state()
+        if job.extra:
+            snap = dataclasses.replace(snap, cautions=snap.cautions + job.extra)
+        message = state_message(snap, job.seq, job.authority, 0.0, job.discretes, job.pending, job.link,
+                                job.procedure)
+        # Stamped last, just before the put: wall_time marks publication (docs/bus.md).
+        payload = stamp(encode_state(message, snap), self._clock())
         self.bus.put(self.keys.state, payload)
         for listener in self._local_listeners:
             listener(payload)
+
+    def _publish_forever(self) -> None:
+        assert self._publisher is not None
+        while (job := self._publisher.get()) is not None:
+            try:
+                self._emit(job)
+            except Exception:  # a state that cannot go out (NaN from the physics) must not stop the others
+                self.rejected["state_unpublishable"] += 1
+                _log.exception("state %d not published", job.seq)
 
     def submit(self, verb: str, payload: bytes) -> Future[bytes]:
         """Hands a command to the node from this process without crossing the bus or the link, e.g. from
@@ -288,11 +338,15 @@ class SimNode:
         return future
 
     def add_state_listener(self, listener: Callable[[bytes], None]) -> None:
-        """Calls ``listener(state_payload)`` at every publication, on the loop thread, before the link: it
-        must only store what it gets."""
+        """Calls ``listener(state_payload)`` at every publication, on the thread that publishes (the loop
+        thread, or the publisher thread), before the link: it must only store what it gets."""
         self._local_listeners.append(listener)
 
     def close(self) -> None:
+        if self._publisher is not None and self._publisher_thread is not None:
+            self._publisher.put(None)  # after the states already queued: every one goes out, in order
+            self._publisher_thread.join()
+            self._publisher = None
         self.video.close()
         for sub in self._subs:
             sub.close()

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import re
 import types
+from functools import cache
 from typing import Annotated, Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
 import msgspec
@@ -88,8 +89,13 @@ def from_data(cls: type[T], obj: Any) -> T:
 
 
 def to_data(msg: Any) -> Any:
-    """A message (recursively) as JSON-ready plain data: dicts, lists, strings, numbers, booleans, None."""
-    return msgspec.to_builtins(msg)
+    """A message (recursively) as JSON-ready plain data: dicts, lists (tuples too), strings, numbers,
+    booleans, None; exactly what a client decoding its JSON sees.
+
+    Raises:
+        ProtocolError: As :func:`encode`.
+    """
+    return _ANY.decode(encode(msg))
 
 
 def encode(msg: Any, *, assume_finite: bool = False) -> bytes:
@@ -211,9 +217,9 @@ def _problem(what: str, tp: Any, obj: Any) -> str:
     if m := re.fullmatch(r"Object contains unknown field `(.+)`", what):
         fields = getattr(_bare(tp), "__struct_fields__", None)
         return f"unknown field {m[1]!r}" + (f" (fields: {', '.join(fields)})" if fields else "")
-    if m := re.fullmatch(r"Expected `array` of length (\d+)", what):
-        got = f", got {len(obj)}" if isinstance(obj, list) else ""
-        return f"expected {m[1]} items{got}"
+    if m := re.fullmatch(r"Expected `array` of length (\d+)(?:, got (\d+))?", what):
+        got = m[2] if m[2] is not None else len(obj) if isinstance(obj, list) else None
+        return f"expected {m[1]} items" + (f", got {got}" if got is not None else "")
     if m := re.fullmatch(r"Invalid enum value (.+)", what):
         allowed = _literal_values(tp)
         return f"{m[1]} is not one of {allowed}" if allowed else f"{m[1]} is not allowed"
@@ -253,12 +259,17 @@ def _child(tp: Any, kind: str, key: Any) -> Any:
     for member in map(_bare, members):
         origin, args = get_origin(member), get_args(member)
         if kind == "field" and isinstance(member, type) and issubclass(member, msgspec.Struct):
-            return get_type_hints(member, include_extras=True)[key]
+            return _hints(member)[key]
         if kind == "index" and origin is tuple:
             return args[0] if len(args) == 2 and args[1] is Ellipsis else args[key]
         if kind == "value" and origin is dict:
             return args[1]
     raise LookupError(f"no {kind} {key!r} in {tp!r}")
+
+
+@cache
+def _hints(cls: type) -> dict[str, Any]:
+    return get_type_hints(cls, include_extras=True)
 
 
 def _failing_key(obj: Any, value_tp: Any) -> Any:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -108,8 +109,6 @@ class SimLoop:
         self._pose_bodies = np.concatenate([m.site_bodyid[site_ids], oru_ids]).astype(np.intp)
         self._pose_right = np.stack([_right_multiplication(q) for q in m.site_quat[site_ids]]
                                     + [np.eye(4)] * len(oru_ids))
-        self._pose_buffer = np.empty((len(self._pose_names), 7))  # scratch: snapshots copy out of it
-        self._hc_quat = np.empty(4)
 
     @property
     def sim_time(self) -> float:
@@ -421,44 +420,80 @@ class SimLoop:
                 self.servos.set_loaded(group, False)
 
     def snapshot(self) -> SimState:
-        """The robot side's state now, copied out (a snapshot stays valid after the next tick). Runs at the
-        telemetry rate on the loop thread, so it copies only what telemetry carries, in a few numpy steps."""
-        q = self.world.q()
-        cautions = joint_limit_cautions(self.world, q)
-        cautions += rate_limit_cautions(self.world, self.servos.rate_clipped)
-        cautions += self.contacts.cautions()
+        """The robot side's state now, copied out (a snapshot stays valid after the next tick)."""
+        return self.capture().state()
+
+    def capture(self) -> Capture:
+        """The loop-thread half of :meth:`snapshot`: copies of what telemetry carries and the cautions that read
+        live sim objects, a few numpy copies in all. :meth:`Capture.state` finishes the snapshot on any thread
+        (the robot side's publisher thread does, off the loop thread)."""
+        cautions = self.contacts.cautions()
         for arm, teleop in self.teleop.items():
             if self.modes[arm] == "teleop":
                 cautions += teleop.cautions()
         cautions += self.rate_modes.cautions(self.modes, self.sim_time)
+        d = self.world.data
+        r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
+        return Capture(
+            loop=self, sim_time=self.sim_time, q=self.world.q(), qd=self.world.qd(),
+            rate_clipped=self.servos.rate_clipped.copy(), modes=dict(self.modes), estop=self.estop,
+            live_cautions=cautions, site_xpos=d.site_xpos[self._pose_site_ids], oru_xpos=d.xpos[self._pose_oru_ids],
+            body_quat=d.xquat[self._pose_bodies], hc_rotation=r_hc, hc_position=p_hc,
+            ptz=self.cameras.actual_deg(), light_levels=self.lights.levels(), hc=self.rate_modes.hc_state(),
+            fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
+            grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
+        )
+
+
+class Capture(NamedTuple):
+    """What :meth:`SimLoop.snapshot` needs, copied on the loop thread (:meth:`SimLoop.capture`); nothing in it
+    changes with the sim, and ``loop`` is read only for constants (joint limits, names, pose frames). A named
+    tuple: it is built at the telemetry rate on the loop thread, and a tuple is the cheapest record to build."""
+
+    loop: SimLoop
+    sim_time: float
+    q: np.ndarray
+    qd: np.ndarray
+    rate_clipped: np.ndarray
+    modes: dict[str, str]
+    estop: bool
+    live_cautions: list[Caution]  # those that read live sim objects: contacts, teleop, rate modes
+    site_xpos: np.ndarray
+    oru_xpos: np.ndarray
+    body_quat: np.ndarray
+    hc_rotation: np.ndarray
+    hc_position: np.ndarray
+    ptz: dict[str, tuple[float, float, float]]
+    light_levels: dict[str, float]
+    hc: dict[str, str | None]
+    fly_to: dict[str, object] | None
+    goals: dict[str, dict[str, object]]
+    grasped: dict[str, str | None]
+    latched: dict[str, str | None]
+
+    def state(self) -> SimState:
+        """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
+        vectorised step), safe on any thread."""
+        loop = self.loop
+        cautions = joint_limit_cautions(loop.world, self.q)
+        cautions += rate_limit_cautions(loop.world, self.rate_clipped)
+        cautions += self.live_cautions
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
-        d = self.world.data
-        buf = self._pose_buffer
-        ns = len(self._pose_site_ids)
-        buf[:ns, :3] = d.site_xpos[self._pose_site_ids]
-        buf[ns:, :3] = d.xpos[self._pose_oru_ids]
-        np.einsum("nij,nj->ni", self._pose_right, d.xquat[self._pose_bodies], out=buf[:, 3:])
-        poses: dict[str, tuple[float, ...]] = dict(zip(self._pose_names, map(tuple, buf.tolist()), strict=True))
-        r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)
-        mujoco.mju_mat2Quat(self._hc_quat, r_hc.reshape(9))
-        poses["hc_frame"] = (*p_hc.tolist(), *self._hc_quat.tolist())
+        poses_array = np.empty((len(loop._pose_names), 7))
+        ns = len(self.site_xpos)
+        poses_array[:ns, :3] = self.site_xpos
+        poses_array[ns:, :3] = self.oru_xpos
+        poses_array[:, 3:] = np.matmul(loop._pose_right, self.body_quat[:, :, None])[:, :, 0]
+        poses: dict[str, tuple[float, ...]] = dict(zip(loop._pose_names, map(tuple, poses_array.tolist()),
+                                                       strict=True))
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, self.hc_rotation.reshape(9))
+        poses["hc_frame"] = (*self.hc_position.tolist(), *quat.tolist())
         return SimState(
-            sim_time=self.sim_time,
-            joint_names=self._joint_names,
-            q=q,
-            qd=self.world.qd(),
-            modes=dict(self.modes),
-            estop=self.estop,
-            cautions=tuple(cautions),
-            ptz=self.cameras.actual_deg(),
-            light_levels=self.lights.levels(),
-            hc=self.rate_modes.hc_state(),
-            poses=poses,
-            fly_to=self.rate_modes.fly_to_state(),
-            goals=self.rate_modes.goals_state(),
-            grasped=dict(self.grasping.held),
-            latched=dict(self.grasping.latched),
+            sim_time=self.sim_time, joint_names=loop._joint_names, q=self.q, qd=self.qd, modes=self.modes,
+            estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
+            poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
         )
 
 

@@ -167,3 +167,36 @@ def test_arbitrary_json_never_escapes_as_anything_but_protocol_error(obj: object
             codec.decode(cls, json.dumps(obj).encode())
         except ProtocolError:
             pass
+
+
+def test_a_dict_value_is_named_by_its_key_and_huge_integers_are_refused_by_field() -> None:
+    bad_joint = (b'{"seq": 1, "sim_time": 0, "wall_time": 0, "mode": {}, "estop": false, '
+                 b'"joints": {"a": {"q": 1, "qd": 0}, "rms_wrist_roll": {"q": "x", "qd": 0}}}')
+    with pytest.raises(ProtocolError, match=r"State\.joints\.rms_wrist_roll\.q: expected a number, got a string"):
+        codec.decode(m.State, bad_joint)
+    with pytest.raises(ProtocolError, match=r"PdpPress\.row: integer out of range"):
+        codec.decode(m.PdpPress, b'{"station": "afd", "row": 1' + b"0" * 400 + b', "col": 0}')
+    with pytest.raises(ProtocolError, match=r"PdpPress\.col: integer out of range"):
+        codec.from_data(m.PdpPress, {"station": "afd", "row": 0, "col": -(2**70)})
+    with pytest.raises(ProtocolError, match=r"JointTarget\.q: non-finite"):
+        codec.decode(m.JointTarget, b'{"joint": "a", "q": 1' + b"0" * 400 + b"}")
+
+
+def test_parsed_data_is_validated_as_strictly_as_json() -> None:
+    with pytest.raises(ProtocolError, match=r"JointTarget\.q: expected a number, got a boolean"):
+        codec.from_data(m.JointTarget, {"joint": "a", "q": True})
+    with pytest.raises(ProtocolError, match="MoveTool.position: expected 3 items, got 2"):
+        codec.from_data(m.MoveTool, {"arm": "fts_left", "position": [0, 0], "quat": [1, 0, 0, 0]})
+    with pytest.raises(ProtocolError, match="unknown field 'x'"):
+        codec.from_data(m.Estop, {"x": 1})
+    assert codec.from_data(m.JointTarget, {"joint": "a", "q": 1}).q == 1.0  # an integer is a number
+
+
+def test_to_data_is_what_a_client_decoding_the_json_sees() -> None:
+    data = codec.to_data(m.MoveToolReply(arm="fts_left", position=(0.1, 0.2, 0.3), status="flying"))
+    assert data == {"arm": "fts_left", "position": [0.1, 0.2, 0.3], "status": "flying"}
+    assert json.loads(codec.encode(m.ReleaseReply(arm="fts_left", released=None))) == {"arm": "fts_left",
+                                                                                         "released": None}
+    with pytest.raises(ProtocolError, match=r"\$\.joints\.a\.qd"):
+        codec.encode(m.State(seq=1, sim_time=0.0, wall_time=0.0, joints={"a": m.JointSample(0.0, math.inf)},
+                             mode={}, estop=False))

@@ -90,6 +90,29 @@ def test_the_fast_state_encoder_matches_the_state_dataclass(node: SimNode) -> No
     assert fast.cw and fast.joints
 
 
+@pytest.mark.parametrize("part", ["q", "qd", "poses", "lights", "link"])
+def test_the_state_encoder_refuses_a_non_finite_number_anywhere(node: SimNode, part: str) -> None:
+    import dataclasses
+
+    from server.bridge.mapping import state_payload
+    from server.protocol import ProtocolError
+
+    snap = node.loop.snapshot()
+    link = None
+    if part in ("q", "qd"):
+        bad = getattr(snap, part).copy()
+        bad[3] = np.nan
+        snap = dataclasses.replace(snap, **{part: bad})
+    elif part == "poses":
+        snap = dataclasses.replace(snap, poses={**snap.poses, "fts_body": (0.0, np.inf, 0, 1, 0, 0, 0)})
+    elif part == "lights":
+        snap = dataclasses.replace(snap, light_levels={**snap.light_levels, "bay_flood_fwd_port": np.nan})
+    else:
+        link = {"delay_up_s": np.inf, "delay_down_s": 0.0, "jitter_s": 0.0, "loss": 0.0, "video_bps": 0.0}
+    with pytest.raises(ProtocolError, match="non-finite"):
+        state_payload(snap, 1, None, link=link)
+
+
 def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
     assert info.contract == 1
@@ -221,3 +244,32 @@ def test_move_tool_takes_a_pose_in_a_named_frame_and_grasp_verbs_reply(node: Sim
     far = send(node, "grasp", {"arm": "fts_right", "object": "oru"})
     assert not far["ok"] and "between the fingers" in far["error"]
     assert send(node, "release", {"arm": "fts_right"}) == {"ok": True, "arm": "fts_right", "released": None}
+
+
+def test_a_publisher_thread_keeps_seq_order_and_stamps_at_publication(world) -> None:
+    import threading
+
+    world.reset()
+    bus = MemoryBus()
+    got: list[tuple[m.State, str]] = []
+    bus.subscribe("fts/state", lambda s: got.append((codec.decode(m.State, s.payload),
+                                                      threading.current_thread().name)))
+    stamps: list[str] = []
+
+    def clock() -> float:
+        stamps.append(threading.current_thread().name)
+        return 1.7e9 + len(stamps)
+
+    node = SimNode(SimLoop(world), bus, Keys(), state_rate_hz=60.0, clock=clock, publisher_thread=True)
+    try:
+        for _ in range(50):
+            node.step(0.01)
+        seq = node.seq
+    finally:
+        node.close()  # flushes what is queued
+    assert [s.seq for s, _ in got] == list(range(1, seq + 1))
+    assert {thread for _, thread in got} == {"state-publisher"}
+    assert "state-publisher" in stamps, "wall_time is taken on the publisher thread, just before the put"
+    walls = [s.wall_time for s, _ in got]
+    assert walls == sorted(walls) and len(set(walls)) == len(walls)
+    assert got[-1][0].joints and got[-1][0].mode == {"fts_left": "hold", "fts_right": "hold", "rms": "hold"}
