@@ -26,7 +26,15 @@ T = TypeVar("T")
 MAX_PAYLOAD_BYTES = 256 * 1024
 """Largest message the decoder accepts; bigger ones are refused before parsing."""
 
-_ENCODER = msgspec.json.Encoder()
+def _enc_hook(obj: Any) -> Any:
+    """numpy scalars and arrays (``np.float64`` is what numpy arithmetic hands callers) as plain numbers and
+    lists, without importing numpy into the protocol package."""
+    if hasattr(obj, "dtype") and hasattr(obj, "tolist"):
+        return obj.tolist()
+    raise TypeError(f"cannot encode objects of type {type(obj).__name__}")
+
+
+_ENCODER = msgspec.json.Encoder(enc_hook=_enc_hook)
 _DECODERS: dict[Any, msgspec.json.Decoder] = {}
 _ANY = msgspec.json.Decoder()
 
@@ -82,8 +90,20 @@ def from_data(cls: type[T], obj: Any) -> T:
     """
     try:
         return msgspec.convert(obj, cls, strict=True)
+    except msgspec.ValidationError:
+        pass
+    except RecursionError:
+        raise ProtocolError("nested too deeply") from None
+    # A Python caller's data may hold numpy numbers (np.float64 is a float to the json module, not to
+    # msgspec): validate it once more as its JSON reads, which also refuses NaN and infinity.
+    try:
+        plain = to_data(obj)
+    except ProtocolError as exc:
+        raise ProtocolError(f"{_name(cls)}: {exc}") from None
+    try:
+        return msgspec.convert(plain, cls, strict=True)
     except msgspec.ValidationError as exc:
-        raise ProtocolError(_explain(exc, _name(cls), cls, lambda: obj)) from None
+        raise ProtocolError(_explain(exc, _name(cls), cls, lambda: plain)) from None
     except RecursionError:
         raise ProtocolError("nested too deeply") from None
 

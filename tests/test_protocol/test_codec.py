@@ -200,3 +200,12 @@ def test_to_data_is_what_a_client_decoding_the_json_sees() -> None:
     with pytest.raises(ProtocolError, match=r"\$\.joints\.a\.qd"):
         codec.encode(m.State(seq=1, sim_time=0.0, wall_time=0.0, joints={"a": m.JointSample(0.0, math.inf)},
                              mode={}, estop=False))
+
+
+def test_numpy_numbers_encode_as_plain_json_and_a_numpy_nan_is_refused() -> None:
+    import numpy as np
+
+    assert json.loads(codec.dumps({"q": np.float64(0.5), "v": np.arange(3), "n": np.int64(2)})) == {
+        "q": 0.5, "v": [0, 1, 2], "n": 2}
+    with pytest.raises(ProtocolError, match="non-finite"):
+        codec.dumps({"quat": [1.0, np.float64("nan")]})

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import tomllib
 
+import msgspec
 import pytest
 
 from server.protocol import Keys, MemoryBus, codec
@@ -37,7 +38,7 @@ def telemetry(seq: int = 1, **extra) -> m.State:
                 mode={"fts_left": "hold", "fts_right": "teleop", "rms": "hold"}, estop=False)
     state = m.State(**base)
     for key, value in extra.items():  # cameras / lights arrive with the robot-side video work
-        object.__setattr__(state, key, value)
+        state = msgspec.structs.replace(state, **{key: value})
     return state
 
 
