@@ -180,17 +180,20 @@ def main() -> None:
     print(f"model: {results['hold']['model']}; {args.seconds:.0f} sim s per scenario, tick {args.tick * 1000:.0f} ms, "
           f"state at 60 Hz on a ZenohBus")
     print(f"{'scenario':<12} {'bare us/step':>12} {'full us/step':>12} {'ratio':>6} {'budget':>6} {'CPU ratio':>9} "
-          f"{'RTF':>6}   share of the full tick: mj_step / publish / primitive / IK / rest   (publisher thread)")
+          f"{'/in-tick':>8} {'RTF':>6}   share of the full tick: mj_step / publish / primitive / IK / rest   "
+          "(publisher thread)")
     for name, r in results.items():
         verdict = "ok" if r["full"] / r["bare"] <= BUDGETS[name] else "OVER"
         shares = " / ".join(f"{100 * r[f'share_{k}']:4.1f}%" for k in ("mj_step", "publish", "primitive", "ik",
                                                                       "rest"))
         print(f"{name:<12} {r['bare'] * 1e6:12.1f} {r['full'] * 1e6:12.1f} {r['full'] / r['bare']:6.2f} "
-              f"{BUDGETS[name]:6.1f} {r['cpu_ratio']:9.2f} {r['rtf']:6.1f}   {shares}   "
+              f"{BUDGETS[name]:6.1f} {r['cpu_ratio']:9.2f} {1 / r['share_mj_step']:8.2f} {r['rtf']:6.1f}   {shares}   "
               f"({100 * r['share_publisher_thread']:4.1f}%)  {verdict}")
     print("ratio: wall time per physics step, full / bare; CPU ratio: the same in loop-thread CPU time (less "
-          "sensitive to other load); publish: the loop thread's half (capture, hand-off); publisher thread: "
-          "finishing, encoding and putting the state, on the other core, as a share of the full tick's wall time")
+          "sensitive to other load);\n/in-tick: full / the mj_step time inside it (same moments, so the least "
+          "sensitive to load, but blind to what the tick costs mj_step in cache misses);\npublish: the loop "
+          "thread's half (capture, hand-off); publisher thread: finishing, encoding and putting the state, on the "
+          "other core,\nas a share of the full tick's wall time")
     print(f"peak RSS: {peak_rss_mib():.0f} MiB")
 
 
