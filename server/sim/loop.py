@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -96,8 +97,18 @@ class SimLoop:
         self.rate_modes.contact_force = self.grasping.contact_force
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
-        self._pose_sites = POSE_SITES
-        self._pose_site_ids = [self.world.model.site(s).id for s in self._pose_sites]
+        self._joint_names = tuple(j.name for j in self.world.joints)
+        # Telemetry poses in one vectorised step: a site's world quaternion is its body's times the site's
+        # fixed local one (q_world = q_body * q_local = R(q_local) @ q_body), an ORU's is its body's.
+        m = self.world.model
+        site_ids = np.array([m.site(s).id for s in POSE_SITES], dtype=np.intp)
+        oru_ids = np.array([m.body(b).id for b in ORUS], dtype=np.intp)
+        self._pose_names = (*POSE_SITES, *ORUS)
+        self._pose_site_ids = site_ids
+        self._pose_oru_ids = oru_ids
+        self._pose_bodies = np.concatenate([m.site_bodyid[site_ids], oru_ids]).astype(np.intp)
+        self._pose_right = np.stack([_right_multiplication(q) for q in m.site_quat[site_ids]]
+                                    + [np.eye(4)] * len(oru_ids))
 
     @property
     def sim_time(self) -> float:
@@ -409,42 +420,87 @@ class SimLoop:
                 self.servos.set_loaded(group, False)
 
     def snapshot(self) -> SimState:
-        q = self.world.q()
-        cautions = joint_limit_cautions(self.world, q)
-        cautions += rate_limit_cautions(self.world, self.servos.rate_clipped)
-        cautions += self.contacts.cautions()
+        """The robot side's state now, copied out (a snapshot stays valid after the next tick)."""
+        return self.capture().state()
+
+    def capture(self) -> Capture:
+        """The loop-thread half of :meth:`snapshot`: copies of what telemetry carries and the cautions that read
+        live sim objects, a few numpy copies in all. :meth:`Capture.state` finishes the snapshot on any thread
+        (the robot side's publisher thread does, off the loop thread)."""
+        cautions = self.contacts.cautions()
         for arm, teleop in self.teleop.items():
             if self.modes[arm] == "teleop":
                 cautions += teleop.cautions()
         cautions += self.rate_modes.cautions(self.modes, self.sim_time)
+        d = self.world.data
+        r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
+        return Capture(
+            loop=self, sim_time=self.sim_time, q=self.world.q(), qd=self.world.qd(),
+            rate_clipped=self.servos.rate_clipped.copy(), modes=dict(self.modes), estop=self.estop,
+            live_cautions=cautions, site_xpos=d.site_xpos[self._pose_site_ids], oru_xpos=d.xpos[self._pose_oru_ids],
+            body_quat=d.xquat[self._pose_bodies], hc_rotation=r_hc, hc_position=p_hc,
+            ptz=self.cameras.actual_deg(), light_levels=self.lights.levels(), hc=self.rate_modes.hc_state(),
+            fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
+            grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
+        )
+
+
+class Capture(NamedTuple):
+    """What :meth:`SimLoop.snapshot` needs, copied on the loop thread (:meth:`SimLoop.capture`); nothing in it
+    changes with the sim, and ``loop`` is read only for constants (joint limits, names, pose frames). A named
+    tuple: it is built at the telemetry rate on the loop thread, and a tuple is the cheapest record to build."""
+
+    loop: SimLoop
+    sim_time: float
+    q: np.ndarray
+    qd: np.ndarray
+    rate_clipped: np.ndarray
+    modes: dict[str, str]
+    estop: bool
+    live_cautions: list[Caution]  # those that read live sim objects: contacts, teleop, rate modes
+    site_xpos: np.ndarray
+    oru_xpos: np.ndarray
+    body_quat: np.ndarray
+    hc_rotation: np.ndarray
+    hc_position: np.ndarray
+    ptz: dict[str, tuple[float, float, float]]
+    light_levels: dict[str, float]
+    hc: dict[str, str | None]
+    fly_to: dict[str, object] | None
+    goals: dict[str, dict[str, object]]
+    grasped: dict[str, str | None]
+    latched: dict[str, str | None]
+
+    def state(self) -> SimState:
+        """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
+        vectorised step), safe on any thread."""
+        loop = self.loop
+        cautions = joint_limit_cautions(loop.world, self.q)
+        cautions += rate_limit_cautions(loop.world, self.rate_clipped)
+        cautions += self.live_cautions
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
-        d = self.world.data
-        poses = {}
+        poses_array = np.empty((len(loop._pose_names), 7))
+        ns = len(self.site_xpos)
+        poses_array[:ns, :3] = self.site_xpos
+        poses_array[ns:, :3] = self.oru_xpos
+        poses_array[:, 3:] = np.matmul(loop._pose_right, self.body_quat[:, :, None])[:, :, 0]
+        poses: dict[str, tuple[float, ...]] = dict(zip(loop._pose_names, map(tuple, poses_array.tolist()),
+                                                       strict=True))
         quat = np.empty(4)
-        for name, sid in zip(self._pose_sites, self._pose_site_ids, strict=True):
-            mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
-            poses[name] = (*d.site_xpos[sid].tolist(), *quat.tolist())
-        for obj in ORUS:
-            bid = self.world.model.body(obj).id
-            poses[obj] = (*d.xpos[bid].tolist(), *d.xquat[bid].tolist())
-        r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)
-        mujoco.mju_mat2Quat(quat, r_hc.reshape(9))
-        poses["hc_frame"] = (*p_hc.tolist(), *quat.tolist())
+        mujoco.mju_mat2Quat(quat, self.hc_rotation.reshape(9))
+        poses["hc_frame"] = (*self.hc_position.tolist(), *quat.tolist())
         return SimState(
-            sim_time=self.sim_time,
-            joint_names=tuple(j.name for j in self.world.joints),
-            q=q,
-            qd=self.world.qd(),
-            modes=dict(self.modes),
-            estop=self.estop,
-            cautions=tuple(cautions),
-            ptz=self.cameras.actual_deg(),
-            light_levels=self.lights.levels(),
-            hc=self.rate_modes.hc_state(),
-            poses=poses,
-            fly_to=self.rate_modes.fly_to_state(),
-            goals=self.rate_modes.goals_state(),
-            grasped=dict(self.grasping.held),
-            latched=dict(self.grasping.latched),
+            sim_time=self.sim_time, joint_names=loop._joint_names, q=self.q, qd=self.qd, modes=self.modes,
+            estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
+            poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
         )
+
+
+def _right_multiplication(s: np.ndarray) -> np.ndarray:
+    """The 4x4 matrix R with ``q * s == R @ q`` for quaternions (w, x, y, z) (Hamilton product)."""
+    w, x, y, z = s
+    return np.array([[w, -x, -y, -z],
+                     [x, w, z, -y],
+                     [y, -z, w, x],
+                     [z, y, -x, w]])
