@@ -37,6 +37,7 @@ TARGET_HZ = 0.03
 AMPLITUDE_M = 0.08
 REACTION_S = 0.3
 DT = 0.01
+TICK_HZ = round(1 / DT)
 
 
 def body_y(state_pose: dict, tool: str = "fts_left_tool") -> float:
@@ -98,9 +99,10 @@ def run_case(world, loop_delay: float, gain: float, use_predictor: bool, seconds
             "saturated": saturated / max(1, steps), "stable": stable, "resyncs": h.pred.resyncs, "wall": wall}
 
 
-def free_space_prediction(world, loop_delay: float) -> tuple[float, float, float]:  # noqa: ANN001
+def free_space_prediction(world, loop_delay: float) -> dict[str, float]:  # noqa: ANN001
     """A 3 s THC push, then release: the predictor's tool position for robot time t + T_up, made at t,
-    against where the tool really was then. Returns (max, RMS, travel) in metres."""
+    against where the tool really was then. Returns max, RMS and travel in metres, and what a predictor
+    step costs without and with a re-sync (mean and max, s)."""
     h = DelayedRobot(world, loop_delay / 2, loop_delay / 2)
     h.command("mode", {"arm": "fts_left", "mode": "cartesian"})
     h.run(loop_delay + 1.0)
@@ -128,7 +130,10 @@ def free_space_prediction(world, loop_delay: float) -> tuple[float, float, float
         errors.append(float(np.linalg.norm(p_pred - data.site_xpos[sid])))
         positions.append(data.site_xpos[sid].copy())
     travel = float(np.linalg.norm(positions[-1] - positions[0]))
-    return max(errors), float(np.sqrt(np.mean(np.square(errors)))), travel
+    return {"max": max(errors), "rms": float(np.sqrt(np.mean(np.square(errors)))), "travel": travel,
+            "step_mean": float(np.mean(h.step_s)), "step_max": max(h.step_s),
+            "resync_mean": float(np.mean(h.resync_s)) if h.resync_s else math.nan,
+            "resync_max": max(h.resync_s, default=math.nan), "resyncs": len(h.resync_s)}
 
 
 def main() -> None:
@@ -157,9 +162,14 @@ def main() -> None:
         print(f"T = {delay:.0f} s: lag-removed RMS / the {delays[0]:.0f} s case: without predictor "
               f"{without / base:.2f}, with predictor {with_ / base:.2f}")
     for delay in delays[1:]:
-        worst, rms, travel = free_space_prediction(world, delay)
+        f = free_space_prediction(world, delay)
         print(f"predictor tool-position error one delay ahead (T = {delay:.0f} s, free-space push of "
-              f"{travel * 100:.0f} cm): max {worst * 1000:.1f} mm, RMS {rms * 1000:.1f} mm")
+              f"{f['travel'] * 100:.0f} cm): max {f['max'] * 1000:.1f} mm, RMS {f['rms'] * 1000:.1f} mm "
+              f"(goal at 2 s: <= 10 mm max, <= 5 mm RMS)")
+        print(f"  predictor cost: a step of {1000 // TICK_HZ} ms (the station's 30 Hz step covers 33 ms) "
+              f"{f['step_mean'] * 1e3:.2f} ms mean, "
+              f"{f['step_max'] * 1e3:.2f} ms max; re-sync with its replay of one round trip "
+              f"{f['resync_mean'] * 1e3:.1f} ms mean, {f['resync_max'] * 1e3:.1f} ms max ({f['resyncs']} re-syncs)")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""Telemetry fan-out: ``fts/state`` latency and the sim's real-time ratio with 1, 10 and 50 remote subscribers.
+"""Telemetry fan-out: ``fts/state`` latency and the sim's real-time ratio with 1, 10, 50 and 200 remote
+subscribers, and with 4 workstations attached at once.
 
 For each subscriber count N, two phases run in one go, on loopback TCP, at the same rate and payload size:
 1. sim: the robot side (``RobotSide`` on a ``ZenohBus`` listening on a free ``tcp/127.0.0.1`` port, scouting
@@ -11,8 +12,16 @@ and, after the phase, the latency ``receive time - wall_time`` (one machine, one
 the pooled p50/p99/max over all sessions, samples received against expected (puts x sessions), and the CPU
 of the publishing and subscribing processes; per N the ratio sim/raw and the sim's real-time factor
 (``RobotSide.real_time_factor``: sim time advanced over wall time while the loop ran). Video is off, so the
-robot side does telemetry, physics and safety only. Run:
-``python bench/fanout.py [--seconds 5] [--counts 1,10,50] [--procs 10]``.
+robot side does telemetry, physics and safety only.
+
+Stations phase (``--stations 4``): the sim phase with, instead of bare subscribers, that many real
+workstations (``workstation_ui.app.Station``: panel model, refresh, input, predictor threads and its viser
+server, no browser, video overlay off), one per process, each on its own Zenoh session connected to the
+robot side; each process also records the arrival of every ``fts/state`` sample on that station's session,
+so latency is measured while the station's threads load its process. Its raw phase is one plain subscriber
+in each of as many processes. Per station it prints the predictor's step cost (the HEALTH row) and how many
+of its panel refreshes failed. Run:
+``python bench/fanout.py [--seconds 5] [--counts 1,10,50,200] [--procs 10] [--stations 4]``.
 """
 
 from __future__ import annotations
@@ -29,7 +38,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
@@ -54,10 +63,14 @@ def cpu_seconds(who: int) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def free_endpoint() -> str:
+def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        return int(s.getsockname()[1])
+
+
+def free_endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 def layout(sessions: int, max_procs: int) -> list[int]:
@@ -104,12 +117,50 @@ def subscriber(endpoint: str, key: str, sessions: int) -> None:
           flush=True)
 
 
-class Child:
-    """One subscriber process, with its stdout read on a thread so that every wait has a timeout."""
+def station_process(endpoint: str, key: str, port: int, station_id: str) -> None:
+    """Child process: one workstation on its own session connected to ``endpoint``, and a recorder of the
+    arrival of every sample on ``key`` on that same session."""
+    import zenoh
 
-    def __init__(self, endpoint: str, key: str, sessions: int) -> None:
+    from server.protocol.bus import Sample
+    from workstation_ui.app import Station, StationSettings
+
+    zenoh.init_log_from_env_or("error")
+    received: list[tuple[float, bytes]] = []
+
+    def on_sample(sample: Sample) -> None:
+        received.append((time.time(), sample.payload))
+
+    bus = ZenohBus(ZenohSettings(connect=(endpoint,)))
+    station = Station(bus, StationSettings(station_id=station_id, port=port, video_overlay=False))
+    try:
+        recorder = bus.subscribe(key, on_sample)
+        station.start()
+        print("ready", flush=True)
+        cpu0, t0 = cpu_seconds(resource.RUSAGE_SELF), time.monotonic()
+        sys.stdin.readline()
+        cpu, wall = cpu_seconds(resource.RUSAGE_SELF) - cpu0, time.monotonic() - t0
+        recorder.close()
+        cost = station.predict_cost
+        extra = {"station": station_id, "predict_mean_ms": cost.mean_s * 1e3, "predict_max_ms": cost.max_s * 1e3,
+                 "predict_steps": cost.count, "resyncs": station.predictor.resyncs,
+                 "loop_failures": sum(loop.failures for loop in station.loops), "bad_states": station.bad_states,
+                 "state_seen": station.model.state is not None}
+    finally:
+        station.stop()
+        bus.close()
+    latencies = [[now - json.loads(payload)["wall_time"] for now, payload in received]]
+    print(json.dumps({"sessions": latencies, "cpu_s": cpu, "wall_s": wall, "peak_rss_mib": peak_rss_mib(),
+                      "stations": [extra]}), flush=True)
+
+
+class Child:
+    """One subscriber (or station) process, with its stdout read on a thread so that every wait has a
+    timeout."""
+
+    def __init__(self, argv: list[str], sessions: int) -> None:
         self.sessions = sessions
-        self.proc = subprocess.Popen([sys.executable, __file__, "--sub", endpoint, key, str(sessions)],
+        self.proc = subprocess.Popen([sys.executable, __file__, *argv],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         self._lines: queue.Queue[str | None] = queue.Queue()
         threading.Thread(target=self._pump, name=f"fanout-child-{self.proc.pid}", daemon=True).start()
@@ -147,13 +198,22 @@ class Child:
             self.proc.wait()
 
 
+def subscriber_argv(endpoint: str, key: str, per_proc: list[int]) -> list[tuple[list[str], int]]:
+    return [(["--sub", endpoint, key, str(n)], n) for n in per_proc]
+
+
+def station_argv(endpoint: str, key: str, stations: int) -> list[tuple[list[str], int]]:
+    return [(["--station", endpoint, key, str(free_port()), f"bench{i}"], 1) for i in range(stations)]
+
+
 @contextmanager
-def subscribers(endpoint: str, key: str, per_proc: list[int]) -> Iterator[list[Child]]:
-    """Starts the subscriber processes and waits until each has declared all its sessions' subscribers."""
+def subscribers(argvs: list[tuple[list[str], int]]) -> Iterator[list[Child]]:
+    """Starts the subscriber (or station) processes and waits until each has declared all its sessions'
+    subscribers."""
     children: list[Child] = []
     try:
-        for n in per_proc:
-            children.append(Child(endpoint, key, n))
+        for argv, n in argvs:
+            children.append(Child(argv, n))
         deadline = time.monotonic() + READY_TIMEOUT_S
         for child in children:
             line = child.line(deadline)
@@ -167,19 +227,22 @@ def subscribers(endpoint: str, key: str, per_proc: list[int]) -> Iterator[list[C
             child.reap()
 
 
-def collect(children: list[Child]) -> tuple[list[list[float]], float, float]:
-    """Stops the subscribers; returns per-session latencies (s), their CPU (core-seconds) and max peak RSS."""
+def collect(children: list[Child]) -> tuple[list[list[float]], float, float, list[dict]]:
+    """Stops the subscribers; returns per-session latencies (s), their CPU (core-seconds), max peak RSS and
+    what station processes report of their stations."""
     for child in children:
         child.signal_stop()
     deadline = time.monotonic() + RESULT_TIMEOUT_S
     sessions: list[list[float]] = []
+    stations: list[dict] = []
     cpu = rss = 0.0
     for child in children:
         result = json.loads(child.line(deadline))
         sessions.extend(result["sessions"])
+        stations.extend(result.get("stations", []))
         cpu += result["cpu_s"]
         rss = max(rss, result["peak_rss_mib"])
-    return sessions, cpu, rss
+    return sessions, cpu, rss, stations
 
 
 # --- phases ---------------------------------------------------------------------------------------------------
@@ -195,6 +258,7 @@ class Phase:
     pub_cpu_s: float
     sub_cpu_s: float
     sub_rss_mib: float
+    stations: list[dict] = field(default_factory=list)  # what each station process reported
 
     @property
     def received(self) -> int:
@@ -241,7 +305,9 @@ class CountingBus(ZenohBus):
         super().put(key, payload, attachment)
 
 
-def sim_phase(per_proc: list[int], seconds: float) -> SimRun:
+def sim_phase(argvs: Callable[[str], list[tuple[list[str], int]]], seconds: float,
+              name: str = "sim fts/state") -> SimRun:
+    """The robot side publishing to the processes ``argvs(endpoint)`` describes."""
     from fts_workstation.robot import build_robot_side
     from server.app import RobotSideSettings
     from server.bridge.video import VideoSettings
@@ -253,7 +319,7 @@ def sim_phase(per_proc: list[int], seconds: float) -> SimRun:
         # that the fan-out is being measured on, and with no station routing cameras it renders nothing.
         side = build_robot_side(bus, RobotSideSettings(state_rate_hz=RATE_HZ, video=VideoSettings(rate_hz=0.0)))
         assert side.node.keys.state == STATE_KEY
-        with subscribers(endpoint, STATE_KEY, per_proc) as children:
+        with subscribers(argvs(endpoint)) as children:
             time.sleep(SETTLE_S)
             cpu0, t0 = cpu_seconds(resource.RUSAGE_SELF), time.monotonic()
             side.start()
@@ -263,11 +329,11 @@ def sim_phase(per_proc: list[int], seconds: float) -> SimRun:
                 side.stop()
             wall, pub_cpu = time.monotonic() - t0, cpu_seconds(resource.RUSAGE_SELF) - cpu0
             time.sleep(DRAIN_S)
-            sessions, sub_cpu, rss = collect(children)
+            sessions, sub_cpu, rss, stations = collect(children)
     finally:
         bus.close()
     size = int(sum(bus.sizes) / max(1, len(bus.sizes)))
-    phase = Phase("sim fts/state", sessions, len(bus.sizes), size, wall, pub_cpu, sub_cpu, rss)
+    phase = Phase(name, sessions, len(bus.sizes), size, wall, pub_cpu, sub_cpu, rss, stations)
     return SimRun(phase, side.real_time_factor, side.sim_elapsed, side.wall_elapsed, side.dropped_s)
 
 
@@ -280,7 +346,7 @@ def raw_phase(per_proc: list[int], seconds: float, size: int) -> Phase:
         pub = session.declare_publisher(RAW_KEY, congestion_control=zenoh.CongestionControl.DROP, express=True)
         overhead = len(raw_payload(time.time(), ""))
         pad = "x" * max(0, size - overhead)
-        with subscribers(endpoint, RAW_KEY, per_proc) as children:
+        with subscribers(subscriber_argv(endpoint, RAW_KEY, per_proc)) as children:
             time.sleep(SETTLE_S)
             stop = threading.Event()
             sizes: list[int] = []
@@ -305,7 +371,7 @@ def raw_phase(per_proc: list[int], seconds: float, size: int) -> Phase:
                 thread.join(timeout=5.0)
             wall, pub_cpu = time.monotonic() - t0, cpu_seconds(resource.RUSAGE_SELF) - cpu0
             time.sleep(DRAIN_S)
-            sessions, sub_cpu, rss = collect(children)
+            sessions, sub_cpu, rss, _ = collect(children)
         pub.undeclare()
     finally:
         session.close()
@@ -334,47 +400,77 @@ def ratio(a: float, b: float) -> float:
     return a / b if b > 0 else float("nan")
 
 
+def print_stations(phase: Phase) -> None:
+    for st in phase.stations:
+        print(f"  station {st['station']}: predictor step {st['predict_mean_ms']:.2f} ms mean, "
+              f"{st['predict_max_ms']:.1f} ms max ({st['predict_steps']} steps, {st['resyncs']} re-syncs); "
+              f"thread failures {st['loop_failures']}, bad states {st['bad_states']}, "
+              f"telemetry {'seen' if st['state_seen'] else 'NOT SEEN'}")
+
+
+def compare(sim: SimRun, raw: Phase) -> None:
+    print(f"  ratio sim/raw: p50 {ratio(sim.phase.p(50), raw.p(50)):.2f}  "
+          f"p99 {ratio(sim.phase.p(99), raw.p(99)):.2f}  (budget <= 1.5, ARCHITECTURE.md s.8)")
+    print(f"  sim real-time factor {sim.real_time_factor:.3f} (sim {sim.sim_s:.3f} s over loop wall "
+          f"{sim.loop_wall_s:.3f} s, {sim.dropped_s:.3f} s dropped by catch-up); load avg "
+          f"{os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=5.0, help="publishing time per phase, s")
-    parser.add_argument("--counts", default="1,10,50", help="subscriber session counts, comma-separated")
+    parser.add_argument("--counts", default="1,10,50,200", help="subscriber session counts, comma-separated")
     parser.add_argument("--procs", type=int, default=10, help="at most this many subscriber processes")
+    parser.add_argument("--stations", type=int, default=4, help="workstations attached at once (0: no phase)")
     parser.add_argument("--sub", nargs=3, metavar=("ENDPOINT", "KEY", "SESSIONS"), help=argparse.SUPPRESS)
+    parser.add_argument("--station", nargs=4, metavar=("ENDPOINT", "KEY", "PORT", "ID"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.sub:
         subscriber(args.sub[0], args.sub[1], int(args.sub[2]))
         return
+    if args.station:
+        station_process(args.station[0], args.station[1], int(args.station[2]), args.station[3])
+        return
     counts = [int(c) for c in args.counts.split(",") if c.strip()]
-    if not counts or min(counts) < 1 or args.procs < 1 or args.seconds <= 0:
-        parser.error("--counts must be positive integers, --procs >= 1 and --seconds > 0")
+    if min(counts, default=1) < 1 or not (counts or args.stations) or args.procs < 1 or args.seconds <= 0 \
+            or args.stations < 0:
+        parser.error("--counts must be positive integers, --procs >= 1, --stations >= 0 and --seconds > 0")
 
     print(f"fts/state fan-out on tcp/127.0.0.1 (peer mode, scouting off), {RATE_HZ:.0f} Hz, "
           f"{args.seconds:g} s per phase, {os.cpu_count()} cores")
     print(f"layout: N subscriber sessions spread over min(N, {args.procs}) processes (--procs {args.procs})")
-    rows: list[tuple[int, int, SimRun, Phase]] = []
+    rows: list[tuple[str, int, SimRun, Phase]] = []
     for n in counts:
         per_proc = layout(n, args.procs)
         print(f"\nN = {n}: {n} subscriber session(s) in {len(per_proc)} process(es), "
               f"sessions per process {'/'.join(map(str, per_proc))}")
-        sim = sim_phase(per_proc, args.seconds)
+        sim = sim_phase(lambda endpoint, per_proc=per_proc: subscriber_argv(endpoint, STATE_KEY, per_proc),
+                        args.seconds)
         print_phase(sim.phase)
         raw = raw_phase(per_proc, args.seconds, sim.phase.payload_bytes)
         print_phase(raw)
-        print(f"  ratio sim/raw: p50 {ratio(sim.phase.p(50), raw.p(50)):.2f}  "
-              f"p99 {ratio(sim.phase.p(99), raw.p(99)):.2f}  (budget <= 1.5, ARCHITECTURE.md s.8)")
-        print(f"  sim real-time factor {sim.real_time_factor:.3f} (sim {sim.sim_s:.3f} s over loop wall "
-              f"{sim.loop_wall_s:.3f} s, {sim.dropped_s:.3f} s dropped by catch-up); load avg "
-              f"{os.getloadavg()[0]:.2f}")
-        rows.append((n, len(per_proc), sim, raw))
+        compare(sim, raw)
+        rows.append((str(n), len(per_proc), sim, raw))
+    if args.stations:
+        k = args.stations
+        print(f"\n{k} stations attached at once: one workstation (panel model, refresh, inputs, predictor, "
+              f"viser; no browser) per process, latency recorded on each station's session")
+        sim = sim_phase(lambda endpoint: station_argv(endpoint, STATE_KEY, k), args.seconds, "sim, stations")
+        print_phase(sim.phase)
+        print_stations(sim.phase)
+        raw = raw_phase(layout(k, k), args.seconds, sim.phase.payload_bytes)
+        print_phase(raw)
+        compare(sim, raw)
+        rows.append((f"{k} st", k, sim, raw))
 
-    print("\nsummary (ms; lost = expected - received over all sessions)")
-    print(f"{'N':>4} {'procs':>5}  {'sim p50':>8} {'sim p99':>8} {'raw p50':>8} {'raw p99':>8}  "
-          f"{'p50 x':>6} {'p99 x':>6}  {'sim lost':>9} {'raw lost':>9}  {'RTF':>6}")
+    print("\nsummary (ms; lost = expected - received over all sessions; N st: that many stations)")
+    print(f"{'N':>5} {'procs':>5}  {'sim p50':>8} {'sim p99':>8} {'raw p50':>8} {'raw p99':>8}  "
+          f"{'p50 x':>6} {'p99 x':>6}  {'sim lost':>11} {'raw lost':>11}  {'RTF':>6}")
     for n, procs, sim, raw in rows:
         s = sim.phase
-        print(f"{n:4d} {procs:5d}  {s.p(50):8.3f} {s.p(99):8.3f} {raw.p(50):8.3f} {raw.p(99):8.3f}  "
+        print(f"{n:>5} {procs:5d}  {s.p(50):8.3f} {s.p(99):8.3f} {raw.p(50):8.3f} {raw.p(99):8.3f}  "
               f"{ratio(s.p(50), raw.p(50)):6.2f} {ratio(s.p(99), raw.p(99)):6.2f}  "
-              f"{s.expected - s.received:4d}/{s.expected:<4d} {raw.expected - raw.received:4d}/{raw.expected:<4d}  "
+              f"{s.expected - s.received:5d}/{s.expected:<5d} {raw.expected - raw.received:5d}/{raw.expected:<5d}  "
               f"{sim.real_time_factor:6.3f}")
     print(f"peak RSS: bench process {peak_rss_mib():.0f} MiB")
 

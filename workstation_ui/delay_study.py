@@ -5,6 +5,7 @@ time and reproducibly. The live system uses :mod:`server.link` on the bus instea
 
 from __future__ import annotations
 
+import time
 from collections import Counter, deque
 from collections.abc import Callable
 from typing import Any
@@ -48,6 +49,10 @@ class DelayedRobot:
         self.truth: list[tuple[float, np.ndarray]] = []
         self.discretes: dict[str, bool] = {}
         self.refused: Counter[str] = Counter()
+        self.step_s: list[float] = []
+        """Wall time of each predictor step that did not re-synchronise (s)."""
+        self.resync_s: list[float] = []
+        """Wall time of each predictor step that re-synchronised: the re-sync and its replay (s)."""
         self.delayed: msg.State = self._publish()
 
     def command(self, verb: str, body: dict[str, Any], *, predicted: bool = True) -> None:
@@ -111,7 +116,9 @@ class DelayedRobot:
                 self.delayed = self._down.popleft()[1]
                 self.pred.on_state(self.delayed)
             if predict:
+                resyncs, start = self.pred.resyncs, time.perf_counter()
                 self.pred.step(now=self.t)
+                (self.step_s if self.pred.resyncs == resyncs else self.resync_s).append(time.perf_counter() - start)
             if each is not None:
                 each()
 

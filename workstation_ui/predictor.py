@@ -3,18 +3,22 @@ operator sees now where the robot will be once those commands arrive (seed DIGES
 Staunton: predictive displays; Sheridan's and Bejczy's phantom robot; ARCHITECTURE.md section 7).
 
 - The model is the robot side's own sim core (:class:`server.sim.SimLoop`: modes, teleop, mink rate
-  resolution, rate limits) with the plant replaced by a first-order model of each position servo
-  (time constant ``kv / kp`` from control.toml) on the kinematics: no contact dynamics, microseconds a
-  step. It runs at *robot time* ``now + delay_up``: a command sent now is applied now, which is when the
-  robot will apply it, so the phantom leads the delayed telemetry by one round trip during motion and the
-  two coincide at rest once the last command's effect has come back.
+  resolution, rate limits, and the plant: the PD position servos on the real arm inertia, the RMS giving
+  under an FTS arm's reaction) with contact detection off (:class:`FreeSpaceLoop`): the station cannot
+  know contacts, and they are most of a physics step's cost. It runs at *robot time* ``now + delay_up``: a
+  command sent now is applied now, which is when the robot will apply it, so the phantom leads the delayed
+  telemetry by one round trip during motion and the two coincide at rest once the last command's effect
+  has come back.
 - Every delayed telemetry sample (time-tagged with the robot's publication ``wall_time``) is compared
   with what the predictor said for that instant. If they disagree by more than a tolerance (an
   unmodelled disturbance, a command from another station, a refusal), or every ``resync_interval_s``,
   the predictor re-synchronises: it restarts from the sample and replays every command and input the
   station sent since, each at its arrival time (sent + delay_up), and re-applies the station's joint
-  targets the sample was still moving toward (targets are not in telemetry). So it recovers within one
-  downlink delay of the disturbance's first sample.
+  targets the sample was still moving toward (targets are not in telemetry). Neither are the servo
+  setpoints nor the rate modes' shaped twist: the seed puts each setpoint where the PD law says it must be
+  for the sampled motion (position, rate, and the acceleration from the previous sample) and gives each
+  resolved-rate arm the twist its joints are moving at, so a re-sync mid-motion neither jerks nor stalls
+  the prediction. So it recovers within one downlink delay of the disturbance's first sample.
 - Commands and inputs go through the robot side's own dispatch (:func:`server.bridge.verbs.execute`,
   ``INPUT_APPLY``): the same decoding, validation and contingency-enable check. Verbs whose spec is not
   ``predicted`` (cameras, lights, the link, authority, video) change nothing it models and are skipped; what
@@ -47,7 +51,7 @@ from server.protocol import messages as msg
 from server.protocol.errors import ProtocolError
 from server.sim.exceptions import SimError
 from server.sim.loop import SimLoop
-from server.sim.rate_modes import FlyTo, HcSettings
+from server.sim.rate_modes import RESOLVED_MODES, FlyTo, HcSettings, InputStream
 from server.sim.world import World
 
 _log = logging.getLogger(__name__)
@@ -59,44 +63,103 @@ HISTORY_S = 25.0
 
 MOVING_RAD_S = 1e-3
 """A joint slower than this (rad/s, or m/s for a slide) in a telemetry sample is at rest."""
+MAX_SAMPLE_GAP_S = 0.1
+"""Two telemetry samples further apart than this give no acceleration for a re-sync's seed."""
 _TARGET_RESETS = frozenset({"mode", "estop", "reset"})
 """Commands after which the robot side holds every servo where it is, dropping earlier joint targets (a mode
 change is bumpless per arm; treating it as every arm's only means re-applying fewer targets)."""
 
 
-class ServoLagLoop(SimLoop):
-    """A :class:`SimLoop` whose plant is each joint following its setpoint with a first-order lag."""
+class FreeSpaceLoop(SimLoop):
+    """A :class:`SimLoop` whose plant is the robot's own rigid-body dynamics and servos without contacts.
+
+    The servos are PD position servos (kp, kv, torque limits) on the real arm inertia, and an FTS arm's
+    reaction moves the compliant RMS under it: a first-order lag (``kv / kp``) of each joint misses the
+    inertial lag of an accelerating arm and the RMS's give, about 15 mm at the tool one 2 s delay ahead
+    (issue 12 item 5). So the plant is ``mj_step`` itself, on this loop's own model with contact detection
+    off: contacts are what the station cannot know (and most of a step's cost); joint limits, welds (a held
+    ORU) and the coupled joint-space inertia stay. About 10 us a physics step for this scene.
+    """
 
     def __init__(self, world: World | None = None) -> None:
         super().__init__(world)
         w = self.world
-        self.tau = np.array([j.control.kv / j.control.kp for j in w.joints])
-        self.q_est = w.q()
+        # This loop's model is the predictor's own copy (a station has its own), so changing its flags
+        # changes nothing the robot side runs.
+        w.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        self.kp = np.array([j.control.kp for j in w.joints])
+        self.kv = np.array([j.control.kv for j in w.joints])
+        self.torque_limit = np.array([j.control.torque_limit for j in w.joints])
+        self.tau = self.kv / self.kp
+        self._qacc = np.zeros(w.model.nv)
+        self._force = np.zeros(w.model.nv)
+        self._jacp = np.zeros((3, w.model.nv))
+        self._jacr = np.zeros((3, w.model.nv))
+        self._rate = np.zeros(w.model.nv)
 
-    def _advance(self, steps: int) -> None:
-        w = self.world
-        dt = steps * w.dt
-        before = self.q_est.copy()
-        self.q_est += (self.servos.setpoint - self.q_est) * (1.0 - np.exp(-dt / self.tau))
-        d = w.data
-        d.qpos[w.qpos_adr] = self.q_est
-        d.qvel[w.dof_adr] = (self.q_est - before) / dt
-        d.time += dt
-        mujoco.mj_kinematics(w.model, d)
-        mujoco.mj_camlight(w.model, d)
+    def seed(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None) -> None:
+        """Puts the plant at measured ``q``/``qd`` (``qdd``: the measured acceleration, if known) and each
+        servo's setpoint where it must be to produce that motion.
 
-    def seed(self, q: np.ndarray, qd: np.ndarray) -> None:
-        """Puts the plant at measured ``q``/``qd``; setpoints where a lagging servo must have them."""
+        The setpoint is not in telemetry. A PD servo's force is ``kp (setpoint - q) - kv qd``, and that force
+        is what moves the joint: ``M qdd + bias`` on the actuated DOFs. So the setpoint is ``q + (kv qd +
+        M qdd + bias) / kp`` (on a steady ramp ``q + kv/kp qd``, the first-order model's seed), and its rate
+        ``qd + kv/kp qdd``; without the acceleration the joint counts as on a steady ramp.
+        """
         w = self.world
-        self.q_est = np.asarray(q, float).copy()
-        setpoint = np.clip(self.q_est + self.tau * np.asarray(qd, float), w.lower, w.upper)
-        self.servos.setpoint[:] = setpoint
-        self.servos.target[:] = setpoint
-        self.servos.setpoint_rate[:] = qd
-        w.data.qpos[w.qpos_adr] = self.q_est
-        w.data.qvel[w.dof_adr] = qd
-        mujoco.mj_kinematics(w.model, w.data)
-        mujoco.mj_camlight(w.model, w.data)
+        d, m = w.data, w.model
+        q = np.asarray(q, float)
+        qd = np.asarray(qd, float)
+        d.qpos[w.qpos_adr] = q
+        d.qvel[:] = 0.0  # unactuated DOFs (free ORUs) are not in telemetry; at rest is the best guess
+        d.qvel[w.dof_adr] = qd
+        d.qacc_warmstart[:] = 0.0
+        mujoco.mj_forward(m, d)
+        qdd = np.zeros_like(qd) if qdd is None else np.asarray(qdd, float)
+        self._qacc[:] = 0.0
+        self._qacc[w.dof_adr] = qdd
+        mujoco.mj_mulM(m, d, self._force, self._qacc)
+        force = self._force[w.dof_adr] + d.qfrc_bias[w.dof_adr] - d.qfrc_passive[w.dof_adr]
+        force = np.clip(force, -self.torque_limit, self.torque_limit)
+        setpoint = np.clip(q + (force + self.kv * qd) / self.kp, w.lower, w.upper)
+        servos = self.servos
+        servos.setpoint[:] = setpoint
+        servos.target[:] = setpoint
+        servos.setpoint_rate[:] = qd + self.tau * qdd
+        d.ctrl[w.actuator_ids] = setpoint  # what the servos' own write does; the plant reads ctrl
+
+    def forget_inputs(self) -> None:
+        """Drops every input device's last sample, for a re-sync to give back only those that had arrived by
+        the sample.
+
+        The model's clock is not rewound at a re-sync, so the last samples of the run-ahead (up to one
+        round trip later than the sample) would look fresh, and the replay would fly the arm on them for a
+        stale-input period before they had even been sent: 14 mm at the tool in a 5 cm/s push.
+        """
+        for device in self.rate_modes.inputs:
+            self.rate_modes.inputs[device] = InputStream()
+        for teleop in self.teleop.values():
+            teleop.sample = None
+
+    def seed_twists(self) -> None:
+        """Gives each resolved-rate arm the twist its setpoints are moving at.
+
+        Re-entering a mode (:meth:`SimLoop.restore_mode`) starts the shaped hand-controller twist from rest,
+        while the sampled arm was cruising: the prediction would then re-accelerate for a ramp time after
+        every re-sync and fall behind by half a ramp of travel. Call after :meth:`seed` and the modes.
+        """
+        w = self.world
+        d, m = w.data, w.model
+        for arm, mode in self.modes.items():
+            if mode not in RESOLVED_MODES.get(arm, ()):
+                continue
+            resolver = self.rate_modes.resolvers[arm]
+            if resolver.point_site is None:
+                continue
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, m.site(resolver.point_site).id)
+            self._rate[:] = 0.0
+            self._rate[resolver.dofs] = self.servos.setpoint_rate[resolver.index]
+            resolver.twist_world = np.concatenate([self._jacp @ self._rate, self._jacr @ self._rate])
 
 
 @dataclass(frozen=True, eq=False)  # identity: a replay must recognise the very event it refused before
@@ -124,7 +187,7 @@ class Predictor:
 
     def __init__(self, world: World | None = None, clock: Callable[[], float] = time.time,
                  resync_interval_s: float = 2.0, tolerance_rad: float = math.radians(0.5)) -> None:
-        self.loop = ServoLagLoop(world)
+        self.loop = FreeSpaceLoop(world)
         self._clock = clock
         self.resync_interval_s = resync_interval_s
         self.tolerance = tolerance_rad
@@ -136,6 +199,7 @@ class Predictor:
         self._events: deque[_Event] = deque()
         self._pending_state: msg.State | None = None
         self._latest_state: msg.State | None = None
+        self._previous_state: msg.State | None = None  # the sample before the latest: its rates give qdd
         self.delay_up = 0.0
         self.delay_down = 0.0
         self.t_robot: float | None = None  # robot wall time the predicted state is for
@@ -167,7 +231,7 @@ class Predictor:
     def on_state(self, state: msg.State) -> None:
         with self._lock:
             if self._latest_state is None or state.wall_time > self._latest_state.wall_time:
-                self._latest_state = state
+                self._previous_state, self._latest_state = self._latest_state, state
                 self._pending_state = state
 
     def _sent(self, sent_at: float | None) -> float:
@@ -185,12 +249,13 @@ class Predictor:
         now = self._clock() if now is None else now
         with self._lock:
             state, self._pending_state = self._pending_state, None
+            previous = self._previous_state
             events = list(self._events)
         if state is not None:
             if state.link is not None:
                 self.delay_up, self.delay_down = state.link.delay_up_s, state.link.delay_down_s
             if self.t_robot is None or self._disagrees(state) or now - self._last_resync >= self.resync_interval_s:
-                self._resync(state, events, now)
+                self._resync(state, previous, events, now)
         if self.t_robot is None:
             return
         self._run_to(now + self.delay_up, events)
@@ -213,12 +278,14 @@ class Predictor:
         i = min(bisect.bisect_left(times, t), len(times) - 1)
         return self._history_q[i]
 
-    def _resync(self, state: msg.State, events: list[_Event], now: float) -> None:
+    def _resync(self, state: msg.State, previous: msg.State | None, events: list[_Event], now: float) -> None:
         lp = self.loop
         names = self.joint_names
-        q = np.array([state.joints[n].q if n in state.joints else lp.q_est[i] for i, n in enumerate(names)])
+        q_model = lp.world.q()
+        q = np.array([state.joints[n].q if n in state.joints else q_model[i] for i, n in enumerate(names)])
         qd = np.array([state.joints[n].qd if n in state.joints else 0.0 for n in names])
-        lp.seed(q, qd)
+        lp.seed(q, qd, _acceleration(previous, state, names, qd))
+        lp.forget_inputs()
         lp.estop = state.estop
         self.discretes = dict(state.discretes)
         for arm, mode in state.mode.items():
@@ -235,6 +302,7 @@ class Predictor:
                                          state.fly_to.status)
         else:
             lp.rate_modes.fly_to = None
+        lp.seed_twists()
         self.t_robot = state.wall_time
         self._history_t.clear()
         self._history_q.clear()
@@ -263,7 +331,7 @@ class Predictor:
             self.loop.tick(dt)
             self.t_robot = tick_end
             self._history_t.append(tick_end)
-            self._history_q.append(self.loop.q_est.copy())
+            self._history_q.append(self.loop.world.q())
 
     def _apply(self, e: _Event) -> None:
         """Applies one event to the model through the robot side's dispatch; a refusal is counted."""
@@ -312,7 +380,7 @@ class Predictor:
 
     def joint_q(self) -> dict[str, float]:
         """Predicted joint positions (the phantom), by name."""
-        return dict(zip(self.joint_names, self.loop.q_est.tolist(), strict=True))
+        return dict(zip(self.joint_names, self.loop.world.q().tolist(), strict=True))
 
     def pose(self, site: str) -> tuple[np.ndarray, np.ndarray]:
         """Predicted world pose (R, p) of a site, e.g. a tool, for overlays."""
@@ -324,6 +392,19 @@ class Predictor:
     def lead_s(self) -> float:
         """How far ahead of the delayed telemetry the phantom is: one round trip."""
         return self.delay_up + self.delay_down
+
+
+def _acceleration(previous: msg.State | None, state: msg.State, names: tuple[str, ...],
+                  qd: np.ndarray) -> np.ndarray | None:
+    """Joint accelerations at ``state`` from its rates and the previous sample's, or None without a
+    previous sample close enough before it (a gap of lost samples would average over a changing motion)."""
+    if previous is None:
+        return None
+    dt = state.wall_time - previous.wall_time
+    if not 0.0 < dt <= MAX_SAMPLE_GAP_S:
+        return None
+    qd_prev = np.array([previous.joints[n].qd if n in previous.joints else qd[i] for i, n in enumerate(names)])
+    return (qd - qd_prev) / dt
 
 
 def _targets_in_force(applied: list[_Event], state: msg.State) -> list[_Event]:
