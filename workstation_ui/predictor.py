@@ -40,7 +40,7 @@ import weakref
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -63,6 +63,9 @@ HISTORY_S = 25.0
 
 MOVING_RAD_S = 1e-3
 """A joint slower than this (rad/s, or m/s for a slide) in a telemetry sample is at rest."""
+ARRIVAL_EPS_S = 1e-9
+"""An event arriving this close after a tick's end counts as arrived by it: the tick ends are sums of
+floats, and the robot side's delay line counts the same way (``workstation_ui/delay_study.py``)."""
 MAX_SAMPLE_GAP_S = 0.1
 """Two telemetry samples further apart than this give no acceleration for a re-sync's seed."""
 _TARGET_RESETS = frozenset({"mode", "estop", "reset"})
@@ -97,14 +100,18 @@ class FreeSpaceLoop(SimLoop):
         self._jacr = np.zeros((3, w.model.nv))
         self._rate = np.zeros(w.model.nv)
 
-    def seed(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None) -> None:
-        """Puts the plant at measured ``q``/``qd`` (``qdd``: the measured acceleration, if known) and each
-        servo's setpoint where it must be to produce that motion.
+    def seed(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None,
+             setpoints: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Puts the plant at measured ``q``/``qd`` and each servo's setpoint and setpoint rate at
+        ``setpoints`` or, without them, where they must be to produce the measured motion (``qdd``: the
+        measured acceleration, if known).
 
         The setpoint is not in telemetry. A PD servo's force is ``kp (setpoint - q) - kv qd``, and that force
         is what moves the joint: ``M qdd + bias`` on the actuated DOFs. So the setpoint is ``q + (kv qd +
         M qdd + bias) / kp`` (on a steady ramp ``q + kv/kp qd``, the first-order model's seed), and its rate
-        ``qd + kv/kp qdd``; without the acceleration the joint counts as on a steady ramp.
+        ``qd + kv/kp qdd``; without the acceleration the joint counts as on a steady ramp. A servo on its
+        torque limit hides how far its setpoint has run ahead (this gives the nearest it can be), so a
+        model that agreed with the sample passes its own setpoints instead.
         """
         w = self.world
         d, m = w.data, w.model
@@ -115,18 +122,38 @@ class FreeSpaceLoop(SimLoop):
         d.qvel[w.dof_adr] = qd
         d.qacc_warmstart[:] = 0.0
         mujoco.mj_forward(m, d)
-        qdd = np.zeros_like(qd) if qdd is None else np.asarray(qdd, float)
-        self._qacc[:] = 0.0
-        self._qacc[w.dof_adr] = qdd
-        mujoco.mj_mulM(m, d, self._force, self._qacc)
-        force = self._force[w.dof_adr] + d.qfrc_bias[w.dof_adr] - d.qfrc_passive[w.dof_adr]
-        force = np.clip(force, -self.torque_limit, self.torque_limit)
-        setpoint = np.clip(q + (force + self.kv * qd) / self.kp, w.lower, w.upper)
+        if setpoints is not None:
+            setpoint, rate = (np.asarray(a, float) for a in setpoints)
+        else:
+            qdd = np.zeros_like(qd) if qdd is None else np.asarray(qdd, float)
+            self._qacc[:] = 0.0
+            self._qacc[w.dof_adr] = qdd
+            mujoco.mj_mulM(m, d, self._force, self._qacc)
+            force = self._force[w.dof_adr] + d.qfrc_bias[w.dof_adr] - d.qfrc_passive[w.dof_adr]
+            force = np.clip(force, -self.torque_limit, self.torque_limit)
+            setpoint = np.clip(q + (force + self.kv * qd) / self.kp, w.lower, w.upper)
+            rate = qd + self.tau * qdd
         servos = self.servos
         servos.setpoint[:] = setpoint
         servos.target[:] = setpoint
-        servos.setpoint_rate[:] = qd + self.tau * qdd
+        servos.setpoint_rate[:] = rate
         d.ctrl[w.actuator_ids] = setpoint  # what the servos' own write does; the plant reads ctrl
+
+    def align_primitives(self, robot_sim_time: float) -> None:
+        """Schedules each joint group's next primitive update when the robot's comes, the robot's loop being
+        at ``robot_sim_time`` (its updates fall on whole periods of its sim time, counted from 0).
+
+        An RMS setpoint moves in 80 ms stairs: with the stairs out of phase the model runs up to a period
+        ahead of or behind the robot, 0.2 deg at a wrist joint's rate, four times the RMS's re-sync
+        tolerance. Reads and sets :class:`SimLoop`'s own schedule (this class is its subclass).
+        """
+        robot_steps = round(robot_sim_time / self.world.dt)
+        for group, period in self._period_steps.items():
+            # An update due at k * period runs at the start of the first whole step at or after it; a tick
+            # ends before starting its last step, so the pending one is the first past robot_steps - 1.
+            next_due = (math.floor((robot_steps - 1) / period + 1e-9) + 1) * period
+            self._next_due[group] = self._steps + (next_due - robot_steps)
+        self._remainder = 0.0
 
     def forget_inputs(self) -> None:
         """Drops every input device's last sample, for a re-sync to give back only those that had arrived by
@@ -160,6 +187,14 @@ class FreeSpaceLoop(SimLoop):
             self._rate[:] = 0.0
             self._rate[resolver.dofs] = self.servos.setpoint_rate[resolver.index]
             resolver.twist_world = np.concatenate([self._jacp @ self._rate, self._jacr @ self._rate])
+
+
+class _Predicted(NamedTuple):
+    """What the model said for one instant: joint positions, and the servo setpoints and their rates."""
+
+    q: np.ndarray
+    setpoint: np.ndarray
+    setpoint_rate: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)  # identity: a replay must recognise the very event it refused before
@@ -204,7 +239,7 @@ class Predictor:
         self.delay_down = 0.0
         self.t_robot: float | None = None  # robot wall time the predicted state is for
         self._history_t: deque[float] = deque()
-        self._history_q: deque[np.ndarray] = deque()
+        self._history: deque[_Predicted] = deque()
         self._next_event = 0
         self._last_resync = -math.inf
         self.resyncs = 0
@@ -254,8 +289,9 @@ class Predictor:
         if state is not None:
             if state.link is not None:
                 self.delay_up, self.delay_down = state.link.delay_up_s, state.link.delay_down_s
-            if self.t_robot is None or self._disagrees(state) or now - self._last_resync >= self.resync_interval_s:
-                self._resync(state, previous, events, now)
+            disagrees = self.t_robot is None or self._disagrees(state)
+            if disagrees or now - self._last_resync >= self.resync_interval_s:
+                self._resync(state, previous, events, now, None if disagrees else self._predicted_at(state.wall_time))
         if self.t_robot is None:
             return
         self._run_to(now + self.delay_up, events)
@@ -264,27 +300,35 @@ class Predictor:
     def _disagrees(self, state: msg.State) -> bool:
         if state.estop != self.loop.estop or any(self.loop.modes.get(a) != m for a, m in state.mode.items()):
             return True
-        q_pred = self._predicted_at(state.wall_time)
-        if q_pred is None:
+        predicted = self._predicted_at(state.wall_time)
+        if predicted is None:
             return True
+        q_pred = predicted.q
         q = np.array([state.joints[n].q if n in state.joints else q_pred[i] for i, n in enumerate(self.joint_names)])
         self.divergence = float(np.max(np.abs(q - q_pred) / self._tol)) * self.tolerance
         return bool(np.any(np.abs(q - q_pred) > self._tol))
 
-    def _predicted_at(self, t: float) -> np.ndarray | None:
+    def _predicted_at(self, t: float) -> _Predicted | None:
         times = self._history_t
         if not times or t < times[0] or t > times[-1] + TICK_S:
             return None
         i = min(bisect.bisect_left(times, t), len(times) - 1)
-        return self._history_q[i]
+        return self._history[i]
 
-    def _resync(self, state: msg.State, previous: msg.State | None, events: list[_Event], now: float) -> None:
+    def _resync(self, state: msg.State, previous: msg.State | None, events: list[_Event], now: float,
+                agreed: _Predicted | None) -> None:
+        """Restarts the model from ``state``; ``agreed``: what was predicted for its instant, when the two
+        agree (a re-sync on the interval), whose servo setpoints are then kept."""
         lp = self.loop
         names = self.joint_names
         q_model = lp.world.q()
         q = np.array([state.joints[n].q if n in state.joints else q_model[i] for i, n in enumerate(names)])
         qd = np.array([state.joints[n].qd if n in state.joints else 0.0 for n in names])
-        lp.seed(q, qd, _acceleration(previous, state, names, qd))
+        if agreed is not None:
+            lp.seed(q, qd, setpoints=(agreed.setpoint, agreed.setpoint_rate))
+        else:
+            lp.seed(q, qd, _acceleration(previous, state, names, qd))
+        lp.align_primitives(state.sim_time)
         lp.forget_inputs()
         lp.estop = state.estop
         self.discretes = dict(state.discretes)
@@ -305,10 +349,10 @@ class Predictor:
         lp.seed_twists()
         self.t_robot = state.wall_time
         self._history_t.clear()
-        self._history_q.clear()
+        self._history.clear()
         # Streams that were live at the sample keep going: give each device its last sample again.
         arrivals = [e.arrival for e in events]
-        self._next_event = bisect.bisect_right(arrivals, state.wall_time)
+        self._next_event = bisect.bisect_right(arrivals, state.wall_time + ARRIVAL_EPS_S)
         for e in reversed(events[: self._next_event]):
             if e.kind != "cmd" and e.name not in self._latest_input:
                 self._latest_input[e.name] = e
@@ -325,13 +369,14 @@ class Predictor:
         while self.t_robot < t_end - 1e-9:
             dt = min(TICK_S, t_end - self.t_robot)
             tick_end = self.t_robot + dt
-            while self._next_event < len(events) and events[self._next_event].arrival <= tick_end:
+            while self._next_event < len(events) and events[self._next_event].arrival <= tick_end + ARRIVAL_EPS_S:
                 self._apply(events[self._next_event])
                 self._next_event += 1
             self.loop.tick(dt)
             self.t_robot = tick_end
             self._history_t.append(tick_end)
-            self._history_q.append(self.loop.world.q())
+            servos = self.loop.servos
+            self._history.append(_Predicted(self.loop.world.q(), servos.setpoint.copy(), servos.setpoint_rate.copy()))
 
     def _apply(self, e: _Event) -> None:
         """Applies one event to the model through the robot side's dispatch; a refusal is counted."""
@@ -366,7 +411,7 @@ class Predictor:
         horizon = now - HISTORY_S
         while self._history_t and self._history_t[0] < horizon:
             self._history_t.popleft()
-            self._history_q.popleft()
+            self._history.popleft()
         with self._lock:
             # Keep the events a re-sync from any sample still in flight could need.
             cutoff = now - self.delay_down - self.delay_up - 2.0 - 1.0
