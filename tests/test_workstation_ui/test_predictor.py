@@ -11,6 +11,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -134,6 +135,71 @@ def test_a_resync_during_a_slew_keeps_the_stations_joint_target(world) -> None: 
     h.run(6.0)
     assert h.delayed.joints["fts_head_pan"].q == pytest.approx(start, abs=math.radians(0.1))
     assert h.pred.joint_q()["fts_head_pan"] == pytest.approx(start, abs=math.radians(0.1))
+
+
+# --- the plant and the re-sync's seed (issue 12 item 5) -------------------------------------------------------
+
+
+def prediction_errors(h: Harness, predictions: list[tuple[float, float]], i: int) -> list[float]:
+    """|predicted - actual| of joint ``i`` for every prediction whose robot time has come."""
+    return [abs(q - h.truth_at(t)[i]) for t, q in predictions if t <= h.t]
+
+
+@pytest.mark.parametrize("joint", ["fts_left_elbow_pitch", "fts_head_pan", "rms_wrist_roll"])
+def test_a_joint_step_is_predicted_as_the_real_servo_moves_it(world, joint: str) -> None:  # noqa: ANN001
+    """A joint target is a trapezoidal setpoint profile that a PD servo on the arm's inertia follows (the RMS
+    on its torque limit): one delay ahead, the prediction is within 0.02 deg of the real sim all the way.
+    The first-order lag ``kv / kp`` missed by 0.3 deg (FTS) to 0.6 deg (RMS wrist), and its re-syncs on the
+    RMS's tight tolerance made it worse."""
+    h = Harness(world, d_up=1.0, d_down=1.0)
+    h.run(2.5)  # the station has heard the link's delay
+    i = idx(h, joint)
+    start = h.robot.world.q()[i]
+    step = 0.15 if joint.startswith("rms") else 0.3
+    h.command("joint_target", {"joint": joint, "q": start + step})
+    predictions: list[tuple[float, float]] = []
+    h.run(4.0, lambda: predictions.append((h.t + h.d_up, h.pred.joint_q()[joint])))
+    errors = prediction_errors(h, predictions, i)
+    assert len(errors) > 250
+    assert abs(h.truth_at(h.t)[i] - start) > 0.5 * step, "the joint really moved"
+    assert math.degrees(max(errors)) < 0.02
+
+
+def tool_position(world: World, q: np.ndarray, site: str = "fts_left_tool") -> np.ndarray:
+    """Where ``site`` is with the actuated joints at ``q`` (the rest of the scene as ``world`` has it)."""
+    data = mujoco.MjData(world.model)
+    data.qpos[:] = world.data.qpos
+    data.qpos[world.qpos_adr] = q
+    mujoco.mj_kinematics(world.model, data)
+    return data.site_xpos[world.model.site(site).id].copy()
+
+
+def test_a_resync_mid_push_keeps_the_tool_prediction_within_a_few_millimetres(world) -> None:  # noqa: ANN001
+    """Cartesian rate control, a hand-controller push at 5 cm/s and re-syncs every 0.25 s: the phantom's tool
+    one delay ahead stays within 3 mm of where the tool gets. A re-sync that kept the run-ahead's input
+    samples (fresh on the model's clock) flew the replay on them before they were sent, and one that
+    restarted the shaped twist from rest fell behind: 15 mm."""
+    h = Harness(world, d_up=1.0, d_down=1.0)
+    h.pred.resync_interval_s = 0.25
+    h.command("mode", {"arm": "fts_left", "mode": "cartesian"})
+    h.run(2.5)
+    start = h.t
+    predictions: list[tuple[float, np.ndarray]] = []
+
+    def push() -> None:
+        deflection = 0.5 if h.t - start < 2.0 else 0.0
+        h.send_input("thc", {"v": [0.0, deflection, 0.3 * deflection]})
+        h.send_input("rhc", {"w": [0.0, 0.0, 0.0]})
+        predictions.append((h.t + h.d_up, h.pred.pose("fts_left_tool")[1]))
+
+    resyncs = h.pred.resyncs
+    h.run(4.0, push)
+    assert h.pred.resyncs - resyncs >= 10
+    errors = [float(np.linalg.norm(p - tool_position(h.robot.world, h.truth_at(t)))) for t, p in predictions
+              if t <= h.t]
+    travel = np.linalg.norm(tool_position(h.robot.world, h.truth_at(h.t)) - predictions[0][1])
+    assert travel > 0.1, "the tool really moved"
+    assert max(errors) < 0.003
 
 
 # --- one dispatch for the node and the predictor (issue 11 item 2) ------------------------------------------
