@@ -126,6 +126,8 @@ def station_process(endpoint: str, key: str, port: int, station_id: str) -> None
     from workstation_ui.app import Station, StationSettings
 
     zenoh.init_log_from_env_or("error")
+    # stdout is the protocol with the parent; viser prints its banner there, so the station gets stderr.
+    protocol, sys.stdout = sys.stdout, sys.stderr
     received: list[tuple[float, bytes]] = []
 
     def on_sample(sample: Sample) -> None:
@@ -136,7 +138,7 @@ def station_process(endpoint: str, key: str, port: int, station_id: str) -> None
     try:
         recorder = bus.subscribe(key, on_sample)
         station.start()
-        print("ready", flush=True)
+        print("ready", file=protocol, flush=True)
         cpu0, t0 = cpu_seconds(resource.RUSAGE_SELF), time.monotonic()
         sys.stdin.readline()
         cpu, wall = cpu_seconds(resource.RUSAGE_SELF) - cpu0, time.monotonic() - t0
@@ -151,7 +153,7 @@ def station_process(endpoint: str, key: str, port: int, station_id: str) -> None
         bus.close()
     latencies = [[now - json.loads(payload)["wall_time"] for now, payload in received]]
     print(json.dumps({"sessions": latencies, "cpu_s": cpu, "wall_s": wall, "peak_rss_mib": peak_rss_mib(),
-                      "stations": [extra]}), flush=True)
+                      "stations": [extra]}), file=protocol, flush=True)
 
 
 class Child:

@@ -289,6 +289,10 @@ class Predictor:
         if state is not None:
             if state.link is not None:
                 self.delay_up, self.delay_down = state.link.delay_up_s, state.link.delay_down_s
+            if self.t_robot is not None and state.wall_time > self.t_robot:
+                # Newer than the prediction (no uplink delay to run ahead by): catch up to it before
+                # comparing, or every sample would count as a disagreement and force a re-sync.
+                self._run_to(state.wall_time, events)
             disagrees = self.t_robot is None or self._disagrees(state)
             if disagrees or now - self._last_resync >= self.resync_interval_s:
                 self._resync(state, previous, events, now, None if disagrees else self._predicted_at(state.wall_time))
