@@ -5,7 +5,7 @@ Staunton: predictive displays; Sheridan's and Bejczy's phantom robot; ARCHITECTU
 - The model is the robot side's own sim core (:class:`server.sim.SimLoop`: modes, teleop, mink rate
   resolution, rate limits, and the plant: the PD position servos on the real arm inertia, the RMS giving
   under an FTS arm's reaction) with contact detection off (:class:`FreeSpaceLoop`): the station cannot
-  know contacts, and they are most of a physics step's cost. It runs at *robot time* ``now + delay_up``: a
+  know contacts. It runs at *robot time* ``now + delay_up``: a
   command sent now is applied now, which is when the robot will apply it, so the phantom leads the delayed
   telemetry by one round trip during motion and the two coincide at rest once the last command's effect
   has come back.
@@ -17,8 +17,10 @@ Staunton: predictive displays; Sheridan's and Bejczy's phantom robot; ARCHITECTU
   targets the sample was still moving toward (targets are not in telemetry). Neither are the servo
   setpoints nor the rate modes' shaped twist: the seed puts each setpoint where the PD law says it must be
   for the sampled motion (position, rate, and the acceleration from the previous sample) and gives each
-  resolved-rate arm the twist its joints are moving at, so a re-sync mid-motion neither jerks nor stalls
-  the prediction. So it recovers within one downlink delay of the disturbance's first sample.
+  resolved-rate arm the twist its joints are moving at, puts the primitive updates in phase with the
+  robot's and drops the run-ahead's input samples, so a re-sync mid-motion neither jerks, stalls nor
+  flies on inputs that had not arrived by the sample. So it recovers within one downlink delay of the
+  disturbance's first sample.
 - Commands and inputs go through the robot side's own dispatch (:func:`server.bridge.verbs.execute`,
   ``INPUT_APPLY``): the same decoding, validation and contingency-enable check. Verbs whose spec is not
   ``predicted`` (cameras, lights, the link, authority, video) change nothing it models and are skipped; what
@@ -80,8 +82,8 @@ class FreeSpaceLoop(SimLoop):
     reaction moves the compliant RMS under it: a first-order lag (``kv / kp``) of each joint misses the
     inertial lag of an accelerating arm and the RMS's give, about 15 mm at the tool one 2 s delay ahead
     (issue 12 item 5). So the plant is ``mj_step`` itself, on this loop's own model with contact detection
-    off: contacts are what the station cannot know (and most of a step's cost); joint limits, welds (a held
-    ORU) and the coupled joint-space inertia stay. About 10 us a physics step for this scene.
+    off: contacts are what the station cannot know; joint limits, welds (a held ORU) and the coupled
+    joint-space inertia stay. About 40 us a physics step for this scene (the kinematics alone were 10).
     """
 
     def __init__(self, world: World | None = None) -> None:
