@@ -18,9 +18,10 @@ Stations phase (``--stations 4``): the sim phase with, instead of bare subscribe
 workstations (``workstation_ui.app.Station``: panel model, refresh, input, predictor threads and its viser
 server, no browser, video overlay off), one per process, each on its own Zenoh session connected to the
 robot side; each process also records the arrival of every ``fts/state`` sample on that station's session,
-so latency is measured while the station's threads load its process. Its raw phase is one plain subscriber
-in each of as many processes. Per station it prints the predictor's step cost (the HEALTH row) and how many
-of its panel refreshes failed. Run:
+so latency is measured while the station's threads load its process, from ``STATION_WARMUP_S`` after the
+robot side starts (a station's first refresh with telemetry builds its page, about 0.1 s once). Its raw
+phase is one plain subscriber in each of as many processes. Per station it prints the predictor's step cost
+(the HEALTH row), its re-syncs and its threads' failures. Run:
 ``python bench/fanout.py [--seconds 5] [--counts 1,10,50,200] [--procs 10] [--stations 4]``.
 """
 
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import queue
 import resource
@@ -55,6 +57,9 @@ RAW_KEY = "bench/raw"
 SETTLE_S = 1.0  # puts made before a subscription has reached the publisher are lost (STACK-NOTES)
 DRAIN_S = 0.5  # lets the last samples land before the subscribers are told to stop
 READY_TIMEOUT_S = 60.0
+STATION_WARMUP_S = 2.0
+"""Not counted in the stations phase: a station's first refresh with telemetry builds its page (about 0.1 s
+holding its process's GIL, once), which is attaching, not fan-out."""
 RESULT_TIMEOUT_S = 30.0
 
 
@@ -140,7 +145,8 @@ def station_process(endpoint: str, key: str, port: int, station_id: str) -> None
         station.start()
         print("ready", file=protocol, flush=True)
         cpu0, t0 = cpu_seconds(resource.RUSAGE_SELF), time.monotonic()
-        sys.stdin.readline()
+        words = sys.stdin.readline().split()  # "stop <measure_from>", or EOF if the parent died
+        measure_from = float(words[1]) if len(words) > 1 else -math.inf
         cpu, wall = cpu_seconds(resource.RUSAGE_SELF) - cpu0, time.monotonic() - t0
         recorder.close()
         cost = station.predict_cost
@@ -151,7 +157,8 @@ def station_process(endpoint: str, key: str, port: int, station_id: str) -> None
     finally:
         station.stop()
         bus.close()
-    latencies = [[now - json.loads(payload)["wall_time"] for now, payload in received]]
+    stamped = [(now, json.loads(payload)["wall_time"]) for now, payload in received]
+    latencies = [[now - stamp for now, stamp in stamped if stamp >= measure_from]]
     print(json.dumps({"sessions": latencies, "cpu_s": cpu, "wall_s": wall, "peak_rss_mib": peak_rss_mib(),
                       "stations": [extra]}), file=protocol, flush=True)
 
@@ -182,11 +189,13 @@ class Child:
             raise RuntimeError(f"subscriber process {self.proc.pid} exited (code {self.proc.wait()})")
         return line.strip()
 
-    def signal_stop(self) -> None:
+    def signal_stop(self, measure_from: float = -math.inf) -> None:
+        """Tells the process to wrap up, counting (a station process) only samples stamped from
+        ``measure_from`` (unix time) on."""
         if self.proc.stdin is None or self.proc.stdin.closed:
             return
         try:
-            self.proc.stdin.write("stop\n")
+            self.proc.stdin.write(f"stop {measure_from!r}\n")
             self.proc.stdin.close()
         except (BrokenPipeError, OSError):  # already gone; reap() collects it
             pass
@@ -229,11 +238,12 @@ def subscribers(argvs: list[tuple[list[str], int]]) -> Iterator[list[Child]]:
             child.reap()
 
 
-def collect(children: list[Child]) -> tuple[list[list[float]], float, float, list[dict]]:
+def collect(children: list[Child], measure_from: float = -math.inf) -> tuple[list[list[float]], float, float,
+                                                                            list[dict]]:
     """Stops the subscribers; returns per-session latencies (s), their CPU (core-seconds), max peak RSS and
-    what station processes report of their stations."""
+    what station processes report of their stations (counted from ``measure_from`` on)."""
     for child in children:
-        child.signal_stop()
+        child.signal_stop(measure_from)
     deadline = time.monotonic() + RESULT_TIMEOUT_S
     sessions: list[list[float]] = []
     stations: list[dict] = []
@@ -296,26 +306,31 @@ class SimRun:
 class CountingBus(ZenohBus):
     """A ZenohBus that counts and sizes the state puts, so the raw phase can match rate and size."""
 
-    def __init__(self, settings: ZenohSettings, key: str) -> None:
+    def __init__(self, settings: ZenohSettings, key: str, stamps: bool = False) -> None:
         super().__init__(settings)
         self.key = key
         self.sizes: list[int] = []
+        self.stamps: list[float] | None = [] if stamps else None
+        """Each state's ``wall_time``, when a phase counts only from some instant on."""
 
     def put(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
         if key == self.key:
             self.sizes.append(len(payload))
+            if self.stamps is not None:
+                self.stamps.append(json.loads(payload)["wall_time"])
         super().put(key, payload, attachment)
 
 
 def sim_phase(argvs: Callable[[str], list[tuple[list[str], int]]], seconds: float,
-              name: str = "sim fts/state") -> SimRun:
-    """The robot side publishing to the processes ``argvs(endpoint)`` describes."""
+              name: str = "sim fts/state", warmup_s: float = 0.0) -> SimRun:
+    """The robot side publishing to the processes ``argvs(endpoint)`` describes; with ``warmup_s``, what
+    its first ``warmup_s`` of publishing does is not counted (station processes only)."""
     from fts_workstation.robot import build_robot_side
     from server.app import RobotSideSettings
     from server.bridge.video import VideoSettings
 
     endpoint = free_endpoint()
-    bus = CountingBus(ZenohSettings(listen=(endpoint,)), STATE_KEY)
+    bus = CountingBus(ZenohSettings(listen=(endpoint,)), STATE_KEY, stamps=warmup_s > 0)
     try:
         # Video off: a render thread would spend its first second bringing up EGL/llvmpipe on the 2 cores
         # that the fan-out is being measured on, and with no station routing cameras it renders nothing.
@@ -323,19 +338,22 @@ def sim_phase(argvs: Callable[[str], list[tuple[list[str], int]]], seconds: floa
         assert side.node.keys.state == STATE_KEY
         with subscribers(argvs(endpoint)) as children:
             time.sleep(SETTLE_S)
-            cpu0, t0 = cpu_seconds(resource.RUSAGE_SELF), time.monotonic()
             side.start()
             try:
+                time.sleep(warmup_s)
+                measure_from = time.time() if warmup_s > 0 else -math.inf
+                cpu0, t0 = cpu_seconds(resource.RUSAGE_SELF), time.monotonic()
                 time.sleep(seconds)
             finally:
                 side.stop()
             wall, pub_cpu = time.monotonic() - t0, cpu_seconds(resource.RUSAGE_SELF) - cpu0
             time.sleep(DRAIN_S)
-            sessions, sub_cpu, rss, stations = collect(children)
+            sessions, sub_cpu, rss, stations = collect(children, measure_from)
     finally:
         bus.close()
     size = int(sum(bus.sizes) / max(1, len(bus.sizes)))
-    phase = Phase(name, sessions, len(bus.sizes), size, wall, pub_cpu, sub_cpu, rss, stations)
+    puts = len(bus.sizes) if bus.stamps is None else sum(1 for stamp in bus.stamps if stamp >= measure_from)
+    phase = Phase(name, sessions, puts, size, wall, pub_cpu, sub_cpu, rss, stations)
     return SimRun(phase, side.real_time_factor, side.sim_elapsed, side.wall_elapsed, side.dropped_s)
 
 
@@ -456,8 +474,10 @@ def main() -> None:
     if args.stations:
         k = args.stations
         print(f"\n{k} stations attached at once: one workstation (panel model, refresh, inputs, predictor, "
-              f"viser; no browser) per process, latency recorded on each station's session")
-        sim = sim_phase(lambda endpoint: station_argv(endpoint, STATE_KEY, k), args.seconds, "sim, stations")
+              f"viser; no browser) per process, latency recorded on each station's session from "
+              f"{STATION_WARMUP_S:g} s after the robot side starts")
+        sim = sim_phase(lambda endpoint: station_argv(endpoint, STATE_KEY, k), args.seconds, "sim, stations",
+                        warmup_s=STATION_WARMUP_S)
         print_phase(sim.phase)
         print_stations(sim.phase)
         raw = raw_phase(layout(k, k), args.seconds, sim.phase.payload_bytes)
