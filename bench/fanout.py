@@ -28,6 +28,7 @@ phase is one plain subscriber in each of as many processes. Per station it print
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -143,6 +144,7 @@ def station_process(endpoint: str, key: str, port: int, station_id: str) -> None
     try:
         recorder = bus.subscribe(key, on_sample)
         station.start()
+        gc.freeze()  # as fts_workstation.cli does once a station is up (freeze_heap)
         print("ready", file=protocol, flush=True)
         cpu0, t0 = cpu_seconds(resource.RUSAGE_SELF), time.monotonic()
         words = sys.stdin.readline().split()  # "stop <measure_from>", or EOF if the parent died

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import signal
 import sys
@@ -102,6 +103,15 @@ def authority_from_args(args: argparse.Namespace) -> AuthorityConfig:
                            required=args.require_authority)
 
 
+def freeze_heap() -> None:
+    """Moves everything built at start-up (viser, the scene, the models, mujoco and mink) out of the collected
+    generations: it lives as long as the process, and left there every full collection walks it, about 80 ms
+    with every thread stopped, bus callbacks included (the p99 of state delivery in bench/fanout.py's stations
+    phase: 60.9 ms, 4.0 ms frozen). Only the composition root does this: it is a whole-process decision, and a
+    test process that builds many stations must keep collecting them."""
+    gc.freeze()
+
+
 def wait_for_signal() -> None:
     """Blocks until SIGINT or SIGTERM."""
     done = threading.Event()
@@ -128,6 +138,7 @@ def sim_main(argv: list[str]) -> int:
     bus = ZenohBus(settings_from_args(args))
     side = build_robot_side(bus, RobotSideSettings(state_rate_hz=args.state_rate, prefix=args.prefix, video=video,
                                                    authority=authority_from_args(args), link=link)).start()
+    freeze_heap()
     _log.info("robot side running; zenoh listen=%s connect=%s", bus.settings.listen, bus.settings.connect)
     try:
         wait_for_signal()
@@ -160,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
                                                        link=link_from_args(args))).start()
     station = Station(bus, StationSettings(args.station_id, args.host, args.port, prefix=args.prefix,
                                            log_dir=args.log_dir)).start()
+    freeze_heap()
     print(f"FTS workstation '{args.station_id}' at {station.url}  (zenoh: listen {list(bus.settings.listen)} "
           f"connect {list(bus.settings.connect)})", flush=True)
     if station.command_file is not None:

@@ -4,7 +4,6 @@ threads (:class:`server.threads.Periodic`): ``station-<id>-refresh``, ``-inputs`
 
 from __future__ import annotations
 
-import gc
 import json
 import logging
 import os
@@ -216,10 +215,6 @@ class Station:
         return f"http://{self.settings.host}:{self.server.get_port()}"
 
     def start(self) -> Station:
-        # What the station built (viser, the scene, the models, mujoco and mink) lives as long as the
-        # process; left in the collected generations, every full collection walks it, about 80 ms with every
-        # thread stopped, bus callbacks included (the p99 of state delivery, bench/fanout.py).
-        gc.freeze()
         for loop in self.loops:
             loop.start()
         return self

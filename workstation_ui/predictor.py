@@ -141,22 +141,6 @@ class FreeSpaceLoop(SimLoop):
         servos.setpoint_rate[:] = rate
         d.ctrl[w.actuator_ids] = setpoint  # what the servos' own write does; the plant reads ctrl
 
-    def align_primitives(self, robot_sim_time: float) -> None:
-        """Schedules each joint group's next primitive update when the robot's comes, the robot's loop being
-        at ``robot_sim_time`` (its updates fall on whole periods of its sim time, counted from 0).
-
-        An RMS setpoint moves in 80 ms stairs: with the stairs out of phase the model runs up to a period
-        ahead of or behind the robot, 0.2 deg at a wrist joint's rate, four times the RMS's re-sync
-        tolerance. Reads and sets :class:`SimLoop`'s own schedule (this class is its subclass).
-        """
-        robot_steps = round(robot_sim_time / self.world.dt)
-        for group, period in self._period_steps.items():
-            # An update due at k * period runs at the start of the first whole step at or after it; a tick
-            # ends before starting its last step, so the pending one is the first past robot_steps - 1.
-            next_due = (math.floor((robot_steps - 1) / period + 1e-9) + 1) * period
-            self._next_due[group] = self._steps + (next_due - robot_steps)
-        self._remainder = 0.0
-
     def forget_inputs(self) -> None:
         """Drops every input device's last sample, for a re-sync to give back only those that had arrived by
         the sample.

@@ -419,6 +419,22 @@ class SimLoop:
             for group in groups:
                 self.servos.set_loaded(group, False)
 
+    def align_primitives(self, robot_sim_time: float) -> None:
+        """Schedules each joint group's next primitive update when the robot's comes, the robot's loop being
+        at ``robot_sim_time`` (its updates fall on whole periods of its sim time, counted from 0).
+
+        An RMS setpoint moves in 80 ms stairs: with the stairs out of phase the model runs up to a period
+        ahead of or behind the robot, 0.2 deg at a wrist joint's rate, four times the RMS's re-sync
+        tolerance. A predictor's re-sync needs it (workstation_ui/predictor.py).
+        """
+        robot_steps = round(robot_sim_time / self.world.dt)
+        for group, period in self._period_steps.items():
+            # An update due at k * period runs at the start of the first whole step at or after it; a tick
+            # ends before starting its last step, so the pending one is the first past robot_steps - 1.
+            next_due = (math.floor((robot_steps - 1) / period + 1e-9) + 1) * period
+            self._next_due[group] = self._steps + (next_due - robot_steps)
+        self._remainder = 0.0
+
     def snapshot(self) -> SimState:
         """The robot side's state now, copied out (a snapshot stays valid after the next tick)."""
         return self.capture().state()
