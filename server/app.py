@@ -27,7 +27,7 @@ from server.protocol.bus import Bus  # noqa: E402
 from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
 from server.sim.cameras import CameraRenderer  # noqa: E402
 from server.sim.loop import SimLoop  # noqa: E402
-from server.threads import Periodic  # noqa: E402
+from server.threads import NewestSlot, Periodic  # noqa: E402
 
 _log = logging.getLogger(__name__)
 
@@ -54,37 +54,9 @@ class RobotSideSettings:
     link: LinkParams = field(default_factory=LinkParams)
 
 
-class RenderSlot:
-    """The handoff between the loop thread and the render thread: holds the newest job only.
-
-    A job the render thread has not started when a newer one arrives is replaced (and counted), so a slow
-    renderer lowers the frame rate but never delays the sim or queues stale frames.
-    """
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._job: RenderJob | None = None
-        self._closed = False
-        self.replaced = 0
-
-    def put(self, job: RenderJob) -> None:
-        with self._cond:
-            if self._job is not None:
-                self.replaced += 1
-            self._job = job
-            self._cond.notify()
-
-    def take(self, timeout: float) -> RenderJob | None:
-        """The newest job, waiting up to ``timeout`` s; None on timeout or once closed."""
-        with self._cond:
-            self._cond.wait_for(lambda: self._job is not None or self._closed, timeout)
-            job, self._job = self._job, None
-            return None if self._closed else job
-
-    def close(self) -> None:
-        with self._cond:
-            self._closed = True
-            self._cond.notify_all()
+RenderSlot = NewestSlot[RenderJob]
+"""The handoff between the loop thread and the render thread: a render job not started when a newer one
+arrives is replaced and counted, so a slow renderer lowers the frame rate but never delays the sim."""
 
 
 @dataclass

@@ -11,8 +11,11 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from typing import Generic, TypeVar
 
 _log = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 
 class Periodic:
@@ -78,3 +81,37 @@ class Periodic:
                 wait = period - (time.monotonic() - t0)
             if wait > 0.0:
                 self.stop_event.wait(wait)
+
+
+class NewestSlot(Generic[T]):
+    """A one-item handoff between a producer and the thread that works its items: the newest item wins.
+
+    An item the worker has not taken when a newer one arrives is replaced (and counted), so a slow worker
+    (the robot side's renderer, a station's video overlay) lowers its own rate but never delays the producer
+    or works through stale items.
+    """
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._item: T | None = None
+        self.closed = False
+        self.replaced = 0
+
+    def put(self, item: T) -> None:
+        with self._cond:
+            if self._item is not None:
+                self.replaced += 1
+            self._item = item
+            self._cond.notify()
+
+    def take(self, timeout: float) -> T | None:
+        """The newest item, waiting up to ``timeout`` s; None on timeout or once closed."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._item is not None or self.closed, timeout)
+            item, self._item = self._item, None
+            return None if self.closed else item
+
+    def close(self) -> None:
+        with self._cond:
+            self.closed = True
+            self._cond.notify_all()

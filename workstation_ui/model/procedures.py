@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from server.protocol import messages as msg
+from workstation_ui.model.panel_types import MAX_LEGEND_CHARS
 
 ACTIVE = ("running", "paused", "confirm", "manual")
 """Run states in which the procedure service holds the robot: pause, abort and (at a point) confirm apply."""
@@ -27,8 +28,6 @@ REVIEW_BUSY = ("starting", "running")
 """Review states while its thread still plays the procedure."""
 PROC_ACTIONS = ("review", "run", "pause", "resume", "confirm", "abort")
 """``proc:`` arguments on the PROC page."""
-LEGEND_CHARS = 7
-"""A 16 x 35 LED face holds about 7 characters a line (panel_config.MAX_LEGEND_CHARS)."""
 
 REVIEW_JOINT_TOL_RAD = math.radians(0.3)
 """A review stands while no joint has moved more than this since it was seeded (assumption: servo jitter at
@@ -185,10 +184,10 @@ def procedure_label(name: str, labels: Mapping[str, Sequence[str]] | None = None
         return tuple(labels[name])
     lines: list[str] = []
     for whole in name.upper().replace("-", "_").split("_"):
-        word = whole[:LEGEND_CHARS]
+        word = whole[:MAX_LEGEND_CHARS]
         if not word:
             continue
-        if lines and len(lines[-1]) + 1 + len(word) <= LEGEND_CHARS:
+        if lines and len(lines[-1]) + 1 + len(word) <= MAX_LEGEND_CHARS:
             lines[-1] += f" {word}"
         elif len(lines) < 3:
             lines.append(word)
@@ -299,11 +298,11 @@ class ProcedureControls:
     def status_label(self) -> str:
         """MAIN's PROC switch, second line (7 characters): the run's state, REVIEW while one plays, or --."""
         if self.run_active and self.run is not None:
-            return self.run.state.upper()[:LEGEND_CHARS]
+            return self.run.state.upper()[:MAX_LEGEND_CHARS]
         if self.review is not None and self.review.busy:
             return "REVIEW"
         if self.run is not None and self.run.state in FINISHED:
-            return self.run.state.upper()[:LEGEND_CHARS]
+            return self.run.state.upper()[:MAX_LEGEND_CHARS]
         return "--"
 
 

@@ -24,7 +24,7 @@ import viser
 import robots
 from server.protocol import messages as msg
 from server.protocol.vocabulary import ORUS
-from server.threads import Periodic
+from server.threads import NewestSlot, Periodic
 from workstation_ui.model.delay import CostMeter
 from workstation_ui.model.station import StationModel
 from workstation_ui.predictor import Predictor
@@ -47,31 +47,6 @@ JOB_WAIT_S = 0.25
 
 Frames = Mapping[str, tuple[int, float, bytes, float]]
 """camera -> (seq, sim_time, JPEG, received) of its newest frame."""
-
-
-class _Newest:
-    """A one-item handoff: the newest item wins, a taker waits for one (the overlay thread's job slot)."""
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._item: Any = None
-        self.closed = False
-
-    def put(self, item: Any) -> None:
-        with self._cond:
-            self._item = item
-            self._cond.notify()
-
-    def take(self, timeout: float) -> Any:
-        with self._cond:
-            self._cond.wait_for(lambda: self._item is not None or self.closed, timeout)
-            item, self._item = self._item, None
-            return None if self.closed else item
-
-    def close(self) -> None:
-        with self._cond:
-            self.closed = True
-            self._cond.notify_all()
 
 
 @dataclass(frozen=True)
@@ -116,7 +91,7 @@ class Phantoms:
         self._review_shown = False
         self.history_t: deque[float] = deque(maxlen=STATE_HISTORY)  # sim_time of each state taken
         self.history: deque[tuple[dict[str, float], dict[str, dict[str, float]]]] = deque(maxlen=STATE_HISTORY)
-        self.jobs = _Newest()
+        self.jobs: NewestSlot[OverlayJob] = NewestSlot()
         self._overlay_seq: tuple[str, int] | None = None
         self.composites: dict[str, tuple[int, bytes]] = {}
         self._overlay: VideoOverlay | None = None
