@@ -29,6 +29,7 @@ from typing import Any
 
 import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
 import mujoco
+import numpy as np
 
 from server.bridge import SimNode
 from server.protocol.bus import Bus, Sample
@@ -38,21 +39,54 @@ from server.sim import SimLoop
 
 BUDGETS = {"hold": 1.5, "servo moves": 1.5, "heavy": 2.0}
 INPUT_HZ = 50.0
+BLOCK_TICKS = 100
+"""Full ticks between bare replays: 1 s of sim time, so the pair sees the same machine load."""
 
 
-def bare_step_seconds(loop: SimLoop, steps: int) -> tuple[float, float]:
-    """Wall and thread-CPU seconds per bare ``mj_step`` from the loop's current state."""
-    m = loop.world.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = loop.world.data.qpos
-    d.qvel[:] = loop.world.data.qvel
-    d.ctrl[:] = loop.world.data.ctrl
-    d.eq_active[:] = loop.world.data.eq_active  # the same constraints (ORU latches, grasps) as the full tick
-    mujoco.mj_forward(m, d)
-    t0, c0 = time.perf_counter(), time.thread_time()
-    for _ in range(steps):
-        mujoco.mj_step(m, d)
-    return (time.perf_counter() - t0) / steps, (time.thread_time() - c0) / steps
+class Replay:
+    """Bare ``mj_step`` on exactly the states the full tick stepped from, paired block by block with it.
+
+    Wrapped around the loop's ``_advance``, it records the integration state (``mjSTATE_INTEGRATION``:
+    positions, velocities, controls, constraint activations, warm start) before each call; :meth:`run` then
+    steps a separate ``MjData`` from each recorded state the same number of steps, timed alone. The bare
+    figure is then the same physics work (a moving arm's contacts and solver iterations included) at nearly
+    the same moments, so the ratio is the tick's own cost, not a difference of trajectories or of machine
+    load between two runs minutes apart.
+    """
+
+    SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+    def __init__(self, loop: SimLoop) -> None:
+        self.model = loop.world.model
+        self.scratch = mujoco.MjData(self.model)
+        self.size = mujoco.mj_stateSize(self.model, self.SPEC)
+        self.states: list[tuple[Any, int]] = []
+        self.seconds = 0.0
+        self.cpu_seconds = 0.0
+        self.steps = 0
+        inner = loop._advance
+        data = loop.world.data
+
+        def recorded(steps: int) -> None:
+            state = np.empty(self.size)
+            mujoco.mj_getState(self.model, data, state, self.SPEC)
+            self.states.append((state, steps))
+            inner(steps)
+
+        loop._advance = recorded  # type: ignore[method-assign]
+
+    def run(self) -> None:
+        """Steps every state recorded since the last call, bare; the recording's own cost is not timed."""
+        m, d, spec = self.model, self.scratch, self.SPEC
+        clock, cpu = time.perf_counter, time.thread_time
+        for state, steps in self.states:
+            mujoco.mj_setState(m, d, state, spec)
+            t0, c0 = clock(), cpu()
+            mujoco.mj_step(m, d, nstep=steps)
+            self.seconds += clock() - t0
+            self.cpu_seconds += cpu() - c0
+            self.steps += steps
+        self.states.clear()
 
 
 class Timers:
@@ -126,28 +160,36 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
     timers.wrap(loop.rate_modes, "step", "rate modes")
     for arm, resolver in loop.rate_modes.resolvers.items():
         timers.wrap(resolver, "step", "ik")
+    replay = Replay(loop)  # outside the timers: its recording is not part of the measured tick
     ticks = int(seconds / tick_s)
     profiler = None
     if profile:
         import cProfile
 
         profiler = cProfile.Profile()
-        profiler.enable()
-    t0, c0 = time.perf_counter(), time.thread_time()
-    for i in range(ticks):
-        stream(i)
-        node.step(tick_s)
-    full_wall, full_cpu = time.perf_counter() - t0, time.thread_time() - c0
+    full_wall = full_cpu = 0.0
+    for block in range(0, ticks, BLOCK_TICKS):
+        if profiler is not None:
+            profiler.enable()
+        t0, c0 = time.perf_counter(), time.thread_time()
+        for i in range(block, min(ticks, block + BLOCK_TICKS)):
+            stream(i)
+            node.step(tick_s)
+        full_wall += time.perf_counter() - t0
+        full_cpu += time.thread_time() - c0
+        if profiler is not None:
+            profiler.disable()
+        node.drain()  # the publisher thread done with this block's states before the bare replay has the cores
+        replay.run()
     if profiler is not None:
         import pstats
 
-        profiler.disable()
         print(f"--- profile of the full tick, {name} (cumulative) ---")
         pstats.Stats(profiler).sort_stats("tottime").print_stats(18)
-    steps = round(ticks * tick_s / loop.world.dt)
+    steps = replay.steps
     published = node.seq
-    node.close()  # flushes the publisher thread before the bare run has the cores
-    bare, bare_cpu = bare_step_seconds(loop, steps)
+    node.close()
+    bare, bare_cpu = replay.seconds / steps, replay.cpu_seconds / steps
     t = timers.seconds
     rate_modes_own = t["rate modes"] - t["ik"]  # rate resolution around the IK: twists, limits, servo drive
     shares = {"mj_step": t["mj_step"], "publish": t["publish"], "primitive": t["primitive"] + rate_modes_own,

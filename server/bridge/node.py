@@ -113,6 +113,7 @@ class SimNode:
         self._context = VerbContext(loop, authority=self.authority, video=self.video, link=link,
                                     rebuild_info=self._rebuild_info, monotonic=monotonic)
         self._publisher: queue.SimpleQueue[_StateJob | None] | None = None
+        self._emitted_seq = 0  # the last seq the publisher thread finished with
         self._publisher_thread: threading.Thread | None = None
         if publisher_thread:
             self._publisher = queue.SimpleQueue()
@@ -327,6 +328,20 @@ class SimNode:
             except Exception:  # a state that cannot go out (NaN from the physics) must not stop the others
                 self.rejected["state_unpublishable"] += 1
                 _log.exception("state %d not published", job.seq)
+            self._emitted_seq = job.seq
+
+    def drain(self, timeout_s: float = 5.0) -> bool:
+        """Waits until every state handed to the publisher thread has gone out (at once without one).
+
+        Returns:
+            Whether it did within ``timeout_s``.
+        """
+        deadline = time.monotonic() + timeout_s
+        while self._publisher is not None and self._emitted_seq < self.seq:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.0005)
+        return True
 
     def submit(self, verb: str, payload: bytes) -> Future[bytes]:
         """Hands a command to the node from this process without crossing the bus or the link, e.g. from
