@@ -146,7 +146,8 @@ def setup_heavy(node: SimNode, tick_s: float) -> Callable[[int], None]:
     return stream
 
 
-def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bool) -> dict[str, float]:
+def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bool,
+                 paced: bool = True) -> dict[str, float]:
     loop = SimLoop()
     # As the robot side runs it (server/app.py): the state is finished, encoded and put on a publisher thread.
     node = SimNode(loop, bus, Keys(), state_rate_hz=60.0, publisher_thread=True)
@@ -171,12 +172,18 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
     for block in range(0, ticks, BLOCK_TICKS):
         if profiler is not None:
             profiler.enable()
-        t0, c0 = time.perf_counter(), time.thread_time()
         for i in range(block, min(ticks, block + BLOCK_TICKS)):
+            t0, c0 = time.perf_counter(), time.thread_time()
             stream(i)
             node.step(tick_s)
-        full_wall += time.perf_counter() - t0
-        full_cpu += time.thread_time() - c0
+            full_wall += time.perf_counter() - t0
+            full_cpu += time.thread_time() - c0
+            if paced:
+                # Untimed, as the paced robot side's sleep between ticks is: the publisher thread finishes the
+                # state it was just handed. Back to back, its hold on the GIL would stall every return of this
+                # thread from mj_step (which releases the GIL) for up to the switch interval, a convoy the
+                # paced loop (0.5 ms of work in each 10 ms period) does not have; `--back-to-back` shows it.
+                node.drain()
         if profiler is not None:
             profiler.disable()
         node.drain()  # the publisher thread done with this block's states before the bare replay has the cores
@@ -208,6 +215,8 @@ def main() -> None:
     parser.add_argument("--tick", type=float, default=0.01, help="robot-side tick, s (the app runs 100 Hz)")
     parser.add_argument("--profile", choices=sorted(BUDGETS), help="also print a cProfile of that scenario "
                                                                    "(its timings then include the profiler)")
+    parser.add_argument("--back-to-back", action="store_true",
+                        help="do not let the publisher thread finish between ticks (see run_scenario)")
     args = parser.parse_args()
 
     from _common import peak_rss_mib
@@ -216,7 +225,8 @@ def main() -> None:
     results = {}
     try:
         for name in BUDGETS:
-            results[name] = run_scenario(name, bus, args.seconds, args.tick, args.profile == name)
+            results[name] = run_scenario(name, bus, args.seconds, args.tick, args.profile == name,
+                                         not args.back_to_back)
     finally:
         bus.close()
     print(f"model: {results['hold']['model']}; {args.seconds:.0f} sim s per scenario, tick {args.tick * 1000:.0f} ms, "

@@ -453,8 +453,9 @@ class SimLoop:
         return Capture(
             loop=self, sim_time=self.sim_time, q=self.world.q(), qd=self.world.qd(),
             rate_clipped=self.servos.rate_clipped.copy(), modes=dict(self.modes), estop=self.estop,
-            live_cautions=cautions, site_xpos=d.site_xpos[self._pose_site_ids], oru_xpos=d.xpos[self._pose_oru_ids],
-            body_quat=d.xquat[self._pose_bodies], hc_rotation=r_hc, hc_position=p_hc,
+            # Whole arrays: one contiguous copy each is cheaper here than a gather; Capture.state picks the rows.
+            live_cautions=cautions, site_xpos=d.site_xpos.copy(), body_xpos=d.xpos.copy(),
+            body_quat=d.xquat.copy(), hc_rotation=r_hc, hc_position=p_hc,
             ptz=self.cameras.actual_deg(), light_levels=self.lights.levels(), hc=self.rate_modes.hc_state(),
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
@@ -474,9 +475,9 @@ class Capture(NamedTuple):
     modes: dict[str, str]
     estop: bool
     live_cautions: list[Caution]  # those that read live sim objects: contacts, teleop, rate modes
-    site_xpos: np.ndarray
-    oru_xpos: np.ndarray
-    body_quat: np.ndarray
+    site_xpos: np.ndarray  # every site's (nsite x 3)
+    body_xpos: np.ndarray  # every body's (nbody x 3)
+    body_quat: np.ndarray  # every body's (nbody x 4)
     hc_rotation: np.ndarray
     hc_position: np.ndarray
     ptz: dict[str, tuple[float, float, float]]
@@ -497,10 +498,10 @@ class Capture(NamedTuple):
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
         poses_array = np.empty((len(loop._pose_names), 7))
-        ns = len(self.site_xpos)
-        poses_array[:ns, :3] = self.site_xpos
-        poses_array[ns:, :3] = self.oru_xpos
-        poses_array[:, 3:] = np.matmul(loop._pose_right, self.body_quat[:, :, None])[:, :, 0]
+        ns = len(loop._pose_site_ids)
+        poses_array[:ns, :3] = self.site_xpos[loop._pose_site_ids]
+        poses_array[ns:, :3] = self.body_xpos[loop._pose_oru_ids]
+        poses_array[:, 3:] = np.matmul(loop._pose_right, self.body_quat[loop._pose_bodies][:, :, None])[:, :, 0]
         poses: dict[str, tuple[float, ...]] = dict(zip(loop._pose_names, map(tuple, poses_array.tolist()),
                                                        strict=True))
         quat = np.empty(4)

@@ -64,6 +64,8 @@ RMS_REACH_M = 15.2
 # A MuJoCo camera looks along -z with y up; the hand controllers' camera frame is x into the picture,
 # y to the picture's left, z up, like the body frame, so "push forward" moves away from the viewer.
 _CAMERA_TO_HC = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]])
+_ORBITER_AXES = np.eye(3)
+_ORBITER_AXES.setflags(write=False)  # shared by every caller: read-only, so none can change the others'
 
 
 @dataclass
@@ -148,6 +150,9 @@ class RateModes:
         self.status = {arm: ArmStatus() for arm in self.resolvers}
         self._entered = dict.fromkeys(self.resolvers, -math.inf)
         self.rms_index = np.array([w.joint_index[j] for j in RMS_JOINTS])
+        # Site ids by name: ``model.site(name)`` builds a wrapper object per call, and the hand-controller axes
+        # are read at the telemetry rate.
+        self._site_id = {w.model.site(i).name: i for i in range(w.model.nsite)}
         bid = mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_BODY, self.payload_body)
         if bid < 0:
             raise UnknownNameError(f"[cartesian] payload_body {self.payload_body!r} is not in the scene")
@@ -310,14 +315,15 @@ class RateModes:
         """The hand-controller axes in ``data``: the RMS's by its mode (Orbiter axes unless end-effector or
         payload), an FTS arm's by the selected frame (body, camera, or the tool itself)."""
         m = self.world.model
+        site_id = self._site_id
 
         def site_axes(name: str) -> np.ndarray:
-            return data.site_xmat[m.site(name).id].reshape(3, 3).copy()
+            return data.site_xmat[site_id[name]].reshape(3, 3).copy()
 
         if arm == "rms":
             if mode in ("end_effector", "payload"):
                 return site_axes("fts_body" if mode == "payload" else "rms_end_effector")
-            return np.eye(3)
+            return _ORBITER_AXES
         if self.hc.frame == "body":
             return site_axes("fts_body")
         if self.hc.frame == "camera" and self.hc.camera is not None:
@@ -470,7 +476,7 @@ class RateModes:
         site = self.resolvers[arm].point_site if resolving and self.resolvers[arm].point_site else \
             self.point_site(arm, HC_MODES[arm][0])
         d = self.world.data
-        p = d.site_xpos[self.world.model.site(site).id].copy()
+        p = d.site_xpos[self._site_id[site]].copy()
         return self._axes(arm, mode if resolving else "hold", d, site), p
 
     def hc_state(self) -> dict[str, str | None]:

@@ -40,6 +40,12 @@ class Servos:
         self.accel_limit = self._accel(self.rate_limit, ramp_s)
         groups = sorted({j.group for j in world.joints})
         self.group_index = {g: np.array([i for i, j in enumerate(world.joints) if j.group == g]) for g in groups}
+        self._group_slice = {g: slice(int(i[0]), int(i[-1]) + 1) for g, i in self.group_index.items()
+                             if len(i) and np.array_equal(i, np.arange(i[0], i[-1] + 1))}
+        self._ctrl_ids: np.ndarray | slice = world.actuator_ids
+        ids = world.actuator_ids
+        if len(ids) and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))):
+            self._ctrl_ids = slice(int(ids[0]), int(ids[0]) + len(ids))  # actuators in joint order: views
         self._limits: dict[tuple[str, float], tuple[np.ndarray, ...]] = {}
         self._write_ctrl(np.arange(len(world.joints)))
 
@@ -76,14 +82,25 @@ class Servos:
         if skip is not None and len(skip):
             keep = ~np.isin(idx, skip)
             idx, rate_limit, two_accel, dv = idx[keep], rate_limit[keep], two_accel[keep], dv[keep]
+        else:
+            # A group's joints are one run of indices (World orders them by group): a slice reads and writes
+            # views instead of gathering and scattering, which is most of this call's cost at 8 joints.
+            idx = self._group_slice.get(group, idx)
         err = self.target[idx] - self.setpoint[idx]
+        along_rate = self.setpoint_rate[idx]
+        if not (err.any() or along_rate.any()):
+            # Settled (the common case: most groups hold most of the time): the profile below gives rate 0
+            # and an unchanged setpoint, so only its two side effects remain.
+            self.rate_clipped[idx] = False
+            self._write_ctrl(idx)
+            return
         direction = np.sign(err)
         distance = np.abs(err)
         # Fastest speed from which the setpoint can still stop on the target, within the rate limit and
         # never passing the target in one period.
         speed = np.minimum(np.minimum(rate_limit, np.sqrt(two_accel * distance)), distance / period_s)
         # Acceleration limit relative to the previous rate along the same direction.
-        along = self.setpoint_rate[idx] * direction
+        along = along_rate * direction
         speed = np.clip(speed, np.maximum(along - dv, 0.0), along + dv)
         speed = np.minimum(speed, distance / period_s)
         rate = direction * speed
@@ -150,7 +167,11 @@ class Servos:
         self.rate_clipped[idx] = False
         self._write_ctrl(idx)
 
-    def _write_ctrl(self, idx: np.ndarray) -> None:
+    def _write_ctrl(self, idx: np.ndarray | slice) -> None:
         # No velocity feed-forward: the servos are overdamped, so a ramp lags by (kv/kp) * rate but a
         # stop never overshoots (with feed-forward the loaded RMS elbow overshot by 2 deg).
-        self._world.data.ctrl[self._world.actuator_ids[idx]] = self.setpoint[idx]
+        ids = self._ctrl_ids
+        if isinstance(ids, slice) and isinstance(idx, slice):
+            self._world.data.ctrl[ids][idx] = self.setpoint[idx]
+        else:
+            self._world.data.ctrl[self._world.actuator_ids[idx]] = self.setpoint[idx]

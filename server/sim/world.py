@@ -60,6 +60,11 @@ class World:
         self.actuator_ids = np.array([j.actuator_id for j in self.joints], dtype=int)
         self.lower = np.array([j.lower for j in self.joints])
         self.upper = np.array([j.upper for j in self.joints])
+        # Read at the telemetry rate and every primitive period: where the actuated joints are one run of
+        # qpos/qvel (the composed scene has them first), a slice copies a view instead of gathering.
+        self._q_at = _run_or_index(self.qpos_adr)
+        self._qd_at = _run_or_index(self.dof_adr)
+        self._dt = float(self.model.opt.timestep)
         self.cameras = tuple(c for rc in self.controls.values() for c in rc.cameras)
         self.lights = tuple(name for rc in self.controls.values() for name in rc.lights)
         self.keyframe = self.controls["orbiter_payload_bay"].keyframe if "orbiter_payload_bay" in self.controls \
@@ -68,7 +73,9 @@ class World:
 
     @property
     def dt(self) -> float:
-        return float(self.model.opt.timestep)
+        # Read several times a tick; ``model.opt`` builds a wrapper object on every access. The timestep is
+        # fixed once the model is compiled.
+        return self._dt
 
     def reset(self) -> None:
         """Resets to the home keyframe with every servo setpoint at the home pose."""
@@ -94,10 +101,10 @@ class World:
             ) from None
 
     def q(self) -> np.ndarray:
-        return self.data.qpos[self.qpos_adr].copy()
+        return self.data.qpos[self._q_at].copy()
 
     def qd(self) -> np.ndarray:
-        return self.data.qvel[self.dof_adr].copy()
+        return self.data.qvel[self._qd_at].copy()
 
     def _actuated_joints(self) -> list[ActuatedJoint]:
         m = self.model
@@ -119,3 +126,10 @@ class World:
             out.append(ActuatedJoint(name, group_of(name), kind, lower, upper, int(m.jnt_qposadr[jid]),
                                      int(m.jnt_dofadr[jid]), aid, jc))
         return out
+
+
+def _run_or_index(index: np.ndarray) -> np.ndarray | slice:
+    """``index`` as a slice if it is one consecutive run, else itself."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
