@@ -16,11 +16,20 @@ from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfR
 from server.sim.grasp import Grasping
 from server.sim.lights import LightBank
 from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES, ORUS, POSE_SITES
-from server.sim.rate_modes import FlyTo, HcSettings, RateModes
+from server.sim.rate_modes import HC_MODES, JOINT_DRIVE_MODES, RESOLVED_MODES, FlyTo, HcSettings, RateModes
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
-from server.sim.servo import Servos
+from server.sim.servo import BRAKE_LATCH_RATE, Servos
 from server.sim.teleop import ArmTeleop, TeleopConfig
 from server.sim.world import World
+
+STOP_WITHIN_S = {"fts_left": 0.5, "fts_right": 0.5, "rms": 1.5}
+"""Sim seconds from an arm's input going stale (``stale_after_s`` after its last sample) or its operator being
+lost (:meth:`SimLoop.hold_all`) to every joint of the arm below ``BRAKE_LATCH_RATE`` (1e-3 rad/s), from full
+rate. The seed gives no stopping time; these follow from the servos' torque limits and the arms' inertia
+(robots' README, assumptions), braking as :meth:`SimLoop._stop_step` does. Measured (tests/test_server/
+test_stopping.py): the RMS near its unloaded rate limit in 0.9 to 1.25 s, its tip travelling 105 to 155 mm,
+near the 100 mm stopping distance at maximum speed the seed gives for HERA, a 10 m payload-bay arm (CA-10,
+L6321); an FTS arm at up to its 30 deg/s limit in 0.1 to 0.15 s, 3 to 4 mm at the tool."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +76,9 @@ class SimLoop:
         self.lights = LightBank(self.world)
         self.modes = dict.fromkeys(ARMS, "hold")
         self.estop = False
+        self.stopping: set[str] = set()
+        """Arms coming to a controlled stop: their input went stale or their operator was lost."""
+        self._was_stale = dict.fromkeys(ARMS, False)
         self._steps = 0
         self._remainder = 0.0
         step = self.world.dt
@@ -135,10 +147,14 @@ class SimLoop:
         while n > 0:
             due_groups = [g for g, due in self._next_due.items() if due <= self._steps + 1e-9]
             if due_groups:
-                q, qd = (self.world.q(), self.world.qd()) if self.estop else (None, None)
+                self._note_stale_inputs(due_groups)
+                braking = self.estop or self.stopping
+                q, qd = (self.world.q(), self.world.qd()) if braking else (None, None)
                 for group in due_groups:
                     if self.estop:
                         self.servos.brake(group, q, qd)
+                    elif group in self.stopping:
+                        self._stop_step(group, q, qd)
                     else:
                         mode = self.modes.get(group)
                         driven = None
@@ -153,6 +169,49 @@ class SimLoop:
             self._advance(k)
             self._steps += k
             n -= k
+
+    def _inputs_stale(self, arm: str) -> bool:
+        """Whether the input stream that flies ``arm`` in its mode was live and has gone quiet."""
+        mode = self.modes[arm]
+        if mode == "teleop":
+            sample = self.teleop[arm].sample
+            return sample is not None and self.sim_time - sample.received > self.teleop[arm].config.stale_after
+        rm = self.rate_modes
+        if arm == "rms" and mode in JOINT_DRIVE_MODES:
+            return rm.stale("rms_joint", arm, self.sim_time)
+        if mode in HC_MODES[arm] and rm.hc.arm == arm:
+            return rm.stale("thc", arm, self.sim_time) or rm.stale("rhc", arm, self.sim_time)
+        return False
+
+    def _note_stale_inputs(self, groups: Sequence[str]) -> None:
+        """An arm whose input stream has just gone stale comes to a controlled stop (:meth:`_stop_step`)."""
+        for arm in groups:
+            if arm not in self._was_stale:
+                continue  # a group that is no arm of its own (the FTS head)
+            stale = self._inputs_stale(arm)
+            if stale and not self._was_stale[arm]:
+                self.stopping.add(arm)
+            self._was_stale[arm] = stale
+
+    def _stop_step(self, arm: str, q: np.ndarray, qd: np.ndarray) -> None:
+        """One primitive period of a controlled stop: the servos brake as for an emergency stop (a moving
+        joint's setpoint follows it, so the servo is a pure damper up to its torque limit; a stopped one
+        latches), which brings the joints themselves to rest instead of only their setpoints. Holding the
+        setpoints where the rate command ends instead left the joints creeping up to them for seconds: the
+        RMS servos lag their setpoints by ``kv / kp`` = 1 s times the rate (issue 13). When every joint of
+        the arm is at rest the stop ends: the arm holds there in its mode, resolved-rate modes resume from
+        the stopped pose and teleop re-indexes on the next master sample, so nothing jumps back."""
+        idx = self.servos.group_index[arm]
+        self.servos.brake(arm, q, qd)
+        if np.max(np.abs(qd[idx])) >= BRAKE_LATCH_RATE:
+            return
+        self.stopping.discard(arm)
+        mode = self.modes[arm]
+        if mode == "teleop":
+            self.teleop[arm].frozen = True
+        elif mode in RESOLVED_MODES[arm]:
+            self.rate_modes.resolvers[arm].enter(self.rate_modes.point_site(arm, mode), self.world.data.qpos,
+                                                 self.servos.setpoint)
 
     def _advance(self, steps: int) -> None:
         """The servo level and the plant: ``steps`` physics steps. A predictor replaces it with a cheaper
@@ -404,12 +463,14 @@ class SimLoop:
         self.servos.hold(self.world.q())
 
     def hold_all(self) -> None:
-        """Every arm to hold where its setpoints are (bumpless), e.g. when the operator's station is lost."""
+        """Every arm to hold where its setpoints are (bumpless), e.g. when the operator's station is lost;
+        an arm still moving comes to a controlled stop first (:meth:`_stop_step`)."""
         for arm in ARMS:
             for group in ARM_GROUPS[arm]:
                 idx = self.servos.group_index[group]
                 self.servos.target[idx] = self.servos.setpoint[idx]
         self._all_hold()
+        self.stopping.update(ARMS)
 
     def _all_hold(self) -> None:
         self.modes = dict.fromkeys(ARMS, "hold")
