@@ -22,6 +22,7 @@ Run: ``python bench/sim_rtf.py [--seconds 20] [--profile heavy]``.
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import time
 from collections.abc import Callable
@@ -192,7 +193,7 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
         import pstats
 
         print(f"--- profile of the full tick, {name} (cumulative) ---")
-        pstats.Stats(profiler).sort_stats("tottime").print_stats(18)
+        pstats.Stats(profiler).sort_stats("tottime").print_stats(int(os.environ.get("PROFILE_ROWS", "18")))
     steps = replay.steps
     published = node.seq
     node.close()

@@ -198,10 +198,13 @@ class RateModes:
             raise UnknownNameError(f"unknown input device {device!r}; devices: {', '.join(self.inputs)}")
         value = np.asarray(value, dtype=float).reshape(-1)
         size = 1 if device == "rms_joint" else 3
-        if value.shape != (size,) or not np.all(np.isfinite(value)):
-            raise OutOfRangeError(f"{device} sample must be {size} finite number(s), got {value.tolist()!r}")
-        if device != "rms_joint" and np.max(np.abs(value)) > 1.0:
-            raise OutOfRangeError(f"{device} deflections must be in [-1, 1], got {value.tolist()!r}")
+        # Checked on Python floats: at 1 to 3 values that is several times cheaper than numpy's reductions,
+        # and inputs arrive at 50 Hz per device.
+        values = value.tolist()
+        if len(values) != size or not all(map(math.isfinite, values)):
+            raise OutOfRangeError(f"{device} sample must be {size} finite number(s), got {values!r}")
+        if device != "rms_joint" and max(map(abs, values)) > 1.0:
+            raise OutOfRangeError(f"{device} deflections must be in [-1, 1], got {values!r}")
         if device == "rms_joint" and joint not in RMS_JOINTS:
             raise UnknownNameError(f"rms_joint drives RMS joints only; got {joint!r}; joints: {', '.join(RMS_JOINTS)}")
         self.inputs[device] = InputStream(value, joint, now)

@@ -80,8 +80,12 @@ class Servos:
         """
         idx, rate_limit, two_accel, dv = self._group_limits(group, period_s)
         if skip is not None and len(skip):
-            keep = ~np.isin(idx, skip)
-            idx, rate_limit, two_accel, dv = idx[keep], rate_limit[keep], two_accel[keep], dv[keep]
+            key = (group, period_s, skip.tobytes())
+            limits = self._limits.get(key)
+            if limits is None:  # the same few skip sets every period (an arm's resolved joints): computed once
+                keep = ~np.isin(idx, skip)
+                limits = self._limits[key] = (idx[keep], rate_limit[keep], two_accel[keep], dv[keep])
+            idx, rate_limit, two_accel, dv = limits
         else:
             # A group's joints are one run of indices (World orders them by group): a slice reads and writes
             # views instead of gathering and scattering, which is most of this call's cost at 8 joints.
