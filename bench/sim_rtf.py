@@ -22,8 +22,8 @@ Run: ``python bench/sim_rtf.py [--seconds 20] [--profile heavy]``.
 from __future__ import annotations
 
 import argparse
-import os
 import json
+import os
 import time
 from collections.abc import Callable
 from typing import Any
