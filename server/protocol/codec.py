@@ -2,15 +2,16 @@
 
 Decoding is where bad input from a client is caught, and msgspec does the parsing and validation: malformed
 JSON, wrong types (strict: no ``"1"`` for a number, no ``true`` for an integer), NaN or infinity (the
-literals are not JSON, and numbers beyond the float range are refused), integers beyond 64 bits, missing or
-unknown fields. Each raises :class:`ProtocolError` with a message naming the field (``JointTarget.q:
-expected a number, got a string``), so the robot side can answer ``{"ok": false, "error": ...}`` and carry
-on. This module only words msgspec's errors the contract's way, and checks finiteness on encode, which
-msgspec does not (it writes NaN as ``null``).
+literals are not JSON, and numbers beyond the float range are refused: ``q: number too large``),
+integers beyond 64 bits, missing or unknown fields. Each raises :class:`ProtocolError` with a message naming
+the field (``JointTarget.q: expected a number, got a string``), so the robot side can answer ``{"ok": false,
+"error": ...}`` and carry on. This module only words msgspec's errors the contract's way, and checks
+finiteness on encode, which msgspec does not (it writes NaN as ``null``).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import types
@@ -39,6 +40,9 @@ _DECODERS: dict[Any, msgspec.json.Decoder] = {}
 _ANY = msgspec.json.Decoder()
 
 
+TOO_LARGE = "number too large (beyond the float range, about 1.8e308; JSON has no infinity)"
+
+
 def _check_size(data: bytes | str) -> None:
     if len(data) > MAX_PAYLOAD_BYTES:
         raise ProtocolError(f"payload of {len(data)} bytes exceeds the {MAX_PAYLOAD_BYTES} byte (256 KiB) limit")
@@ -53,8 +57,8 @@ def loads(data: bytes | str) -> Any:
     _check_size(data)
     try:
         return _ANY.decode(data)
-    except msgspec.ValidationError as exc:  # untyped, this is only "Number out of range" (1e999)
-        raise ProtocolError(f"non-finite number in the payload ({exc}; JSON has no infinity)") from None
+    except msgspec.ValidationError:  # untyped, this is only "Number out of range" (1e999)
+        raise ProtocolError(f"{_too_large_at(data)}: {TOO_LARGE}") from None
     except msgspec.DecodeError as exc:
         raise ProtocolError(_malformed(exc, data)) from None
     except RecursionError:
@@ -200,6 +204,22 @@ def _malformed(exc: msgspec.DecodeError, data: bytes | str) -> str:
     return f"malformed JSON: {text[:1].lower()}{text[1:]}"
 
 
+def _too_large_at(data: bytes | str) -> str:
+    """Where the first number beyond the float range is (``q``, ``position[2]``), for an untyped payload.
+
+    msgspec names a dict's key only as ``[...]``; the standard library's parser reads such a number as
+    infinity, so the first infinity in its result is the number msgspec stopped at (a NaN or infinity
+    literal before it would have been a decode error).
+    """
+    try:
+        where = non_finite(json.loads(data), "$")
+    except Exception:  # naming the field is a courtesy; never let it hide the error itself
+        where = None
+    if where is None or where == "$":
+        return "payload"
+    return where.removeprefix("$.").removeprefix("$")
+
+
 def _explain(exc: msgspec.ValidationError, root: str, tp: Any, data: Any) -> str:
     """``exc`` as ``Where.field: problem``. msgspec writes a dict's key as ``[...]``; the key is found again in
     the parsed payload (``data()`` returns it) by validating each value of that dict."""
@@ -244,7 +264,7 @@ def _problem(what: str, tp: Any, obj: Any) -> str:
         allowed = _literal_values(tp)
         return f"{m[1]} is not one of {allowed}" if allowed else f"{m[1]} is not allowed"
     if what == "Number out of range":
-        return "non-finite number (beyond the float range; JSON has no infinity)"
+        return TOO_LARGE
     if m := re.fullmatch(r"Expected `int` ([<>]=) (-?\d+)", what):
         return f"integer out of range: must be {m[1]} {m[2]} (64 bits)"
     return what

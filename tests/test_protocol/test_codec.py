@@ -131,7 +131,7 @@ def test_reply_flattens_data_and_reads_back() -> None:
         (b"{", "malformed JSON"),
         (b'{"joint": "a", "q": NaN}', "non-finite"),
         (b'{"joint": "a", "q": Infinity}', "non-finite"),
-        (b'{"joint": "a", "q": 1e999}', "non-finite"),
+        (b'{"joint": "a", "q": 1e999}', "number too large"),
         (b'{"joint": "a", "q": "1"}', "JointTarget.q: expected a number"),
         (b'{"joint": "a", "q": true}', "JointTarget.q: expected a number"),
         (b'{"joint": 3, "q": 1}', "JointTarget.joint: expected a string"),
@@ -178,7 +178,7 @@ def test_a_dict_value_is_named_by_its_key_and_huge_integers_are_refused_by_field
         codec.decode(m.PdpPress, b'{"station": "afd", "row": 1' + b"0" * 400 + b', "col": 0}')
     with pytest.raises(ProtocolError, match=r"PdpPress\.col: integer out of range"):
         codec.from_data(m.PdpPress, {"station": "afd", "row": 0, "col": -(2**70)})
-    with pytest.raises(ProtocolError, match=r"JointTarget\.q: non-finite"):
+    with pytest.raises(ProtocolError, match=r"JointTarget\.q: number too large"):
         codec.decode(m.JointTarget, b'{"joint": "a", "q": 1' + b"0" * 400 + b"}")
 
 
