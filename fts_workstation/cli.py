@@ -1,5 +1,6 @@
 """``fts-workstation``: the embedded default (the robot side and one station in one process), or one role:
-``sim`` (the robot side only) or ``station`` (a workstation only)."""
+``sim`` (the robot side only) or ``station`` (a workstation only); ``certs`` makes TLS certificates
+(:mod:`fts_workstation.certs`)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from server.bridge.video import VideoSettings, parse_size
 from server.link import LinkParams
 from server.protocol.keys import DEFAULT_PREFIX
 
-ROLES = ("embedded", "sim", "station")
+ROLES = ("embedded", "sim", "station", "certs")
 LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
 
 _log = logging.getLogger(__name__)
@@ -112,6 +113,23 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
+def check_web_host(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Exits through ``parser.error`` if the station's web page would be served beyond loopback without
+    ``--insecure``: viser has no authentication, and the page commands the robot."""
+    from server.protocol.zenoh_bus import is_loopback_host
+
+    if is_loopback_host(args.host):
+        return
+    if args.insecure:
+        _log.warning("serving the web page on %s without authentication (--insecure): anyone who reaches it can "
+                     "command the robot", args.host)
+        return
+    parser.error(f"refusing to serve the web page on --host {args.host}: not a loopback address, and the page "
+                 "(viser) has no authentication, so anyone who reaches it could command the robot. Serve it on "
+                 "127.0.0.1 and reach it through an SSH tunnel (ssh -L 8080:127.0.0.1:8080 HOST; docs/deploy.md), "
+                 "or pass --insecure to serve it anyway.")
+
+
 def wait_for_signal() -> None:
     """Blocks until SIGINT or SIGTERM."""
     done = threading.Event()
@@ -135,7 +153,7 @@ def sim_main(argv: list[str]) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
-    bus = ZenohBus(settings_from_args(args))
+    bus = ZenohBus(settings_from_args(args))  # exits with the reason first if it would listen insecurely
     side = build_robot_side(bus, RobotSideSettings(state_rate_hz=args.state_rate, prefix=args.prefix, video=video,
                                                    authority=authority_from_args(args), link=link)).start()
     freeze_heap()
@@ -153,13 +171,20 @@ def main(argv: list[str] | None = None) -> int:
     role = argv.pop(0) if argv and argv[0] in ROLES else "embedded"
     if role == "sim":
         return sim_main(argv)
+    if role == "certs":
+        from fts_workstation.certs import main as certs_main
 
-    args = build_parser(role).parse_args(argv)
+        return certs_main(argv)
+
+    parser = build_parser(role)
+    args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
+    check_web_host(parser, args)
     from server.protocol.zenoh_bus import ZenohBus, settings_from_args
     from workstation_ui.app import Station, StationSettings
 
-    bus = ZenohBus(settings_from_args(args))
+    settings = settings_from_args(args)  # before the slow imports' work: a refusal comes at once
+    bus = ZenohBus(settings)
     side = None
     if role == "embedded":
         from fts_workstation.robot import build_robot_side
