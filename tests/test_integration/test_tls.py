@@ -1,6 +1,6 @@
 """TLS and mutual TLS on loopback (issue 13): certificates from ``fts-workstation certs``, the shipped
 ``config/zenoh/tls/`` files (their certificate paths pointed at the test's folder), the real robot side in its
-own process listening on ``tls/``. A station's certificate gets state, info and commands; the observer's
+own process, listening on ``tls/`` itself or behind a router that does. A station's certificate gets state, info and commands; the observer's
 gets state and info and its commands reach nothing; a peer with no certificate, with one from another CA,
 or speaking plain TCP to the TLS port gets nothing. And the workstation refuses to listen beyond loopback
 without authentication, saying why."""
@@ -69,24 +69,54 @@ def session(endpoint: str, config: Path | None, *, mode: str = "peer", timeout: 
         bus.close()
 
 
-@pytest.fixture(scope="module")
-def robot(pki: Pki, tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Client, Path]]:
-    """The robot side with the shipped config/zenoh/tls/robot.json5 on a free tls/ loopback port, and a
-    station session (certificate afd) that has seen its first state."""
+@dataclass
+class Topology:
+    name: str
+    endpoint: str  # where stations and observers connect: the robot side itself, or the router
+    mode: str  # their Zenoh mode: peers to a listening robot side, clients of a router
+    station: Client  # certificate afd, open for the whole module
+    log: Path
+
+
+@contextmanager
+def direct(pki: Pki, log: Path) -> Iterator[tuple[str, str]]:
     endpoint = f"tls/127.0.0.1:{free_port()}"
-    log = tmp_path_factory.mktemp("tls-robot") / "robot.log"
     with running([*SIM, "--zenoh-config", str(pki.configs / "robot.json5"), "--zenoh-listen", endpoint,
                   "--video-rate", "0"], log):
-        with session(endpoint, pki.configs / "station-afd.json5") as station:
-            try:
-                station.wait_for_state(timeout=60.0)
-            except BusTimeout:
-                raise AssertionError(f"the robot side did not start on TLS:\n{log.read_text()}") from None
-            yield endpoint, station, log
+        yield endpoint, "peer"
 
 
-def test_a_station_with_a_valid_certificate_gets_state_info_and_commands(robot: tuple[str, Client, Path]) -> None:
-    _, station, _ = robot
+@contextmanager
+def routed(pki: Pki, log: Path) -> Iterator[tuple[str, str]]:
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    # zenohd is not installed here; a router-mode session runs the same routing, TLS and ACL code in-process.
+    router = ZenohBus(ZenohSettings(mode="router", listen=(endpoint,), config_file=str(pki.configs / "router.json5")))
+    try:
+        with running([*SIM, "--zenoh-config", str(pki.configs / "robot-via-router.json5"), "--zenoh-connect",
+                      endpoint, "--zenoh-mode", "client", "--video-rate", "0"], log):
+            yield endpoint, "client"
+    finally:
+        router.close()
+
+
+@pytest.fixture(scope="module", params=["direct", "routed"])
+def robot(request: pytest.FixtureRequest, pki: Pki, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Topology]:
+    """The robot side in its own process with the shipped config/zenoh/tls/ files, listening itself on a free
+    tls/ loopback port or behind a router there, and a station session (certificate afd) that has seen its
+    first state."""
+    log = tmp_path_factory.mktemp(f"tls-{request.param}") / "robot.log"
+    start = direct if request.param == "direct" else routed
+    with start(pki, log) as (endpoint, mode), session(endpoint, pki.configs / "station-afd.json5",
+                                                      mode=mode) as station:
+        try:
+            station.wait_for_state(timeout=60.0)
+        except BusTimeout:
+            raise AssertionError(f"the robot side did not start on TLS:\n{log.read_text()}") from None
+        yield Topology(request.param, endpoint, mode, station, log)
+
+
+def test_a_station_with_a_valid_certificate_gets_state_info_and_commands(robot: Topology) -> None:
+    station = robot.station
     assert station.wait_for_state().seq > 0
     assert "joint_target" in station.info().verbs
     reply = station.cmd("joint_target", joint="fts_head_pan", q=0.2)
@@ -94,21 +124,19 @@ def test_a_station_with_a_valid_certificate_gets_state_info_and_commands(robot: 
     station.cmd("joint_target", joint="fts_head_pan", q=0.0)
 
 
-def test_the_observers_certificate_reads_but_its_commands_reach_nothing(pki: Pki,
-                                                                       robot: tuple[str, Client, Path]) -> None:
-    endpoint, station, _ = robot
-    with session(endpoint, pki.configs / "observer.json5", timeout=REFUSED_TIMEOUT) as observer:
+def test_the_observers_certificate_reads_but_its_commands_reach_nothing(pki: Pki, robot: Topology) -> None:
+    with session(robot.endpoint, pki.configs / "observer.json5", mode=robot.mode,
+                 timeout=REFUSED_TIMEOUT) as observer:
         assert observer.wait_for_state(timeout=10.0).seq > 0
         assert observer.info(timeout=5.0).verbs
         with pytest.raises(BusTimeout):
             observer.cmd("estop")
-    assert not station.wait_for_state().estop
+    assert not robot.station.wait_for_state().estop
 
 
 @pytest.mark.parametrize("who", ["no certificate", "another CA's certificate", "plain TCP"])
-def test_a_peer_without_a_valid_certificate_gets_nothing(pki: Pki, robot: tuple[str, Client, Path],
-                                                         who: str) -> None:
-    endpoint, station, _ = robot
+def test_a_peer_without_a_valid_certificate_gets_nothing(pki: Pki, robot: Topology, who: str) -> None:
+    endpoint = robot.endpoint
     if who == "no certificate":
         # It trusts the right CA (so it could check the robot side) but presents nothing itself.
         config, extra = None, {"transport/link/tls/root_ca_certificate": json.dumps(str(pki.certs / "ca.pem"))}
@@ -121,6 +149,8 @@ def test_a_peer_without_a_valid_certificate_gets_nothing(pki: Pki, robot: tuple[
     with pytest.raises(Exception, match="Unable to connect"):
         with session(endpoint, config, mode="client", extra=extra):
             pass
+    if robot.mode == "client":
+        return  # behind a router everyone is a client: the failed open above is all there is
     # As a peer it opens alone, and nothing reaches it or comes back from it.
     with session(endpoint, config, timeout=REFUSED_TIMEOUT, extra=extra) as stranger:
         with pytest.raises(BusTimeout):
@@ -129,7 +159,7 @@ def test_a_peer_without_a_valid_certificate_gets_nothing(pki: Pki, robot: tuple[
             stranger.info()
         with pytest.raises(BusTimeout):
             stranger.cmd("estop")
-    assert not station.wait_for_state().estop
+    assert not robot.station.wait_for_state().estop
 
 
 def test_the_robot_side_refuses_to_listen_beyond_loopback_without_authentication() -> None:
