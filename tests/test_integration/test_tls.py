@@ -1,9 +1,9 @@
 """TLS and mutual TLS on loopback (issue 13): certificates from ``fts-workstation certs``, the shipped
 ``config/zenoh/tls/`` files (their certificate paths pointed at the test's folder), the real robot side in its
-own process, listening on ``tls/`` itself or behind a router that does. A station's certificate gets state, info and commands; the observer's
-gets state and info and its commands reach nothing; a peer with no certificate, with one from another CA,
-or speaking plain TCP to the TLS port gets nothing. And the workstation refuses to listen beyond loopback
-without authentication, saying why."""
+own process, listening on ``tls/`` itself or behind a router that does. A station's certificate gets state,
+info and commands; the observer's gets state and info and its commands reach nothing; a peer with no
+certificate, with one from another CA, or speaking plain TCP to the TLS port gets nothing. And the
+workstation refuses to listen beyond loopback without authentication, saying why."""
 
 from __future__ import annotations
 
