@@ -15,6 +15,7 @@ schemas and the docs/bus.md table. Neither the node nor the predictor changes.
 from __future__ import annotations
 
 import dataclasses
+import re
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -152,17 +153,25 @@ def lookup(verb: str) -> tuple[verbs.VerbSpec, Handler]:
     return spec, fn
 
 
+STATION_ID = re.compile(r"[A-Za-z0-9_.\-]{1,64}\Z")
+"""A command's ``station``: one key chunk, as in its panel's key, at most 64 characters."""
+
+
 def station_of(body: object) -> str | None:
     """The ``station`` of a parsed command payload, which must be an object.
 
     Raises:
-        ProtocolError: For a payload that is not an object or a ``station`` that is not a string.
+        ProtocolError: For a payload that is not an object or a ``station`` that is not a station id.
     """
     if not isinstance(body, dict):
         raise ProtocolError(f"command payload must be a JSON object, got {type(body).__name__}")
     station = body.get("station")
     if station is not None and not isinstance(station, str):
         raise ProtocolError(f"station must be a string, got {type(station).__name__}")
+    if station is not None and not STATION_ID.match(station):
+        # A station's id is one key chunk (its panel's key holds it); anything else would reach authority
+        # messages and logs raw (newlines, bidi controls), so it is refused here.
+        raise ProtocolError(f"station: invalid id {station[:64]!r}: use up to 64 letters, digits, '_', '-' or '.'")
     return station
 
 
