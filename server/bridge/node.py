@@ -271,7 +271,10 @@ class SimNode:
             return msg.Reply(ok=True, data=outcome.data)
         except (AuthorityError, ProtocolError, SimError) as exc:  # AuthorityError: the authority verb's rules
             args = body if isinstance(body, dict) else None
-            self._log_event(verb, args.get("station") if args else None, args, False, str(exc))
+            station = args.get("station") if args else None
+            # A "station" that is not a string is part of what was refused: the entry's station must stay
+            # a string or null, and one nested deep enough would not even encode (found by the fuzz tests).
+            self._log_event(verb, station if isinstance(station, str) else None, args, False, str(exc))
             return self._refuse(verb, str(exc))
         except Exception as exc:  # a bug of ours must cost the client one refusal, never the loop
             _log.exception("command %s failed", verb)

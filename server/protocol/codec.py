@@ -131,16 +131,23 @@ def encode(msg: Any, *, assume_finite: bool = False) -> bytes:
             60 Hz state in one vectorised step), so skip the check here.
 
     Raises:
-        ProtocolError: For NaN or infinity (JSON has neither; msgspec would write ``null``), or a value
-            JSON cannot carry.
+        ProtocolError: For NaN or infinity (JSON has neither; msgspec would write ``null``), a value
+            JSON cannot carry, or nesting deeper than the stack allows.
     """
     try:
         out = _ENCODER.encode(msg)
     except (TypeError, ValueError, OverflowError) as exc:
         raise ProtocolError(f"cannot encode: {exc}") from None
+    except RecursionError:
+        # A payload nested just under the parser's limit decodes, then overflows the stack when it is
+        # written back (the command log echoes a refused command's arguments); found by the fuzz tests.
+        raise ProtocolError("cannot encode: nested too deeply") from None
     # msgspec writes NaN and infinity as null; only a payload with a null can hide one.
     if not assume_finite and b"null" in out:
-        where = non_finite(msg, "$")
+        try:
+            where = non_finite(msg, "$")
+        except RecursionError:  # the walk takes more stack per level than msgspec's encoder
+            raise ProtocolError("cannot encode: nested too deeply") from None
         if where is not None:
             raise ProtocolError(f"cannot encode: non-finite number at {where} (JSON has no NaN or infinity)")
     return out

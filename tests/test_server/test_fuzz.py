@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from server.bridge import SimNode
 from server.bridge.video import VideoSettings
-from server.protocol import Keys, MemoryBus, codec, verbs
+from server.protocol import Keys, MemoryBus, ProtocolError, codec, verbs
 from server.protocol import messages as m
 from server.sim import SimLoop
 from tests.hostile import (
@@ -283,6 +283,41 @@ def test_station_panels_and_alive_messages_drop_hostile_payloads(node_log: pytes
         before = robot_state(node)
         node.step(0.1)
         assert node.video.routed == () and robot_state(node) == before
+    finally:
+        node.close()
+    assert_log_is_clean(node_log)
+
+
+def parser_depth_limit() -> int:
+    """The first nesting depth codec.loads refuses here (it depends on the stack in use)."""
+    low, high = 1, 200_000
+    while low < high:
+        mid = (low + high) // 2
+        try:
+            codec.loads(b"[" * mid + b"]" * mid)
+            low = mid + 1
+        except ProtocolError:
+            high = mid
+    return low
+
+
+@pytest.mark.parametrize("where", ["an unknown field", "a field", "station", "discretes"])
+def test_nesting_just_under_the_parsers_limit_is_refused_too(where: str, node_log: pytest.LogCaptureFixture) -> None:
+    # Found here: a payload the parser just accepts overflowed the stack when the command log wrote it back,
+    # an internal error, or (in "station") an exception out of the node.
+    limit = parser_depth_limit()
+    node = fresh_node()
+    try:
+        for depth in range(max(1, limit - 60), limit + 3):
+            nested = "[" * depth + "]" * depth
+            body = {"an unknown field": '{"joint": "fts_head_pan", "q": 0.1, "x": @}',
+                    "a field": '{"joint": @, "q": 0}', "station": '{"station": @}',
+                    "discretes": '{"discretes": {"a": @}}'}[where]
+            before = robot_state(node)
+            reply = node.handle(Keys().cmd("joint_target"), body.replace("@", nested).encode())
+            assert not reply.ok and not reply.error.startswith("internal error"), (depth, reply.error)
+            assert robot_state(node) == before
+        assert "internal_error" not in node.rejected
     finally:
         node.close()
     assert_log_is_clean(node_log)
