@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import viser  # noqa: E402
 
 import robots  # noqa: E402
+from server.bridge.intake import press_addressee  # noqa: E402
 from server.protocol import codec  # noqa: E402
 from server.protocol import messages as msg  # noqa: E402
 from server.protocol.bus import Bus, Request, Sample  # noqa: E402
@@ -116,6 +117,7 @@ class Station:
         self._latest: tuple[bytes, float, float] | None = None  # payload, received (monotonic, unix)
         self._frames: dict[str, tuple[int, float, bytes, float]] = {}  # camera -> seq, sim_time, JPEG, received
         self._presses: list[Request] = []
+        self._pressing = True  # presses are queued for the refresh; False once stop() has taken the queue
         self._log_payloads: list[bytes] = []
         self.server = viser.ViserServer(host=s.host, port=s.port, verbose=False)
         if self.server.get_port() != s.port:
@@ -230,12 +232,13 @@ class Station:
         self.review.close()
         for loop in self.loops:
             loop.stop()
+        with self._lock:
+            self._pressing = False  # a press arriving while the queryable closes is answered in _on_press
+            presses, self._presses = self._presses, []
         for sub in self._subs:
             sub.close()
         if self.command_file is not None:
             self.command_file.close()
-        with self._lock:
-            presses, self._presses = self._presses, []
         for req in presses:
             req.reply(codec.dumps({"ok": False, "error": "station shutting down"}))
         self.server.stop()
@@ -272,8 +275,19 @@ class Station:
             self._log_payloads.append(sample.payload)
 
     def _on_press(self, request: Request) -> None:
+        # Exactly one reply per press on the bus (docs/bus.md "Command intake"): a press this station is
+        # not the addressee of (another station's, or one whose station cannot be read, which the robot side
+        # refuses) is declined here and now; its own is queued for the refresh, the one thread that may
+        # press the model, and answered there.
+        station, _ = press_addressee(request.payload)
+        if station != self.settings.station_id:
+            request.decline()
+            return
         with self._lock:
-            self._presses.append(request)
+            if self._pressing:
+                self._presses.append(request)
+                return
+        request.reply(codec.dumps({"ok": False, "error": "station shutting down"}))
 
     def _frame_of(self, camera: str) -> tuple[int, bytes] | None:
         frame = self._frames.get(camera)
@@ -408,19 +422,26 @@ class Station:
         with self._lock:
             presses, self._presses = self._presses, []
         for req in presses:
+            # Each press is answered on its own: one that fails must not leave the rest of the batch unanswered.
             try:
-                press = codec.decode(msg.PdpPress, req.payload)
-            except ProtocolError as exc:
-                req.reply(codec.dumps({"ok": False, "error": str(exc)}))
-                continue
-            if press.station != self.settings.station_id:
-                req.decline()  # another station's panel
-                continue
-            refused = self.model.press(press.row, press.col)
-            if refused:
-                req.reply(codec.dumps({"ok": False, "error": refused}))
-            else:
-                req.reply(codec.dumps({"ok": True, "page": self.model.page}))
+                reply = self._press_reply(req.payload)
+            except Exception as exc:  # a bug of ours costs the client one refusal, never its reply
+                _log.exception("pdp_press %r failed", req.payload[:200])
+                reply = {"ok": False, "error": f"internal error pressing: {type(exc).__name__}"}
+            try:
+                req.reply(codec.dumps(reply))
+            except Exception:  # the transport could not send it (a closed query)
+                _log.exception("pdp_press reply not sent")
+
+    def _press_reply(self, payload: bytes) -> dict[str, Any]:
+        try:
+            press = codec.decode(msg.PdpPress, payload)
+        except ProtocolError as exc:
+            return {"ok": False, "error": str(exc)}
+        refused = self.model.press(press.row, press.col)
+        if refused:
+            return {"ok": False, "error": refused}
+        return {"ok": True, "page": self.model.page}
 
     def _publish_panel(self) -> None:
         state = self.model.panel_state()

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import msgspec
 
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
+from server.bridge.intake import CommandIntake, IntakeLimits
 from server.bridge.mapping import encode_state, info_message, stamp, state_message
 from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, execute, lookup, station_of
 from server.bridge.video import VideoFeed, VideoSettings
@@ -32,7 +33,8 @@ from server.sim.safety import Caution
 _log = logging.getLogger(__name__)
 
 MAX_COMMANDS_PER_TICK = 64
-"""A flood of commands is served over several ticks instead of stalling one."""
+"""A flood of commands is served over several ticks instead of stalling one (E-STOPs are not counted: each
+tick applies every one that arrived, first)."""
 
 
 @dataclass(frozen=True)
@@ -52,8 +54,10 @@ class _StateJob:
 class SimNode:
     """Connects one :class:`SimLoop` to a :class:`Bus`.
 
-    Bus callbacks only enqueue; :meth:`step` drains the queue at the start of each tick, so a command
-    takes effect in the next control tick after it arrives (ARCHITECTURE.md section 8). Commands are
+    Bus callbacks only enqueue, through the command intake (:mod:`server.bridge.intake`: E-STOP on a path of
+    its own, the other commands in per-station rate-limited queues); :meth:`step` applies every E-STOP first,
+    then drains the queues round-robin, so a command takes effect in the next control tick after it arrives
+    (ARCHITECTURE.md section 8). Commands are
     dispatched through the verb registry (:mod:`server.protocol.verbs`, handlers in
     :mod:`server.bridge.verbs`); this class adds authority, the merged discretes, the command log and replies.
 
@@ -74,19 +78,21 @@ class SimNode:
             ``seq`` order from the loop thread (which then only copies what the state carries); the
             composition root turns it on. Off, :meth:`step` has published by the time it returns, which
             tests on a manual clock rely on.
+        intake: Per-station command rate and queue limits (:class:`IntakeLimits`).
     """
 
     def __init__(self, loop: SimLoop, bus: Bus, keys: Keys | None = None, state_rate_hz: float = 60.0,
                  clock: Callable[[], float] = time.time, video: VideoSettings | None = None,
                  monotonic: Callable[[], float] = time.monotonic, authority: AuthorityConfig | None = None,
                  link: LinkModel | None = None, link_bus: LinkedBus | None = None,
-                 procedures: tuple[str, ...] = (), publisher_thread: bool = False) -> None:
+                 procedures: tuple[str, ...] = (), publisher_thread: bool = False,
+                 intake: IntakeLimits | None = None) -> None:
         self.loop = loop
         self.bus = bus
         self.keys = keys or Keys()
         self.state_rate_hz = state_rate_hz
         self._clock = clock
-        self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
+        self.intake = CommandIntake(self.keys, intake, monotonic)
         self.seq = 0
         self.log_seq = 0
         self.extra_diagnostics: Callable[[], dict[str, object]] | None = None
@@ -120,13 +126,14 @@ class SimNode:
                                                       daemon=True)
             self._publisher_thread.start()
         self._subs: list[Subscription] = [
-            bus.serve(self.keys.cmd_any, self._requests.put),
+            bus.serve(self.keys.cmd_any, self.intake.offer),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
             bus.serve(self.keys.diagnostics, self._serve_diagnostics),
             bus.subscribe(self.keys.input_any, self._on_input),
             bus.subscribe(self.keys.station_any("panel"), self._on_station),
             bus.subscribe(self.keys.station_any("alive"), self._on_station),
             bus.subscribe(self.keys.procedure_status, self._on_procedure),
+            bus.subscribe(self.keys.station_any("panel"), self.intake.note_panel),
         ]
 
     def _on_input(self, sample: Sample) -> None:
@@ -151,7 +158,8 @@ class SimNode:
         """Counters a maintainer or safety officer reads on ``<prefix>/diagnostics``: refused messages per
         reason, state and command-log sequence numbers, plus whatever the composition root adds (pacing)."""
         out: dict[str, object] = {"rejected": dict(self.rejected), "state_seq": self.seq, "log_seq": self.log_seq,
-                                  "sim_time": self.loop.sim_time, "authority": self.authority.holder}
+                                  "sim_time": self.loop.sim_time, "authority": self.authority.holder,
+                                  "intake": self.intake.diagnostics()}
         if self.link is not None:
             out["link_lost"] = dict(self.link.lost)
             out["video_dropped_by_link"] = self.link.video_dropped
@@ -215,22 +223,17 @@ class SimNode:
                 _log.exception("input on %s failed", key)
 
     def step(self, dt: float) -> None:
-        """Serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
+        """Applies E-STOPs, serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
+        for request in self.intake.take_estops():  # first: an E-STOP is behind nothing, inputs included
+            self._answer(request)
         self._drain_inputs()
         holder = self.authority.holder
         for event in self.authority.tick(self._monotonic()):
             self._log_event("authority", None, event, True, None)
         if holder is not None and self.authority.holder is None:
             self.loop.hold_all()  # the operator's station went silent: nobody is flying the arms
-        for _ in range(MAX_COMMANDS_PER_TICK):
-            try:
-                request = self._requests.get_nowait()
-            except queue.Empty:
-                break
-            if verbs.declined_by_robot(self.keys.verb_of(request.key)):
-                request.decline()  # a station's or the procedure service's verb: that server replies
-                continue
-            request.reply(codec.dumps(self.handle(request.key, request.payload).to_data()))
+        for request in self.intake.take(MAX_COMMANDS_PER_TICK):  # round-robin across stations
+            self._answer(request)
         self.loop.tick(dt)
         if self.video.enabled and self.loop.sim_time + 1e-9 >= self._next_video:
             self.video.offer(self.loop)
@@ -243,6 +246,20 @@ class SimNode:
             # Skip missed slots rather than bursting after a stall.
             while self._next_publish <= self.loop.sim_time + 1e-9:
                 self._next_publish += period
+
+    def _answer(self, request: Request) -> None:
+        """Handles one request and sends its one reply, whatever fails on the way."""
+        try:
+            payload = codec.dumps(self.handle(request.key, request.payload).to_data())
+        except Exception as exc:  # a reply that cannot be encoded is a bug of ours: the client still hears
+            _log.exception("reply to %s not encodable", request.key)
+            payload = codec.dumps(self._refuse("internal_error", f"internal error replying: {type(exc).__name__}")
+                                  .to_data())
+        try:
+            request.reply(payload)
+        except Exception:  # the transport could not send it (a closed query): nothing more to do for it
+            self.rejected["reply_failed"] += 1
+            _log.exception("reply to %s not sent", request.key)
 
     def handle(self, key: str, payload: bytes) -> msg.Reply:
         """Decodes, validates and applies one command; every failure becomes an ``ok: false`` reply."""
@@ -333,8 +350,8 @@ class SimNode:
         the procedure service (local autonomy, seed MS-08); it is applied and answered like any other, in
         the next tick, authority and refusals included. Thread-safe."""
         future: Future[bytes] = Future()
-        self._requests.put(Request(self.keys.cmd(verb), payload, future.set_result,
-                                   lambda: future.set_result(codec.dumps({"ok": False, "error": "declined"}))))
+        self.intake.offer_local(Request(self.keys.cmd(verb), payload, future.set_result,
+                                        lambda: future.set_result(codec.dumps({"ok": False, "error": "declined"}))))
         return future
 
     def add_state_listener(self, listener: Callable[[bytes], None]) -> None:
@@ -350,12 +367,8 @@ class SimNode:
         self.video.close()
         for sub in self._subs:
             sub.close()
-        # Anything still queued gets its one reply, so no client waits for a timeout.
-        while True:
-            try:
-                self._requests.get_nowait().reply(codec.dumps({"ok": False, "error": "robot side shutting down"}))
-            except queue.Empty:
-                break
+        # Anything still queued, or offered from now on, gets its one reply, so no client waits for a timeout.
+        self.intake.close()
 
     def _refuse(self, reason: str, error: str) -> msg.Reply:
         self.rejected[reason] += 1

@@ -127,9 +127,12 @@ def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
 
 
 def test_a_flood_is_served_over_several_ticks_without_dropping_replies(node: SimNode) -> None:
-    futures = [node.bus.request_async("fts/cmd/reset", b"{}", 5.0) for _ in range(150)]
-    for _ in range(3):
-        node.step(0.01)
+    # Three stations at their burst (each within its rate limit): more than one tick's 64 commands.
+    bodies = [json.dumps({"station": s}).encode() for s in ("afd", "ssf", "ops") for _ in range(25)]
+    futures = [node.bus.request_async("fts/cmd/reset", body, 5.0) for body in bodies]
+    node.step(0.01)
+    assert sum(f.done() for f in futures) == 64
+    node.step(0.01)
     assert all(f.done() and json.loads(f.result())["ok"] for f in futures)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 
+import msgspec
 import numpy as np
 import pytest
 import viser
@@ -28,6 +29,7 @@ def rig(world):
     panels: list[m.PanelState] = []
     bus.subscribe("fts/station/*/panel", lambda s: panels.append(codec.decode(m.PanelState, s.payload)))
     station = Station(bus, StationSettings(station_id="afd", port=free_port()))
+    cycle(node, station, n=1)  # its first panel: the robot side now knows afd is on the bus
     yield bus, node, station, panels
     station.stop()
     node.close()
@@ -49,10 +51,28 @@ def test_pdp_press_from_the_bus_acts_like_a_click_and_gets_one_reply(rig) -> Non
 
 def test_a_press_for_another_station_is_declined_by_everyone(rig) -> None:
     bus, node, station, _ = rig
+    ssf = msgspec.structs.replace(station.model.panel_state(), station="ssf")
+    bus.put("fts/station/ssf/panel", codec.encode(ssf))  # ssf is on the bus (it would answer its own press)
     future = bus.request_async("fts/cmd/pdp_press", b'{"station": "ssf", "row": 0, "col": 0}', timeout=2.0)
     cycle(node, station, n=1)
     with pytest.raises(BusTimeout, match="declined"):
         future.result(1.0)
+    assert station.model.page == "MAIN"
+
+
+@pytest.mark.parametrize(("payload", "fragment"), [
+    (b'{"station": "iss", "row": 0, "col": 0}', "no station 'iss' on the bus"),
+    (b'{"row": 0, "col": 0}', "missing field 'station'"),
+    (b'{"station": 7, "row": 0, "col": 0}', "station must be a string"),
+    (b"{not json", "malformed JSON"),
+])
+def test_a_press_no_station_claims_gets_one_reply_from_the_robot_side(rig, payload: bytes, fragment: str) -> None:
+    bus, node, station, _ = rig
+    replies: list[bytes] = []
+    future = bus.request_async("fts/cmd/pdp_press", payload, timeout=2.0)
+    future.add_done_callback(lambda f: replies.append(f.result()))
+    cycle(node, station, n=2)
+    assert len(replies) == 1 and fragment in json.loads(replies[0])["error"]
     assert station.model.page == "MAIN"
 
 
