@@ -4,7 +4,9 @@ Three paths (docs/bus.md, "Command intake"):
 
 - **E-STOP** (``estop``) goes on a path of its own: a short list the node takes first thing in the next tick,
   before inputs, authority and every other command, and answers as soon as it is applied. It is never rate
-  limited, never bounded by a queue and never behind another station's commands. It is answered from the
+  limited, never bounded by a queue and never behind another station's commands. A ``reset`` still waiting
+  when an E-STOP is taken is refused (it was sent before the stop, and jumping the queue must not let it
+  clear the stop). It is answered from the
   tick, not at once from the callback: the callback runs on a bus thread that must not touch ``MjData``, and
   an ``{"ok": true, "estop": true}`` sent before the brake is applied would be a promise a stalled loop could
   not keep; the tick after arrival is at most one loop period (10 ms) away.
@@ -38,6 +40,7 @@ from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
 
 ESTOP = "estop"
+RESET = "reset"
 ANONYMOUS = "(none)"
 """The lane of commands without a readable ``station`` (a script without ``--station``, a malformed payload)."""
 LOCAL = "(local)"
@@ -258,12 +261,24 @@ class CommandIntake:
 
     # --- the loop thread ---------------------------------------------------------------------------------
 
-    def take_estops(self) -> list[Request]:
-        """Every E-STOP that arrived since the last call (the tick applies them before anything else)."""
+    def take_estops(self) -> tuple[list[Request], list[Request]]:
+        """Every E-STOP that arrived since the last call (the tick applies them before anything else), and
+        the ``reset`` commands waiting when they were taken, which the tick must refuse: an E-STOP jumps the
+        queues, so a reset sent just before it would otherwise be applied after it and clear the stop."""
         with self._lock:
             taken, self._estops = self._estops, []
+            superseded: list[Request] = []
+            if taken:
+                for station, lane in self._lanes.items():
+                    resets = [r for r in lane.queue if self.keys.verb_of(r.key) == RESET]
+                    if not resets:
+                        continue
+                    superseded.extend(resets)
+                    lane.queue = deque(r for r in lane.queue if self.keys.verb_of(r.key) != RESET)
+                    if not lane.queue:
+                        self._ready.remove(station)
         self.estops += len(taken)
-        return taken
+        return taken, superseded
 
     def take(self, limit: int) -> list[Request]:
         """Up to ``limit`` queued commands, one station at a time in turn (round-robin)."""

@@ -224,8 +224,16 @@ class SimNode:
 
     def step(self, dt: float) -> None:
         """Applies E-STOPs, serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
-        for request in self.intake.take_estops():  # first: an E-STOP is behind nothing, inputs included
-            self._answer(request)
+        estops, superseded = self.intake.take_estops()
+        replies: dict[bytes, bytes] = {}
+        for request in estops:  # first: an E-STOP is behind nothing, inputs included
+            # A flood of identical E-STOPs (a stuck button, a script) is applied once a tick, answered alike.
+            if request.payload not in replies:
+                replies[request.payload] = self._reply_to(request)
+            self._send(request, replies[request.payload])
+        for request in superseded:
+            self._refuse_request(request, "reset_superseded", "reset refused: an E-STOP arrived after it and "
+                                                              "stopping wins; send reset again")
         self._drain_inputs()
         holder = self.authority.holder
         for event in self.authority.tick(self._monotonic()):
@@ -249,17 +257,25 @@ class SimNode:
 
     def _answer(self, request: Request) -> None:
         """Handles one request and sends its one reply, whatever fails on the way."""
+        self._send(request, self._reply_to(request))
+
+    def _reply_to(self, request: Request) -> bytes:
         try:
-            payload = codec.dumps(self.handle(request.key, request.payload).to_data())
+            return codec.dumps(self.handle(request.key, request.payload).to_data())
         except Exception as exc:  # a reply that cannot be encoded is a bug of ours: the client still hears
             _log.exception("reply to %s not encodable", request.key)
-            payload = codec.dumps(self._refuse("internal_error", f"internal error replying: {type(exc).__name__}")
-                                  .to_data())
+            return codec.dumps(self._refuse("internal_error", f"internal error replying: {type(exc).__name__}")
+                               .to_data())
+
+    def _send(self, request: Request, payload: bytes) -> None:
         try:
             request.reply(payload)
         except Exception:  # the transport could not send it (a closed query): nothing more to do for it
             self.rejected["reply_failed"] += 1
             _log.exception("reply to %s not sent", request.key)
+
+    def _refuse_request(self, request: Request, reason: str, error: str) -> None:
+        self._send(request, codec.dumps(self._refuse(reason, error).to_data()))
 
     def handle(self, key: str, payload: bytes) -> msg.Reply:
         """Decodes, validates and applies one command; every failure becomes an ``ok: false`` reply."""
