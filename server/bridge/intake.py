@@ -244,7 +244,7 @@ class CommandIntake:
             now = self._monotonic()
             with self._lock:
                 heard = self._panels.get(station)
-                live = sorted(s for s, at in self._panels.items() if now - at <= self.limits.station_ttl_s)
+                live = self._live(now)
             if heard is None or now - heard > self.limits.station_ttl_s:
                 self._answer_press(request, f"no station {station!r} on the bus (no panel from it for "
                                             f"{self.limits.station_ttl_s:g} s); stations: "
@@ -253,6 +253,15 @@ class CommandIntake:
         with self._lock:
             self.declined += 1
         request.decline()  # the addressee (a station, the procedure service) replies
+
+    def _live(self, now: float) -> list[str]:
+        return sorted(s for s, at in self._panels.items() if now - at <= self.limits.station_ttl_s)
+
+    def stations_on_bus(self) -> list[str]:
+        """The stations whose presses are theirs to answer: a panel heard within ``station_ttl_s``."""
+        now = self._monotonic()
+        with self._lock:
+            return self._live(now)
 
     def _answer_press(self, request: Request, error: str) -> None:
         with self._lock:
@@ -303,14 +312,16 @@ class CommandIntake:
     def diagnostics(self) -> dict[str, object]:
         """What ``fts/diagnostics`` ``intake`` reports: the limits and, per station, commands accepted,
         refused over the rate limit, refused with the queue full, and waiting now."""
+        now = self._monotonic()
         with self._lock:
+            on_bus = self._live(now)
             stations = {s: {"accepted": lane.accepted, "rate_limited": lane.rate_limited,
                             "queue_full": lane.queue_full, "queued": len(lane.queue)}
                         for s, lane in self._lanes.items()}
             estops_waiting = len(self._estops)
         return {"rate_hz": self.limits.rate_hz, "burst": self.limits.burst, "queue_max": self.limits.queue_max,
                 "stations": stations, "estops": self.estops, "estops_waiting": estops_waiting,
-                "declined": self.declined, "presses_answered": self.presses_answered}
+                "declined": self.declined, "presses_answered": self.presses_answered, "stations_on_bus": on_bus}
 
     def close(self, error: str = "robot side shutting down") -> None:
         """Refuses everything still waiting and everything offered from now on: each gets its one reply."""
