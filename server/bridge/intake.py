@@ -26,6 +26,7 @@ Thread-safety: :meth:`CommandIntake.offer` and :meth:`CommandIntake.note_panel` 
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
@@ -38,6 +39,8 @@ from server.protocol import messages as msg
 from server.protocol.bus import Request, Sample
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
+
+_log = logging.getLogger(__name__)
 
 ESTOP = "estop"
 RESET = "reset"
@@ -170,6 +173,14 @@ class CommandIntake:
 
     def offer(self, request: Request) -> None:
         """The bus callback of ``<prefix>/cmd/*``: routes one request to its path; never blocks on the tick."""
+        try:
+            self._route(request)
+        except Exception:  # a bug of ours must cost the client one refusal, never its reply
+            _log.exception("command on %s not taken", request.key)
+            if not request.answered:
+                request.reply(refusal("internal error taking the command"))
+
+    def _route(self, request: Request) -> None:
         verb = self.keys.verb_of(request.key)
         if verb == ESTOP:
             with self._lock:

@@ -224,3 +224,13 @@ def test_a_flood_of_identical_estops_is_applied_once_a_tick_and_each_answered(no
     assert all(reply(f) == {"ok": True, "estop": True} for f in stops)
     assert "unknown field 'force'" in reply(bad)["error"], "a different payload is handled on its own"
     assert node.log_seq == log_seq + 2
+
+
+def test_a_failure_inside_the_intake_still_answers_the_request() -> None:
+    def broken(_: Request) -> str | None:
+        raise KeyError("a bug")
+
+    intake = CommandIntake(Keys(), station_of_request=broken)
+    answers: list[bytes] = []
+    intake.offer(Request("fts/cmd/joint_target", b"{}", answers.append))
+    assert len(answers) == 1 and "internal error" in json.loads(answers[0])["error"]
