@@ -93,7 +93,7 @@ def setup_heavy(node: SimNode, tick_s: float) -> Callable[[int], None]:
     for body in ({"arm": "fts_left", "mode": "cartesian"}, {"arm": "fts_right", "mode": "cartesian"},
                  {"arm": "rms", "mode": "single_joint"}, {"arm": "fts_left", "frame": "tool"}):
         verb = "hand_controller" if "frame" in body else "mode"
-        reply = node.handle(node.keys.cmd(verb), json.dumps(body).encode())
+        reply = node.handle(node.keys.station_cmd("afd", verb), json.dumps(body).encode())
         assert reply.ok, reply.error
     every = max(1, round(1.0 / (INPUT_HZ * tick_s)))
     keys = node.keys
@@ -104,9 +104,9 @@ def setup_heavy(node: SimNode, tick_s: float) -> Callable[[int], None]:
         if tick % every:
             return
         s = 0.4 if (tick // 200) % 2 == 0 else -0.4  # back and forth every 2 s, so the arms keep moving
-        node._on_input(Sample(keys.input("thc"), json.dumps({"v": [0.0, s, 0.5 * s]}).encode()))
-        node._on_input(Sample(keys.input("rhc"), json.dumps({"w": [0.2 * s, 0.0, 0.0]}).encode()))
-        node._on_input(Sample(keys.input("rms_joint"),
+        node._on_input(Sample(keys.station_input("afd", "thc"), json.dumps({"v": [0.0, s, 0.5 * s]}).encode()))
+        node._on_input(Sample(keys.station_input("afd", "rhc"), json.dumps({"w": [0.2 * s, 0.0, 0.0]}).encode()))
+        node._on_input(Sample(keys.station_input("afd", "rms_joint"),
                               json.dumps({"joint": "rms_shoulder_pitch", "rate": 0.005 * s}).encode()))
 
     return stream

@@ -1,9 +1,13 @@
-"""The procedure service: serves ``<prefix>/cmd/procedure`` and runs one procedure at a time, publishing
-its status on ``<prefix>/procedure/status`` (the robot side echoes it in ``fts/state`` ``procedure``).
+"""The procedure service: serves ``<prefix>/station/*/cmd/procedure`` and runs one procedure at a time,
+publishing its status on ``<prefix>/procedure/status`` (the robot side echoes it in ``fts/state``
+``procedure``).
 
-It is a bus client like any station: its commands carry the ``station`` that started the procedure, so
-command authority applies to them, and on a delayed link they travel it. The robot side's composition
-root starts one with the robot side (fts_workstation/robot.py); ``fts-client run-procedure NAME`` drives it.
+It is a bus client like any station: its commands go out as the station that started the procedure (the
+``<id>`` of the key the start came on), so command authority applies to them, and on a delayed link they
+travel it. Over the bus that means sending on that station's keys, which a Zenoh ACL grants only to that
+station's user: a service outside the robot side's process needs a user allowed to (docs/bus.md). The
+robot side's composition root starts one with the robot side (fts_workstation/robot.py);
+``fts-client run-procedure NAME`` drives it.
 """
 
 from __future__ import annotations
@@ -13,6 +17,8 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
+
+import msgspec
 
 from procedures.model import Procedure, load_library
 from procedures.runner import Runner
@@ -26,11 +32,12 @@ from server.protocol.poses import poses_rp
 from server.threads import Periodic
 
 
-def bus_sender(bus: Bus, keys: Keys, station: str | None, timeout: float = 30.0):  # noqa: ANN201
-    """A ``send(verb, body) -> Future[Reply]`` over ``bus`` that stamps ``station``."""
+def bus_sender(bus: Bus, keys: Keys, station: str, timeout: float = 30.0):  # noqa: ANN201
+    """A ``send(verb, body) -> Future[Reply]`` over ``bus`` that sends as ``station`` (on its keys)."""
     def send(verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
         out: Future[msg.Reply] = Future()
-        raw = bus.request_async(keys.cmd(verb), codec.dumps({**body, "station": station}), timeout=timeout)
+        raw = bus.request_async(keys.station_cmd(station, verb), codec.dumps({**body, "station": station}),
+                                timeout=timeout)
 
         def done(f: Future[bytes]) -> None:
             try:
@@ -56,7 +63,7 @@ class LocalLink:
     node and state taken straight from it, on the robot's side of the space-ground link (the executive is
     local autonomy, seed MS-08; stations reach the service itself through the link)."""
 
-    def __init__(self, submit: Callable[[str, bytes], Future[bytes]],
+    def __init__(self, submit: Callable[[str, bytes, str], Future[bytes]],
                  add_state_listener: Callable[[Callable[[bytes], None]], None],
                  set_status: Callable[[dict[str, Any] | None], None] | None = None) -> None:
         self._submit = submit
@@ -71,10 +78,10 @@ class LocalLink:
         raw = self._latest
         return codec.decode(msg.State, raw) if raw is not None else None
 
-    def sender(self, station: str | None) -> Callable[[str, dict[str, Any]], Future[msg.Reply]]:
+    def sender(self, station: str) -> Callable[[str, dict[str, Any]], Future[msg.Reply]]:
         def send(verb: str, body: dict[str, Any]) -> Future[msg.Reply]:
             out: Future[msg.Reply] = Future()
-            raw = self._submit(verb, codec.dumps({**body, "station": station}))
+            raw = self._submit(verb, codec.dumps({**body, "station": station}), station)
             raw.add_done_callback(lambda f: out.set_result(msg.Reply.from_obj(codec.loads(f.result()))))
             return out
 
@@ -102,7 +109,8 @@ class ProcedureService:
         self.client = None if local is not None else Client(bus=bus, prefix=self.keys.prefix)
         self.runner: Runner | None = None
         self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
-        self._sub = bus.serve(self.keys.cmd("procedure"), self._requests.put)
+        # Every station's key: the station that starts a procedure is the one it commands as.
+        self._sub = bus.serve(self.keys.station_verb_any("procedure"), self._requests.put)
         # The service outlives any bug in one step (logged and counted), as the robot side's loop does.
         self._loop = Periodic("procedures", 1.0 / rate_hz, self._step)
         self._closed = False
@@ -135,7 +143,7 @@ class ProcedureService:
                 req = self._requests.get_nowait()
             except queue.Empty:
                 break
-            req.reply(codec.dumps(self._handle(req.payload)))
+            req.reply(codec.dumps(self._handle(req.key, req.payload)))
         if self.runner is not None and not self.runner.finished:
             # Decoding a state costs about a millisecond of GIL; only a running procedure needs one.
             state = self._state()
@@ -158,7 +166,11 @@ class ProcedureService:
     def status(self) -> dict[str, Any] | None:
         return self.runner.status.as_dict() if self.runner is not None else None
 
-    def _handle(self, payload: bytes) -> dict[str, Any]:
+    def _handle(self, key: str, payload: bytes) -> dict[str, Any]:
+        route = self.keys.command_of(key)
+        if route is None or route.station is None:
+            return {"ok": False, "error": f"{key} names no sending station: send on "
+                                          f"{self.keys.prefix}/station/<your station id>/cmd/procedure"}
         try:
             body = codec.loads(payload) if payload.strip() else {}
             if isinstance(body, dict):
@@ -166,6 +178,10 @@ class ProcedureService:
             cmd = codec.from_data(msg.ProcedureCommand, body)
         except ProtocolError as exc:
             return {"ok": False, "error": str(exc)}
+        if cmd.station is not None and cmd.station != route.station:
+            return {"ok": False, "error": f"station {cmd.station!r} in the payload is not the sending station "
+                                          f"{route.station!r} (the key {key})"}
+        cmd = msgspec.structs.replace(cmd, station=route.station)
         if cmd.action == "list":
             return {"ok": True, "procedures": [describe(p) for p in self.library.values()]}
         if cmd.action == "status":
@@ -189,6 +205,7 @@ class ProcedureService:
         if self._sites is None:
             info = codec.decode(msg.Info, self.bus.request(self.keys.info, b"", 10.0))
             self._sites = poses_rp(info.sites)
+        assert cmd.station is not None  # _handle took it from the key
         send = self.local.sender(cmd.station) if self.local is not None else bus_sender(self.bus, self.keys,
                                                                                           cmd.station)
         runner = Runner(proc, send, self._sites)

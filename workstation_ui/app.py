@@ -133,7 +133,8 @@ class Station:
             bus.subscribe(self.keys.state, self._on_state),
             bus.subscribe(self.keys.video_any, self._on_video),
             bus.subscribe(self.keys.command_log, self._on_command_log),
-            bus.serve(self.keys.cmd("pdp_press"), self._on_press),
+            # Only this station's own key: the ACL lets only this station's user declare it.
+            bus.serve(self.keys.station_cmd(s.station_id, "pdp_press"), self._on_press),
         ]
         self._info_future: Any = None
         self._panel_published: tuple[msg.PanelState, float] | None = None
@@ -342,7 +343,7 @@ class Station:
         sent_at = time.time()
         for device, sample in self.inputs.take():
             data = codec.to_data(sample)
-            self.bus.put(self.keys.input(device), codec.dumps(data))
+            self.bus.put(self.keys.station_input(self.settings.station_id, device), codec.dumps(data))
             self.predictor.on_input(device, data, sent_at=sent_at)
 
     def predict_once(self, now: float | None = None) -> None:
@@ -407,14 +408,19 @@ class Station:
     def _serve_presses(self) -> None:
         with self._lock:
             presses, self._presses = self._presses, []
+        sid = self.settings.station_id
         for req in presses:
             try:
-                press = codec.decode(msg.PdpPress, req.payload)
+                body = codec.loads(req.payload) if req.payload.strip() else {}
+                if isinstance(body, dict):
+                    body.setdefault("station", sid)  # served on this station's own key only: the key says who
+                press = codec.from_data(msg.PdpPress, body)
             except ProtocolError as exc:
                 req.reply(codec.dumps({"ok": False, "error": str(exc)}))
                 continue
-            if press.station != self.settings.station_id:
-                req.decline()  # another station's panel
+            if press.station != sid:
+                req.reply(codec.dumps({"ok": False, "error": f"station {press.station!r} in the payload is not "
+                                                              f"the station of the key {req.key} ({sid!r})"}))
                 continue
             refused = self.model.press(press.row, press.col)
             if refused:

@@ -100,6 +100,10 @@ class SimNode:
         self.discretes: dict[str, bool] = {}
         self._inputs: dict[str, bytes] = {}
         self._inputs_lock = threading.Lock()
+        # v1 keys carry no identity: what arrived on them (refused on a bus thread) is counted and logged
+        # on the loop thread, with the rest of the counters.
+        self._v1_inputs = 0
+        self._v1_refused: list[tuple[str, bytes]] = []
         self.rejected: Counter[str] = Counter()
         self._next_publish = loop.sim_time
         self.video = VideoFeed(bus, self.keys, video or VideoSettings(rate_hz=0.0), loop.world.cameras,
@@ -120,9 +124,12 @@ class SimNode:
                                                       daemon=True)
             self._publisher_thread.start()
         self._subs: list[Subscription] = [
-            bus.serve(self.keys.cmd_any, self._requests.put),
+            # The sender is the <id> of the key (contract v2): the ACL lets each user speak only under its own.
+            bus.serve(self.keys.station_cmd_any, self._requests.put),
+            bus.serve(self.keys.cmd_any, self._on_v1_command),
             bus.serve(self.keys.info, lambda req: req.reply(self._info)),
             bus.serve(self.keys.diagnostics, self._serve_diagnostics),
+            bus.subscribe(self.keys.station_input_any, self._on_input),
             bus.subscribe(self.keys.input_any, self._on_input),
             bus.subscribe(self.keys.station_any("panel"), self._on_station),
             bus.subscribe(self.keys.station_any("alive"), self._on_station),
@@ -130,9 +137,30 @@ class SimNode:
         ]
 
     def _on_input(self, sample: Sample) -> None:
-        # Hand-controller streams are latest-wins: a flood costs one decode per device per tick.
+        route = self.keys.input_of(sample.key)
         with self._inputs_lock:
+            if route is None or route.station is None:
+                self._v1_inputs += 1  # no sender to judge authority by: dropped, every sample counted
+                return
+            # Hand-controller streams are latest-wins: a flood costs one decode per device and station per tick.
             self._inputs[sample.key] = sample.payload
+
+    def _on_v1_command(self, request: Request) -> None:
+        """``<prefix>/cmd/<verb>`` (contract v1) says nobody's name: stopping is never refused, so ``estop``
+        is applied like any command; everything else is refused at once with the key to use, on this bus
+        thread, which is why the refusal is counted later (:meth:`_drain_inputs`)."""
+        verb = self.keys.verb_of(request.key)
+        if verb == "estop":
+            self._requests.put(request)
+            return
+        with self._inputs_lock:
+            self._v1_refused.append((request.key, request.payload))
+        request.reply(codec.dumps(msg.Reply(ok=False, error=self._v1_error(request.key, verb)).to_data()))
+
+    def _v1_error(self, key: str, verb: str) -> str:
+        return (f"{key} names no sending station (bus contract v1): send {verb or 'the command'} on "
+                f"{self.keys.prefix}/station/<your station id>/cmd/{verb or '<verb>'} (contract v2, docs/bus.md); "
+                f"only estop is answered on {self.keys.prefix}/cmd/")
 
     def _rebuild_info(self) -> None:
         link = self.link.params.as_dict() if self.link is not None else None
@@ -191,19 +219,33 @@ class SimNode:
         with self._inputs_lock:
             inputs, self._inputs = self._inputs, {}
             heard, self._heard = self._heard, {}
+            v1_inputs, self._v1_inputs = self._v1_inputs, 0
+            v1_refused, self._v1_refused = self._v1_refused, []
         for station, at in heard.items():
             self.authority.seen(station, at)
-        head = f"{self.keys.prefix}/input/"
+        if v1_inputs:
+            self.rejected["input_v1_key"] += v1_inputs
+        for key, payload in v1_refused:
+            verb = self.keys.verb_of(key)
+            self._log_v1_refusal(key, verb, payload)
         for key, payload in inputs.items():
-            device = key[len(head):]
+            route = self.keys.input_of(key)
+            assert route is not None and route.station is not None  # _on_input keeps only v2 input keys
+            device = route.name
             kind = msg.INPUTS.get(device)
             if kind is None:
                 self.rejected["input_unknown_device"] += 1
                 continue
             try:
                 sample = codec.decode(kind, payload)
-                self.authority.seen(sample.station, self._monotonic())
-                if not self.authority.may_input(sample.station):
+                claimed = getattr(sample, "station", None)
+                if claimed is not None and claimed != route.station:
+                    # Another station's name on this station's stream: an impersonation, never applied.
+                    self.rejected["input_station_mismatch"] += 1
+                    _log.info("refused input on %s: station %r in the payload is not the sender", key, claimed)
+                    continue
+                self.authority.seen(route.station, self._monotonic())
+                if not self.authority.may_input(route.station):
                     self.rejected["input_no_authority"] += 1
                     continue
                 INPUT_APPLY[device](self.loop, sample)
@@ -245,16 +287,34 @@ class SimNode:
                 self._next_publish += period
 
     def handle(self, key: str, payload: bytes) -> msg.Reply:
-        """Decodes, validates and applies one command; every failure becomes an ``ok: false`` reply."""
-        verb = self.keys.verb_of(key)
+        """Decodes, validates and applies one command sent on ``key``; every failure becomes an ``ok: false``
+        reply. The sender is the station of the key (``<prefix>/station/<id>/cmd/<verb>``): a payload
+        ``station`` that names another is refused, one left out is filled in. On a v1 key
+        (``<prefix>/cmd/<verb>``, nobody's) only ``estop`` is applied, as nobody's."""
+        route = self.keys.command_of(key)
+        verb = route.name if route is not None else ""
         try:
             lookup(verb)
         except UnknownVerbError as exc:
             return self._refuse("unknown_verb", str(exc))
+        assert route is not None  # lookup refused every key without a verb
+        if route.station is None and verb != "estop":
+            return self._log_v1_refusal(key, verb, payload)
         body: object = None
         try:
             body = codec.loads(payload) if payload.strip() else {}
-            station = station_of(body)
+            claimed = station_of(body)
+            assert isinstance(body, dict)  # station_of refused anything else
+            station = route.station
+            if station is None:
+                body.pop("station", None)  # a name on a v1 key proves nothing: the estop is nobody's
+            elif claimed is None:
+                body["station"] = station
+            elif claimed != station:
+                error = (f"station {claimed!r} in the payload is not the sending station {station!r} "
+                         f"(the key {key})")
+                self._log_event(verb, station, body, False, error)
+                return self._refuse("station_mismatch", error)
             self.authority.seen(station, self._monotonic())
             try:
                 self.authority.check(station, verb)
@@ -276,6 +336,15 @@ class SimNode:
         except Exception as exc:  # a bug of ours must cost the client one refusal, never the loop
             _log.exception("command %s failed", verb)
             return self._refuse("internal_error", f"internal error handling {verb}: {type(exc).__name__}")
+
+    def _log_v1_refusal(self, key: str, verb: str, payload: bytes) -> msg.Reply:
+        error = self._v1_error(key, verb)
+        try:
+            args = codec.loads(payload) if payload.strip() else {}
+        except ProtocolError:
+            args = None
+        self._log_event(verb, None, args if isinstance(args, dict) else None, False, error)
+        return self._refuse("v1_key", error)
 
     def _log_event(self, verb: str, station: str | None, args: dict | None, ok: bool, error: str | None) -> None:
         """Publishes one handled command on ``<prefix>/log/cmd``: stations show and store what the others
@@ -328,12 +397,13 @@ class SimNode:
                 self.rejected["state_unpublishable"] += 1
                 _log.exception("state %d not published", job.seq)
 
-    def submit(self, verb: str, payload: bytes) -> Future[bytes]:
+    def submit(self, verb: str, payload: bytes, station: str) -> Future[bytes]:
         """Hands a command to the node from this process without crossing the bus or the link, e.g. from
-        the procedure service (local autonomy, seed MS-08); it is applied and answered like any other, in
-        the next tick, authority and refusals included. Thread-safe."""
+        the procedure service (local autonomy, seed MS-08), as ``station`` (the one that started the
+        procedure); it is applied and answered like any other, in the next tick, authority and refusals
+        included. Thread-safe."""
         future: Future[bytes] = Future()
-        self._requests.put(Request(self.keys.cmd(verb), payload, future.set_result,
+        self._requests.put(Request(self.keys.station_cmd(station, verb), payload, future.set_result,
                                    lambda: future.set_result(codec.dumps({"ok": False, "error": "declined"}))))
         return future
 

@@ -30,7 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="fts-client", description=__doc__)
     parser.add_argument("--prefix", default=DEFAULT_PREFIX)
-    parser.add_argument("--station", default=None, help="station id to stamp on commands")
+    parser.add_argument("--station", default=None,
+                        help="station to speak as: commands and inputs go on its keys (fts/station/<id>/...); "
+                             "default the user of --zenoh-config, else an anonymous client id")
     parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for replies or state")
     add_zenoh_arguments(parser, default_connect=("tcp/127.0.0.1:7447",))
     sub = parser.add_subparsers(dest="command", required=True)
@@ -57,12 +59,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def config_user(config: object) -> str | None:
+    """The ``transport/auth/usrpwd/user`` of a Zenoh config, None if it has none: the station a script
+    authenticated as is the one whose keys the ACL lets it send on."""
+    try:
+        user = json.loads(config.get_json("transport/auth/usrpwd/user"))  # type: ignore[attr-defined]
+    except Exception:  # no such setting: zenoh raises for an unset path
+        return None
+    return user if isinstance(user, str) and user else None
+
+
 def main(argv: list[str] | None = None) -> int:
     from server.protocol.client import Client
     from server.protocol.zenoh_bus import ZenohBus, settings_from_args
 
     args = build_parser().parse_args(argv)
-    bus = ZenohBus(settings_from_args(args))
+    settings = settings_from_args(args)
+    if args.station is None and args.zenoh_config:
+        args.station = config_user(settings.to_config())
+    bus = ZenohBus(settings)
     try:
         with Client(bus=bus, prefix=args.prefix, station=args.station, timeout=args.timeout) as client:
             if args.command == "replay":
@@ -74,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"fts-client: {exc}", file=sys.stderr)
                     return 2
                 time.sleep(0.5)  # let the subscription reach the robot side (early puts can be lost)
-                print(f"replayed {replay(bus, events, client.keys, speed=args.speed)} samples", flush=True)
+                sent = replay(bus, events, client.keys, speed=args.speed, station=client.sender)
+                print(f"replayed {sent} samples", flush=True)
                 return 0
             if args.command == "record":
                 from server.protocol.replay import record

@@ -12,6 +12,7 @@ Example::
 from __future__ import annotations
 
 import logging
+import secrets
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -35,8 +36,10 @@ class Client:
     Args:
         connect: Zenoh endpoints to connect to (ignored when ``bus`` is given).
         prefix: Key prefix of the contract.
-        station: Station id stamped on every command and input (the robot side checks it against command
-            authority).
+        station: The station this client speaks as: its commands and inputs go on that station's keys
+            (``<prefix>/station/<id>/...``), which the robot side takes as the sender and a Zenoh ACL
+            grants only to that station's user. None: an anonymous ``client-<hex>`` id of its own, which
+            commands only while nobody holds authority (as an unstamped v1 command did) and cannot take it.
         bus: An existing bus to use instead of opening a Zenoh session; the caller then owns it.
         timeout: Default reply timeout for commands, in seconds.
     """
@@ -53,6 +56,8 @@ class Client:
         self.bus = bus
         self.keys = Keys(prefix)
         self.station = station
+        # Every command needs a sending station now (contract v2): one nobody else uses, not a real one's.
+        self.sender = station if station is not None else f"client-{secrets.token_hex(4)}"
         self.timeout = timeout
         self._cond = threading.Condition()
         self._state: msg.State | None = None
@@ -118,8 +123,10 @@ class Client:
         return codec.loads(raw)
 
     def request(self, verb: str, payload: bytes, timeout: float | None = None) -> msg.Reply:
-        """Sends raw payload bytes to a verb and returns the reply, whatever it says."""
-        raw = self.bus.request(self.keys.cmd(verb), payload, self.timeout if timeout is None else timeout)
+        """Sends raw payload bytes to a verb, as this client's station, and returns the reply, whatever it
+        says."""
+        raw = self.bus.request(self.keys.station_cmd(self.sender, verb), payload,
+                               self.timeout if timeout is None else timeout)
         try:
             return msg.Reply.from_obj(codec.loads(raw))
         except ProtocolError as exc:
@@ -205,7 +212,8 @@ class Client:
         self._heartbeat.start()
 
     def send_input(self, device: str, sample: object) -> None:
-        """Publishes one input sample (a ``messages.INPUTS`` dataclass) on ``<prefix>/input/<device>``.
+        """Publishes one input sample (a ``messages.INPUTS`` dataclass) on
+        ``<prefix>/station/<id>/input/<device>``.
 
         Hand-controller streams are latest-wins and go stale after ``Info.cartesian[arm].stale_after_s``,
         so a driver sends at a steady rate (20 Hz or more), zeros at rest.
@@ -220,7 +228,7 @@ class Client:
             raise ProtocolError(f"{device} takes {kind.__name__}, got {type(sample).__name__}")
         if self.station is not None and getattr(sample, "station", None) is None:
             sample = msgspec.structs.replace(sample, station=self.station)  # type: ignore[type-var]
-        self.bus.put(self.keys.input(device), codec.encode(sample))
+        self.bus.put(self.keys.station_input(self.sender, device), codec.encode(sample))
 
     def close(self) -> None:
         self._closing.set()

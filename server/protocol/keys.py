@@ -1,7 +1,11 @@
 """Key expressions of the bus contract (ARCHITECTURE.md section 4; docs/bus.md).
 
-Contract v1 lives directly under the prefix (``fts/state``); a future v2 would live beside it under
-``<prefix>/v2/...`` so that old clients keep working while new ones move.
+Contract v2 lives directly under the prefix, as v1 did: the shared read keys (``fts/state``, ``fts/info``,
+``fts/video/*``, ...) are unchanged, and everything a station sends goes under its own
+``<prefix>/station/<id>/...`` (commands ``.../cmd/<verb>``, inputs ``.../input/<device>``, panel, heartbeat),
+so the sender's identity is where it speaks, which an ACL can enforce per user. v1's identity-less
+``<prefix>/cmd/<verb>`` and ``<prefix>/input/<device>`` are still built here because the robot side still
+listens on them, to answer ``estop`` and to refuse everything else with the v2 key to use (docs/bus.md).
 """
 
 from __future__ import annotations
@@ -9,7 +13,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-CONTRACT_VERSION = 1
+CONTRACT_VERSION = 2
 DEFAULT_PREFIX = "fts"
 
 # One chunk of a key: no wildcards, separators or selector characters (Zenoh rejects them anyway,
@@ -28,11 +32,18 @@ def check_chunk(chunk: str, what: str = "name") -> str:
     return chunk
 
 
-def versioned_prefix(prefix: str = DEFAULT_PREFIX, version: int = CONTRACT_VERSION) -> str:
-    """The key prefix of contract ``version``: v1 is the bare prefix, v2 and later ``<prefix>/v<N>``."""
-    if version < 1:
-        raise ValueError(f"contract versions start at 1, got {version}")
-    return prefix if version == 1 else f"{prefix}/v{version}"
+@dataclass(frozen=True)
+class Route:
+    """Who sent a command or input, and what it is, as read from its key.
+
+    Args:
+        station: The sending station (the ``<id>`` of ``<prefix>/station/<id>/...``); None for a v1 key,
+            which carries no identity.
+        name: The verb of a command key, or the device of an input key (``minimaster/left``).
+    """
+
+    station: str | None
+    name: str
 
 
 @dataclass(frozen=True)
@@ -53,7 +64,32 @@ class Keys:
     def info(self) -> str:
         return f"{self.prefix}/info"
 
+    def station_cmd(self, station_id: str, verb: str) -> str:
+        """``<prefix>/station/<id>/cmd/<verb>``: where station ``station_id`` sends ``verb`` (contract v2)."""
+        return f"{self.prefix}/station/{check_chunk(station_id, 'station id')}/cmd/{check_chunk(verb, 'verb')}"
+
+    @property
+    def station_cmd_any(self) -> str:
+        """Every station's every command: what the robot side serves."""
+        return f"{self.prefix}/station/*/cmd/*"
+
+    def station_verb_any(self, verb: str) -> str:
+        """Every station's ``verb``: what the server of one verb (the procedure service) serves."""
+        return f"{self.prefix}/station/*/cmd/{check_chunk(verb, 'verb')}"
+
+    def station_input(self, station_id: str, device: str) -> str:
+        """``<prefix>/station/<id>/input/<device>``; ``device`` may have several chunks (``minimaster/left``)."""
+        for chunk in device.split("/"):
+            check_chunk(chunk, "device")
+        return f"{self.prefix}/station/{check_chunk(station_id, 'station id')}/input/{device}"
+
+    @property
+    def station_input_any(self) -> str:
+        return f"{self.prefix}/station/*/input/**"
+
     def cmd(self, verb: str) -> str:
+        """The v1 command key ``<prefix>/cmd/<verb>``: no identity, so the robot side answers only ``estop``
+        on it; send on :meth:`station_cmd`."""
         return f"{self.prefix}/cmd/{check_chunk(verb, 'verb')}"
 
     @property
@@ -61,7 +97,8 @@ class Keys:
         return f"{self.prefix}/cmd/*"
 
     def input(self, device: str) -> str:
-        """``device`` may have several chunks, e.g. ``minimaster/left``."""
+        """The v1 input key ``<prefix>/input/<device>``: no identity, so the robot side drops (and counts)
+        what arrives on it; send on :meth:`station_input`."""
         for chunk in device.split("/"):
             check_chunk(chunk, "device")
         return f"{self.prefix}/input/{device}"
@@ -100,7 +137,33 @@ class Keys:
         head = f"{self.prefix}/station/"
         return key[len(head):].split("/", 1)[0] if key.startswith(head) else ""
 
+    def command_of(self, key: str) -> Route | None:
+        """The sender and verb of a command key: ``<prefix>/station/<id>/cmd/<verb>`` (v2) or
+        ``<prefix>/cmd/<verb>`` (v1, no sender); None for any other key."""
+        return self._route(key, "cmd", single=True)
+
+    def input_of(self, key: str) -> Route | None:
+        """The sender and device of an input key: ``<prefix>/station/<id>/input/<device...>`` (v2) or
+        ``<prefix>/input/<device...>`` (v1, no sender); None for any other key."""
+        return self._route(key, "input", single=False)
+
+    def _route(self, key: str, kind: str, single: bool) -> Route | None:
+        v1 = f"{self.prefix}/{kind}/"
+        if key.startswith(v1):
+            station, name = None, key[len(v1):]
+        else:
+            head = f"{self.prefix}/station/"
+            if not key.startswith(head):
+                return None
+            station, sep, rest = key[len(head):].partition(f"/{kind}/")
+            if not sep or not station or "/" in station:
+                return None
+            name = rest
+        if not name or (single and "/" in name):
+            return None
+        return Route(station, name)
+
     def verb_of(self, key: str) -> str:
-        """The verb of a ``<prefix>/cmd/<verb>`` key, or ``""`` if the key is not a command key."""
-        head = f"{self.prefix}/cmd/"
-        return key[len(head) :] if key.startswith(head) else ""
+        """The verb of a command key (v2 or v1), or ``""`` if the key is not a command key."""
+        route = self.command_of(key)
+        return route.name if route is not None else ""

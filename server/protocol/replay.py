@@ -1,4 +1,5 @@
-"""Recorded hand-controller input: a JSON-lines file of timed samples, replayed onto ``fts/input/*``.
+"""Recorded hand-controller input: a JSON-lines file of timed samples, replayed onto a station's input keys
+(``fts/station/<id>/input/*``).
 
 One line per sample: ``{"t": SECONDS, "device": "minimaster/left", "payload": {...}}``, ``t`` from the
 start of the recording and never decreasing. Known devices (``messages.INPUTS``) have their payload
@@ -70,8 +71,11 @@ def load_recording(path: Path | str) -> list[InputEvent]:
 
 
 def replay(bus: Bus, events: list[InputEvent], keys: Keys | None = None, speed: float = 1.0,
-           sleep: Callable[[float], None] = time.sleep, clock: Callable[[], float] = time.monotonic) -> int:
-    """Publishes every event at its time (scaled by ``1/speed``); returns how many were sent."""
+           sleep: Callable[[float], None] = time.sleep, clock: Callable[[], float] = time.monotonic,
+           station: str = "afd") -> int:
+    """Publishes every event at its time (scaled by ``1/speed``) on ``station``'s input keys, as that
+    station (a recorded payload's ``station`` is dropped: the key says who sends); returns how many were
+    sent."""
     if not speed > 0:
         raise ValueError(f"speed must be > 0, got {speed!r}")
     keys = keys or Keys()
@@ -80,29 +84,33 @@ def replay(bus: Bus, events: list[InputEvent], keys: Keys | None = None, speed: 
         delay = start + event.t / speed - clock()
         if delay > 0:
             sleep(delay)
-        bus.put(keys.input(event.device), codec.dumps(event.payload))
+        payload = {k: v for k, v in event.payload.items() if k != "station"}
+        bus.put(keys.station_input(station, event.device), codec.dumps(payload))
     return len(events)
 
 
 def record(bus: Bus, path: Path | str, seconds: float, keys: Keys | None = None,
            clock: Callable[[], float] = time.monotonic) -> int:
-    """Writes every ``fts/input/**`` sample heard for ``seconds`` to ``path``; returns the count."""
+    """Writes every input sample heard for ``seconds`` (``fts/station/*/input/**``, any station) to
+    ``path``; returns the count."""
     keys = keys or Keys()
-    head = f"{keys.prefix}/input/"
     lines: list[str] = []
     lock = threading.Lock()
     start = clock()
 
     def on_sample(sample: Sample) -> None:
+        route = keys.input_of(sample.key)
+        if route is None:
+            return
         try:
             payload = codec.loads(sample.payload)
         except ProtocolError:
             return  # not a sample anyone could replay
         with lock:
-            lines.append(json.dumps({"t": round(clock() - start, 6), "device": sample.key[len(head):],
+            lines.append(json.dumps({"t": round(clock() - start, 6), "device": route.name,
                                      "payload": payload}))
 
-    sub = bus.subscribe(keys.input_any, on_sample)
+    sub = bus.subscribe(keys.station_input_any, on_sample)
     try:
         time.sleep(seconds)
     finally:

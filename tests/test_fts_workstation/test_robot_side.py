@@ -104,7 +104,7 @@ def test_the_composition_roots_robot_side_serves_the_procedure_library(world, bu
         assert service.running
         info = codec.decode(m.Info, bus.request("fts/info", b"", timeout=5.0))
         assert set(info.procedures) == set(load_library())
-        listing = codec.loads(bus.request("fts/cmd/procedure", b'{"action": "list"}', timeout=5.0))
+        listing = codec.loads(bus.request("fts/station/afd/cmd/procedure", b'{"action": "list"}', timeout=5.0))
         assert listing["ok"] and {p["name"] for p in listing["procedures"]} == set(load_library())
     assert not service.running
 

@@ -64,7 +64,8 @@ def test_two_stations_and_a_client_share_one_robot_under_command_authority(tmp_p
             raise AssertionError(f"roles did not start:\n{started()}") from None
 
         def press(sid: str, row: int, col: int) -> dict:
-            raw = client.bus.request("fts/cmd/pdp_press", json.dumps({"station": sid, "row": row, "col": col}).encode(),
+            raw = client.bus.request(f"fts/station/{sid}/cmd/pdp_press",
+                                     json.dumps({"station": sid, "row": row, "col": col}).encode(),
                                      timeout=5.0)
             return codec.loads(raw)
 

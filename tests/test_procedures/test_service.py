@@ -22,7 +22,7 @@ def test_running_follows_start_and_stop(bus: MemoryBus) -> None:
     service.start()
     try:
         assert service.running
-        reply = codec.loads(bus.request("fts/cmd/procedure", b'{"action": "status"}', timeout=5.0))
+        reply = codec.loads(bus.request("fts/station/afd/cmd/procedure", b'{"action": "status"}', timeout=5.0))
         assert reply == {"ok": True, "status": None}
     finally:
         service.stop()
@@ -35,4 +35,4 @@ def test_stop_before_start_and_twice_is_safe_and_closes_the_verb(bus: MemoryBus)
     service.stop()
     assert not service.running
     with pytest.raises(BusTimeout, match="nothing serves it"):
-        bus.request("fts/cmd/procedure", b'{"action": "status"}', timeout=0.2)
+        bus.request("fts/station/afd/cmd/procedure", b'{"action": "status"}', timeout=0.2)

@@ -52,10 +52,11 @@ class FakeTime:
 def test_replay_publishes_each_event_at_its_time_scaled_by_speed() -> None:
     bus, fake = MemoryBus(), FakeTime()
     sent: list[tuple[float, str]] = []
-    bus.subscribe("fts/input/**", lambda s: sent.append((fake.now, s.key)))
+    bus.subscribe("fts/station/*/input/**", lambda s: sent.append((fake.now, s.key)))
     events = parse_recording([line(0.0), line(0.2), line(1.0, "rhc", {"w": [0, 0, 1]})])
     assert replay(bus, events, speed=2.0, sleep=fake.sleep, clock=fake.clock) == 3
-    assert sent == [(0.0, "fts/input/minimaster/left"), (0.1, "fts/input/minimaster/left"), (0.5, "fts/input/rhc")]
+    head = "fts/station/afd/input"
+    assert sent == [(0.0, f"{head}/minimaster/left"), (0.1, f"{head}/minimaster/left"), (0.5, f"{head}/rhc")]
     with pytest.raises(ValueError):
         replay(bus, events, speed=0.0)
 
@@ -66,8 +67,9 @@ def test_what_is_recorded_replays_the_same_samples(tmp_path) -> None:
 
     def operator() -> None:
         for i in range(5):
-            bus.put("fts/input/minimaster/right", json.dumps({**MASTER, "q": [i, 0, 0, 0, 0, 0, 0]}).encode())
-        bus.put("fts/input/thc", b"not json")  # unreplayable: skipped
+            bus.put("fts/station/afd/input/minimaster/right",
+                    json.dumps({**MASTER, "q": [i, 0, 0, 0, 0, 0, 0]}).encode())
+        bus.put("fts/station/afd/input/thc", b"not json")  # unreplayable: skipped
 
     threading.Timer(0.1, operator).start()
     assert record(bus, path, 0.4) == 5

@@ -49,7 +49,8 @@ def test_live_state_info_and_log_payloads_validate() -> None:
     bus.subscribe("fts/log/cmd", lambda s: seen["log"].append(s.payload))
     node = SimNode(SimLoop(), bus, Keys())
     try:
-        future = bus.request_async("fts/cmd/mode", b'{"arm": "rms", "mode": "auto_sequence", "station": "afd"}')
+        future = bus.request_async("fts/station/afd/cmd/mode",
+                                   b'{"arm": "rms", "mode": "auto_sequence", "station": "afd"}')
         node.step(0.05)
         assert json.loads(future.result(1.0))["ok"]
         node.step(0.05)
@@ -93,20 +94,19 @@ def test_the_verb_table_needs_its_markers() -> None:
         schema.with_verb_table("# Bus contract\n\nno table here\n")
 
 
-def test_a_v2_key_space_lives_beside_v1_without_cross_talk() -> None:
+def test_v2_station_keys_live_beside_v1_keys_without_cross_talk() -> None:
     from server.protocol import Keys, MemoryBus
-    from server.protocol.keys import versioned_prefix
 
-    v1, v2 = Keys(versioned_prefix(version=1)), Keys(versioned_prefix(version=2))
-    assert (v1.state, v2.state) == ("fts/state", "fts/v2/state")
+    keys = Keys()
     bus = MemoryBus()
     heard: dict[str, list[str]] = {"v1": [], "v2": []}
-    for name, keys in (("v1", v1), ("v2", v2)):
-        for expr in (keys.input_any, keys.cmd_any, keys.video_any, keys.station_any("panel")):
-            bus.subscribe(expr, lambda s, name=name: heard[name].append(s.key))
-    bus.put(v2.input("thc"), b"{}")
-    bus.put(v2.video("fts_head"), b"")
-    bus.put(v2.station("afd", "panel"), b"{}")
-    bus.put(v1.input("thc"), b"{}")
-    assert heard == {"v1": ["fts/input/thc"], "v2": ["fts/v2/input/thc", "fts/v2/video/fts_head",
-                                                     "fts/v2/station/afd/panel"]}
+    for expr in (keys.input_any, keys.cmd_any):
+        bus.subscribe(expr, lambda s: heard["v1"].append(s.key))
+    for expr in (keys.station_input_any, keys.station_cmd_any, keys.station_any("panel")):
+        bus.subscribe(expr, lambda s: heard["v2"].append(s.key))
+    bus.put(keys.station_input("afd", "minimaster/left"), b"{}")
+    bus.put(keys.station_cmd("afd", "estop"), b"{}")
+    bus.put(keys.station("afd", "panel"), b"{}")
+    bus.put(keys.input("thc"), b"{}")
+    assert heard == {"v1": ["fts/input/thc"], "v2": ["fts/station/afd/input/minimaster/left",
+                                                     "fts/station/afd/cmd/estop", "fts/station/afd/panel"]}

@@ -41,11 +41,18 @@ def clock() -> ManualClock:
     return ManualClock()
 
 
+def cmd_key(verb: str, body: object = None) -> str:
+    """The v2 key a command goes on: the station its body names (as the station that stamps it sends it),
+    else ``anon``, a station that holds nothing (what an unstamped v1 command was)."""
+    station = body.get("station") if isinstance(body, dict) else None
+    return f"fts/station/{station if isinstance(station, str) else 'anon'}/cmd/{verb}"
+
+
 def send(node: SimNode, verb: str, body: object) -> dict:
     """Sends one command (a JSON-able body, or raw payload bytes) over the node's bus, steps the node once and
     returns the decoded reply; nothing may be applied on the bus thread before the step."""
     payload = body if isinstance(body, bytes) else json.dumps(body).encode()
-    future = node.bus.request_async(f"fts/cmd/{verb}", payload, timeout=2.0)
+    future = node.bus.request_async(cmd_key(verb, body), payload, timeout=2.0)
     assert not future.done()  # nothing is applied on the bus thread
     node.step(0.01)
     return json.loads(future.result(1.0))

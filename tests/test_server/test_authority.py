@@ -118,14 +118,14 @@ def test_inputs_from_a_station_without_authority_are_dropped_and_counted(node: S
     send(node, "mode", {"arm": "rms", "mode": "single_joint", "station": "afd"})
     before = node.loop.world.q()[node.loop.world.joint_index["rms_wrist_roll"]]
     for _ in range(20):
-        node.bus.put("fts/input/rms_joint", json.dumps({"joint": "rms_wrist_roll", "rate": 0.1,
-                                                        "station": "ssf"}).encode())
+        node.bus.put("fts/station/ssf/input/rms_joint", json.dumps({"joint": "rms_wrist_roll", "rate": 0.1,
+                                                                    "station": "ssf"}).encode())
         node.step(0.02)
     assert node.rejected["input_no_authority"] == 20
     assert node.loop.world.q()[node.loop.world.joint_index["rms_wrist_roll"]] == pytest.approx(before, abs=1e-4)
     for _ in range(50):
-        node.bus.put("fts/input/rms_joint", json.dumps({"joint": "rms_wrist_roll", "rate": 0.1,
-                                                        "station": "afd"}).encode())
+        node.bus.put("fts/station/afd/input/rms_joint", json.dumps({"joint": "rms_wrist_roll", "rate": 0.1,
+                                                                    "station": "afd"}).encode())
         node.step(0.02)
     assert node.loop.servos.setpoint[node.loop.world.joint_index["rms_wrist_roll"]] > before + 0.01
 

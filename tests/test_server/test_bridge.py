@@ -115,7 +115,7 @@ def test_the_state_encoder_refuses_a_non_finite_number_anywhere(node: SimNode, p
 
 def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     info = codec.decode(m.Info, node.bus.request("fts/info", b""))
-    assert info.contract == 1
+    assert info.contract == 2
     assert set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light", "discretes", "mode",
                                "video_request", "hand_controller", "fly_to", "authority", "link", "move_tool",
                                "grasp", "release"}
@@ -127,7 +127,7 @@ def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
 
 
 def test_a_flood_is_served_over_several_ticks_without_dropping_replies(node: SimNode) -> None:
-    futures = [node.bus.request_async("fts/cmd/reset", b"{}", 5.0) for _ in range(150)]
+    futures = [node.bus.request_async("fts/station/afd/cmd/reset", b"{}", 5.0) for _ in range(150)]
     for _ in range(3):
         node.step(0.01)
     assert all(f.done() and json.loads(f.result())["ok"] for f in futures)
@@ -215,16 +215,16 @@ def test_hand_controller_streams_on_the_bus_drive_the_arm_and_bad_samples_are_co
     assert send(node, "mode", {"arm": "fts_left", "mode": "cartesian"})["ok"]
     tool0 = node.loop.world.data.site("fts_left_tool").xpos.copy()
     for _ in range(50):
-        node.bus.put("fts/input/thc", json.dumps({"v": [0.0, 0.0, 0.5]}).encode())
-        node.bus.put("fts/input/rhc", json.dumps({"w": [0.0, 0.0, 0.0]}).encode())
+        node.bus.put("fts/station/afd/input/thc", json.dumps({"v": [0.0, 0.0, 0.5]}).encode())
+        node.bus.put("fts/station/afd/input/rhc", json.dumps({"w": [0.0, 0.0, 0.0]}).encode())
         node.step(0.02)
     moved = node.loop.world.data.site("fts_left_tool").xpos - tool0
     assert np.linalg.norm(moved) > 0.05, "0.5 deflection for 1 s at 0.15 m/s full scale"
     before = node.rejected["input"]
     for payload in (b'{"v": [2.0, 0.0, 0.0]}', b'{"v": [0.0, 0.0]}', b'{"v": [NaN, 0, 0]}'):
-        node.bus.put("fts/input/thc", payload)
+        node.bus.put("fts/station/afd/input/thc", payload)
         node.step(0.02)
-    node.bus.put("fts/input/rms_joint", json.dumps({"joint": "fts_left_elbow_pitch", "rate": 0.1}).encode())
+    node.bus.put("fts/station/afd/input/rms_joint", json.dumps({"joint": "fts_left_elbow_pitch", "rate": 0.1}).encode())
     node.step(0.02)
     assert node.rejected["input"] == before + 4
 

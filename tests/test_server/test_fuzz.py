@@ -49,7 +49,7 @@ def test_any_command_gets_one_reply_and_a_refusal_changes_nothing(verb: str, pay
     node = fresh_node()
     try:
         before = robot_state(node)
-        reply = node.handle(f"fts/cmd/{verb}", payload)
+        reply = node.handle(f"fts/station/afd/cmd/{verb}", payload)
         assert isinstance(reply, m.Reply)
         if not reply.ok:
             assert reply.error
@@ -64,7 +64,7 @@ def test_any_command_gets_one_reply_and_a_refusal_changes_nothing(verb: str, pay
 def test_any_input_is_applied_or_counted_never_raised(device: str, payload: bytes) -> None:
     node = fresh_node()
     try:
-        node.bus.put(f"fts/input/{device}", payload)
+        node.bus.put(f"fts/station/afd/input/{device}", payload)
         node.step(0.01)
         assert np.all(np.isfinite(node.loop.world.q()))
         assert sum(node.rejected.values()) <= 1
@@ -76,9 +76,9 @@ def test_a_1_mb_payload_is_refused_and_counted() -> None:
     node = fresh_node()
     try:
         big = json.dumps({"joint": "rms_wrist_roll", "q": 0.1, "pad": "x" * 1_000_000}).encode()
-        reply = node.handle("fts/cmd/joint_target", big)
+        reply = node.handle("fts/station/afd/cmd/joint_target", big)
         assert not reply.ok and "256 KiB" in reply.error
-        node.bus.put("fts/input/thc", big)
+        node.bus.put("fts/station/afd/input/thc", big)
         node.step(0.01)
         diag = node.diagnostics()
         assert diag["rejected"]["joint_target"] == 1 and diag["rejected"]["input"] == 1
@@ -89,10 +89,10 @@ def test_a_1_mb_payload_is_refused_and_counted() -> None:
 def test_an_input_flood_costs_one_decode_per_device_per_tick() -> None:
     node = fresh_node()
     try:
-        node.handle("fts/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian"}')
+        node.handle("fts/station/afd/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian"}')
         for i in range(5000):
-            node.bus.put("fts/input/thc", json.dumps({"v": [0.0, 0.0, (i % 10) / 10]}).encode())
-            node.bus.put("fts/input/nonsense", b"{}")
+            node.bus.put("fts/station/afd/input/thc", json.dumps({"v": [0.0, 0.0, (i % 10) / 10]}).encode())
+            node.bus.put("fts/station/afd/input/nonsense", b"{}")
         node.step(0.01)
         assert node.rejected["input_unknown_device"] == 1, "latest wins: one per device per tick"
         assert node.loop.rate_modes.inputs["thc"].value[2] == 0.9
@@ -103,7 +103,7 @@ def test_an_input_flood_costs_one_decode_per_device_per_tick() -> None:
 def test_diagnostics_are_served_on_the_bus() -> None:
     node = fresh_node()
     try:
-        node.handle("fts/cmd/teleport", b"{}")
+        node.handle("fts/station/afd/cmd/teleport", b"{}")
         diag = codec.loads(node.bus.request("fts/diagnostics", b""))
         assert diag["rejected"] == {"unknown_verb": 1} and diag["state_seq"] == node.seq
     finally:

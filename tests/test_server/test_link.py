@@ -102,9 +102,9 @@ def test_the_link_verb_changes_the_link_and_reports_it() -> None:
     states: list[m.State] = []
     bus.subscribe("fts/state", lambda s: states.append(codec.decode(m.State, s.payload)))
     try:
-        reply = node.handle("fts/cmd/link", b'{"delay_up_s": 2.0, "delay_down_s": 1.5, "station": "afd"}')
+        reply = node.handle("fts/station/afd/cmd/link", b'{"delay_up_s": 2.0, "delay_down_s": 1.5, "station": "afd"}')
         assert reply.ok and reply.data["delay_up_s"] == 2.0 and reply.data["loss"] == 0.0
-        bad = node.handle("fts/cmd/link", b'{"loss": 1.5}')
+        bad = node.handle("fts/station/afd/cmd/link", b'{"loss": 1.5}')
         assert not bad.ok and "loss" in bad.error and link.params.loss == 0.0
         info = codec.decode(m.Info, node._info)
         assert info.link["delay_down_s"] == 1.5

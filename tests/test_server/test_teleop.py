@@ -135,7 +135,7 @@ def test_mini_master_samples_arrive_over_the_bus_and_garbage_is_counted(world) -
     world.reset()
     bus = MemoryBus()
     node = SimNode(SimLoop(world), bus, Keys())
-    future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "teleop"}')
+    future = bus.request_async("fts/station/afd/cmd/mode", b'{"arm": "fts_left", "mode": "teleop"}')
     node.step(0.01)
     assert json.loads(future.result(1.0))["ok"]
     home = node.loop.world.q()[node.loop._arm_joints[ARM]]
@@ -143,9 +143,9 @@ def test_mini_master_samples_arrive_over_the_bus_and_garbage_is_counted(world) -
     target[ELBOW] += math.radians(5)
     sample = codec.encode(m.MinimasterInput(q=tuple(float(v) for v in target)))
     for _ in range(150):
-        bus.put("fts/input/minimaster/left", sample)
-        bus.put("fts/input/minimaster/right", b"{not json")
-        bus.put("fts/input/gamepad", b"{}")
+        bus.put("fts/station/afd/input/minimaster/left", sample)
+        bus.put("fts/station/afd/input/minimaster/right", b"{not json")
+        bus.put("fts/station/afd/input/gamepad", b"{}")
         node.step(0.01)
     q = node.loop.world.q()[node.loop._arm_joints[ARM]]
     assert q[ELBOW] == pytest.approx(target[ELBOW], abs=math.radians(0.3))

@@ -97,11 +97,12 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
 def test_the_node_declines_exactly_the_verbs_other_servers_answer(node: SimNode) -> None:
     for verb in verbs.VERBS:
         assert verbs.declined_by_robot(verb) == (verb in ("pdp_press", "procedure"))
-    future = node.bus.request_async("fts/cmd/pdp_press", b'{"station": "afd", "row": 0, "col": 0}', timeout=0.5)
+    future = node.bus.request_async("fts/station/afd/cmd/pdp_press",
+                                    b'{"station": "afd", "row": 0, "col": 0}', timeout=0.5)
     node.step(0.01)
     with pytest.raises(Exception, match="declined"):
         future.result(1.0)
-    reply = node.handle("fts/cmd/teleport", b"{}")
+    reply = node.handle("fts/station/afd/cmd/teleport", b"{}")
     assert reply.error == f"unknown verb 'teleport'; known verbs: {', '.join(verbs.robot_verbs())}"
 
 

@@ -277,7 +277,7 @@ def test_robot_side_renders_requested_cameras_on_its_render_thread() -> None:
     bus.subscribe("fts/video/*", lambda s: frames.setdefault(s.key.rsplit("/", 1)[1], []).append(s))
     side = RobotSide(bus, RobotSideSettings(video=VideoSettings(rate_hz=20.0, width=160, height=120))).start()
     try:
-        reply = codec.loads(bus.request("fts/cmd/video_request", b'{"cameras": ["fts_head"], "ttl_s": 10}'))
+        reply = codec.loads(bus.request("fts/station/afd/cmd/video_request", b'{"cameras": ["fts_head"], "ttl_s": 10}'))
         assert reply["ok"], reply
         deadline = time.monotonic() + 15.0
         while len(frames.get("fts_head", [])) < 6 and time.monotonic() < deadline:

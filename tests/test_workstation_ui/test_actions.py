@@ -161,7 +161,7 @@ def test_a_new_feature_adds_an_action_kind_that_loads_shows_and_presses_end_to_e
         sent.append((Keys().verb_of(req.key), codec.loads(req.payload)))
         req.reply(b'{"ok": true}')
 
-    bus.serve("fts/cmd/*", serve)
+    bus.serve("fts/station/*/cmd/*", serve)
     model = StationModel("afd", BusCommandSink(bus), config=config, extra_features=[Beacons])
     beacons = model.extra[0]
     assert isinstance(beacons, Beacons)

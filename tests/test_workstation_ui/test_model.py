@@ -37,7 +37,7 @@ def served():
         ok = Keys().verb_of(req.key) != "joint_target" or body["q"] <= 0.0
         req.reply(codec.dumps({"ok": True} if ok else {"ok": False, "error": "outside its limits"}))
 
-    bus.serve("fts/cmd/*", serve)
+    bus.serve("fts/station/*/cmd/*", serve)
     return bus, received
 
 

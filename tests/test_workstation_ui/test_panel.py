@@ -31,7 +31,7 @@ def panel():
         verbs.append(Keys().verb_of(req.key))
         req.reply(codec.dumps({"ok": True}))
 
-    bus.serve("fts/cmd/*", serve)
+    bus.serve("fts/station/*/cmd/*", serve)
     model = StationModel("afd", BusCommandSink(bus))
     view = PanelView(server, model)
     yield model, view, verbs

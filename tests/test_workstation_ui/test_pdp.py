@@ -29,7 +29,7 @@ def served():
         sent.append((Keys().verb_of(req.key), body))
         req.reply(b'{"ok": true}')
 
-    bus.serve("fts/cmd/*", serve)
+    bus.serve("fts/station/*/cmd/*", serve)
     return StationModel("afd", BusCommandSink(bus)), sent
 
 

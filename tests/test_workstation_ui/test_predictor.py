@@ -225,7 +225,7 @@ class Pair:
 
     def command(self, verb: str, body: dict) -> tuple[m.Reply, str | None]:
         """The same command to both: the node's reply, and the predictor's refusal if it refused."""
-        reply = self.node.handle(f"fts/cmd/{verb}", json.dumps(body).encode())
+        reply = self.node.handle(f"fts/station/afd/cmd/{verb}", json.dumps(body).encode())
         refused_before = sum(self.pred.refused.values())
         self.pred.on_command(verb, body, sent_at=self.t)
         self.t += 0.02

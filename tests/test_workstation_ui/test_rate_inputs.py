@@ -46,7 +46,7 @@ def served():
         sent.append((Keys().verb_of(req.key), body))
         req.reply(b'{"ok": true}')
 
-    bus.serve("fts/cmd/*", serve)
+    bus.serve("fts/station/*/cmd/*", serve)
     clock = Clock()
     model = StationModel("afd", BusCommandSink(bus), clock=clock)
     model.clock = clock  # type: ignore[attr-defined]

@@ -34,7 +34,7 @@ def rig(world):
 
 
 def press(bus: MemoryBus, node: SimNode, station: Station, body: dict) -> dict:
-    future = bus.request_async("fts/cmd/pdp_press", json.dumps(body).encode(), timeout=2.0)
+    future = bus.request_async("fts/station/afd/cmd/pdp_press", json.dumps(body).encode(), timeout=2.0)
     cycle(node, station, n=1)
     return json.loads(future.result(1.0))
 
@@ -47,9 +47,15 @@ def test_pdp_press_from_the_bus_acts_like_a_click_and_gets_one_reply(rig) -> Non
     assert panels[-1].page == "CAMERA" and panels[-1].switches[0][0].legend == ("HEAD",)
 
 
+def test_a_press_on_the_stations_own_key_may_leave_the_station_out(rig) -> None:
+    bus, node, station, _ = rig
+    cycle(node, station)
+    assert press(bus, node, station, {"row": 0, "col": 0}) == {"ok": True, "page": "CAMERA"}
+
+
 def test_a_press_for_another_station_is_declined_by_everyone(rig) -> None:
     bus, node, station, _ = rig
-    future = bus.request_async("fts/cmd/pdp_press", b'{"station": "ssf", "row": 0, "col": 0}', timeout=2.0)
+    future = bus.request_async("fts/station/ssf/cmd/pdp_press", b'{"station": "ssf", "row": 0, "col": 0}', timeout=2.0)
     cycle(node, station, n=1)
     with pytest.raises(BusTimeout, match="declined"):
         future.result(1.0)
@@ -62,7 +68,8 @@ def test_a_press_for_another_station_is_declined_by_everyone(rig) -> None:
         ({"station": "afd", "row": 3, "col": 4}, "blank"),
         ({"station": "afd", "row": 9, "col": 0}, "4 x 5"),
         ({"station": "afd", "row": "0", "col": 0}, "expected an integer"),
-        ({"row": 0, "col": 0}, "missing field 'station'"),
+        # On afd's own key: another station's name in the payload is an impersonation.
+        ({"station": "ssf", "row": 0, "col": 0}, "'ssf' in the payload is not the station of the key"),
     ],
 )
 def test_bad_or_blank_presses_are_refused_with_a_reason(rig, body: dict, fragment: str) -> None:
@@ -121,7 +128,7 @@ def test_the_on_screen_mini_master_drives_the_arm_in_teleop(rig) -> None:
     elbow = w.joint_index["fts_left_elbow_pitch"]
     start = float(w.q()[elbow])
     assert station.model.arms.masters["fts_left"].q[3] == pytest.approx(start, abs=1e-6)
-    future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "teleop"}')
+    future = bus.request_async("fts/station/afd/cmd/mode", b'{"arm": "fts_left", "mode": "teleop"}')
     cycle(node, station, n=2)
     assert json.loads(future.result(1.0))["ok"]
     slider = station.masters.sliders["fts_left"][3]
@@ -142,12 +149,13 @@ def drag(handle: viser.TransformControlsHandle, phase: str) -> None:
 
 def inputs_of(bus: MemoryBus) -> list[tuple[str, dict]]:
     heard: list[tuple[str, dict]] = []
-    bus.subscribe("fts/input/**", lambda s: heard.append((s.key.removeprefix("fts/input/"), codec.loads(s.payload))))
+    bus.subscribe("fts/station/*/input/**",
+                  lambda s: heard.append((s.key.split("/input/", 1)[1], codec.loads(s.payload))))
     return heard
 
 
 def set_mode(bus: MemoryBus, node: SimNode, station: Station, arm: str, mode: str) -> None:
-    future = bus.request_async("fts/cmd/mode", json.dumps({"arm": arm, "mode": mode}).encode())
+    future = bus.request_async("fts/station/afd/cmd/mode", json.dumps({"arm": arm, "mode": mode}).encode())
     cycle(node, station, n=3)
     assert json.loads(future.result(1.0))["ok"]
 

@@ -35,7 +35,7 @@ def served():
         reply = {"ok": True, "outcome": "granted"} if verb == "authority" else {"ok": True}
         req.reply(codec.dumps(reply))
 
-    bus.serve("fts/cmd/*", serve)
+    bus.serve("fts/station/*/cmd/*", serve)
     return StationModel("afd", BusCommandSink(bus)), sent
 
 

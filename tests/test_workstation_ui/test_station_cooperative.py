@@ -37,7 +37,8 @@ def pair(world, tmp_path: Path):
 
 
 def press(bus: MemoryBus, node: SimNode, stations: tuple[Station, ...], who: str, row: int, col: int) -> dict:
-    future = bus.request_async("fts/cmd/pdp_press", json.dumps({"station": who, "row": row, "col": col}).encode())
+    future = bus.request_async(f"fts/station/{who}/cmd/pdp_press",
+                               json.dumps({"station": who, "row": row, "col": col}).encode())
     cycle(node, *stations, n=1)
     reply = json.loads(future.result(1.0))
     cycle(node, *stations, n=3)  # the command it sent is served, its reply logged, the state shows it
@@ -104,12 +105,12 @@ def test_inputs_keep_streaming_at_50_hz_while_the_refresh_thread_is_slow(pair, m
     bus, node, afd, ssf = pair
     ssf.stop()  # one station streams here
     cycle(node, afd, n=3)
-    future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian", "station": "afd"}')
+    future = bus.request_async("fts/station/afd/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian"}')
     cycle(node, afd, n=3)
     assert json.loads(future.result(1.0))["ok"] and afd.model.arms.hc_active_arm() == "fts_left"
 
     heard: list[tuple[float, dict]] = []
-    bus.subscribe("fts/input/thc", lambda s: heard.append((time.monotonic(), codec.loads(s.payload))))
+    bus.subscribe("fts/station/afd/input/thc", lambda s: heard.append((time.monotonic(), codec.loads(s.payload))))
     redraws: list[float] = []
     redraw = afd._redraw
 

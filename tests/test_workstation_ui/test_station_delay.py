@@ -37,7 +37,8 @@ def rig(world):
 
 
 def press(bus: MemoryBus, node: SimNode, station: Station, row: int, col: int) -> dict:
-    future = bus.request_async("fts/cmd/pdp_press", json.dumps({"station": "afd", "row": row, "col": col}).encode())
+    future = bus.request_async("fts/station/afd/cmd/pdp_press",
+                               json.dumps({"station": "afd", "row": row, "col": col}).encode())
     cycle(node, station, n=1, predict=True)
     return json.loads(future.result(1.0))
 
@@ -56,7 +57,7 @@ def test_the_predictor_hears_every_command_input_and_state(rig) -> None:
     m.post(m.press_reset)
     cycle(node, station, n=2, predict=True)
     assert ("cmd", "joint_target") in events(station) and ("cmd", "reset") in events(station)
-    future = bus.request_async("fts/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian"}')
+    future = bus.request_async("fts/station/afd/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian"}')
     cycle(node, station, n=3, predict=True)
     assert json.loads(future.result(1.0))["ok"]
     assert ("cmd", "mode") not in events(station), "another client's command is not this station's"

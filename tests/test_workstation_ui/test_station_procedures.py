@@ -41,7 +41,8 @@ def rig(world):
 
 
 def press(bus: MemoryBus, node: SimNode, station: Station, row: int, col: int) -> dict:
-    future = bus.request_async("fts/cmd/pdp_press", json.dumps({"station": "afd", "row": row, "col": col}).encode())
+    future = bus.request_async("fts/station/afd/cmd/pdp_press",
+                               json.dumps({"station": "afd", "row": row, "col": col}).encode())
     cycle(node, station, n=1)
     return json.loads(future.result(1.0))
 

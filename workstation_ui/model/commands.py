@@ -25,16 +25,22 @@ class CommandSink(Protocol):
 
 
 class BusCommandSink:
-    """Sends commands as requests on ``<prefix>/cmd/<verb>`` over a :class:`Bus`."""
+    """Sends commands as requests on ``<prefix>/station/<id>/cmd/<verb>`` over a :class:`Bus`, ``<id>`` the
+    ``station`` of the body (the station model stamps its own), else ``station``."""
 
-    def __init__(self, bus: Bus, keys: Keys | None = None, timeout: float = 2.0) -> None:
+    def __init__(self, bus: Bus, keys: Keys | None = None, timeout: float = 2.0, station: str | None = None) -> None:
         self._bus = bus
         self._keys = keys or Keys()
         self._timeout = timeout
+        self._station = station
 
     def send(self, verb: str, body: dict[str, Any], timeout: float | None = None) -> Future[msg.Reply]:
         out: Future[msg.Reply] = Future()
-        raw = self._bus.request_async(self._keys.cmd(verb), codec.dumps(body),
+        station = body.get("station") or self._station
+        if not isinstance(station, str):
+            out.set_result(msg.Reply(ok=False, error=f"{verb}: no station to send as (body or BusCommandSink)"))
+            return out
+        raw = self._bus.request_async(self._keys.station_cmd(station, verb), codec.dumps(body),
                                       self._timeout if timeout is None else timeout)
 
         def done(f: Future[bytes]) -> None:
