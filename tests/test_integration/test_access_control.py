@@ -22,6 +22,7 @@ import pytest
 from server.protocol import BusTimeout, codec
 from server.protocol import messages as m
 from server.protocol.bus import Sample
+from server.protocol.cli import config_user
 from server.protocol.client import Client
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 from tests.test_integration.procs import ROOT, SIM, run_cli, running, sim_process
@@ -48,12 +49,13 @@ class Topology:
 @contextmanager
 def session(endpoint: str, config: str | None, *, mode: str = "peer", timeout: float = 3.0,
             extra: dict[str, str] | None = None) -> Iterator[Client]:
-    """A client whose Zenoh session is configured from ``config/zenoh/<config>`` (None: no credentials)."""
+    """A client whose Zenoh session is configured from ``config/zenoh/<config>`` (None: no credentials),
+    speaking as the station its user is (``afd`` for station-afd.json5), as ``fts-client`` does."""
     settings = ZenohSettings(mode=mode, connect=(endpoint,), config_file=str(CONFIG / config) if config else None,
                              extra=extra or {})
     bus = ZenohBus(settings)
     try:
-        with Client(bus=bus, timeout=timeout) as client:
+        with Client(bus=bus, timeout=timeout, station=config_user(settings.to_config())) as client:
             yield client
     finally:
         bus.close()
@@ -251,3 +253,81 @@ def test_every_shipped_config_keeps_scouting_off_and_its_placeholders_give_way(p
     config = moved.to_config()
     assert json.loads(config.get_json("listen/endpoints")) == ["tcp/127.0.0.1:1"]
     assert json.loads(config.get_json("connect/endpoints")) == ["tcp/127.0.0.1:2"]
+
+
+def rejected(client: Client) -> dict[str, int]:
+    return dict(client.diagnostics()["rejected"])
+
+
+def grew(before: dict[str, int], after: dict[str, int], reason: str) -> int:
+    return after.get(reason, 0) - before.get(reason, 0)
+
+
+def test_a_station_cannot_speak_as_another_whatever_it_writes_or_where(topology: Topology) -> None:
+    """What a tester did with contract v1: user ssf, with its own valid credentials, stamped its commands
+    and inputs ``"station": "afd"`` while afd held authority, released afd's authority and took it. Now the
+    robot side refuses (and counts) every one sent on ssf's own keys, the ACL drops every one sent on afd's
+    keys, and afd's authority, arms and own commands are untouched."""
+    afd = topology.station
+    keys = afd.keys
+    afd.authority("request")
+    try:
+        with rms_single_joint(afd) as before, \
+                session(topology.endpoint, "station-ssf.json5", mode=topology.mode,
+                        timeout=REFUSED_TIMEOUT) as ssf:
+            assert ssf.station == "ssf"
+            ssf.wait_for_state(timeout=5.0)
+            head = afd.wait_for_state().joints["fts_head_pan"].q
+            goal = head + 0.3 if head < 0.5 else head - 0.3
+            counts = rejected(afd)
+            as_afd = {"joint_target": {"joint": "fts_head_pan", "q": goal, "station": "afd"},
+                      "mode": {"arm": "rms", "mode": "hold", "station": "afd"},
+                      "authority": {"station": "afd", "action": "release"}}
+            # On its own keys, with afd's name in the payload: the robot side refuses, naming both.
+            for verb, body in as_afd.items():
+                reply = ssf.request(verb, codec.dumps(body), timeout=3.0)
+                assert not reply.ok and "station 'afd' in the payload is not the sending station 'ssf'" in (
+                    reply.error or ""), (verb, reply)
+            # On afd's keys: the ACL lets user ssf put and query only under fts/station/ssf/, so nothing
+            # reaches the robot side and nothing answers.
+            for verb, body in as_afd.items():
+                with pytest.raises(BusTimeout, match="no reply"):
+                    ssf.bus.request(keys.station_cmd("afd", verb), codec.dumps(body), REFUSED_TIMEOUT)
+            # Contract v1's keys name nobody: refused with the v2 key to use.
+            reply = ssf.bus.request(keys.cmd("joint_target"), codec.dumps(as_afd["joint_target"]), 3.0)
+            assert not codec.loads(reply)["ok"] and "names no sending station" in codec.loads(reply)["error"]
+            # rms_joint streams stamped afd: on afd's input key (ACL), on ssf's own (refused) and on v1.
+            sample = codec.encode(m.RmsJointInput(joint=JOINT, rate=RATE, station="afd"))
+            end = time.monotonic() + 0.8
+            while time.monotonic() < end:
+                ssf.bus.put(keys.station_input("afd", "rms_joint"), sample)
+                ssf.bus.put(keys.station_input("ssf", "rms_joint"), sample)
+                ssf.bus.put(keys.input("rms_joint"), sample)
+                time.sleep(0.02)
+            time.sleep(0.3)  # several ticks: time for anything that got through to show
+            after = rejected(afd)
+            state = afd.wait_for_state()
+            assert state.authority == "afd" and state.authority_pending is None
+            assert state.mode["rms"] == "single_joint"
+            assert abs(state.joints["fts_head_pan"].q - head) < 1e-3
+            assert abs(state.joints[JOINT].q - before) < 1e-3 and abs(state.joints[JOINT].qd) < 1e-3
+            assert grew(counts, after, "station_mismatch") == 3, after
+            assert grew(counts, after, "v1_key") == 1, after
+            assert grew(counts, after, "input_station_mismatch") > 0, after
+            # The shipped ACL lets no one put on v1 fts/input/**: the robot side never hears those.
+            assert grew(counts, after, "input_v1_key") == 0, after
+            # afd itself is still obeyed.
+            assert afd.cmd("joint_target", joint="fts_head_pan", q=goal)["q"] == goal
+            afd.wait_until(lambda s: abs(s.joints["fts_head_pan"].q - goal) < math.radians(0.2), timeout=10.0)
+    finally:
+        afd.authority("release")
+
+
+def test_an_observer_cannot_speak_as_a_station(topology: Topology) -> None:
+    with session(topology.endpoint, "observer.json5", mode=topology.mode, timeout=REFUSED_TIMEOUT) as observer:
+        observer.wait_for_state(timeout=5.0)
+        for verb, body in (("estop", {"station": "afd"}), ("authority", {"station": "afd", "action": "request"})):
+            with pytest.raises(BusTimeout, match="no reply"):
+                observer.bus.request(observer.keys.station_cmd("afd", verb), codec.dumps(body), REFUSED_TIMEOUT)
+    state = topology.station.wait_for_state()
+    assert not state.estop and state.authority is None
