@@ -22,9 +22,9 @@ def flood(client: Client, seconds: float) -> int:
     end = time.monotonic() + seconds
     next_t = time.monotonic()
     while time.monotonic() < end:
-        bus.put(keys.input("thc"), json.dumps({"v": [0.0, 0.0, 0.0]}).encode())
-        bus.put(keys.input("rhc"), junk[sent % len(junk)])
-        bus.put(keys.input("no_such_device"), b"{}")
+        bus.put(keys.station_input(client.sender, "thc"), json.dumps({"v": [0.0, 0.0, 0.0]}).encode())
+        bus.put(keys.station_input(client.sender, "rhc"), junk[sent % len(junk)])
+        bus.put(keys.station_input(client.sender, "no_such_device"), b"{}")
         sent += 1
         next_t += 0.001
         delay = next_t - time.monotonic()
