@@ -11,7 +11,7 @@ from server.sim.loop import SimLoop
 
 def build_robot_side(bus: Bus, settings: RobotSideSettings | None = None, loop: SimLoop | None = None,
                      procedures: bool = True) -> RobotSide:
-    """A robot side on ``bus`` (not started), serving ``fts/cmd/procedure`` with the shipped library unless
+    """A robot side on ``bus`` (not started), serving ``fts/station/*/cmd/procedure`` with the shipped library unless
     ``procedures`` is False.
 
     Raises:

@@ -70,7 +70,7 @@ class LinkedBus(Bus):
 
     Args:
         inner: The real bus (shared with others in the embedded workstation).
-        model: The link parameters; change them at any time (``fts/cmd/link``).
+        model: The link parameters; change them at any time (the ``link`` verb).
         video_prefix: Puts under this prefix are video and count against the bandwidth cap.
     """
 

@@ -97,7 +97,8 @@ def test_a_payload_naming_another_station_is_refused_counted_and_logged(node: Si
     assert [(e.verb, e.station, e.ok) for e in node.log[-3:]] == [
         ("joint_target", "ssf", False), ("mode", "ssf", False), ("authority", "ssf", False)]
     # The holder's own, with or without its name in the payload.
-    assert request(node, KEYS.station_cmd("afd", "mode"), {"arm": "rms", "mode": "single_joint", "station": "afd"})["ok"]
+    body = {"arm": "rms", "mode": "single_joint", "station": "afd"}
+    assert request(node, KEYS.station_cmd("afd", "mode"), body)["ok"]
     assert request(node, KEYS.station_cmd("afd", "mode"), {"arm": "rms", "mode": "hold"})["ok"]
 
 

@@ -1,6 +1,6 @@
 """Command authority as one station sees it, and other stations' commands in its log (seed WH-31).
 
-The robot side decides who holds authority (``fts/cmd/authority``; docs/bus.md, "Command authority");
+The robot side decides who holds authority (``fts/station/<id>/cmd/authority``; docs/bus.md, "Command authority");
 the station only reads ``fts/state`` ``authority`` and ``authority_pending`` and derives what its AUTH
 page and status line show. WH-31: with one station transmitting, the cooperative station must "display
 them, act on them, or at least store them": :func:`describe` turns each ``fts/log/cmd`` entry into a

@@ -1,7 +1,7 @@
 """On-screen replica mini-masters (seed WH-25, WH-26): seven joint angles, freeze and grip per FTS arm.
 
-The station streams each master on ``fts/input/minimaster/<side>`` while its arm is in teleop, exactly as a
-device driver would, so the robot side cannot tell the two apart.
+The station streams each master on ``fts/station/<id>/input/minimaster/<side>`` while its arm is in teleop,
+exactly as a device driver would, so the robot side cannot tell the two apart.
 """
 
 from __future__ import annotations
