@@ -103,8 +103,8 @@ def test_two_stations_and_a_client_share_one_robot_under_command_authority(tmp_p
         assert kept[refused.seq]["error"] == REFUSED  # and its own refusal
         assert any(e["verb"] == "authority" and e["station"] == "afd" and e["ok"] for e in kept.values())
 
-        # A script without a station id is refused while afd holds authority, with the reason.
-        with pytest.raises(CommandRefused, match='a command without "station" does not hold command authority; '
+        # A script without a station id speaks as an anonymous client, refused while afd holds authority.
+        with pytest.raises(CommandRefused, match=f"station {client.sender} does not hold command authority; "
                                                  "afd does"):
             client.cmd("joint_target", joint="fts_head_pan", q=0.1)
 

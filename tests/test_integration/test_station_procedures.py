@@ -31,7 +31,8 @@ def rig(tmp_path_factory):
         bus = ZenohBus(ZenohSettings(connect=(endpoint,), listen=(station_ep,)))
         station = Station(bus, StationSettings(station_id="afd", port=free_port())).start()
         try:
-            with Client(connect=[endpoint, station_ep], timeout=5.0) as client:
+            # The PDP presses go on station afd's own key, so the script speaks as afd.
+            with Client(connect=[endpoint, station_ep], timeout=5.0, station="afd") as client:
                 try:
                     wait_for(lambda: station.model.procedures.listing is not None, 60.0, "the procedure listing")
                 except AssertionError:
