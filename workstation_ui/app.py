@@ -20,7 +20,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import viser  # noqa: E402
 
 import robots  # noqa: E402
-from server.bridge.intake import press_addressee  # noqa: E402
 from server.protocol import codec  # noqa: E402
 from server.protocol import messages as msg  # noqa: E402
 from server.protocol.bus import Bus, Request, Sample  # noqa: E402
@@ -135,7 +134,8 @@ class Station:
             bus.subscribe(self.keys.state, self._on_state),
             bus.subscribe(self.keys.video_any, self._on_video),
             bus.subscribe(self.keys.command_log, self._on_command_log),
-            bus.serve(self.keys.cmd("pdp_press"), self._on_press),
+            # Only this station's own key: the ACL lets only this station's user declare it.
+            bus.serve(self.keys.station_cmd(s.station_id, "pdp_press"), self._on_press),
         ]
         self._info_future: Any = None
         self._panel_published: tuple[msg.PanelState, float] | None = None
@@ -275,14 +275,9 @@ class Station:
             self._log_payloads.append(sample.payload)
 
     def _on_press(self, request: Request) -> None:
-        # Exactly one reply per press on the bus (docs/bus.md "Command intake"): a press this station is
-        # not the addressee of (another station's, or one whose station cannot be read, which the robot side
-        # refuses) is declined here and now; its own is queued for the refresh, the one thread that may
-        # press the model, and answered there.
-        station, _ = press_addressee(request.payload)
-        if station != self.settings.station_id:
-            request.decline()
-            return
+        # Exactly one reply per press on the bus (docs/bus.md "Command intake"): this station serves only its
+        # own key (fts/station/<id>/cmd/pdp_press), so every press here is its to answer: queued for the
+        # refresh, the one thread that may press the model, and answered there.
         with self._lock:
             if self._pressing:
                 self._presses.append(request)
@@ -356,7 +351,7 @@ class Station:
         sent_at = time.time()
         for device, sample in self.inputs.take():
             data = codec.to_data(sample)
-            self.bus.put(self.keys.input(device), codec.dumps(data))
+            self.bus.put(self.keys.station_input(self.settings.station_id, device), codec.dumps(data))
             self.predictor.on_input(device, data, sent_at=sent_at)
 
     def predict_once(self, now: float | None = None) -> None:
@@ -424,7 +419,7 @@ class Station:
         for req in presses:
             # Each press is answered on its own: one that fails must not leave the rest of the batch unanswered.
             try:
-                reply = self._press_reply(req.payload)
+                reply = self._press_reply(req.key, req.payload)
             except Exception as exc:  # a bug of ours costs the client one refusal, never its reply
                 _log.exception("pdp_press %r failed", req.payload[:200])
                 reply = {"ok": False, "error": f"internal error pressing: {type(exc).__name__}"}
@@ -433,11 +428,18 @@ class Station:
             except Exception:  # the transport could not send it (a closed query)
                 _log.exception("pdp_press reply not sent")
 
-    def _press_reply(self, payload: bytes) -> dict[str, Any]:
+    def _press_reply(self, key: str, payload: bytes) -> dict[str, Any]:
+        sid = self.settings.station_id
         try:
-            press = codec.decode(msg.PdpPress, payload)
+            body = codec.loads(payload) if payload.strip() else {}
+            if isinstance(body, dict):
+                body.setdefault("station", sid)  # served on this station's own key only: the key says who
+            press = codec.from_data(msg.PdpPress, body)
         except ProtocolError as exc:
             return {"ok": False, "error": str(exc)}
+        if press.station != sid:
+            return {"ok": False, "error": f"station {press.station!r} in the payload is not the station of the "
+                                          f"key {key} ({sid!r})"}
         refused = self.model.press(press.row, press.col)
         if refused:
             return {"ok": False, "error": refused}

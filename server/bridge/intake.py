@@ -13,8 +13,8 @@ Three paths (docs/bus.md, "Command intake"):
 - **Verbs another server answers** (``pdp_press``, ``procedure``) are declined at once from the callback:
   they cost the tick nothing. A ``pdp_press`` that no station will claim (its ``station`` cannot be read,
   or names a station that has published no panel for :attr:`IntakeLimits.station_ttl_s`) is refused here
-  instead, so the requester still gets exactly one reply (:func:`press_addressee` is the one rule both
-  sides apply).
+  instead, so the requester still gets exactly one reply. The addressee is the station of the key
+  (``<prefix>/station/<id>/cmd/pdp_press``), which is also the only one serving that key.
 - **Every other command** goes into its station's bounded queue behind a token-bucket rate limit; over
   the limit, or with the queue full, the request is refused at once from the callback with
   ``{"ok": false, "error": "rate limited: ..."}`` and counted per station. The tick drains the queues
@@ -33,11 +33,9 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from server.bridge.verbs import station_of
 from server.protocol import codec, verbs
 from server.protocol import messages as msg
 from server.protocol.bus import Request, Sample
-from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
 
 _log = logging.getLogger(__name__)
@@ -106,34 +104,15 @@ class _Lane:
     queue_full: int = 0
 
 
-def payload_station(request: Request) -> str | None:
-    """The station a command comes from: today the payload's ``station`` (None if absent or unreadable;
-    the handler refuses a malformed payload with the reason later). The one place the intake learns the
-    sender, so moving the station id into the key changes only this function."""
-    try:
-        return station_of(codec.loads(request.payload) if request.payload.strip() else {})
-    except ProtocolError:
-        return None
+def key_station(keys: Keys) -> Callable[[Request], str | None]:
+    """Who sent a request: the ``<id>`` of its key (``<prefix>/station/<id>/cmd/<verb>``, contract v2), None
+    for a v1 key (nobody's). The one place the intake learns the sender."""
 
+    def station(request: Request) -> str | None:
+        route = keys.command_of(request.key)
+        return route.station if route is not None else None
 
-def press_addressee(payload: bytes) -> tuple[str | None, str]:
-    """The station a ``pdp_press`` is addressed to, and why none if it cannot be read.
-
-    The one rule of who answers a press: the station it names answers it, whatever else is wrong with it;
-    a press whose ``station`` cannot be read is answered by the robot side (stations decline it).
-
-    Returns:
-        ``(station, "")``, or ``(None, reason)`` for a payload that is not a JSON object with a string
-        ``station``.
-    """
-    try:
-        body = codec.loads(payload) if payload.strip() else {}
-        station = station_of(body)
-    except ProtocolError as exc:
-        return None, str(exc)
-    if station is None:
-        return None, "missing field 'station' (the station whose panel to press)"
-    return station, ""
+    return station
 
 
 def refusal(error: str) -> bytes:
@@ -148,17 +127,16 @@ class CommandIntake:
         keys: Key expressions of the contract (the verb of a request is the last chunk of its key).
         limits: Per-station rate and queue limits.
         monotonic: Clock of the rate limit and of station liveness.
-        station_of_request: Who sent a request (:func:`payload_station` while the station id is in the
-            payload; a key-based function once it is in the key).
+        station_of_request: Who sent a request; :func:`key_station` unless given.
     """
 
     def __init__(self, keys: Keys, limits: IntakeLimits | None = None,
                  monotonic: Callable[[], float] = time.monotonic,
-                 station_of_request: Callable[[Request], str | None] = payload_station) -> None:
+                 station_of_request: Callable[[Request], str | None] | None = None) -> None:
         self.keys = keys
         self.limits = limits or IntakeLimits()
         self._monotonic = monotonic
-        self._station_of = station_of_request
+        self._station_of = station_of_request or key_station(keys)
         self._lock = threading.Lock()
         self._estops: list[Request] = []
         self._lanes: dict[str, _Lane] = {}
@@ -248,9 +226,11 @@ class CommandIntake:
 
     def _not_ours(self, verb: str, request: Request) -> None:
         if verb == "pdp_press":
-            station, why = press_addressee(request.payload)
+            # Served on the pressed station's own key: the key's station is the one to answer it.
+            station = self._station_of(request)
             if station is None:
-                self._answer_press(request, f"pdp_press refused: {why}")
+                self._answer_press(request, f"pdp_press refused: send it on {self.keys.prefix}/station/<id>/cmd/"
+                                            "pdp_press, <id> the station whose panel to press")
                 return
             now = self._monotonic()
             with self._lock:

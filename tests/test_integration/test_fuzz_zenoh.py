@@ -34,6 +34,7 @@ def first(body: dict[str, Any], numeric: bool) -> tuple[Any, ...] | None:
 def test_every_verb_refuses_hostile_payloads_over_zenoh_and_the_robot_side_carries_on(sim) -> None:
     _, client, _ = sim
     before = client.wait_for_state()
+    afd = Client(bus=client.bus, station="afd", timeout=client.timeout)  # VALID's bodies are afd's
     for verb, body in VALID.items():
         cases: list[tuple[str, bytes]] = []
         if (number := first(body, numeric=True)) is not None:
@@ -44,10 +45,11 @@ def test_every_verb_refuses_hostile_payloads_over_zenoh_and_the_robot_side_carri
         cases += [("256 KiB", with_raw(body, target, MEGABYTE))]
         cases += [("", with_raw(body, target, raw)) for _, raw in OTHERS]
         for expected, payload in cases:
-            reply = client.request(verb, payload)
+            reply = afd.request(verb, payload)
             assert not reply.ok and reply.error, (verb, expected)
             assert expected in reply.error and not reply.error.startswith("internal error"), (verb, reply.error[:200])
             assert clean(reply.error), reply.error[:200]
+    afd.close()
     after = client.wait_for_state(newer_than=before.seq)
     assert after.mode == before.mode and not after.estop
     rejected = client.diagnostics()["rejected"]
@@ -62,7 +64,7 @@ def test_every_input_device_drops_and_counts_hostile_samples_over_zenoh(sim) -> 
         assert number is not None, device
         for raw in (HUGE, "1e400", MEGABYTE, OTHERS[0][1]):
             refused = client.diagnostics()["rejected"].get("input", 0)
-            client.bus.put(keys.input(device), with_raw(body, number, raw))
+            client.bus.put(keys.station_input("afd", device), with_raw(body, number, raw))
             # Latest wins per tick: one sample at a time, each counted before the next is sent.
             wait_for(lambda: client.diagnostics()["rejected"].get("input", 0) > refused, 10.0,
                      f"{device} {raw[:10]!r} counted")

@@ -64,7 +64,8 @@ def test_two_stations_and_a_client_share_one_robot_under_command_authority(tmp_p
             raise AssertionError(f"roles did not start:\n{started()}") from None
 
         def press(sid: str, row: int, col: int) -> dict:
-            raw = client.bus.request("fts/cmd/pdp_press", json.dumps({"station": sid, "row": row, "col": col}).encode(),
+            raw = client.bus.request(f"fts/station/{sid}/cmd/pdp_press",
+                                     json.dumps({"station": sid, "row": row, "col": col}).encode(),
                                      timeout=5.0)
             return codec.loads(raw)
 
@@ -102,8 +103,8 @@ def test_two_stations_and_a_client_share_one_robot_under_command_authority(tmp_p
         assert kept[refused.seq]["error"] == REFUSED  # and its own refusal
         assert any(e["verb"] == "authority" and e["station"] == "afd" and e["ok"] for e in kept.values())
 
-        # A script without a station id is refused while afd holds authority, with the reason.
-        with pytest.raises(CommandRefused, match='a command without "station" does not hold command authority; '
+        # A script without a station id speaks as an anonymous client, refused while afd holds authority.
+        with pytest.raises(CommandRefused, match=f"station {client.sender} does not hold command authority; "
                                                  "afd does"):
             client.cmd("joint_target", joint="fts_head_pan", q=0.1)
 

@@ -62,8 +62,10 @@ def session(endpoint: str, config: Path | None, *, mode: str = "peer", timeout: 
             extra: dict[str, str] | None = None) -> Iterator[Client]:
     bus = ZenohBus(ZenohSettings(mode=mode, connect=(endpoint,), config_file=str(config) if config else None,
                                  extra=extra or {}))
+    # The station its certificate names (CN afd for station-afd.json5): the ACL gives it only its own keys.
+    station = config.stem.removeprefix("station-") if config is not None else None
     try:
-        with Client(bus=bus, timeout=timeout) as client:
+        with Client(bus=bus, timeout=timeout, station=station) as client:
             yield client
     finally:
         bus.close()

@@ -74,7 +74,7 @@ def test_any_command_gets_one_reply_and_a_refusal_changes_nothing(verb: str, pay
     node = fresh_node()
     try:
         before = robot_state(node)
-        reply = node.handle(f"fts/cmd/{verb}", payload)
+        reply = node.handle(f"fts/station/afd/cmd/{verb}", payload)
         assert isinstance(reply, m.Reply)
         if not reply.ok:
             assert reply.error
@@ -89,7 +89,7 @@ def test_any_command_gets_one_reply_and_a_refusal_changes_nothing(verb: str, pay
 def test_any_input_is_applied_or_counted_never_raised(device: str, payload: bytes) -> None:
     node = fresh_node()
     try:
-        node.bus.put(f"fts/input/{device}", payload)
+        node.bus.put(f"fts/station/afd/input/{device}", payload)
         node.step(0.01)
         assert np.all(np.isfinite(node.loop.world.q()))
         assert sum(node.rejected.values()) <= 1
@@ -101,9 +101,9 @@ def test_a_1_mb_payload_is_refused_and_counted() -> None:
     node = fresh_node()
     try:
         big = json.dumps({"joint": "rms_wrist_roll", "q": 0.1, "pad": "x" * 1_000_000}).encode()
-        reply = node.handle("fts/cmd/joint_target", big)
+        reply = node.handle("fts/station/afd/cmd/joint_target", big)
         assert not reply.ok and "256 KiB" in reply.error
-        node.bus.put("fts/input/thc", big)
+        node.bus.put("fts/station/afd/input/thc", big)
         node.step(0.01)
         diag = node.diagnostics()
         assert diag["rejected"]["joint_target"] == 1 and diag["rejected"]["input"] == 1
@@ -114,10 +114,10 @@ def test_a_1_mb_payload_is_refused_and_counted() -> None:
 def test_an_input_flood_costs_one_decode_per_device_per_tick() -> None:
     node = fresh_node()
     try:
-        node.handle("fts/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian"}')
+        node.handle("fts/station/afd/cmd/mode", b'{"arm": "fts_left", "mode": "cartesian"}')
         for i in range(5000):
-            node.bus.put("fts/input/thc", json.dumps({"v": [0.0, 0.0, (i % 10) / 10]}).encode())
-            node.bus.put("fts/input/nonsense", b"{}")
+            node.bus.put("fts/station/afd/input/thc", json.dumps({"v": [0.0, 0.0, (i % 10) / 10]}).encode())
+            node.bus.put("fts/station/afd/input/nonsense", b"{}")
         node.step(0.01)
         assert node.rejected["input_unknown_device"] == 1, "latest wins: one per device per tick"
         assert node.loop.rate_modes.inputs["thc"].value[2] == 0.9
@@ -128,7 +128,7 @@ def test_an_input_flood_costs_one_decode_per_device_per_tick() -> None:
 def test_diagnostics_are_served_on_the_bus() -> None:
     node = fresh_node()
     try:
-        node.handle("fts/cmd/teleport", b"{}")
+        node.handle("fts/station/afd/cmd/teleport", b"{}")
         diag = codec.loads(node.bus.request("fts/diagnostics", b""))
         assert diag["rejected"] == {"unknown_verb": 1} and diag["state_seq"] == node.seq
     finally:
@@ -169,7 +169,7 @@ def test_every_verb_names_the_field_of_a_bad_number_and_changes_nothing(node_log
                     continue
                 for what, raw in NUMBERS:
                     before = robot_state(node)
-                    reply = node.handle(Keys().cmd(verb), with_raw(body, path, raw))
+                    reply = node.handle(Keys().station_cmd("afd", verb), with_raw(body, path, raw))
                     assert not reply.ok, (verb, path, what)
                     assert f"{field_name(path)}: number too large" in (reply.error or ""), (verb, path, what, reply)
                     assert robot_state(node) == before, (verb, path, what)
@@ -191,7 +191,7 @@ def test_every_field_of_every_verb_refuses_hostile_values_with_a_clear_error(
                 for what, raw in cases:
                     payload = with_raw(body, path, raw)
                     before = robot_state(node)
-                    reply = node.handle(Keys().cmd(verb), payload)
+                    reply = node.handle(Keys().station_cmd("afd", verb), payload)
                     if reply.ok and (verb, path) in ANY_STRING and what.startswith("unicode"):
                         continue
                     assert not reply.ok and reply.error, (verb, path, what)
@@ -204,7 +204,7 @@ def test_every_field_of_every_verb_refuses_hostile_values_with_a_clear_error(
                     codec.loads(codec.dumps(reply.to_data()))  # the reply itself always travels
                     assert robot_state(node) == before, (verb, path, what)
             # Unicode in a key: an unknown field, named as sent.
-            reply = node.handle(Keys().cmd(verb), json.dumps({**body, "q\u2603\U0001f600": 1}).encode())
+            reply = node.handle(Keys().station_cmd("afd", verb), json.dumps({**body, "q\u2603\U0001f600": 1}).encode())
             assert not reply.ok and "unknown field 'q\u2603\U0001f600'" in (reply.error or ""), (verb, reply)
         assert "internal_error" not in node.rejected
     finally:
@@ -221,7 +221,7 @@ def test_unicode_names_are_unknown_names_said_plainly(name: str, node_log: pytes
                                   ("video_request", "cameras", "camera")]:
             body = {**VALID[verb], field: [name] if field == "cameras" else name}
             before = robot_state(node)
-            reply = node.handle(Keys().cmd(verb), json.dumps(body).encode())
+            reply = node.handle(Keys().station_cmd("afd", verb), json.dumps(body).encode())
             assert not reply.ok and re.search(rf"unknown {kind}|not one of|{kind}", reply.error or ""), reply
             assert repr(name)[1:-1][:50] in (reply.error or ""), reply.error  # the name as sent, escaped
             assert clean(reply.error or "") and robot_state(node) == before
@@ -242,13 +242,14 @@ def test_every_input_device_drops_and_counts_hostile_samples(node_log: pytest.Lo
                     if path == ("station",) and what.startswith("unicode"):
                         continue  # an input's station is any string (only a command's is checked as an id)
                     before, refused = robot_state(node), node.rejected["input"]
-                    node.bus.put(keys.input(device), with_raw(body, path, raw))
+                    node.bus.put(keys.station_input("afd", device), with_raw(body, path, raw))
                     node.step(0.002)
                     assert node.rejected["input"] == refused + 1, (device, path, what)
                     assert robot_state(node) == before, (device, path, what)
                     assert np.all(np.isfinite(node.loop.world.q()))
         # An unknown device named in unicode: counted as unknown. The key is raw: Keys refuses such a name.
-        node.bus.put(keys.input_any.removesuffix("**") + "\u2603\U0001f600", json.dumps(VALID_INPUTS["thc"]).encode())
+        unknown = keys.station_input("afd", "x").removesuffix("x") + "\u2603\U0001f600"
+        node.bus.put(unknown, json.dumps(VALID_INPUTS["thc"]).encode())
         node.step(0.002)
         assert node.rejected["input_unknown_device"] == 1
         assert "input_internal_error" not in node.rejected
@@ -314,7 +315,7 @@ def test_nesting_just_under_the_parsers_limit_is_refused_too(where: str, node_lo
                     "a field": '{"joint": @, "q": 0}', "station": '{"station": @}',
                     "discretes": '{"discretes": {"a": @}}'}[where]
             before = robot_state(node)
-            reply = node.handle(Keys().cmd("joint_target"), body.replace("@", nested).encode())
+            reply = node.handle(Keys().station_cmd("afd", "joint_target"), body.replace("@", nested).encode())
             assert not reply.ok and not reply.error.startswith("internal error"), (depth, reply.error)
             assert robot_state(node) == before
         assert "internal_error" not in node.rejected

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from server.bridge import SimNode
-from server.bridge.intake import OTHERS, CommandIntake, IntakeLimits, TokenBucket, press_addressee
+from server.bridge.intake import OTHERS, CommandIntake, IntakeLimits, TokenBucket
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol.bus import Request, Sample
 from server.sim import SimLoop
@@ -35,7 +35,9 @@ def node(world, clock: ManualClock):
 
 
 def send(node: SimNode, verb: str, body: dict) -> Future[bytes]:
-    return node.bus.request_async(f"fts/cmd/{verb}", json.dumps(body).encode(), timeout=30.0)
+    """``verb`` on the key of the station ``body`` names (afd if none), as that station sends it."""
+    station = body.get("station", "afd")
+    return node.bus.request_async(f"fts/station/{station}/cmd/{verb}", json.dumps(body).encode(), timeout=30.0)
 
 
 def reply(future: Future[bytes]) -> dict:
@@ -154,13 +156,13 @@ def test_shutdown_answers_what_is_queued_and_what_arrives_later(world) -> None:
     node.close()
     later = node.intake  # a request racing the close of the queryable still gets its reply
     late: Future[bytes] = Future()
-    later.offer(Request("fts/cmd/reset", b"{}", late.set_result))
+    later.offer(Request("fts/station/afd/cmd/reset", b"{}", late.set_result))
     for f in [*queued, late]:
         assert "shutting down" in reply(f)["error"]
 
 
 def test_local_commands_bypass_the_rate_limit(node: SimNode) -> None:
-    futures = [node.submit("camera_ptz", b'{"camera": "bay_aft_port", "pan": 2.0, "station": "afd"}')
+    futures = [node.submit("camera_ptz", b'{"camera": "bay_aft_port", "pan": 2.0, "station": "afd"}', "afd")
                for _ in range(60)]
     node.step(0.01)
     assert all(reply(f)["ok"] for f in futures)
@@ -184,19 +186,19 @@ PRESS_PAYLOADS = st.one_of(
 
 
 @settings(max_examples=300, deadline=None)
-@given(payload=PRESS_PAYLOADS)
-def test_every_press_has_exactly_one_answerer(payload: bytes) -> None:
-    """The robot side (the intake) and the stations on the bus (afd and ssf, by press_addressee) never both
-    answer a press, and one of them always does."""
+@given(payload=PRESS_PAYLOADS, target=st.sampled_from(["afd", "ssf", "iss"]))
+def test_every_press_has_exactly_one_answerer(payload: bytes, target: str) -> None:
+    """The robot side (the intake) and the stations on the bus (afd and ssf, each serving only its own key)
+    never both answer a press, and one of them always does, whatever the payload."""
     clock = ManualClock()
     intake = CommandIntake(Keys(), monotonic=clock)
     for sid in ("afd", "ssf"):
         intake.note_panel(_panel(sid))
     answers: list[bytes] = []
     declines: list[None] = []
-    intake.offer(Request("fts/cmd/pdp_press", payload, answers.append, lambda: declines.append(None)))
-    station, why = press_addressee(payload)
-    stations_answering = int(station in ("afd", "ssf"))
+    intake.offer(Request(f"fts/station/{target}/cmd/pdp_press", payload, answers.append,
+                         lambda: declines.append(None)))
+    stations_answering = int(target in ("afd", "ssf"))
     assert len(answers) + stations_answering == 1 and len(answers) + len(declines) == 1
     if answers:
         assert json.loads(answers[0])["ok"] is False and json.loads(answers[0])["error"]
@@ -208,7 +210,7 @@ def test_a_press_for_a_station_gone_quiet_is_answered_by_the_robot_side() -> Non
     intake.note_panel(_panel("afd"))
     clock.t += 3.5  # past the 3 s a panel counts
     answers: list[bytes] = []
-    intake.offer(Request("fts/cmd/pdp_press", b'{"station": "afd", "row": 0, "col": 0}', answers.append))
+    intake.offer(Request("fts/station/afd/cmd/pdp_press", b'{"row": 0, "col": 0}', answers.append))
     assert "no station 'afd' on the bus" in json.loads(answers[0])["error"]
 
 
@@ -232,5 +234,5 @@ def test_a_failure_inside_the_intake_still_answers_the_request() -> None:
 
     intake = CommandIntake(Keys(), station_of_request=broken)
     answers: list[bytes] = []
-    intake.offer(Request("fts/cmd/joint_target", b"{}", answers.append))
+    intake.offer(Request("fts/station/afd/cmd/joint_target", b"{}", answers.append))
     assert len(answers) == 1 and "internal error" in json.loads(answers[0])["error"]
