@@ -53,9 +53,10 @@ OTHERS = "(others)"
 @dataclass(frozen=True)
 class IntakeLimits:
     """Per-station limits. All numbers are assumptions (no seed source), sized so that a 200 Hz flood is
-    refused within a fraction of a second while a human or a procedure script never meets them: an operator
-    clicks a few times a second, a procedure sends a handful of commands per step and waits for each reply,
-    and a PDP action sends at most a few commands at once.
+    refused within a fraction of a second while a human or a script never meets them: an operator clicks a
+    few times a second, a PDP action sends at most a few commands at once, and a script that waits for each
+    reply (as ``Client.cmd`` does) gets it in the tick after sending, so it cannot send more than the
+    loop's 100 ticks a second.
 
     Attributes:
         rate_hz: Commands per second a station may send, sustained (the token bucket's refill).
@@ -67,9 +68,9 @@ class IntakeLimits:
         station_ttl_s: How long a station counts as on the bus after its last panel (as video routing).
     """
 
-    rate_hz: float = 50.0
-    burst: int = 25
-    queue_max: int = 32
+    rate_hz: float = 100.0
+    burst: int = 50
+    queue_max: int = 64
     local_queue_max: int = 256
     max_stations: int = 32
     station_ttl_s: float = 3.0

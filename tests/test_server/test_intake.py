@@ -69,10 +69,10 @@ def test_a_200_hz_flood_is_rate_limited_and_counted_while_the_others_are_served_
     node.step(0.01)
     replies = [reply(f) for f in flood]  # every flood command has exactly its one reply by now
     limited = [r for r in replies if not r["ok"] and r["error"].startswith("rate limited: station ssf")]
-    # 25 at once, then 50 a second: a second of 200 Hz leaves about 125 refused.
-    assert 115 <= len(limited) <= 130
-    assert "over 50 commands/s (burst 25)" in limited[0]["error"]
-    assert not any(r["ok"] is False and "rate limited" in r["error"] for r in replies[:25]), "the burst passes"
+    # 50 at once, then 100 a second: a second of 200 Hz leaves about 50 refused.
+    assert 40 <= len(limited) <= 60
+    assert "over 100 commands/s (burst 50)" in limited[0]["error"]
+    assert not any(r["ok"] is False and "rate limited" in r["error"] for r in replies[:50]), "the burst passes"
     diag = codec.loads(node.bus.request("fts/diagnostics", b""))["intake"]
     assert diag["stations"]["ssf"]["rate_limited"] == len(limited)
     assert diag["stations"]["ssf"]["accepted"] == len(flood) - len(limited)
@@ -127,7 +127,8 @@ def test_the_tick_drains_stations_round_robin(world, clock: ManualClock) -> None
 
 def test_a_full_queue_is_refused_as_rate_limited(world, clock: ManualClock) -> None:
     world.reset()
-    node = SimNode(SimLoop(world), MemoryBus(), Keys(), monotonic=clock, intake=IntakeLimits(burst=100))
+    node = SimNode(SimLoop(world), MemoryBus(), Keys(), monotonic=clock, intake=IntakeLimits(burst=100,
+                                                                                              queue_max=32))
     try:
         futures = [send(node, "joint_target", target("ssf")) for _ in range(40)]
         refused = [reply(f) for f in futures[32:]]
@@ -143,8 +144,8 @@ def test_invented_station_ids_share_one_lane(world, clock: ManualClock) -> None:
     try:
         futures = [send(node, "joint_target", target(f"fake{i}")) for i in range(60)]
         lanes = node.diagnostics()["intake"]["stations"]
-        assert len(lanes) == 5 and lanes[OTHERS]["accepted"] == 25 and lanes[OTHERS]["rate_limited"] == 31
-        assert sum(not reply(f)["ok"] for f in futures if f.done()) == 31
+        assert len(lanes) == 5 and lanes[OTHERS]["accepted"] == 50 and lanes[OTHERS]["rate_limited"] == 6
+        assert sum(not reply(f)["ok"] for f in futures if f.done()) == 6
     finally:
         node.close()
 
