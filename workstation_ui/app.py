@@ -116,6 +116,7 @@ class Station:
         self._latest: tuple[bytes, float, float] | None = None  # payload, received (monotonic, unix)
         self._frames: dict[str, tuple[int, float, bytes, float]] = {}  # camera -> seq, sim_time, JPEG, received
         self._presses: list[Request] = []
+        self._health_queries: list[Request] = []
         self._log_payloads: list[bytes] = []
         self.server = viser.ViserServer(host=s.host, port=s.port, verbose=False)
         if self.server.get_port() != s.port:
@@ -134,6 +135,7 @@ class Station:
             bus.subscribe(self.keys.video_any, self._on_video),
             bus.subscribe(self.keys.command_log, self._on_command_log),
             bus.serve(self.keys.cmd("pdp_press"), self._on_press),
+            bus.serve(self.keys.station(s.station_id, "health"), self._on_health),
         ]
         self._info_future: Any = None
         self._panel_published: tuple[msg.PanelState, float] | None = None
@@ -275,6 +277,10 @@ class Station:
         with self._lock:
             self._presses.append(request)
 
+    def _on_health(self, request: Request) -> None:
+        with self._lock:
+            self._health_queries.append(request)
+
     def _frame_of(self, camera: str) -> tuple[int, bytes] | None:
         frame = self._frames.get(camera)
         return (frame[0], frame[2]) if frame else None
@@ -335,6 +341,7 @@ class Station:
         self.inputs.offer(model.stream_samples())
         self._redraw()
         self._publish_panel()
+        self._serve_health()
 
     def stream_once(self) -> None:
         """Publishes the input samples the last refresh handed over (the input thread's one step), and tells
@@ -422,6 +429,14 @@ class Station:
             else:
                 req.reply(codec.dumps({"ok": True, "page": self.model.page}))
 
+    def _serve_health(self) -> None:
+        with self._lock:
+            queries, self._health_queries = self._health_queries, []
+        if queries:
+            report = codec.dumps(self.model.health())
+            for req in queries:
+                req.reply(report)
+
     def _publish_panel(self) -> None:
         state = self.model.panel_state()
         now = time.monotonic()
@@ -434,7 +449,7 @@ class Station:
         self.bus.put(self.keys.station(self.settings.station_id, "panel"), codec.encode(stamped))
 
     def _poll_info(self) -> None:
-        if self.model.info is not None:
+        if not self.model.core.info_due:
             return
         if self._info_future is None:
             # The robot side answers from behind the link: wait a round trip and more once telemetry has

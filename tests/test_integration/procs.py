@@ -85,3 +85,52 @@ def robot_side(log: Path, *args: str, timeout: float = 3.0) -> Iterator[tuple[st
                 raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
             yield endpoint, client, proc
 
+
+
+ROUTER = ("tests.test_integration.zenoh_router",)
+
+
+@contextmanager
+def router_process(log: Path, endpoint: str, timeout: float = 20.0) -> Iterator[subprocess.Popen]:
+    """A Zenoh router in its own process listening on ``endpoint`` (so a test can kill it: a crash, not a
+    goodbye); yields it once it listens."""
+    with running([*ROUTER, endpoint], log) as proc:
+        wait_for(lambda: "router listening" in log.read_text() or proc.poll() is not None, timeout, "the router")
+        if proc.poll() is not None:
+            raise AssertionError(f"the router exited:\n{log.read_text()}")
+        yield proc
+
+
+def kill(proc: subprocess.Popen) -> None:
+    """SIGKILL and reap: the process dies as in a crash, with no chance to say goodbye on the bus."""
+    proc.kill()
+    proc.wait(timeout=10)
+
+
+def station_args(station_id: str, connect: str, port: int, *extra: str, listen: str | None = None,
+                 mode: str | None = None) -> list[str]:
+    """``python -m`` arguments of a station process (``fts-workstation station``) connecting to ``connect``,
+    its page on ``port``; ``listen`` also lets peers (a test's client) reach it directly, ``mode`` is its
+    Zenoh mode (``client`` behind a router)."""
+    args = [*STATION, "--station-id", station_id, "--connect", connect, "--port", str(port)]
+    if listen is not None:
+        args += ["--zenoh-listen", listen]
+    if mode is not None:
+        args += ["--zenoh-mode", mode]
+    return [*args, *extra]
+
+
+@contextmanager
+def bus_client(connect: Sequence[str], *, mode: str = "peer", station: str | None = None,
+               timeout: float = 3.0) -> Iterator:
+    """A :class:`~server.protocol.client.Client` on its own Zenoh session in ``mode`` (``client`` behind a
+    router; ``Client(connect=...)`` is always a peer), closed with its session."""
+    from server.protocol.client import Client
+    from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
+
+    bus = ZenohBus(ZenohSettings(mode=mode, connect=tuple(connect)))
+    try:
+        with Client(bus=bus, station=station, timeout=timeout) as client:
+            yield client
+    finally:
+        bus.close()

@@ -62,6 +62,11 @@ class StationCore:
         self.state_received_at: float | None = None
         self.info: msg.Info | None = None
         self.joint_info: dict[str, msg.JointInfo] = {}
+        self.telemetry_returns = 0
+        """Times telemetry came back after going stale, or from a robot side that restarted (its ``seq``
+        fell): after either, the robot side may be another one than the one whose ``fts/info`` is held."""
+        self.infos_taken = 0
+        self._info_returns = 0  # telemetry_returns when the info held was taken
         self.log: deque[LogEntry] = deque(maxlen=LOG_LENGTH)
         self.revision = 0  # bumps on every change a view should redraw
         self._inbox: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
@@ -107,8 +112,13 @@ class StationCore:
         last = self.state
         if last is not None and state.seq <= last.seq and state.wall_time <= last.wall_time:
             return False  # a late duplicate; a lower seq stamped later means the robot side restarted
+        at = self.clock() if received_at is None else received_at
+        # A restarting robot side is silent for seconds, far longer than STALE_AFTER_S, so the gap catches
+        # every restart; a fallen seq alone misses one whose predecessor had published less than it has.
+        if last is not None and (state.seq < last.seq or at - (self.state_received_at or at) > STALE_AFTER_S):
+            self.telemetry_returns += 1
         self.state = state
-        self.state_received_at = self.clock() if received_at is None else received_at
+        self.state_received_at = at
         self.revision += 1
         # Downlink delay from the time tag (seed MS-06 d: measured from time-tagged telemetry).
         self.delay.state_age((self.wall_clock() if received_wall is None else received_wall) - state.wall_time)
@@ -119,7 +129,16 @@ class StationCore:
     def take_info(self, info: msg.Info) -> None:
         self.info = info
         self.joint_info = {j.name: j for j in info.joints}
+        self.infos_taken += 1
+        self._info_returns = self.telemetry_returns
         self.revision += 1
+
+    @property
+    def info_due(self) -> bool:
+        """``fts/info`` is to be asked for: none yet, or telemetry went away and came back since the one held
+        was taken (the robot side may have restarted, with other options or another version). The old one
+        serves until the new one arrives."""
+        return self.info is None or self._info_returns != self.telemetry_returns
 
     @property
     def estop_active(self) -> bool:

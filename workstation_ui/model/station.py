@@ -209,6 +209,21 @@ class StationModel:
         the hand controllers fly an arm, ``rms_joint`` while the RMS is driven joint by joint."""
         return [*self.arms.hc_samples(), *self.rms.joint_samples()]
 
+    def health(self) -> dict[str, Any]:
+        """What ``<prefix>/station/<id>/health`` answers: the HEALTH page's facts as data, so a script or a
+        test sees what the operator sees (the link lost and back, the robot side restarted) without a browser.
+
+        ``cw`` holds each lit annunciator's state (:attr:`Annunciator.state`): ``link`` is TLM STALE, the
+        station's own "link lost"; ``frames`` the newest frame seq heard of each camera."""
+        core, state = self.core, self.core.state
+        return {"station": self.station_id, "link_ok": core.link_ok(), "telemetry_age_s": core.telemetry_age(),
+                "state_seq": state.seq if state is not None else None, "telemetry_returns": core.telemetry_returns,
+                "infos_taken": core.infos_taken, "info_due": core.info_due,
+                "authority": state.authority if state is not None else None,
+                "cw": {a.definition.id: a.state for a in self.cw.annunciators.values() if a.lit},
+                "monitors": dict(self.cameras.monitors),
+                "frames": {camera: seq for camera, (seq, _, _) in self.cameras.frames.items()}}
+
     def panel_state(self, seq: int = 0, wall_time: float = 0.0) -> msg.PanelState:
         """What ``<prefix>/station/<id>/panel`` publishes."""
         return msg.PanelState(station=self.station_id, page=self.page,
