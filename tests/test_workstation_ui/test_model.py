@@ -122,3 +122,31 @@ def test_limit_bar_marks_joints_near_their_limits() -> None:
     assert limit_bar(0.0) == "▕◆·······▏"
     assert limit_bar(1.0) == "▕·······◆▏"
     assert limit_bar(None) == "?"
+
+
+def test_info_is_due_again_after_telemetry_returns_from_a_gap_or_a_restart() -> None:
+    clock = Clock()
+    model = StationModel("afd", BusCommandSink(MemoryBus()), clock=clock)
+    assert model.core.info_due  # none yet
+    model.apply_state(state(100, 1.0))
+    model.apply_info(INFO)
+    for seq in range(101, 110):  # a steady stream, 60 Hz
+        clock.t += 1 / 60
+        model.apply_state(state(seq, seq / 60))
+    assert not model.core.info_due and model.core.telemetry_returns == 0
+    # A gap beyond the stale time, then the same robot side (seq ran on): it may have restarted meanwhile.
+    clock.t += 2.0
+    model.update_conditions()  # the refresh runs on while nothing comes
+    lost = model.health()
+    assert not lost["link_ok"] and lost["cw"]["link"] == "alarm" and not lost["info_due"]  # TLM STALE
+    model.apply_state(state(300, 5.0))
+    assert model.core.info_due and model.core.telemetry_returns == 1
+    assert model.health()["cw"]["link"] == "latched"  # cleared, until acknowledged
+    model.apply_info(INFO)  # the old info served until now
+    assert not model.core.info_due and model.core.infos_taken == 2
+    # A restart with no visible gap (another station's refresh stamped it late): the seq fell.
+    clock.t += 0.1
+    model.apply_state(state(3, 0.05, wall_time=5000.0))
+    assert model.core.info_due and model.core.telemetry_returns == 2 and model.info is INFO
+    health = model.health()
+    assert health["info_due"] and health["state_seq"] == 3 and health["link_ok"] and health["infos_taken"] == 2
