@@ -9,6 +9,10 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from server.protocol.client import Client
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -122,7 +126,7 @@ def station_args(station_id: str, connect: str, port: int, *extra: str, listen: 
 
 @contextmanager
 def bus_client(connect: Sequence[str], *, mode: str = "peer", station: str | None = None,
-               timeout: float = 3.0) -> Iterator:
+               timeout: float = 3.0) -> Iterator[Client]:
     """A :class:`~server.protocol.client.Client` on its own Zenoh session in ``mode`` (``client`` behind a
     router; ``Client(connect=...)`` is always a peer), closed with its session."""
     from server.protocol.client import Client
