@@ -116,8 +116,8 @@ class Station:
         self._latest: tuple[bytes, float, float] | None = None  # payload, received (monotonic, unix)
         self._frames: dict[str, tuple[int, float, bytes, float]] = {}  # camera -> seq, sim_time, JPEG, received
         self._presses: list[Request] = []
-        self._health_queries: list[Request] = []
         self._log_payloads: list[bytes] = []
+        self._health_queries: list[Request] = []
         self.server = viser.ViserServer(host=s.host, port=s.port, verbose=False)
         if self.server.get_port() != s.port:
             # viser silently moves to the next free port; say so rather than serve somewhere unexpected.
@@ -131,11 +131,11 @@ class Station:
         self.info_failures = 0
         self._info_errors_seen: set[str] = set()
         self._subs = [
+            bus.serve(self.keys.station(s.station_id, "health"), self._on_health),
             bus.subscribe(self.keys.state, self._on_state),
             bus.subscribe(self.keys.video_any, self._on_video),
             bus.subscribe(self.keys.command_log, self._on_command_log),
             bus.serve(self.keys.cmd("pdp_press"), self._on_press),
-            bus.serve(self.keys.station(s.station_id, "health"), self._on_health),
         ]
         self._info_future: Any = None
         self._panel_published: tuple[msg.PanelState, float] | None = None
@@ -273,13 +273,13 @@ class Station:
         with self._lock:
             self._log_payloads.append(sample.payload)
 
-    def _on_press(self, request: Request) -> None:
-        with self._lock:
-            self._presses.append(request)
-
     def _on_health(self, request: Request) -> None:
         with self._lock:
             self._health_queries.append(request)
+
+    def _on_press(self, request: Request) -> None:
+        with self._lock:
+            self._presses.append(request)
 
     def _frame_of(self, camera: str) -> tuple[int, bytes] | None:
         frame = self._frames.get(camera)
@@ -429,14 +429,6 @@ class Station:
             else:
                 req.reply(codec.dumps({"ok": True, "page": self.model.page}))
 
-    def _serve_health(self) -> None:
-        with self._lock:
-            queries, self._health_queries = self._health_queries, []
-        if queries:
-            report = codec.dumps(self.model.health())
-            for req in queries:
-                req.reply(report)
-
     def _publish_panel(self) -> None:
         state = self.model.panel_state()
         now = time.monotonic()
@@ -465,3 +457,11 @@ class Station:
                     self._info_errors_seen.add(reason)
                     _log.warning("fts/info not taken (asking again): %s", reason)
             self._info_future = None
+
+    def _serve_health(self) -> None:
+        with self._lock:
+            queries, self._health_queries = self._health_queries, []
+        if queries:
+            report = codec.dumps(self.model.health())
+            for req in queries:
+                req.reply(report)
