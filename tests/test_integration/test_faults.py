@@ -130,7 +130,7 @@ class Frames:
 def drive_joint(observer: Client, presser: Client) -> Iterator[float]:
     """Puts the RMS in single joint from the station's PDP, selects :data:`JOINT` and drives it toward its
     farther limit (DRIVE latched: the station streams ``rms_joint`` until STOP); yields the joint's rate limit
-    once it moves at nearly that rate."""
+    once it moves at half that rate or more."""
     info = observer.info()
     joint = next(j for j in info.joints if j.name == JOINT)
     q = observer.wait_for_state().joints[JOINT].q
@@ -139,7 +139,8 @@ def drive_joint(observer: Client, presser: Client) -> Iterator[float]:
     observer.wait_until(lambda s: s.mode["rms"] == "single_joint", timeout=10.0)
     press(presser, JNT_SHOULDER_PITCH)
     press(presser, JNT_DRIVE_PLUS if joint.upper - q > q - joint.lower else JNT_DRIVE_MINUS)
-    observer.wait_until(lambda s: abs(s.joints[JOINT].qd) > 0.9 * joint.rate_limit, timeout=15.0)
+    # Half the rate: it takes the 2 s ramp, and a station starved of CPU restarts it from a stale-input hold.
+    observer.wait_until(lambda s: abs(s.joints[JOINT].qd) > 0.5 * joint.rate_limit, timeout=30.0)
     yield joint.rate_limit
 
 
