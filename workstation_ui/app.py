@@ -118,6 +118,7 @@ class Station:
         self._presses: list[Request] = []
         self._pressing = True  # presses are queued for the refresh; False once stop() has taken the queue
         self._log_payloads: list[bytes] = []
+        self._health_queries: list[Request] = []
         self.server = viser.ViserServer(host=s.host, port=s.port, verbose=False)
         if self.server.get_port() != s.port:
             # viser silently moves to the next free port; say so rather than serve somewhere unexpected.
@@ -131,6 +132,7 @@ class Station:
         self.info_failures = 0
         self._info_errors_seen: set[str] = set()
         self._subs = [
+            bus.serve(self.keys.station(s.station_id, "health"), self._on_health),
             bus.subscribe(self.keys.state, self._on_state),
             bus.subscribe(self.keys.video_any, self._on_video),
             bus.subscribe(self.keys.command_log, self._on_command_log),
@@ -274,6 +276,10 @@ class Station:
         with self._lock:
             self._log_payloads.append(sample.payload)
 
+    def _on_health(self, request: Request) -> None:
+        with self._lock:
+            self._health_queries.append(request)
+
     def _on_press(self, request: Request) -> None:
         # Exactly one reply per press on the bus (docs/bus.md "Command intake"): this station serves only its
         # own key (fts/station/<id>/cmd/pdp_press), so every press here is its to answer: queued for the
@@ -344,6 +350,7 @@ class Station:
         self.inputs.offer(model.stream_samples())
         self._redraw()
         self._publish_panel()
+        self._serve_health()
 
     def stream_once(self) -> None:
         """Publishes the input samples the last refresh handed over (the input thread's one step), and tells
@@ -457,7 +464,7 @@ class Station:
         self.bus.put(self.keys.station(self.settings.station_id, "panel"), codec.encode(stamped))
 
     def _poll_info(self) -> None:
-        if self.model.info is not None:
+        if not self.model.core.info_due:
             return
         if self._info_future is None:
             # The robot side answers from behind the link: wait a round trip and more once telemetry has
@@ -473,3 +480,11 @@ class Station:
                     self._info_errors_seen.add(reason)
                     _log.warning("fts/info not taken (asking again): %s", reason)
             self._info_future = None
+
+    def _serve_health(self) -> None:
+        with self._lock:
+            queries, self._health_queries = self._health_queries, []
+        if queries:
+            report = codec.dumps(self.model.health())
+            for req in queries:
+                req.reply(report)
