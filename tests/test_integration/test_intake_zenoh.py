@@ -3,7 +3,7 @@ the test, so ticks are counted rather than timed), flooding and commanding clien
 and a real station for ``pdp_press``.
 
 - A station flooding ``joint_target`` at 200 Hz gets rate-limited replies, counted in ``fts/diagnostics``,
-  while a 1 kHz ``fts/input/thc`` flood runs from another station; a second station's command and an E-STOP
+  while a 1 kHz ``thc`` input flood runs from another station; a second station's command and an E-STOP
   from a third are served in the one tick after they arrive.
 - Fuzzed ``pdp_press`` requests (malformed JSON, wrong types, unknown station, huge values) each get exactly
   one reply on the wire, counted with a raw Zenoh get that sees every reply.
@@ -91,16 +91,16 @@ def test_a_flooding_station_is_rate_limited_while_another_command_and_an_estop_a
     thc = json.dumps({"v": [0.0, 0.0, 0.1], "station": "iss"}).encode()
     try:
         flooder = _repeat(FLOOD_HZ, stop,
-                          lambda: flood.append(ssf.request_async("fts/cmd/joint_target", flood_body, 10.0)))
-        inputs = _repeat(INPUT_HZ, stop, lambda: iss.put("fts/input/thc", thc))
+                          lambda: flood.append(ssf.request_async("fts/station/ssf/cmd/joint_target", flood_body, 10.0)))
+        inputs = _repeat(INPUT_HZ, stop, lambda: iss.put("fts/station/iss/input/thc", thc))
         for _ in range(50):  # half a second of ticks under both floods
             time.sleep(TICK)
             node.step(TICK)
         wait_for(lambda: node.intake.diagnostics()["stations"]["ssf"]["rate_limited"] > 0, 10.0,
                  "the first rate-limited flood command")
-        mine = afd.request_async("fts/cmd/camera_ptz", json.dumps(
+        mine = afd.request_async("fts/station/afd/cmd/camera_ptz", json.dumps(
             {"camera": "bay_aft_port", "pan": 12.0, "station": "afd"}).encode(), 10.0)
-        halt = ops.request_async("fts/cmd/estop", b'{"station": "ops"}', 10.0)
+        halt = ops.request_async("fts/station/ops/cmd/estop", b'{"station": "ops"}', 10.0)
         wait_for(lambda: {"afd", "estop"} <= set(node.intake.pending()), 10.0, "both requests at the robot side")
         node.step(TICK)  # exactly one tick: no other tick runs until both replies are checked
         assert node.loop.estop
@@ -161,33 +161,34 @@ def station_rig(robot: tuple[str, SimNode]) -> Iterator[zenoh.Session]:
         ticking.stop()
 
 
-def replies_on_the_wire(session: zenoh.Session, payload: bytes) -> list[bytes]:
-    """Every reply to one ``pdp_press`` get, as the transport delivers them (no first-reply shortcut)."""
+def replies_on_the_wire(session: zenoh.Session, payload: bytes, target: str = "afd") -> list[bytes]:
+    """Every reply to one ``pdp_press`` get to ``target``'s panel, as the transport delivers them (no
+    first-reply shortcut)."""
     out = []
-    for reply in session.get("fts/cmd/pdp_press", payload=payload, target=zenoh.QueryTarget.ALL,
+    for reply in session.get(f"fts/station/{target}/cmd/pdp_press", payload=payload, target=zenoh.QueryTarget.ALL,
                              consolidation=zenoh.ConsolidationMode.NONE, timeout=10.0):
         out.append(reply.ok.payload.to_bytes() if reply.ok is not None else b"error: " + reply.err.payload.to_bytes())
     return out
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(payload=PRESSES)
+@given(payload=PRESSES, target=st.sampled_from(["afd", "ssf"]))
 def test_every_fuzzed_press_gets_exactly_one_reply_through_a_real_station(station_rig: zenoh.Session,
-                                                                          payload: bytes) -> None:
-    replies = replies_on_the_wire(station_rig, payload)
+                                                                          payload: bytes, target: str) -> None:
+    replies = replies_on_the_wire(station_rig, payload, target)
     assert len(replies) == 1, (payload, replies)
     body = json.loads(replies[0])
     assert body["ok"] is True or body["error"], body
 
 
-@pytest.mark.parametrize(("payload", "fragment"), [
-    (b'{"station": "ssf", "row": 0, "col": 0}', "no station 'ssf' on the bus"),
-    (b'{"station": "afd", "row": "0", "col": 0}', "expected an integer"),
-    (b'{"station": "afd", "row": 99999999999999, "col": 0}', "4 x 5"),
-    (b"{not json", "malformed JSON"),
-    (b'{"row": 0, "col": 0}', "missing field 'station'"),
+@pytest.mark.parametrize(("target", "payload", "fragment"), [
+    ("ssf", b'{"row": 0, "col": 0}', "no station 'ssf' on the bus"),
+    ("afd", b'{"station": "afd", "row": "0", "col": 0}', "expected an integer"),
+    ("afd", b'{"station": "afd", "row": 99999999999999, "col": 0}', "4 x 5"),
+    ("afd", b"{not json", "malformed JSON"),
+    ("afd", b'{"station": "ssf", "row": 0, "col": 0}', "'ssf' in the payload is not the station of the key"),
 ])
-def test_each_kind_of_bad_press_is_answered_once_with_the_reason(station_rig: zenoh.Session, payload: bytes,
-                                                                 fragment: str) -> None:
-    replies = replies_on_the_wire(station_rig, payload)
+def test_each_kind_of_bad_press_is_answered_once_with_the_reason(station_rig: zenoh.Session, target: str,
+                                                                 payload: bytes, fragment: str) -> None:
+    replies = replies_on_the_wire(station_rig, payload, target)
     assert len(replies) == 1 and fragment in json.loads(replies[0])["error"]
