@@ -1,4 +1,4 @@
-"""Resolved-rate (Cartesian) control: hand-controller rates to joint rates through mink IK.
+"""Resolved-rate (Cartesian) control: hand-controller rates to joint rates through a small IK QP.
 
 One :class:`ArmResolver` per arm. Every primitive period of that arm (25 ms FTS, 80 ms RMS: seed SS-06,
 JL-11) it
@@ -9,8 +9,8 @@ JL-11) it
    base frame (the FTS body for an FTS arm, so a Cartesian-holding FTS arm rides along when the RMS
    moves; the world for the RMS), and tracking it instead of integrating rates keeps straight lines
    straight: linearisation errors are corrected next period instead of accumulating as drift;
-3. solves one mink QP: a frame task on the point of resolution, a light posture task, configuration
-   limits, and every DOF but the arm's frozen as a hard constraint (the other arm and the RMS hold);
+3. solves one IK QP, mink's: a frame task on the point of resolution, a light posture task, configuration
+   limits, and every DOF but the arm's frozen (the other arm and the RMS hold);
 4. scales the joint rates *uniformly* onto the joint rate limits, so saturation slows the motion down
    without bending its direction; near a singularity (RMS straight elbow, wrist pitch/roll aligned) the
    damped solve plus this scaling give slow motion instead of runaway rates.
@@ -18,6 +18,31 @@ JL-11) it
 If the commanded pose runs ahead of what the arm can do (saturated rates, a joint limit, a singularity)
 it is pulled back to within a short lead of the reached pose, so releasing the hand controller stops the
 arm where it is instead of letting it catch up.
+
+**The QP.** It is the problem ``mink.solve_ik`` builds from ``FrameTask(point, "site", position_cost=1,
+orientation_cost=1, lm_damping=1e-2)``, ``PostureTask(cost=1e-3)`` (target: the posture at mode entry),
+``ConfigurationLimit`` (gain 0.95) and a ``DofFreezingTask`` on every other DOF as an equality constraint,
+with the solve's ``damping``. The frozen DOF are held at zero displacement, so over the arm's n DOF (7 for
+an FTS arm, 6 for the RMS) it is exactly
+
+    min_x  |J x + e|^2 + w_p^2 |x + q - q_entry|^2 + (damping + lm |e|^2 + w_p^2) ... (as 1/2 x'Hx + g'x:
+    H = J'J + (w_p^2 + damping + lm |e|^2) I,  g = J'e + w_p^2 (q - q_entry))
+    s.t.   0.95 (q_min - q) <= x <= 0.95 (q_max - q)
+
+with e and J mink's frame-task error and Jacobian (``log(T_frame^-1 T_target)`` and
+``-jlog(T_target^-1 T_frame)`` times the site-frame Jacobian, the arm's columns of it) and ``v = x / dt``.
+:meth:`ArmResolver.solve` builds it from ``mj_jacSite`` on the resolver's own ``MjData`` and mink's C
+Lie-group ops, solves the normal equations by Cholesky and hands the problem to DAQP (mink's solver) only
+when that solution leaves the box. ``tests/test_server/test_cartesian_solve.py`` checks it against
+``mink.solve_ik`` on the full model.
+
+Why not through ``mink.solve_ik``: its generic assembly over all 38 DOF (objective, limits, the freezing
+equality, the qpsolvers wrapper, ``check_limits``) cost 0.93 ms of Python and numpy overhead per arm and
+period, most of the heavy scenario's tick (``bench/ik.py``, ``bench/sim_rtf.py``); see ``bench/ik.py
+--mink`` for the two side by side. One difference by design: mink's problem has no solution when a frozen
+limited joint is outside its range (its limit rows then contradict the freeze), which happened whenever a
+passive gripper follower sat a hair past its stop, and the arm held with IK FAILED; here the frozen joints'
+limits do not enter, since the solve cannot move them.
 
 Pure with respect to the rest of the system: it reads the world's model and the setpoints it is given and
 returns joint rates; the loop applies them.
@@ -29,13 +54,28 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import daqp
 import mink
 import mujoco
 import numpy as np
+from scipy.linalg.lapack import dsyevd as _dsyevd
 
 from server.sim.world import World
 
+try:  # mink's own C Lie-group ops (what its FrameTask calls); mink is pinned, the fallback is its Python path
+    from mink.lie import _lie_ops_c as _lie
+except ImportError:  # pragma: no cover - only with MINK_DISABLE_NATIVE-less builds
+    _lie = None
+
 FREE_JOINT = mujoco.mjtJoint.mjJNT_FREE
+
+# The IK problem (module docstring): mink's task and limit parameters.
+FRAME_COST = 1.0  # position and orientation cost of the frame task
+FRAME_LM_DAMPING = 1e-2  # the frame task's Levenberg-Marquardt term, times its squared weighted error
+POSTURE_COST = 1e-3  # the posture task: a regulariser toward the posture at mode entry
+LIMIT_GAIN = 0.95  # mink.ConfigurationLimit's default: a joint may close 95 % of its gap to a limit per step
+BASE_DAMPING = 1e-6  # the solve's damping away from singularities
+_WF2, _WP2 = FRAME_COST ** 2, POSTURE_COST ** 2
 
 
 @dataclass(frozen=True)
@@ -85,8 +125,88 @@ def so3_log(r: np.ndarray) -> np.ndarray:
 
 
 def clamp_norm(v: np.ndarray, limit: float) -> np.ndarray:
-    n = float(np.linalg.norm(v))
+    n = math.sqrt(float(v @ v))
     return v * (limit / n) if n > limit > 0 else v
+
+
+def _clamp3(x: float, y: float, z: float, limit: float) -> tuple[float, float, float]:
+    """:func:`clamp_norm` of a 3-vector as floats."""
+    n = math.sqrt(x * x + y * y + z * z)
+    if n > limit > 0:
+        s = limit / n
+        return x * s, y * s, z * s
+    return x, y, z
+
+
+Quat = tuple[float, float, float, float]  # (w, x, y, z), unit
+
+
+def _quat_of_rotvec(x: float, y: float, z: float) -> Quat:
+    theta = math.sqrt(x * x + y * y + z * z)
+    if theta < 1e-12:
+        return 1.0, 0.0, 0.0, 0.0  # as so3_exp: the identity
+    s = math.sin(0.5 * theta) / theta
+    return math.cos(0.5 * theta), x * s, y * s, z * s
+
+
+def _quat_mul(a: Quat, b: Quat) -> Quat:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _quat_conj(q: Quat) -> Quat:
+    return q[0], -q[1], -q[2], -q[3]
+
+
+def _quat_to_rotvec(q: Quat) -> tuple[float, float, float]:
+    """Rotation vector of a unit quaternion, as ``mju_quat2Vel`` (so as :func:`so3_log`)."""
+    w, x, y, z = q
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-15:
+        return 0.0, 0.0, 0.0
+    angle = 2.0 * math.atan2(s, w)
+    if angle > math.pi:  # the shorter way round
+        angle -= 2.0 * math.pi
+    k = angle / s
+    return x * k, y * k, z * k
+
+
+def _quat_to_mat(q: Quat) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+                     [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+                     [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)]])
+
+
+def _py_frame_wxyz_xyz(xmat: np.ndarray, xpos: np.ndarray) -> np.ndarray:
+    return mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(xmat.reshape(3, 3)), xpos).wxyz_xyz
+
+
+def _py_rminus_and_jlog(target: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    t, f = mink.SE3(wxyz_xyz=target), mink.SE3(wxyz_xyz=frame)
+    return t.minus(f), (t.inverse() @ f).jlog()
+
+
+def _py_rotation_adjoint(xmat: np.ndarray) -> np.ndarray:
+    return mink.SE3.from_rotation(mink.SO3.from_matrix(xmat.reshape(3, 3)).inverse()).adjoint()
+
+
+def _c_rminus_and_jlog(target: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    assert _lie is not None
+    return _lie.se3_rminus(target, frame), _lie.se3_jlog(_lie.se3_inverse_multiply(target, frame))
+
+
+# Frame task pieces, as mink computes them: a frame's wxyz_xyz from MuJoCo's pose, the error
+# log(T_frame^-1 T_target) with jlog(T_target^-1 T_frame), and the rotation adjoint A(T_fw).
+if _lie is not None:
+    _frame_wxyz_xyz = _lie.xmat_xpos_to_wxyz_xyz
+    _rminus_and_jlog = _c_rminus_and_jlog
+    _rotation_adjoint = _lie.se3_rotation_adjoint_from_xmat
+else:  # pragma: no cover
+    _frame_wxyz_xyz, _rminus_and_jlog, _rotation_adjoint = \
+        _py_frame_wxyz_xyz, _py_rminus_and_jlog, _py_rotation_adjoint
 
 
 @dataclass
@@ -101,9 +221,10 @@ class ArmResolver:
     """Resolved-rate control of one arm.
 
     Args:
-        world: The world (its model is shared; the resolver keeps its own ``MjData`` through mink).
+        world: The world (its model is shared; the resolver keeps its own ``MjData``, in
+            :attr:`configuration`).
         arm: ``fts_left``, ``fts_right`` or ``rms``.
-        joints: The arm's joint names, in the order of :attr:`index`.
+        joints: The arm's joint names, in the order of :attr:`index` (hinges or slides).
         base_site: Site whose frame the commanded pose is kept in; ``None`` for the world.
         singular_sigma: Smallest Jacobian singular value that counts as regular.
         singular_damping: Damping of the solve at a singularity (it fades to none at ``singular_sigma``).
@@ -114,43 +235,70 @@ class ArmResolver:
         self.arm = arm
         self.singular_sigma = singular_sigma
         self.singular_damping = singular_damping
-        self.model = world.model
+        self.model = m = world.model
         self.index = np.array([world.joint_index[j] for j in joints])
         self._qpos_adr = world.qpos_adr
         self.dofs = world.dof_adr[self.index]
         self.base_site = base_site
-        self.configuration = mink.Configuration(self.model)
-        frozen = [d for d in range(self.model.nv) if d not in set(self.dofs.tolist())]
-        self._frozen = mink.DofFreezingTask(self.model, dof_indices=frozen)
-        self._limits = [mink.ConfigurationLimit(self.model)]
-        self._posture = mink.PostureTask(self.model, cost=1e-3)
+        # A mink Configuration only for its MjData (callers read the resolver's kinematics through it) and
+        # so that tests can pose the reference problem on the very same data.
+        self.configuration = mink.Configuration(m)
+        self._data = self.configuration.data
+        n = len(self.dofs)
+        jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joints]
+        if any(int(m.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+               for j in jids):
+            raise ValueError(f"{arm}: resolved rate needs hinge or slide joints only")
+        # mink.ConfigurationLimit's box, in displacement: gain * (limit - q); an unlimited joint gets its
+        # +-mjMAXVAL, as there.
+        lower = np.array([m.jnt_range[j, 0] if m.jnt_limited[j] else -mujoco.mjMAXVAL for j in jids])
+        upper = np.array([m.jnt_range[j, 1] if m.jnt_limited[j] else mujoco.mjMAXVAL for j in jids])
+        self._lower, self._upper = lower.tolist(), upper.tolist()
+        first = int(self.dofs[0])
+        # The arm's columns of the Jacobian: a view when its DOF are consecutive (every arm of the scene).
+        self._cols: slice | np.ndarray = slice(first, first + n) \
+            if self.dofs.tolist() == list(range(first, first + n)) else self.dofs
+        self._jac = np.zeros((6, m.nv))
+        self._jacp, self._jacr = self._jac[:3], self._jac[3:]
+        self._n = n
+        self._chol = np.zeros((n, n))
+        self._x = np.zeros(n)
+        self._no_rows = np.zeros((0, n))
+        self._box_sense = np.zeros(n, dtype=np.intc)
+        self._base_id = -1 if base_site is None else m.site(base_site).id
+        self._point_id = -1
+        self._posture_q = [0.0] * n  # the posture task's target: the arm's joints at mode entry
         self.point_site: str | None = None
-        self._task: mink.FrameTask | None = None
-        self.pose_in_base: tuple[np.ndarray, np.ndarray] | None = None  # (R, p) of the commanded point
+        self._cmd: tuple[Quat, list[float]] | None = None  # the commanded pose in the base frame
         self.twist_world = np.zeros(6)  # shaped (v, w) after the last period
-        self._q_full = world.data.qpos.copy()
 
     # --- kinematics on the resolver's own data ----------------------------------------------------------
 
     def load(self, qpos_world: np.ndarray, setpoints: np.ndarray) -> None:
         """Puts the scene at ``qpos_world`` with the actuated joints at ``setpoints`` and runs FK."""
-        np.copyto(self._q_full, qpos_world)
-        self._q_full[self._qpos_adr] = setpoints
-        self.configuration.update(self._q_full)
+        d = self._data
+        np.copyto(d.qpos, qpos_world)
+        d.qpos[self._qpos_adr] = setpoints
+        # What site poses and mj_jacSite need (mink's Configuration.update also makes the equality
+        # constraints, which nothing here reads).
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
 
     def site_pose_world(self, site: str) -> tuple[np.ndarray, np.ndarray]:
-        data = self.configuration.data
-        sid = self.model.site(site).id
-        return data.site_xmat[sid].reshape(3, 3).copy(), data.site_xpos[sid].copy()
+        return self._site_pose(self.model.site(site).id)
+
+    def _site_pose(self, sid: int) -> tuple[np.ndarray, np.ndarray]:
+        d = self._data
+        return d.site_xmat[sid].reshape(3, 3).copy(), d.site_xpos[sid].copy()
 
     def base_pose_world(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.base_site is None:
+        if self._base_id < 0:
             return np.eye(3), np.zeros(3)
-        return self.site_pose_world(self.base_site)
+        return self._site_pose(self._base_id)
 
     def point_pose_world(self) -> tuple[np.ndarray, np.ndarray]:
-        assert self.point_site is not None
-        return self.site_pose_world(self.point_site)
+        assert self._point_id >= 0
+        return self._site_pose(self._point_id)
 
     # --- control -----------------------------------------------------------------------------------------
 
@@ -158,25 +306,61 @@ class ArmResolver:
         """Starts resolving at ``point_site`` from where the setpoints are: no jump, no residual motion."""
         self.load(qpos_world, setpoints)
         if point_site != self.point_site:
-            self._task = mink.FrameTask(point_site, "site", position_cost=1.0, orientation_cost=1.0,
-                                        lm_damping=1e-2)
+            self._point_id = self.model.site(point_site).id
             self.point_site = point_site
-        self._posture.set_target_from_configuration(self.configuration)
-        r_base, p_base = self.base_pose_world()
-        r_pt, p_pt = self.point_pose_world()
-        self.pose_in_base = (r_base.T @ r_pt, r_base.T @ (p_pt - p_base))
+        self._posture_q = setpoints[self.index].tolist()
+        self.set_commanded_world(*self.point_pose_world())
         self.twist_world = np.zeros(6)
+
+    @property
+    def pose_in_base(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(R, p) of the commanded pose of the point of resolution in the base frame (``None`` before
+        :meth:`enter`)."""
+        if self._cmd is None:
+            return None
+        q, p = self._cmd
+        return _quat_to_mat(q), np.array(p)
 
     def commanded_pose_world(self) -> tuple[np.ndarray, np.ndarray]:
         """The commanded pose of the point of resolution, in the world, for the current base pose."""
-        assert self.pose_in_base is not None
-        r_base, p_base = self.base_pose_world()
-        r, p = self.pose_in_base
-        return r_base @ r, r_base @ p + p_base
+        assert self._cmd is not None
+        q, p = self._cmd_world(self._base())
+        return _quat_to_mat(q), np.array(p)
 
     def set_commanded_world(self, r_world: np.ndarray, p_world: np.ndarray) -> None:
-        r_base, p_base = self.base_pose_world()
-        self.pose_in_base = (r_base.T @ r_world, r_base.T @ (p_world - p_base))
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(r_world, dtype=float).reshape(9))
+        w, x, y, z = quat.tolist()
+        self._set_cmd_world((w, x, y, z), np.asarray(p_world, dtype=float).tolist(), self._base())
+
+    def _base(self) -> tuple[Quat, list[float], list[float]] | None:
+        """The base frame's rotation (as a quaternion and row-major matrix) and origin; ``None`` for the world."""
+        if self._base_id < 0:
+            return None
+        d = self._data
+        xmat = d.site_xmat[self._base_id]
+        b = _frame_wxyz_xyz(xmat, d.site_xpos[self._base_id]).tolist()
+        return (b[0], b[1], b[2], b[3]), xmat.tolist(), b[4:]
+
+    def _cmd_world(self, base: tuple[Quat, list[float], list[float]] | None) -> tuple[Quat, list[float]]:
+        assert self._cmd is not None
+        q, p = self._cmd
+        if base is None:
+            return q, p
+        qb, r, o = base
+        return _quat_mul(qb, q), [o[0] + r[0] * p[0] + r[1] * p[1] + r[2] * p[2],
+                                  o[1] + r[3] * p[0] + r[4] * p[1] + r[5] * p[2],
+                                  o[2] + r[6] * p[0] + r[7] * p[1] + r[8] * p[2]]
+
+    def _set_cmd_world(self, q: Quat, p: list[float], base: tuple[Quat, list[float], list[float]] | None
+                       ) -> None:
+        if base is None:
+            self._cmd = (q, p)
+            return
+        qb, r, o = base
+        x, y, z = p[0] - o[0], p[1] - o[1], p[2] - o[2]
+        self._cmd = (_quat_mul(_quat_conj(qb), q), [r[0] * x + r[3] * y + r[6] * z, r[1] * x + r[4] * y + r[7] * z,
+                                                     r[2] * x + r[5] * y + r[8] * z])
 
     def step(self, qpos_world: np.ndarray, setpoints: np.ndarray, twist_world: np.ndarray, period: float,
              max_rates: tuple[float, float], accel: tuple[float, float], rate_limit: np.ndarray,
@@ -193,48 +377,120 @@ class ArmResolver:
             rate_limit: The arm's joint rate limits, in :attr:`index` order.
             lead: How far (m, rad) the commanded pose may lead the reached one.
         """
-        assert self._task is not None and self.pose_in_base is not None
+        assert self._point_id >= 0 and self._cmd is not None
         self.load(qpos_world, setpoints)
-        v = clamp_norm(twist_world[:3], max_rates[0])
-        w = clamp_norm(twist_world[3:], max_rates[1])
-        v = self.twist_world[:3] + clamp_norm(v - self.twist_world[:3], accel[0] * period)
-        w = self.twist_world[3:] + clamp_norm(w - self.twist_world[3:], accel[1] * period)
-        self.twist_world = np.concatenate([v, w])
+        # Vectors, rotations (as quaternions) and the commanded pose on Python floats: a numpy call on three
+        # or four numbers costs more than their arithmetic.
+        t = twist_world.tolist()
+        s = self.twist_world.tolist()
+        v = _clamp3(t[0], t[1], t[2], max_rates[0])
+        w = _clamp3(t[3], t[4], t[5], max_rates[1])
+        dv = _clamp3(v[0] - s[0], v[1] - s[1], v[2] - s[2], accel[0] * period)
+        dw = _clamp3(w[0] - s[3], w[1] - s[4], w[2] - s[5], accel[1] * period)
+        v = (s[0] + dv[0], s[1] + dv[1], s[2] + dv[2])
+        w = (s[3] + dw[0], s[4] + dw[1], s[5] + dw[2])
+        self.twist_world = np.array(v + w)
 
-        r_cmd, p_cmd = self.commanded_pose_world()
-        r_now, p_now = self.point_pose_world()
+        d, pid = self._data, self._point_id
+        frame = _frame_wxyz_xyz(d.site_xmat[pid], d.site_xpos[pid])
+        f = frame.tolist()
+        q_now = (f[0], f[1], f[2], f[3])
+        base = self._base()
+        q_cmd, p_cmd = self._cmd_world(base)
         # Keep the commanded pose within ``lead`` of the reached one (see the module docstring).
-        dp = clamp_norm(p_cmd - p_now, lead[0])
-        dr = clamp_norm(so3_log(r_cmd @ r_now.T), lead[1])
-        r_cmd, p_cmd = so3_exp(dr) @ r_now, p_now + dp
-        r_cmd, p_cmd = so3_exp(w * period) @ r_cmd, p_cmd + v * period
-        self.set_commanded_world(r_cmd, p_cmd)
+        dp = _clamp3(p_cmd[0] - f[4], p_cmd[1] - f[5], p_cmd[2] - f[6], lead[0])
+        dr = _quat_to_rotvec(_quat_mul(q_cmd, _quat_conj(q_now)))  # so3_log(r_cmd r_now')
+        dr = _clamp3(dr[0], dr[1], dr[2], lead[1])
+        # Pulled back to the lead, then advanced by the twist: exp(w period) exp(dr) r_now.
+        q_cmd = _quat_mul(_quat_mul(_quat_of_rotvec(w[0] * period, w[1] * period, w[2] * period),
+                                    _quat_of_rotvec(dr[0], dr[1], dr[2])), q_now)
+        p_cmd = [f[4] + dp[0] + v[0] * period, f[5] + dp[1] + v[1] * period, f[6] + dp[2] + v[2] * period]
+        self._set_cmd_world(q_cmd, p_cmd, base)
 
-        self._task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(r_cmd), p_cmd))
-        jac = self._task.compute_jacobian(self.configuration)[:, self.dofs]
-        sigma_min = float(np.linalg.svd(jac, compute_uv=False)[-1])
+        # The frame task's target (the C ops do not mind the quaternion's sign).
+        vel, sigma_min, _ = self._solve(np.array(q_cmd + tuple(p_cmd)), frame, setpoints[self.index], period)
+        if vel is None:
+            return ResolveResult(np.zeros(len(self.index)), 1.0, sigma_min, ok=False)
+        over = max(abs(a) / b for a, b in zip(vel.tolist(), rate_limit.tolist(), strict=True))
+        scaled = max(1.0, over)
+        return ResolveResult(vel / scaled if scaled > 1.0 else vel, scaled, sigma_min, ok=True)
+
+    def solve(self, r_target: np.ndarray, p_target: np.ndarray, dt: float) -> tuple[np.ndarray | None, float, float]:
+        """The IK velocity that moves the point of resolution toward a target pose, on the loaded kinematics.
+
+        The velocity ``mink.solve_ik`` returns for the arm's DOF (module docstring), solved on those DOF.
+
+        Args:
+            r_target: World rotation of the target.
+            p_target: World position of the target.
+            dt: The step the displacement is taken over, s.
+
+        Returns:
+            The arm's joint velocities in :attr:`index` order (``None`` when there is no finite solution),
+            the smallest singular value of the frame task's Jacobian on the arm's DOF, and the damping used.
+        """
+        d, pid = self._data, self._point_id
+        target = np.empty(7)
+        mujoco.mju_mat2Quat(target[:4], np.ascontiguousarray(r_target, dtype=float).reshape(9))
+        target[4:] = p_target
+        frame = _frame_wxyz_xyz(d.site_xmat[pid], d.site_xpos[pid])
+        return self._solve(target, frame, d.qpos[self._qpos_adr[self.index]], dt)
+
+    def _solve(self, target: np.ndarray, frame: np.ndarray, q_arm: np.ndarray, dt: float
+               ) -> tuple[np.ndarray | None, float, float]:
+        """:meth:`solve` from the target's and the point's wxyz_xyz and the arm's joint positions."""
+        m, d, pid, n = self.model, self._data, self._point_id, self._n
+        error, jlog = _rminus_and_jlog(target, frame)
+        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, pid)
+        # mink's FrameTask Jacobian is -jlog(T_tb) A(T_fw) J: J is MuJoCo's (world axes at the site), A
+        # turns it into the site frame. Its sign does not matter to the normal equations below.
+        jac = (jlog @ _rotation_adjoint(d.site_xmat[pid])) @ self._jac[:, self._cols]
+        hess = jac.T @ jac
+        # Its eigenvalues are the Jacobian's squared singular values (and n - 6 zeros). LAPACK's dsyevd
+        # directly: numpy's wrappers cost more than the 7 x 7 problem.
+        eig, _, info = _dsyevd(hess, compute_v=0)
+        if info != 0:  # no convergence: a non-finite state
+            return None, math.nan, math.nan
+        gram_min = float(eig[max(n - 6, 0)])
+        sigma_min = math.sqrt(gram_min) if gram_min > 0.0 else 0.0
         # Damped least squares with damping that grows as the arm nears a singularity (Nakamura and
         # Hanafusa's variable damping): far from one the solve is exact, at one the singular direction
         # gets no motion instead of an arbitrarily large, sign-flipping one.
-        damping = 1e-6
+        damping = BASE_DAMPING
         if sigma_min < self.singular_sigma:
             damping += self.singular_damping * (1.0 - (sigma_min / self.singular_sigma) ** 2)
-        try:
-            vel = mink.solve_ik(self.configuration, [self._task, self._posture], dt=period, solver="daqp",
-                                damping=damping, limits=self._limits, constraints=[self._frozen])
-        except mink.NoSolutionFound:
-            return ResolveResult(np.zeros(len(self.index)), 1.0, sigma_min, ok=False)
-        qdot = np.asarray(vel)[self.dofs]
-        if not np.all(np.isfinite(qdot)):
-            return ResolveResult(np.zeros(len(self.index)), 1.0, sigma_min, ok=False)
-        over = float(np.max(np.abs(qdot) / rate_limit))
-        scaled = max(1.0, over)
-        return ResolveResult(qdot / scaled, scaled, sigma_min, ok=True)
+        e = error.tolist()
+        mu = FRAME_LM_DAMPING * _WF2 * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+                                        + e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
+        # 1/2 x'Hx + g'x with H = w_f^2 J'J + (w_p^2 + damping + mu) I, g = -w_f^2 J'e + w_p^2 (q - q_entry)
+        # (mink's frame task |J x + e|^2 with J = -jac, its posture task, and its damping on the diagonal).
+        hess *= _WF2
+        hess.flat[:: n + 1] += _WP2 + damping + mu
+        q = q_arm.tolist()
+        je = (error @ jac).tolist()
+        rhs = [_WF2 * a - _WP2 * (b - c) for a, b, c in zip(je, q, self._posture_q, strict=True)]
+        chol, x = self._chol, self._x
+        np.copyto(chol, hess)
+        lo = [LIMIT_GAIN * (a - b) for a, b in zip(self._lower, q, strict=True)]
+        hi = [LIMIT_GAIN * (a - b) for a, b in zip(self._upper, q, strict=True)]
+        if mujoco.mju_cholFactor(chol, 0.0) == n:
+            mujoco.mju_cholSolve(x, chol, np.array(rhs))
+            xs = x.tolist()
+            if not math.isfinite(sum(xs)):
+                return None, sigma_min, damping
+            if all(a <= b <= c for a, b, c in zip(lo, xs, hi, strict=True)):
+                return x / dt, sigma_min, damping  # the unconstrained optimum is in the box: the optimum
+        # The box binds (near a joint limit): DAQP's active set, the solver mink uses, on n variables.
+        sol, _, exitflag, _ = daqp.solve(hess, -np.array(rhs), self._no_rows, np.array(hi), np.array(lo),
+                                         self._box_sense)
+        if exitflag <= 0 or not math.isfinite(float(sol.sum())):
+            return None, sigma_min, damping
+        return sol / dt, sigma_min, damping
 
 
 def shape_deadband(vec: np.ndarray, deadband: float) -> np.ndarray:
     """Zero below the deadband (a hand controller at rest reads a little off centre), unchanged above."""
-    return vec if float(np.linalg.norm(vec)) >= deadband else np.zeros_like(vec)
+    return vec if math.sqrt(float(vec @ vec)) >= deadband else np.zeros_like(vec)
 
 
 def trapezoid_speed(distance: float, v_max: float, accel: float, period: float) -> float:
