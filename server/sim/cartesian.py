@@ -21,20 +21,19 @@ arm where it is instead of letting it catch up.
 
 **The QP.** It is the problem ``mink.solve_ik`` builds from ``FrameTask(point, "site", position_cost=1,
 orientation_cost=1, lm_damping=1e-2)``, ``PostureTask(cost=1e-3)`` (target: the posture at mode entry),
-``ConfigurationLimit`` (gain 0.95) and a ``DofFreezingTask`` on every other DOF as an equality constraint,
-with the solve's ``damping``. The frozen DOF are held at zero displacement, so over the arm's n DOF (7 for
-an FTS arm, 6 for the RMS) it is exactly
+``ConfigurationLimit`` (gain 0.95), a ``DofFreezingTask`` on every other DOF as an equality constraint and
+the solve's ``damping``. The frozen DOF are held at zero displacement, which leaves exactly a problem in
+the arm's n joint displacements x (n = 7 for an FTS arm, 6 for the RMS):
 
-    min_x  |J x + e|^2 + w_p^2 |x + q - q_entry|^2 + (damping + lm |e|^2 + w_p^2) ... (as 1/2 x'Hx + g'x:
-    H = J'J + (w_p^2 + damping + lm |e|^2) I,  g = J'e + w_p^2 (q - q_entry))
-    s.t.   0.95 (q_min - q) <= x <= 0.95 (q_max - q)
+    min  1/2 x'Hx + g'x   s.t.   0.95 (q_min - q) <= x <= 0.95 (q_max - q)
+    H = J'J + (1e-6 + damping + 1e-2 |e|^2) I,    g = J'e + 1e-6 (q - q_entry)
 
-with e and J mink's frame-task error and Jacobian (``log(T_frame^-1 T_target)`` and
-``-jlog(T_target^-1 T_frame)`` times the site-frame Jacobian, the arm's columns of it) and ``v = x / dt``.
-:meth:`ArmResolver.solve` builds it from ``mj_jacSite`` on the resolver's own ``MjData`` and mink's C
-Lie-group ops, solves the normal equations by Cholesky and hands the problem to DAQP (mink's solver) only
-when that solution leaves the box. ``tests/test_server/test_cartesian_solve.py`` checks it against
-``mink.solve_ik`` on the full model.
+with e and J mink's frame-task error ``log(T_point^-1 T_target)`` and Jacobian
+``-jlog(T_target^-1 T_point) J_site`` (the arm's columns of the site-frame Jacobian), and the velocity
+x / dt. :meth:`ArmResolver.solve` builds it with ``mj_jacSite`` on the resolver's own ``MjData`` and mink's
+C Lie-group ops, solves the normal equations by Cholesky, and only when that leaves the box (a joint near
+its limit) hands the n-variable problem to DAQP, mink's solver. ``tests/test_server/test_cartesian_solve.py``
+checks it against ``mink.solve_ik`` over the whole model.
 
 Why not through ``mink.solve_ik``: its generic assembly over all 38 DOF (objective, limits, the freezing
 equality, the qpsolvers wrapper, ``check_limits``) cost 0.93 ms of Python and numpy overhead per arm and
@@ -64,10 +63,8 @@ from server.sim.world import World
 
 try:  # mink's own C Lie-group ops (what its FrameTask calls); mink is pinned, the fallback is its Python path
     from mink.lie import _lie_ops_c as _lie
-except ImportError:  # pragma: no cover - only with MINK_DISABLE_NATIVE-less builds
+except ImportError:  # pragma: no cover - a mink build without its C extension
     _lie = None
-
-FREE_JOINT = mujoco.mjtJoint.mjJNT_FREE
 
 # The IK problem (module docstring): mink's task and limit parameters.
 FRAME_COST = 1.0  # position and orientation cost of the frame task
@@ -254,19 +251,24 @@ class ArmResolver:
         lower = np.array([m.jnt_range[j, 0] if m.jnt_limited[j] else -mujoco.mjMAXVAL for j in jids])
         upper = np.array([m.jnt_range[j, 1] if m.jnt_limited[j] else mujoco.mjMAXVAL for j in jids])
         self._lower, self._upper = lower.tolist(), upper.tolist()
-        first = int(self.dofs[0])
-        # The arm's columns of the Jacobian: a view when its DOF are consecutive (every arm of the scene).
-        self._cols: slice | np.ndarray = slice(first, first + n) \
-            if self.dofs.tolist() == list(range(first, first + n)) else self.dofs
         self._jac = np.zeros((6, m.nv))
         self._jacp, self._jacr = self._jac[:3], self._jac[3:]
+        first = int(self.dofs[0])
+        # The arm's columns of the Jacobian: a view when its DOF are consecutive (every arm of the scene).
+        self._jac_arm = self._jac[:, first:first + n] if self.dofs.tolist() == list(range(first, first + n)) \
+            else None
         self._n = n
         self._chol = np.zeros((n, n))
         self._x = np.zeros(n)
         self._no_rows = np.zeros((0, n))
         self._box_sense = np.zeros(n, dtype=np.intc)
+        # Views into the resolver's MjData, which lives as long as the resolver.
+        self._qpos = self._data.qpos
         self._base_id = -1 if base_site is None else m.site(base_site).id
+        self._base_xmat = self._data.site_xmat[max(self._base_id, 0)]
+        self._base_xpos = self._data.site_xpos[max(self._base_id, 0)]
         self._point_id = -1
+        self._point_xmat, self._point_xpos = self._base_xmat, self._base_xpos  # set at enter
         self._posture_q = [0.0] * n  # the posture task's target: the arm's joints at mode entry
         self.point_site: str | None = None
         self._cmd: tuple[Quat, list[float]] | None = None  # the commanded pose in the base frame
@@ -277,8 +279,8 @@ class ArmResolver:
     def load(self, qpos_world: np.ndarray, setpoints: np.ndarray) -> None:
         """Puts the scene at ``qpos_world`` with the actuated joints at ``setpoints`` and runs FK."""
         d = self._data
-        np.copyto(d.qpos, qpos_world)
-        d.qpos[self._qpos_adr] = setpoints
+        np.copyto(self._qpos, qpos_world)
+        self._qpos[self._qpos_adr] = setpoints
         # What site poses and mj_jacSite need (mink's Configuration.update also makes the equality
         # constraints, which nothing here reads).
         mujoco.mj_kinematics(self.model, d)
@@ -307,6 +309,8 @@ class ArmResolver:
         self.load(qpos_world, setpoints)
         if point_site != self.point_site:
             self._point_id = self.model.site(point_site).id
+            self._point_xmat = self._data.site_xmat[self._point_id]
+            self._point_xpos = self._data.site_xpos[self._point_id]
             self.point_site = point_site
         self._posture_q = setpoints[self.index].tolist()
         self.set_commanded_world(*self.point_pose_world())
@@ -337,10 +341,8 @@ class ArmResolver:
         """The base frame's rotation (as a quaternion and row-major matrix) and origin; ``None`` for the world."""
         if self._base_id < 0:
             return None
-        d = self._data
-        xmat = d.site_xmat[self._base_id]
-        b = _frame_wxyz_xyz(xmat, d.site_xpos[self._base_id]).tolist()
-        return (b[0], b[1], b[2], b[3]), xmat.tolist(), b[4:]
+        b = _frame_wxyz_xyz(self._base_xmat, self._base_xpos).tolist()
+        return (b[0], b[1], b[2], b[3]), self._base_xmat.tolist(), b[4:]
 
     def _cmd_world(self, base: tuple[Quat, list[float], list[float]] | None) -> tuple[Quat, list[float]]:
         assert self._cmd is not None
@@ -391,8 +393,7 @@ class ArmResolver:
         w = (s[3] + dw[0], s[4] + dw[1], s[5] + dw[2])
         self.twist_world = np.array(v + w)
 
-        d, pid = self._data, self._point_id
-        frame = _frame_wxyz_xyz(d.site_xmat[pid], d.site_xpos[pid])
+        frame = _frame_wxyz_xyz(self._point_xmat, self._point_xpos)
         f = frame.tolist()
         q_now = (f[0], f[1], f[2], f[3])
         base = self._base()
@@ -429,22 +430,22 @@ class ArmResolver:
             The arm's joint velocities in :attr:`index` order (``None`` when there is no finite solution),
             the smallest singular value of the frame task's Jacobian on the arm's DOF, and the damping used.
         """
-        d, pid = self._data, self._point_id
         target = np.empty(7)
         mujoco.mju_mat2Quat(target[:4], np.ascontiguousarray(r_target, dtype=float).reshape(9))
         target[4:] = p_target
-        frame = _frame_wxyz_xyz(d.site_xmat[pid], d.site_xpos[pid])
-        return self._solve(target, frame, d.qpos[self._qpos_adr[self.index]], dt)
+        frame = _frame_wxyz_xyz(self._point_xmat, self._point_xpos)
+        return self._solve(target, frame, self._qpos[self._qpos_adr[self.index]], dt)
 
     def _solve(self, target: np.ndarray, frame: np.ndarray, q_arm: np.ndarray, dt: float
                ) -> tuple[np.ndarray | None, float, float]:
         """:meth:`solve` from the target's and the point's wxyz_xyz and the arm's joint positions."""
-        m, d, pid, n = self.model, self._data, self._point_id, self._n
+        n = self._n
         error, jlog = _rminus_and_jlog(target, frame)
-        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, pid)
+        mujoco.mj_jacSite(self.model, self._data, self._jacp, self._jacr, self._point_id)
         # mink's FrameTask Jacobian is -jlog(T_tb) A(T_fw) J: J is MuJoCo's (world axes at the site), A
         # turns it into the site frame. Its sign does not matter to the normal equations below.
-        jac = (jlog @ _rotation_adjoint(d.site_xmat[pid])) @ self._jac[:, self._cols]
+        jac_arm = self._jac[:, self.dofs] if self._jac_arm is None else self._jac_arm
+        jac = (jlog @ _rotation_adjoint(self._point_xmat)) @ jac_arm
         hess = jac.T @ jac
         # Its eigenvalues are the Jacobian's squared singular values (and n - 6 zeros). LAPACK's dsyevd
         # directly: numpy's wrappers cost more than the 7 x 7 problem.
