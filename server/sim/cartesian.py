@@ -38,10 +38,14 @@ checks it against ``mink.solve_ik`` over the whole model.
 Why not through ``mink.solve_ik``: its generic assembly over all 38 DOF (objective, limits, the freezing
 equality, the qpsolvers wrapper, ``check_limits``) cost 0.93 ms of Python and numpy overhead per arm and
 period, most of the heavy scenario's tick (``bench/ik.py``, ``bench/sim_rtf.py``); see ``bench/ik.py
---mink`` for the two side by side. One difference by design: mink's problem has no solution when a frozen
-limited joint is outside its range (its limit rows then contradict the freeze), which happened whenever a
-passive gripper follower sat a hair past its stop, and the arm held with IK FAILED; here the frozen joints'
-limits do not enter, since the solve cannot move them.
+--mink`` for the two side by side.
+
+Also as mink, there is no solution when a frozen limited joint is past its range (by more than DAQP's
+tolerance): its limit rows then contradict the freeze. That happens when a passive gripper follower sits a
+hair past its stop (30-odd periods over tests/test_server/test_rate_modes.py and tests/test_procedures),
+and the arm then holds with IK FAILED for those periods. It is kept so that the arm does exactly what it
+did (tests/test_server/test_grasp_auto.py's released ORU depends on that hold); the frozen joints' limits
+cannot matter to the solve, so dropping the check in :meth:`ArmResolver._solve` would remove it.
 
 Pure with respect to the rest of the system: it reads the world's model and the setpoints it is given and
 returns joint rates; the loop applies them.
@@ -72,6 +76,7 @@ FRAME_LM_DAMPING = 1e-2  # the frame task's Levenberg-Marquardt term, times its 
 POSTURE_COST = 1e-3  # the posture task: a regulariser toward the posture at mode entry
 LIMIT_GAIN = 0.95  # mink.ConfigurationLimit's default: a joint may close 95 % of its gap to a limit per step
 BASE_DAMPING = 1e-6  # the solve's damping away from singularities
+DAQP_PRIMAL_TOL = 1e-6  # DAQP's default primal tolerance (as mink calls it): how far a limit row may be broken
 _WF2, _WP2 = FRAME_COST ** 2, POSTURE_COST ** 2
 
 
@@ -251,6 +256,15 @@ class ArmResolver:
         lower = np.array([m.jnt_range[j, 0] if m.jnt_limited[j] else -mujoco.mjMAXVAL for j in jids])
         upper = np.array([m.jnt_range[j, 1] if m.jnt_limited[j] else mujoco.mjMAXVAL for j in jids])
         self._lower, self._upper = lower.tolist(), upper.tolist()
+        # mink's problem is infeasible when a frozen limited joint is past a limit by more than DAQP's
+        # tolerance (that joint's limit rows then contradict the freeze; measured: exactly at
+        # gain * excess > DAQP_PRIMAL_TOL). Kept, so that the arm does what it did (module docstring).
+        arm_dofs = set(self.dofs.tolist())
+        frozen = [j for j in range(m.njnt) if m.jnt_limited[j] and int(m.jnt_dofadr[j]) not in arm_dofs
+                  and int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))]
+        self._frozen_adr = m.jnt_qposadr[frozen]
+        self._frozen_mid = 0.5 * (m.jnt_range[frozen, 0] + m.jnt_range[frozen, 1])
+        self._frozen_half = 0.5 * (m.jnt_range[frozen, 1] - m.jnt_range[frozen, 0]) + DAQP_PRIMAL_TOL / LIMIT_GAIN
         self._jac = np.zeros((6, m.nv))
         self._jacp, self._jacr = self._jac[:3], self._jac[3:]
         first = int(self.dofs[0])
@@ -460,6 +474,8 @@ class ArmResolver:
         damping = BASE_DAMPING
         if sigma_min < self.singular_sigma:
             damping += self.singular_damping * (1.0 - (sigma_min / self.singular_sigma) ** 2)
+        if (np.abs(self._qpos[self._frozen_adr] - self._frozen_mid) > self._frozen_half).any():
+            return None, sigma_min, damping  # as mink: a frozen joint past its limit (see __init__)
         e = error.tolist()
         mu = FRAME_LM_DAMPING * _WF2 * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
                                         + e[3] * e[3] + e[4] * e[4] + e[5] * e[5])

@@ -256,35 +256,37 @@ def test_a_flight_steps_as_it_did_through_mink(loop: SimLoop, arm: str) -> None:
     assert limited > 0, "the flight never came to a joint limit"
 
 
-def test_a_frozen_joint_past_its_limit_leaves_the_solve_as_if_it_were_at_the_limit(loop: SimLoop) -> None:
-    """mink's problem is infeasible then (the limit rows of a DOF held at zero contradict each other), which
-    made an arm hold with IK FAILED whenever the other gripper's passive follower sat past its stop."""
+@pytest.mark.parametrize("excess", [0.5e-6, 2e-6, 1e-4])
+def test_a_frozen_joint_past_its_limit_fails_the_solve_as_in_mink(loop: SimLoop, excess: float) -> None:
+    """mink's problem is infeasible once a frozen joint is past its limit beyond DAQP's tolerance (its limit
+    rows contradict the freeze): the passive gripper follower of the other arm, a hair past its stop."""
     world = loop.world
     r = loop.rate_modes.resolvers["fts_left"]
-    m = world.model
-    follower = m.joint("fts_right_gripper_follower")
+    follower = world.model.joint("fts_right_gripper_follower")
     qpos, setpoints = random_state(world, r, np.random.default_rng(5), "uniform")
     r.enter("fts_left_tool", qpos, setpoints)
     r_now, p_now = r.point_pose_world()
     r_target, p_target = rotation(np.random.default_rng(6), 0.02) @ r_now, p_now + np.array([0.01, -0.005, 0.0])
-
     past = qpos.copy()
-    past[follower.qposadr[0]] = follower.range[1] + 1e-4
+    past[follower.qposadr[0]] = follower.range[1] + excess
     ref = MinkProblem(r)
     ref.update(qpos, setpoints)
     ref.posture.set_target_from_configuration(ref.configuration)
     ref.update(past, setpoints)
     ref.set_target(r_target, p_target)
-    with pytest.raises(mink.NoSolutionFound):
-        ref.solve(0.025, BASE_DAMPING)
-
     r.load(past, setpoints)
     vel, _, damping = r.solve(r_target, p_target, 0.025)
-    ref.update(qpos, setpoints)  # the follower at its stop instead: the same arm problem, feasible for mink
-    assert vel is not None
-    np.testing.assert_allclose(vel, ref.solve(0.025, damping), rtol=0.0, atol=TOL)
-    assert r.step(past, setpoints, np.zeros(6), 0.025, (0.1, 0.1), (1.0, 1.0),
-                  loop.rate_modes.servos.rate_limit[r.index], (0.01, 0.01)).ok
+    feasible = excess * LIMIT_GAIN < 1e-6
+    if feasible:
+        assert vel is not None
+        np.testing.assert_allclose(vel, ref.solve(0.025, damping), rtol=0.0, atol=TOL)
+    else:
+        assert vel is None
+        with pytest.raises(mink.NoSolutionFound):
+            ref.solve(0.025, damping)
+    out = r.step(past, setpoints, np.zeros(6), 0.025, (0.1, 0.1), (1.0, 1.0),
+                 loop.rate_modes.servos.rate_limit[r.index], (0.01, 0.01))
+    assert out.ok == feasible and (feasible or not np.any(out.qdot))
 
 
 def test_a_non_finite_state_holds_the_arm_instead_of_raising(loop: SimLoop) -> None:
