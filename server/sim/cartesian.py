@@ -262,9 +262,14 @@ class ArmResolver:
         arm_dofs = set(self.dofs.tolist())
         frozen = [j for j in range(m.njnt) if m.jnt_limited[j] and int(m.jnt_dofadr[j]) not in arm_dofs
                   and int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))]
-        self._frozen_adr = m.jnt_qposadr[frozen]
-        self._frozen_mid = 0.5 * (m.jnt_range[frozen, 0] + m.jnt_range[frozen, 1])
-        self._frozen_half = 0.5 * (m.jnt_range[frozen, 1] - m.jnt_range[frozen, 0]) + DAQP_PRIMAL_TOL / LIMIT_GAIN
+        # Checked over the span of qpos they lie in (a view, no gather): the rest of the span never fails.
+        adr = m.jnt_qposadr[frozen]
+        self._frozen_span = slice(int(adr.min()), int(adr.max()) + 1) if frozen else slice(0, 0)
+        span = self._frozen_span.stop - self._frozen_span.start
+        self._frozen_mid, self._frozen_half = np.zeros(span), np.full(span, np.inf)
+        self._frozen_mid[adr - self._frozen_span.start] = 0.5 * (m.jnt_range[frozen, 0] + m.jnt_range[frozen, 1])
+        self._frozen_half[adr - self._frozen_span.start] = \
+            0.5 * (m.jnt_range[frozen, 1] - m.jnt_range[frozen, 0]) + DAQP_PRIMAL_TOL / LIMIT_GAIN
         self._jac = np.zeros((6, m.nv))
         self._jacp, self._jacr = self._jac[:3], self._jac[3:]
         first = int(self.dofs[0])
@@ -474,14 +479,15 @@ class ArmResolver:
         damping = BASE_DAMPING
         if sigma_min < self.singular_sigma:
             damping += self.singular_damping * (1.0 - (sigma_min / self.singular_sigma) ** 2)
-        if (np.abs(self._qpos[self._frozen_adr] - self._frozen_mid) > self._frozen_half).any():
+        if np.count_nonzero(np.abs(self._qpos[self._frozen_span] - self._frozen_mid) > self._frozen_half):
             return None, sigma_min, damping  # as mink: a frozen joint past its limit (see __init__)
         e = error.tolist()
         mu = FRAME_LM_DAMPING * _WF2 * (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
                                         + e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
         # 1/2 x'Hx + g'x with H = w_f^2 J'J + (w_p^2 + damping + mu) I, g = -w_f^2 J'e + w_p^2 (q - q_entry)
         # (mink's frame task |J x + e|^2 with J = -jac, its posture task, and its damping on the diagonal).
-        hess *= _WF2
+        if _WF2 != 1.0:
+            hess *= _WF2
         hess.flat[:: n + 1] += _WP2 + damping + mu
         q = q_arm.tolist()
         je = (error @ jac).tolist()
