@@ -278,6 +278,7 @@ class ArmResolver:
             else None
         self._n = n
         self._chol = np.zeros((n, n))
+        self._chol_diag = self._chol.reshape(-1)[:: n + 1]  # a view of its diagonal
         self._x = np.zeros(n)
         self._no_rows = np.zeros((0, n))
         self._box_sense = np.zeros(n, dtype=np.intc)
@@ -488,12 +489,13 @@ class ArmResolver:
         # (mink's frame task |J x + e|^2 with J = -jac, its posture task, and its damping on the diagonal).
         if _WF2 != 1.0:
             hess *= _WF2
-        hess.flat[:: n + 1] += _WP2 + damping + mu
+        diag = _WP2 + damping + mu
         q = q_arm.tolist()
         je = (error @ jac).tolist()
         rhs = [_WF2 * a - _WP2 * (b - c) for a, b, c in zip(je, q, self._posture_q, strict=True)]
         chol, x = self._chol, self._x
         np.copyto(chol, hess)
+        self._chol_diag += diag
         lo = [LIMIT_GAIN * (a - b) for a, b in zip(self._lower, q, strict=True)]
         hi = [LIMIT_GAIN * (a - b) for a, b in zip(self._upper, q, strict=True)]
         if mujoco.mju_cholFactor(chol, 0.0) == n:
@@ -504,6 +506,7 @@ class ArmResolver:
             if all(a <= b <= c for a, b, c in zip(lo, xs, hi, strict=True)):
                 return x / dt, sigma_min, damping  # the unconstrained optimum is in the box: the optimum
         # The box binds (near a joint limit): DAQP's active set, the solver mink uses, on n variables.
+        hess.flat[:: n + 1] += diag
         sol, _, exitflag, _ = daqp.solve(hess, -np.array(rhs), self._no_rows, np.array(hi), np.array(lo),
                                          self._box_sense)
         if exitflag <= 0 or not math.isfinite(float(sol.sum())):
