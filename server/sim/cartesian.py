@@ -242,8 +242,8 @@ class ArmResolver:
         self._qpos_adr = world.qpos_adr
         self.dofs = world.dof_adr[self.index]
         self.base_site = base_site
-        # A mink Configuration only for its MjData (callers read the resolver's kinematics through it) and
-        # so that tests can pose the reference problem on the very same data.
+        # A mink Configuration only for its MjData: callers read the resolver's kinematics (at the setpoints)
+        # as ``configuration.data``.
         self.configuration = mink.Configuration(m)
         self._data = self.configuration.data
         n = len(self.dofs)
