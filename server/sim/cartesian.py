@@ -36,9 +36,13 @@ its limit) hands the n-variable problem to DAQP, mink's solver. ``tests/test_ser
 checks it against ``mink.solve_ik`` over the whole model.
 
 Why not through ``mink.solve_ik``: its generic assembly over all 38 DOF (objective, limits, the freezing
-equality, the qpsolvers wrapper, ``check_limits``) cost 0.93 ms of Python and numpy overhead per arm and
-period, most of the heavy scenario's tick (``bench/ik.py``, ``bench/sim_rtf.py``); see ``bench/ik.py
---mink`` for the two side by side.
+equality, the qpsolvers wrapper, ``check_limits``), with the numpy 3-vector shaping around it, cost 0.5-0.9 ms
+of Python and numpy overhead per arm and period: the IK was 45 % of the heavy scenario's tick
+(``bench/sim_rtf.py``; 17-19 % now). Solved here (mink's own C Lie-group ops, one ``dsyevd`` for sigma, a
+Cholesky solve, floats for the 3-vectors and quaternions) the resolver's step costs a quarter to a fifth of
+that, and one FTS arm's whole primitive step 0.17-0.19 ms against 0.57-0.69 ms (``bench/ik.py --mink``
+times both, interleaved). What is left is mostly per-call numpy overhead; the hand-controller shaping and the
+servo drive around the resolver (rate_modes, servo) now cost about as much as the resolver itself.
 
 Also as mink, there is no solution when a frozen limited joint is past its range (by more than DAQP's
 tolerance): its limit rows then contradict the freeze. That happens when a passive gripper follower sits a
