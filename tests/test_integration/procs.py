@@ -8,6 +8,7 @@ import sys
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -15,6 +16,17 @@ if TYPE_CHECKING:
     from server.protocol.client import Client
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass
+class Topology:
+    """A robot side reached directly or through a router, as the access-control and TLS tests run it."""
+
+    name: str
+    endpoint: str  # where stations and observers connect: the robot side itself, or the router
+    mode: str  # their Zenoh mode: peers to a listening robot side, clients of a router
+    station: Client  # station afd (its user or its certificate), open for the whole module
+    log: Path
 
 # ``python -m`` arguments of the ``fts-workstation`` roles (fts_workstation/cli.py).
 EMBEDDED = ("fts_workstation",)

@@ -14,7 +14,6 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -25,7 +24,7 @@ from server.protocol.bus import Sample
 from server.protocol.cli import config_user
 from server.protocol.client import Client
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
-from tests.test_integration.procs import ROOT, SIM, run_cli, running, sim_process
+from tests.test_integration.procs import ROOT, SIM, Topology, run_cli, running, sim_process
 
 pytestmark = pytest.mark.zenoh
 
@@ -35,15 +34,6 @@ RATE = 0.12  # rad/s, the joint's rate limit: the largest motion a short stream 
 # Short on purpose: a refused query has no queryable to reach and ends at once, so this only bounds
 # the wait when something is wrong.
 REFUSED_TIMEOUT = 1.0
-
-
-@dataclass
-class Topology:
-    name: str
-    endpoint: str  # where stations and observers connect: the robot side itself, or the router
-    mode: str  # their Zenoh mode: peers to a listening robot side, clients of a router
-    station: Client  # user afd, open for the whole module
-    log: Path
 
 
 @contextmanager

@@ -20,7 +20,7 @@ from server.protocol import BusTimeout
 from server.protocol.client import Client
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 from tests.conftest import free_port
-from tests.test_integration.procs import ROOT, SIM, STATION, run_cli, running
+from tests.test_integration.procs import ROOT, SIM, STATION, Topology, run_cli, running
 
 pytestmark = pytest.mark.zenoh
 
@@ -69,15 +69,6 @@ def session(endpoint: str, config: Path | None, *, mode: str = "peer", timeout: 
             yield client
     finally:
         bus.close()
-
-
-@dataclass
-class Topology:
-    name: str
-    endpoint: str  # where stations and observers connect: the robot side itself, or the router
-    mode: str  # their Zenoh mode: peers to a listening robot side, clients of a router
-    station: Client  # certificate afd, open for the whole module
-    log: Path
 
 
 @contextmanager
