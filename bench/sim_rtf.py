@@ -65,13 +65,17 @@ class Replay:
         self.seconds = 0.0
         self.cpu_seconds = 0.0
         self.steps = 0
+        self.recording_seconds = 0.0  # spent inside the full tick recording states: taken off its time
         inner = loop._advance
         data = loop.world.data
+        clock = time.perf_counter
 
         def recorded(steps: int) -> None:
+            t0 = clock()
             state = np.empty(self.size)
             mujoco.mj_getState(self.model, data, state, self.SPEC)
             self.states.append((state, steps))
+            self.recording_seconds += clock() - t0
             inner(steps)
 
         loop._advance = recorded  # type: ignore[method-assign]
@@ -96,10 +100,9 @@ class Timers:
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
 
-    def wrap(self, owner: Any, attr: str, name: str) -> None:
+    def wrap(self, owner: Any, attr: str, name: str, clock: Callable[[], float] = time.perf_counter) -> None:
         inner: Callable[..., Any] = getattr(owner, attr)
         self.seconds.setdefault(name, 0.0)
-        clock = time.perf_counter
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             t0 = clock()
@@ -157,7 +160,8 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
     timers = Timers()
     timers.wrap(loop, "_advance", "mj_step")
     timers.wrap(node, "publish_state", "publish")
-    timers.wrap(node, "_emit", "publisher thread")
+    # Its CPU time: waiting for the GIL while this thread waits for it between ticks is not its work.
+    timers.wrap(node, "_emit", "publisher thread", clock=time.thread_time)
     timers.wrap(loop.servos, "primitive", "primitive")
     timers.wrap(loop.rate_modes, "step", "rate modes")
     for arm, resolver in loop.rate_modes.resolvers.items():
@@ -170,12 +174,14 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
 
         profiler = cProfile.Profile()
     full_wall = full_cpu = 0.0
+    block_ratios: list[float] = []
     for block in range(0, ticks, BLOCK_TICKS):
+        wall_before, recording_before, bare_before = full_wall, replay.recording_seconds, replay.seconds
         if profiler is not None:
             profiler.enable()
         for i in range(block, min(ticks, block + BLOCK_TICKS)):
+            stream(i)  # untimed: in the app the bus's threads deliver inputs; decoding them is in the tick
             t0, c0 = time.perf_counter(), time.thread_time()
-            stream(i)
             node.step(tick_s)
             full_wall += time.perf_counter() - t0
             full_cpu += time.thread_time() - c0
@@ -189,6 +195,8 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
             profiler.disable()
         node.drain()  # the publisher thread done with this block's states before the bare replay has the cores
         replay.run()
+        block_full = full_wall - wall_before - (replay.recording_seconds - recording_before)
+        block_ratios.append(block_full / (replay.seconds - bare_before))
     if profiler is not None:
         import pstats
 
@@ -198,12 +206,17 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
     published = node.seq
     node.close()
     bare, bare_cpu = replay.seconds / steps, replay.cpu_seconds / steps
+    full_wall -= replay.recording_seconds
+    full_cpu -= replay.recording_seconds  # a CPU-bound copy: its wall time is its CPU time
     t = timers.seconds
     rate_modes_own = t["rate modes"] - t["ik"]  # rate resolution around the IK: twists, limits, servo drive
     shares = {"mj_step": t["mj_step"], "publish": t["publish"], "primitive": t["primitive"] + rate_modes_own,
               "ik": t["ik"]}
     shares["rest"] = full_wall - sum(shares.values())
-    return {"bare": bare, "full": full_wall / steps, "rtf": ticks * tick_s / full_wall, "published": published,
+    block_ratios.sort()
+    return {"bare": bare, "full": full_wall / steps, "ratio": block_ratios[len(block_ratios) // 2],
+            "ratio_min": block_ratios[0], "ratio_max": block_ratios[-1], "rtf": ticks * tick_s / full_wall,
+            "published": published,
             "cpu_ratio": full_cpu / steps / bare_cpu, "share_publisher_thread": t["publisher thread"] / full_wall,
             **{f"share_{k}": v / full_wall for k, v in shares.items()},
             "model": f"nq={loop.world.model.nq} nv={loop.world.model.nv} nu={loop.world.model.nu} "
@@ -232,21 +245,25 @@ def main() -> None:
         bus.close()
     print(f"model: {results['hold']['model']}; {args.seconds:.0f} sim s per scenario, tick {args.tick * 1000:.0f} ms, "
           f"state at 60 Hz on a ZenohBus")
-    print(f"{'scenario':<12} {'bare us/step':>12} {'full us/step':>12} {'ratio':>6} {'budget':>6} {'CPU ratio':>9} "
-          f"{'/in-tick':>8} {'RTF':>6}   share of the full tick: mj_step / publish / primitive / IK / rest   "
-          "(publisher thread)")
+    print(f"{'scenario':<12} {'bare us/step':>12} {'full us/step':>12} {'ratio':>6} {'blocks':>11} {'budget':>6} "
+          f"{'CPU ratio':>9} {'/in-tick':>8} {'RTF':>6}   share of the full tick: mj_step / publish / primitive / "
+          "IK / rest   (publisher thread)")
     for name, r in results.items():
-        verdict = "ok" if r["full"] / r["bare"] <= BUDGETS[name] else "OVER"
+        verdict = "ok" if r["ratio"] <= BUDGETS[name] else "OVER"
         shares = " / ".join(f"{100 * r[f'share_{k}']:4.1f}%" for k in ("mj_step", "publish", "primitive", "ik",
                                                                       "rest"))
-        print(f"{name:<12} {r['bare'] * 1e6:12.1f} {r['full'] * 1e6:12.1f} {r['full'] / r['bare']:6.2f} "
-              f"{BUDGETS[name]:6.1f} {r['cpu_ratio']:9.2f} {1 / r['share_mj_step']:8.2f} {r['rtf']:6.1f}   {shares}   "
-              f"({100 * r['share_publisher_thread']:4.1f}%)  {verdict}")
-    print("ratio: wall time per physics step, full / bare; CPU ratio: the same in loop-thread CPU time (less "
-          "sensitive to other load);\n/in-tick: full / the mj_step time inside it (same moments, so the least "
-          "sensitive to load, but blind to what the tick costs mj_step in cache misses);\npublish: the loop "
+        print(f"{name:<12} {r['bare'] * 1e6:12.1f} {r['full'] * 1e6:12.1f} {r['ratio']:6.2f} "
+              f"{r['ratio_min']:5.2f}-{r['ratio_max']:<5.2f} {BUDGETS[name]:6.1f} {r['cpu_ratio']:9.2f} "
+              f"{1 / r['share_mj_step']:8.2f} {r['rtf']:6.1f}   {shares}   "
+              f"({100 * r['share_publisher_thread']:4.1f}%)  "
+              f"{verdict}")
+    print("ratio: full / bare wall time per physics step, the median of the 1 s blocks (each block's full ticks\n"
+          "against the bare replay of the same states right after them; blocks: their lowest and highest);\n"
+          "us/step: over the whole run; CPU ratio: loop-thread CPU time, full / bare;\n/in-tick: full / the "
+          "mj_step time inside it (blind to what the tick costs mj_step in cache misses);\npublish: the loop "
           "thread's half (capture, hand-off); publisher thread: finishing, encoding and putting the state, on the "
-          "other core,\nas a share of the full tick's wall time")
+          "other core,\nas a share of the full tick's wall time. Not in the full tick: the bench's own recording "
+          "of states\nfor the replay (timed and taken off), and waiting for the publisher thread between ticks")
     print(f"peak RSS: {peak_rss_mib():.0f} MiB")
 
 

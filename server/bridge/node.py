@@ -436,7 +436,9 @@ class SimNode:
             self._emitted_seq = job.seq
 
     def drain(self, timeout_s: float = 5.0) -> bool:
-        """Waits until every state handed to the publisher thread has gone out (at once without one).
+        """Waits until every state handed to the publisher thread has gone out (at once without one). It spins,
+        yielding the GIL, rather than sleeping: a benchmark that waits for the publisher between ticks keeps
+        this core and its caches, as a loop running back to back does.
 
         Returns:
             Whether it did within ``timeout_s``.
@@ -445,7 +447,7 @@ class SimNode:
         while self._publisher is not None and self._emitted_seq < self.seq:
             if time.monotonic() > deadline:
                 return False
-            time.sleep(0.0005)
+            time.sleep(0)  # yields the GIL to the publisher thread without giving up this core
         return True
 
     def submit(self, verb: str, payload: bytes, station: str) -> Future[bytes]:

@@ -215,6 +215,10 @@ else:  # pragma: no cover
         _py_frame_wxyz_xyz, _py_rminus_and_jlog, _py_rotation_adjoint
 
 
+SETTLED_RATE = 1e-12
+"""rad/s: joint rates this small from a zero twist are the solve's rounding, not motion (3.6e-9 rad an hour)."""
+
+
 @dataclass
 class ResolveResult:
     qdot: np.ndarray  # rad/s for the arm's joints, in the resolver's joint order
@@ -297,6 +301,12 @@ class ArmResolver:
         self.point_site: str | None = None
         self._cmd: tuple[Quat, list[float]] | None = None  # the commanded pose in the base frame
         self.twist_world = np.zeros(6)  # shaped (v, w) after the last period
+        self.settled = False
+        """The last period asked for no motion and got none (no twist, shaped or commanded, and rates below
+        :data:`SETTLED_RATE`): the next solve, from the same setpoints, would return the same zero rates. The
+        commanded pose is kept in the arm's base frame and the frame task's error and Jacobian are in the
+        point's own frame, so a moving base (the RMS carrying the FTS) changes neither. The caller may skip it
+        (server/sim/rate_modes.py); :meth:`enter` clears it."""
 
     # --- kinematics on the resolver's own data ----------------------------------------------------------
 
@@ -339,6 +349,7 @@ class ArmResolver:
         self._posture_q = setpoints[self.index].tolist()
         self.set_commanded_world(*self.point_pose_world())
         self.twist_world = np.zeros(6)
+        self.settled = False
 
     @property
     def pose_in_base(self) -> tuple[np.ndarray, np.ndarray] | None:

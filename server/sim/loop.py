@@ -150,6 +150,7 @@ class SimLoop:
                 self._note_stale_inputs(due_groups)
                 braking = self.estop or self.stopping
                 q, qd = (self.world.q(), self.world.qd()) if braking else (None, None)
+                positional: dict[float, list[str]] = {}  # groups on the position profile, by period
                 for group in due_groups:
                     if self.estop:
                         self.servos.brake(group, q, qd)
@@ -162,8 +163,15 @@ class SimLoop:
                             self._teleop_targets(group)
                         elif mode is not None:
                             driven = self.rate_modes.step(group, mode, self._period_s[group], self.sim_time)
-                        self.servos.primitive(group, self._period_s[group], skip=driven)
+                        if driven is None:
+                            positional.setdefault(self._period_s[group], []).append(group)
+                        else:
+                            self.servos.primitive(group, self._period_s[group], skip=driven)
                     self._next_due[group] += self._period_steps[group]
+                for period, groups in positional.items():
+                    # One call for all of them (the FTS's arms and head share 25 ms): most of a call's cost is
+                    # per call, not per joint.
+                    self.servos.primitive(groups[0] if len(groups) == 1 else tuple(groups), period)
             until_due = math.ceil(min(self._next_due.values()) - self._steps - 1e-9)
             k = max(1, min(n, until_due))
             self._advance(k)

@@ -29,7 +29,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from server.sim.cartesian import ArmResolver, CartesianConfig, clamp_norm, shape_deadband, so3_log, trapezoid_speed
+from server.sim.cartesian import (
+    SETTLED_RATE,
+    ArmResolver,
+    CartesianConfig,
+    clamp_norm,
+    shape_deadband,
+    so3_log,
+    trapezoid_speed,
+)
 from server.sim.exceptions import ModeUnavailableError, OutOfRangeError, UnknownNameError
 from server.sim.modes import (  # noqa: F401  (HC_MODES, JOINT_DRIVE_MODES re-exported for the sim's users)
     ARM_JOINTS,
@@ -397,10 +405,17 @@ class RateModes:
         else:
             twist = self._hc_twist(arm, mode, now, config, rates)
         resolver = self.resolvers[arm]
+        moving_goal = goal is not None and goal.status in ("flying", "settling")
+        if resolver.settled and not moving_goal and not twist.any():
+            # An arm holding still (the one the hand controllers do not fly, or a flown one at rest): the solve
+            # would return the same zero rates from the same setpoints, and the drive would change nothing.
+            return
         lead = (max(2.0 * rates[0] * period, 0.002), max(2.0 * rates[1] * period, math.radians(0.2)))
         idx = resolver.index
         result = resolver.step(self.world.data.qpos, self.servos.setpoint, twist, period, rates, accel,
                                self.servos.rate_limit[idx], lead)
+        resolver.settled = (result.ok and not twist.any() and not resolver.twist_world.any()
+                            and float(np.max(np.abs(result.qdot))) <= SETTLED_RATE)
         self.status[arm] = ArmStatus(result.sigma_min, not result.ok, result.scaled > 1.0)
         saturated = (result.scaled > 1.0) & (np.abs(result.qdot) >= 0.999 * self.servos.rate_limit[idx])
         self.servos.drive(idx, result.qdot, period, accel_limited=False, saturated=saturated)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.sim.world import World
+from server.sim.world import World, run_or_index
 
 RATE_LIMIT_FRACTION = 0.999
 """A setpoint moving at this fraction of its joint's rate limit is being held back by it."""
@@ -40,13 +40,11 @@ class Servos:
         self.accel_limit = self._accel(self.rate_limit, ramp_s)
         groups = sorted({j.group for j in world.joints})
         self.group_index = {g: np.array([i for i, j in enumerate(world.joints) if j.group == g]) for g in groups}
-        self._group_slice = {g: slice(int(i[0]), int(i[-1]) + 1) for g, i in self.group_index.items()
-                             if len(i) and np.array_equal(i, np.arange(i[0], i[-1] + 1))}
-        self._ctrl_ids: np.ndarray | slice = world.actuator_ids
-        ids = world.actuator_ids
-        if len(ids) and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))):
-            self._ctrl_ids = slice(int(ids[0]), int(ids[0]) + len(ids))  # actuators in joint order: views
-        self._limits: dict[tuple[str, float], tuple[np.ndarray, ...]] = {}
+        self._group_slice: dict[str | tuple[str, ...], np.ndarray | slice] = {
+            g: run_or_index(i) for g, i in self.group_index.items()}
+        self._ctrl_ids = run_or_index(world.actuator_ids)  # actuators in joint order: views
+        self._limits: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
+        self._runs: dict[bytes, np.ndarray | slice] = {}  # drive()'s joint sets, as slices where they can be
         self._write_ctrl(np.arange(len(world.joints)))
 
     def set_loaded(self, group: str, loaded: bool) -> None:
@@ -54,7 +52,8 @@ class Servos:
         idx = self.group_index[group]
         self.rate_limit[idx] = (self.rate_limit_loaded if loaded else self.rate_limit_unloaded)[idx]
         self.accel_limit[idx] = self._accel(self.rate_limit[idx], self._ramp_s[idx])
-        self._limits = {k: v for k, v in self._limits.items() if k[0] != group}
+        self._limits = {k: v for k, v in self._limits.items()
+                        if k[0] != group and not (isinstance(k[0], tuple) and group in k[0])}
 
     @staticmethod
     def _accel(rate_limit: np.ndarray, ramp_s: np.ndarray) -> np.ndarray:
@@ -71,10 +70,12 @@ class Servos:
         self.rate_clipped[:] = False
         self._write_ctrl(np.arange(len(self.target)))
 
-    def primitive(self, group: str, period_s: float, skip: np.ndarray | None = None) -> None:
+    def primitive(self, group: str | tuple[str, ...], period_s: float, skip: np.ndarray | None = None) -> None:
         """One primitive-level update of ``group``'s setpoints toward their targets.
 
         Args:
+            group: A joint group, or several with the same period updated in one call (the loop passes the
+                FTS's arms and head together: one call costs about as much as one group's).
             skip: Joints of the group that a rate-driven mode moves this period (:meth:`drive`); the
                 rest (an FTS gripper in Cartesian mode) still follow their position targets.
         """
@@ -89,7 +90,7 @@ class Servos:
         else:
             # A group's joints are one run of indices (World orders them by group): a slice reads and writes
             # views instead of gathering and scattering, which is most of this call's cost at 8 joints.
-            idx = self._group_slice.get(group, idx)
+            idx = self._slice(group, idx)
         err = self.target[idx] - self.setpoint[idx]
         along_rate = self.setpoint_rate[idx]
         if not (err.any() or along_rate.any()):
@@ -129,30 +130,44 @@ class Servos:
         Returns:
             The rates applied.
         """
-        limit = self.rate_limit[idx]
+        # Once a period per resolved arm: slices where the joints are one run (views, no gathers), and
+        # minimum/maximum rather than np.clip, whose wrapper costs more than the arithmetic at 7 joints.
+        key = idx.tobytes()
+        at = self._runs.get(key)
+        if at is None:
+            at = self._runs[key] = run_or_index(np.asarray(idx))
+        limit = self.rate_limit[at]
         clipped = np.abs(rate) > limit * (1.0 + 1e-6)
         if saturated is not None:
             clipped |= saturated
-        self.rate_clipped[idx] = clipped
-        rate = np.clip(rate, -limit, limit)
+        self.rate_clipped[at] = clipped
+        rate = np.minimum(np.maximum(rate, -limit), limit)
         if accel_limited:
-            dv = self.accel_limit[idx] * period_s
-            prev = self.setpoint_rate[idx]
-            rate = np.clip(rate, prev - dv, prev + dv)
-        lower, upper = self._world.lower[idx], self._world.upper[idx]
-        new = np.clip(self.setpoint[idx] + rate * period_s, lower, upper)
-        rate = (new - self.setpoint[idx]) / period_s
-        self.setpoint[idx] = new
-        self.target[idx] = new
-        self.setpoint_rate[idx] = rate
-        self._write_ctrl(idx)
+            dv = self.accel_limit[at] * period_s
+            prev = self.setpoint_rate[at]
+            rate = np.minimum(np.maximum(rate, prev - dv), prev + dv)
+        old = self.setpoint[at]
+        new = np.minimum(np.maximum(old + rate * period_s, self._world.lower[at]), self._world.upper[at])
+        rate = (new - old) / period_s
+        self.setpoint[at] = new
+        self.target[at] = new
+        self.setpoint_rate[at] = rate
+        self._write_ctrl(at)
         return rate
 
-    def _group_limits(self, group: str, period_s: float) -> tuple[np.ndarray, ...]:
+    def _slice(self, group: str | tuple[str, ...], idx: np.ndarray) -> np.ndarray | slice:
+        """``idx`` as a slice where the joints are one run (a view reads and writes without gathering)."""
+        sl = self._group_slice.get(group)  # type: ignore[arg-type]
+        if sl is None:
+            sl = self._group_slice[group] = run_or_index(idx)  # type: ignore[index]
+        return sl
+
+    def _group_limits(self, group: str | tuple[str, ...], period_s: float) -> tuple[np.ndarray, ...]:
         key = (group, period_s)
         limits = self._limits.get(key)
         if limits is None:
-            idx = self.group_index[group]
+            idx = (self.group_index[group] if isinstance(group, str)
+                   else np.concatenate([self.group_index[g] for g in group]))
             accel = self.accel_limit[idx]
             # An unlimited acceleration is a very large finite one, so the arithmetic stays finite.
             accel = np.where(np.isfinite(accel), accel, 1e12)

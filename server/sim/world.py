@@ -62,8 +62,8 @@ class World:
         self.upper = np.array([j.upper for j in self.joints])
         # Read at the telemetry rate and every primitive period: where the actuated joints are one run of
         # qpos/qvel (the composed scene has them first), a slice copies a view instead of gathering.
-        self._q_at = _run_or_index(self.qpos_adr)
-        self._qd_at = _run_or_index(self.dof_adr)
+        self._q_at = run_or_index(self.qpos_adr)
+        self._qd_at = run_or_index(self.dof_adr)
         self._dt = float(self.model.opt.timestep)
         self.cameras = tuple(c for rc in self.controls.values() for c in rc.cameras)
         self.lights = tuple(name for rc in self.controls.values() for name in rc.lights)
@@ -128,7 +128,7 @@ class World:
         return out
 
 
-def _run_or_index(index: np.ndarray) -> np.ndarray | slice:
+def run_or_index(index: np.ndarray) -> np.ndarray | slice:
     """``index`` as a slice if it is one consecutive run, else itself."""
     if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
         return slice(int(index[0]), int(index[0]) + len(index))
