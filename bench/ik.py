@@ -6,7 +6,8 @@ frozen; solved on the arm's 7 DOF by ``ArmResolver.solve``), scale onto the rate
 setpoints. Both arms are flown (the left by the hand controllers, the right holding its tool pose), so
 each period resolves two arms; the held one, once settled, is not solved again until it is commanded
 (``ArmResolver.settled``: its solve would return the same zero rates), so "both" costs about one. The
-RMS in ``orbiter_unloaded`` (one more QP every 80 ms) is timed alongside. ``--mink`` also times the reference, the same step through ``mink.solve_ik`` over all 38 DOF
+RMS in ``orbiter_unloaded`` (one more QP every 80 ms) is timed alongside. ``--mink`` also times the
+reference, the same step through ``mink.solve_ik`` over all 38 DOF
 (what the resolver did before; the tests' ``MinkResolver``), interleaved block by block with the arm-DOF
 solve so that both see the same machine load, and prints the ratio.
 Run: ``python bench/ik.py [--ticks 2000] [--mink]``.
