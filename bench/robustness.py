@@ -160,6 +160,7 @@ class Phase:
     estop_ms: list[float] = field(default_factory=list)
     reply_ms: list[float] = field(default_factory=list)
     sent: int = 0
+    rss_after: float = float("nan")
 
     def report(self) -> dict[str, float]:
         seqs = [s for s, _, _ in self.states]
@@ -253,6 +254,7 @@ def main() -> None:
                     if flood is not None:
                         out, _ = flood.communicate(timeout=60)
                         phase.sent = json.loads(out.strip().splitlines()[-1])["sent"] if out.strip() else -1
+                phase.rss_after = rss_mib(robot.pid)
                 phases.append(phase)
                 assert robot.poll() is None, f"the robot side died in phase {name}"
             rss_after = rss_mib(robot.pid)
@@ -267,7 +269,7 @@ def main() -> None:
     print(f"robot side in its own process, state at {STATE_HZ:.0f} Hz, {args.seconds:.0f} s a phase; E-STOP probed "
           "twice a second by the authority holder (afd), abuse from station ssf in a process of its own")
     print(f"{'phase':<9} {'sent':>7} {'state Hz':>8} {'gaps':>4} {'lost':>4} {'RTF':>6} {'E-STOP ms p50':>13} "
-          f"{'p99':>6} {'max':>6} {'n':>3} {'reply p99':>9}  verdict")
+          f"{'p99':>6} {'max':>6} {'n':>3} {'reply p99':>9} {'RSS MiB':>7}  verdict")
     budget_ms = 2000.0 / STATE_HZ
     for phase in phases:
         r = phase.report()
@@ -275,7 +277,7 @@ def main() -> None:
               and r["estop_p99"] < budget_ms)
         print(f"{phase.name:<9} {r['sent']:>7} {r['rate_hz']:8.1f} {r['gaps']:4d} {r['missing']:4d} {r['rtf']:6.3f} "
               f"{r['estop_p50']:13.1f} {r['estop_p99']:6.1f} {r['estop_max']:6.1f} {r['estops']:3d} "
-              f"{r['reply_p99']:9.1f}  {'ok' if ok else 'MISSED'}")
+              f"{r['reply_p99']:9.1f} {phase.rss_after:7.0f}  {'ok' if ok else 'MISSED'}")
     print(f"targets: state within 5 % of {STATE_HZ:.0f} Hz, no seq gap, RTF >= 0.99, E-STOP p99 < {budget_ms:.1f} ms "
           "(two state periods)")
     print(f"robot side RSS: {rss_before:.0f} MiB before the abuse, {rss_after:.0f} MiB after")

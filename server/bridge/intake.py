@@ -262,24 +262,28 @@ class CommandIntake:
 
     # --- the loop thread ---------------------------------------------------------------------------------
 
-    def take_estops(self) -> tuple[list[Request], list[Request]]:
-        """Every E-STOP that arrived since the last call (the tick applies them before anything else), and
-        the ``reset`` commands waiting when they were taken, which the tick must refuse: an E-STOP jumps the
-        queues, so a reset sent just before it would otherwise be applied after it and clear the stop."""
+    def take_estops(self) -> list[Request]:
+        """Every E-STOP that arrived since the last call: the tick applies them before anything else."""
         with self._lock:
             taken, self._estops = self._estops, []
-            superseded: list[Request] = []
-            if taken:
-                for station, lane in self._lanes.items():
-                    resets = [r for r in lane.queue if self.keys.verb_of(r.key) == RESET]
-                    if not resets:
-                        continue
-                    superseded.extend(resets)
-                    lane.queue = deque(r for r in lane.queue if self.keys.verb_of(r.key) != RESET)
-                    if not lane.queue:
-                        self._ready.remove(station)
         self.estops += len(taken)
-        return taken, superseded
+        return taken
+
+    def supersede_resets(self) -> list[Request]:
+        """The ``reset`` commands waiting now, taken out of their queues, which the tick must refuse once it has
+        applied an E-STOP: an E-STOP jumps the queues, so a reset sent just before it would otherwise be applied
+        after it and clear the stop. (A refused E-STOP, a malformed one, stops nothing and supersedes nothing.)"""
+        superseded: list[Request] = []
+        with self._lock:
+            for station, lane in self._lanes.items():
+                resets = [r for r in lane.queue if self.keys.verb_of(r.key) == RESET]
+                if not resets:
+                    continue
+                superseded.extend(resets)
+                lane.queue = deque(r for r in lane.queue if self.keys.verb_of(r.key) != RESET)
+                if not lane.queue:
+                    self._ready.remove(station)
+        return superseded
 
     def take(self, limit: int) -> list[Request]:
         """Up to ``limit`` queued commands, one station at a time in turn (round-robin)."""

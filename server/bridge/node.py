@@ -267,14 +267,14 @@ class SimNode:
 
     def step(self, dt: float) -> None:
         """Applies E-STOPs, serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
-        estops, superseded = self.intake.take_estops()
         replies: dict[bytes, bytes] = {}
-        for request in estops:  # first: an E-STOP is behind nothing, inputs included
+        for request in self.intake.take_estops():  # first: an E-STOP is behind nothing, inputs included
             # A flood of identical E-STOPs (a stuck button, a script) is applied once a tick, answered alike.
             if request.payload not in replies:
                 replies[request.payload] = self._reply_to(request)
             self._send(request, replies[request.payload])
-        for request in superseded:
+        applied = any(codec.loads(reply).get("ok") is True for reply in replies.values())
+        for request in self.intake.supersede_resets() if applied else ():
             self._refuse_request(request, "reset_superseded", "reset refused: an E-STOP arrived after it and "
                                                               "stopping wins; send reset again")
         self._drain_inputs()

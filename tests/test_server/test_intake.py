@@ -93,6 +93,17 @@ def test_an_estop_behind_more_than_a_tick_of_queued_commands_is_applied_in_the_n
     assert all(f.done() for f in queued)
 
 
+def test_a_refused_estop_supersedes_no_reset(node: SimNode) -> None:
+    """A malformed E-STOP stops nothing, so the reset queued beside it is served as sent."""
+    send_and_step(node, "estop", {"station": "afd"})
+    reset = send(node, "reset", {"station": "afd"})
+    bad = send(node, "estop", {"station": "ssf", "force": True})
+    node.step(0.01)
+    assert "unknown field 'force'" in reply(bad)["error"]
+    assert reply(reset)["ok"] is True and not node.loop.estop
+    assert node.rejected["reset_superseded"] == 0
+
+
 def test_a_reset_queued_before_an_estop_does_not_clear_it(node: SimNode) -> None:
     reset = send(node, "reset", {"station": "afd"})
     stop = send(node, "estop", {"station": "ssf"})
