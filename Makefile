@@ -22,6 +22,7 @@ bench: system-deps $(STAMP)
 	$(PY) bench/ik.py
 	$(PY) bench/fanout.py
 	$(PY) bench/delay_tracking.py
+	$(PY) bench/robustness.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
