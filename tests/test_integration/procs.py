@@ -18,6 +18,21 @@ if TYPE_CHECKING:
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def assert_nothing_reaches(stranger: Client) -> None:
+    """A session the robot side refused (no or bad credentials, no valid certificate): no state, no info, and
+    its E-STOP reaches nobody."""
+    import pytest
+
+    from server.protocol import BusTimeout
+
+    with pytest.raises(BusTimeout):
+        stranger.wait_for_state(timeout=1.5)
+    with pytest.raises(BusTimeout):
+        stranger.info()
+    with pytest.raises(BusTimeout):
+        stranger.cmd("estop")
+
+
 @dataclass
 class Topology:
     """A robot side reached directly or through a router, as the access-control and TLS tests run it."""

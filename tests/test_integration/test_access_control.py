@@ -24,7 +24,7 @@ from server.protocol.bus import Sample
 from server.protocol.cli import config_user
 from server.protocol.client import Client
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
-from tests.test_integration.procs import ROOT, SIM, Topology, run_cli, running, sim_process
+from tests.test_integration.procs import ROOT, SIM, Topology, assert_nothing_reaches, run_cli, running, sim_process
 
 pytestmark = pytest.mark.zenoh
 
@@ -209,12 +209,7 @@ def test_a_peer_without_valid_credentials_gets_nothing_and_commands_nothing(topo
         return
     # A peer whose handshake was refused still opens a session, with nobody in it.
     with session(topology.endpoint, None, timeout=REFUSED_TIMEOUT, extra=extra) as stranger:
-        with pytest.raises(BusTimeout):
-            stranger.wait_for_state(timeout=1.5)
-        with pytest.raises(BusTimeout):
-            stranger.info()
-        with pytest.raises(BusTimeout):
-            stranger.cmd("estop")
+        assert_nothing_reaches(stranger)
     assert not topology.station.wait_for_state().estop
 
 

@@ -20,7 +20,7 @@ from server.protocol import BusTimeout
 from server.protocol.client import Client
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 from tests.conftest import free_port
-from tests.test_integration.procs import ROOT, SIM, STATION, Topology, run_cli, running
+from tests.test_integration.procs import ROOT, SIM, STATION, Topology, assert_nothing_reaches, run_cli, running
 
 pytestmark = pytest.mark.zenoh
 
@@ -146,12 +146,7 @@ def test_a_peer_without_a_valid_certificate_gets_nothing(pki: Pki, robot: Topolo
         return  # behind a router everyone is a client: the failed open above is all there is
     # As a peer it opens alone, and nothing reaches it or comes back from it.
     with session(endpoint, config, timeout=REFUSED_TIMEOUT, extra=extra) as stranger:
-        with pytest.raises(BusTimeout):
-            stranger.wait_for_state(timeout=1.5)
-        with pytest.raises(BusTimeout):
-            stranger.info()
-        with pytest.raises(BusTimeout):
-            stranger.cmd("estop")
+        assert_nothing_reaches(stranger)
     assert not robot.station.wait_for_state().estop
 
 

@@ -24,6 +24,7 @@ from server.sim.cartesian import (
     ArmResolver,
     ResolveResult,
     clamp_norm,
+    so3_exp,
     so3_log,
 )
 from server.sim.world import World
@@ -117,15 +118,6 @@ class MinkResolver(MinkProblem):
             return ResolveResult(np.zeros(len(self.r.index)), 1.0, sigma_min, ok=False)
         scaled = max(1.0, float(np.max(np.abs(qdot) / rate_limit)))
         return ResolveResult(qdot / scaled, scaled, sigma_min, ok=True)
-
-
-def so3_exp(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = w / theta
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * kx @ kx
 
 
 def rotation(rng: np.random.Generator, angle: float) -> np.ndarray:
