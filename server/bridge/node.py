@@ -10,7 +10,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import Future
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import msgspec
 
@@ -37,9 +37,9 @@ MAX_COMMANDS_PER_TICK = 64
 tick applies every one that arrived, first)."""
 
 
-@dataclass(frozen=True)
-class _StateJob:
-    """One state to publish: the loop's capture and the node's own fields, as they were at ``seq``."""
+class _StateJob(NamedTuple):
+    """One state to publish: the loop's capture and the node's own fields, as they were at ``seq``. A named
+    tuple: built on the loop thread at the telemetry rate, where a frozen dataclass's init costs 3x as much."""
 
     capture: Capture
     extra: tuple[Caution, ...]

@@ -138,14 +138,17 @@ class SimLoop:
         """
         if not math.isfinite(dt) or dt < 0:
             raise OutOfRangeError(f"tick dt must be finite and >= 0, got {dt!r}")
+        step = self.world.dt
         budget = self._remainder + dt
-        n = int(budget / self.world.dt + 1e-9)
-        self._remainder = budget - n * self.world.dt
+        n = int(budget / step + 1e-9)
+        self._remainder = budget - n * step
         # Camera pan/tilt/zoom slews over the sim time this tick covers, before the physics steps, so
         # mj_camlight inside them already sees the new pointing.
-        self.cameras.step(n * self.world.dt)
+        self.cameras.step(n * step)
+        next_due = self._next_due
         while n > 0:
-            due_groups = [g for g, due in self._next_due.items() if due <= self._steps + 1e-9]
+            now_steps = self._steps + 1e-9
+            due_groups = [g for g, due in next_due.items() if due <= now_steps]
             if due_groups:
                 self._note_stale_inputs(due_groups)
                 braking = self.estop or self.stopping
@@ -172,7 +175,7 @@ class SimLoop:
                     # One call for all of them (the FTS's arms and head share 25 ms): most of a call's cost is
                     # per call, not per joint.
                     self.servos.primitive(groups[0] if len(groups) == 1 else tuple(groups), period)
-            until_due = math.ceil(min(self._next_due.values()) - self._steps - 1e-9)
+            until_due = math.ceil(min(next_due.values()) - now_steps)
             k = max(1, min(n, until_due))
             self._advance(k)
             self._steps += k
@@ -520,7 +523,7 @@ class SimLoop:
         d = self.world.data
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
         return Capture(
-            loop=self, sim_time=self.sim_time, q=self.world.q(), qd=self.world.qd(),
+            loop=self, sim_time=self.sim_time, qpos=d.qpos.copy(), qvel=d.qvel.copy(),
             rate_clipped=self.servos.rate_clipped.copy(), modes=dict(self.modes), estop=self.estop,
             # Whole arrays: one contiguous copy each is cheaper here than a gather; Capture.state picks the rows.
             live_cautions=cautions, site_xpos=d.site_xpos.copy(), body_xpos=d.xpos.copy(),
@@ -538,8 +541,8 @@ class Capture(NamedTuple):
 
     loop: SimLoop
     sim_time: float
-    q: np.ndarray
-    qd: np.ndarray
+    qpos: np.ndarray  # the whole of MjData.qpos: one contiguous copy here, the joints picked in state()
+    qvel: np.ndarray
     rate_clipped: np.ndarray
     modes: dict[str, str]
     estop: bool
@@ -561,7 +564,8 @@ class Capture(NamedTuple):
         """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
         vectorised step), safe on any thread."""
         loop = self.loop
-        cautions = joint_limit_cautions(loop.world, self.q)
+        q, qd = self.qpos[loop.world.qpos_adr], self.qvel[loop.world.dof_adr]
+        cautions = joint_limit_cautions(loop.world, q)
         cautions += rate_limit_cautions(loop.world, self.rate_clipped)
         cautions += self.live_cautions
         if self.estop:
@@ -577,7 +581,7 @@ class Capture(NamedTuple):
         mujoco.mju_mat2Quat(quat, self.hc_rotation.reshape(9))
         poses["hc_frame"] = (*self.hc_position.tolist(), *quat.tolist())
         return SimState(
-            sim_time=self.sim_time, joint_names=loop._joint_names, q=self.q, qd=self.qd, modes=self.modes,
+            sim_time=self.sim_time, joint_names=loop._joint_names, q=q, qd=qd, modes=self.modes,
             estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
             poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
         )
