@@ -40,8 +40,9 @@ from server.sim import SimLoop
 
 BUDGETS = {"hold": 1.5, "servo moves": 1.5, "heavy": 2.0}
 INPUT_HZ = 50.0
-BLOCK_TICKS = 100
-"""Full ticks between bare replays: 1 s of sim time, so the pair sees the same machine load."""
+BLOCK_TICKS = 10
+"""Full ticks between bare replays: 0.1 s of sim time, so each pair sees the same machine load (the host's
+other tenants come and go within a second); the first full tick after a replay pays for its cache misses."""
 
 
 class Replay:

@@ -33,8 +33,6 @@ from server.sim.cartesian import (
     SETTLED_RATE,
     ArmResolver,
     CartesianConfig,
-    clamp_norm,
-    shape_deadband,
     so3_log,
     trapezoid_speed,
 )
@@ -349,17 +347,25 @@ class RateModes:
             return np.zeros(6)
         if self.stale("thc", arm, now) or self.stale("rhc", arm, now):
             return np.zeros(6)  # a dead stream holds the arm: stop, whatever the other device says
-        parts = []
+        # On Python floats (two 3-vectors, every primitive period of the flown arm), then one matrix product:
+        # several times cheaper than numpy's per-call overhead on each small step.
         scale = config.vernier if self.hc.scale == "vernier" else 1.0
+        cols: list[list[float]] = []
         for device, rate in (("thc", rates[0]), ("rhc", rates[1])):
             stream = self.inputs[device]
             if not stream.live(now, config.stale_after_s):
-                parts.append(np.zeros(3))  # never sent since mode entry: at rest
+                cols.append([0.0, 0.0, 0.0])  # never sent since mode entry: at rest
                 continue
             assert stream.value is not None
-            parts.append(clamp_norm(shape_deadband(stream.value, config.deadband), 1.0) * rate * scale)
+            x, y, z = stream.value.tolist()
+            norm = math.sqrt(x * x + y * y + z * z)
+            if norm < config.deadband:  # a hand controller at rest reads a little off centre
+                cols.append([0.0, 0.0, 0.0])
+                continue
+            gain = rate * scale / max(norm, 1.0)  # deflection clamped to 1, then scaled to the rate
+            cols.append([x * gain, y * gain, z * gain])
         r = self.frame_rotation(arm, mode)
-        return np.concatenate([r @ parts[0], r @ parts[1]])
+        return (r @ np.array(cols).T).T.reshape(6)
 
     def _fly_twist(self, arm: str, target: FlyTo | None, period: float, rates: tuple[float, float],
                    accel: tuple[float, float]) -> np.ndarray:
@@ -412,12 +418,13 @@ class RateModes:
             return
         lead = (max(2.0 * rates[0] * period, 0.002), max(2.0 * rates[1] * period, math.radians(0.2)))
         idx = resolver.index
+        rate_limit = self.servos.rate_limit[idx]
         result = resolver.step(self.world.data.qpos, self.servos.setpoint, twist, period, rates, accel,
-                               self.servos.rate_limit[idx], lead)
+                               rate_limit, lead)
         resolver.settled = (result.ok and not twist.any() and not resolver.twist_world.any()
                             and float(np.max(np.abs(result.qdot))) <= SETTLED_RATE)
         self.status[arm] = ArmStatus(result.sigma_min, not result.ok, result.scaled > 1.0)
-        saturated = (result.scaled > 1.0) & (np.abs(result.qdot) >= 0.999 * self.servos.rate_limit[idx])
+        saturated = np.abs(result.qdot) >= 0.999 * rate_limit if result.scaled > 1.0 else None
         self.servos.drive(idx, result.qdot, period, accel_limited=False, saturated=saturated)
         if goal is not None and goal.status in ("flying", "settling"):
             tol = FLY_TO_TOLERANCE if arm == "rms" else TOOL_TOLERANCE
