@@ -153,7 +153,8 @@ class SimLoop:
                 self._note_stale_inputs(due_groups)
                 braking = self.estop or self.stopping
                 q, qd = (self.world.q(), self.world.qd()) if braking else (None, None)
-                positional: dict[float, list[str]] = {}  # groups on the position profile, by period
+                # Groups on the position profile, by period, with the joints a rate mode drives instead.
+                positional: dict[float, tuple[list[str], list[np.ndarray]]] = {}
                 for group in due_groups:
                     if self.estop:
                         self.servos.brake(group, q, qd)
@@ -166,15 +167,16 @@ class SimLoop:
                             self._teleop_targets(group)
                         elif mode is not None:
                             driven = self.rate_modes.step(group, mode, self._period_s[group], self.sim_time)
-                        if driven is None:
-                            positional.setdefault(self._period_s[group], []).append(group)
-                        else:
-                            self.servos.primitive(group, self._period_s[group], skip=driven)
-                    self._next_due[group] += self._period_steps[group]
-                for period, groups in positional.items():
+                        groups, skips = positional.setdefault(self._period_s[group], ([], []))
+                        groups.append(group)
+                        if driven is not None:
+                            skips.append(driven)  # an FTS gripper still follows its position target
+                    next_due[group] += self._period_steps[group]
+                for period, (groups, skips) in positional.items():
                     # One call for all of them (the FTS's arms and head share 25 ms): most of a call's cost is
                     # per call, not per joint.
-                    self.servos.primitive(groups[0] if len(groups) == 1 else tuple(groups), period)
+                    skip = (skips[0] if len(skips) == 1 else np.concatenate(skips)) if skips else None
+                    self.servos.primitive(groups[0] if len(groups) == 1 else tuple(groups), period, skip=skip)
             until_due = math.ceil(min(next_due.values()) - now_steps)
             k = max(1, min(n, until_due))
             self._advance(k)
