@@ -25,7 +25,7 @@ from server.protocol import codec, verbs
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
-from server.protocol.keys import Keys
+from server.protocol.keys import Keys, Route
 from server.sim.exceptions import SimError
 from server.sim.loop import Capture, SimLoop
 from server.sim.safety import Caution
@@ -104,7 +104,7 @@ class SimNode:
         self._monotonic = monotonic
         self._heard: dict[str, float] = {}  # station -> when its panel or heartbeat last arrived
         self.discretes: dict[str, bool] = {}
-        self._inputs: dict[str, bytes] = {}
+        self._inputs: dict[str, tuple[Route, bytes]] = {}  # key -> its sender and device, newest payload
         self._inputs_lock = threading.Lock()
         # v1 keys carry no identity: what arrived on them (refused on a bus thread) is counted and logged
         # on the loop thread, with the rest of the counters.
@@ -151,7 +151,7 @@ class SimNode:
                 self._v1_inputs += 1  # no sender to judge authority by: dropped, every sample counted
                 return
             # Hand-controller streams are latest-wins: a flood costs one decode per device and station per tick.
-            self._inputs[sample.key] = sample.payload
+            self._inputs[sample.key] = (route, sample.payload)
 
     def _on_v1_command(self, request: Request) -> None:
         """``<prefix>/cmd/<verb>`` (contract v1) says nobody's name: stopping is never refused, so ``estop``
@@ -237,9 +237,8 @@ class SimNode:
         for key, payload in v1_refused:
             verb = self.keys.verb_of(key)
             self._log_v1_refusal(key, verb, payload)
-        for key, payload in inputs.items():
-            route = self.keys.input_of(key)
-            assert route is not None and route.station is not None  # _on_input keeps only v2 input keys
+        for key, (route, payload) in inputs.items():
+            assert route.station is not None  # _on_input keeps only v2 input keys
             device = route.name
             kind = msg.INPUTS.get(device)
             if kind is None:
