@@ -264,6 +264,8 @@ class CommandIntake:
 
     def take_estops(self) -> list[Request]:
         """Every E-STOP that arrived since the last call: the tick applies them before anything else."""
+        if not self._estops:  # every tick, nearly always empty: a list's truth is read whole under the GIL
+            return []
         with self._lock:
             taken, self._estops = self._estops, []
         self.estops += len(taken)
@@ -288,6 +290,8 @@ class CommandIntake:
     def take(self, limit: int) -> list[Request]:
         """Up to ``limit`` queued commands, one station at a time in turn (round-robin)."""
         out: list[Request] = []
+        if not self._ready:  # as take_estops: a request arriving now is taken next tick
+            return out
         with self._lock:
             while self._ready and len(out) < limit:
                 station = self._ready.popleft()
