@@ -237,6 +237,8 @@ class SimNode:
         for key, payload in v1_refused:
             verb = self.keys.verb_of(key)
             self._log_v1_refusal(key, verb, payload)
+        now = self._monotonic()
+        seen: set[str] = set()
         for key, (route, payload) in inputs.items():
             assert route.station is not None  # _on_input keeps only v2 input keys
             device = route.name
@@ -252,7 +254,9 @@ class SimNode:
                     self.rejected["input_station_mismatch"] += 1
                     _log.info("refused input on %s: station %r in the payload is not the sender", key, claimed)
                     continue
-                self.authority.seen(route.station, self._monotonic())
+                if route.station not in seen:  # once a drain per station: the same moment for all its samples
+                    self.authority.seen(route.station, now)
+                    seen.add(route.station)
                 if not self.authority.may_input(route.station):
                     self.rejected["input_no_authority"] += 1
                     continue

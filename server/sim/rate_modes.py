@@ -392,6 +392,8 @@ class RateModes:
         return np.concatenate([dp / max(dist, 1e-12) * v, dr / max(angle, 1e-12) * w])
 
     def _resolve(self, arm: str, mode: str, period: float, now: float) -> None:
+        if self.resolvers[arm].settled and mode != GOAL_MODES[arm] and self.hc.arm != arm:
+            return  # held, settled and flown by nobody: nothing below can move it (see the settled check)
         config = self.rms if arm == "rms" else self.fts
         rates, ramp = self._rates(arm, mode)
         accel = (rates[0] / ramp, rates[1] / ramp)
