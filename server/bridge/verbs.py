@@ -328,6 +328,8 @@ def _fly_to(ctx: VerbContext, cmd: msg.FlyToCommand) -> msg.FlyToReply:
 @handler("authority")
 def _authority(ctx: VerbContext, cmd: msg.AuthorityCommand) -> msg.AuthorityReply:
     authority = _service(ctx.authority, "command authority")
+    if cmd.station is None:  # the node fills it from the key before decoding; a caller that did not is a bug
+        raise ProtocolError("authority: no station: send it on <prefix>/station/<id>/cmd/authority")
     outcome = authority.act(cmd.station, cmd.action, ctx.monotonic())
     pending = authority.pending_state(ctx.monotonic())
     return msg.AuthorityReply(authority.holder, outcome,

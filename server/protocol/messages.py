@@ -448,11 +448,13 @@ class SetDiscretes(Message):
 
 
 class PdpPress(Message):
-    """``pdp_press``: press a station's PDP, exactly as a click does; answered by that station only."""
+    """``pdp_press``: press a station's PDP, exactly as a click does; answered by that station only. Sent on the
+    pressed station's own key (``<prefix>/station/<id>/cmd/pdp_press``): ``station`` may be left out, and the
+    station serving the key fills it in; one naming another station is refused."""
 
-    station: str
     row: Int
     col: Int
+    station: str | None = None
 
 
 class HandController(Message):
@@ -470,10 +472,12 @@ class HandController(Message):
 
 class AuthorityCommand(Message):
     """``authority``: ``request``, ``release``, ``grant``, ``deny`` or ``takeover`` command authority for
-    ``station`` (docs/bus.md, "Command authority"). Replies ``{"ok": true, "holder", "outcome", "pending"}``."""
+    ``station`` (docs/bus.md, "Command authority"). Replies ``{"ok": true, "holder", "outcome", "pending"}``.
+    ``station`` may be left out: the robot side takes the sender from the key (contract v2), and refuses one
+    that names another station."""
 
-    station: str
     action: Literal["request", "release", "grant", "deny", "takeover"]
+    station: str | None = None
 
 
 class CommandLogEntry(Message):

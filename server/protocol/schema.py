@@ -42,17 +42,19 @@ def _messages() -> dict[str, tuple[type, str]]:
         "CommandLogEntry": (msg.CommandLogEntry, "put on <prefix>/log/cmd"),
         "Heartbeat": (msg.Heartbeat, "put on <prefix>/station/<id>/alive"),
     }
-    served = {"robot": "", "station": " (answered by that station)",
+    served = {"robot": "", "station": " (answered by station <id>, whose panel it presses)",
               "procedures": " (answered by the procedure service)"}
     for spec in verbs.VERBS.values():
-        for cls, where in ((spec.request, f"get on <prefix>/cmd/{spec.name}{served[spec.served_by]}"),
-                           (spec.reply, f"reply to a get on <prefix>/cmd/{spec.name}")):
+        key = f"<prefix>/station/<id>/cmd/{spec.name}"  # contract v2: <id> is the sender (docs/bus.md)
+        for cls, where in ((spec.request, f"get on {key}{served[spec.served_by]}"),
+                           (spec.reply, f"reply to a get on {key}")):
             # One type may serve two verbs (grasp and release take one request; estop and reset one reply).
             before = out.get(cls.__name__, (cls, ""))[1]
             out[cls.__name__] = (cls, (before + " | " if before else "") + where)
     for device, cls in msg.INPUTS.items():
         where = out.get(cls.__name__, (cls, ""))[1]
-        out[cls.__name__] = (cls, (where + " | " if where else "") + f"put on <prefix>/input/{device}")
+        out[cls.__name__] = (cls, (where + " | " if where else "")
+                             + f"put on <prefix>/station/<id>/input/{device}")
     return out
 
 

@@ -22,7 +22,7 @@ from server.protocol import codec
 from server.protocol import messages as msg
 
 ServedBy = Literal["robot", "station", "procedures"]
-"""Who answers ``<prefix>/cmd/<verb>``: the robot side's node, the station named in the command (its
+"""Who answers ``<prefix>/station/<id>/cmd/<verb>``: the robot side's node, station ``<id>`` itself (its
 ``pdp_press``) or the procedure service. Every other server declines the request (docs/bus.md)."""
 
 
@@ -31,7 +31,7 @@ class VerbSpec:
     """One command verb.
 
     Args:
-        name: The verb, the last chunk of ``<prefix>/cmd/<verb>``.
+        name: The verb, the last chunk of ``<prefix>/station/<id>/cmd/<verb>``.
         request: The type its payload decodes to (without ``discretes``, which any verb but a station's
             may carry and the dispatcher takes off first).
         reply: The type of the fields beside ``"ok": true`` in a successful reply.
