@@ -11,6 +11,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
+def free_port() -> int:
+    """A free TCP port on loopback, for a process the bench starts."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def peak_rss_mib(children: bool = False) -> float:
     """Peak resident memory of this process (or of its waited-for children), in MiB."""
     who = resource.RUSAGE_CHILDREN if children else resource.RUSAGE_SELF

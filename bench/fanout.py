@@ -34,7 +34,6 @@ import math
 import os
 import queue
 import resource
-import socket
 import subprocess
 import sys
 import threading
@@ -45,7 +44,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
-from _common import peak_rss_mib, percentile
+from _common import free_port, peak_rss_mib, percentile
 
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 
@@ -67,12 +66,6 @@ RESULT_TIMEOUT_S = 30.0
 def cpu_seconds(who: int) -> float:
     usage = resource.getrusage(who)
     return usage.ru_utime + usage.ru_stime
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def free_endpoint() -> str:

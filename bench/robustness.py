@@ -31,19 +31,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
-from _common import percentile
+from _common import free_port, percentile
 
 ROOT = Path(__file__).resolve().parent.parent
 STATE_HZ = 60.0
 FLOODERS = ("fuzz", "inputs", "commands")
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def rss_mib(pid: int) -> float:

@@ -16,7 +16,7 @@ import sys
 import time
 
 import _common  # noqa: F401
-from _common import peak_rss_mib, percentile
+from _common import free_port, peak_rss_mib, percentile
 
 
 def subscriber(endpoint: str, key: str, count: int, timeout: float) -> None:
@@ -61,7 +61,6 @@ def main() -> None:
         subscriber(args.sub[0], args.sub[1], int(args.sub[2]), timeout=args.seconds * 3 + 30)
         return
 
-    import socket
     import threading
 
     import zenoh
@@ -70,9 +69,7 @@ def main() -> None:
     from server.app import RobotSideSettings
     from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     rate = 60.0
     count = int(args.seconds * rate)
 
