@@ -40,8 +40,6 @@ class Servos:
         self.accel_limit = self._accel(self.rate_limit, ramp_s)
         groups = sorted({j.group for j in world.joints})
         self.group_index = {g: np.array([i for i, j in enumerate(world.joints) if j.group == g]) for g in groups}
-        self._group_slice: dict[str | tuple[str, ...], np.ndarray | slice] = {
-            g: run_or_index(i) for g, i in self.group_index.items()}
         self._ctrl_ids = run_or_index(world.actuator_ids)  # actuators in joint order: views
         self._limits: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
         self._runs: dict[bytes, np.ndarray | slice] = {}  # drive()'s joint sets, as slices where they can be
@@ -79,18 +77,7 @@ class Servos:
             skip: Joints of the group that a rate-driven mode moves this period (:meth:`drive`); the
                 rest (an FTS gripper in Cartesian mode) still follow their position targets.
         """
-        idx, rate_limit, two_accel, dv = self._group_limits(group, period_s)
-        if skip is not None and len(skip):
-            key = (group, period_s, skip.tobytes())
-            limits = self._limits.get(key)
-            if limits is None:  # the same few skip sets every period (an arm's resolved joints): computed once
-                keep = ~np.isin(idx, skip)
-                limits = self._limits[key] = (idx[keep], rate_limit[keep], two_accel[keep], dv[keep])
-            idx, rate_limit, two_accel, dv = limits
-        else:
-            # A group's joints are one run of indices (World orders them by group): a slice reads and writes
-            # views instead of gathering and scattering, which is most of this call's cost at 8 joints.
-            idx = self._slice(group, idx)
+        idx, rate_limit, two_accel, dv = self._group_limits(group, period_s, skip)
         err = self.target[idx] - self.setpoint[idx]
         along_rate = self.setpoint_rate[idx]
         if not (err.any() or along_rate.any()):
@@ -155,23 +142,23 @@ class Servos:
         self._write_ctrl(at)
         return rate
 
-    def _slice(self, group: str | tuple[str, ...], idx: np.ndarray) -> np.ndarray | slice:
-        """``idx`` as a slice where the joints are one run (a view reads and writes without gathering)."""
-        sl = self._group_slice.get(group)  # type: ignore[arg-type]
-        if sl is None:
-            sl = self._group_slice[group] = run_or_index(idx)  # type: ignore[index]
-        return sl
-
-    def _group_limits(self, group: str | tuple[str, ...], period_s: float) -> tuple[np.ndarray, ...]:
-        key = (group, period_s)
+    def _group_limits(self, group: str | tuple[str, ...], period_s: float,
+                      skip: np.ndarray | None = None) -> tuple[np.ndarray | slice, np.ndarray, np.ndarray, np.ndarray]:
+        """The joints of ``group`` but ``skip`` and their rate and acceleration limits for ``period_s``, computed
+        once per set (the same few every period: an arm's resolved joints). The joints come as a slice where
+        they are one run (World orders them by group): it reads and writes views instead of gathering and
+        scattering, which is most of a call's cost at 8 joints."""
+        key = (group, period_s) if skip is None or not len(skip) else (group, period_s, skip.tobytes())
         limits = self._limits.get(key)
         if limits is None:
             idx = (self.group_index[group] if isinstance(group, str)
                    else np.concatenate([self.group_index[g] for g in group]))
+            if len(key) == 3:
+                idx = idx[~np.isin(idx, skip)]
             accel = self.accel_limit[idx]
             # An unlimited acceleration is a very large finite one, so the arithmetic stays finite.
             accel = np.where(np.isfinite(accel), accel, 1e12)
-            limits = (idx, self.rate_limit[idx], 2.0 * accel, accel * period_s)
+            limits = (run_or_index(idx), self.rate_limit[idx], 2.0 * accel, accel * period_s)
             self._limits[key] = limits
         return limits
 
