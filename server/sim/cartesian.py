@@ -135,7 +135,7 @@ def clamp_norm(v: np.ndarray, limit: float) -> np.ndarray:
     return v * (limit / n) if n > limit > 0 else v
 
 
-def _clamp3(x: float, y: float, z: float, limit: float) -> tuple[float, float, float]:
+def clamp3(x: float, y: float, z: float, limit: float) -> tuple[float, float, float]:
     """:func:`clamp_norm` of a 3-vector as floats."""
     n = math.sqrt(x * x + y * y + z * z)
     if n > limit > 0:
@@ -420,10 +420,10 @@ class ArmResolver:
         # or four numbers costs more than their arithmetic.
         t = twist_world.tolist()
         s = self.twist_world.tolist()
-        v = _clamp3(t[0], t[1], t[2], max_rates[0])
-        w = _clamp3(t[3], t[4], t[5], max_rates[1])
-        dv = _clamp3(v[0] - s[0], v[1] - s[1], v[2] - s[2], accel[0] * period)
-        dw = _clamp3(w[0] - s[3], w[1] - s[4], w[2] - s[5], accel[1] * period)
+        v = clamp3(t[0], t[1], t[2], max_rates[0])
+        w = clamp3(t[3], t[4], t[5], max_rates[1])
+        dv = clamp3(v[0] - s[0], v[1] - s[1], v[2] - s[2], accel[0] * period)
+        dw = clamp3(w[0] - s[3], w[1] - s[4], w[2] - s[5], accel[1] * period)
         v = (s[0] + dv[0], s[1] + dv[1], s[2] + dv[2])
         w = (s[3] + dw[0], s[4] + dw[1], s[5] + dw[2])
         self.twist_world = np.array(v + w)
@@ -434,9 +434,9 @@ class ArmResolver:
         base = self._base()
         q_cmd, p_cmd = self._cmd_world(base)
         # Keep the commanded pose within ``lead`` of the reached one (see the module docstring).
-        dp = _clamp3(p_cmd[0] - f[4], p_cmd[1] - f[5], p_cmd[2] - f[6], lead[0])
+        dp = clamp3(p_cmd[0] - f[4], p_cmd[1] - f[5], p_cmd[2] - f[6], lead[0])
         dr = _quat_to_rotvec(_quat_mul(q_cmd, _quat_conj(q_now)))  # so3_log(r_cmd r_now')
-        dr = _clamp3(dr[0], dr[1], dr[2], lead[1])
+        dr = clamp3(dr[0], dr[1], dr[2], lead[1])
         # Pulled back to the lead, then advanced by the twist: exp(w period) exp(dr) r_now.
         q_cmd = _quat_mul(_quat_mul(_quat_of_rotvec(w[0] * period, w[1] * period, w[2] * period),
                                     _quat_of_rotvec(dr[0], dr[1], dr[2])), q_now)
@@ -529,9 +529,9 @@ class ArmResolver:
         return sol / dt, sigma_min, damping
 
 
-def shape_deadband(vec: np.ndarray, deadband: float) -> np.ndarray:
+def deadband3(x: float, y: float, z: float, deadband: float) -> tuple[float, float, float]:
     """Zero below the deadband (a hand controller at rest reads a little off centre), unchanged above."""
-    return vec if math.sqrt(float(vec @ vec)) >= deadband else np.zeros_like(vec)
+    return (x, y, z) if math.sqrt(x * x + y * y + z * z) >= deadband else (0.0, 0.0, 0.0)
 
 
 def trapezoid_speed(distance: float, v_max: float, accel: float, period: float) -> float:

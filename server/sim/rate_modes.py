@@ -33,6 +33,8 @@ from server.sim.cartesian import (
     SETTLED_RATE,
     ArmResolver,
     CartesianConfig,
+    clamp3,
+    deadband3,
     so3_log,
     trapezoid_speed,
 )
@@ -357,13 +359,8 @@ class RateModes:
                 cols.append([0.0, 0.0, 0.0])  # never sent since mode entry: at rest
                 continue
             assert stream.value is not None
-            x, y, z = stream.value.tolist()
-            norm = math.sqrt(x * x + y * y + z * z)
-            if norm < config.deadband:  # a hand controller at rest reads a little off centre
-                cols.append([0.0, 0.0, 0.0])
-                continue
-            gain = rate * scale / max(norm, 1.0)  # deflection clamped to 1, then scaled to the rate
-            cols.append([x * gain, y * gain, z * gain])
+            deflection = clamp3(*deadband3(*stream.value.tolist(), config.deadband), 1.0)
+            cols.append([c * rate * scale for c in deflection])
         r = self.frame_rotation(arm, mode)
         return (r @ np.array(cols).T).T.reshape(6)
 
