@@ -270,13 +270,13 @@ class SimNode:
 
     def step(self, dt: float) -> None:
         """Applies E-STOPs, serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
-        replies: dict[bytes, bytes] = {}
+        replies: dict[bytes, tuple[bytes, bool]] = {}
         for request in self.intake.take_estops():  # first: an E-STOP is behind nothing, inputs included
             # A flood of identical E-STOPs (a stuck button, a script) is applied once a tick, answered alike.
             if request.payload not in replies:
-                replies[request.payload] = self._reply_to(request)
-            self._send(request, replies[request.payload])
-        applied = any(codec.loads(reply).get("ok") is True for reply in replies.values())
+                replies[request.payload] = self._handled(request)
+            self._send(request, replies[request.payload][0])
+        applied = any(ok for _, ok in replies.values())
         for request in self.intake.supersede_resets() if applied else ():
             self._refuse_request(request, "reset_superseded", "reset refused: an E-STOP arrived after it and "
                                                               "stopping wins; send reset again")
@@ -306,12 +306,17 @@ class SimNode:
         self._send(request, self._reply_to(request))
 
     def _reply_to(self, request: Request) -> bytes:
+        return self._handled(request)[0]
+
+    def _handled(self, request: Request) -> tuple[bytes, bool]:
+        """The encoded reply to ``request`` and whether it was applied."""
         try:
-            return codec.dumps(self.handle(request.key, request.payload).to_data())
+            reply = self.handle(request.key, request.payload)
+            return codec.dumps(reply.to_data()), reply.ok
         except Exception as exc:  # a reply that cannot be encoded is a bug of ours: the client still hears
             _log.exception("reply to %s not encodable", request.key)
             return codec.dumps(self._refuse("internal_error", f"internal error replying: {type(exc).__name__}")
-                               .to_data())
+                               .to_data()), False
 
     def _send(self, request: Request, payload: bytes) -> None:
         try:
