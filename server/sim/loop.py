@@ -16,7 +16,7 @@ from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfR
 from server.sim.grasp import Grasping
 from server.sim.lights import LightBank
 from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES, ORUS, POSE_SITES
-from server.sim.rate_modes import HC_MODES, JOINT_DRIVE_MODES, RESOLVED_MODES, FlyTo, HcSettings, RateModes
+from server.sim.rate_modes import RESOLVED_MODES, FlyTo, HcSettings, RateModes
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import BRAKE_LATCH_RATE, Servos
 from server.sim.teleop import ArmTeleop, TeleopConfig
@@ -189,12 +189,7 @@ class SimLoop:
         if mode == "teleop":
             sample = self.teleop[arm].sample
             return sample is not None and self.sim_time - sample.received > self.teleop[arm].config.stale_after
-        rm = self.rate_modes
-        if arm == "rms" and mode in JOINT_DRIVE_MODES:
-            return rm.stale("rms_joint", arm, self.sim_time)
-        if mode in HC_MODES[arm] and rm.hc.arm == arm:
-            return rm.stale("thc", arm, self.sim_time) or rm.stale("rhc", arm, self.sim_time)
-        return False
+        return bool(self.rate_modes.stale_inputs(arm, mode, self.sim_time))
 
     def _note_stale_inputs(self, groups: Sequence[str]) -> None:
         """An arm whose input stream has just gone stale comes to a controlled stop (:meth:`_stop_step`)."""

@@ -466,14 +466,19 @@ class RateModes:
         return (stream.value is not None and stream.received >= self._entered[arm]
                 and not stream.live(now, config.stale_after_s))
 
+    def stale_inputs(self, arm: str, mode: str | None, now: float) -> list[str]:
+        """The input devices that fly ``arm`` in ``mode`` and were live and have gone quiet (:meth:`stale`):
+        the hand controllers for the arm they fly in a hand-controller mode, ``rms_joint`` for the RMS's joint
+        drive."""
+        if arm == "rms" and mode in JOINT_DRIVE_MODES:
+            return ["rms_joint"] if self.stale("rms_joint", arm, now) else []
+        if self.hc.arm == arm and mode in HC_MODES.get(arm, ()):
+            return [d for d in ("thc", "rhc") if self.stale(d, arm, now)]
+        return []
+
     def cautions(self, modes: dict[str, str], now: float) -> list[Caution]:
         out = []
-        stale = []
-        hc_arm = self.hc.arm
-        if modes.get(hc_arm) in HC_MODES.get(hc_arm, ()):
-            stale += [d for d in ("thc", "rhc") if self.stale(d, hc_arm, now)]
-        if modes.get("rms") in JOINT_DRIVE_MODES and self.stale("rms_joint", "rms", now):
-            stale.append("rms_joint")
+        stale = [d for arm in dict.fromkeys((self.hc.arm, "rms")) for d in self.stale_inputs(arm, modes.get(arm), now)]
         for device in stale:
             out.append(Caution(f"input_stale/{device}", "caution", f"{device.upper().replace('_', ' ')} STALE"))
         for arm, mode in modes.items():
