@@ -138,10 +138,9 @@ class SimNode:
             bus.serve(self.keys.diagnostics, self._serve_diagnostics),
             bus.subscribe(self.keys.station_input_any, self._on_input),
             bus.subscribe(self.keys.input_any, self._on_input),
-            bus.subscribe(self.keys.station_any("panel"), self._on_station),
+            bus.subscribe(self.keys.station_any("panel"), self._on_panel),
             bus.subscribe(self.keys.station_any("alive"), self._on_station),
             bus.subscribe(self.keys.procedure_status, self._on_procedure),
-            bus.subscribe(self.keys.station_any("panel"), self.intake.note_panel),
         ]
 
     def _on_input(self, sample: Sample) -> None:
@@ -217,6 +216,10 @@ class SimNode:
         """A procedure service in this process reports here, not across the link (thread-safe: one swap)."""
         self._local_procedures = True
         self.procedure = dict(status) if status else None
+
+    def _on_panel(self, sample: Sample) -> None:
+        self._on_station(sample)
+        self.intake.note_panel(sample)  # a station with a panel on the bus answers its own presses
 
     def _on_station(self, sample: Sample) -> None:
         station = self.keys.station_of(sample.key)
