@@ -35,7 +35,10 @@ def rig(tmp_path_factory):
             with Client(connect=[endpoint, station_ep], timeout=5.0, station="afd") as client:
                 try:
                     wait_for(lambda: station.model.procedures.listing is not None, 60.0, "the procedure listing")
-                except AssertionError:
+                    # The client's own session must have heard the robot side too: a get sent before its
+                    # queryables are known ends at once with no reply (as procs.robot_side waits).
+                    client.wait_for_state(timeout=60.0)
+                except (AssertionError, TimeoutError):
                     raise AssertionError(f"sim did not start:\n{log.read_text()}") from None
                 yield station, client
         finally:
