@@ -18,6 +18,7 @@ VALID: dict[str, dict[str, Any]] = {
     "discretes": {"discretes": {"direct_drive_enable": True}},
     "mode": {"arm": "fts_left", "mode": "cartesian"},
     "hand_controller": {"arm": "fts_right", "frame": "tool", "camera": "fts_head", "scale": "vernier"},
+    "input_source": {"source": "afd/spacemouse", "devices": ["thc", "rhc"]},
     "fly_to": {"position": [-8.0, 0.0, 1.0], "quat": [1.0, 0.0, 0.0, 0.0]},
     "authority": {"station": "afd", "action": "request"},
     "link": {"delay_up_s": 0.5, "delay_down_s": 0.5, "jitter_s": 0.0, "loss": 0.0, "video_bps": 0.0},
@@ -28,11 +29,11 @@ VALID: dict[str, dict[str, Any]] = {
 }
 """One payload per robot-served verb with every field it takes, each a decodable value."""
 VALID_INPUTS: dict[str, dict[str, Any]] = {
-    "minimaster/left": {"q": [0.0] * 7, "freeze": False, "grip": "open", "station": "afd"},
-    "minimaster/right": {"q": [0.0] * 7, "freeze": True, "grip": "close", "station": "afd"},
-    "thc": {"v": [0.0, 0.0, 0.1], "station": "afd"},
-    "rhc": {"w": [0.1, 0.0, 0.0], "station": "afd"},
-    "rms_joint": {"joint": "rms_wrist_roll", "rate": 0.01, "station": "afd"},
+    "minimaster/left": {"q": [0.0] * 7, "freeze": False, "grip": "open", "station": "afd", "source": "onscreen"},
+    "minimaster/right": {"q": [0.0] * 7, "freeze": True, "grip": "close", "station": "afd", "source": "onscreen"},
+    "thc": {"v": [0.0, 0.0, 0.1], "station": "afd", "source": "onscreen"},
+    "rhc": {"w": [0.1, 0.0, 0.0], "station": "afd", "source": "onscreen"},
+    "rms_joint": {"joint": "rms_wrist_roll", "rate": 0.01, "station": "afd", "source": "onscreen"},
 }
 VALID_PANEL: dict[str, Any] = {"station": "afd", "page": "main", "switches": [[{"legend": ["CAM"], "state": "lit"}]],
                                "monitors": {"primary": "fts_head", "secondary_1": None}, "master_alarm": False,

@@ -22,7 +22,8 @@ from server.sim.modes import AVAILABLE
 def state_message(state: SimState, seq: int, authority: str | None, wall_time: float | None = None,
                   discretes: dict[str, bool] | None = None,
                   authority_pending: dict[str, object] | None = None,
-                  link: dict[str, float] | None = None, procedure: dict[str, object] | None = None) -> msg.State:
+                  link: dict[str, float] | None = None, procedure: dict[str, object] | None = None,
+                  inputs: dict[str, dict[str, object]] | None = None) -> msg.State:
     """The contract's state message of a snapshot. This runs at the telemetry rate on the robot side's loop
     thread, so it builds the Struct straight from the snapshot's lists and tuples (msgspec encodes it
     without a second, hand-built dict); the snapshot's values are already plain floats and strings."""
@@ -47,6 +48,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         grasped=dict(state.grasped),
         latched=dict(state.latched),
         procedure=msg.ProcedureStatus(**procedure) if procedure else None,  # type: ignore[arg-type]
+        inputs={device: msg.InputStatus(**status) for device, status in (inputs or {}).items()},  # type: ignore[arg-type]
         poses=state.poses,  # type: ignore[arg-type]  # tuples of 7 floats, fresh from each snapshot
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]

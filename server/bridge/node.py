@@ -7,7 +7,7 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import NamedTuple
@@ -15,6 +15,7 @@ from typing import NamedTuple
 import msgspec
 
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
+from server.bridge.inputs import InputOwnership, OwnerChange, source_id
 from server.bridge.intake import CommandIntake, IntakeLimits, key_station
 from server.bridge.mapping import encode_state, info_message, stamp, state_message
 from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, execute, lookup, station_of
@@ -26,6 +27,7 @@ from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys, Route
+from server.protocol.vocabulary import MASTER_DEVICES
 from server.sim.exceptions import SimError
 from server.sim.loop import Capture, SimLoop
 from server.sim.safety import Caution
@@ -33,6 +35,12 @@ from server.sim.safety import Caution
 _log = logging.getLogger(__name__)
 
 MAX_COMMANDS_PER_TICK = 64
+INPUT_SAMPLES_KEPT = 8
+"""Newest samples kept per input key and tick. Sources of one station share a key (``afd/onscreen`` and
+``afd/spacemouse`` both on ``fts/station/afd/input/thc``), so latest-wins per key could drop the owner's
+sample for another's; eight a tick (800 Hz at 100 Hz) keeps every source of an ordinary set-up, and a flood
+still costs at most eight decodes per key and tick."""
+_MASTER_ARM = {device: arm for arm, device in MASTER_DEVICES.items()}
 """A flood of commands is served over several ticks instead of stalling one (E-STOPs are not counted: each
 tick applies every one that arrived, first)."""
 
@@ -49,6 +57,7 @@ class _StateJob(NamedTuple):
     pending: dict[str, object] | None
     link: dict[str, float] | None
     procedure: dict[str, object] | None
+    inputs: dict[str, dict[str, object]]
 
 
 class SimNode:
@@ -104,7 +113,8 @@ class SimNode:
         self._monotonic = monotonic
         self._heard: dict[str, float] = {}  # station -> when its panel or heartbeat last arrived
         self.discretes: dict[str, bool] = {}
-        self._inputs: dict[str, tuple[Route, bytes]] = {}  # key -> its sender and device, newest payload
+        # key -> its sender and device, its newest payloads, how many arrived since the last drain
+        self._inputs: dict[str, tuple[Route, deque[bytes], list[int]]] = {}
         self._inputs_lock = threading.Lock()
         # v1 keys carry no identity: what arrived on them (refused on a bus thread) is counted and logged
         # on the loop thread, with the rest of the counters.
@@ -119,9 +129,12 @@ class SimNode:
         self._link_bus = link_bus
         self._info = b""
         self._rebuild_info()
+        stale = loop.input_stale_after_s()
+        self.inputs = InputOwnership({device: stale[_MASTER_ARM.get(device, device)] for device in msg.INPUTS},
+                                     may_input=self.authority.may_input)
         # Handlers reach the robot side's services through this; each command gets it with its discretes.
         self._context = VerbContext(loop, authority=self.authority, video=self.video, link=link,
-                                    rebuild_info=self._rebuild_info, monotonic=monotonic)
+                                    rebuild_info=self._rebuild_info, monotonic=monotonic, inputs=self.inputs)
         self._publisher: queue.SimpleQueue[_StateJob | None] | None = None
         self._emitted_seq = 0  # the last seq the publisher thread finished with
         self._publisher_thread: threading.Thread | None = None
@@ -149,8 +162,13 @@ class SimNode:
             if route is None or route.station is None:
                 self._v1_inputs += 1  # no sender to judge authority by: dropped, every sample counted
                 return
-            # Hand-controller streams are latest-wins: a flood costs one decode per device and station per tick.
-            self._inputs[sample.key] = (route, sample.payload)
+            # Hand-controller streams are latest-wins per source: a flood costs a few decodes per key and tick.
+            entry = self._inputs.get(sample.key)
+            if entry is None:
+                self._inputs[sample.key] = (route, deque((sample.payload,), maxlen=INPUT_SAMPLES_KEPT), [1])
+            else:
+                entry[1].append(sample.payload)
+                entry[2][0] += 1
 
     def _on_v1_command(self, request: Request) -> None:
         """``<prefix>/cmd/<verb>`` (contract v1) says nobody's name: stopping is never refused, so ``estop``
@@ -242,34 +260,64 @@ class SimNode:
             self._log_v1_refusal(key, verb, payload)
         now = self._monotonic()
         seen: set[str] = set()
-        for key, (route, payload) in inputs.items():
+        for key, (route, payloads, (arrived,)) in inputs.items():
             assert route.station is not None  # _on_input keeps only v2 input keys
             device = route.name
             kind = msg.INPUTS.get(device)
             if kind is None:
                 self.rejected["input_unknown_device"] += 1
                 continue
-            try:
-                sample = codec.decode(kind, payload)
-                claimed = getattr(sample, "station", None)
+            if route.station not in seen:  # once a drain per station: the same moment for all its samples
+                self.authority.seen(route.station, now)
+                seen.add(route.station)
+            newest: dict[str, list] = {}  # source -> [its newest sample, how many]
+            for payload in payloads:
+                try:
+                    sample = codec.decode(kind, payload)
+                except ProtocolError as exc:
+                    self.rejected["input"] += 1
+                    _log.info("refused input on %s: %s", key, exc)
+                    continue
+                claimed = sample.station
                 if claimed is not None and claimed != route.station:
                     # Another station's name on this station's stream: an impersonation, never applied.
                     self.rejected["input_station_mismatch"] += 1
                     _log.info("refused input on %s: station %r in the payload is not the sender", key, claimed)
                     continue
-                if route.station not in seen:  # once a drain per station: the same moment for all its samples
-                    self.authority.seen(route.station, now)
-                    seen.add(route.station)
-                if not self.authority.may_input(route.station):
-                    self.rejected["input_no_authority"] += 1
-                    continue
-                INPUT_APPLY[device](self.loop, sample)
-            except (ProtocolError, SimError) as exc:
-                self.rejected["input"] += 1
-                _log.info("refused input on %s: %s", key, exc)
-            except Exception:  # as for commands: count it, log it, carry on
-                self.rejected["input_internal_error"] += 1
-                _log.exception("input on %s failed", key)
+                entry = newest.setdefault(sample.source, [sample, 0])
+                entry[0] = sample
+                entry[1] += 1
+            if newest and arrived > len(payloads):
+                entry[1] += arrived - len(payloads)  # samples not kept: counted to the newest sample's source
+            for source, (sample, n) in newest.items():
+                self._apply_input(key, device, route.station, source, sample, n)
+        self.inputs.expire(self.loop.sim_time)  # owners gone quiet; logged with the other changes
+
+    def _apply_input(self, key: str, device: str, station: str, source: str, sample: object, n: int) -> None:
+        """Applies one source's newest sample of ``device`` if that source drives it (:mod:`.inputs`)."""
+        verdict = self.inputs.offer(device, station, source_id(station, source), n, self.loop.sim_time)
+        if not verdict.apply:
+            self.rejected[f"input_{verdict.refusal}"] += n
+            return
+        try:
+            if verdict.change is not None and verdict.change.rebase and device in _MASTER_ARM:
+                self.loop.rebase_master(_MASTER_ARM[device])  # bumpless: the new master re-indexes (WH-26)
+            INPUT_APPLY[device](self.loop, sample)
+        except (ProtocolError, SimError) as exc:
+            self.rejected["input"] += 1
+            _log.info("refused input on %s: %s", key, exc)
+        except Exception:  # as for commands: count it, log it, carry on
+            self.rejected["input_internal_error"] += 1
+            _log.exception("input on %s failed", key)
+
+    def _log_owner_changes(self) -> None:
+        for change in self.inputs.take_changes():
+            self._log_owner_change(change)
+
+    def _log_owner_change(self, change: OwnerChange) -> None:
+        self._log_event("input_owner", None, {"device": change.device, "from": change.previous,
+                                              "to": change.owner, "reason": change.reason,
+                                              "event": change.sentence()}, True, None)
 
     def step(self, dt: float) -> None:
         """Applies E-STOPs, serves queued commands, advances the sim by ``dt`` and publishes state if it is due."""
@@ -291,6 +339,10 @@ class SimNode:
             self.loop.hold_all()  # the operator's station went silent: nobody is flying the arms
         for request in self.intake.take(MAX_COMMANDS_PER_TICK):  # round-robin across stations
             self._answer(request)
+        if self.authority.holder != holder:
+            self.inputs.clear_selection()  # a selection is its holder's: the next one starts from first come
+        if self.inputs.changes:
+            self._log_owner_changes()
         self.loop.tick(dt)
         if self.video.enabled and self.loop.sim_time + 1e-9 >= self._next_video:
             self.video.offer(self.loop)
@@ -416,7 +468,8 @@ class SimNode:
             extra.append(Caution(f"authority_lost/{self.authority.lost}", "caution",
                                  f"AUTHORITY LOST: {self.authority.lost.upper()}"))
         job = _StateJob(capture, tuple(extra), self.seq, self.authority.holder, dict(self.discretes),
-                        self.authority.pending_state(self._monotonic()), self._link_state(), self.procedure)
+                        self.authority.pending_state(self._monotonic()), self._link_state(), self.procedure,
+                        self.inputs.status(self.loop.sim_time))
         if self._publisher is None:
             self._emit(job)
         else:
@@ -429,7 +482,7 @@ class SimNode:
         if job.extra:
             snap = dataclasses.replace(snap, cautions=snap.cautions + job.extra)
         message = state_message(snap, job.seq, job.authority, 0.0, job.discretes, job.pending, job.link,
-                                job.procedure)
+                                job.procedure, job.inputs)
         # Stamped last, just before the put: wall_time marks publication (docs/bus.md).
         payload = stamp(encode_state(message, snap), self._clock())
         self.bus.put(self.keys.state, payload)

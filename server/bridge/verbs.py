@@ -31,6 +31,7 @@ from server.sim.loop import SimLoop
 
 if TYPE_CHECKING:
     from server.bridge.authority import Authority
+    from server.bridge.inputs import InputOwnership
     from server.bridge.video import VideoFeed
     from server.link.model import LinkModel
 
@@ -53,6 +54,7 @@ class VerbContext:
         link: The simulated link, for ``link``.
         rebuild_info: Re-publishes ``fts/info`` after a verb changed what it reports (``link``).
         monotonic: Clock for authority timeouts.
+        inputs: Who drives each input device, for ``input_source``.
     """
 
     loop: SimLoop
@@ -62,6 +64,7 @@ class VerbContext:
     link: LinkModel | None = None
     rebuild_info: Callable[[], None] = _nothing
     monotonic: Callable[[], float] = time.monotonic
+    inputs: InputOwnership | None = None
 
 
 @dataclass(frozen=True)
@@ -317,6 +320,21 @@ def _mode(ctx: VerbContext, cmd: msg.SetMode) -> msg.ModeReply:
 def _hand_controller(ctx: VerbContext, cmd: msg.HandController) -> msg.HandControllerReply:
     hc = ctx.loop.set_hand_controller(cmd.arm, cmd.frame, cmd.camera, cmd.scale)
     return msg.HandControllerReply(hc.arm, hc.frame, hc.camera, hc.scale)  # type: ignore[arg-type]
+
+
+@handler("input_source")
+def _input_source(ctx: VerbContext, cmd: msg.InputSourceCommand) -> msg.InputSourceReply:
+    from server.bridge.inputs import FULL_SOURCE_ID
+
+    inputs = _service(ctx.inputs, "input ownership")
+    if cmd.source is not None and not FULL_SOURCE_ID.match(cmd.source):
+        raise ProtocolError(f"source: {cmd.source[:130]!r} is not a full source id STATION/SOURCE "
+                            "(e.g. afd/onscreen; fts/state inputs[device].heard lists the sources heard)")
+    try:
+        inputs.select(cmd.source, cmd.devices)
+    except KeyError as exc:
+        raise ProtocolError(f"devices: {exc.args[0]}") from None
+    return msg.InputSourceReply(inputs.selected())
 
 
 @handler("fly_to")

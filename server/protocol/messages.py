@@ -31,6 +31,10 @@ Int = Annotated[int, msgspec.Meta(ge=-(2**63), le=2**63 - 1)]
 """Every integer of the contract fits 64 bits: a client's 400-digit number is refused on decode, naming the
 field, instead of overflowing later in numpy or a C library."""
 
+SourceId = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")]
+"""An input sample's ``source`` inside its station (``onscreen``, ``spacemouse``, ``replay``): one key chunk,
+like a station id. The full source id is ``<station>/<source>`` (docs/bus.md, "Input ownership")."""
+
 
 class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """Base of every contract message: a value (frozen) that refuses fields it does not declare on decode
@@ -111,6 +115,27 @@ class State(Message):
     """Where each ORU is latched (``receptacle_target``, ``stow_target``) or null while held or floating."""
     procedure: ProcedureStatus | None = None
     """The procedure being run (or the last one), as the procedure service reports it."""
+    inputs: dict[str, InputStatus] = msgspec.field(default_factory=dict)
+    """Who drives each input device (``minimaster/left``, ``thc``, ...): one source at a time (docs/bus.md,
+    "Input ownership")."""
+
+
+class InputStatus(Message, gc=False):
+    """``State.inputs[device]``: the source that owns the device and what the others tried.
+
+    ``source`` is the owner's full id ``<station>/<source>`` (null while the device is idle); ``rate_hz`` its
+    sample rate over the last second and ``age_s`` the time since its newest sample (sim seconds; null with no
+    owner); ``selected`` the source the authority holder chose with ``input_source`` (null: the first source
+    to stream after the device was idle owns it); ``heard`` every source heard on the device in the last
+    second with its rate (the candidates of a station's SOURCE choice); ``refused`` the samples refused per
+    source since the robot side started (at most 16 sources are named, the rest count under ``other``)."""
+
+    source: str | None = None
+    rate_hz: float = 0.0
+    age_s: float | None = None
+    selected: str | None = None
+    heard: dict[str, float] = msgspec.field(default_factory=dict)
+    refused: dict[str, Int] = msgspec.field(default_factory=dict)
 
 
 class ProcedureStatus(Message):
@@ -273,6 +298,7 @@ class MinimasterInput(Message):
     freeze: bool = False
     grip: Literal["open", "close"] | None = None
     station: str | None = None
+    source: SourceId = "default"
 
 
 class TranslationInput(Message):
@@ -281,6 +307,7 @@ class TranslationInput(Message):
 
     v: tuple[float, float, float]
     station: str | None = None
+    source: SourceId = "default"
 
 
 class RotationInput(Message):
@@ -289,6 +316,7 @@ class RotationInput(Message):
 
     w: tuple[float, float, float]
     station: str | None = None
+    source: SourceId = "default"
 
 
 class RmsJointInput(Message):
@@ -299,6 +327,7 @@ class RmsJointInput(Message):
     joint: str
     rate: float
     station: str | None = None
+    source: SourceId = "default"
 
 
 # --- video (``<prefix>/video/<camera>``: payload = JPEG bytes, attachment = this, JSON) -------------------
@@ -468,6 +497,24 @@ class HandController(Message):
     camera: str | None = None
     scale: str | None = None
     station: str | None = None
+
+
+class InputSourceCommand(Message):
+    """``input_source``: which source drives ``devices`` (all input devices when empty): a full source id
+    ``<station>/<source>`` (``afd/onscreen``, ``afd/spacemouse``, ``ops/replay``), or null to go back to the
+    first-come rule. Only that source's samples are applied to those devices until the selection changes or
+    the authority holder does (docs/bus.md, "Input ownership"). Moves nothing, so it is allowed during an
+    emergency stop."""
+
+    source: str | None = None
+    devices: tuple[str, ...] = ()
+    station: str | None = None
+
+
+class InputSourceReply(Message):
+    """``input_source``: every device's selected source after the change (null: first come)."""
+
+    selected: dict[str, str | None]
 
 
 class AuthorityCommand(Message):

@@ -180,6 +180,12 @@ register(VerbSpec(
     effect='`{"ok": true, "arm", "frame", "camera", "scale"}` (the whole setting); moves nothing, so it is '
            'accepted during an emergency stop. `frame: "camera"` needs a camera (the viewing camera)'))
 register(VerbSpec(
+    "input_source", msg.InputSourceCommand, msg.InputSourceReply,
+    payload='`{"source": "STATION/SOURCE"\\|null, "devices"?: [DEVICE, ...]}` (devices default all)',
+    effect='`{"ok": true, "selected": {DEVICE: SOURCE\\|null}}`; only that source drives those devices (null: the '
+           'first source to stream after a device was idle); cleared when the authority holder changes; see '
+           '[Input ownership](#input-ownership)'))
+register(VerbSpec(
     "fly_to", msg.FlyToCommand, msg.FlyToReply, predicted=True,
     payload='`{"position": [x, y, z], "quat": [w, x, y, z]}`, world frame',
     effect='`{"ok": true, "position", "status": "flying"}`; RMS in `auto_sequence` only; refused for a non-unit '

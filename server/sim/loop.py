@@ -289,6 +289,28 @@ class SimLoop:
             raise OutOfRangeError(f"grip must be open, close or null, got {grip!r}")
         self.teleop[arm].offer(q, freeze, grip, self.sim_time)
 
+    def rebase_master(self, arm: str) -> None:
+        """Another master drives ``arm`` now: its first unfrozen sample re-indexes, as after freeze (seed
+        WH-26), so the arm stays where it is instead of jumping to where the new master happens to be. The old
+        master's last sample is dropped, so nothing is re-indexed against it.
+
+        Raises:
+            UnknownNameError: For an arm without a mini-master.
+        """
+        if arm not in self.teleop:
+            raise UnknownNameError(f"no mini-master for {arm!r}; arms with one: {', '.join(self.teleop)}")
+        self.teleop[arm].sample = None
+        self.teleop[arm].frozen = True
+
+    def input_stale_after_s(self) -> dict[str, float]:
+        """How long a stream may be quiet before the arm it flies holds: per mini-master arm, and per rate
+        device (``thc`` and ``rhc`` the longer of the FTS and RMS times, since they fly either)."""
+        rm = self.rate_modes
+        out = {arm: t.config.stale_after for arm, t in self.teleop.items()}
+        out.update(thc=max(rm.fts.stale_after_s, rm.rms.stale_after_s),
+                   rhc=max(rm.fts.stale_after_s, rm.rms.stale_after_s), rms_joint=rm.rms.stale_after_s)
+        return out
+
     def _teleop_targets(self, arm: str) -> None:
         idx = self._arm_joints[arm]
         commanded = self.teleop[arm].targets(self.servos.setpoint[idx], self.sim_time)

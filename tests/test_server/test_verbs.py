@@ -64,6 +64,7 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
         ("video_request", {"cameras": ["fts_head"], "ttl_s": 5.0}),
         ("discretes", {"discretes": {"direct_drive_enable": True}}),
         ("hand_controller", {"arm": "fts_right"}),
+        ("input_source", {"source": "afd/spacemouse", "devices": ["thc", "rhc"]}),
         ("link", {"delay_up_s": 0.5}),
         ("mode", {"arm": "rms", "mode": "auto_sequence", "station": "afd"}),
         ("fly_to", {"position": [ee[0], ee[1], ee[2] + 0.3], "quat": list(ee[3:]), "station": "afd"}),

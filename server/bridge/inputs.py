@@ -1,0 +1,252 @@
+"""One owner per input device: which source's samples fly an arm (docs/bus.md, "Input ownership").
+
+Every input sample names its source, ``<station>/<source>`` (the station from its key, the source from its
+``source`` field: ``afd/onscreen``, ``afd/spacemouse``, ``ops/replay``). Two sources on one device made the arm
+jump between them each tick (a station's on-screen master at 50 Hz and a hardware driver on the same key), so
+the robot side lets one source drive a device at a time:
+
+- If the authority holder selected a source for the device (``input_source``), only that source drives it.
+  The holder may select another station's source (a driver running under its own identity); a new holder
+  starts from the first-come rule again.
+- Otherwise the first eligible source to stream after the device was idle owns it until it goes quiet for the
+  device's stale time (the same time after which the sim holds the arm, so ownership never outlives the
+  stream that flew the arm). Eligible: any source of the holder's station, or of any station while nobody
+  holds authority (unless authority is required).
+- An owner that lost eligibility (another station took authority) gives the device up to the first eligible
+  sample.
+
+Samples from every other source are refused and counted per source. The node re-indexes on a hand-over
+(:meth:`server.sim.loop.SimLoop.input_owner_changed`), so the arm does not jump to where the new source's
+master happens to be. Pure: times are the caller's (sim seconds), no bus and no locks; the loop thread owns it.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+MAX_SOURCES = 16
+"""Sources named per device in the counters; more (a client inventing a source per sample) count as ``other``,
+so a hostile stream cannot grow the state message."""
+RATE_WINDOW_S = 1.0
+"""Window of the measured sample rate."""
+HEARD_WITHIN_S = 1.0
+"""A source heard this recently is listed in ``heard`` (a candidate of the station's SOURCE choice)."""
+FORGET_AFTER_S = 10.0
+"""A source's rate statistics are dropped this long after its last sample (its refused count stays)."""
+OTHER = "other"
+
+Refusal = Literal["no_authority", "not_selected", "not_owner", "too_many_sources"]
+ChangeReason = Literal["idle", "quiet", "authority", "selected"]
+
+
+FULL_SOURCE_ID = re.compile(r"[A-Za-z0-9_.\-]{1,64}/[A-Za-z0-9_.\-]{1,64}\Z")
+"""A full source id: ``<station>/<source>``, each one key chunk."""
+
+
+def source_id(station: str, source: str) -> str:
+    """The full id of a source: ``<station>/<source>``."""
+    return f"{station}/{source}"
+
+
+def station_of_source(source: str) -> str:
+    return source.partition("/")[0]
+
+
+@dataclass(frozen=True)
+class OwnerChange:
+    """The device changed hands: ``previous`` is the last owner (also after it went quiet), ``owner`` the new
+    one (None: released). ``reason``: ``idle`` (taken while nobody drove it), ``quiet`` (the owner stopped
+    streaming), ``authority`` (the owner's station lost the right to drive), ``selected`` (the holder chose)."""
+
+    device: str
+    previous: str | None
+    owner: str | None
+    reason: ChangeReason
+
+    @property
+    def rebase(self) -> bool:
+        """Whether the arm must re-index: another source than the one that last flew it takes over."""
+        return self.owner is not None and self.previous is not None and self.previous != self.owner
+
+    def sentence(self) -> str:
+        why = {"idle": "the device was idle", "quiet": f"{self.previous} went quiet",
+               "authority": f"{self.previous} lost command authority", "selected": "selected by the holder"}
+        if self.owner is None:
+            return f"{self.device}: {self.previous} released it ({why[self.reason]})"
+        return f"{self.device}: {self.owner} drives it ({why[self.reason]})"
+
+
+@dataclass
+class _Rate:
+    last: float
+    window_start: float
+    count: int = 0
+    rate_hz: float = 0.0
+    measured: bool = False
+
+    def add(self, n: int, now: float) -> None:
+        self.last = now
+        self.count += n
+        elapsed = now - self.window_start
+        if elapsed >= RATE_WINDOW_S:
+            self.rate_hz, self.measured = self.count / elapsed, True
+            self.window_start, self.count = now, 0
+
+    def value(self, now: float) -> float:
+        if now - self.last > RATE_WINDOW_S:
+            return 0.0
+        if self.measured:
+            return self.rate_hz
+        elapsed = now - self.window_start
+        return self.count / elapsed if elapsed >= 0.25 else 0.0
+
+
+@dataclass
+class DeviceOwner:
+    """Who drives one device."""
+
+    device: str
+    stale_after_s: float
+    owner: str | None = None
+    last_owner: str | None = None
+    selected: str | None = None
+    rates: dict[str, _Rate] = field(default_factory=dict)
+    refused: dict[str, int] = field(default_factory=dict)
+
+    def heard(self, source: str, n: int, now: float) -> bool:
+        """Counts ``n`` samples of ``source``; False if the source cannot be tracked (too many)."""
+        rate = self.rates.get(source)
+        if rate is None:
+            if len(self.rates) >= MAX_SOURCES:
+                for name in [s for s, r in self.rates.items() if now - r.last > FORGET_AFTER_S and s != self.owner]:
+                    del self.rates[name]
+                if len(self.rates) >= MAX_SOURCES:
+                    return False
+            rate = self.rates[source] = _Rate(last=now, window_start=now)
+        rate.add(n, now)
+        return True
+
+    def refuse(self, source: str, n: int) -> None:
+        name = source if source in self.refused or len(self.refused) < MAX_SOURCES else OTHER
+        self.refused[name] = self.refused.get(name, 0) + n
+
+    def quiet(self, now: float) -> bool:
+        return self.owner is not None and now - self.rates[self.owner].last > self.stale_after_s
+
+    def give(self, owner: str | None, reason: ChangeReason) -> OwnerChange:
+        change = OwnerChange(self.device, self.owner or self.last_owner, owner, reason)
+        if self.owner is not None:
+            self.last_owner = self.owner
+        self.owner = owner
+        return change
+
+    def status(self, now: float) -> dict[str, object]:
+        owner = self.owner
+        rate = self.rates.get(owner) if owner is not None else None
+        return {"source": owner, "rate_hz": round(rate.value(now), 1) if rate else 0.0,
+                "age_s": round(now - rate.last, 3) if rate else None, "selected": self.selected,
+                "heard": {s: round(r.value(now), 1) for s, r in self.rates.items() if now - r.last <= HEARD_WITHIN_S},
+                "refused": dict(self.refused)}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What to do with a sample: apply it or not (``refusal`` says why), and the hand-over it caused."""
+
+    apply: bool
+    refusal: Refusal | None = None
+    change: OwnerChange | None = None
+
+
+class InputOwnership:
+    """The owners of every input device.
+
+    Args:
+        stale_after_s: Per device, how long a source may be quiet before it loses the device (sim seconds).
+        may_input: Whether a station may drive the arms now (the command authority's rule).
+    """
+
+    def __init__(self, stale_after_s: Mapping[str, float], may_input: Callable[[str], bool]) -> None:
+        self.devices = {device: DeviceOwner(device, s) for device, s in stale_after_s.items()}
+        self._may_input = may_input
+        self.changes: list[OwnerChange] = []
+        """Every hand-over since the caller last took them (:meth:`take_changes`), for the command log."""
+
+    def take_changes(self) -> list[OwnerChange]:
+        changes, self.changes = self.changes, []
+        return changes
+
+    def _give(self, dev: DeviceOwner, owner: str | None, reason: ChangeReason) -> OwnerChange:
+        change = dev.give(owner, reason)
+        self.changes.append(change)
+        return change
+
+    def offer(self, device: str, station: str, source: str, n: int, now: float) -> Verdict:
+        """Judges the newest of ``n`` samples ``source`` (a full id) sent on ``device`` since the last call.
+
+        Raises:
+            KeyError: For a device this ownership does not know (the node checks devices first).
+        """
+        dev = self.devices[device]
+        if not dev.heard(source, n, now):
+            dev.refuse(source, n)
+            return Verdict(False, "too_many_sources")
+        if dev.selected is not None:
+            if source != dev.selected:
+                dev.refuse(source, n)
+                return Verdict(False, "not_selected")
+            change = self._give(dev, source, "selected") if dev.owner != source else None
+            return Verdict(True, None, change)
+        if not self._may_input(station):
+            dev.refuse(source, n)
+            return Verdict(False, "no_authority")
+        if dev.owner == source:
+            return Verdict(True)
+        if dev.owner is None:
+            return Verdict(True, None, self._give(dev, source, "idle"))
+        if dev.quiet(now):
+            return Verdict(True, None, self._give(dev, source, "quiet"))
+        if not self._may_input(station_of_source(dev.owner)):
+            return Verdict(True, None, self._give(dev, source, "authority"))
+        dev.refuse(source, n)
+        return Verdict(False, "not_owner")
+
+    def expire(self, now: float) -> list[OwnerChange]:
+        """Releases every device whose owner went quiet (call once a tick, after the samples)."""
+        return [self._give(dev, None, "quiet") for dev in self.devices.values() if dev.quiet(now)]
+
+    def select(self, source: str | None, devices: tuple[str, ...] = ()) -> list[OwnerChange]:
+        """Makes ``source`` (a full id, or None for first come) the only one that drives ``devices`` (all when
+        empty); an owner that is not the selected source loses its device at once.
+
+        Raises:
+            KeyError: Naming an unknown device.
+        """
+        unknown = [d for d in devices if d not in self.devices]
+        if unknown:
+            raise KeyError(f"unknown input device {unknown[0]!r}; devices: {', '.join(self.devices)}")
+        changes = []
+        for device in devices or tuple(self.devices):
+            dev = self.devices[device]
+            dev.selected = source
+            if source is not None and dev.owner is not None and dev.owner != source:
+                changes.append(self._give(dev, None, "selected"))
+        return changes
+
+    def clear_selection(self) -> None:
+        """A new authority holder: every selection goes; owners keep their devices while eligible."""
+        for dev in self.devices.values():
+            dev.selected = None
+
+    def selected(self) -> dict[str, str | None]:
+        return {device: dev.selected for device, dev in self.devices.items()}
+
+    def owner(self, device: str) -> str | None:
+        return self.devices[device].owner
+
+    def status(self, now: float) -> dict[str, dict[str, object]]:
+        """``fts/state`` ``inputs``: per device its owner, rate, age, selection, heard sources and refusals."""
+        return {device: dev.status(now) for device, dev in self.devices.items()}
