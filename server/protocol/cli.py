@@ -48,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("replay", help="play a recorded input file onto this station's input keys with its timing")
     rep.add_argument("file")
     rep.add_argument("--speed", type=float, default=1.0, help="time scale (2 plays twice as fast)")
+    rep.add_argument("--source", default="replay",
+                     help="source id the samples carry (fts/state inputs shows STATION/SOURCE as the owner)")
     rec = sub.add_parser("record", help="record every station's inputs (fts/station/*/input/**) to a file for replay")
     rec.add_argument("file")
     rec.add_argument("--seconds", type=float, default=10.0)
@@ -81,15 +83,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with Client(bus=bus, prefix=args.prefix, station=args.station, timeout=args.timeout) as client:
             if args.command == "replay":
-                from server.protocol.replay import load_recording, replay
+                from server.protocol.replay import check_source, load_recording, replay
 
                 try:
                     events = load_recording(args.file)
+                    check_source(args.source)
                 except (OSError, ProtocolError) as exc:
                     print(f"fts-client: {exc}", file=sys.stderr)
                     return 2
                 time.sleep(0.5)  # let the subscription reach the robot side (early puts can be lost)
-                sent = replay(bus, events, client.keys, speed=args.speed, station=client.sender)
+                sent = replay(bus, events, client.keys, speed=args.speed, station=client.sender, source=args.source)
                 print(f"replayed {sent} samples", flush=True)
                 return 0
             if args.command == "record":

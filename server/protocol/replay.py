@@ -65,6 +65,18 @@ def parse_recording(lines: Iterable[str], source: str = "recording") -> list[Inp
     return events
 
 
+def check_source(source: str) -> str:
+    """``source`` if it is a source id (one key chunk: letters, digits, ``_``, ``-``, ``.``).
+
+    Raises:
+        ProtocolError: Naming it.
+    """
+    try:
+        return codec.from_data(msg.SourceId, source)
+    except ProtocolError:
+        raise ProtocolError(f"source {source[:70]!r}: use 1-64 letters, digits, '_', '-' or '.'") from None
+
+
 def load_recording(path: Path | str) -> list[InputEvent]:
     with open(path, encoding="utf-8") as f:
         return parse_recording(f, str(path))
@@ -72,12 +84,14 @@ def load_recording(path: Path | str) -> list[InputEvent]:
 
 def replay(bus: Bus, events: list[InputEvent], keys: Keys | None = None, speed: float = 1.0,
            sleep: Callable[[float], None] = time.sleep, clock: Callable[[], float] = time.monotonic,
-           station: str = "afd") -> int:
+           station: str = "afd", source: str = "replay") -> int:
     """Publishes every event at its time (scaled by ``1/speed``) on ``station``'s input keys, as that
-    station (a recorded payload's ``station`` is dropped: the key says who sends); returns how many were
-    sent."""
+    station's ``source`` (a recorded payload's ``station`` is dropped, since the key says who sends, and its
+    ``source`` replaced: the robot side lets one source drive a device, so a replay must not pass for the
+    on-screen control it was recorded from); returns how many were sent."""
     if not speed > 0:
         raise ValueError(f"speed must be > 0, got {speed!r}")
+    check_source(source)
     keys = keys or Keys()
     start = clock()
     for event in events:
@@ -85,6 +99,7 @@ def replay(bus: Bus, events: list[InputEvent], keys: Keys | None = None, speed: 
         if delay > 0:
             sleep(delay)
         payload = {k: v for k, v in event.payload.items() if k != "station"}
+        payload["source"] = source
         bus.put(keys.station_input(station, event.device), codec.dumps(payload))
     return len(events)
 
