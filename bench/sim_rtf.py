@@ -11,9 +11,9 @@ same model and state:
   streaming at 50 Hz to the left arm, the RMS in ``single_joint`` with ``rms_joint`` streaming.
 
 Per scenario: bare and full us per physics step, their ratio, and the share of the full tick spent in
-``mj_step``, publishing (the loop thread's half; the publisher thread's work is shown beside), the
-primitives and the IK, measured with perf_counter accumulators wrapped around those calls here (the product
-has none on its hot path); "rest" is everything else the tick does (command and input drain, authority,
+``mj_step``, publishing (the loop thread's half, the input-ownership status included; the publisher thread's
+work is shown beside), the primitives, the IK and the input drain (decoding and input ownership), measured with perf_counter accumulators wrapped around those calls here (the product
+has none on its hot path); "rest" is everything else the tick does (command drain, authority,
 the tick's own scheduling, camera slewing, video offers). Budgets
 (docs/architecture.md, "Sim time and pacing"): ratio <= 1.5 in hold and servo moves, <= 2.0 in heavy.
 Run: ``python bench/sim_rtf.py [--seconds 20] [--profile heavy]``.
@@ -164,6 +164,7 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
     # Its CPU time: waiting for the GIL while this thread waits for it between ticks is not its work.
     timers.wrap(node, "_emit", "publisher thread", clock=time.thread_time)
     timers.wrap(loop.servos, "primitive", "primitive")
+    timers.wrap(node, "_drain_inputs", "inputs")  # decoding and input ownership (issue 14)
     timers.wrap(loop.rate_modes, "step", "rate modes")
     for arm, resolver in loop.rate_modes.resolvers.items():
         timers.wrap(resolver, "step", "ik")
@@ -212,7 +213,7 @@ def run_scenario(name: str, bus: Bus, seconds: float, tick_s: float, profile: bo
     t = timers.seconds
     rate_modes_own = t["rate modes"] - t["ik"]  # rate resolution around the IK: twists, limits, servo drive
     shares = {"mj_step": t["mj_step"], "publish": t["publish"], "primitive": t["primitive"] + rate_modes_own,
-              "ik": t["ik"]}
+              "ik": t["ik"], "inputs": t["inputs"]}
     shares["rest"] = full_wall - sum(shares.values())
     block_ratios.sort()
     return {"bare": bare, "full": full_wall / steps, "ratio": block_ratios[len(block_ratios) // 2],
@@ -248,11 +249,11 @@ def main() -> None:
           f"state at 60 Hz on a ZenohBus")
     print(f"{'scenario':<12} {'bare us/step':>12} {'full us/step':>12} {'ratio':>6} {'blocks':>11} {'budget':>6} "
           f"{'CPU ratio':>9} {'/in-tick':>8} {'RTF':>6}   share of the full tick: mj_step / publish / primitive / "
-          "IK / rest   (publisher thread)")
+          "IK / inputs / rest   (publisher thread)")
     for name, r in results.items():
         verdict = "ok" if r["ratio"] <= BUDGETS[name] else "OVER"
         shares = " / ".join(f"{100 * r[f'share_{k}']:4.1f}%" for k in ("mj_step", "publish", "primitive", "ik",
-                                                                      "rest"))
+                                                                      "inputs", "rest"))
         print(f"{name:<12} {r['bare'] * 1e6:12.1f} {r['full'] * 1e6:12.1f} {r['ratio']:6.2f} "
               f"{r['ratio_min']:5.2f}-{r['ratio_max']:<5.2f} {BUDGETS[name]:6.1f} {r['cpu_ratio']:9.2f} "
               f"{1 / r['share_mj_step']:8.2f} {r['rtf']:6.1f}   {shares}   "

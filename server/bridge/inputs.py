@@ -37,6 +37,8 @@ HEARD_WITHIN_S = 1.0
 FORGET_AFTER_S = 10.0
 """A source's rate statistics are dropped this long after its last sample (its refused count stays)."""
 OTHER = "other"
+_IDLE: dict[str, object] = {"source": None, "rate_hz": 0.0, "age_s": None, "selected": None, "heard": {},
+                            "refused": {}}
 
 Refusal = Literal["no_authority", "not_selected", "not_owner", "too_many_sources"]
 ChangeReason = Literal["idle", "quiet", "authority", "selected"]
@@ -144,6 +146,10 @@ class DeviceOwner:
         return change
 
     def status(self, now: float) -> dict[str, object]:
+        for name in [s for s, r in self.rates.items() if now - r.last > FORGET_AFTER_S and s != self.owner]:
+            del self.rates[name]
+        if not self.rates and self.selected is None and not self.refused:
+            return _IDLE  # most devices most of the time: built at the state rate on the loop thread
         owner = self.owner
         rate = self.rates.get(owner) if owner is not None else None
         return {"source": owner, "rate_hz": round(rate.value(now), 1) if rate else 0.0,
