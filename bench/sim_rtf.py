@@ -13,8 +13,9 @@ same model and state:
 Per scenario: bare and full us per physics step, their ratio, and the share of the full tick spent in
 ``mj_step``, publishing (the loop thread's half, the input-ownership status included; the publisher thread's
 work is shown beside), the primitives, the IK and the input drain (decoding and input ownership), measured
-with perf_counter accumulators wrapped around those calls here (the product has none on its hot path); "rest" is everything else the tick does (command drain, authority,
-the tick's own scheduling, camera slewing, video offers). Budgets
+with perf_counter accumulators wrapped around those calls here (the product has none on its hot path); "rest"
+is everything else the tick does (command drain, authority, the tick's own scheduling, camera slewing, video
+offers). Budgets
 (docs/architecture.md, "Sim time and pacing"): ratio <= 1.5 in hold and servo moves, <= 2.0 in heavy.
 Run: ``python bench/sim_rtf.py [--seconds 20] [--profile heavy]``.
 """
