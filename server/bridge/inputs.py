@@ -10,7 +10,7 @@ the robot side lets one source drive a device at a time:
   starts from the first-come rule again.
 - Otherwise the first eligible source to stream after the device was idle owns it until it goes quiet for the
   device's stale time (the same time after which the sim holds the arm, so ownership never outlives the
-  stream that flew the arm). Eligible: any source of the holder's station, or of any station while nobody
+  stream that flew the arm); a source already waiting takes over at 3/4 of it (:data:`HANDOVER_FRACTION`). Eligible: any source of the holder's station, or of any station while nobody
   holds authority (unless authority is required).
 - An owner that lost eligibility (another station took authority) gives the device up to the first eligible
   sample.
@@ -27,6 +27,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
+HANDOVER_FRACTION = 0.75
+"""A source waiting for a device takes it once the owner has been quiet for this share of the stale time: the
+hand-over then lands before the sim holds the arm for a stale stream (a driver at 50 Hz has a sample in every
+50 ms), so yielding a device does not light INPUT STALE and stop the arm each time. With nobody waiting,
+the owner keeps the device for the whole stale time (:meth:`InputOwnership.expire`)."""
 MAX_SOURCES = 16
 """Sources named per device in the counters; more (a client inventing a source per sample) count as ``other``,
 so a hostile stream cannot grow the state message."""
@@ -135,8 +140,8 @@ class DeviceOwner:
         name = source if source in self.refused or len(self.refused) < MAX_SOURCES else OTHER
         self.refused[name] = self.refused.get(name, 0) + n
 
-    def quiet(self, now: float) -> bool:
-        return self.owner is not None and now - self.rates[self.owner].last > self.stale_after_s
+    def quiet(self, now: float, fraction: float = 1.0) -> bool:
+        return self.owner is not None and now - self.rates[self.owner].last > fraction * self.stale_after_s
 
     def give(self, owner: str | None, reason: ChangeReason) -> OwnerChange:
         change = OwnerChange(self.device, self.owner or self.last_owner, owner, reason)
@@ -213,7 +218,7 @@ class InputOwnership:
             return Verdict(True)
         if dev.owner is None:
             return Verdict(True, None, self._give(dev, source, "idle"))
-        if dev.quiet(now):
+        if dev.quiet(now, HANDOVER_FRACTION):
             return Verdict(True, None, self._give(dev, source, "quiet"))
         if not self._may_input(station_of_source(dev.owner)):
             return Verdict(True, None, self._give(dev, source, "authority"))

@@ -49,11 +49,12 @@ def test_the_first_source_owns_an_idle_device_and_the_second_is_refused_and_coun
 def test_a_quiet_owner_hands_the_device_over_after_the_stale_time() -> None:
     own = ownership()
     own.offer("thc", "afd", "afd/onscreen", 1, 0.0)
-    assert not own.offer("thc", "ops", "ops/replay", 1, STALE - 0.01).apply  # not quiet yet
-    took = own.offer("thc", "ops", "ops/replay", 1, STALE + 0.01)
+    # A waiting source takes over at 3/4 of the stale time: before the sim holds the arm for a stale stream.
+    assert not own.offer("thc", "ops", "ops/replay", 1, 0.7 * STALE).apply  # not quiet yet
+    took = own.offer("thc", "ops", "ops/replay", 1, 0.8 * STALE)
     assert took.apply and took.change is not None and took.change.reason == "quiet"
     assert took.change.previous == "afd/onscreen" and took.change.rebase
-    assert not own.offer("thc", "afd", "afd/onscreen", 1, STALE + 0.02).apply  # the old owner is refused now
+    assert not own.offer("thc", "afd", "afd/onscreen", 1, STALE).apply  # the old owner is refused now
 
 
 def test_expire_releases_a_quiet_owner_and_the_next_source_rebases_against_it() -> None:
@@ -167,10 +168,13 @@ def test_two_masters_on_one_arm_only_the_owner_flies_it_and_the_hand_over_is_bum
     assert node.rejected["input_not_owner"] == 100
     # Ours stops; theirs takes the device after the stale time and re-indexes: the arm does not jump 0.2 rad.
     at_hand_over = slave(node)
+    stale = []
     for _ in range(60):
         node.bus.put(KEYS.station_input("ops", "minimaster/left"), master_sample(theirs, "replay"))
         node.step(0.01)
+        stale.append(node.loop.teleop[ARM].stale)
     assert np.max(np.abs(slave(node) - at_hand_over)) < 0.01
+    assert not any(stale), "the waiting source takes over before the arm holds for a stale stream"
     assert state(node).inputs["minimaster/left"].source == "ops/replay"
     for i in range(150):  # and it follows theirs from there
         theirs[ELBOW] += 0.001 if i < 100 else 0.0
