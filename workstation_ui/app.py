@@ -46,6 +46,7 @@ from workstation_ui.views.pdp import PdpView  # noqa: E402
 from workstation_ui.views.phantoms import OverlayJob, Phantoms  # noqa: E402
 from workstation_ui.views.procedure import ProcedureView  # noqa: E402
 from workstation_ui.views.scene3d import RobotSceneView  # noqa: E402
+from workstation_ui.views.sources import InputSourcesView  # noqa: E402
 
 _log = logging.getLogger(__name__)
 
@@ -178,6 +179,7 @@ class Station:
         # Main column: stop, status, the PDP matrix, C&W, backup switches (seed WH-22, WH-28, WH-29).
         self.panel = PanelView(server, model)
         self.pdp = PdpView(server, model)
+        self.sources = InputSourcesView(server, model.sources)  # who drives what, under the POS CTL keys
         with server.gui.add_folder("Caution & warning"):
             self.cw = AnnunciatorView(server, model.cw)
         self.delay_view = DelayView(server, model.link)
@@ -414,6 +416,7 @@ class Station:
         if not text_due:
             return
         self.masters.refresh()
+        self.sources.refresh()
         self.delay_view.refresh()
         self.health_view.refresh()
         for handle, content in ((self.joints, joint_table(m)), (self.log, command_log(m))):

@@ -197,9 +197,9 @@ def test_rms_joint_streams_the_selected_joint_at_its_rate_limit_while_driving(se
     assert state_of(model, "DRIVE", "+") == "disabled"
     model.press(*find(model, "ELBOW", "PITCH"))
     assert state_of(model, "ELBOW", "PITCH") == "latched" and state_of(model, "SHLDR", "YAW") == "unlit"
-    assert samples(model) == {"rms_joint": m.RmsJointInput("rms_elbow_pitch", 0.0, "afd")}  # at rest: zeros
+    assert samples(model) == {"rms_joint": m.RmsJointInput("rms_elbow_pitch", 0.0, "afd", "onscreen")}  # at rest: zeros
     model.press(*find(model, "DRIVE", "+"))
-    assert samples(model)["rms_joint"] == m.RmsJointInput("rms_elbow_pitch", 0.03, "afd")
+    assert samples(model)["rms_joint"] == m.RmsJointInput("rms_elbow_pitch", 0.03, "afd", "onscreen")
     assert state_of(model, "DRIVE", "+") == "latched" and state_of(model, "DRIVE", "-") == "unlit"
     model.press(*find(model, "DRIVE", "-"))
     assert samples(model)["rms_joint"].rate == pytest.approx(-0.03)
@@ -230,7 +230,7 @@ def test_changing_the_joint_stops_the_drive(served) -> None:
     model.press(*find(model, "SHLDR", "PITCH"))  # the same joint again: keeps driving
     assert samples(model)["rms_joint"].rate == pytest.approx(-0.02)
     model.press(*find(model, "WRIST", "YAW"))
-    assert samples(model)["rms_joint"] == m.RmsJointInput("rms_wrist_yaw", 0.0, "afd")
+    assert samples(model)["rms_joint"] == m.RmsJointInput("rms_wrist_yaw", 0.0, "afd", "onscreen")
 
 
 def test_leaving_the_joint_drive_modes_stops_the_drive_and_the_stream(served) -> None:
@@ -279,8 +279,8 @@ def test_thc_and_rhc_stream_while_the_hc_arm_is_in_a_hand_controller_mode(served
     telemetry(model, left="cartesian", hc=m.HcState("rms", "tool", None, "coarse"))
     assert samples(model) == {}  # the hand controllers fly the RMS, which holds
     telemetry(model, left="cartesian", hc=m.HcState("fts_left", "tool", None, "coarse"))
-    assert samples(model) == {"thc": m.TranslationInput((0.0, 0.0, 0.0), "afd"),
-                              "rhc": m.RotationInput((0.0, 0.0, 0.0), "afd")}
+    assert samples(model) == {"thc": m.TranslationInput((0.0, 0.0, 0.0), "afd", "onscreen"),
+                              "rhc": m.RotationInput((0.0, 0.0, 0.0), "afd", "onscreen")}
     assert model.arms.gizmo.anchor == YAWED
     r = quat_to_matrix(YAWED[3:])
     model.arms.gizmo_grab()

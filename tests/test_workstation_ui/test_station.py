@@ -196,7 +196,7 @@ def test_the_hand_controller_gizmo_flies_an_fts_arm_and_springs_back(rig) -> Non
     assert state.hc.arm == "fts_left"
     anchor = state.poses["hc_frame"]
     assert gizmo.visible and np.allclose(gizmo.position, anchor[:3], atol=1e-6)
-    assert ("thc", {"v": [0.0, 0.0, 0.0], "station": "afd"}) in heard  # streaming at rest
+    assert ("thc", {"v": [0.0, 0.0, 0.0], "station": "afd", "source": "onscreen"}) in heard  # streaming at rest
     r = quat_to_matrix(anchor[3:])
     tool0 = np.array(state.poses["fts_left_tool"][:3])
     gizmo.position = np.array(anchor[:3]) + r @ (0.075, 0.0, 0.0)  # where the browser's drag put it
@@ -254,7 +254,7 @@ def test_the_rms_jnt_page_drives_one_rms_joint(rig) -> None:
     for _ in range(100):
         cycle(node, station, n=1)
     limit = next(j.rate_limit for j in station.model.info.joints if j.name == "rms_elbow_pitch")
-    assert ("rms_joint", {"joint": "rms_elbow_pitch", "rate": limit, "station": "afd"}) in heard
+    assert ("rms_joint", {"joint": "rms_elbow_pitch", "rate": limit, "station": "afd", "source": "onscreen"}) in heard
     assert float(w.q()[elbow]) - start > 0.2 * limit  # 2 s, ramping up over the RMS's 2 s ramp time
     assert press(bus, node, station, {"station": "afd", "row": 2, "col": 1})["ok"]  # STOP
-    assert heard[-1] == ("rms_joint", {"joint": "rms_elbow_pitch", "rate": 0.0, "station": "afd"})
+    assert heard[-1] == ("rms_joint", {"joint": "rms_elbow_pitch", "rate": 0.0, "station": "afd", "source": "onscreen"})

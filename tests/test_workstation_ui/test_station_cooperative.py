@@ -131,6 +131,6 @@ def test_inputs_keep_streaming_at_50_hz_while_the_refresh_thread_is_slow(pair, m
     assert len(times) >= 0.6 * 50 * 1.5, len(times)
     # The robot side holds an arm whose stream is quiet for 0.2 s; stay well inside that.
     assert max(b - a for a, b in zip(times, times[1:], strict=False)) < 0.15
-    assert all(p == {"v": [0.0, 0.0, 0.0], "station": "afd"} for _, p in heard)
+    assert all(p == {"v": [0.0, 0.0, 0.0], "station": "afd", "source": "onscreen"} for _, p in heard)
     assert not [a for a in afd.model.state.cw if a.id.startswith("input_stale")]
     assert node.rejected["input"] == 0

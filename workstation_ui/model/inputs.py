@@ -21,6 +21,11 @@ from server.protocol import messages as msg
 StreamSample = msg.MinimasterInput | msg.TranslationInput | msg.RotationInput | msg.RmsJointInput
 Snapshot = tuple[tuple[str, StreamSample], ...]
 
+ONSCREEN = "onscreen"
+"""The ``source`` of every sample the station's own controls stream (the mini-master sliders, the hand
+controller gizmo, the RMS joint drive): their full id is ``<station>/onscreen`` (docs/bus.md, "Input
+ownership"), so a device driver under the station's name is told apart from the screen."""
+
 INPUT_HZ = 50.0
 """How often the input thread streams (>= 20 Hz per docs/bus.md; 50 Hz leaves 10 periods inside the robot
 side's 0.2 s stale-input hold)."""

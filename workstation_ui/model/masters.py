@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from server.protocol import messages as msg
 from server.protocol.vocabulary import MASTER_DEVICES
+from workstation_ui.model.inputs import ONSCREEN
 
 
 @dataclass
@@ -39,4 +40,4 @@ class MiniMaster:
     def sample(self, station: str) -> msg.MinimasterInput:
         grip, self.grip = self.grip, None
         return msg.MinimasterInput(q=tuple(self.q), freeze=self.freeze, grip=grip,  # type: ignore[arg-type]
-                                   station=station)
+                                   station=station, source=ONSCREEN)

@@ -29,6 +29,7 @@ from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
 from workstation_ui.model.features.rms import RmsDrive
+from workstation_ui.model.features.sources import InputSources
 from workstation_ui.model.inputs import StreamSample
 from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfig
@@ -61,8 +62,9 @@ class StationModel:
         self.cameras = Cameras(core, config.camera_labels, config.monitors)
         self.lights = Lights(core)
         self.link = LinkDisplay(core)
-        self.arms = Arms(core, self.cameras, self.link)
-        self.rms = RmsDrive(core, self.arms, self.link)
+        self.sources = InputSources(core)
+        self.arms = Arms(core, self.cameras, self.link, self.sources)
+        self.rms = RmsDrive(core, self.arms, self.link, self.sources)
         self.pages = Pages(core, config.start_page, self.arms, self.rms)
         self.authority = Authority(core)
         self.procedures = Procedures(core, reviewer, config.procedure_labels)
@@ -70,8 +72,9 @@ class StationModel:
         self.cw = CautionAndWarning(core, config.annunciators, self.station_conditions)
         self.extra = tuple(make(core) for make in extra_features)
         # Telemetry reaches them in this order: the display filter first, so the others see what is shown.
-        self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.arms, self.rms,
-                                              self.authority, self.procedures, self.cw, self.backup, *self.extra)
+        self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.sources,
+                                              self.arms, self.rms, self.authority, self.procedures, self.cw,
+                                              self.backup, *self.extra)
         used = {sw.action.kind for page in config.pages.values() for sw in page.switches.values()}
         self.actions = LiveActions(self.features, used)
 
@@ -195,14 +198,15 @@ class StationModel:
     # --- what goes out ------------------------------------------------------------------------------------
 
     def stream_samples(self) -> tuple[tuple[str, StreamSample], ...]:
-        """Every input sample to stream now: mini-masters in teleop, then the rate inputs.
+        """Every input sample to stream now: mini-masters in teleop, then the rate inputs, of the devices this
+        screen drives (:meth:`InputSources.streams`: not while another source owns one or is selected).
 
         Nothing while the robot side would drop them (another station holds authority, or nobody does and
         it runs with ``--require-authority``): a second station streaming zeros must not be what flies the
         arm. Grips pressed meanwhile are dropped, not saved up to fire when authority comes back.
         """
         samples = (*self.arms.master_samples(), *self.input_samples())
-        return samples if self.core.authority().may_command else ()
+        return self.sources.filter(samples) if self.core.authority().may_command else ()
 
     def input_samples(self) -> list[tuple[str, InputSample]]:
         """(device, sample) of every rate input the station streams this refresh: ``thc`` and ``rhc`` while

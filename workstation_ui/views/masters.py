@@ -10,7 +10,8 @@ from workstation_ui.model.features.arms import Arms
 
 
 class MastersView:
-    """One folder per arm; the sliders follow the slave until the arm is in teleop, then drive it."""
+    """One folder per arm; the sliders follow the slave until the arm is in teleop and this screen drives its
+    master device, then drive it."""
 
     def __init__(self, server: viser.ViserServer, arms: Arms) -> None:
         self._arms = arms
@@ -45,11 +46,9 @@ class MastersView:
                     if name in limits:
                         slider.min, slider.max = limits[name]
             self._limits_applied = True
-        state = arms.core.state
-        modes = state.mode if state else {}
         for arm, sliders in self.sliders.items():
-            if modes.get(arm) == "teleop":
-                continue  # the operator drives the sliders now
+            if arms.master_live(arm):
+                continue  # the operator drives the sliders now (else they follow the slave)
             for slider, q in zip(sliders, arms.masters[arm].q, strict=True):
                 if abs(slider.value - q) > 1e-3:
                     slider.value = round(q, 3)

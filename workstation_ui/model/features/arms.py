@@ -13,7 +13,9 @@ from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
 from workstation_ui.model.features.cameras import Cameras
 from workstation_ui.model.features.link import LinkDisplay
+from workstation_ui.model.features.sources import InputSources
 from workstation_ui.model.hand_controllers import ZERO, HandControllerGizmo, Vec3
+from workstation_ui.model.inputs import ONSCREEN
 from workstation_ui.model.masters import MiniMaster
 from workstation_ui.model.panel_types import PanelFacts
 
@@ -29,14 +31,18 @@ class Arms(Feature):
         core: The station's shared core.
         cameras: The camera frame is the primary monitor's camera; the status line names it.
         link: RATE LIM scales every deflection.
+        sources: Which devices the on-screen controls stream; a control whose device another source drives
+            follows the arm. None: every device is this screen's (a station without ownership).
     """
 
     ACTIONS: ClassVar[tuple[type[Action[Arms]], ...]]
 
-    def __init__(self, core: StationCore, cameras: Cameras, link: LinkDisplay) -> None:
+    def __init__(self, core: StationCore, cameras: Cameras, link: LinkDisplay,
+                 sources: InputSources | None = None) -> None:
         self.core = core
         self.cameras = cameras
         self.link = link
+        self.sources = sources
         # Local hand-controller settings: shown only until the robot side reports its own (State.hc).
         self.frame = "body"
         self.rate_scale = "coarse"
@@ -48,10 +54,16 @@ class Arms(Feature):
     def on_state(self, last: msg.State | None, state: msg.State) -> None:
         for arm, master in self.masters.items():
             # A master starts where its slave is, and is re-synced whenever the arm is not in teleop, so
-            # entering teleop never trips the alignment guard by surprise.
-            if state.mode.get(arm) != "teleop":
+            # entering teleop never trips the alignment guard by surprise; likewise while another source drives
+            # it, so taking it back starts from where the arm is.
+            if not self.master_live(arm):
                 master.sync_to(state)
         self.gizmo.set_anchor(state.poses.get("hc_frame"), self.hc_active_arm())
+        if not self.gizmo_live():
+            self.gizmo.release()  # another source flies the arm: the gizmo sits at the hand-controller frame
+
+    def _streams(self, device: str) -> bool:
+        return self.sources is None or self.sources.streams(device)
 
     # --- modes ---------------------------------------------------------------------------------------------
 
@@ -102,12 +114,19 @@ class Arms(Feature):
         self.hc_arm = arm
         self.core.send("hand_controller", {"arm": arm})
 
+    def gizmo_live(self) -> bool:
+        """Whether the on-screen hand controller streams: THC or RHC is this screen's (:class:`InputSources`)."""
+        return self._streams("thc") or self._streams("rhc")
+
     def gizmo_grab(self) -> None:
-        self.gizmo.grab()
+        if self.gizmo_live():
+            self.gizmo.grab()
 
     def gizmo_drag(self, position: Sequence[float], wxyz: Sequence[float]) -> None:
-        """The operator holds the on-screen hand controller at this world pose."""
-        self.gizmo.drag(position, wxyz)
+        """The operator holds the on-screen hand controller at this world pose (ignored while another source
+        flies the arm: the gizmo stays at its anchor)."""
+        if self.gizmo_live():
+            self.gizmo.drag(position, wxyz)
 
     def gizmo_release(self) -> None:
         self.gizmo.release()
@@ -123,7 +142,8 @@ class Arms(Feature):
         if k != 1.0:
             v, w = _scaled(v, k), _scaled(w, k)
         sid = self.core.station_id
-        return [("thc", msg.TranslationInput(v, station=sid)), ("rhc", msg.RotationInput(w, station=sid))]
+        return [("thc", msg.TranslationInput(v, station=sid, source=ONSCREEN)),
+                ("rhc", msg.RotationInput(w, station=sid, source=ONSCREEN))]
 
     def hc_status(self) -> str:
         """One status line: the hand-controller arm, frame, scale, and whether they fly it now."""
@@ -145,6 +165,13 @@ class Arms(Feature):
         if grip not in GRIPS:
             raise ValueError(f"grip must be open or close, not {grip!r}")
         self.masters[arm].grip = grip
+
+    def master_live(self, arm: str) -> bool:
+        """Whether ``arm``'s on-screen master drives it: the arm is in teleop and the screen streams its
+        device; otherwise the master follows the slave."""
+        state = self.core.state
+        return (state is not None and state.mode.get(arm) == "teleop"
+                and self._streams(self.masters[arm].device))
 
     def master_samples(self) -> list[tuple[str, msg.MinimasterInput]]:
         """(device, sample) for every arm in teleop; takes a pending grip, so call once a refresh."""

@@ -13,7 +13,9 @@ from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
 from workstation_ui.model.features.arms import Arms
 from workstation_ui.model.features.link import LinkDisplay
+from workstation_ui.model.features.sources import InputSources
 from workstation_ui.model.hand_controllers import FlyToTarget
+from workstation_ui.model.inputs import ONSCREEN
 from workstation_ui.model.panel_types import PanelFacts
 
 DRIVES = {"+": 1, "-": -1, "0": 0}
@@ -27,14 +29,17 @@ class RmsDrive(Feature):
         core: The station's shared core.
         arms: The hand controllers' scale sets the drive rate (vernier is slower).
         link: RATE LIM scales the drive rate.
+        sources: Whether the screen streams ``rms_joint``; while another source drives it DRIVE is disabled.
+            None: always.
     """
 
     ACTIONS: ClassVar[tuple[type[Action[RmsDrive]], ...]]
 
-    def __init__(self, core: StationCore, arms: Arms, link: LinkDisplay) -> None:
+    def __init__(self, core: StationCore, arms: Arms, link: LinkDisplay, sources: InputSources | None = None) -> None:
         self.core = core
         self._arms = arms
         self._link = link
+        self._sources = sources
         self.rms_joint: str | None = None  # the RMS joint DRIVE moves
         self.rms_drive = 0  # -1, 0, +1
         self.fly_target: FlyToTarget | None = None
@@ -42,9 +47,11 @@ class RmsDrive(Feature):
 
     def on_state(self, last: msg.State | None, state: msg.State) -> None:
         rms = state.mode.get("rms")
-        if state.estop or rms not in JOINT_DRIVE_MODES or (last is not None and last.mode.get("rms") != rms):
+        if (state.estop or rms not in JOINT_DRIVE_MODES or (last is not None and last.mode.get("rms") != rms)
+                or not self._streams()):
             # Any RMS mode change stops the joint drive: direct and backup drive run at a fixed rate, so a
-            # drive carried over from single joint would move faster than the operator set it going.
+            # drive carried over from single joint would move faster than the operator set it going. Another
+            # source driving the joint stops it too: taking the device back must not resume a drive.
             self.rms_drive = 0
         if rms != FLY_TO_MODE:
             self.fly_target = None
@@ -53,6 +60,9 @@ class RmsDrive(Feature):
             # where the arm is rather than from some stale pose.
             self.fly_target = FlyToTarget.from_pose(state.poses["rms_end_effector"])
             self.fly_target_serial += 1
+
+    def _streams(self) -> bool:
+        return self._sources is None or self._sources.streams("rms_joint")
 
     def stop(self) -> None:
         """Stops the joint drive at once (E-STOP), not one telemetry sample later."""
@@ -88,7 +98,7 @@ class RmsDrive(Feature):
     def joint_drive_ready(self) -> bool:
         s = self.core.state
         return (s is not None and not s.estop and s.mode.get("rms") in JOINT_DRIVE_MODES
-                and self.rms_joint is not None and self.rms_joint_rate() is not None)
+                and self.rms_joint is not None and self.rms_joint_rate() is not None and self._streams())
 
     def joint_samples(self) -> list[tuple[str, msg.RmsJointInput]]:
         """``rms_joint`` while the RMS is driven joint by joint and a joint is selected: zero with stale
@@ -100,7 +110,8 @@ class RmsDrive(Feature):
         k = self._link.rate_limit_factor()
         live = self.core.link_ok()
         rate = float(self.rms_drive * full * k) if live and full is not None and self.rms_drive else 0.0
-        return [("rms_joint", msg.RmsJointInput(self.rms_joint, rate, station=self.core.station_id))]
+        return [("rms_joint", msg.RmsJointInput(self.rms_joint, rate, station=self.core.station_id,
+                                                  source=ONSCREEN))]
 
     # --- fly-to ------------------------------------------------------------------------------------------
 

@@ -1,0 +1,21 @@
+"""Who drives each input device (the control column's INPUT SOURCES folder): the model's readout, as markdown."""
+
+from __future__ import annotations
+
+import viser
+
+from workstation_ui.model.features.sources import InputSources
+
+
+class InputSourcesView:
+    """One row per input device: owner, rate, age, refusals, selection, and whether this screen streams it."""
+
+    def __init__(self, server: viser.ViserServer, sources: InputSources) -> None:
+        self._sources = sources
+        with server.gui.add_folder("Input sources"):
+            self.table = server.gui.add_markdown(sources.readout())
+
+    def refresh(self) -> None:
+        content = self._sources.readout()
+        if self.table.content != content:
+            self.table.content = content
