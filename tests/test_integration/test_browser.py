@@ -138,3 +138,40 @@ def image_difference(a: bytes, b: bytes) -> float:
     ia = np.asarray(Image.open(io.BytesIO(a)).convert("L"), dtype=float)
     ib = np.asarray(Image.open(io.BytesIO(b)).convert("L").resize(ia.shape[::-1]), dtype=float)
     return float(np.mean(np.abs(ia - ib)))
+
+
+def test_the_pos_ctl_page_shows_a_driver_on_the_bus_owning_the_thc(workstation, page, artifacts) -> None:
+    import threading
+
+    from server.protocol import codec
+    from server.protocol import messages as msg
+
+    _, client = workstation
+    client.cmd("mode", arm="fts_left", mode="cartesian")  # the station's gizmo streams thc and rhc now
+    face(page, 0, 2).click()
+    wait_page(page, "POS CTL")
+    owner = page.locator(".fts-input-sources tr", has_text="thc").first.locator("td").nth(1)
+    owner.wait_for(timeout=30000)
+    wait_for(lambda: owner.inner_text() == "afd/onscreen", 30.0, "the screen to own thc")
+    sample = codec.encode(msg.TranslationInput((0.0, 0.0, 0.0), station="afd", source="testdrv"))
+    stop = threading.Event()
+
+    def drive() -> None:  # a device driver under the station's name, at 50 Hz, from another session
+        while not stop.wait(0.02):
+            client.bus.put("fts/station/afd/input/thc", sample)
+
+    driver = threading.Thread(target=drive, name="testdrv", daemon=True)
+    driver.start()
+    try:
+        # The screen yields to the driver it hears; once it has been quiet for the stale time the robot side
+        # hands thc over, and the page shows who drives it.
+        wait_for(lambda: owner.inner_text() == "afd/testdrv", 30.0, "the page to show afd/testdrv owning thc")
+        state = client.wait_until(lambda s: s.inputs["thc"].source == "afd/testdrv", timeout=30.0)
+        assert state.inputs["rhc"].source == "afd/onscreen"  # per device: the gizmo keeps rhc
+        page.screenshot(path=str(artifacts / "input_sources_driver.png"))
+    finally:
+        stop.set()
+        driver.join()
+        client.cmd("mode", arm="fts_left", mode="hold")
+    face(page, 3, 4).click()
+    wait_page(page, "MAIN")

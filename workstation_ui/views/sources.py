@@ -13,9 +13,14 @@ class InputSourcesView:
     def __init__(self, server: viser.ViserServer, sources: InputSources) -> None:
         self._sources = sources
         with server.gui.add_folder("Input sources"):
-            self.table = server.gui.add_markdown(sources.readout())
+            self.table = server.gui.add_markdown(_wrapped(sources.readout()))
 
     def refresh(self) -> None:
-        content = self._sources.readout()
+        content = _wrapped(self._sources.readout())
         if self.table.content != content:
             self.table.content = content
+
+
+def _wrapped(markdown: str) -> str:
+    # A class to find the table by (tests, and a page script); the blank lines keep it markdown inside.
+    return f'<div class="fts-input-sources">\n\n{markdown}\n\n</div>'
