@@ -10,8 +10,9 @@ the robot side lets one source drive a device at a time:
   starts from the first-come rule again.
 - Otherwise the first eligible source to stream after the device was idle owns it until it goes quiet for the
   device's stale time (the same time after which the sim holds the arm, so ownership never outlives the
-  stream that flew the arm); a source already waiting takes over at 3/4 of it (:data:`HANDOVER_FRACTION`). Eligible: any source of the holder's station, or of any station while nobody
-  holds authority (unless authority is required).
+  stream that flew the arm); a source already waiting takes over at 3/4 of it (:data:`HANDOVER_FRACTION`).
+  Eligible: any source of the holder's station, or of any station while nobody holds authority (unless
+  authority is required).
 - An owner that lost eligibility (another station took authority) gives the device up to the first eligible
   sample.
 
