@@ -1,4 +1,9 @@
-"""``fts-client``: a headless command-line client of the bus (watch, info, cmd)."""
+"""``fts-client``: a headless command-line client of the bus (watch, info, cmd).
+
+The subcommands here need only the contract. Layers above it add theirs from outside as :class:`Subcommand`
+values passed to :func:`build_parser` and :func:`main` (``fts_workstation/client.py`` is the ``fts-client``
+entry point that does), so this module imports none of them.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +11,40 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from fnmatch import fnmatch
+from typing import TYPE_CHECKING
 
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.errors import BusTimeout, ProtocolError
 from server.protocol.keys import DEFAULT_PREFIX
+
+if TYPE_CHECKING:
+    from server.protocol.client import Client
+
+Runner = Callable[["Client"], int]
+"""The part of a subcommand that runs on the bus: gets the connected client, returns the exit code."""
+
+
+@dataclass(frozen=True)
+class Subcommand:
+    """A subcommand added from outside this module.
+
+    Attributes:
+        name: Its name on the command line.
+        help: One line for ``fts-client --help``.
+        configure: Adds its arguments to its subparser.
+        start: Called with the parsed arguments before any bus is opened: checks them and either finishes on its
+            own (returns the exit code: a listing, a usage error, which then needs no workstation) or returns
+            the :data:`Runner` to call with the connected client.
+    """
+
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    start: Callable[[argparse.Namespace], int | Runner]
 
 
 def format_state(state: msg.State, joint_glob: str = "*") -> str:
@@ -25,7 +58,7 @@ def format_state(state: msg.State, joint_glob: str = "*") -> str:
             f"mode[{modes}] cw[{cw}] {joints}").rstrip()
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(extra: Sequence[Subcommand] = ()) -> argparse.ArgumentParser:
     from server.protocol.zenoh_bus import add_zenoh_arguments
 
     parser = argparse.ArgumentParser(prog="fts-client", description=__doc__)
@@ -56,6 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--list", action="store_true", help="list the procedures and their steps")
     run.add_argument("--yes", action="store_true", help="confirm every confirmation point (scripts, tests)")
     run.add_argument("--max-seconds", type=float, default=600.0, help="give up (and abort) after this long")
+    for command in extra:
+        command.configure(sub.add_parser(command.name, help=command.help, description=command.help))
     return parser
 
 
@@ -69,17 +104,27 @@ def config_user(config: object) -> str | None:
     return user if isinstance(user, str) and user else None
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, extra: Sequence[Subcommand] = ()) -> int:
+    """Runs one ``fts-client`` command line; ``extra`` adds subcommands (see :class:`Subcommand`)."""
     from server.protocol.client import Client
     from server.protocol.zenoh_bus import ZenohBus, settings_from_args
 
-    args = build_parser().parse_args(argv)
+    args = build_parser(extra).parse_args(argv)
+    runner: Runner | None = None
+    for command in extra:
+        if args.command == command.name:
+            started = command.start(args)
+            if isinstance(started, int):
+                return started
+            runner = started
     settings = settings_from_args(args)
     if args.station is None and args.zenoh_config:
         args.station = config_user(settings.to_config())
     bus = ZenohBus(settings)
     try:
         with Client(bus=bus, prefix=args.prefix, station=args.station, timeout=args.timeout) as client:
+            if runner is not None:
+                return runner(client)
             if args.command == "replay":
                 from server.protocol.replay import load_recording, replay
 

@@ -1,0 +1,22 @@
+"""``fts-client``: the contract's own subcommands (``server/protocol/cli.py``) plus those of the layers above it.
+
+``server.protocol`` may not import the layers above it, so the entry point lives here, in the composition root.
+Adding a subcommand is one line in :data:`SUBCOMMANDS` (its :class:`~server.protocol.cli.Subcommand` lives with
+its layer: ``devices/cli.py`` for ``drive``).
+"""
+
+from __future__ import annotations
+
+from devices.cli import DRIVE
+from server.protocol import cli
+from server.protocol.cli import Subcommand
+
+SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE,)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli.main(argv, extra=SUBCOMMANDS)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
