@@ -89,7 +89,7 @@ def _drive(client: Client, mappings: list[Mapping], source: DeviceSource, args: 
 
     # The first state says the session reaches the robot side: samples put before that can be lost, and a
     # replayed file would start without it. No state: main's BusTimeout, exit 3.
-    client.wait_for_state(timeout=max(args.timeout, 10.0))
+    client.wait_for_state(timeout=args.timeout)
     station = client.sender
     say(f"drive: station {station}, {args.rate:g} Hz, mappings: {', '.join(m.name for m in mappings)}")
     outputs = ClientOutputs(client, say)

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("server", "workstation_ui", "procedures", "robots", "fts_workstation")
+PACKAGES = ("server", "workstation_ui", "procedures", "devices", "robots", "fts_workstation")
 """The first-party packages, lowest first; ``fts_workstation`` is the composition root above the rest."""
 
 CASES = [
@@ -33,6 +33,8 @@ CASES = [
     # Procedures drive the robot through the contract only, as an operator or a script does.
     ("procedures", ("zenoh", "viser", "mujoco", "mink", "server.sim", "server.bridge", "workstation_ui")),
     ("procedures.service", ("zenoh", "viser", "mujoco", "server.sim", "server.bridge", "workstation_ui")),
+    # A device driver is a client of the contract: it loads no sim, no station, and no Zenoh until connected.
+    ("devices.cli", ("zenoh", "viser", "mujoco", "mink", "server.sim", "server.bridge", "workstation_ui")),
 ]
 
 
@@ -80,7 +82,7 @@ class Rule:
     except_in: tuple[str, ...] = ()
 
 
-ABOVE_SERVER = ("workstation_ui", "procedures", "fts_workstation")
+ABOVE_SERVER = ("workstation_ui", "procedures", "devices", "fts_workstation")
 RULES = [
     Rule("robots", forbidden=("server", *ABOVE_SERVER), why="model data and a standard-library loader"),
     Rule("server", forbidden=ABOVE_SERVER, why="no package imports a layer above it"),
@@ -98,6 +100,11 @@ RULES = [
     Rule("procedures", first_party_only=("server.protocol", "server.threads"),
          forbidden=("mujoco", "mink", "zenoh", "viser"),
          why="procedures drive the robot through the contract only, as an operator or a script does"),
+    Rule("devices", first_party_only=("server.protocol", "server.threads"),
+         forbidden=("mujoco", "mink", "zenoh", "viser"),
+         why="device drivers reach the robot through the contract only, as any client does"),
+    Rule("", forbidden=("devices",), except_in=("devices", "fts_workstation"),
+         why="only the composition root (the fts-client entry point) imports the device drivers"),
     Rule("workstation_ui", forbidden=("fts_workstation", "server.app"),
          why="a station reaches the robot side through the bus only"),
     Rule("workstation_ui.model", forbidden=("server.sim", "server.bridge", "server.link", "procedures", "mujoco",
