@@ -215,6 +215,7 @@ class Driver:
         self.channels: dict[str, Channel] = {}
         self._next_scan: float | None = None
         self._told: dict[str, str] = {}
+        self._names: dict[str, str] = {}
         self._scanned = False
         self.lost = 0
 
@@ -241,17 +242,27 @@ class Driver:
     def rescan(self, now: float) -> None:
         """Opens every device present that a mapping is for and is not open yet."""
         self._scanned = True
-        for path in self.source.scan():
+        present = self.source.scan()
+        self._names = {p: n for p, n in self._names.items() if p in present}
+        for path in present:
             if path in self.channels:
                 continue
-            mapping = self.mapping_for(path, self.source.name(path))
-            if mapping is None:
+            name = self.source.name(path) or self._names.get(path)
+            mapping = self.mapping_for(path, name)
+            if mapping is None and name is not None:
                 continue
             try:
                 device = self.source.open(path)
             except DeviceError as exc:
-                self._tell(path, f"drive: {exc}")
+                if mapping is not None:
+                    self._tell(path, f"drive: {exc}")
                 continue
+            if mapping is None:  # no name without opening it (no sysfs, as in some containers)
+                self._names[path] = device.name
+                mapping = self.mapping_for(path, device.name)
+                if mapping is None:
+                    device.close()
+                    continue
             channel = Channel.open(device, mapping, self._source_for(mapping), now)
             if not channel.used:
                 device.close()

@@ -322,3 +322,19 @@ def test_vernier_toggles_from_the_scale_the_robot_side_reports() -> None:
         finally:
             outputs.close()
     assert robot.commands[0][1:] == ("hand_controller", {"scale": "coarse", "station": "afd"})
+
+
+def test_without_sysfs_a_device_is_opened_once_for_its_name() -> None:
+    class NoSysfs(FakeSource):
+        def name(self, path: str) -> str | None:
+            return None
+
+    keyboard = FakeDevice("/dev/input/event0", "AT Translated Set 2 keyboard", keys=("KEY_A",))
+    pad = gamepad()
+    source, clock = NoSysfs(keyboard, pad), Clock()
+    driver = Driver([load_mapping("gamepad")], source, Recorder(), clock=clock, say=lambda _: None)
+    for _ in range(3):
+        driver.step()
+        clock.t += 1.0
+    assert list(driver.channels) == [pad.path]
+    assert source.opened.count(keyboard.path) == 1 and keyboard.closed
