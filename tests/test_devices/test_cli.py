@@ -3,6 +3,7 @@ events file driving through the real runner on a MemoryBus."""
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -180,7 +181,17 @@ def test_a_replayed_file_drives_through_the_runner_and_ends_when_it_does(tmp_pat
     assert "mapping gamepad, source pad1" in out and "replayed to its end" in out
 
 
-def drive_cli_parser():  # noqa: ANN201 - argparse.ArgumentParser
+def drive_cli_parser() -> argparse.ArgumentParser:
     from server.protocol.cli import build_parser
 
     return build_parser((drive_cli.DRIVE,))
+
+
+def test_drive_is_added_from_outside_the_contracts_cli_which_keeps_its_own(capsys: pytest.CaptureFixture[str]) -> None:
+    from server.protocol import cli
+
+    with pytest.raises(SystemExit):
+        cli.build_parser().parse_args(["drive", "--list"])
+    assert "invalid choice: 'drive'" in capsys.readouterr().err
+    args = drive_cli_parser().parse_args(["--station", "afd", "drive", "--list"])
+    assert args.command == "drive" and args.station == "afd" and args.list

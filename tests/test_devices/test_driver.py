@@ -16,6 +16,7 @@ from server.protocol.bus import MemoryBus, Request, Sample
 from server.protocol.client import Client
 from server.protocol.keys import Keys
 from tests.test_devices.fakes import (
+    STICK,
     Clock,
     FakeDevice,
     FakeSource,
@@ -99,7 +100,7 @@ deadband = 0.0
 
 
 def test_of_several_deflected_rms_axes_the_largest_rate_is_sent_and_the_joint_is_kept_at_rest() -> None:
-    stick = FakeDevice("/dev/input/event3", "stick", {"ABS_X": gamepad()._abs[0], "ABS_Y": gamepad()._abs[1]})
+    stick = FakeDevice("/dev/input/event3", "stick", {"ABS_X": STICK, "ABS_Y": STICK})
     driver, _, out, _ = drive(stick, mapping=RMS, forced=["/dev/input/event3"])
     stick.push(abs_event("ABS_X", FULL), abs_event("ABS_Y", -FULL // 4))
     driver.step()
@@ -140,7 +141,7 @@ BTN_THUMB2 = "grip.right.open"
 
 
 def test_a_minimaster_mapping_sends_freeze_and_grip_in_its_samples() -> None:
-    stick = FakeDevice("/dev/input/event4", "stick", {"ABS_X": gamepad()._abs[0]},
+    stick = FakeDevice("/dev/input/event4", "stick", {"ABS_X": STICK},
                        keys=("BTN_TRIGGER", "BTN_THUMB", "BTN_THUMB2"))
     driver, _, out, _ = drive(stick, mapping=MASTER, forced=["/dev/input/event4"])
     stick.push(abs_event("ABS_X", FULL), key_event("BTN_TRIGGER", 1), key_event("BTN_THUMB", 1))

@@ -88,3 +88,13 @@ def test_a_missing_file_names_it_and_the_shipped_ones(tmp_path: Path) -> None:
 def test_grip_names_an_arm_by_side_or_by_name() -> None:
     mapping = parse_mapping(AXIS + '[buttons]\nBTN_SOUTH = "grip.fts_right.close"\nBTN_EAST = "grip.left.open"\n')
     assert [b.action.text for b in mapping.buttons] == ["grip.right.close", "grip.left.open"]
+
+
+def test_the_mapping_examples_in_docs_devices_md_load() -> None:
+    import re
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "devices.md").read_text()
+    blocks = re.findall(r"```toml\n(.*?)```", text, re.DOTALL)
+    assert blocks
+    for block in blocks:
+        assert parse_mapping(block, "docs/devices.md").axes
