@@ -61,7 +61,7 @@ def format_state(state: msg.State, joint_glob: str = "*") -> str:
 def build_parser(extra: Sequence[Subcommand] = ()) -> argparse.ArgumentParser:
     from server.protocol.zenoh_bus import add_zenoh_arguments
 
-    parser = argparse.ArgumentParser(prog="fts-client", description=__doc__)
+    parser = argparse.ArgumentParser(prog="fts-client", description=(__doc__ or "").split("\n\n")[0])
     parser.add_argument("--prefix", default=DEFAULT_PREFIX)
     parser.add_argument("--station", default=None,
                         help="station to speak as: commands and inputs go on its keys (fts/station/<id>/...); "
