@@ -43,6 +43,11 @@ DEFAULT_RATE_HZ = 50.0
 Sample = msg.TranslationInput | msg.RotationInput | msg.MinimasterInput | msg.RmsJointInput
 
 
+RATE_DEVICES = ("thc", "rhc", "rms_joint")
+"""Devices streamed only once deflected (:attr:`Channel.engaged`); a mini-master is an absolute position, so
+it streams from the moment its device is present."""
+
+
 class Outputs(Protocol):
     """Where the driver's samples and commands go (:class:`ClientOutputs` on a bus)."""
 
@@ -89,6 +94,12 @@ class Channel:
     grips: dict[str, str] = field(default_factory=dict)
     rms_joint: str | None = None
     centred_by_stale: bool = False
+    engaged: set[str] = field(default_factory=set)
+    """The rate devices (``thc``, ``rhc``, ``rms_joint``) this device has deflected since it was opened: only
+    those are streamed. The robot side gives a device to the first source that streams it, and a station's
+    screen yields to a driver it hears, so a gamepad plugged in and left alone must claim nothing; once used,
+    a device streams (zeros when centred) until it is unplugged, so letting go holds the arm instead of
+    lighting INPUT STALE."""
 
     @classmethod
     def open(cls, device: InputDeviceLike, mapping: Mapping, source: str, now: float) -> Channel:
@@ -163,6 +174,10 @@ class Channel:
         out: list[tuple[str, Sample]] = []
         for device in self.mapping.devices:
             per = values.get(device, {})
+            if device in RATE_DEVICES and device not in self.engaged:
+                if not any(per.values()):
+                    continue
+                self.engaged.add(device)
             if device in ("thc", "rhc"):
                 vec = tuple(shaping.clip(per.get(i, 0.0)) for i in range(3))
                 sample: Sample = (msg.TranslationInput(v=vec, source=self.source) if device == "thc"  # type: ignore[arg-type]

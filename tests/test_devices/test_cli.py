@@ -173,7 +173,8 @@ def test_a_replayed_file_drives_through_the_runner_and_ends_when_it_does(tmp_pat
         assert runner(client) == 0
     rates = [p["rate"] for k, p in robot.inputs if k == "fts/station/afd/input/rms_joint"]
     assert {p["source"] for _, p in robot.inputs} == {"pad1"}
-    assert 0.04 in rates and rates[0] == 0.0 and rates[-1] == 0.0, "zeros, D-pad left (+0.04 rad/s), zeros"
+    assert 0.04 in rates and rates[0] == 0.04 and rates[-1] == 0.0, "from the first deflection: D-pad left " \
+        "(+0.04 rad/s), then zeros"
     assert len(rates) >= 10, "it streams at 50 Hz while the device is present, not only on changes"
     assert [(verb, body) for _, verb, body in robot.commands] == [("pdp_press", {"row": 3, "col": 0,
                                                                                 "station": "afd"})]

@@ -39,13 +39,22 @@ def drive(*devices: FakeDevice, mapping: str = "gamepad", **kw: Any) -> tuple[Dr
     return driver, source, out, clock
 
 
-def test_a_centred_gamepad_streams_zeros_on_every_device_it_drives() -> None:
-    driver, _, out, _ = drive(gamepad())
+def test_an_untouched_gamepad_claims_nothing_and_a_used_device_streams_its_zeros_too() -> None:
+    pad = gamepad()
+    driver, _, out, clock = drive(pad)
+    for _ in range(5):
+        driver.step()
+        clock.t += 0.02
+    assert out.take() == {}, "plugged in and left alone, it must not take a device from the screen"
+    pad.push(abs_event("ABS_Y", -FULL))
     driver.step()
-    sent = out.take()
-    assert set(sent) == {"thc", "rhc", "rms_joint"}
-    assert sent["thc"].v == (0.0, 0.0, 0.0) and sent["rhc"].w == (0.0, 0.0, 0.0)
-    assert sent["rms_joint"].rate == 0.0 and sent["thc"].source == "gamepad"
+    assert set(out.take()) == {"thc"}, "only the device whose axis moved"
+    pad.push(abs_event("ABS_Y", 0))
+    for _ in range(3):
+        clock.t += 0.02
+        driver.step()
+        sent = out.take()
+        assert set(sent) == {"thc"} and sent["thc"].v == (0.0, 0.0, 0.0) and sent["thc"].source == "gamepad"
 
 
 def test_a_held_stick_keeps_flying_though_evdev_reports_only_the_change() -> None:
@@ -177,8 +186,7 @@ def test_an_unplugged_device_stops_its_streams_at_once_and_resumes_when_it_comes
     source.plug(back)
     clock.t += 0.1
     driver.step()  # the rescan is due once a second
-    sent = out.take()
-    assert sent["thc"].v == (0.0, 0.0, 0.0) and sent["thc"].source == "gamepad"
+    assert pad.path in driver.channels and out.take() == {}, "reopened; it claims the device again once used"
     back.push(abs_event("ABS_Y", -FULL))
     driver.step()
     assert out.take()["thc"].v[0] > 0.99
@@ -210,6 +218,9 @@ def test_devices_are_matched_by_name_and_several_run_at_once_each_its_own_source
     source, out, clock = FakeSource(keyboard, *pads, mouse), Recorder(), Clock()
     driver = Driver([load_mapping("spacemouse"), load_mapping("gamepad")], source, out, clock=clock,
                     say=lambda _: None)
+    for device in (*pads, mouse):
+        device.push(rel_event("REL_X", 350) if device is mouse else abs_event("ABS_Y", -FULL))
+    pads[0].push(abs_event("ABS_HAT0X", 1))
     driver.step()
     assert "/dev/input/event0" not in source.opened, "a device no mapping names is not even opened"
     assert {p: c.source for p, c in driver.channels.items()} == {
@@ -230,6 +241,7 @@ def test_an_unreadable_device_is_reported_once_and_opened_when_it_becomes_readab
     assert [line for line in lines if "permission denied" in line] == [f"drive: {pad.path}: permission denied; "
                                                                        "add your user to the 'input' group"]
     source.unreadable.clear()
+    pad.push(abs_event("ABS_Y", -FULL))
     driver.step()
     assert pad.path in driver.channels and out.take()
 
@@ -284,12 +296,13 @@ def test_on_a_bus_samples_go_on_the_stations_input_keys_and_buttons_send_their_c
         pad = gamepad()
         driver = Driver([load_mapping("gamepad")], FakeSource(pad), outputs, clock=Clock(), say=lines.append)
         try:
-            pad.push(abs_event("ABS_HAT0X", 1))  # D-pad right: shoulder yaw at -0.04 rad/s
+            pad.push(abs_event("ABS_HAT0X", 1), abs_event("ABS_Y", -FULL))  # D-pad right: shoulder yaw -0.04
             driver.step()
             heard = dict(robot.inputs)
             assert heard["fts/station/afd/input/rms_joint"] == {
                 "joint": "rms_shoulder_yaw", "rate": -0.04, "station": "afd", "source": "gamepad"}
-            assert heard["fts/station/afd/input/thc"]["v"] == [0.0, 0.0, 0.0]
+            assert heard["fts/station/afd/input/thc"]["v"][0] == pytest.approx(1.0, abs=1e-3)
+            assert "fts/station/afd/input/rhc" not in heard, "the right stick was not touched: rhc not claimed"
             for button in ("BTN_SOUTH", "BTN_WEST", "BTN_TR", "BTN_SELECT", "BTN_MODE"):
                 pad.push(key_event(button, 1), key_event(button, 0))
                 driver.step()
