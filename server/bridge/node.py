@@ -311,8 +311,11 @@ class SimNode:
             _log.exception("input on %s failed", key)
 
     def _log_owner_changes(self) -> None:
+        # Only takes are logged: a take names the source that drove the device before and why it stopped, and a
+        # device merely left idle (an arm taken out of teleop, a station cut off) is no command anybody gave.
         for change in self.inputs.take_changes():
-            self._log_owner_change(change)
+            if change.owner is not None:
+                self._log_owner_change(change)
 
     def _log_owner_change(self, change: OwnerChange) -> None:
         self._log_event("input_owner", None, {"device": change.device, "from": change.previous,
