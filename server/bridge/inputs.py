@@ -89,10 +89,13 @@ class OwnerChange:
 
 @dataclass
 class _Rate:
+    """A source's samples per second: counted over windows of :data:`RATE_WINDOW_S`, the estimate kept current
+    at each sample (the state asks for it at 60 Hz, samples come at 50 Hz: the work goes where it is cheaper)."""
+
     last: float
     window_start: float
     count: int = 0
-    rate_hz: float = 0.0
+    current: float = 0.0
     measured: bool = False
 
     def add(self, n: int, now: float) -> None:
@@ -100,16 +103,13 @@ class _Rate:
         self.count += n
         elapsed = now - self.window_start
         if elapsed >= RATE_WINDOW_S:
-            self.rate_hz, self.measured = self.count / elapsed, True
+            self.current, self.measured = self.count / elapsed, True
             self.window_start, self.count = now, 0
+        elif not self.measured:
+            self.current = self.count / elapsed if elapsed >= 0.25 else 0.0
 
     def value(self, now: float) -> float:
-        if now - self.last > RATE_WINDOW_S:
-            return 0.0
-        if self.measured:
-            return self.rate_hz
-        elapsed = now - self.window_start
-        return self.count / elapsed if elapsed >= 0.25 else 0.0
+        return 0.0 if now - self.last > RATE_WINDOW_S else self.current
 
 
 @dataclass
@@ -151,17 +151,25 @@ class DeviceOwner:
         self.owner = owner
         return change
 
-    def status(self, now: float) -> dict[str, object]:
+    def forget(self, now: float) -> None:
+        """Drops the rate statistics of sources not heard for :data:`FORGET_AFTER_S` (their refusals stay)."""
         for name in [s for s, r in self.rates.items() if now - r.last > FORGET_AFTER_S and s != self.owner]:
             del self.rates[name]
+
+    def status(self, now: float) -> dict[str, object]:
+        # Built at the state rate on the loop thread, so plain (no rounding: JSON carries the floats as they
+        # are) and shared for an idle device.
         if not self.rates and self.selected is None and not self.refused:
-            return _IDLE  # most devices most of the time: built at the state rate on the loop thread
-        owner = self.owner
-        rate = self.rates.get(owner) if owner is not None else None
-        return {"source": owner, "rate_hz": round(rate.value(now), 1) if rate else 0.0,
-                "age_s": round(now - rate.last, 3) if rate else None, "selected": self.selected,
-                "heard": {s: round(r.value(now), 1) for s, r in self.rates.items() if now - r.last <= HEARD_WITHIN_S},
-                "refused": dict(self.refused)}
+            return _IDLE
+        owner, rate_hz, age_s = self.owner, 0.0, None
+        heard = {}
+        for name, rate in self.rates.items():
+            if now - rate.last <= HEARD_WITHIN_S:
+                heard[name] = rate.current
+            if name == owner:
+                rate_hz, age_s = rate.value(now), now - rate.last
+        return {"source": owner, "rate_hz": rate_hz, "age_s": age_s, "selected": self.selected, "heard": heard,
+                "refused": dict(self.refused) if self.refused else {}}
 
 
 @dataclass(frozen=True)
@@ -171,6 +179,11 @@ class Verdict:
     apply: bool
     refusal: Refusal | None = None
     change: OwnerChange | None = None
+
+
+_APPLY = Verdict(True)
+_REFUSED: dict[Refusal, Verdict] = {r: Verdict(False, r) for r in
+                                    ("no_authority", "not_selected", "not_owner", "too_many_sources")}
 
 
 class InputOwnership:
@@ -184,6 +197,7 @@ class InputOwnership:
     def __init__(self, stale_after_s: Mapping[str, float], may_input: Callable[[str], bool]) -> None:
         self.devices = {device: DeviceOwner(device, s) for device, s in stale_after_s.items()}
         self._may_input = may_input
+        self._next_forget = 0.0
         self.changes: list[OwnerChange] = []
         """Every hand-over since the caller last took them (:meth:`take_changes`), for the command log."""
 
@@ -203,20 +217,22 @@ class InputOwnership:
             KeyError: For a device this ownership does not know (the node checks devices first).
         """
         dev = self.devices[device]
-        if not dev.heard(source, n, now):
+        rate = dev.rates.get(source)
+        if rate is not None:
+            rate.add(n, now)
+        elif not dev.heard(source, n, now):
             dev.refuse(source, n)
-            return Verdict(False, "too_many_sources")
+            return _REFUSED["too_many_sources"]
         if dev.selected is not None:
             if source != dev.selected:
                 dev.refuse(source, n)
-                return Verdict(False, "not_selected")
-            change = self._give(dev, source, "selected") if dev.owner != source else None
-            return Verdict(True, None, change)
+                return _REFUSED["not_selected"]
+            return Verdict(True, None, self._give(dev, source, "selected")) if dev.owner != source else _APPLY
         if not self._may_input(station):
             dev.refuse(source, n)
-            return Verdict(False, "no_authority")
+            return _REFUSED["no_authority"]
         if dev.owner == source:
-            return Verdict(True)
+            return _APPLY  # every sample of a driving source but the first: no allocation on this path
         if dev.owner is None:
             return Verdict(True, None, self._give(dev, source, "idle"))
         if dev.quiet(now, HANDOVER_FRACTION):
@@ -224,11 +240,17 @@ class InputOwnership:
         if not self._may_input(station_of_source(dev.owner)):
             return Verdict(True, None, self._give(dev, source, "authority"))
         dev.refuse(source, n)
-        return Verdict(False, "not_owner")
+        return _REFUSED["not_owner"]
 
     def expire(self, now: float) -> list[OwnerChange]:
-        """Releases every device whose owner went quiet (call once a tick, after the samples)."""
-        return [self._give(dev, None, "quiet") for dev in self.devices.values() if dev.quiet(now)]
+        """Releases every device whose owner went quiet (call once a tick, after the samples), and once a second
+        forgets sources long silent."""
+        if now >= self._next_forget:
+            self._next_forget = now + 1.0
+            for dev in self.devices.values():
+                dev.forget(now)
+        return [self._give(dev, None, "quiet") for dev in self.devices.values()
+                if dev.owner is not None and now - dev.rates[dev.owner].last > dev.stale_after_s]
 
     def select(self, source: str | None, devices: tuple[str, ...] = ()) -> list[OwnerChange]:
         """Makes ``source`` (a full id, or None for first come) the only one that drives ``devices`` (all when

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import msgspec
 
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
-from server.bridge.inputs import InputOwnership, OwnerChange, source_id
+from server.bridge.inputs import InputOwnership, OwnerChange
 from server.bridge.intake import CommandIntake, IntakeLimits, key_station
 from server.bridge.mapping import encode_state, info_message, stamp, state_message
 from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, execute, lookup, station_of
@@ -259,48 +259,67 @@ class SimNode:
             verb = self.keys.verb_of(key)
             self._log_v1_refusal(key, verb, payload)
         now = self._monotonic()
+        sim_now = self.loop.sim_time  # once a drain: every sample of this tick arrived by now
+        offer = self.inputs.offer
         seen: set[str] = set()
         for key, (route, payloads, (arrived,)) in inputs.items():
-            assert route.station is not None  # _on_input keeps only v2 input keys
+            station = route.station
+            assert station is not None  # _on_input keeps only v2 input keys
             device = route.name
             kind = msg.INPUTS.get(device)
             if kind is None:
                 self.rejected["input_unknown_device"] += 1
                 continue
-            if route.station not in seen:  # once a drain per station: the same moment for all its samples
-                self.authority.seen(route.station, now)
-                seen.add(route.station)
-            newest: dict[str, list] = {}  # source -> [its newest sample, how many]
-            for payload in payloads:
-                try:
-                    sample = codec.decode(kind, payload)
-                except ProtocolError as exc:
-                    self.rejected["input"] += 1
-                    _log.info("refused input on %s: %s", key, exc)
+            if station not in seen:  # once a drain per station: the same moment for all its samples
+                self.authority.seen(station, now)
+                seen.add(station)
+            if len(payloads) == 1:  # one sample of the key this tick: the usual case, no grouping
+                sample = self._decode_input(key, kind, payloads[0], station)
+                if sample is None:
                     continue
-                claimed = sample.station
-                if claimed is not None and claimed != route.station:
-                    # Another station's name on this station's stream: an impersonation, never applied.
-                    self.rejected["input_station_mismatch"] += 1
-                    _log.info("refused input on %s: station %r in the payload is not the sender", key, claimed)
-                    continue
-                entry = newest.setdefault(sample.source, [sample, 0])
-                entry[0] = sample
-                entry[1] += 1
-            if newest and arrived > len(payloads):
-                entry[1] += arrived - len(payloads)  # samples not kept: counted to the newest sample's source
-            for source, (sample, n) in newest.items():
-                self._apply_input(key, device, route.station, source, sample, n)
-        self.inputs.expire(self.loop.sim_time)  # owners gone quiet; logged with the other changes
+                picked: list[tuple[str, msg.InputSample, int]] = [(sample.source, sample, arrived)]
+            else:
+                newest: dict[str, list] = {}  # source -> [its newest sample, how many]
+                entry: list = []
+                for payload in payloads:
+                    sample = self._decode_input(key, kind, payload, station)
+                    if sample is None:
+                        continue
+                    entry = newest.setdefault(sample.source, [sample, 0])
+                    entry[0] = sample
+                    entry[1] += 1
+                if newest and arrived > len(payloads):
+                    entry[1] += arrived - len(payloads)  # samples not kept: counted to the newest one's source
+                picked = [(source, sample, n) for source, (sample, n) in newest.items()]
+            for source, sample, n in picked:
+                verdict = offer(device, station, f"{station}/{source}", n, sim_now)
+                if verdict.apply:
+                    self._apply_input(key, device, sample, verdict.change)
+                else:
+                    self.rejected[f"input_{verdict.refusal}"] += n
+        self.inputs.expire(sim_now)  # owners gone quiet; logged with the other changes
 
-    def _apply_input(self, key: str, device: str, station: str, source: str, sample: object, n: int) -> None:
-        """Applies one source's newest sample of ``device`` if that source drives it (:mod:`.inputs`)."""
-        verdict = self.inputs.offer(device, station, source_id(station, source), n, self.loop.sim_time)
-        if not verdict.apply:
-            self.rejected[f"input_{verdict.refusal}"] += n
-            return
+    def _decode_input(self, key: str, kind: type, payload: bytes, station: str) -> msg.InputSample | None:
+        """One payload as its sample, or None (counted and logged) if it is malformed or names another station."""
         try:
-            if verdict.change is not None and verdict.change.rebase and device in _MASTER_ARM:
+            sample = codec.decode(kind, payload)
+        except ProtocolError as exc:
+            self.rejected["input"] += 1
+            _log.info("refused input on %s: %s", key, exc)
+            return None
+        claimed = sample.station
+        if claimed is not None and claimed != station:
+            # Another station's name on this station's stream: an impersonation, never applied.
+            self.rejected["input_station_mismatch"] += 1
+            _log.info("refused input on %s: station %r in the payload is not the sender", key, claimed)
+            return None
+        return sample
+
+    def _apply_input(self, key: str, device: str, sample: msg.InputSample, change: OwnerChange | None) -> None:
+        """Applies a sample of the source that drives ``device`` (:mod:`.inputs`); ``change``: the hand-over
+        this sample made, if it made one."""
+        try:
+            if change is not None and change.rebase and device in _MASTER_ARM:
                 self.loop.rebase_master(_MASTER_ARM[device])  # bumpless: the new master re-indexes (WH-26)
             INPUT_APPLY[device](self.loop, sample)
         except (ProtocolError, SimError) as exc:

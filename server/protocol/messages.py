@@ -748,6 +748,9 @@ class PdpPressReply(Message):
     page: str
 
 
+InputSample = MinimasterInput | TranslationInput | RotationInput | RmsJointInput
+"""Any input device's sample (each has ``station`` and ``source``)."""
+
 INPUTS: dict[str, type] = {
     "minimaster/left": MinimasterInput,
     "minimaster/right": MinimasterInput,

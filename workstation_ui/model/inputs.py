@@ -18,7 +18,7 @@ import msgspec
 
 from server.protocol import messages as msg
 
-StreamSample = msg.MinimasterInput | msg.TranslationInput | msg.RotationInput | msg.RmsJointInput
+StreamSample = msg.InputSample
 Snapshot = tuple[tuple[str, StreamSample], ...]
 
 ONSCREEN = "onscreen"
