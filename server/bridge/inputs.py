@@ -198,6 +198,8 @@ class InputOwnership:
         self.devices = {device: DeviceOwner(device, s) for device, s in stale_after_s.items()}
         self._may_input = may_input
         self._next_forget = 0.0
+        self.owned = 0
+        """How many devices have an owner: with none, :meth:`expire` has nothing to look at."""
         self.changes: list[OwnerChange] = []
         """Every hand-over since the caller last took them (:meth:`take_changes`), for the command log."""
 
@@ -206,6 +208,7 @@ class InputOwnership:
         return changes
 
     def _give(self, dev: DeviceOwner, owner: str | None, reason: ChangeReason) -> OwnerChange:
+        self.owned += (owner is not None) - (dev.owner is not None)
         change = dev.give(owner, reason)
         self.changes.append(change)
         return change
@@ -245,6 +248,8 @@ class InputOwnership:
     def expire(self, now: float) -> list[OwnerChange]:
         """Releases every device whose owner went quiet (call once a tick, after the samples), and once a second
         forgets sources long silent."""
+        if not self.owned and now < self._next_forget:
+            return []
         if now >= self._next_forget:
             self._next_forget = now + 1.0
             for dev in self.devices.values():

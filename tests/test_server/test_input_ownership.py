@@ -63,6 +63,7 @@ def test_expire_releases_a_quiet_owner_and_the_next_source_rebases_against_it() 
     assert own.expire(0.1) == []
     [released] = own.expire(STALE + 0.05)
     assert released.owner is None and released.previous == "afd/onscreen" and own.owner("minimaster/left") is None
+    assert own.owned == 0  # the count expire's fast path trusts
     took = own.offer("minimaster/left", "afd", "afd/gamepad", 1, 1.0)
     assert took.change is not None and took.change.reason == "idle" and took.change.rebase
     back = ownership()
