@@ -19,6 +19,7 @@ VALID: dict[str, dict[str, Any]] = {
     "mode": {"arm": "fts_left", "mode": "cartesian"},
     "hand_controller": {"arm": "fts_right", "frame": "tool", "camera": "fts_head", "scale": "vernier"},
     "input_source": {"source": "afd/spacemouse", "devices": ["thc", "rhc"]},
+    "shaping": {"shaper": "zvd", "freq_hz": 0.5, "auto": False, "zeta": 0.02, "option": "joint"},
     "fly_to": {"position": [-8.0, 0.0, 1.0], "quat": [1.0, 0.0, 0.0, 0.0]},
     "authority": {"station": "afd", "action": "request"},
     "link": {"delay_up_s": 0.5, "delay_down_s": 0.5, "jitter_s": 0.0, "loss": 0.0, "video_bps": 0.0},

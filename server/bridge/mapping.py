@@ -48,6 +48,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         grasped=dict(state.grasped),
         latched=dict(state.latched),
         procedure=msg.ProcedureStatus(**procedure) if procedure else None,  # type: ignore[arg-type]
+        shaping=msg.ShapingState(**state.shaping) if state.shaping else None,  # type: ignore[arg-type]
         inputs={device: msg.InputStatus(**status) for device, status in (inputs or {}).items()},  # type: ignore[arg-type]
         poses=state.poses,  # type: ignore[arg-type]  # tuples of 7 floats, fresh from each snapshot
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]

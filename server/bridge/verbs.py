@@ -15,6 +15,7 @@ schemas and the docs/bus.md table. Neither the node nor the predictor changes.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 import time
 from collections.abc import Callable, Mapping
@@ -320,6 +321,16 @@ def _mode(ctx: VerbContext, cmd: msg.SetMode) -> msg.ModeReply:
 def _hand_controller(ctx: VerbContext, cmd: msg.HandController) -> msg.HandControllerReply:
     hc = ctx.loop.set_hand_controller(cmd.arm, cmd.frame, cmd.camera, cmd.scale)
     return msg.HandControllerReply(hc.arm, hc.frame, hc.camera, hc.scale)  # type: ignore[arg-type]
+
+
+@handler("shaping")
+def _shaping(ctx: VerbContext, cmd: msg.ShapingCommand) -> msg.ShapingState:
+    for name in ("freq_hz", "zeta"):
+        value = getattr(cmd, name)
+        if value is not None and not math.isfinite(value):
+            raise ProtocolError(f"{name} must be finite, got {value!r}")
+    state = ctx.loop.set_shaping(cmd.shaper, cmd.freq_hz, cmd.auto, cmd.zeta, cmd.option)
+    return codec.from_data(msg.ShapingState, state)
 
 
 @handler("input_source")

@@ -115,9 +115,40 @@ class State(Message):
     """Where each ORU is latched (``receptacle_target``, ``stow_target``) or null while held or floating."""
     procedure: ProcedureStatus | None = None
     """The procedure being run (or the last one), as the procedure service reports it."""
+    shaping: ShapingState | None = None
+    """The RMS's command shaping (``shaping`` sets it; seed SS-01..SS-10)."""
     inputs: dict[str, InputStatus] = msgspec.field(default_factory=dict)
     """Who drives each input device (``minimaster/left``, ``thc``, ...): one source at a time (docs/bus.md,
     "Input ownership")."""
+
+
+class ShapingState(Message):
+    """``State.shaping`` and the ``shaping`` reply: ``shaper`` (``off``, ``zv``, ``zvd``, ``ei``, ``digital``),
+    ``auto`` (the frequency follows the configuration's first-mode estimate), ``freq_hz`` the frequency the
+    sequence is designed for, ``zeta`` its design damping, ``option`` where a Cartesian command is shaped
+    (``joint``: the joint rates after resolution; ``cartesian``: the command before it; seed SS-10),
+    ``duration_s`` how long the sequence delays a move's end, ``impulses`` how many it has."""
+
+    shaper: str
+    auto: bool
+    freq_hz: float
+    zeta: float
+    option: str
+    duration_s: float = 0.0
+    impulses: Int = 0
+
+
+class ShapingCommand(Message):
+    """``shaping``: any subset of the RMS's command shaping; ``auto: true`` makes the frequency follow the
+    configuration (``freq_hz`` sets it instead). Refused while the RMS moves (a new sequence mid-move would
+    break the cancellation). Direct and backup drive are never shaped."""
+
+    shaper: Literal["off", "zv", "zvd", "ei", "digital"] | None = None
+    freq_hz: float | None = None
+    auto: bool | None = None
+    zeta: float | None = None
+    option: Literal["joint", "cartesian"] | None = None
+    station: str | None = None
 
 
 class InputStatus(Message, gc=False):

@@ -180,6 +180,13 @@ register(VerbSpec(
     effect='`{"ok": true, "arm", "frame", "camera", "scale"}` (the whole setting); moves nothing, so it is '
            'accepted during an emergency stop. `frame: "camera"` needs a camera (the viewing camera)'))
 register(VerbSpec(
+    "shaping", msg.ShapingCommand, msg.ShapingState, predicted=True,
+    payload='`{"shaper"?: "off"\\|"zv"\\|"zvd"\\|"ei"\\|"digital", "freq_hz"?: HZ, "auto"?: true, "zeta"?, '
+            '"option"?: "joint"\\|"cartesian"}`',
+    effect='`{"ok": true, "shaper", "auto", "freq_hz", "zeta", "option", "duration_s", "impulses"}`; RMS command '
+           'shaping (seed SS-01..SS-10): one sequence on all joints; refused while the RMS moves; direct and '
+           'backup drive are never shaped'))
+register(VerbSpec(
     "input_source", msg.InputSourceCommand, msg.InputSourceReply,
     payload='`{"source": "STATION/SOURCE"\\|null, "devices"?: [DEVICE, ...]}` (devices default all)',
     effect='`{"ok": true, "selected": {DEVICE: SOURCE\\|null}}`; only that source drives those devices (null: the '

@@ -19,6 +19,7 @@ from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MOD
 from server.sim.rate_modes import RESOLVED_MODES, FlyTo, HcSettings, RateModes
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import BRAKE_LATCH_RATE, Servos
+from server.sim.shaping import ShapingSettings
 from server.sim.teleop import ArmTeleop, TeleopConfig
 from server.sim.world import World
 
@@ -58,6 +59,8 @@ class SimState:
     grasped: dict[str, str | None] = field(default_factory=dict)
     """What each FTS hand holds."""
     latched: dict[str, str | None] = field(default_factory=dict)
+    shaping: dict[str, object] = field(default_factory=dict)
+    """The RMS's command shaping: shaper, auto, freq_hz, zeta, option, duration_s, impulses."""
     """Where each ORU is latched (a latch site) or None while it floats or is held."""
 
 
@@ -382,6 +385,32 @@ class SimLoop:
             idx = self._arm_joints[arm]
             self.servos.target[idx] = self._stow_q[idx]
 
+    def set_shaping(self, shaper: str | None = None, freq_hz: float | None = None, auto: bool | None = None,
+                    zeta: float | None = None, option: str | None = None) -> dict[str, object]:
+        """Chooses the RMS's command shaping (seed SS-01..SS-10): the shaper, its frequency (or ``auto``), the
+        design damping and where a Cartesian command is shaped (``joint`` or ``cartesian``, SS-10). Any subset;
+        returns the whole setting. Only while the RMS is at rest: a new sequence mid-move would break the
+        convolution that cancels the vibration (and jump the commanded rates).
+
+        Raises:
+            OutOfRangeError: For a bad choice, or while the RMS is moving or shaping a command.
+        """
+        current = self.rate_modes.shaping.settings
+        if freq_hz is not None and auto:
+            raise OutOfRangeError("give freq_hz or auto: true, not both")
+        settings = ShapingSettings(
+            shaper if shaper is not None else current.shaper,
+            None if auto else (freq_hz if freq_hz is not None else current.freq_hz),
+            zeta if zeta is not None else current.zeta, option if option is not None else current.option)
+        rms = self.rate_modes.rms_index
+        if not self.rate_modes.shaping.settled or np.any(np.abs(self.servos.setpoint_rate[rms]) > 1e-9):
+            raise OutOfRangeError("the RMS is moving: change shaping with the arm at rest")
+        try:
+            self.rate_modes.shaping.configure(settings)
+        except ValueError as exc:
+            raise OutOfRangeError(str(exc)) from None
+        return self.rate_modes.shaping.state()
+
     def set_hand_controller(self, arm: str | None = None, frame: str | None = None, camera: str | None = None,
                             scale: str | None = None) -> HcSettings:
         """Chooses the arm the hand controllers fly, the FTS rate frame (and its camera), coarse or vernier.
@@ -550,6 +579,7 @@ class SimLoop:
             ptz=self.cameras.actual_deg(), light_levels=self.lights.levels(), hc=self.rate_modes.hc_state(),
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
+            shaping=self.rate_modes.shaping.state(),
         )
 
 
@@ -578,6 +608,7 @@ class Capture(NamedTuple):
     goals: dict[str, dict[str, object]]
     grasped: dict[str, str | None]
     latched: dict[str, str | None]
+    shaping: dict[str, object]
 
     def state(self) -> SimState:
         """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
@@ -603,6 +634,7 @@ class Capture(NamedTuple):
             sim_time=self.sim_time, joint_names=loop._joint_names, q=q, qd=qd, modes=self.modes,
             estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
             poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
+            shaping=self.shaping,
         )
 
 

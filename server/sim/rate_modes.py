@@ -50,6 +50,7 @@ from server.sim.modes import (  # noqa: F401  (HC_MODES, JOINT_DRIVE_MODES re-ex
 )
 from server.sim.safety import Caution
 from server.sim.servo import Servos
+from server.sim.shaping import DEFAULT_FREQ_HZ, CommandShaping
 from server.sim.world import World
 
 RESOLVED_MODES = {"fts_left": ("cartesian", "auto"), "fts_right": ("cartesian", "auto"),
@@ -167,6 +168,14 @@ class RateModes:
         self.payload_mass = float(w.model.body_subtreemass[bid])
         factor = min(1.0, self.payload_momentum / (self.payload_mass * self.rms.max_linear))
         self.loaded_rates = (self.rms.max_linear * factor, self.rms.max_angular * factor)
+        # Command shaping of the RMS (seed SS-01..SS-10): one sequence on all six joints, at its servo period.
+        self.first_mode_estimate_hz = DEFAULT_FREQ_HZ
+        """The configuration's first-mode estimate that AUTO designs for (a mode table will set it)."""
+        self.shaping = CommandShaping(w.controls["spar_srms"].primitive_period_s, len(RMS_JOINTS),
+                                      lambda: self.first_mode_estimate_hz)
+        self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
+        """The RMS setpoints the unshaped joint rates would have reached (option ``joint``): what the resolver
+        plans from, so the shaped drive stays open loop, as the DRS shaped its straight-line joint paths."""
 
     # --- configuration and inputs (validated before anything changes) -----------------------------------
 
@@ -292,6 +301,9 @@ class RateModes:
                 self.hc = HcSettings(arm, self.hc.frame, self.hc.camera, self.hc.scale)
         if mode in JOINT_DRIVE_MODES:
             self.servos.setpoint_rate[self.rms_index] = 0.0
+        if arm == "rms":
+            self.shaping.reset()
+            self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
 
     # --- per period ----------------------------------------------------------------------------------------
 
@@ -388,8 +400,13 @@ class RateModes:
         w = trapezoid_speed(angle, w_max, accel[1] * w_max / rates[1], period)
         return np.concatenate([dp / max(dist, 1e-12) * v, dr / max(angle, 1e-12) * w])
 
+    def _shaped(self, arm: str) -> bool:
+        return arm == "rms" and self.shaping.active
+
     def _resolve(self, arm: str, mode: str, period: float, now: float) -> None:
-        if self.resolvers[arm].settled and mode != GOAL_MODES[arm] and self.hc.arm != arm:
+        shaped = self._shaped(arm)
+        if self.resolvers[arm].settled and mode != GOAL_MODES[arm] and self.hc.arm != arm \
+                and (not shaped or self.shaping.settled):
             return  # held, settled and flown by nobody: nothing below can move it (see the settled check)
         config = self.rms if arm == "rms" else self.fts
         rates, ramp = self._rates(arm, mode)
@@ -411,20 +428,35 @@ class RateModes:
             twist = self._hc_twist(arm, mode, now, config, rates)
         resolver = self.resolvers[arm]
         moving_goal = goal is not None and goal.status in ("flying", "settling")
-        if resolver.settled and not moving_goal and not twist.any():
+        joint_shaped = shaped and self.shaping.settings.option == "joint"
+        if shaped and not joint_shaped:
+            twist = self.shaping.step(twist)  # SS-10 (b): the Cartesian command, before resolution
+        if resolver.settled and not moving_goal and not twist.any() and (not shaped or self.shaping.settled):
             # An arm holding still (the one the hand controllers do not fly, or a flown one at rest): the solve
             # would return the same zero rates from the same setpoints, and the drive would change nothing.
             return
         lead = (max(2.0 * rates[0] * period, 0.002), max(2.0 * rates[1] * period, math.radians(0.2)))
         idx = resolver.index
         rate_limit = self.servos.rate_limit[idx]
-        result = resolver.step(self.world.data.qpos, self.servos.setpoint, twist, period, rates, accel,
-                               rate_limit, lead)
+        setpoints = self.servos.setpoint
+        if joint_shaped:
+            setpoints = setpoints.copy()
+            setpoints[idx] = self._rms_unshaped
+        result = resolver.step(self.world.data.qpos, setpoints, twist, period, rates, accel, rate_limit, lead)
         resolver.settled = (result.ok and not twist.any() and not resolver.twist_world.any()
                             and float(np.max(np.abs(result.qdot))) <= SETTLED_RATE)
         self.status[arm] = ArmStatus(result.sigma_min, not result.ok, result.scaled > 1.0)
         saturated = np.abs(result.qdot) >= 0.999 * rate_limit if result.scaled > 1.0 else None
-        self.servos.drive(idx, result.qdot, period, accel_limited=False, saturated=saturated)
+        qdot = result.qdot
+        if joint_shaped:
+            # SS-10 (a): plan on the unshaped path, drive the shaped rates (a convex mix of past ones, so inside
+            # the rate limits); both paths end at the same place once the sequence has run out.
+            self._rms_unshaped = np.clip(self._rms_unshaped + qdot * period, self.world.lower[idx],
+                                         self.world.upper[idx])
+            qdot = self.shaping.step(qdot)
+            if self.shaping.settled and not qdot.any():
+                self._rms_unshaped = self.servos.setpoint[idx].copy()  # at rest: one path again
+        self.servos.drive(idx, qdot, period, accel_limited=False, saturated=saturated)
         if goal is not None and goal.status in ("flying", "settling"):
             tol = FLY_TO_TOLERANCE if arm == "rms" else TOOL_TOLERANCE
             r_now, p_now = self._site_pose_physics(resolver.point_site or self.point_site(arm, mode))
@@ -438,6 +470,9 @@ class RateModes:
             elif now - goal.best_at > STALL_S and goal.best_at > -math.inf:
                 goal.status = "stalled"
                 resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
+                if arm == "rms":
+                    self.shaping.reset()
+                    self._rms_unshaped = self.servos.setpoint[idx].copy()
 
     def _site_pose_physics(self, site: str) -> tuple[np.ndarray, np.ndarray]:
         sid = self.world.model.site(site).id
@@ -455,6 +490,8 @@ class RateModes:
                 limit = self.servos.rate_limit_unloaded[self.rms_index[i]]
                 rate = math.copysign(fraction * limit, rate) if abs(rate) > 1e-9 else 0.0
             rates[i] = rate
+        if mode == "single_joint" and self.shaping.active:
+            rates = self.shaping.step(rates)  # direct and backup drive bypass the computer: never shaped (ES-03)
         self.servos.drive(self.rms_index, rates, period, accel_limited=mode == "single_joint")
 
     # --- reporting ----------------------------------------------------------------------------------------

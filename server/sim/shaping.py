@@ -22,12 +22,16 @@ the linear program of :func:`digital_robust`); no sim state.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 RMS_SERVO_PERIOD_S = 0.08
 """The RMS servo period (seed SS-06): impulses of a digital sequence fall on multiples of it."""
+DEFAULT_FREQ_HZ = 0.57
+"""The first-mode estimate AUTO designs for until a mode table is loaded (assumption: the seed's 22-sample
+sequence at 0.08 s implies a design mode near 0.57 Hz, DIGEST SS-07; the frequency itself is not in the seed)."""
 EI_VTOL = 0.05
 """Residual allowed at the design frequency by :func:`ei`: the seed's "settled" level (SS-02, 5 %)."""
 
@@ -192,9 +196,13 @@ def digital_robust(freq_hz: float, zeta: float = 0.0, period_s: float = RMS_SERV
     if not period_s > 0:
         raise ValueError(f"period must be > 0, got {period_s!r}")
     best = None
-    # The shortest feasible length is searched upward: a ZVD spans one damped period, so start below that.
+    # The shortest feasible length is searched upward. With non-negative amplitudes no sequence is shorter
+    # than about one damped period (a ZVD's span: measured, the shortest is that period rounded up to the
+    # grid), so the search starts just below it and takes a few 2 ms solves; negative amplitudes can be
+    # shorter, so that search starts at half the period.
     _, wd = _omega(freq_hz, zeta)
-    start = max(3, int(2.0 * math.pi / float(wd) / period_s * 0.5))
+    periods = 2.0 * math.pi / float(wd) / period_s
+    start = max(2, int(periods * 0.5) if allow_negative else int(periods) - 2)
     for n in range(start, max_samples + 1):
         found = _digital_lp(n, freq_hz, zeta, period_s, limit, allow_negative)
         if found is not None:
@@ -242,3 +250,148 @@ class ShapedCommand:
     def settled(self) -> bool:
         """Whether the whole history holds one value (the output has caught up with the command)."""
         return bool(np.all(self._history == self._history[self._head]))
+
+
+# --- the RMS's command shaping at run time ------------------------------------------------------------------
+
+SHAPERS = ("off", "zv", "zvd", "ei", "digital")
+"""What the SHAPING page offers (issue 15): none, the two closed forms, extra-insensitive, the seed's digital."""
+OPTIONS = ("joint", "cartesian")
+"""Where a resolved (Cartesian) command is shaped (SS-10): ``joint``, the joint rates after resolution (a,
+what the DRS used: the best vibration reduction), or ``cartesian``, the Cartesian command before it (b:
+straighter paths)."""
+
+
+@dataclass(frozen=True)
+class ShapingSettings:
+    """The operator's choice: which shaper, at which frequency (None: AUTO, from the configuration), the
+    design damping and the SS-10 option."""
+
+    shaper: str = "off"
+    freq_hz: float | None = None
+    zeta: float = 0.02
+    option: str = "joint"
+
+
+def design(shaper: str, freq_hz: float, zeta: float, period_s: float) -> Shaper:
+    """The impulse sequence ``shaper`` names, designed for ``freq_hz`` and ``zeta`` at ``period_s``.
+
+    Raises:
+        ValueError: For an unknown shaper or a bad frequency or damping.
+    """
+    if shaper == "zv":
+        return zv(freq_hz, zeta)
+    if shaper == "zvd":
+        return zvd(freq_hz, zeta)
+    if shaper == "ei":
+        return ei(freq_hz, zeta)
+    if shaper == "digital":
+        return digital_robust(freq_hz, zeta, period_s).shaper
+    raise ValueError(f"unknown shaper {shaper!r}; shapers: {', '.join(SHAPERS)}")
+
+
+class CommandShaping:
+    """The RMS's command shaping: one sequence on every joint (SS-09), run at the servo period.
+
+    The rate modes hand it each period's command (single-joint rates, resolved joint rates, or the Cartesian
+    twist) and drive with what :meth:`step` returns. With AUTO the design follows the configuration's
+    first-mode estimate, but a new design is only taken while the command is at rest (the history one value):
+    changing the sequence mid-move would break the convolution that cancels the vibration.
+
+    Args:
+        period_s: The servo period the sequence's impulses fall on (0.08 s, SS-06).
+        channels: How many values each command has.
+        estimate_hz: The configuration's first-mode estimate, for AUTO.
+        settings: The starting choice.
+    """
+
+    AUTO_STEP_HZ = 0.01
+    """AUTO designs at frequencies rounded to this (a new LP for every 1e-6 Hz of drift would be waste)."""
+
+    def __init__(self, period_s: float, channels: int, estimate_hz: Callable[[], float],
+                 settings: ShapingSettings | None = None) -> None:
+        self.period_s = period_s
+        self.channels = channels
+        self.estimate_hz = estimate_hz
+        self.settings = ShapingSettings()
+        self.filter: ShapedCommand | None = None
+        self._designs: dict[tuple[str, float, float], Shaper] = {}
+        self._state: dict[str, object] | None = None
+        self._state_of: ShapedCommand | None = None
+        self.configure(settings or ShapingSettings())
+
+    @property
+    def active(self) -> bool:
+        return self.filter is not None
+
+    def design_freq_hz(self) -> float:
+        """The frequency the sequence is designed for now (the set one, or the AUTO estimate)."""
+        if self.settings.freq_hz is not None:
+            return self.settings.freq_hz
+        return round(self.estimate_hz() / self.AUTO_STEP_HZ) * self.AUTO_STEP_HZ
+
+    def configure(self, settings: ShapingSettings) -> ShapingSettings:
+        """Takes a new choice, designing its sequence first, so a refused one changes nothing.
+
+        Raises:
+            ValueError: For an unknown shaper or option, a bad frequency or damping.
+        """
+        if settings.shaper not in SHAPERS:
+            raise ValueError(f"unknown shaper {settings.shaper!r}; shapers: {', '.join(SHAPERS)}")
+        if settings.option not in OPTIONS:
+            raise ValueError(f"unknown option {settings.option!r}; options: {', '.join(OPTIONS)}")
+        if not (math.isfinite(settings.zeta) and 0.0 <= settings.zeta < 0.5):
+            raise ValueError(f"zeta must be in [0, 0.5), got {settings.zeta!r}")
+        if settings.freq_hz is not None and not (math.isfinite(settings.freq_hz) and 0.01 <= settings.freq_hz <= 5.0):
+            raise ValueError(f"freq_hz must be in [0.01, 5] Hz or null for AUTO, got {settings.freq_hz!r}")
+        old = self.settings
+        self.settings = settings
+        try:
+            self.filter = self._build() if settings.shaper != "off" else None
+        except ValueError:
+            self.settings = old
+            raise
+        self._state = None
+        return settings
+
+    def _build(self) -> ShapedCommand:
+        key = (self.settings.shaper, self.design_freq_hz(), self.settings.zeta)
+        shaper = self._designs.get(key)
+        if shaper is None:
+            shaper = self._designs[key] = design(key[0], key[1], key[2], self.period_s)
+        return ShapedCommand(shaper, self.period_s, self.channels)
+
+    def reset(self) -> None:
+        """A new mode or a stop: the shaper starts from rest (nothing of the last command is replayed)."""
+        if self.filter is not None:
+            if self.settings.freq_hz is None:
+                self.filter = self._build()
+            self.filter.reset(0.0)
+
+    def step(self, command: np.ndarray) -> np.ndarray:
+        """This period's shaped command (the command itself with shaping off)."""
+        f = self.filter
+        if f is None:
+            return command
+        if self.settings.freq_hz is None and f.settled and not np.any(command) \
+                and abs(self.design_freq_hz() - f.shaper.freq_hz) > 0.5 * self.AUTO_STEP_HZ:
+            self.filter = f = self._build()  # AUTO at rest: the configuration moved, so does the design
+        return f.step(command)
+
+    @property
+    def settled(self) -> bool:
+        """Whether nothing of an earlier command is still coming out (always, with shaping off)."""
+        return self.filter is None or self.filter.settled
+
+    def state(self) -> dict[str, object]:
+        """``fts/state`` ``shaping``: the choice, the frequency designed for, the sequence's length (a fresh
+        dict; the state is built at 60 Hz, so it is made when the design changes, not at every call)."""
+        f = self.filter
+        if self._state is None or self._state_of is not f:
+            s = self.settings
+            self._state_of = f
+            self._state = {"shaper": s.shaper, "auto": s.freq_hz is None,
+                           "freq_hz": f.shaper.freq_hz if f is not None else self.design_freq_hz(), "zeta": s.zeta,
+                           "option": s.option, "duration_s": f.shaper.duration_s if f is not None else 0.0,
+                           "impulses": len(f.shaper.amplitudes) if f is not None else 0}
+        return dict(self._state)

@@ -112,7 +112,7 @@ def test_state_wire_format_matches_the_contract() -> None:
     data = json.loads(codec.encode(SAMPLES[2]))
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
                          "lights", "discretes", "hc", "poses", "fly_to",
-                         "authority_pending", "link", "goals", "grasped", "latched", "procedure", "inputs"}
+                         "authority_pending", "link", "goals", "grasped", "latched", "procedure", "shaping", "inputs"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

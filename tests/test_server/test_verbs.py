@@ -65,6 +65,7 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
         ("discretes", {"discretes": {"direct_drive_enable": True}}),
         ("hand_controller", {"arm": "fts_right"}),
         ("input_source", {"source": "afd/spacemouse", "devices": ["thc", "rhc"]}),
+        ("shaping", {"shaper": "zvd", "freq_hz": 0.5, "zeta": 0.02, "option": "joint"}),
         ("link", {"delay_up_s": 0.5}),
         ("mode", {"arm": "rms", "mode": "auto_sequence", "station": "afd"}),
         ("fly_to", {"position": [ee[0], ee[1], ee[2] + 0.3], "quat": list(ee[3:]), "station": "afd"}),
