@@ -14,10 +14,11 @@ from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
 from workstation_ui.model.features.rms import RmsDrive
+from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
 
 FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, InputSources, Arms, RmsDrive, Authority, LinkDisplay,
-                                       Procedures, CautionAndWarning, BackupSwitches)
+                                       Procedures, CautionAndWarning, BackupSwitches, Shaping)
 """Every feature model of a station, in the order they follow telemetry."""
 
 REGISTRY = ActionRegistry(FEATURES)

@@ -29,6 +29,7 @@ from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
 from workstation_ui.model.features.rms import RmsDrive
+from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
 from workstation_ui.model.inputs import StreamSample
 from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config
@@ -69,12 +70,13 @@ class StationModel:
         self.authority = Authority(core)
         self.procedures = Procedures(core, reviewer, config.procedure_labels)
         self.backup = BackupSwitches(core, config.backup_switches)
+        self.shaping = Shaping(core)
         self.cw = CautionAndWarning(core, config.annunciators, self.station_conditions)
         self.extra = tuple(make(core) for make in extra_features)
         # Telemetry reaches them in this order: the display filter first, so the others see what is shown.
         self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.sources,
                                               self.arms, self.rms, self.authority, self.procedures, self.cw,
-                                              self.backup, *self.extra)
+                                              self.backup, self.shaping, *self.extra)
         used = {sw.action.kind for page in config.pages.values() for sw in page.switches.values()}
         self.actions = LiveActions(self.features, used)
 
