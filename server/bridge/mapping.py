@@ -49,6 +49,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         latched=dict(state.latched),
         procedure=msg.ProcedureStatus(**procedure) if procedure else None,  # type: ignore[arg-type]
         shaping=msg.ShapingState(**state.shaping) if state.shaping else None,  # type: ignore[arg-type]
+        rms_tip=msg.RmsTip(**state.rms_tip) if state.rms_tip else None,  # type: ignore[arg-type]
         inputs={device: msg.InputStatus(**status) for device, status in (inputs or {}).items()},  # type: ignore[arg-type]
         poses=state.poses,  # type: ignore[arg-type]  # tuples of 7 floats, fresh from each snapshot
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
@@ -73,6 +74,12 @@ def _finite(state: msg.State, snap: SimState) -> bool:
         total += state.authority_pending.expires_in_s
     if state.procedure is not None:
         total += state.procedure.progress
+    if state.shaping is not None:
+        total += state.shaping.freq_hz + state.shaping.zeta + state.shaping.duration_s
+    if state.rms_tip is not None:
+        total += sum(state.rms_tip.deflection) + state.rms_tip.vibration_m
+    for status in state.inputs.values():
+        total += status.rate_hz + (status.age_s or 0.0) + sum(status.heard.values())
     return math.isfinite(total)
 
 

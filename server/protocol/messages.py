@@ -117,9 +117,22 @@ class State(Message):
     """The procedure being run (or the last one), as the procedure service reports it."""
     shaping: ShapingState | None = None
     """The RMS's command shaping (``shaping`` sets it; seed SS-01..SS-10)."""
+    rms_tip: RmsTip | None = None
+    """The RMS tip's deflection from its rigid kinematics and its vibration amplitude."""
     inputs: dict[str, InputStatus] = msgspec.field(default_factory=dict)
     """Who drives each input device (``minimaster/left``, ``thc``, ...): one source at a time (docs/bus.md,
     "Input ownership")."""
+
+
+class RmsTip(Message):
+    """``State.rms_tip``: where the flexible booms put the RMS tip against the rigid arm at the same joint
+    angles (``deflection``, world axes, m, and its size ``deflection_m``), and ``vibration_m``, the largest
+    distance of that deflection from its mean over the last 2 s (the ringing a move leaves; RMS OSCILLATION
+    lights above 1 cm with the arm commanded still for 1 s). Zero on a rigid model."""
+
+    deflection: tuple[float, float, float]
+    deflection_m: float
+    vibration_m: float
 
 
 class ShapingState(Message):

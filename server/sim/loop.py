@@ -13,6 +13,7 @@ import numpy as np
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.cartesian import CartesianConfig
 from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfRangeError, UnknownNameError
+from server.sim.flex import TipVibration
 from server.sim.grasp import Grasping
 from server.sim.lights import LightBank
 from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES, ORUS, POSE_SITES
@@ -61,6 +62,8 @@ class SimState:
     latched: dict[str, str | None] = field(default_factory=dict)
     shaping: dict[str, object] = field(default_factory=dict)
     """The RMS's command shaping: shaper, auto, freq_hz, zeta, option, duration_s, impulses."""
+    rms_tip: dict[str, object] = field(default_factory=dict)
+    """The RMS tip's deflection from the rigid kinematics and its vibration amplitude (server/sim/flex.py)."""
     """Where each ORU is latched (a latch site) or None while it floats or is held."""
 
 
@@ -110,6 +113,7 @@ class SimLoop:
         )
         self.grasping = Grasping(self.world)
         self.rate_modes.contact_force = self.grasping.contact_force
+        self.tip = TipVibration(self.world, period_s=self._period_s["rms"])
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
         self._joint_names = tuple(j.name for j in self.world.joints)
@@ -175,6 +179,10 @@ class SimLoop:
                         if driven is not None:
                             skips.append(driven)  # an FTS gripper still follows its position target
                     next_due[group] += self._period_steps[group]
+                if "rms" in due_groups:
+                    moving = (not self.rate_modes.shaping.settled
+                              or bool(np.any(self.servos.setpoint_rate[self.rate_modes.rms_index])))
+                    self.tip.update(self.world.data, moving, self.sim_time)
                 for period, (groups, skips) in positional.items():
                     # One call for all of them (the FTS's arms and head share 25 ms): most of a call's cost is
                     # per call, not per joint.
@@ -568,6 +576,7 @@ class SimLoop:
             if self.modes[arm] == "teleop":
                 cautions += teleop.cautions()
         cautions += self.rate_modes.cautions(self.modes, self.sim_time)
+        cautions += self.tip.cautions()
         d = self.world.data
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
         return Capture(
@@ -579,7 +588,7 @@ class SimLoop:
             ptz=self.cameras.actual_deg(), light_levels=self.lights.levels(), hc=self.rate_modes.hc_state(),
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
-            shaping=self.rate_modes.shaping.state(),
+            shaping=self.rate_modes.shaping.state(), rms_tip=self.tip.state(),
         )
 
 
@@ -609,6 +618,7 @@ class Capture(NamedTuple):
     grasped: dict[str, str | None]
     latched: dict[str, str | None]
     shaping: dict[str, object]
+    rms_tip: dict[str, object]
 
     def state(self) -> SimState:
         """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
@@ -634,7 +644,7 @@ class Capture(NamedTuple):
             sim_time=self.sim_time, joint_names=loop._joint_names, q=q, qd=qd, modes=self.modes,
             estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
             poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
-            shaping=self.shaping,
+            shaping=self.shaping, rms_tip=self.rms_tip,
         )
 
 

@@ -25,6 +25,7 @@ SAMPLES = [
     m.JointTarget(joint="rms_elbow_pitch", q=-0.5, station="afd"),
     m.MinimasterInput(q=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6), freeze=True, grip="close"),
     m.TranslationInput(v=(0.1, 0.0, -1.0), source="spacemouse"),
+    m.RmsTip(deflection=(0.01, -0.002, 0.03), deflection_m=0.0317, vibration_m=0.012),
     m.InputStatus(source="afd/onscreen", rate_hz=50.0, age_s=0.01, selected=None,
                   heard={"afd/onscreen": 50.0, "ops/replay": 30.0}, refused={"ops/replay": 120}),
     m.RotationInput(w=(0.0, 0.5, 0.0), station="afd"),
@@ -112,7 +113,8 @@ def test_state_wire_format_matches_the_contract() -> None:
     data = json.loads(codec.encode(SAMPLES[2]))
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
                          "lights", "discretes", "hc", "poses", "fly_to",
-                         "authority_pending", "link", "goals", "grasped", "latched", "procedure", "shaping", "inputs"}
+                         "authority_pending", "link", "goals", "grasped", "latched", "procedure", "shaping", "rms_tip",
+                         "inputs"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

@@ -1,0 +1,98 @@
+"""The RMS tip's deflection from its rigid kinematics and the vibration left after a move (issue 15; seed
+SS-04, SS-08): what ``fts/state`` ``rms_tip`` reports and what lights RMS OSCILLATION.
+
+The flexible booms are passive hinges inside the RMS's chain (``robots/spar_srms``: every ``rms_`` hinge that
+is not one of the six actuated joints). The tip's deflection is, to first order in their small angles,
+``sum_j theta_j axis_j x (tip - anchor_j)`` in world axes: where the tip is against where the rigid arm at the
+same joint angles would put it, from what the physics step already computed (no second kinematics pass).
+A model without passive RMS hinges (the rigid arm) reports zero and never lights the caution.
+
+The vibration amplitude is the largest distance of the deflection from its mean over the last
+:data:`WINDOW_S`, sampled once per RMS servo period; RMS OSCILLATION lights when it stays above
+``threshold_m`` while the arm has been commanded still for :data:`QUIET_S` (motion itself deflects the
+booms: only ringing after the move is a caution).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import mujoco
+import numpy as np
+
+from server.sim.safety import Caution
+from server.sim.world import World
+
+WINDOW_S = 2.0
+"""Long enough to hold several periods of the first mode (0.3-1 Hz unloaded; lower loaded)."""
+QUIET_S = 1.0
+"""How long the arm must have been commanded still before ringing counts as RMS OSCILLATION (assumption)."""
+THRESHOLD_M = 0.01
+"""Tip vibration amplitude that lights RMS OSCILLATION: 1 cm (assumption; the seed's tip accuracy is 2 in,
+TR-07, so a quarter of it)."""
+
+
+class TipVibration:
+    """Measures the RMS tip's deflection and vibration once per servo period; pure (the loop feeds it).
+
+    Args:
+        world: The world.
+        tip_site: The site whose deflection is measured.
+        period_s: How often :meth:`update` is called.
+        threshold_m: See :data:`THRESHOLD_M`.
+    """
+
+    def __init__(self, world: World, tip_site: str = "rms_end_effector", period_s: float = 0.08,
+                 threshold_m: float = THRESHOLD_M) -> None:
+        m = world.model
+        actuated = set(world.joint_index)
+        self.joint_ids = np.array([j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+                                   and m.joint(j).name.startswith("rms_") and m.joint(j).name not in actuated],
+                                  dtype=int)
+        self._qpos_adr = m.jnt_qposadr[self.joint_ids]
+        self._tip = m.site(tip_site).id
+        self.threshold_m = threshold_m
+        self._samples: deque[np.ndarray] = deque(maxlen=max(2, int(round(WINDOW_S / period_s))))
+        self.deflection = np.zeros(3)
+        self.amplitude = 0.0
+        self._state: dict[str, object] = {"deflection": (0.0, 0.0, 0.0), "deflection_m": 0.0, "vibration_m": 0.0}
+        self._still_since: float | None = None
+        self._now = 0.0
+
+    @property
+    def flexible(self) -> bool:
+        return len(self.joint_ids) > 0
+
+    def update(self, data: mujoco.MjData, moving: bool, now: float) -> None:
+        """One sample: the deflection now, the window's amplitude, and whether the arm is commanded still."""
+        self._now = now
+        if moving:
+            self._still_since = None
+        elif self._still_since is None:
+            self._still_since = now
+        if not self.flexible:
+            return
+        theta = data.qpos[self._qpos_adr]
+        lever = data.site_xpos[self._tip] - data.xanchor[self.joint_ids]
+        self.deflection = theta @ np.cross(data.xaxis[self.joint_ids], lever)
+        self._samples.append(self.deflection.copy())
+        window = np.array(self._samples)
+        self.amplitude = float(np.max(np.linalg.norm(window - window.mean(axis=0), axis=1)))
+        d = self.deflection.tolist()
+        self._state = {"deflection": (d[0], d[1], d[2]), "deflection_m": float(np.linalg.norm(self.deflection)),
+                       "vibration_m": self.amplitude}
+
+    def ringing(self) -> bool:
+        """Whether the tip rings above the threshold with the arm commanded still for :data:`QUIET_S`."""
+        return (self._still_since is not None and self._now - self._still_since >= QUIET_S
+                and self.amplitude > self.threshold_m)
+
+    def cautions(self) -> list[Caution]:
+        if not self.ringing():
+            return []
+        return [Caution("rms_oscillation", "caution", "RMS OSCILLATION")]
+
+    def state(self) -> dict[str, object]:
+        """``fts/state`` ``rms_tip``: the deflection (world axes, m), its size, the vibration amplitude (m), as
+        of the last servo period (built there, so the 60 Hz state only takes it)."""
+        return self._state
