@@ -78,3 +78,13 @@ def test_freq_steps_stay_inside_the_accepted_range(served) -> None:
     telemetry(model, m.ShapingState("zv", False, 0.05, 0.0, "joint", 10.0, 2))
     model.press(*face(model, "FREQ", "-")[0])
     assert sent[-1] == ("shaping", {"freq_hz": 0.05})
+
+
+def test_rms_oscillation_has_its_annunciator() -> None:
+    from workstation_ui.model.cw import CautionWarning
+    from workstation_ui.model.panel_config import load_panel_config
+
+    cw = CautionWarning(load_panel_config().annunciators)
+    cw.update(["rms_oscillation"], [], 1.0)
+    lit = {a.definition.legend: a.definition.level for a in cw.annunciators.values() if a.lit}
+    assert lit == {"RMS OSC": "caution"}
