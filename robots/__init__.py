@@ -24,6 +24,9 @@ if TYPE_CHECKING:  # for annotations only; never imported at run time here
 __all__ = [
     "ROBOT_NAMES",
     "SCENE_ROBOT",
+    "apply_flex",
+    "flex_enabled",
+    "flex_joints",
     "load_control",
     "load_model",
     "load_scene_model",
@@ -62,6 +65,76 @@ def load_control(name: str) -> dict[str, Any]:
         return tomllib.load(f)
 
 
+def flex_enabled(name: str) -> bool:
+    """Whether robot ``name``'s passive flex joints are in its model: ``[flex] enabled`` of its control.toml
+    (False when it has no ``[flex]``)."""
+    flex = load_control(name).get("flex", {})
+    enabled = flex.get("enabled", bool(flex))
+    if not isinstance(enabled, bool):
+        raise ValueError(f"{name}/control.toml [flex] enabled: expected true or false, got {enabled!r}")
+    return enabled
+
+
+def flex_joints(name: str) -> dict[str, tuple[float, float]]:
+    """(stiffness, damping) of every passive flex joint of robot ``name``, by joint name, from the
+    ``[flex.<group>]`` tables of its ``control.toml`` (each: ``joints``, ``stiffness`` N m/rad, ``damping``
+    N m s/rad), whether or not they are enabled. Empty for a robot without flex.
+
+    Raises:
+        ValueError: Naming the table and field that is missing or out of range, or a joint listed twice.
+    """
+    out: dict[str, tuple[float, float]] = {}
+    for group, table in load_control(name).get("flex", {}).items():
+        if group == "enabled":
+            continue
+        where = f"{name}/control.toml [flex.{group}]"
+        if not isinstance(table, dict):
+            raise ValueError(f"{where}: expected a table with joints, stiffness and damping")
+        try:
+            joints, stiffness, damping = table["joints"], float(table["stiffness"]), float(table["damping"])
+        except KeyError as e:
+            raise ValueError(f"{where}: missing {e.args[0]!r}") from None
+        if not stiffness > 0.0:
+            raise ValueError(f"{where}: stiffness must be positive, got {stiffness}")
+        if not damping >= 0.0:
+            raise ValueError(f"{where}: damping must not be negative, got {damping}")
+        for joint in joints:
+            if joint in out:
+                raise ValueError(f"{where}: joint {joint!r} is already in another [flex] table")
+            out[str(joint)] = (stiffness, damping)
+    return out
+
+
+def apply_flex(spec: mujoco.MjSpec, names: tuple[str, ...], flex: bool | None = None) -> None:
+    """Writes the flex stiffness and damping of robots ``names`` (``flex_joints``) into ``spec``'s joints, or,
+    where flex is disabled (``flex=False``, or ``None`` and ``flex_enabled`` false), deletes those joints, so
+    their segments are welded into one rigid boom (keyframes lose their entries).
+
+    The MJCF carries no stiffness or damping, so control.toml is the one place they are tuned
+    (spar_srms/README.md, "Boom flexibility").
+
+    Raises:
+        ValueError: A listed joint is not in ``spec``.
+    """
+    rigid: list[str] = []
+    for name in names:
+        enabled = flex_enabled(name) if flex is None else flex
+        for joint, (stiffness, damping) in flex_joints(name).items():
+            j = spec.joint(joint)
+            if j is None:
+                raise ValueError(f"{name}/control.toml [flex]: no joint {joint!r} in the scene")
+            j.stiffness = [stiffness] + [0.0] * (len(j.stiffness) - 1)
+            j.damping = [damping] + [0.0] * (len(j.damping) - 1)
+            if not enabled:
+                rigid.append(joint)
+    if not rigid:
+        return
+    # Compiled first: MjSpec then takes a deleted joint's entries out of every keyframe itself.
+    spec.compile()
+    for joint in rigid:
+        spec.delete(spec.joint(joint))
+
+
 def _attach_directives(spec: mujoco.MjSpec) -> list[tuple[str, dict[str, str]]]:
     """``<custom><text name="attach:..." data="key=value ..."/>`` entries of a scene, in file order."""
     out = []
@@ -91,7 +164,7 @@ def _keyframe_values(path: Path, key: str) -> tuple[dict[str, list[float]], dict
     return qpos, ctrl
 
 
-def load_scene_spec() -> mujoco.MjSpec:
+def load_scene_spec(flex: bool | None = None) -> mujoco.MjSpec:
     """The composed scene (bay + RMS + FTS + worksite) as an editable, uncompiled ``mujoco.MjSpec``.
 
     ``scene.xml`` attaches the RMS in MJCF. MJCF cannot attach into a body that came from another
@@ -117,6 +190,7 @@ def load_scene_spec() -> mujoco.MjSpec:
         if fields.get("keyframes"):
             keyframe_sources.append((path.parent / fields["keyframes"]).resolve())
     _add_grasp_welds(spec)
+    apply_flex(spec, ROBOT_NAMES, flex)
     if keyframe_sources:
         _merge_keyframes(spec, keyframe_sources)
     return spec
@@ -182,24 +256,23 @@ def _merge_keyframes(spec: mujoco.MjSpec, sources: list[Path]) -> None:
         key.ctrl = ctrl
 
 
-def load_scene_model() -> mujoco.MjModel:
-    """The composed scene, compiled. Equivalent to ``load_scene_spec().compile()``."""
-    return load_scene_spec().compile()
+def load_scene_model(flex: bool | None = None) -> mujoco.MjModel:
+    """The composed scene, compiled. Equivalent to ``load_scene_spec(flex).compile()``."""
+    return load_scene_spec(flex).compile()
 
 
-def load_spec(name: str) -> mujoco.MjSpec:
-    """``scene.xml`` of robot ``name`` as an ``MjSpec``; for the bay, the composed scene."""
+def load_spec(name: str, flex: bool | None = None) -> mujoco.MjSpec:
+    """``scene.xml`` of robot ``name`` as an ``MjSpec`` with its flex applied (``apply_flex``); for the bay,
+    the composed scene."""
     if name == SCENE_ROBOT:
-        return load_scene_spec()
+        return load_scene_spec(flex)
     import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
 
-    return mujoco.MjSpec.from_file(str(scene_path(name)))
+    spec = mujoco.MjSpec.from_file(str(scene_path(name)))
+    apply_flex(spec, (name,), flex)
+    return spec
 
 
-def load_model(name: str) -> mujoco.MjModel:
-    """``scene.xml`` of robot ``name``, compiled; for the bay, the composed scene."""
-    if name == SCENE_ROBOT:
-        return load_scene_model()
-    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
-
-    return mujoco.MjModel.from_xml_path(str(scene_path(name)))
+def load_model(name: str, flex: bool | None = None) -> mujoco.MjModel:
+    """``scene.xml`` of robot ``name``, compiled with its flex applied; for the bay, the composed scene."""
+    return load_spec(name, flex).compile()

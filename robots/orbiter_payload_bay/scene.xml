@@ -47,12 +47,14 @@
 
   <keyframe>
     <!-- FTS held above the worksite, facing aft, tools about 0.5 m above the ORU handles; RMS elbow up, clear
-         of both longerons. qpos: oru (7), oru_spare (7), then rms_shoulder_yaw .. rms_wrist_roll (6); the
-         FTS joints are appended by robots.load_scene_spec(). ctrl: the six RMS actuators. -->
+         of both longerons. qpos: oru (7), oru_spare (7), then the RMS in kinematic order (shoulder yaw and
+         pitch, the upper boom's 5 flex coordinates, elbow pitch, the lower boom's 5, wrist pitch, yaw and
+         roll, the end-effector interface's 3: ../spar_srms/scene.xml), flex at zero; the FTS joints are
+         appended by robots.load_scene_spec(). ctrl: the six RMS actuators. -->
     <key name="home"
          qpos="-10 0.3 -0.579 1 0 0 0
                -10 -0.3 -0.579 1 0 0 0
-               0.3542 1.2596 -2.2261 0.9665 -0.3542 0"
+               0.3542 1.2596  0 0 0 0 0  -2.2261  0 0 0 0 0  0.9665 -0.3542 0  0 0 0"
          ctrl="0.3542 1.2596 -2.2261 0.9665 -0.3542 0"/>
   </keyframe>
 </mujoco>

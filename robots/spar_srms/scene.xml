@@ -32,9 +32,13 @@
   </worldbody>
 
   <keyframe>
+    <!-- qpos in kinematic order: shoulder yaw, shoulder pitch, the upper boom's five flex coordinates, elbow
+         pitch, the lower boom's five, wrist pitch, yaw, roll, the end-effector interface's three (srms.xml).
+         Flex coordinates are zero (undeflected) in every keyframe. -->
     <!-- Stowed: straight aft along the longeron, every joint at zero. -->
-    <key name="home" qpos="0 0 0 0 0 0" ctrl="0 0 0 0 0 0"/>
+    <key name="home" qpos="0 0  0 0 0 0 0  0  0 0 0 0 0  0 0 0  0 0 0" ctrl="0 0 0 0 0 0"/>
     <!-- A representative "elbow up" pose (negative elbow pitch). -->
-    <key name="elbow_up" qpos="0.3 0.6 -1.2 0.6 -0.3 0" ctrl="0.3 0.6 -1.2 0.6 -0.3 0"/>
+    <key name="elbow_up" qpos="0.3 0.6  0 0 0 0 0  -1.2  0 0 0 0 0  0.6 -0.3 0  0 0 0"
+         ctrl="0.3 0.6 -1.2 0.6 -0.3 0"/>
   </keyframe>
 </mujoco>

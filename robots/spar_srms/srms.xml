@@ -62,6 +62,12 @@
         <joint armature="500"/>
         <position kp="1.5e5" kv="5.0e4" forcerange="-600 600"/>
       </default>
+      <!-- Passive flex hinges of the booms and the end-effector interface: unlimited, no armature, no
+           actuator. stiffness and damping are set at load from control.toml [flex] (robots/__init__.py),
+           so the maintainer tunes them there; loaded without robots.*, this file's flex joints are free. -->
+      <default class="flex">
+        <joint stiffness="0" damping="0"/>
+      </default>
     </default>
   </default>
 
@@ -86,62 +92,123 @@
         <geom name="shoulder_yaw_housing" class="visual" pos="0 0 -0.06" size="0.22 0.06"
               material="hardware"/>
 
+        <!-- Each long boom is three rigid segments of equal length and a third of its mass, joined by
+             passive hinges (SS-04: bending in two perpendicular planes and torsion in each long boom, here as
+             lumped springs): after the first segment rms_<boom>_flex1_bend_y, _bend_z and _twist, after the
+             second rms_<boom>_flex2_bend_y and _bend_z, so five flex coordinates per boom, as the DRS's five
+             modes. Stiffness and damping of every flex joint come from control.toml [flex] (robots.load_*
+             apply them; this file alone has none). Geoms, cameras and sites sit on the segment they are on. -->
         <body name="upper_arm">
-          <inertial pos="-3.2 0 0" mass="130" diaginertia="5 445 445"/>
+          <inertial pos="-1.0666666667 0 0" mass="43.3333333333" diaginertia="1.6666666667 16.4345679 16.4345679"/>
           <joint name="shoulder_pitch" class="shoulder" axis="0 1 0" range="-0.0349 2.5307"/>
           <geom name="shoulder_pitch_housing" class="visual" fromto="0 -0.2 0 0 0.2 0" size="0.22"
                 material="hardware"/>
-          <geom name="upper_boom" class="visual" fromto="-0.22 0 0 -6.2 0 0" size="0.19"/>
-          <geom name="elbow_housing" class="visual" fromto="-6.4 -0.2 0 -6.4 0.2 0" size="0.21"
-                material="hardware"/>
-          <geom name="upper_boom_collision" class="collision" fromto="-0.45 0 0 -6.15 0 0" size="0.19"/>
+          <geom name="upper_boom" class="visual" fromto="-0.22 0 0 -2.1333333333 0 0" size="0.19"/>
+          <geom name="upper_boom_collision" class="collision" fromto="-0.45 0 0 -2.1333333333 0 0" size="0.19"/>
 
-          <body name="lower_arm" pos="-6.4 0 0">
-            <inertial pos="-3.55 0 0" mass="140" diaginertia="5 590 590"/>
-            <joint name="elbow_pitch" class="elbow" axis="0 1 0" range="-2.7925 0.0349"/>
-            <geom name="lower_boom" class="visual" fromto="-0.21 0 0 -6.9 0 0" size="0.19"/>
-            <geom name="lower_boom_band" class="visual" fromto="-3.4 0 0 -3.7 0 0" size="0.195"
-                  material="stripe"/>
-            <!-- Elbow CCTV on its pan/tilt unit (TR-04): home pointing down the lower boom; the server slews it. -->
-            <geom name="elbow_camera_mount" class="visual" type="box" pos="-0.7 0 0.24" size="0.05 0.05 0.06"
-                  material="hardware"/>
-            <geom name="elbow_camera_housing" class="visual" type="box" pos="-0.7 0 0.36" size="0.14 0.08 0.07"
-                  material="dark"/>
-            <camera name="elbow" pos="-0.85 0 0.36" xyaxes="0 1 0 -0.052 0 0.9986" fovy="40"/>
-            <geom name="lower_boom_collision" class="collision" fromto="-0.45 0 0 -6.7 0 0" size="0.19"/>
+          <body name="upper_arm_2" pos="-2.1333333333 0 0">
+            <inertial pos="-1.0666666667 0 0" mass="43.3333333333" diaginertia="1.6666666667 16.4345679 16.4345679"/>
+            <joint name="upper_flex1_bend_y" class="flex" axis="0 1 0"/>
+            <joint name="upper_flex1_bend_z" class="flex" axis="0 0 1"/>
+            <joint name="upper_flex1_twist" class="flex" axis="1 0 0"/>
+            <geom name="upper_boom_2" class="visual" fromto="0 0 0 -2.1333333333 0 0" size="0.19"/>
+            <geom name="upper_boom_2_collision" class="collision" fromto="0 0 0 -2.1333333333 0 0" size="0.19"/>
 
-            <body name="wrist_pitch_link" pos="-7.1 0 0">
-              <inertial pos="-0.12 0 0" mass="25" diaginertia="0.45 0.5 0.5"/>
-              <joint name="wrist_pitch" class="wrist" axis="0 1 0" range="-2.0944 2.0944"/>
-              <geom name="wrist_pitch_housing" class="visual" fromto="0 -0.19 0 0 0.19 0" size="0.19"
-                    material="hardware"/>
-              <geom name="wrist_pitch_yoke" class="visual" type="box" pos="-0.2 0 0" size="0.08 0.14 0.14"
-                    material="hardware"/>
+            <body name="upper_arm_3" pos="-2.1333333333 0 0">
+              <inertial pos="-1.0666666667 0 0" mass="43.3333333333"
+                        diaginertia="1.6666666667 16.4345679 16.4345679"/>
+              <joint name="upper_flex2_bend_y" class="flex" axis="0 1 0"/>
+              <joint name="upper_flex2_bend_z" class="flex" axis="0 0 1"/>
+              <geom name="upper_boom_3" class="visual" fromto="0 0 0 -1.9333333333 0 0" size="0.19"/>
+              <geom name="elbow_housing" class="visual" fromto="-2.1333333333 -0.2 0 -2.1333333333 0.2 0"
+                    size="0.21" material="hardware"/>
+              <geom name="upper_boom_3_collision" class="collision" fromto="0 0 0 -1.8833333333 0 0" size="0.19"/>
 
-              <body name="wrist_yaw_link" pos="-0.35 0 0">
-                <inertial pos="-0.05 0 0" mass="25" diaginertia="0.5 0.5 0.45"/>
-                <joint name="wrist_yaw" class="wrist" axis="0 0 1" range="-2.0944 2.0944"/>
-                <geom name="wrist_yaw_housing" class="visual" fromto="0 0 -0.18 0 0 0.18" size="0.18"
+              <body name="lower_arm" pos="-2.1333333334 0 0">
+                <inertial pos="-1.1833333333 0 0" mass="46.6666666667"
+                          diaginertia="1.6666666667 21.7820988 21.7820988"/>
+                <joint name="elbow_pitch" class="elbow" axis="0 1 0" range="-2.7925 0.0349"/>
+                <geom name="lower_boom" class="visual" fromto="-0.21 0 0 -2.3666666667 0 0" size="0.19"/>
+                <!-- Elbow CCTV on its pan/tilt unit (TR-04): home pointing down the lower boom; the server slews it. -->
+                <geom name="elbow_camera_mount" class="visual" type="box" pos="-0.7 0 0.24" size="0.05 0.05 0.06"
                       material="hardware"/>
-                <geom name="wrist_collision" class="collision" fromto="0.35 0 0 0 0 0" size="0.18"/>
+                <geom name="elbow_camera_housing" class="visual" type="box" pos="-0.7 0 0.36"
+                      size="0.14 0.08 0.07" material="dark"/>
+                <camera name="elbow" pos="-0.85 0 0.36" xyaxes="0 1 0 -0.052 0 0.9986" fovy="40"/>
+                <geom name="lower_boom_collision" class="collision" fromto="-0.45 0 0 -2.3666666667 0 0"
+                      size="0.19"/>
 
-                <body name="wrist_roll_link" pos="-0.35 0 0">
-                  <inertial pos="-0.6 0 0" mass="50" diaginertia="0.8 2.5 2.5"/>
-                  <joint name="wrist_roll" class="wrist" axis="-1 0 0" range="-7.8 7.8"/>
-                  <geom name="wrist_roll_housing" class="visual" fromto="-0.17 0 0 -0.3 0 0" size="0.19"
-                        material="hardware"/>
-                  <!-- Standard snare end effector (TR-02: snares an 11 in grapple pin). -->
-                  <geom name="end_effector_shell" class="visual" fromto="-0.3 0 0 -0.97 0 0" size="0.17"
-                        material="ee"/>
-                  <geom name="end_effector_ring" class="visual" fromto="-0.97 0 0 -1.0 0 0" size="0.18"
-                        material="dark"/>
-                  <!-- Wrist CCTV, fixed, boresighted along the end-effector axis (TR-04). -->
-                  <geom name="wrist_camera_housing" class="visual" type="box" pos="-0.45 0 0.26"
-                        size="0.13 0.07 0.07" material="dark"/>
-                  <camera name="wrist" pos="-0.59 0 0.26" xyaxes="0 1 0 0 0 1" fovy="50"/>
-                  <geom name="end_effector_collision" class="collision" fromto="-0.2 0 0 -0.83 0 0" size="0.17"/>
-                  <site name="end_effector" pos="-1.0 0 0" zaxis="-1 0 0" size="0.03" group="4"/>
-                  <body name="ee_attach" pos="-1.0 0 0" quat="0 0 0 1"/>
+                <body name="lower_arm_2" pos="-2.3666666667 0 0">
+                  <inertial pos="-1.1833333333 0 0" mass="46.6666666667"
+                            diaginertia="1.6666666667 21.7820988 21.7820988"/>
+                  <joint name="lower_flex1_bend_y" class="flex" axis="0 1 0"/>
+                  <joint name="lower_flex1_bend_z" class="flex" axis="0 0 1"/>
+                  <joint name="lower_flex1_twist" class="flex" axis="1 0 0"/>
+                  <geom name="lower_boom_2" class="visual" fromto="0 0 0 -2.3666666667 0 0" size="0.19"/>
+                  <geom name="lower_boom_band" class="visual" fromto="-1.0333333333 0 0 -1.3333333333 0 0"
+                        size="0.195" material="stripe"/>
+                  <geom name="lower_boom_2_collision" class="collision" fromto="0 0 0 -2.3666666667 0 0"
+                        size="0.19"/>
+
+                  <body name="lower_arm_3" pos="-2.3666666667 0 0">
+                    <inertial pos="-1.1833333333 0 0" mass="46.6666666667"
+                              diaginertia="1.6666666667 21.7820988 21.7820988"/>
+                    <joint name="lower_flex2_bend_y" class="flex" axis="0 1 0"/>
+                    <joint name="lower_flex2_bend_z" class="flex" axis="0 0 1"/>
+                    <geom name="lower_boom_3" class="visual" fromto="0 0 0 -2.1666666667 0 0" size="0.19"/>
+                    <geom name="lower_boom_3_collision" class="collision" fromto="0 0 0 -1.9666666667 0 0"
+                          size="0.19"/>
+
+                    <body name="wrist_pitch_link" pos="-2.3666666666 0 0">
+                      <inertial pos="-0.12 0 0" mass="25" diaginertia="0.45 0.5 0.5"/>
+                      <joint name="wrist_pitch" class="wrist" axis="0 1 0" range="-2.0944 2.0944"/>
+                      <geom name="wrist_pitch_housing" class="visual" fromto="0 -0.19 0 0 0.19 0" size="0.19"
+                            material="hardware"/>
+                      <geom name="wrist_pitch_yoke" class="visual" type="box" pos="-0.2 0 0"
+                            size="0.08 0.14 0.14" material="hardware"/>
+
+                      <body name="wrist_yaw_link" pos="-0.35 0 0">
+                        <inertial pos="-0.05 0 0" mass="25" diaginertia="0.5 0.5 0.45"/>
+                        <joint name="wrist_yaw" class="wrist" axis="0 0 1" range="-2.0944 2.0944"/>
+                        <geom name="wrist_yaw_housing" class="visual" fromto="0 0 -0.18 0 0 0.18" size="0.18"
+                              material="hardware"/>
+                        <geom name="wrist_collision" class="collision" fromto="0.35 0 0 0 0 0" size="0.18"/>
+
+                        <body name="wrist_roll_link" pos="-0.35 0 0">
+                          <inertial pos="-0.15 0 0" mass="12" diaginertia="0.25 0.15 0.15"/>
+                          <joint name="wrist_roll" class="wrist" axis="-1 0 0" range="-7.8 7.8"/>
+                          <geom name="wrist_roll_housing" class="visual" fromto="-0.17 0 0 -0.3 0 0" size="0.19"
+                                material="hardware"/>
+
+                          <!-- Standard snare end effector (TR-02: snares an 11 in grapple pin), on the
+                               end-effector / grapple interface compliance: three passive hinges at the
+                               wrist-roll flange (rms_ee_flex_bend_y, _bend_z, _twist; control.toml [flex]).
+                               The compliance of the snare, the rigidized grapple fixture and the flange is
+                               lumped there, so the unloaded arm keeps a real mass on it (assumption). -->
+                          <body name="end_effector_link" pos="-0.3 0 0">
+                            <inertial pos="-0.42 0 0" mass="38" diaginertia="0.55 1.0 1.0"/>
+                            <joint name="ee_flex_bend_y" class="flex" axis="0 1 0"/>
+                            <joint name="ee_flex_bend_z" class="flex" axis="0 0 1"/>
+                            <joint name="ee_flex_twist" class="flex" axis="1 0 0"/>
+                            <geom name="end_effector_shell" class="visual" fromto="0 0 0 -0.67 0 0" size="0.17"
+                                  material="ee"/>
+                            <geom name="end_effector_ring" class="visual" fromto="-0.67 0 0 -0.7 0 0" size="0.18"
+                                  material="dark"/>
+                            <!-- Wrist CCTV, fixed, boresighted along the end-effector axis (TR-04). -->
+                            <geom name="wrist_camera_housing" class="visual" type="box" pos="-0.15 0 0.26"
+                                  size="0.13 0.07 0.07" material="dark"/>
+                            <camera name="wrist" pos="-0.29 0 0.26" xyaxes="0 1 0 0 0 1" fovy="50"/>
+                            <geom name="end_effector_collision" class="collision" fromto="0.1 0 0 -0.53 0 0"
+                                  size="0.17"/>
+                            <site name="end_effector" pos="-0.7 0 0" zaxis="-1 0 0" size="0.03" group="4"/>
+                            <!-- The tip accelerometer (rms_tip_accel) of the resonance tool, at the tip. -->
+                            <site name="tip_accel" pos="-0.7 0 0" size="0.02" group="4"/>
+                            <body name="ee_attach" pos="-0.7 0 0" quat="0 0 0 1"/>
+                          </body>
+                        </body>
+                      </body>
+                    </body>
+                  </body>
                 </body>
               </body>
             </body>
@@ -159,4 +226,9 @@
     <position name="wrist_yaw" class="wrist" joint="wrist_yaw"/>
     <position name="wrist_roll" class="wrist" joint="wrist_roll"/>
   </actuator>
+
+  <sensor>
+    <!-- Tip acceleration for the resonance tool (issue 15, item 5): site frame, linear, m/s^2. -->
+    <accelerometer name="tip_accel" site="tip_accel"/>
+  </sensor>
 </mujoco>

@@ -67,7 +67,7 @@ import mujoco
 import numpy as np
 from scipy.linalg.lapack import dsyevd as _dsyevd
 
-from server.sim.world import World
+from server.sim.world import World, group_of
 
 try:  # mink's own C Lie-group ops (what its FrameTask calls); mink is pinned, the fallback is its Python path
     from mink.lie import _lie_ops_c as _lie
@@ -248,6 +248,11 @@ class ArmResolver:
         self.model = m = world.model
         self.index = np.array([world.joint_index[j] for j in joints])
         self._qpos_adr = world.qpos_adr
+        # The arm's own flex hinges (the RMS booms) are zeroed in its kinematics: its computer knows only joint
+        # angles, and a ringing boom in the Jacobian near a singularity would be rate chatter. The flex of an arm
+        # carrying this one (the RMS under the FTS) stays: it is where this arm's base really is.
+        self._own_flex_adr = np.array([a for j, a in zip(world.flex_joints, world.flex_qpos_adr.tolist(), strict=True)
+                                       if group_of(j) == arm], dtype=int)
         self.dofs = world.dof_adr[self.index]
         self.base_site = base_site
         # A mink Configuration only for its MjData: callers read the resolver's kinematics (at the setpoints)
@@ -315,6 +320,8 @@ class ArmResolver:
         d = self._data
         np.copyto(self._qpos, qpos_world)
         self._qpos[self._qpos_adr] = setpoints
+        if len(self._own_flex_adr):
+            self._qpos[self._own_flex_adr] = 0.0
         # What site poses and mj_jacSite need (mink's Configuration.update also makes the equality
         # constraints, which nothing here reads).
         mujoco.mj_kinematics(self.model, d)

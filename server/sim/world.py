@@ -49,9 +49,10 @@ class World:
     truth for them, and written into the compiled model.
     """
 
-    def __init__(self, controls: dict[str, RobotControl] | None = None) -> None:
+    def __init__(self, controls: dict[str, RobotControl] | None = None, flex: bool | None = None) -> None:
         self.controls = controls or load_all()
-        self.model: mujoco.MjModel = robots.load_scene_model()
+        # flex: the RMS booms' passive flex joints in (True) or welded out (False); None: control.toml decides.
+        self.model: mujoco.MjModel = robots.load_scene_model(flex)
         self.data = mujoco.MjData(self.model)
         self.joints: tuple[ActuatedJoint, ...] = tuple(self._actuated_joints())
         self.joint_index = {j.name: i for i, j in enumerate(self.joints)}
@@ -65,6 +66,14 @@ class World:
         self._q_at = run_or_index(self.qpos_adr)
         self._qd_at = run_or_index(self.dof_adr)
         self._dt = float(self.model.opt.timestep)
+        # The passive flex hinges (booms, end-effector interface): in no [[joints]] table, so not part of the
+        # contract (fts/state.joints, fts/info); kinematics that stand for a robot's own computer leave them
+        # out (server/sim/cartesian.py).
+        flex_tables = {name: robots.flex_joints(name) for name in self.controls}
+        self.flex_joints: tuple[str, ...] = tuple(j for joints in flex_tables.values() for j in joints
+                                                  if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) >= 0)
+        self.flex_qpos_adr = np.array([self.model.jnt_qposadr[self.model.joint(j).id] for j in self.flex_joints],
+                                      dtype=int)
         self.cameras = tuple(c for rc in self.controls.values() for c in rc.cameras)
         self.lights = tuple(name for rc in self.controls.values() for name in rc.lights)
         self.keyframe = self.controls["orbiter_payload_bay"].keyframe if "orbiter_payload_bay" in self.controls \
