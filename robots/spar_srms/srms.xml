@@ -186,7 +186,7 @@
                                The compliance of the snare, the rigidized grapple fixture and the flange is
                                lumped there, so the unloaded arm keeps a real mass on it (assumption). -->
                           <body name="end_effector_link" pos="-0.3 0 0">
-                            <inertial pos="-0.42 0 0" mass="38" diaginertia="0.55 1.0 1.0"/>
+                            <inertial pos="-0.41 0 0" mass="38" diaginertia="0.55 1.0 1.0"/>
                             <joint name="ee_flex_bend_y" class="flex" axis="0 1 0"/>
                             <joint name="ee_flex_bend_z" class="flex" axis="0 0 1"/>
                             <joint name="ee_flex_twist" class="flex" axis="1 0 0"/>

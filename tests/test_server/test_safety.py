@@ -41,7 +41,8 @@ def test_home_raises_no_contact_or_collision(loop: SimLoop) -> None:
 
 def test_the_rms_lower_boom_on_the_bay_structure_is_a_warning_naming_the_parts(loop: SimLoop) -> None:
     ids = posed(loop, rms_shoulder_yaw=0.0, rms_shoulder_pitch=0.3, rms_elbow_pitch=-1.0)
-    assert ids.get("contact/rms_lower_arm:bay") == "warning"
+    # The lower boom is three segments (its flex hinges between them, robots/spar_srms): the ones touching.
+    assert ids.get("contact/rms_lower_arm_3:bay") == "warning"
 
 
 def test_crossed_fts_arms_are_a_self_collision(loop: SimLoop) -> None:
