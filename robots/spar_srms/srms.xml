@@ -22,6 +22,12 @@
     Cameras (TR-04, L7535): rms_elbow (pan/tilt unit on the lower boom; pan/tilt/zoom slewed by the server) and
     rms_wrist (fixed, looking along the end-effector axis; the grapple target pin lines up with it, TR-02).
 
+    Flexibility (README "Boom flexibility"): each long boom is three segments (upper_arm, upper_arm_2, upper_arm_3;
+    lower_arm, lower_arm_2, lower_arm_3) on passive hinges rms_<boom>_flex1_bend_y/_bend_z/_twist and
+    rms_<boom>_flex2_bend_y/_bend_z, and the end effector (end_effector_link) sits on rms_ee_flex_bend_y/_bend_z/
+    _twist at the wrist-roll flange. Their stiffness and damping are in control.toml [flex]; robots.load_* apply
+    them, or delete the joints when [flex] enabled = false (each boom then welds into one rigid body).
+
     Names: elements here are named WITHOUT the "rms_" stem ("shoulder_yaw", "end_effector", "ee_attach",
     "elbow", ...). Every scene attaches this file with <attach model=... body="base" prefix="rms_"/>, which
     gives the exact names used everywhere else (rms_shoulder_yaw, rms_end_effector, rms_elbow, ...) and
