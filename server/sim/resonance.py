@@ -55,12 +55,15 @@ class Mode(NamedTuple):
     zeta: float
 
 
-def flex_dofs(model: mujoco.MjModel) -> np.ndarray:
-    """DOF addresses of the RMS's passive flex joints (every ``rms_`` joint without an actuator)."""
+def _flex_joint_ids(model: mujoco.MjModel) -> list[int]:
     actuated = {int(model.actuator_trnid[a, 0]) for a in range(model.nu)
                 if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)}
-    return np.array([int(model.jnt_dofadr[j]) for j in range(model.njnt)
-                     if model.joint(j).name.startswith("rms_") and j not in actuated], dtype=int)
+    return [j for j in range(model.njnt) if model.joint(j).name.startswith("rms_") and j not in actuated]
+
+
+def flex_dofs(model: mujoco.MjModel) -> np.ndarray:
+    """DOF addresses of the RMS's passive flex joints (every ``rms_`` joint without an actuator)."""
+    return np.array([int(model.jnt_dofadr[j]) for j in _flex_joint_ids(model)], dtype=int)
 
 
 def rms_dofs(model: mujoco.MjModel) -> np.ndarray:
@@ -91,9 +94,8 @@ def hold(model: mujoco.MjModel, data: mujoco.MjData, q_rms: Sequence[float] | Ma
             values = dict(zip(RMS_JOINTS, q_rms, strict=True))
         for name, value in values.items():
             data.qpos[model.jnt_qposadr[model.joint(name).id]] = float(value)
-    for j in range(model.njnt):
-        if model.joint(j).name.startswith("rms_") and int(model.jnt_dofadr[j]) in set(flex_dofs(model).tolist()):
-            data.qpos[model.jnt_qposadr[j]] = 0.0
+    for j in _flex_joint_ids(model):  # hinges: one qpos each
+        data.qpos[model.jnt_qposadr[j]] = 0.0
     data.qvel[:] = 0.0
     data.act[:] = 0.0
     for a in range(model.nu):
