@@ -23,6 +23,7 @@ bench: system-deps $(STAMP)
 	$(PY) bench/fanout.py
 	$(PY) bench/delay_tracking.py
 	$(PY) bench/robustness.py
+	$(PY) bench/shaping.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
