@@ -48,6 +48,7 @@ from server.sim.modes import (  # noqa: F401  (HC_MODES, JOINT_DRIVE_MODES re-ex
     RMS_JOINTS,
     SCALES,
 )
+from server.sim.resonance import load_tables
 from server.sim.safety import Caution
 from server.sim.servo import Servos
 from server.sim.shaping import DEFAULT_FREQ_HZ, CommandShaping
@@ -169,13 +170,24 @@ class RateModes:
         factor = min(1.0, self.payload_momentum / (self.payload_mass * self.rms.max_linear))
         self.loaded_rates = (self.rms.max_linear * factor, self.rms.max_angular * factor)
         # Command shaping of the RMS (seed SS-01..SS-10): one sequence on all six joints, at its servo period.
-        self.first_mode_estimate_hz = DEFAULT_FREQ_HZ
-        """The configuration's first-mode estimate that AUTO designs for (a mode table will set it)."""
+        # AUTO's first-mode estimate: the committed table (server/sim/resonance.py) at the arm's shoulder and
+        # elbow pitch, with the FTS on the end effector (the composed scene always has it).
+        tables = load_tables()
+        self.mode_table = tables.get("fts")
+        self._pitch = (w.joint_index["rms_shoulder_pitch"], w.joint_index["rms_elbow_pitch"])
         self.shaping = CommandShaping(w.controls["spar_srms"].primitive_period_s, len(RMS_JOINTS),
-                                      lambda: self.first_mode_estimate_hz)
+                                      self.first_mode_estimate_hz)
         self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
         """The RMS setpoints the unshaped joint rates would have reached (option ``joint``): what the resolver
         plans from, so the shaped drive stays open loop, as the DRS shaped its straight-line joint paths."""
+
+    def first_mode_estimate_hz(self) -> float:
+        """The RMS's first mode where the arm is now (the table, bilinear in shoulder and elbow pitch), or
+        :data:`~server.sim.shaping.DEFAULT_FREQ_HZ` without a table."""
+        if self.mode_table is None:
+            return DEFAULT_FREQ_HZ
+        q = self.world.q()
+        return self.mode_table.lookup(float(q[self._pitch[0]]), float(q[self._pitch[1]]))
 
     # --- configuration and inputs (validated before anything changes) -----------------------------------
 

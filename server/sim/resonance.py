@@ -233,6 +233,44 @@ class ModeTable:
                 "shoulder_pitch": self.shoulder_pitch.tolist(), "elbow_pitch": self.elbow_pitch.tolist(),
                 "freq_hz": self.freq_hz.tolist(), "zeta": self.zeta.tolist()}
 
+    @classmethod
+    def from_dict(cls, d: Mapping[str, object]) -> ModeTable:
+        """The inverse of :meth:`to_dict`.
+
+        Raises:
+            ValueError: For a table whose grid and values do not fit together.
+        """
+        sp = np.asarray(d["shoulder_pitch"], dtype=float)
+        ep = np.asarray(d["elbow_pitch"], dtype=float)
+        freq = np.asarray(d["freq_hz"], dtype=float)
+        zeta = np.asarray(d["zeta"], dtype=float)
+        if freq.shape != (len(sp), len(ep)) or zeta.shape != freq.shape or len(sp) < 2 or len(ep) < 2 \
+                or np.any(np.diff(sp) <= 0) or np.any(np.diff(ep) <= 0):
+            raise ValueError("mode table: freq_hz and zeta must be shoulder_pitch x elbow_pitch, both ascending, "
+                             "at least 2 x 2")
+        return cls(str(d["payload"]), float(d["shoulder_yaw"]), sp, ep, freq, zeta)  # type: ignore[arg-type]
+
+    def lookup(self, shoulder_pitch: float, elbow_pitch: float) -> float:
+        """The first-mode frequency at a configuration, bilinear between grid points and clamped to the grid
+        (the AUTO shaper's estimate); a grid point without a mode counts as the table's mean."""
+        f = np.where(np.isfinite(self.freq_hz), self.freq_hz, np.nanmean(self.freq_hz))
+        sp, ep = self.shoulder_pitch, self.elbow_pitch
+        x = float(np.clip(shoulder_pitch, sp[0], sp[-1]))
+        y = float(np.clip(elbow_pitch, ep[0], ep[-1]))
+        i = int(np.clip(np.searchsorted(sp, x) - 1, 0, len(sp) - 2))
+        k = int(np.clip(np.searchsorted(ep, y) - 1, 0, len(ep) - 2))
+        tx = (x - sp[i]) / (sp[i + 1] - sp[i])
+        ty = (y - ep[k]) / (ep[k + 1] - ep[k])
+        return float((1 - tx) * (1 - ty) * f[i, k] + tx * (1 - ty) * f[i + 1, k] + (1 - tx) * ty * f[i, k + 1]
+                     + tx * ty * f[i + 1, k + 1])
+
+
+TABLE_FILE = "first_modes.json"
+"""The first-mode tables in ``robots/spar_srms/``: ``{"none": table, "fts": table}``, written by
+``python -m server.sim.resonance --write`` and read by the AUTO shaper (server/sim/rate_modes.py)."""
+TABLE_SHOULDER_DEG = (10.0, 40.0, 70.0, 100.0, 130.0)
+TABLE_ELBOW_DEG = (-150.0, -120.0, -90.0, -60.0, -40.0, -20.0)
+
 
 def mode_table(shoulder_pitch: Sequence[float], elbow_pitch: Sequence[float], payload: Payload = "none",
                shoulder_yaw: float = 0.0, wrist: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -253,3 +291,41 @@ def mode_table(shoulder_pitch: Sequence[float], elbow_pitch: Sequence[float], pa
             if found:
                 freq[i, k], zeta[i, k] = found[0]
     return ModeTable(payload, float(shoulder_yaw), sp, ep, freq, zeta)
+
+
+def load_tables() -> dict[str, ModeTable]:
+    """The committed first-mode tables by payload; empty if the file is not there.
+
+    Raises:
+        ValueError: For a malformed file.
+    """
+    import json
+
+    path = robots.robot_dir("spar_srms") / TABLE_FILE
+    if not path.exists():
+        return {}
+    raw = json.loads(path.read_text(encoding="utf-8"))
+    return {payload: ModeTable.from_dict(table) for payload, table in raw.items()}
+
+
+def write_tables() -> dict[str, ModeTable]:
+    """Computes the tables over :data:`TABLE_SHOULDER_DEG` x :data:`TABLE_ELBOW_DEG` (unloaded and with the
+    FTS) and writes them to ``robots/spar_srms/first_modes.json``."""
+    import json
+
+    sp = np.radians(TABLE_SHOULDER_DEG)
+    ep = np.radians(TABLE_ELBOW_DEG)
+    tables = {payload: mode_table(sp, ep, payload) for payload in ("none", "fts")}  # type: ignore[arg-type]
+    path = robots.robot_dir("spar_srms") / TABLE_FILE
+    path.write_text(json.dumps({p: t.to_dict() for p, t in tables.items()}, indent=1) + "\n", encoding="utf-8")
+    return tables
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--write"]:
+        raise SystemExit(f"usage: python -m server.sim.resonance --write  (recomputes robots/spar_srms/{TABLE_FILE})")
+    for payload, table in write_tables().items():
+        low, high = np.nanmin(table.freq_hz), np.nanmax(table.freq_hz)
+        print(f"{payload}: {low:.3f}-{high:.3f} Hz, spread {table.spread:.2f}x")

@@ -103,10 +103,38 @@ def test_shaping_is_validated_and_refused_while_the_rms_moves(loop: SimLoop) -> 
         loop.set_shaping(freq_hz=0.5, auto=True)
     assert loop.rate_modes.shaping.state()["shaper"] == "off", "a refused setting changes nothing"
     auto = loop.set_shaping(shaper="digital", auto=True)
-    assert auto["auto"] and auto["freq_hz"] == pytest.approx(0.57) and auto["impulses"] == 5
+    estimate = loop.rate_modes.first_mode_estimate_hz()
+    assert auto["auto"] and auto["freq_hz"] == pytest.approx(estimate, abs=0.006) and auto["impulses"] == 5
     loop.set_mode("rms", "single_joint")
     loop.hand_input("rms_joint", [0.05], joint=JOINT)
     loop.tick(0.2)
     with pytest.raises(OutOfRangeError, match="RMS is moving"):
         loop.set_shaping(shaper="off")
     assert loop.snapshot().shaping["shaper"] == "digital"
+
+
+def test_auto_follows_the_first_mode_table_at_the_arms_configuration(loop: SimLoop) -> None:
+    from server.sim import resonance
+
+    tables = resonance.load_tables()
+    assert set(tables) == {"none", "fts"}, "robots/spar_srms/first_modes.json is committed"
+    table = tables["fts"]
+    q = loop.world.q()
+    sp, ep = (q[loop.world.joint_index[j]] for j in ("rms_shoulder_pitch", "rms_elbow_pitch"))
+    assert loop.rate_modes.first_mode_estimate_hz() == pytest.approx(table.lookup(sp, ep))
+    # Bilinear between grid points, clamped outside: the grid's own values come back at its points.
+    i, k = 1, 2
+    assert table.lookup(table.shoulder_pitch[i], table.elbow_pitch[k]) == pytest.approx(table.freq_hz[i, k])
+    mid = table.lookup(table.shoulder_pitch[i], 0.5 * (table.elbow_pitch[k] + table.elbow_pitch[k + 1]))
+    assert mid == pytest.approx(0.5 * (table.freq_hz[i, k] + table.freq_hz[i, k + 1]))
+    assert table.lookup(10.0, -10.0) == pytest.approx(table.freq_hz[-1, 0])
+
+
+def test_the_committed_table_is_the_models() -> None:
+    """One grid point recomputed: a change of the booms or servos without ``python -m server.sim.resonance
+    --write`` fails here."""
+    from server.sim import resonance
+
+    table = resonance.load_tables()["none"]
+    fresh = resonance.mode_table(table.shoulder_pitch[:1], table.elbow_pitch[2:3], "none")
+    assert fresh.freq_hz[0, 0] == pytest.approx(table.freq_hz[0, 2], rel=1e-6)
