@@ -163,8 +163,13 @@ def test_encoding_refuses_non_finite_numbers() -> None:
         codec.encode(m.JointSample(q=math.nan, qd=0.0))
 
 
+def _containers(c: st.SearchStrategy) -> st.SearchStrategy:
+    """A named function, not a lambda: see tests/test_server/test_fuzz.py on hypothesis and CPython's ast."""
+    return st.lists(c) | st.dictionaries(st.text(), c)
+
+
 @given(st.recursive(st.none() | st.booleans() | st.floats(allow_nan=False, allow_infinity=False) | st.text(),
-                    lambda c: st.lists(c) | st.dictionaries(st.text(), c), max_leaves=20))
+                    _containers, max_leaves=20))
 def test_arbitrary_json_never_escapes_as_anything_but_protocol_error(obj: object) -> None:
     for cls in (m.JointTarget, m.State, m.MinimasterInput, m.Estop):
         try:
