@@ -17,6 +17,7 @@ from typing import Any, Literal
 
 from evdev import ecodes
 
+from server.protocol.keys import ID_PATTERN
 from server.protocol.vocabulary import RMS_JOINTS
 
 SHIPPED = ("gamepad", "spacemouse")
@@ -25,7 +26,7 @@ SHIPPED = ("gamepad", "spacemouse")
 PDP_ROWS, PDP_COLS = 4, 5
 """The aft-deck PDP matrix (docs/panel.md); ``pdp.<row>.<col>`` presses a key of the page it shows."""
 
-SOURCE_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+SOURCE_ID = re.compile(rf"^{ID_PATTERN}$")
 """The contract's ``SourceId`` (server/protocol/messages.py): one key chunk."""
 
 TOP_KEYS = ("source", "description", "match", "stale_after_s", "axes", "buttons")

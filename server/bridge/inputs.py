@@ -23,10 +23,11 @@ master happens to be. Pure: times are the caller's (sim seconds), no bus and no 
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Literal
+
+from server.protocol.keys import station_of_source
 
 HANDOVER_FRACTION = 0.75
 """A source waiting for a device takes it once the owner has been quiet for this share of the stale time: the
@@ -48,19 +49,6 @@ _IDLE: dict[str, object] = {"source": None, "rate_hz": 0.0, "age_s": None, "sele
 
 Refusal = Literal["no_authority", "not_selected", "not_owner", "too_many_sources"]
 ChangeReason = Literal["idle", "quiet", "authority", "selected"]
-
-
-FULL_SOURCE_ID = re.compile(r"[A-Za-z0-9_.\-]{1,64}/[A-Za-z0-9_.\-]{1,64}\Z")
-"""A full source id: ``<station>/<source>``, each one key chunk."""
-
-
-def source_id(station: str, source: str) -> str:
-    """The full id of a source: ``<station>/<source>``."""
-    return f"{station}/{source}"
-
-
-def station_of_source(source: str) -> str:
-    return source.partition("/")[0]
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from server.protocol import codec, verbs
 from server.protocol import messages as msg
 from server.protocol.errors import ProtocolError
+from server.protocol.keys import FULL_SOURCE_ID, ID_PATTERN
 from server.protocol.vocabulary import CONTINGENCY_ENABLE, DISCRETE_NAME, MASTER_DEVICES
 from server.sim.exceptions import ModeUnavailableError
 from server.sim.loop import SimLoop
@@ -157,7 +158,7 @@ def lookup(verb: str) -> tuple[verbs.VerbSpec, Handler]:
     return spec, fn
 
 
-STATION_ID = re.compile(r"[A-Za-z0-9_.\-]{1,64}\Z")
+STATION_ID = re.compile(rf"{ID_PATTERN}\Z")
 """A command's ``station``: one key chunk, as in its panel's key, at most 64 characters."""
 
 
@@ -335,8 +336,6 @@ def _shaping(ctx: VerbContext, cmd: msg.ShapingCommand) -> msg.ShapingState:
 
 @handler("input_source")
 def _input_source(ctx: VerbContext, cmd: msg.InputSourceCommand) -> msg.InputSourceReply:
-    from server.bridge.inputs import FULL_SOURCE_ID
-
     inputs = _service(ctx.inputs, "input ownership")
     if cmd.source is not None and not FULL_SOURCE_ID.match(cmd.source):
         raise ProtocolError(f"source: {cmd.source[:130]!r} is not a full source id STATION/SOURCE "

@@ -19,6 +19,21 @@ DEFAULT_PREFIX = "fts"
 # One chunk of a key: no wildcards, separators or selector characters (Zenoh rejects them anyway,
 # but a clear error here beats a ZError from deep inside a session).
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+ID_PATTERN = r"[A-Za-z0-9_.\-]{1,64}"
+"""A station id or an input sample's source id: one key chunk of at most 64 characters (a station's id is a
+chunk of its keys; anything else would reach authority messages and logs raw)."""
+FULL_SOURCE_ID = re.compile(rf"{ID_PATTERN}/{ID_PATTERN}\Z")
+"""A source's full id, ``<station>/<source>`` (docs/bus.md, "Input ownership")."""
+
+
+def source_id(station: str, source: str) -> str:
+    """The full id of a station's input source: ``<station>/<source>`` (``afd/onscreen``)."""
+    return f"{station}/{source}"
+
+
+def station_of_source(source: str) -> str:
+    """The station part of a full source id."""
+    return source.partition("/")[0]
 
 
 def check_chunk(chunk: str, what: str = "name") -> str:

@@ -15,6 +15,7 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from server.protocol.keys import ID_PATTERN
 from server.protocol.vocabulary import (  # noqa: F401  (re-exported: the contract's names, defined once)
     ARMS,
     FTS_MODES,
@@ -31,7 +32,7 @@ Int = Annotated[int, msgspec.Meta(ge=-(2**63), le=2**63 - 1)]
 """Every integer of the contract fits 64 bits: a client's 400-digit number is refused on decode, naming the
 field, instead of overflowing later in numpy or a C library."""
 
-SourceId = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")]
+SourceId = Annotated[str, msgspec.Meta(pattern=f"^{ID_PATTERN}$")]
 """An input sample's ``source`` inside its station (``onscreen``, ``spacemouse``, ``replay``): one key chunk,
 like a station id. The full source id is ``<station>/<source>`` (docs/bus.md, "Input ownership")."""
 

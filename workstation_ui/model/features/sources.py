@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import ClassVar, TypeVar
 
 from server.protocol import messages as msg
+from server.protocol.keys import source_id, station_of_source
 from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
 from workstation_ui.model.inputs import ONSCREEN
@@ -38,10 +39,6 @@ PENDING_AFTER_REPLY_S = 1.0
 before the command was applied may still arrive after its reply."""
 
 S = TypeVar("S")
-
-
-def station_of(source: str) -> str:
-    return source.partition("/")[0]
 
 
 def is_onscreen(source: str) -> bool:
@@ -72,7 +69,7 @@ class InputSources(Feature):
     @property
     def own(self) -> str:
         """This station's on-screen source, full id."""
-        return f"{self.core.station_id}/{ONSCREEN}"
+        return source_id(self.core.station_id, ONSCREEN)
 
     def _inputs(self) -> dict[str, msg.InputStatus]:
         state = self.core.state
@@ -85,7 +82,7 @@ class InputSources(Feature):
         view = self.core.authority()
         if view.holder is None:
             return not view.required
-        return station_of(source) == view.holder
+        return station_of_source(source) == view.holder
 
     def streams(self, device: str) -> bool:
         """Whether this station's on-screen control of ``device`` streams (the module's rule); True for a
