@@ -117,8 +117,7 @@ class DeviceOwner:
         rate = self.rates.get(source)
         if rate is None:
             if len(self.rates) >= MAX_SOURCES:
-                for name in [s for s, r in self.rates.items() if now - r.last > FORGET_AFTER_S and s != self.owner]:
-                    del self.rates[name]
+                self.forget(now)
                 if len(self.rates) >= MAX_SOURCES:
                     return False
             rate = self.rates[source] = _Rate(last=now, window_start=now)
@@ -208,10 +207,7 @@ class InputOwnership:
             KeyError: For a device this ownership does not know (the node checks devices first).
         """
         dev = self.devices[device]
-        rate = dev.rates.get(source)
-        if rate is not None:
-            rate.add(n, now)
-        elif not dev.heard(source, n, now):
+        if not dev.heard(source, n, now):
             dev.refuse(source, n)
             return _REFUSED["too_many_sources"]
         if dev.selected is not None:
@@ -242,8 +238,7 @@ class InputOwnership:
             self._next_forget = now + 1.0
             for dev in self.devices.values():
                 dev.forget(now)
-        return [self._give(dev, None, "quiet") for dev in self.devices.values()
-                if dev.owner is not None and now - dev.rates[dev.owner].last > dev.stale_after_s]
+        return [self._give(dev, None, "quiet") for dev in self.devices.values() if dev.quiet(now)]
 
     def select(self, source: str | None, devices: tuple[str, ...] = ()) -> list[OwnerChange]:
         """Makes ``source`` (a full id, or None for first come) the only one that drives ``devices`` (all when
