@@ -35,7 +35,9 @@ import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
 import mujoco
 import numpy as np
 
+import robots
 from server.sim import resonance, shaping
+from server.sim.flex import tip_deflection
 
 PERIOD = shaping.RMS_SERVO_PERIOD_S
 RATE = 0.04  # rad/s: the shoulder pitch's unloaded rate limit (robots/spar_srms/control.toml)
@@ -56,21 +58,17 @@ class Run:
         self.start = mujoco.MjData(model)
         mujoco.mj_copyData(self.start, model, self.data)
         self.actuator = model.actuator(JOINT).id
-        self.dof = model.jnt_dofadr[model.joint(JOINT).id]
         rms_actuators = [model.actuator(j).id for j in resonance.RMS_JOINTS]
         self.rms_actuators = np.array(rms_actuators)
         self.rms_dofs = np.array([model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in rms_actuators])
-        flex = np.array(resonance._flex_joint_ids(model), dtype=int)
-        self.flex = flex
-        self.flex_qpos = model.jnt_qposadr[flex]
+        self.flex = np.array([model.joint(j).id for j in robots.flex_joints("spar_srms")], dtype=int)
+        self.flex_qpos = model.jnt_qposadr[self.flex]
         self.tip = model.site(resonance.TIP_SITE).id
         sensor = model.sensor(resonance.TIP_ACCEL_SENSOR)
         self.accel = slice(int(sensor.adr[0]), int(sensor.adr[0]) + 3)
 
     def deflection(self) -> np.ndarray:
-        d = self.data
-        lever = d.site_xpos[self.tip] - d.xanchor[self.flex]
-        return d.qpos[self.flex_qpos] @ np.cross(d.xaxis[self.flex], lever)
+        return tip_deflection(self.data, self.flex, self.flex_qpos, self.tip)
 
     def drive(self, rates: np.ndarray, tail_s: float) -> tuple[np.ndarray, float]:
         """The deflection each servo period while ``rates`` (one per period) run and ``tail_s`` after, and the

@@ -1,8 +1,8 @@
 """The RMS tip's deflection from its rigid kinematics and the vibration left after a move (issue 15; seed
 SS-04, SS-08): what ``fts/state`` ``rms_tip`` reports and what lights RMS OSCILLATION.
 
-The flexible booms are passive hinges inside the RMS's chain (``robots/spar_srms``: every ``rms_`` hinge that
-is not one of the six actuated joints). The tip's deflection is, to first order in their small angles,
+The flexible booms are passive hinges inside the RMS's chain (``robots/spar_srms`` ``control.toml [flex]``,
+``World.flex_joints``). The tip's deflection is, to first order in their small angles,
 ``sum_j theta_j axis_j x (tip - anchor_j)`` in world axes: where the tip is against where the rigid arm at the
 same joint angles would put it, from what the physics step already computed (no second kinematics pass).
 A model without passive RMS hinges (the rigid arm) reports zero and never lights the caution.
@@ -32,6 +32,13 @@ THRESHOLD_M = 0.01
 TR-07, so a quarter of it)."""
 
 
+def tip_deflection(data: mujoco.MjData, joint_ids: np.ndarray, qpos_adr: np.ndarray, tip_site: int) -> np.ndarray:
+    """The tip's offset (world axes, m) from where the rigid arm at the same joint angles would put it, to first
+    order in the flex hinges' angles: ``sum_j theta_j axis_j x (tip - anchor_j)``, from ``data``'s kinematics."""
+    lever = data.site_xpos[tip_site] - data.xanchor[joint_ids]
+    return data.qpos[qpos_adr] @ np.cross(data.xaxis[joint_ids], lever)
+
+
 class TipVibration:
     """Measures the RMS tip's deflection and vibration once per servo period; pure (the loop feeds it).
 
@@ -45,11 +52,9 @@ class TipVibration:
     def __init__(self, world: World, tip_site: str = "rms_end_effector", period_s: float = 0.08,
                  threshold_m: float = THRESHOLD_M) -> None:
         m = world.model
-        actuated = set(world.joint_index)
-        self.joint_ids = np.array([j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
-                                   and m.joint(j).name.startswith("rms_") and m.joint(j).name not in actuated],
-                                  dtype=int)
-        self._qpos_adr = m.jnt_qposadr[self.joint_ids]
+        # The world's flex hinges (control.toml [flex], as loaded: none with the booms welded rigid).
+        self.joint_ids = np.array([m.joint(j).id for j in world.flex_joints], dtype=int)
+        self._qpos_adr = world.flex_qpos_adr
         self._tip = m.site(tip_site).id
         self.threshold_m = threshold_m
         self._samples: deque[np.ndarray] = deque(maxlen=max(2, int(round(WINDOW_S / period_s))))
@@ -72,9 +77,7 @@ class TipVibration:
             self._still_since = now
         if not self.flexible:
             return
-        theta = data.qpos[self._qpos_adr]
-        lever = data.site_xpos[self._tip] - data.xanchor[self.joint_ids]
-        self.deflection = theta @ np.cross(data.xaxis[self.joint_ids], lever)
+        self.deflection = tip_deflection(data, self.joint_ids, self._qpos_adr, self._tip)
         self._samples.append(self.deflection.copy())
         window = np.array(self._samples)
         self.amplitude = float(np.max(np.linalg.norm(window - window.mean(axis=0), axis=1)))

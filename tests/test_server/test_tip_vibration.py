@@ -30,12 +30,13 @@ BOOM = """
 
 
 class _World:
-    """The little of World that TipVibration reads: the model and the actuated joints' names."""
+    """The little of World that TipVibration reads: the model and its flex hinges (World.flex_joints)."""
 
     def __init__(self) -> None:
         self.model = mujoco.MjModel.from_xml_string(BOOM)
         self.data = mujoco.MjData(self.model)
-        self.joint_index = {"rms_shoulder_pitch": 0}
+        self.flex_joints = ("rms_upper_flex_bend_z",)
+        self.flex_qpos_adr = np.array([self.model.jnt_qposadr[self.model.joint(j).id] for j in self.flex_joints])
 
 
 def test_the_deflection_is_the_tips_offset_from_the_rigid_arm_to_first_order() -> None:
