@@ -314,8 +314,7 @@ class RateModes:
         if mode in JOINT_DRIVE_MODES:
             self.servos.setpoint_rate[self.rms_index] = 0.0
         if arm == "rms":
-            self.shaping.reset()
-            self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
+            self._restart_shaping()
 
     # --- per period ----------------------------------------------------------------------------------------
 
@@ -412,6 +411,11 @@ class RateModes:
         w = trapezoid_speed(angle, w_max, accel[1] * w_max / rates[1], period)
         return np.concatenate([dp / max(dist, 1e-12) * v, dr / max(angle, 1e-12) * w])
 
+    def _restart_shaping(self) -> None:
+        """The RMS starts anew (a mode entered, a goal given up): the shaper from rest, one path again."""
+        self.shaping.reset()
+        self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
+
     def _shaped(self, arm: str) -> bool:
         return arm == "rms" and self.shaping.active
 
@@ -483,8 +487,7 @@ class RateModes:
                 goal.status = "stalled"
                 resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
                 if arm == "rms":
-                    self.shaping.reset()
-                    self._rms_unshaped = self.servos.setpoint[idx].copy()
+                    self._restart_shaping()
 
     def _site_pose_physics(self, site: str) -> tuple[np.ndarray, np.ndarray]:
         sid = self.world.model.site(site).id

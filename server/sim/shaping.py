@@ -100,21 +100,27 @@ def _check(freq_hz: float) -> None:
         raise ValueError(f"shaper frequency must be a positive number of Hz, got {freq_hz!r}")
 
 
-def zv(freq_hz: float, zeta: float = 0.0) -> Shaper:
-    """Two impulses half a damped period apart: Eq. 1 with N = 2 (SS-02)."""
+def _decay_and_half_period(freq_hz: float, zeta: float) -> tuple[float, float]:
+    """What the closed forms are built from: ``K = exp(-zeta pi / sqrt(1 - zeta^2))``, the mode's decay over
+    half a damped period, and that half period (s).
+
+    Raises:
+        ValueError: For a bad frequency or damping.
+    """
     _check(freq_hz)
     _, wd = _omega(freq_hz, zeta)
-    k = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta * zeta))
-    half = math.pi / float(wd)
+    return math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta * zeta)), math.pi / float(wd)
+
+
+def zv(freq_hz: float, zeta: float = 0.0) -> Shaper:
+    """Two impulses half a damped period apart: Eq. 1 with N = 2 (SS-02)."""
+    k, half = _decay_and_half_period(freq_hz, zeta)
     return Shaper("zv", np.array([1.0, k]) / (1.0 + k), np.array([0.0, half]), freq_hz, zeta)
 
 
 def zvd(freq_hz: float, zeta: float = 0.0) -> Shaper:
     """Three impulses over one damped period: Eq. 1 and Eq. 2 with N = 3 (SS-03)."""
-    _check(freq_hz)
-    _, wd = _omega(freq_hz, zeta)
-    k = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta * zeta))
-    half = math.pi / float(wd)
+    k, half = _decay_and_half_period(freq_hz, zeta)
     return Shaper("zvd", np.array([1.0, 2.0 * k, k * k]) / (1.0 + k) ** 2, np.array([0.0, half, 2.0 * half]),
                   freq_hz, zeta)
 
@@ -122,12 +128,9 @@ def zvd(freq_hz: float, zeta: float = 0.0) -> Shaper:
 def ei(freq_hz: float, zeta: float = 0.0, vtol: float = EI_VTOL) -> Shaper:
     """Extra-insensitive: three impulses over one damped period with ``vtol`` residual at ``freq_hz`` and zeros
     either side (the damped form Klipper uses, exact for zeta = 0)."""
-    _check(freq_hz)
     if not 0.0 < vtol < 1.0:
         raise ValueError(f"vtol must be in (0, 1), got {vtol!r}")
-    _, wd = _omega(freq_hz, zeta)
-    k = math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta * zeta))
-    half = math.pi / float(wd)
+    k, half = _decay_and_half_period(freq_hz, zeta)
     a1 = 0.25 * (1.0 + vtol)
     amps = np.array([a1, 0.5 * (1.0 - vtol) * k, a1 * k * k])
     return Shaper("ei", amps / amps.sum(), np.array([0.0, half, 2.0 * half]), freq_hz, zeta)
