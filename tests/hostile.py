@@ -85,3 +85,11 @@ def field_name(path: tuple[Any, ...]) -> str:
 
 def clean(text: str) -> bool:
     return not any(c in text for c in RAW_CONTROL)
+
+
+def json_bytes(body: object) -> bytes:
+    """``body`` as a JSON payload, for hypothesis strategies' ``.map``. A named function, not a lambda: hypothesis
+    describes a lambda by parsing its source with ``ast``, and after the deeply nested payloads of the fuzz tests
+    CPython 3.11's AST validator can raise "SystemError: AST constructor recursion depth mismatch" (a CPython
+    bug), which hypothesis then reports as the test failing."""
+    return json.dumps(body).encode()

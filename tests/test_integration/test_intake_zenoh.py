@@ -28,6 +28,7 @@ from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 from server.sim import SimLoop
 from server.threads import Periodic
 from tests.conftest import free_port
+from tests.hostile import json_bytes
 from tests.test_integration.procs import wait_for
 from workstation_ui.app import Station, StationSettings
 
@@ -130,18 +131,13 @@ def test_a_flooding_station_is_rate_limited_while_another_command_and_an_estop_a
     node.loop.reset()
 
 
-def _json_bytes(body: object) -> bytes:
-    """A named function, not a lambda: see tests/test_server/test_fuzz.py on hypothesis and CPython's ast."""
-    return json.dumps(body).encode()
-
-
 PRESSES = st.one_of(
     st.fixed_dictionaries({"station": st.sampled_from(["afd", "ssf", "", "AFD"]),
                            "row": st.one_of(st.integers(-(2**70), 2**70), st.text(max_size=3), st.none()),
                            "col": st.one_of(st.integers(-3, 8), st.floats(), st.booleans())}),
     st.dictionaries(st.sampled_from(["station", "row", "col", "extra"]),
                     st.one_of(st.integers(), st.text(max_size=5), st.lists(st.integers(), max_size=2)), max_size=4),
-).map(_json_bytes) | st.binary(max_size=30) | st.sampled_from(
+).map(json_bytes) | st.binary(max_size=30) | st.sampled_from(
     [b"", b"{not json", b"[]", b'{"station": "afd", "row": 1e999, "col": 0}', b'{"station": "afd", "row": 9}'])
 
 

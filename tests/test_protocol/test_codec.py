@@ -164,7 +164,7 @@ def test_encoding_refuses_non_finite_numbers() -> None:
 
 
 def _containers(c: st.SearchStrategy) -> st.SearchStrategy:
-    """A named function, not a lambda: see tests/test_server/test_fuzz.py on hypothesis and CPython's ast."""
+    """A named function, not a lambda: tests/hostile.py json_bytes says why."""
     return st.lists(c) | st.dictionaries(st.text(), c)
 
 

@@ -31,6 +31,7 @@ from tests.hostile import (
     VALID_PANEL,
     clean,
     field_name,
+    json_bytes,
     leaves,
     with_raw,
 )
@@ -38,15 +39,9 @@ from tests.hostile import (
 HUGE_INTEGERS = st.sampled_from([10**400, -(10**400), 2**64, -(2**63) - 1, 10**20])
 
 
-# Named functions, not lambdas, in the strategies: hypothesis describes a lambda by parsing its source with
-# ``ast``, and after the deeply nested payloads below CPython 3.11's AST validator can raise "SystemError: AST
-# constructor recursion depth mismatch" (a CPython bug), which hypothesis then reports as the test failing.
+# Named functions, not lambdas, in the strategies (tests/hostile.py json_bytes says why).
 def _containers(inner: st.SearchStrategy) -> st.SearchStrategy:
     return st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=10), inner, max_size=5)
-
-
-def _json_bytes(body: object) -> bytes:
-    return json.dumps(body).encode()
 
 
 JSON = st.recursive(
@@ -58,7 +53,7 @@ JSON = st.recursive(
 FIELDS = st.sampled_from(["arm", "mode", "joint", "q", "camera", "pan", "light", "level", "cameras", "ttl_s",
                           "frame", "scale", "position", "quat", "action", "station", "discretes", "v", "w", "rate"])
 BODIES = st.dictionaries(FIELDS, JSON, max_size=4) | JSON
-PAYLOADS = BODIES.map(_json_bytes) | st.binary(max_size=200) | st.sampled_from(
+PAYLOADS = BODIES.map(json_bytes) | st.binary(max_size=200) | st.sampled_from(
     [b'{"q": NaN}', b'{"level": Infinity}', b"[" * 10000, b"\xff\xfe", b'{"a": 1, "a": 2}', b'{"q": 1e400}',
      b'{"q": ' + b"[" * 50000 + b"]" * 50000 + b"}", b'{"joint": "\\ud800", "q": 0}',
      json.dumps({"joint": "x" * 1_000_000}).encode()])

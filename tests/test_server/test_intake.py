@@ -16,6 +16,7 @@ from server.bridge.intake import OTHERS, CommandIntake, IntakeLimits, TokenBucke
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol.bus import Request, Sample
 from server.sim import SimLoop
+from tests.hostile import json_bytes
 from tests.test_server.conftest import ManualClock
 
 JOINT = "rms_wrist_roll"
@@ -187,16 +188,11 @@ def test_the_token_bucket_refills_at_its_rate_up_to_its_burst() -> None:
     assert sum(bucket.take(100.0) for _ in range(30)) == 25  # never more than the burst
 
 
-def _json_bytes(body: object) -> bytes:
-    """A named function, not a lambda: see tests/test_server/test_fuzz.py on hypothesis and CPython's ast."""
-    return json.dumps(body).encode()
-
-
 PRESS_PAYLOADS = st.one_of(
     st.dictionaries(st.sampled_from(["station", "row", "col", "extra"]),
                     st.one_of(st.sampled_from(["afd", "ssf", "iss", ""]), st.integers(-(2**70), 2**70),
                               st.floats(), st.none(), st.lists(st.integers(), max_size=2)),
-                    max_size=4).map(_json_bytes),
+                    max_size=4).map(json_bytes),
     st.binary(max_size=40),
     st.sampled_from([b"", b"[]", b"null", b'{"station": "afd"', b'{"station": "afd", "row": NaN}']),
 )
