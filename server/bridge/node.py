@@ -35,14 +35,14 @@ from server.sim.safety import Caution
 _log = logging.getLogger(__name__)
 
 MAX_COMMANDS_PER_TICK = 64
+"""A flood of commands is served over several ticks instead of stalling one (E-STOPs are not counted: each
+tick applies every one that arrived, first)."""
 INPUT_SAMPLES_KEPT = 8
 """Newest samples kept per input key and tick. Sources of one station share a key (``afd/onscreen`` and
 ``afd/spacemouse`` both on ``fts/station/afd/input/thc``), so latest-wins per key could drop the owner's
 sample for another's; eight a tick (800 Hz at 100 Hz) keeps every source of an ordinary set-up, and a flood
 still costs at most eight decodes per key and tick."""
 _MASTER_ARM = {device: arm for arm, device in MASTER_DEVICES.items()}
-"""A flood of commands is served over several ticks instead of stalling one (E-STOPs are not counted: each
-tick applies every one that arrived, first)."""
 
 
 class _StateJob(NamedTuple):
