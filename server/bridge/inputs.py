@@ -23,11 +23,25 @@ master happens to be. Pure: times are the caller's (sim seconds), no bus and no 
 
 from __future__ import annotations
 
+import logging
+import threading
+from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
-from server.protocol.keys import station_of_source
+from server.protocol import codec
+from server.protocol import messages as msg
+from server.protocol.errors import ProtocolError
+from server.protocol.keys import Route, station_of_source
+
+_log = logging.getLogger(__name__)
+
+INPUT_SAMPLES_KEPT = 8
+"""Newest samples kept per input key and tick. Sources of one station share a key (``afd/onscreen`` and
+``afd/spacemouse`` both on ``fts/station/afd/input/thc``), so latest-wins per key could drop the owner's
+sample for another's; eight a tick (800 Hz at 100 Hz) keeps every source of an ordinary set-up, and a flood
+still costs at most eight decodes per key and tick."""
 
 HANDOVER_FRACTION = 0.75
 """A source waiting for a device takes it once the owner has been quiet for this share of the stale time: the
@@ -272,3 +286,84 @@ class InputOwnership:
     def status(self, now: float) -> dict[str, dict[str, object]]:
         """``fts/state`` ``inputs``: per device its owner, rate, age, selection, heard sources and refusals."""
         return {device: dev.status(now) for device, dev in self.devices.items()}
+
+
+Picked = tuple[str, str, str, str, "msg.InputSample", int]
+"""(key, device, station, source, the source's newest sample, how many samples it sent since the last drain)."""
+
+
+class InputIntake:
+    """The input samples the bus threads hand in, until the loop thread drains them: per key its newest
+    :data:`INPUT_SAMPLES_KEPT` payloads and how many arrived. The loop thread decodes them, so a flood costs
+    the bus threads (and the GIL) next to nothing, and keeps the newest sample of each source.
+
+    Args:
+        rejected: The robot side's refusal counters (``input``, ``input_unknown_device``,
+            ``input_station_mismatch`` are counted here, on the loop thread).
+    """
+
+    def __init__(self, rejected: Counter[str]) -> None:
+        self._rejected = rejected
+        self._lock = threading.Lock()
+        self._keys: dict[str, tuple[Route, deque[bytes], list[int]]] = {}
+
+    def offer(self, key: str, route: Route, payload: bytes) -> None:
+        """One sample from a bus thread, on a v2 input key (``route`` names its station)."""
+        with self._lock:
+            entry = self._keys.get(key)
+            if entry is None:
+                self._keys[key] = (route, deque((payload,), maxlen=INPUT_SAMPLES_KEPT), [1])
+            else:
+                entry[1].append(payload)
+                entry[2][0] += 1
+
+    def drain(self) -> tuple[set[str], list[Picked]]:
+        """Everything since the last drain: the stations that sent on a known device, and each source's newest
+        valid sample (malformed ones, unknown devices and another station's name are counted and dropped)."""
+        with self._lock:
+            keys, self._keys = self._keys, {}
+        stations: set[str] = set()
+        picked: list[Picked] = []
+        for key, (route, payloads, (arrived,)) in keys.items():
+            station = route.station
+            assert station is not None  # offer() takes v2 input keys only
+            device = route.name
+            kind = msg.INPUTS.get(device)
+            if kind is None:
+                self._rejected["input_unknown_device"] += 1
+                continue
+            stations.add(station)
+            if len(payloads) == 1:  # one sample of the key this tick: the usual case, no grouping
+                sample = self._decode(key, kind, payloads[0], station)
+                if sample is not None:
+                    picked.append((key, device, station, sample.source, sample, arrived))
+                continue
+            newest: dict[str, list] = {}  # source -> [its newest sample, how many]
+            entry: list = []
+            for payload in payloads:
+                sample = self._decode(key, kind, payload, station)
+                if sample is None:
+                    continue
+                entry = newest.setdefault(sample.source, [sample, 0])
+                entry[0] = sample
+                entry[1] += 1
+            if newest and arrived > len(payloads):
+                entry[1] += arrived - len(payloads)  # samples not kept: counted to the newest one's source
+            picked += [(key, device, station, source, sample, n) for source, (sample, n) in newest.items()]
+        return stations, picked
+
+    def _decode(self, key: str, kind: type, payload: bytes, station: str) -> msg.InputSample | None:
+        """One payload as its sample, or None (counted and logged) if it is malformed or names another station."""
+        try:
+            sample = codec.decode(kind, payload)
+        except ProtocolError as exc:
+            self._rejected["input"] += 1
+            _log.info("refused input on %s: %s", key, exc)
+            return None
+        claimed = sample.station
+        if claimed is not None and claimed != station:
+            # Another station's name on this station's stream: an impersonation, never applied.
+            self._rejected["input_station_mismatch"] += 1
+            _log.info("refused input on %s: station %r in the payload is not the sender", key, claimed)
+            return None
+        return sample

@@ -7,7 +7,7 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import NamedTuple
@@ -15,7 +15,7 @@ from typing import NamedTuple
 import msgspec
 
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
-from server.bridge.inputs import InputOwnership, OwnerChange
+from server.bridge.inputs import InputIntake, InputOwnership, OwnerChange
 from server.bridge.intake import CommandIntake, IntakeLimits, key_station
 from server.bridge.mapping import encode_state, info_message, stamp, state_message
 from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, execute, lookup, station_of
@@ -26,7 +26,7 @@ from server.protocol import codec, verbs
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
-from server.protocol.keys import Keys, Route
+from server.protocol.keys import Keys, source_id
 from server.protocol.vocabulary import MASTER_DEVICES
 from server.sim.exceptions import SimError
 from server.sim.loop import Capture, SimLoop
@@ -37,11 +37,6 @@ _log = logging.getLogger(__name__)
 MAX_COMMANDS_PER_TICK = 64
 """A flood of commands is served over several ticks instead of stalling one (E-STOPs are not counted: each
 tick applies every one that arrived, first)."""
-INPUT_SAMPLES_KEPT = 8
-"""Newest samples kept per input key and tick. Sources of one station share a key (``afd/onscreen`` and
-``afd/spacemouse`` both on ``fts/station/afd/input/thc``), so latest-wins per key could drop the owner's
-sample for another's; eight a tick (800 Hz at 100 Hz) keeps every source of an ordinary set-up, and a flood
-still costs at most eight decodes per key and tick."""
 _MASTER_ARM = {device: arm for arm, device in MASTER_DEVICES.items()}
 
 
@@ -113,9 +108,7 @@ class SimNode:
         self._monotonic = monotonic
         self._heard: dict[str, float] = {}  # station -> when its panel or heartbeat last arrived
         self.discretes: dict[str, bool] = {}
-        # key -> its sender and device, its newest payloads, how many arrived since the last drain
-        self._inputs: dict[str, tuple[Route, deque[bytes], list[int]]] = {}
-        self._inputs_lock = threading.Lock()
+        self._inputs_lock = threading.Lock()  # the heard stations and the v1 refusals (bus threads -> loop)
         # v1 keys carry no identity: what arrived on them (refused on a bus thread) is counted and logged
         # on the loop thread, with the rest of the counters.
         self._v1_inputs = 0
@@ -129,6 +122,7 @@ class SimNode:
         self._link_bus = link_bus
         self._info = b""
         self._rebuild_info()
+        self.input_intake = InputIntake(self.rejected)
         stale = loop.input_stale_after_s()
         self.inputs = InputOwnership({device: stale[_MASTER_ARM.get(device, device)] for device in msg.INPUTS},
                                      may_input=self.authority.may_input)
@@ -158,17 +152,11 @@ class SimNode:
 
     def _on_input(self, sample: Sample) -> None:
         route = self.keys.input_of(sample.key)
-        with self._inputs_lock:
-            if route is None or route.station is None:
+        if route is None or route.station is None:
+            with self._inputs_lock:
                 self._v1_inputs += 1  # no sender to judge authority by: dropped, every sample counted
-                return
-            # Hand-controller streams are latest-wins per source: a flood costs a few decodes per key and tick.
-            entry = self._inputs.get(sample.key)
-            if entry is None:
-                self._inputs[sample.key] = (route, deque((sample.payload,), maxlen=INPUT_SAMPLES_KEPT), [1])
-            else:
-                entry[1].append(sample.payload)
-                entry[2][0] += 1
+            return
+        self.input_intake.offer(sample.key, route, sample.payload)
 
     def _on_v1_command(self, request: Request) -> None:
         """``<prefix>/cmd/<verb>`` (contract v1) says nobody's name: stopping is never refused, so ``estop``
@@ -246,8 +234,8 @@ class SimNode:
                 self._heard[station] = self._monotonic()
 
     def _drain_inputs(self) -> None:
+        stations, picked = self.input_intake.drain()
         with self._inputs_lock:
-            inputs, self._inputs = self._inputs, {}
             heard, self._heard = self._heard, {}
             v1_inputs, self._v1_inputs = self._v1_inputs, 0
             v1_refused, self._v1_refused = self._v1_refused, []
@@ -260,60 +248,16 @@ class SimNode:
             self._log_v1_refusal(key, verb, payload)
         now = self._monotonic()
         sim_now = self.loop.sim_time  # once a drain: every sample of this tick arrived by now
+        for station in stations:  # once a drain per station: the same moment for all its samples
+            self.authority.seen(station, now)
         offer = self.inputs.offer
-        seen: set[str] = set()
-        for key, (route, payloads, (arrived,)) in inputs.items():
-            station = route.station
-            assert station is not None  # _on_input keeps only v2 input keys
-            device = route.name
-            kind = msg.INPUTS.get(device)
-            if kind is None:
-                self.rejected["input_unknown_device"] += 1
-                continue
-            if station not in seen:  # once a drain per station: the same moment for all its samples
-                self.authority.seen(station, now)
-                seen.add(station)
-            if len(payloads) == 1:  # one sample of the key this tick: the usual case, no grouping
-                sample = self._decode_input(key, kind, payloads[0], station)
-                if sample is None:
-                    continue
-                picked: list[tuple[str, msg.InputSample, int]] = [(sample.source, sample, arrived)]
+        for key, device, station, source, sample, n in picked:
+            verdict = offer(device, station, source_id(station, source), n, sim_now)
+            if verdict.apply:
+                self._apply_input(key, device, sample, verdict.change)
             else:
-                newest: dict[str, list] = {}  # source -> [its newest sample, how many]
-                entry: list = []
-                for payload in payloads:
-                    sample = self._decode_input(key, kind, payload, station)
-                    if sample is None:
-                        continue
-                    entry = newest.setdefault(sample.source, [sample, 0])
-                    entry[0] = sample
-                    entry[1] += 1
-                if newest and arrived > len(payloads):
-                    entry[1] += arrived - len(payloads)  # samples not kept: counted to the newest one's source
-                picked = [(source, sample, n) for source, (sample, n) in newest.items()]
-            for source, sample, n in picked:
-                verdict = offer(device, station, f"{station}/{source}", n, sim_now)
-                if verdict.apply:
-                    self._apply_input(key, device, sample, verdict.change)
-                else:
-                    self.rejected[f"input_{verdict.refusal}"] += n
+                self.rejected[f"input_{verdict.refusal}"] += n
         self.inputs.expire(sim_now)  # owners gone quiet; logged with the other changes
-
-    def _decode_input(self, key: str, kind: type, payload: bytes, station: str) -> msg.InputSample | None:
-        """One payload as its sample, or None (counted and logged) if it is malformed or names another station."""
-        try:
-            sample = codec.decode(kind, payload)
-        except ProtocolError as exc:
-            self.rejected["input"] += 1
-            _log.info("refused input on %s: %s", key, exc)
-            return None
-        claimed = sample.station
-        if claimed is not None and claimed != station:
-            # Another station's name on this station's stream: an impersonation, never applied.
-            self.rejected["input_station_mismatch"] += 1
-            _log.info("refused input on %s: station %r in the payload is not the sender", key, claimed)
-            return None
-        return sample
 
     def _apply_input(self, key: str, device: str, sample: msg.InputSample, change: OwnerChange | None) -> None:
         """Applies a sample of the source that drives ``device`` (:mod:`.inputs`); ``change``: the hand-over
