@@ -8,10 +8,11 @@ its layer: ``devices/cli.py`` for ``drive``).
 from __future__ import annotations
 
 from devices.cli import DRIVE
+from fts_workstation.resonance import RESONANCE
 from server.protocol import cli
 from server.protocol.cli import Subcommand
 
-SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE,)
+SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE)
 
 
 def main(argv: list[str] | None = None) -> int:

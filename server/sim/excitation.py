@@ -28,7 +28,7 @@ short run. The record starts once the servos are off their torque limits, so the
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 import robots
-from server.sim import resonance
+from server.sim import resonance, shaping
 
 PERIOD_S = 0.08
 """The RMS servo period (seed SS-06): the position-hold loop and the rate command change once per period."""
@@ -302,9 +302,9 @@ class Response:
 
     Attributes:
         dt: Sample interval (s).
-        signal: The sensor, one row per sample, from the first sample after the pulse on.
-        start_s: Time of the first row after the pulse began (s).
-        saturated_s: The last time (s from the pulse's start) a driven servo was at its torque limit; the
+        signal: The sensor, one row per sample, from the command's end on.
+        start_s: Time of the first row, the command's end (s from its start).
+        saturated_s: The last time (s from the command's start) a driven servo was at its torque limit; the
             record's linear part starts after it.
     """
 
@@ -314,7 +314,7 @@ class Response:
     saturated_s: float
 
     def after(self, t_s: float) -> np.ndarray:
-        """The rows from ``t_s`` (s from the pulse's start) on."""
+        """The rows from ``t_s`` (s from the command's start) on."""
         return self.signal[max(0, int(math.ceil((t_s - self.start_s) / self.dt))):]
 
 
@@ -335,11 +335,27 @@ def pulse_response(model: mujoco.MjModel, data: mujoco.MjData, drive: Sequence[S
                    period_s: float = PERIOD_S, sample_s: float = SAMPLE_S) -> Response:
     """Commands ``joint`` at ``rate`` for ``pulse_s`` (whole periods) and then zero, every servo in ``drive``
     holding its joint where it started, and records ``sensor`` every ``sample_s`` from the pulse's end through
-    ``record_s`` of free decay. ``data`` is the start (posed and at rest, e.g. :func:`resonance.hold`); it is not
-    changed.
+    ``record_s`` of free decay (:func:`rate_response`).
 
     Raises:
         ValueError: For a joint not in ``drive``, an unknown sensor or bad times.
+    """
+    if not (math.isfinite(pulse_s) and pulse_s > 0):
+        raise ValueError(f"pulse_s: must be a positive number of seconds, got {pulse_s!r}")
+    periods = max(1, int(round(pulse_s / period_s)))
+    return rate_response(model, data, drive, joint, sensor, [rate] * periods, record_s, period_s, sample_s)
+
+
+def rate_response(model: mujoco.MjModel, data: mujoco.MjData, drive: Sequence[Servo], joint: str, sensor: str,
+                  rates: Sequence[float], record_s: float = RECORD_S, period_s: float = PERIOD_S,
+                  sample_s: float = SAMPLE_S) -> Response:
+    """Commands ``joint`` at ``rates[k]`` in servo period ``k`` and then zero, every servo in ``drive`` holding
+    its joint where it started, and records ``sensor`` every ``sample_s`` from the command's end through
+    ``record_s`` more. ``data`` is the start (posed and at rest, e.g. :func:`resonance.hold`); it is not
+    changed.
+
+    Raises:
+        ValueError: For a joint not in ``drive``, an unknown sensor, no or non-finite rates or bad times.
     """
     by_joint = {s.joint: s for s in drive}
     if joint not in by_joint:
@@ -351,9 +367,14 @@ def pulse_response(model: mujoco.MjModel, data: mujoco.MjData, drive: Sequence[S
     h = float(model.opt.timestep)
     steps = max(1, int(round(period_s / h)))
     every = max(1, int(round(sample_s / h)))
-    if not (math.isfinite(rate) and pulse_s > 0 and record_s > 0):
-        raise ValueError(f"pulse: expected a finite rate and positive times, got {rate!r}, {pulse_s!r}, {record_s!r}")
-    pulse_periods = max(1, int(round(pulse_s / period_s)))
+    command = np.asarray(rates, dtype=float)
+    if command.ndim != 1 or len(command) == 0 or not np.all(np.isfinite(command)):
+        raise ValueError(f"rates: expected one finite rate per servo period, got {len(command)} values")
+    if not (math.isfinite(record_s) and record_s > 0 and math.isfinite(period_s) and period_s > 0
+            and math.isfinite(sample_s) and sample_s > 0):
+        raise ValueError(f"times: record_s, period_s and sample_s must be positive, got {record_s!r}, {period_s!r}, "
+                         f"{sample_s!r}")
+    pulse_periods = len(command)
     total = pulse_periods + int(math.ceil(record_s / period_s))
     d = mujoco.MjData(model)
     mujoco.mj_copyData(d, model, data)
@@ -369,7 +390,7 @@ def pulse_response(model: mujoco.MjModel, data: mujoco.MjData, drive: Sequence[S
     step = 0
     pulse_steps = pulse_periods * steps
     for period in range(total):
-        u = rate if period < pulse_periods else 0.0
+        u = float(command[period]) if period < pulse_periods else 0.0
         for s in drive:  # the rate loops' outer position loop: sampled once per period, as the sim's primitive
             if s.velocity:
                 d.ctrl[s.actuator] = (u if s.joint == joint else 0.0) + s.kpos * (setpoint[s.joint] - d.qpos[s.qpos])
@@ -426,22 +447,107 @@ def measure_first_mode(model: mujoco.MjModel, q_rms: Sequence[float], data: mujo
     found: list[MeasuredMode] = []
     for joint in joints:
         resp = pulse_response(model, d, drive, joint, resonance.TIP_ACCEL_SENSOR, rate, pulse_s, record_s)
-        est = estimate_mode(resp.after(max(pulse_s, resp.saturated_s) + SETTLE_S), resp.dt, fmin, fmax)
+        est = estimate_mode(resp.after(max(resp.start_s, resp.saturated_s) + SETTLE_S), resp.dt, fmin, fmax)
         found.append(MeasuredMode(est.freq_hz, est.zeta, joint, est))
     return min(found, key=lambda m: m.freq_hz)
 
 
 def measured_table(shoulder_pitch: Sequence[float], elbow_pitch: Sequence[float], payload: resonance.Payload = "none",
                    shoulder_yaw: float = 0.0, wrist: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                   model: mujoco.MjModel | None = None, **measure: float) -> resonance.ModeTable:
+                   model: mujoco.MjModel | None = None,
+                   progress: Callable[[int, int, MeasuredMode], None] | None = None) -> resonance.ModeTable:
     """:func:`resonance.mode_table`'s table measured instead (:func:`measure_first_mode` at every grid point,
-    angles in rad); ``measure`` passes ``rate``, ``pulse_s``, ``record_s`` on."""
+    angles in rad). ``progress(i, k, mode)`` is called after each point (a long grid reports as it goes)."""
     m = resonance.payload_model(payload) if model is None else model
     sp, ep = np.asarray(shoulder_pitch, dtype=float), np.asarray(elbow_pitch, dtype=float)
     freq = np.full((len(sp), len(ep)), np.nan)
     zeta = np.full_like(freq, np.nan)
     for i, pitch in enumerate(sp.tolist()):
         for k, elbow in enumerate(ep.tolist()):
-            found = measure_first_mode(m, (shoulder_yaw, pitch, elbow, *wrist), **measure)  # type: ignore[arg-type]
+            found = measure_first_mode(m, (shoulder_yaw, pitch, elbow, *wrist))
             freq[i, k], zeta[i, k] = found.freq_hz, found.zeta
+            if progress is not None:
+                progress(i, k, found)
     return resonance.ModeTable(payload, float(shoulder_yaw), sp, ep, freq, zeta)
+
+
+# --- residual vibration of a shaped move, measured -----------------------------------------------------------------
+
+STEP_JOINT = "rms_shoulder_pitch"
+STEP_S = 3.0
+"""The velocity step of Singer & Seering's test (SS-08): the joint's unloaded rate limit for 3 s, then zero."""
+TAIL_S = 8.0
+"""Recorded after the longest shaped command ends."""
+
+
+def shaped_rates(step: np.ndarray, shaper: shaping.Shaper | None, period_s: float = PERIOD_S) -> np.ndarray:
+    """``step`` (one rate per servo period) through ``shaper`` as the sim applies it (:class:`ShapedCommand`,
+    impulses on the period grid), run on until the shaped command is back at zero."""
+    if shaper is None:
+        return np.asarray(step, dtype=float)
+    f = shaping.ShapedCommand(shaper, period_s, 1)
+    tail = int(round(shaper.duration_s / period_s)) + 1
+    return np.array([f.step(np.array([u]))[0] for u in np.concatenate([step, np.zeros(tail)])])
+
+
+def max_rate(joint: str = STEP_JOINT, loaded: bool = False) -> float:
+    """A joint's rate limit (rad/s) from ``robots/spar_srms/control.toml``: unloaded, or loaded (the FTS on the
+    end: ``rate_limit_loaded``), the step's "maximum rate" (SS-08).
+
+    Raises:
+        ValueError: For a joint that is not an RMS joint.
+    """
+    for j in robots.load_control("spar_srms")["joints"]:
+        if j["name"] == joint:
+            return float(j["rate_limit_loaded" if loaded else "rate_limit"])
+    raise ValueError(f"joint {joint!r}: not an RMS joint ({', '.join(resonance.RMS_JOINTS)})")
+
+
+def mode_amplitude(signal: np.ndarray, dt: float, mode: resonance.Mode) -> float:
+    """The amplitude of ``mode`` (known frequency and damping) at the start of a record: the damped sinusoid's
+    coefficients by linear least squares along the mode's direction, beside an offset and a slope. Other modes
+    and the servos' creep are nearly orthogonal to it over a few of its periods, so this reads the one mode a
+    shaper was designed for, where the record's peak would read them all."""
+    x = _checked_signal(signal, dt)
+    wn = 2.0 * math.pi * mode.freq_hz
+    sigma, wd = mode.zeta * wn, wn * math.sqrt(1.0 - mode.zeta**2)
+    y = x @ principal_axis(x, dt, wd / (2.0 * math.pi))
+    t = np.arange(len(y)) * dt
+    env = np.exp(-sigma * t)
+    basis = np.column_stack([env * np.cos(wd * t), env * np.sin(wd * t), np.ones_like(t), t])
+    coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
+    return float(math.hypot(coef[0], coef[1]))
+
+
+def step_residuals(model: mujoco.MjModel, q_rms: Sequence[float], shapers: Sequence[shaping.Shaper | None],
+                   mode: resonance.Mode | None = None, rate: float | None = None, step_s: float = STEP_S,
+                   joint: str = STEP_JOINT, data: mujoco.MjData | None = None) -> list[float]:
+    """The residual vibration a velocity step on ``joint`` (``rate``, default its unloaded rate limit, for
+    ``step_s``) leaves through each of ``shapers`` (None: unshaped), the RMS held at ``q_rms``, all judged from
+    the moment the longest shaped command has ended (each case over the same span, as ``bench/shaping.py``
+    does): with ``mode``, that mode's amplitude then (:func:`mode_amplitude`: what ``Shaper.residual`` predicts,
+    as a fraction of the unshaped one); without, the tip accelerometer's largest magnitude (m/s^2) from then on.
+
+    Raises:
+        ValueError: For a bad configuration, joint or times.
+    """
+    if rate is None:
+        rate = max_rate(joint)
+    if not (math.isfinite(step_s) and step_s > 0):
+        raise ValueError(f"step_s: must be a positive number of seconds, got {step_s!r}")
+    d = mujoco.MjData(model)
+    if data is not None:
+        mujoco.mj_copyData(d, model, data)
+    resonance.hold(model, d, q_rms)
+    drive = rms_servos(model)
+    step = np.full(max(1, int(round(step_s / PERIOD_S))), float(rate))
+    commands = [shaped_rates(step, s) for s in shapers]
+    end = max(len(c) for c in commands) * PERIOD_S
+    tail = TAIL_S if mode is None else max(TAIL_S, 4.0 / mode.freq_hz)  # a few of the mode's periods to fit
+    out = []
+    for c in commands:
+        resp = rate_response(model, d, drive, joint, resonance.TIP_ACCEL_SENSOR, c, end - len(c) * PERIOD_S + tail)
+        after = resp.after(end + PERIOD_S)
+        out.append(mode_amplitude(after, resp.dt, mode) if mode is not None
+                   else float(np.max(np.linalg.norm(after, axis=1))))
+    return out
