@@ -43,34 +43,15 @@ SIM_ERRORS = (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)
 """The errors ``--sim-residual`` measures in the sim (each a velocity step per shaper)."""
 
 
-def _degrees(text: str) -> list[float]:
-    """An argparse type: comma-separated degrees."""
-    parts = [p.strip() for p in text.split(",") if p.strip()]
-    if not parts:
-        raise argparse.ArgumentTypeError("empty: give comma-separated degrees, e.g. 10,40,70")
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: not comma-separated numbers of degrees") from None
-    if not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"{text!r}: every angle must be a finite number")
-    return values
-
-
-def _point(text: str) -> tuple[float, float]:
-    values = _degrees(text)
-    if len(values) != 2:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected SHOULDER,ELBOW in degrees")
-    return values[0], values[1]
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--payload", choices=(*PAYLOADS, "both"), default="both",
                         help="the arm alone on its stand, with the FTS on its end effector, or both (default)")
-    parser.add_argument("--shoulder-pitch", type=_degrees, metavar="DEG,DEG,...", default=None,
-                        help="shoulder pitches of the grid in degrees (default the committed table's)")
-    parser.add_argument("--elbow-pitch", type=_degrees, metavar="DEG,DEG,...", default=None,
-                        help="elbow pitches of the grid in degrees (default the committed table's)")
+    parser.add_argument("--shoulder-pitch", type=float, nargs="+", metavar="DEG", default=None,
+                        help="shoulder pitches of the grid in degrees (default the committed table's: "
+                             "10 40 70 100 130)")
+    parser.add_argument("--elbow-pitch", type=float, nargs="+", metavar="DEG", default=None,
+                        help="elbow pitches of the grid in degrees (default the committed table's: "
+                             "-150 -120 -90 -60 -40 -20)")
     parser.add_argument("--quick", action="store_true",
                         help=f"a 2 x 2 grid (shoulder {QUICK_SHOULDER_DEG}, elbow {QUICK_ELBOW_DEG} deg) unless "
                              "the grid is given")
@@ -81,7 +62,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "payloads not run are kept from the file)")
     parser.add_argument("--plots", metavar="DIR", default=None,
                         help="draw PNGs into DIR: first_mode_<payload>.png, residual_<payload>.png")
-    parser.add_argument("--at", type=_point, metavar="SHOULDER,ELBOW", default=None,
+    parser.add_argument("--at", type=float, nargs=2, metavar=("SHOULDER", "ELBOW"), default=None,
                         help="the configuration of the residual plot (default the grid's middle point)")
     parser.add_argument("--sim-residual", action="store_true",
                         help="also measure the residual of a shaped velocity step in the sim at --at, for the plot")
@@ -98,6 +79,8 @@ def _fail(message: str) -> int:
 def _grid(option: str, values: Sequence[float], limits: tuple[float, float]) -> tuple[list[float], str | None]:
     """The grid's angles ascending, or the error naming ``option``."""
     lo, hi = limits
+    if not all(math.isfinite(v) for v in values):
+        return list(values), f"{option}: every angle must be a finite number of degrees"
     out = sorted(values)
     repeated = sorted({v for v in out if out.count(v) > 1})
     if repeated:
@@ -133,9 +116,9 @@ def start(args: argparse.Namespace) -> int:
     elbow, error = _grid("--elbow-pitch", elbow, ep_limits)
     if error:
         return _fail(error)
-    at = args.at or (shoulder[len(shoulder) // 2], elbow[len(elbow) // 2])
+    at = (float(args.at[0]), float(args.at[1])) if args.at else (shoulder[len(shoulder) // 2], elbow[len(elbow) // 2])
     for option, value, (lo, hi) in (("--at shoulder", at[0], sp_limits), ("--at elbow", at[1], ep_limits)):
-        if not lo <= value <= hi:
+        if not (math.isfinite(value) and lo <= value <= hi):
             return _fail(f"{option} {value:g} deg: outside the joint's limits ({lo:.1f} to {hi:.1f} deg)")
     if args.sim_residual and args.plots is None:
         return _fail("--sim-residual draws into the residual plot: give --plots DIR too")

@@ -302,8 +302,8 @@ class Response:
 
     Attributes:
         dt: Sample interval (s).
-        signal: The sensor, one row per sample, from the command's end on.
-        start_s: Time of the first row, the command's end (s from its start).
+        signal: The sensor, one row per sample, from the first sample after the command's end on.
+        start_s: Time of the first row (s from the command's start).
         saturated_s: The last time (s from the command's start) a driven servo was at its torque limit; the
             record's linear part starts after it.
     """
@@ -409,9 +409,10 @@ def rate_response(model: mujoco.MjModel, data: mujoco.MjData, drive: Sequence[Se
             done += n
             times.append(step * h)
             forces.append(d.actuator_force[actuators])  # fancy indexing: a copy
-            if step >= pulse_steps and (step - pulse_steps) % every == 0:
+            if step > pulse_steps and (step - pulse_steps) % every == 0:  # the command's last force is not decay
                 rows.append(d.sensordata[adr : adr + dim].copy())
-    return Response(every * h, np.array(rows), pulse_steps * h, _last_at_limit(model, actuators, times, forces))
+    return Response(every * h, np.array(rows), (pulse_steps + every) * h,
+                    _last_at_limit(model, actuators, times, forces))
 
 
 class MeasuredMode(NamedTuple):
