@@ -6,13 +6,15 @@ Two halves:
 
 - the signal side, pure numpy/scipy: :func:`power_spectrum`, :func:`spectral_peak` (the spectrum's peak refined
   by a parabola through the log power of the three bins around it), :func:`half_power_damping` (the peak's
-  half-power bandwidth) and :func:`fit_free_decay` (a least-squares fit of one damped sinusoid to the free decay,
-  started from the spectrum's estimate); :func:`estimate_mode` chains them on a one- or three-axis record.
+  half-power bandwidth) and :func:`fit_free_decay` (a least-squares fit of one damped sinusoid, beside the servos'
+  slow real pole, to the free decay, started from the spectrum's estimate); :func:`estimate_mode` chains them on a
+  one- or three-axis record.
 - the excitation side, physics only (no sim loop, no bus): :func:`pulse_response` holds every servo, pulses one
   joint's commanded rate for a short time and records a sensor through the free decay that follows;
   :func:`measure_first_mode` does that on the RMS's shoulder pitch and shoulder yaw (in-plane and out-of-plane
   bending: a pitch pulse hardly moves the out-of-plane mode, and the lower of the two is the first mode), and
-  :func:`measured_table` over a grid, as :func:`server.sim.resonance.mode_table` does by linearisation.
+  :func:`measured_table` over a grid, as :func:`server.sim.resonance.mode_table` does by linearisation;
+  :func:`step_residuals` measures what a shaped velocity step (SS-08) leaves of the mode.
 
 The servos are driven as the sim's primitive level drives them, once per 80 ms period (SS-06), whichever kind
 the model has (:class:`Servo`): a MuJoCo velocity actuator (``biasprm[1] == 0``: a rate loop, ctrl is the
