@@ -38,6 +38,7 @@ import numpy as np
 import robots
 from server.sim import resonance, shaping
 from server.sim.flex import tip_deflection
+from server.sim.servo import rate_servo_command
 
 PERIOD = shaping.RMS_SERVO_PERIOD_S
 RATE = 0.04  # rad/s: the shoulder pitch's unloaded rate limit (robots/spar_srms/control.toml)
@@ -61,6 +62,10 @@ class Run:
         rms_actuators = [model.actuator(j).id for j in resonance.RMS_JOINTS]
         self.rms_actuators = np.array(rms_actuators)
         self.rms_dofs = np.array([model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in rms_actuators])
+        self.rms_qpos = np.array([model.jnt_qposadr[model.actuator_trnid[a, 0]] for a in rms_actuators])
+        self.joint = resonance.RMS_JOINTS.index(JOINT)
+        joints = {j["name"]: j for j in robots.load_control("spar_srms")["joints"]}
+        self.hold_gain = np.array([joints[j]["kp"] / joints[j]["kv"] for j in resonance.RMS_JOINTS])
         self.flex = np.array([model.joint(j).id for j in robots.flex_joints("spar_srms")], dtype=int)
         self.flex_qpos = model.jnt_qposadr[self.flex]
         self.tip = model.site(resonance.TIP_SITE).id
@@ -72,15 +77,21 @@ class Run:
 
     def drive(self, rates: np.ndarray, tail_s: float) -> tuple[np.ndarray, float]:
         """The deflection each servo period while ``rates`` (one per period) run and ``tail_s`` after, and the
-        actuators' energy."""
+        actuators' energy. The RMS's rate servos as the sim runs them (server/sim/servo.py): once per 80 ms cycle
+        each joint's command is its setpoint's rate plus the hold term on where the joint is, held for the cycle."""
         mujoco.mj_copyData(self.data, self.model, self.start)
         steps = int(round(PERIOD / self.model.opt.timestep))
         h = self.model.opt.timestep
         energy = 0.0
         out = []
+        setpoint = self.data.qpos[self.rms_qpos].copy()
+        rate = np.zeros(len(self.rms_actuators))
         for u in np.concatenate([rates, np.zeros(int(tail_s / PERIOD))]):
+            rate[self.joint] = u
+            setpoint += rate * PERIOD
+            self.data.ctrl[self.rms_actuators] = rate_servo_command(rate, setpoint, self.data.qpos[self.rms_qpos],
+                                                                    self.hold_gain, PERIOD)
             for _ in range(steps):
-                self.data.ctrl[self.actuator] += u * h
                 mujoco.mj_step(self.model, self.data)
                 energy += float(np.abs(self.data.actuator_force[self.rms_actuators]
                                        * self.data.qvel[self.rms_dofs]).sum()) * h
@@ -112,7 +123,7 @@ def settling_s(trace: np.ndarray, from_index: int, level: float) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--move", type=float, default=3.0, help="seconds at the maximum rate")
-    parser.add_argument("--measure", choices=("accel", "deflection"), default="accel",
+    parser.add_argument("--measure", choices=("accel", "deflection"), default="deflection",
                         help="residual from the tip accelerometer or the tip deflection")
     args = parser.parse_args()
     accel = args.measure == "accel"

@@ -78,7 +78,8 @@ change is bumpless per arm; treating it as every arm's only means re-applying fe
 class FreeSpaceLoop(SimLoop):
     """A :class:`SimLoop` whose plant is the robot's own rigid-body dynamics and servos without contacts.
 
-    The servos are PD position servos (kp, kv, torque limits) on the real arm inertia, and an FTS arm's
+    The servos (the FTS's PD position servos, the RMS's rate loops, with their torque limits) act on the real arm
+    inertia, and an FTS arm's
     reaction moves the compliant RMS under it: a first-order lag (``kv / kp``) of each joint misses the
     inertial lag of an accelerating arm and the RMS's give, about 15 mm at the tool one 2 s delay ahead
     (issue 12 item 5). So the plant is ``mj_step`` itself, on this loop's own model with contact detection
@@ -96,6 +97,9 @@ class FreeSpaceLoop(SimLoop):
         self.kv = np.array([j.control.kv for j in w.joints])
         self.torque_limit = np.array([j.control.torque_limit for j in w.joints])
         self.tau = self.kv / self.kp
+        self.rate_servo = w.rate_servo
+        period = {j.name: rc.primitive_period_s for rc in w.controls.values() for j in rc.joints}
+        self.period = np.array([period[j.name] for j in w.joints])
         self._qacc = np.zeros(w.model.nv)
         self._force = np.zeros(w.model.nv)
         self._jacp = np.zeros((3, w.model.nv))
@@ -108,7 +112,8 @@ class FreeSpaceLoop(SimLoop):
         ``setpoints`` or, without them, where they must be to produce the measured motion (``qdd``: the
         measured acceleration, if known).
 
-        The setpoint is not in telemetry. A PD servo's force is ``kp (setpoint - q) - kv qd``, and that force
+        The setpoint is not in telemetry. A PD servo's force is ``kp (setpoint - q) - kv qd`` (a rate servo's
+        below), and that force
         is what moves the joint: ``M qdd + bias`` on the actuated DOFs. So the setpoint is ``q + (kv qd +
         M qdd + bias) / kp`` (on a steady ramp ``q + kv/kp qd``, the first-order model's seed), and its rate
         ``qd + kv/kp qdd``; without the acceleration the joint counts as on a steady ramp. A servo on its
@@ -133,13 +138,18 @@ class FreeSpaceLoop(SimLoop):
             mujoco.mj_mulM(m, d, self._force, self._qacc)
             force = self._force[w.dof_adr] + d.qfrc_bias[w.dof_adr] - d.qfrc_passive[w.dof_adr]
             force = np.clip(force, -self.torque_limit, self.torque_limit)
-            setpoint = np.clip(q + (force + self.kv * qd) / self.kp, w.lower, w.upper)
-            rate = qd + self.tau * qdd
+            # A rate servo (the RMS) follows its setpoint without the lag: its force is kv (u - qd) with
+            # u = rate + (kp / kv) (setpoint at the cycle's start - q), so on the sampled motion the rate is qd
+            # and the setpoint runs ahead of q by force / kp, plus the cycle the setpoint is already ahead.
+            rate = np.where(self.rate_servo, qd, qd + self.tau * qdd)
+            lead = np.where(self.rate_servo, force / self.kp + rate * self.period,
+                            (force + self.kv * qd) / self.kp)
+            setpoint = np.clip(q + lead, w.lower, w.upper)
         servos = self.servos
         servos.setpoint[:] = setpoint
         servos.target[:] = setpoint
         servos.setpoint_rate[:] = rate
-        d.ctrl[w.actuator_ids] = setpoint  # what the servos' own write does; the plant reads ctrl
+        servos.write_ctrl()  # the plant reads ctrl
 
     def forget_inputs(self) -> None:
         """Drops every input device's last sample, for a re-sync to give back only those that had arrived by

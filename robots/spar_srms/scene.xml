@@ -39,6 +39,6 @@
     <key name="home" qpos="0 0  0 0 0 0 0  0  0 0 0 0 0  0 0 0  0 0 0" ctrl="0 0 0 0 0 0"/>
     <!-- A representative "elbow up" pose (negative elbow pitch). -->
     <key name="elbow_up" qpos="0.3 0.6  0 0 0 0 0  -1.2  0 0 0 0 0  0.6 -0.3 0  0 0 0"
-         ctrl="0.3 0.6 -1.2 0.6 -0.3 0"/>
+         ctrl="0 0 0 0 0 0"/>
   </keyframe>
 </mujoco>

@@ -42,7 +42,6 @@
   <default>
     <default class="arm">
       <joint type="hinge" damping="0" frictionloss="0"/>
-      <position ctrllimited="true" inheritrange="1"/>
       <default class="visual">
         <geom type="cylinder" contype="0" conaffinity="0" group="2" density="0" material="blanket"/>
       </default>
@@ -51,22 +50,24 @@
       <default class="collision">
         <geom type="capsule" group="3" contype="2" conaffinity="61" density="0"/>
       </default>
-      <!-- Servo classes. kp/kv/forcerange must equal control.toml (tests/test_robots/test_layout.py).
-           armature: motor inertia reflected through the ~1800:1 joint gearboxes (assumption). Torque
-           limits are assumptions (TR-10: the arm cannot lift itself in 1 g, i.e. well under ~3e4 N m at
-           the shoulder). The servo saturates above forcerange/kp (1.5 mrad at the shoulder), so kv is set
-           for no overshoot on saturated steps of up to 2 deg with the FTS on the end (README, "Servo tuning"). -->
+      <!-- Servo classes: rate loops with tachometer feedback (JL-10 L3407, TR-06 L7551), MuJoCo <velocity>
+           actuators: torque = kv (commanded rate - joint rate), within forcerange. The sim's 80 ms servo cycle
+           (SS-06) writes the commanded rate, with its position-hold loop on the joint encoder (server/sim/servo.py;
+           README.md, "Joint servos"). kv/forcerange must equal control.toml, ctrlrange its rate_limit x 1.5
+           (server/sim/config.py RATE_COMMAND_LIMIT; tests/test_robots/test_layout.py).
+           armature: motor inertia reflected through the ~1800:1 joint gearboxes (assumption). Torque limits
+           are assumptions (TR-10: the arm cannot lift itself in 1 g, i.e. well under ~3e4 N m at the shoulder). -->
       <default class="shoulder">
         <joint armature="5000"/>
-        <position kp="1.0e6" kv="1.0e6" forcerange="-1500 1500"/>
+        <velocity kv="1.0e6" forcerange="-4500 4500" ctrlrange="-0.06 0.06"/>
       </default>
       <default class="elbow">
         <joint armature="3000"/>
-        <position kp="6.0e5" kv="4.5e5" forcerange="-1100 1100"/>
+        <velocity kv="4.5e5" forcerange="-3300 3300" ctrlrange="-0.102 0.102"/>
       </default>
       <default class="wrist">
         <joint armature="500"/>
-        <position kp="1.5e5" kv="5.0e4" forcerange="-600 600"/>
+        <velocity kv="5.0e4" forcerange="-1800 1800" ctrlrange="-0.18 0.18"/>
       </default>
       <!-- Passive flex hinges of the booms and the end-effector interface: unlimited, no armature, no
            actuator. stiffness and damping are set at load from control.toml [flex] (robots/__init__.py),
@@ -225,12 +226,12 @@
   </worldbody>
 
   <actuator>
-    <position name="shoulder_yaw" class="shoulder" joint="shoulder_yaw"/>
-    <position name="shoulder_pitch" class="shoulder" joint="shoulder_pitch"/>
-    <position name="elbow_pitch" class="elbow" joint="elbow_pitch"/>
-    <position name="wrist_pitch" class="wrist" joint="wrist_pitch"/>
-    <position name="wrist_yaw" class="wrist" joint="wrist_yaw"/>
-    <position name="wrist_roll" class="wrist" joint="wrist_roll"/>
+    <velocity name="shoulder_yaw" class="shoulder" joint="shoulder_yaw"/>
+    <velocity name="shoulder_pitch" class="shoulder" joint="shoulder_pitch"/>
+    <velocity name="elbow_pitch" class="elbow" joint="elbow_pitch"/>
+    <velocity name="wrist_pitch" class="wrist" joint="wrist_pitch"/>
+    <velocity name="wrist_yaw" class="wrist" joint="wrist_yaw"/>
+    <velocity name="wrist_roll" class="wrist" joint="wrist_roll"/>
   </actuator>
 
   <sensor>

@@ -18,6 +18,15 @@ class JointControl:
     torque_limit: float
     rate_limit: float
     rate_limit_loaded: float | None = None
+    servo: str = "position"
+    """``position``: a MuJoCo position actuator, ctrl the setpoint (gains kp, kv). ``rate``: a velocity actuator,
+    a rate loop with tachometer feedback (gain kv), ctrl the commanded rate, with the sim's position-hold loop of
+    stiffness kp around it once per primitive period (server/sim/servo.py)."""
+
+    @property
+    def command_limit(self) -> float:
+        """A rate servo's largest commanded rate (its ctrlrange): :data:`RATE_COMMAND_LIMIT` x the rate limit."""
+        return RATE_COMMAND_LIMIT * self.rate_limit
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> JointControl:
@@ -28,7 +37,22 @@ class JointControl:
             torque_limit=float(d["torque_limit"]),
             rate_limit=float(d["rate_limit"]),
             rate_limit_loaded=float(d["rate_limit_loaded"]) if "rate_limit_loaded" in d else None,
+            servo=_servo(d),
         )
+
+
+SERVOS = ("position", "rate")
+RATE_COMMAND_LIMIT = 1.5
+"""A rate servo's command (its setpoint rate plus the hold term) stays within this multiple of the joint's
+unloaded rate limit, the actuator's ctrlrange: the hold loop catches up after a push no faster than the motor is
+rated for (assumption)."""
+
+
+def _servo(d: dict[str, Any]) -> str:
+    servo = str(d.get("servo", "position"))
+    if servo not in SERVOS:
+        raise ValueError(f"joint {d.get('name')!r}: servo = {servo!r}; servos: {', '.join(SERVOS)}")
+    return servo
 
 
 @dataclass(frozen=True)

@@ -423,6 +423,7 @@ class RateModes:
         shaped = self._shaped(arm)
         if self.resolvers[arm].settled and mode != GOAL_MODES[arm] and self.hc.arm != arm \
                 and (not shaped or self.shaping.settled):
+            self.servos.keep_still(self.resolvers[arm].index)
             return  # held, settled and flown by nobody: nothing below can move it (see the settled check)
         config = self.rms if arm == "rms" else self.fts
         rates, ramp = self._rates(arm, mode)
@@ -450,6 +451,7 @@ class RateModes:
         if resolver.settled and not moving_goal and not twist.any() and (not shaped or self.shaping.settled):
             # An arm holding still (the one the hand controllers do not fly, or a flown one at rest): the solve
             # would return the same zero rates from the same setpoints, and the drive would change nothing.
+            self.servos.keep_still(resolver.index)
             return
         lead = (max(2.0 * rates[0] * period, 0.002), max(2.0 * rates[1] * period, math.radians(0.2)))
         idx = resolver.index

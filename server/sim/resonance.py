@@ -101,8 +101,44 @@ def hold(model: mujoco.MjModel, data: mujoco.MjData, q_rms: Sequence[float] | Ma
     for a in range(model.nu):
         if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT) and int(model.actuator_biastype[a]) == \
                 int(mujoco.mjtBias.mjBIAS_AFFINE):
-            data.ctrl[a] = data.qpos[model.jnt_qposadr[model.actuator_trnid[a, 0]]]
+            # A position servo's setpoint at its joint; a rate servo (velocity actuator) commanded still.
+            data.ctrl[a] = 0.0 if _is_rate_servo(model, a) else data.qpos[model.jnt_qposadr[model.actuator_trnid[a, 0]]]
     mujoco.mj_forward(model, data)
+
+
+def _is_rate_servo(model: mujoco.MjModel, a: int) -> bool:
+    """A velocity actuator: force = kv (ctrl - qdot), no position term (server/sim/servo.py, "rate" servos)."""
+    return (int(model.actuator_biastype[a]) == int(mujoco.mjtBias.mjBIAS_AFFINE)
+            and model.actuator_biasprm[a, 1] == 0.0 and model.actuator_biasprm[a, 2] < 0.0)
+
+
+def _hold_stiffness() -> dict[str, float]:
+    """The position-hold stiffness ``kp`` (N m/rad) of every rate-servoed joint, by joint name (control.toml)."""
+    out: dict[str, float] = {}
+    for name in robots.ROBOT_NAMES:
+        for joint in robots.load_control(name).get("joints", []):
+            if joint.get("servo", "position") == "rate":
+                out[str(joint["name"])] = float(joint["kp"])
+    return out
+
+
+def _holding_as_position_servos(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Each rate servo of ``model`` (a copy) made the linear servo it is when holding: the sim's hold loop
+    (``u = (kp / kv) (setpoint - q)`` into the tach loop ``kv (u - qdot)``) is a stiffness kp and a damping kv, the
+    position servo ``kp (setpoint - q) - kv qdot`` with its setpoint at the joint. The loop's 80 ms sampling is
+    left out: its delay is a tenth of the slowest mode's period at most."""
+    kp = _hold_stiffness()
+    for a in range(model.nu):
+        if int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT) or not _is_rate_servo(model, a):
+            continue
+        j = int(model.actuator_trnid[a, 0])
+        name = model.joint(j).name
+        if name not in kp:
+            continue
+        model.actuator_gainprm[a, 0] = kp[name]
+        model.actuator_biasprm[a, 1] = -kp[name]
+        model.actuator_ctrllimited[a] = 0  # ctrl is a setpoint now, not a rate within the motor's limit
+        data.ctrl[a] = data.qpos[model.jnt_qposadr[j]]
 
 
 def _without_contacts(model: mujoco.MjModel) -> mujoco.MjModel:
@@ -136,13 +172,14 @@ def modes(model: mujoco.MjModel, data: mujoco.MjData, braked: bool = False) -> l
     actuators do (their damping then damps the boom modes too: spar_srms/README.md, "Boom flexibility").
     """
     m = _without_contacts(model)
+    d = mujoco.MjData(m)
+    mujoco.mj_copyData(d, model, data)  # same sizes: the copy differs only in options, gains and armature
+    _holding_as_position_servos(m, d)
     if braked:
         for name in RMS_JOINTS:
             m.dof_armature[m.jnt_dofadr[m.joint(name).id]] = BRAKE_ARMATURE
             a = m.actuator(name).id  # the servo off: its spring on the huge inertia would be a mode of its own
             m.actuator_gainprm[a, 0] = m.actuator_biasprm[a, 1] = m.actuator_biasprm[a, 2] = 0.0
-    d = mujoco.MjData(m)
-    mujoco.mj_copyData(d, model, data)  # same sizes: the copy differs only in options and armature
     nv, na = m.nv, m.na
     a = np.zeros((2 * nv + na, 2 * nv + na))
     mujoco.mjd_transitionFD(m, d, FD_EPS, True, a, None, None, None)

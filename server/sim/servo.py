@@ -1,10 +1,20 @@
 """Joint servos and the primitive level that feeds them.
 
-MuJoCo position actuators are the servo level (2 ms, seed JL-11). Once per primitive period of its
-group (80 ms for the RMS, seed SS-06; 25 ms for the FTS, seed JL-11) the primitive level moves each
-joint's setpoint toward its commanded target along a trapezoidal profile: at most the joint's rate limit,
-accelerating and decelerating within ``rate_limit / ramp_time_s``, so a heavy arm stops where it is told
-to instead of overshooting on its torque limit.
+MuJoCo actuators are the servo level (2 ms, seed JL-11). Once per primitive period of its group (80 ms for
+the RMS, seed SS-06; 25 ms for the FTS, seed JL-11) the primitive level moves each joint's setpoint toward
+its commanded target along a trapezoidal profile: at most the joint's rate limit, accelerating and
+decelerating within ``rate_limit / ramp_time_s``, so a heavy arm stops where it is told to instead of
+overshooting on its torque limit.
+
+Two kinds of servo (``JointControl.servo``):
+
+- ``position`` (the FTS): a position actuator, ctrl = the setpoint; it lags a ramp by ``kv / kp`` x rate.
+- ``rate`` (the RMS, seed JL-10, TR-06): the joint's own rate loop with tachometer feedback is a velocity
+  actuator (torque = kv (commanded - measured rate)); the computer's command, written once per servo cycle and
+  held (SS-06: 80 ms), is the setpoint's rate plus a position-hold term on the encoder,
+  ``u = rate + (kp / kv) (setpoint at the cycle's start - q)``. So a moving joint follows its setpoint without
+  the lag, and a held one is a rate command that keeps it still (seed L285: the RMS has no true position
+  control; the booms still flex under it) with the stiffness kp against a steady torque.
 """
 
 from __future__ import annotations
@@ -17,6 +27,14 @@ RATE_LIMIT_FRACTION = 0.999
 """A setpoint moving at this fraction of its joint's rate limit is being held back by it."""
 BRAKE_LATCH_RATE = 1e-3
 """Below this rate (rad/s) a braking joint's setpoint latches; above it the servo acts as a pure damper."""
+
+
+def rate_servo_command(rate: np.ndarray | float, setpoint: np.ndarray | float, q: np.ndarray | float,
+                       hold_gain: np.ndarray | float, period_s: float) -> np.ndarray | float:
+    """A rate servo's command for one servo cycle (module docstring): the setpoint's ``rate`` over the cycle
+    plus ``hold_gain`` (kp/kv, 1/s) times how far the joint ``q`` is from where the setpoint starts the cycle
+    (``setpoint`` is where it ends it)."""
+    return rate + hold_gain * (setpoint - rate * period_s - q)
 
 
 class Servos:
@@ -41,8 +59,16 @@ class Servos:
         groups = sorted({j.group for j in world.joints})
         self.group_index = {g: np.array([i for i, j in enumerate(world.joints) if j.group == g]) for g in groups}
         self._ctrl_ids = run_or_index(world.actuator_ids)  # actuators in joint order: views
+        self._rate_servo = world.rate_servo
+        period = {name: rc.primitive_period_s for rc in world.controls.values() for name in (j.name for j in rc.joints)}
+        kp = np.array([j.control.kp for j in world.joints])
+        kv = np.array([j.control.kv for j in world.joints])
+        self._hold_gain = np.where(self._rate_servo, kp / np.maximum(kv, 1e-12), 0.0)  # 1/s
+        # The command's feed-forward share: u = rate + g (setpoint - rate T - q) = rate (1 - g T) + g (setpoint - q).
+        self._feed_forward = 1.0 - self._hold_gain * np.array([period[j.name] for j in world.joints])
         self._limits: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
         self._runs: dict[bytes, np.ndarray | slice] = {}  # drive()'s joint sets, as slices where they can be
+        self._rate_runs: dict[bytes, np.ndarray | slice | bool] = {}  # keep_still()'s: False if no rate servo
         self._write_ctrl(np.arange(len(world.joints)))
 
     def set_loaded(self, group: str, loaded: bool) -> None:
@@ -142,6 +168,20 @@ class Servos:
         self._write_ctrl(at)
         return rate
 
+    def keep_still(self, idx: np.ndarray) -> None:
+        """The joints ``idx``, which their mode holds this period without driving them: a rate servo's hold loop
+        still closes on the encoder each servo cycle, at rate zero (its command is not left running at the last
+        drive's rate); a position servo holds its setpoint by itself, so this is free for the FTS's arms."""
+        key = idx.tobytes()
+        at = self._rate_runs.get(key)
+        if at is None:
+            at = self._rate_runs[key] = run_or_index(np.asarray(idx)) if self._rate_servo[idx].any() else False
+        if at is False:
+            return
+        self.setpoint_rate[at] = 0.0
+        self.rate_clipped[at] = False
+        self._write_ctrl(at)
+
     def _group_limits(self, group: str | tuple[str, ...], period_s: float,
                       skip: np.ndarray | None = None) -> tuple[np.ndarray | slice, np.ndarray, np.ndarray, np.ndarray]:
         """The joints of ``group`` but ``skip`` and their rate and acceleration limits for ``period_s``, computed
@@ -173,9 +213,24 @@ class Servos:
         self.rate_clipped[idx] = False
         self._write_ctrl(idx)
 
+    def write_ctrl(self, idx: np.ndarray | slice | None = None) -> None:
+        """Writes the servos' commands of the joints ``idx`` (all by default) from their setpoints and rates; a
+        rate servo's hold term reads where its joint is now (the encoder, once per servo cycle)."""
+        self._write_ctrl(np.arange(len(self.target)) if idx is None else idx)
+
     def _write_ctrl(self, idx: np.ndarray | slice) -> None:
-        # No velocity feed-forward: the servos are overdamped, so a ramp lags by (kv/kp) * rate but a
-        # stop never overshoots (with feed-forward the loaded RMS elbow overshot by 2 deg).
+        rate_servo = self._rate_servo[idx]
+        if rate_servo.any():
+            w = self._world
+            ids = w.actuator_ids[idx]
+            setpoint = self.setpoint[idx]
+            # MuJoCo clamps the command to the actuator's ctrlrange (JointControl.command_limit).
+            u = (self.setpoint_rate[idx] * self._feed_forward[idx]
+                 + self._hold_gain[idx] * (setpoint - w.data.qpos[w.qpos_adr[idx]]))
+            w.data.ctrl[ids] = np.where(rate_servo, u, setpoint) if not rate_servo.all() else u
+            return
+        # Position servos: no velocity feed-forward. They are overdamped, so a ramp lags by (kv/kp) * rate but a
+        # stop never overshoots.
         ids = self._ctrl_ids
         if isinstance(ids, slice) and isinstance(idx, slice):
             self._world.data.ctrl[ids][idx] = self.setpoint[idx]

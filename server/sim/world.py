@@ -61,6 +61,8 @@ class World:
         self.actuator_ids = np.array([j.actuator_id for j in self.joints], dtype=int)
         self.lower = np.array([j.lower for j in self.joints])
         self.upper = np.array([j.upper for j in self.joints])
+        self.rate_servo = np.array([j.control.servo == "rate" for j in self.joints], dtype=bool)
+        """Joints on rate servos (the RMS): their ctrl is a commanded rate, not a setpoint."""
         # Read at the telemetry rate and every primitive period: where the actuated joints are one run of
         # qpos/qvel (the composed scene has them first), a slice copies a view instead of gathering.
         self._q_at = run_or_index(self.qpos_adr)
@@ -93,7 +95,8 @@ class World:
             mujoco.mj_resetDataKeyframe(self.model, self.data, key_id)
         else:
             mujoco.mj_resetData(self.model, self.data)
-        self.data.ctrl[self.actuator_ids] = self.data.qpos[self.qpos_adr]
+        # Position servos hold where they are; rate servos are commanded still.
+        self.data.ctrl[self.actuator_ids] = np.where(self.rate_servo, 0.0, self.data.qpos[self.qpos_adr])
         mujoco.mj_forward(self.model, self.data)
 
     def joint(self, name: str) -> ActuatedJoint:
@@ -124,12 +127,17 @@ class World:
             aid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
             if jid < 0 or aid < 0:
                 raise UnknownNameError(f"control.toml names joint {name!r} but the scene lacks it or its actuator")
-            # Gains live in control.toml; a position actuator is gain kp, bias (0, -kp, -kv).
-            m.actuator_gainprm[aid, 0] = jc.kp
-            m.actuator_biasprm[aid, 1] = -jc.kp
+            # Gains live in control.toml; a position actuator is gain kp, bias (0, -kp, -kv), a velocity
+            # actuator (a rate servo) gain kv, bias (0, 0, -kv).
+            rate = jc.servo == "rate"
+            m.actuator_gainprm[aid, 0] = jc.kv if rate else jc.kp
+            m.actuator_biasprm[aid, 1] = 0.0 if rate else -jc.kp
             m.actuator_biasprm[aid, 2] = -jc.kv
             m.actuator_forcerange[aid] = (-jc.torque_limit, jc.torque_limit)
             m.actuator_forcelimited[aid] = 1
+            if rate:
+                m.actuator_ctrlrange[aid] = (-jc.command_limit, jc.command_limit)
+                m.actuator_ctrllimited[aid] = 1
             kind = "slide" if m.jnt_type[jid] == mujoco.mjtJoint.mjJNT_SLIDE else "hinge"
             lower, upper = (float(v) for v in m.jnt_range[jid])
             out.append(ActuatedJoint(name, group_of(name), kind, lower, upper, int(m.jnt_qposadr[jid]),

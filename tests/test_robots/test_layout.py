@@ -15,6 +15,7 @@ import mujoco
 import pytest
 
 import robots
+from server.sim.config import RATE_COMMAND_LIMIT
 
 REPO = Path(robots.__file__).resolve().parent.parent
 
@@ -57,14 +58,23 @@ def test_control_toml_matches_the_model(name: str, models: dict[str, mujoco.MjMo
             assert jid >= 0, f"joint {joint['name']} is not in the model"
             assert aid >= 0, f"no actuator named like joint {joint['name']}"
             assert model.actuator_trnid[aid, 0] == jid
-            assert model.actuator_gainprm[aid, 0] == pytest.approx(joint["kp"], rel=1e-12)
-            assert model.actuator_biasprm[aid, 1] == pytest.approx(-joint["kp"], rel=1e-12)
+            if joint.get("servo", "position") == "rate":
+                # A velocity actuator (the tach loop): gain kv, bias (0, 0, -kv); its ctrl is a rate within the
+                # motor's command limit. kp is the sim's hold loop (server/sim/servo.py), not in the model.
+                assert model.actuator_gainprm[aid, 0] == pytest.approx(joint["kv"], rel=1e-12)
+                assert model.actuator_biasprm[aid, 1] == 0.0
+                assert model.actuator_ctrllimited[aid]
+                limit = RATE_COMMAND_LIMIT * joint["rate_limit"]
+                assert list(model.actuator_ctrlrange[aid]) == pytest.approx([-limit, limit], rel=1e-12)
+            else:
+                assert model.actuator_gainprm[aid, 0] == pytest.approx(joint["kp"], rel=1e-12)
+                assert model.actuator_biasprm[aid, 1] == pytest.approx(-joint["kp"], rel=1e-12)
+                assert model.actuator_ctrllimited[aid]
+                assert list(model.actuator_ctrlrange[aid]) == pytest.approx(list(model.jnt_range[jid]), rel=1e-12)
             assert model.actuator_biasprm[aid, 2] == pytest.approx(-joint["kv"], rel=1e-12)
             assert model.actuator_forcelimited[aid]
             assert list(model.actuator_forcerange[aid]) == pytest.approx(
                 [-joint["torque_limit"], joint["torque_limit"]], rel=1e-12)
-            assert model.actuator_ctrllimited[aid]
-            assert list(model.actuator_ctrlrange[aid]) == pytest.approx(list(model.jnt_range[jid]), rel=1e-12)
             assert model.dof_armature[model.jnt_dofadr[jid]] > 0
             assert joint["rate_limit"] > 0
             assert joint.get("rate_limit_loaded", joint["rate_limit"]) <= joint["rate_limit"]

@@ -274,11 +274,39 @@ def test_servos_track_steps_without_overshoot(scene: mujoco.MjModel) -> None:
     for a in range(scene.nu):
         name = scene.actuator(a).name
         if name.startswith("rms_"):
-            delta, seconds = np.radians(1.0), 6.0
-        elif name.endswith("gripper"):
+            continue  # rate servos: their ctrl is a rate; the hold loop's step is the next test's
+        if name.endswith("gripper"):
             delta, seconds = 0.02, 0.5
         else:
             delta, seconds = np.radians(10.0), 1.5
         overshoot, final_error = _step_response(scene, a, delta, seconds)
         assert overshoot < 0.05, f"{name} overshoots {overshoot:.1%}"
         assert final_error < 0.02, f"{name} has not settled: {final_error:.1%} of the step left"
+
+
+def test_rms_hold_loop_settles_a_step_without_overshoot() -> None:
+    """The RMS's rate servos under the sim's position-hold loop (server/sim/servo.py): a 1 deg step of a held
+    setpoint closes at the hold gain kp/kv (1/s at the shoulder) without overshoot, each joint in turn."""
+    from server.sim.servo import Servos
+    from server.sim.world import World
+
+    world = World(flex=False)
+    servos = Servos(world)
+    period = world.controls["spar_srms"].primitive_period_s
+    steps = int(round(period / world.dt))
+    for i, joint in enumerate(world.joints):
+        if joint.group != "rms":
+            continue
+        world.reset()
+        servos.hold(world.q())
+        start = world.q()[i]
+        delta = np.radians(1.0) * (1.0 if start + np.radians(1.0) < joint.upper else -1.0)
+        servos.target[i] = servos.setpoint[i] = start + delta
+        worst = 0.0
+        for _ in range(int(8.0 / period)):
+            servos.primitive("rms", period)
+            mujoco.mj_step(world.model, world.data, nstep=steps)
+            worst = max(worst, (world.q()[i] - start - delta) * np.sign(delta))
+        left = abs(world.q()[i] - start - delta) / abs(delta)
+        assert worst / abs(delta) < 0.02, f"{joint.name} overshoots {worst / abs(delta):.1%}"
+        assert left < 0.02, f"{joint.name} has not settled: {left:.1%} of the step left"
