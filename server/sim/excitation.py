@@ -21,10 +21,12 @@ the model has (:class:`Servo`): a MuJoCo velocity actuator (``biasprm[1] == 0``:
 commanded rate) gets the rate plus its position-hold loop, ``rate + kpos (setpoint - q)``, written at the start
 of each period; a position actuator (ctrl is the setpoint) gets a setpoint that ramps at the rate every step.
 
-Why a free decay after a short pulse and not a sine sweep: the arm's servos hold it during the decay exactly as
-the linearisation assumes (:func:`server.sim.resonance.hold`), so the two methods see the same system, and a
-pulse of 0.8 s puts energy from a few tenths of a Hz to 1-2 Hz, where the first modes are (0.2-0.95 Hz), in one
-short run. The record starts once the servos are off their torque limits, so the decay fitted is linear.
+Why a free decay after a short pulse and not a sine sweep: the arm's servos hold it during the decay as the
+linearisation assumes (:func:`server.sim.resonance.hold`), so the two methods see the same system but for what
+the linearisation leaves out (the rate servos' hold loop sampled every 80 ms: the measured first mode is 0.0-0.3 %
+lower unloaded, 0.5-0.7 % with the FTS), and a pulse of 0.8 s puts energy from a few tenths of a Hz to 1-2 Hz,
+where the first modes are (0.2-0.95 Hz), in one short run. The record starts once the servos are off their
+torque limits, so the decay fitted is linear.
 """
 
 from __future__ import annotations
