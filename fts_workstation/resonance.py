@@ -94,12 +94,12 @@ def _grid(option: str, values: Sequence[float], limits: tuple[float, float]) -> 
     return out, None
 
 
-def _limits_deg(joint: str) -> tuple[float, float]:
+def _limits_deg(joints: Sequence[str]) -> list[tuple[float, float]]:
     import robots
 
     model = robots.load_model("spar_srms")
-    lo, hi = model.jnt_range[model.joint(joint).id]
-    return math.degrees(float(lo)), math.degrees(float(hi))
+    return [(math.degrees(float(model.jnt_range[model.joint(j).id][0])),
+             math.degrees(float(model.jnt_range[model.joint(j).id][1]))) for j in joints]
 
 
 def start(args: argparse.Namespace) -> int:
@@ -109,7 +109,7 @@ def start(args: argparse.Namespace) -> int:
     payloads: list[Payload] = ["none", "fts"] if args.payload == "both" else [args.payload]
     shoulder = args.shoulder_pitch or (list(QUICK_SHOULDER_DEG) if args.quick else list(resonance.TABLE_SHOULDER_DEG))
     elbow = args.elbow_pitch or (list(QUICK_ELBOW_DEG) if args.quick else list(resonance.TABLE_ELBOW_DEG))
-    sp_limits, ep_limits = _limits_deg("rms_shoulder_pitch"), _limits_deg("rms_elbow_pitch")
+    sp_limits, ep_limits = _limits_deg(("rms_shoulder_pitch", "rms_elbow_pitch"))
     shoulder, error = _grid("--shoulder-pitch", shoulder, sp_limits)
     if error:
         return _fail(error)
@@ -196,8 +196,11 @@ def _run(payloads: list[Payload], shoulder: list[float], elbow: list[float], met
         print(f"{'shoulder':>8} {'elbow':>7} {'linear Hz':>9} {'zeta':>6} {'measured Hz':>11} {'zeta':>6} "
               f"{'diff Hz':>8} {'diff %':>7} {'zeta diff %':>11}  pulsed", flush=True)
 
-        def row(i: int, k: int, found: MeasuredMode, linear: ModeTable = linear) -> None:
+        def row(i: int, k: int, found: MeasuredMode | None, linear: ModeTable = linear) -> None:
             lf, lz = float(linear.freq_hz[i, k]), float(linear.zeta[i, k])
+            if found is None:
+                print(f"{shoulder[i]:8.1f} {elbow[k]:7.1f} {lf:9.4f} {lz:6.3f}  no mode measured", flush=True)
+                return
             print(f"{shoulder[i]:8.1f} {elbow[k]:7.1f} {lf:9.4f} {lz:6.3f} {found.freq_hz:11.4f} {found.zeta:6.3f} "
                   f"{found.freq_hz - lf:+8.4f} {100 * (found.freq_hz / lf - 1):+7.2f} "
                   f"{100 * (found.zeta / lz - 1):+11.1f}  {found.joint}", flush=True)

@@ -42,7 +42,7 @@ import numpy as np
 import robots
 from server.sim import resonance, shaping
 
-PERIOD_S = 0.08
+PERIOD_S = shaping.RMS_SERVO_PERIOD_S
 """The RMS servo period (seed SS-06): the position-hold loop and the rate command change once per period."""
 EXCITE_JOINTS: tuple[str, ...] = ("rms_shoulder_pitch", "rms_shoulder_yaw")
 """Pulsed one after the other: in-plane and out-of-plane bending of the booms (either may be the first mode)."""
@@ -288,9 +288,21 @@ def servos(model: mujoco.MjModel, joints: Sequence[str], kpos: Mapping[str, floa
         if not acts:
             raise ValueError(f"joint {name!r}: no actuator drives it")
         a = acts[0]
-        out.append(Servo(name, a, int(model.jnt_qposadr[jid]), bool(model.actuator_biasprm[a, 1] == 0.0),
-                         float((kpos or {}).get(name, 0.0))))
+        kind = _servo_kind(model, a)
+        if kind is None:
+            raise ValueError(f"joint {name!r}: its actuator is neither a position nor a velocity actuator")
+        out.append(Servo(name, a, int(model.jnt_qposadr[jid]), kind == "velocity", float((kpos or {}).get(name, 0.0))))
     return tuple(out)
+
+
+def _servo_kind(model: mujoco.MjModel, a: int) -> str | None:
+    """``velocity`` (force ``kv (ctrl - qdot)``: ``biasprm[1] == 0``, ``biasprm[2] < 0``), ``position`` (a
+    position term, ``biasprm[1] < 0``) or None (a motor or anything else the drive cannot command)."""
+    if int(model.actuator_biastype[a]) != int(mujoco.mjtBias.mjBIAS_AFFINE):
+        return None
+    if model.actuator_biasprm[a, 1] == 0.0:
+        return "velocity" if model.actuator_biasprm[a, 2] < 0.0 else None
+    return "position" if model.actuator_biasprm[a, 1] < 0.0 else None
 
 
 def rms_servos(model: mujoco.MjModel) -> tuple[Servo, ...]:
@@ -302,7 +314,7 @@ def rms_servos(model: mujoco.MjModel) -> tuple[Servo, ...]:
 
 @dataclass(frozen=True)
 class Response:
-    """What :func:`pulse_response` recorded.
+    """What :func:`rate_response` (or :func:`pulse_response`) recorded.
 
     Attributes:
         dt: Sample interval (s).
@@ -460,17 +472,23 @@ def measure_first_mode(model: mujoco.MjModel, q_rms: Sequence[float], data: mujo
 def measured_table(shoulder_pitch: Sequence[float], elbow_pitch: Sequence[float], payload: resonance.Payload = "none",
                    shoulder_yaw: float = 0.0, wrist: tuple[float, float, float] = (0.0, 0.0, 0.0),
                    model: mujoco.MjModel | None = None,
-                   progress: Callable[[int, int, MeasuredMode], None] | None = None) -> resonance.ModeTable:
+                   progress: Callable[[int, int, MeasuredMode | None], None] | None = None) -> resonance.ModeTable:
     """:func:`resonance.mode_table`'s table measured instead (:func:`measure_first_mode` at every grid point,
-    angles in rad). ``progress(i, k, mode)`` is called after each point (a long grid reports as it goes)."""
+    angles in rad); a point where no mode could be measured (no power in the band) is NaN, as the linearised
+    table's point without a mode is. ``progress(i, k, mode or None)`` is called after each point (a long grid
+    reports as it goes)."""
     m = resonance.payload_model(payload) if model is None else model
     sp, ep = np.asarray(shoulder_pitch, dtype=float), np.asarray(elbow_pitch, dtype=float)
     freq = np.full((len(sp), len(ep)), np.nan)
     zeta = np.full_like(freq, np.nan)
     for i, pitch in enumerate(sp.tolist()):
         for k, elbow in enumerate(ep.tolist()):
-            found = measure_first_mode(m, (shoulder_yaw, pitch, elbow, *wrist))
-            freq[i, k], zeta[i, k] = found.freq_hz, found.zeta
+            try:
+                found: MeasuredMode | None = measure_first_mode(m, (shoulder_yaw, pitch, elbow, *wrist))
+            except ValueError:
+                found = None
+            if found is not None:
+                freq[i, k], zeta[i, k] = found.freq_hz, found.zeta
             if progress is not None:
                 progress(i, k, found)
     return resonance.ModeTable(payload, float(shoulder_yaw), sp, ep, freq, zeta)

@@ -136,6 +136,8 @@ def test_pulse_arguments_are_checked() -> None:
         ex.pulse_response(model, data, servos, "hinge", "tip_accel", pulse_s=-1.0)
     with pytest.raises(ValueError, match="joint 'wrist'"):
         ex.servos(model, ["wrist"])
+    with pytest.raises(ValueError, match="neither a position nor a velocity actuator"):
+        ex.servos(hinge('<motor name="servo" joint="hinge"/>'), ["hinge"])
 
 
 # --- the flexible RMS ----------------------------------------------------------------------------------------------
