@@ -53,8 +53,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="elbow pitches of the grid in degrees (default the committed table's: "
                              "-150 -120 -90 -60 -40 -20)")
     parser.add_argument("--quick", action="store_true",
-                        help=f"a 2 x 2 grid (shoulder {QUICK_SHOULDER_DEG}, elbow {QUICK_ELBOW_DEG} deg) unless "
-                             "the grid is given")
+                        help=f"a 2 x 2 grid (shoulder {' '.join(f'{v:g}' for v in QUICK_SHOULDER_DEG)}, elbow "
+                             f"{' '.join(f'{v:g}' for v in QUICK_ELBOW_DEG)} deg) unless the grid is given")
     parser.add_argument("--method", choices=METHODS, default="measured",
                         help="which table --write writes and the plots lead with (both are always printed)")
     parser.add_argument("--write", nargs="?", const="", default=None, metavar="FILE",

@@ -4,6 +4,7 @@ written."""
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import io
 import json
@@ -134,6 +135,10 @@ def test_a_file_that_is_not_a_mode_table_is_not_overwritten(tmp_path: Path, caps
 
 def test_the_default_grid_is_the_committed_tables_and_in_the_joint_limits() -> None:
     model = rs.payload_model("none")
+    parser = argparse.ArgumentParser()
+    cli.configure(parser)
+    helps = {action.dest: action.help or "" for action in parser._actions}
     for joint, grid in (("rms_shoulder_pitch", rs.TABLE_SHOULDER_DEG), ("rms_elbow_pitch", rs.TABLE_ELBOW_DEG)):
         lo, hi = np.degrees(model.jnt_range[model.joint(joint).id])
         assert all(lo <= v <= hi for v in grid)
+        assert " ".join(f"{v:g}" for v in grid) in helps[joint.removeprefix("rms_")], "the help says the default"
