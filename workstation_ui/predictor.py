@@ -41,7 +41,7 @@ import time
 import weakref
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import mujoco
@@ -53,7 +53,9 @@ from server.protocol import messages as msg
 from server.protocol.errors import ProtocolError
 from server.sim.exceptions import SimError
 from server.sim.loop import SimLoop
+from server.sim.modes import JOINT_DRIVE_MODES
 from server.sim.rate_modes import RESOLVED_MODES, FlyTo, HcSettings, InputStream
+from server.sim.shaping import ShapingSettings
 from server.sim.world import World
 
 _log = logging.getLogger(__name__)
@@ -105,6 +107,7 @@ class FreeSpaceLoop(SimLoop):
         self._jacp = np.zeros((3, w.model.nv))
         self._jacr = np.zeros((3, w.model.nv))
         self._rate = np.zeros(w.model.nv)
+        self._seeded_rate = np.zeros(len(w.joints))
 
     def seed(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None,
              setpoints: tuple[np.ndarray, np.ndarray] | None = None) -> None:
@@ -139,17 +142,19 @@ class FreeSpaceLoop(SimLoop):
             force = self._force[w.dof_adr] + d.qfrc_bias[w.dof_adr] - d.qfrc_passive[w.dof_adr]
             force = np.clip(force, -self.torque_limit, self.torque_limit)
             # A rate servo (the RMS) follows its setpoint without the lag: its force is kv (u - qd) with
-            # u = rate + (kp / kv) (setpoint at the cycle's start - q), so on the sampled motion the rate is qd
-            # and the setpoint runs ahead of q by force / kp, plus the cycle the setpoint is already ahead.
-            rate = np.where(self.rate_servo, qd, qd + self.tau * qdd)
-            lead = np.where(self.rate_servo, force / self.kp + rate * self.period,
-                            (force + self.kv * qd) / self.kp)
+            # u = rate + (kp / kv) (setpoint at the cycle's start - q). Tracking, the joint is on its setpoint
+            # and the force is the tach loop's rate error, so the commanded rate is qd + force / kv and the
+            # setpoint (where the cycle ends) a cycle of it ahead. (Putting the force into a position offset
+            # instead gives the same force now but pulls the joint back later: a decelerating arm reversed.)
+            rate = np.where(self.rate_servo, qd + force / self.kv, qd + self.tau * qdd)
+            lead = np.where(self.rate_servo, rate * self.period, (force + self.kv * qd) / self.kp)
             setpoint = np.clip(q + lead, w.lower, w.upper)
         servos = self.servos
         servos.setpoint[:] = setpoint
         servos.target[:] = setpoint
         servos.setpoint_rate[:] = rate
         servos.write_ctrl()  # the plant reads ctrl
+        self._seeded_rate = rate.copy()
 
     def forget_inputs(self) -> None:
         """Drops every input device's last sample, for a re-sync to give back only those that had arrived by
@@ -173,6 +178,10 @@ class FreeSpaceLoop(SimLoop):
         """
         w = self.world
         d, m = w.data, w.model
+        if self.modes.get("rms") in JOINT_DRIVE_MODES:
+            # The joint-drive modes start from rest on entry; the sampled arm may be moving (and, shaped, be in
+            # the middle of its sequence: carried on as if at that rate throughout).
+            self.rate_modes.resume_joint_drive(self._seeded_rate[self.rate_modes.rms_index])
         for arm, mode in self.modes.items():
             if mode not in RESOLVED_MODES.get(arm, ()):
                 continue
@@ -191,6 +200,9 @@ class _Predicted(NamedTuple):
     q: np.ndarray
     setpoint: np.ndarray
     setpoint_rate: np.ndarray
+    modes: dict[str, str]
+    estop: bool
+    shaping: Any = None  # RateModes.shaping_memory(): what a re-sync from this instant must shape on with
 
 
 @dataclass(frozen=True, eq=False)  # identity: a replay must recognise the very event it refused before
@@ -199,6 +211,7 @@ class _Event:
     kind: str  # "cmd", or the input device without its side ("minimaster" for minimaster/left)
     name: str  # verb or device
     body: dict[str, Any]
+    sent: float = 0.0  # station wall time it was sent
 
 
 class Predictor:
@@ -233,6 +246,7 @@ class Predictor:
         self._previous_state: msg.State | None = None  # the sample before the latest: its rates give qdd
         self.delay_up = 0.0
         self.delay_down = 0.0
+        self._link_known = False  # delay_up is the link's (from telemetry), not the 0 assumed before any
         self.t_robot: float | None = None  # robot wall time the predicted state is for
         self._history_t: deque[float] = deque()
         self._history: deque[_Predicted] = deque()
@@ -251,13 +265,15 @@ class Predictor:
     # --- what the station tells it (any thread) -----------------------------------------------------------
 
     def on_command(self, verb: str, body: dict[str, Any], sent_at: float | None = None) -> None:
-        self._add(_Event(self._sent(sent_at) + self.delay_up, "cmd", verb, dict(body)))
+        sent = self._sent(sent_at)
+        self._add(_Event(sent + self.delay_up, "cmd", verb, dict(body), sent))
 
     def on_input(self, device: str, body: dict[str, Any], sent_at: float | None = None) -> None:
         if device not in msg.INPUTS:
             self._refuse(device, f"unknown input device {device!r}; devices: {', '.join(msg.INPUTS)}")
             return
-        self._add(_Event(self._sent(sent_at) + self.delay_up, device.partition("/")[0], device, dict(body)))
+        sent = self._sent(sent_at)
+        self._add(_Event(sent + self.delay_up, device.partition("/")[0], device, dict(body), sent))
 
     def on_state(self, state: msg.State) -> None:
         with self._lock:
@@ -285,6 +301,15 @@ class Predictor:
         if state is not None:
             if state.link is not None:
                 self.delay_up, self.delay_down = state.link.delay_up_s, state.link.delay_down_s
+                if not self._link_known:
+                    # What was sent before the first telemetry was stamped with no delay (none was known yet):
+                    # the robot applies it a delay later, so the run-ahead must too (a mode sent first would
+                    # otherwise take effect at once here and be undone by the first re-sync).
+                    self._link_known = True
+                    with self._lock:
+                        self._events = deque(sorted((replace(e, arrival=e.sent + self.delay_up) for e in self._events),
+                                                    key=lambda e: e.arrival))
+                    events = list(self._events)
             if self.t_robot is not None and state.wall_time > self.t_robot:
                 # Newer than the prediction (no uplink delay to run ahead by): catch up to it before
                 # comparing, or every sample would count as a disagreement and force a re-sync.
@@ -298,10 +323,12 @@ class Predictor:
         self._trim(now)
 
     def _disagrees(self, state: msg.State) -> bool:
-        if state.estop != self.loop.estop or any(self.loop.modes.get(a) != m for a, m in state.mode.items()):
-            return True
+        # Against what was predicted for the sample's instant, modes and E-STOP included: the model runs a round
+        # trip ahead, so a mode the station has just changed differs from telemetry's until it comes back.
         predicted = self._predicted_at(state.wall_time)
         if predicted is None:
+            return True
+        if state.estop != predicted.estop or any(predicted.modes.get(a) != m for a, m in state.mode.items()):
             return True
         q_pred = predicted.q
         q = np.array([state.joints[n].q if n in state.joints else q_pred[i] for i, n in enumerate(self.joint_names)])
@@ -332,6 +359,15 @@ class Predictor:
         lp.forget_inputs()
         lp.estop = state.estop
         self.discretes = dict(state.discretes)
+        if state.shaping is not None:
+            # Another station may have chosen it: the model shapes the RMS's commands as the robot does.
+            sh = state.shaping
+            want = ShapingSettings(sh.shaper, None if sh.auto else sh.freq_hz, sh.zeta, sh.option)
+            if want != lp.rate_modes.shaping.settings:
+                try:
+                    lp.rate_modes.shaping.configure(want)
+                except ValueError as exc:
+                    self._refuse("resync", str(exc))
         for arm, mode in state.mode.items():
             try:
                 lp.restore_mode(arm, mode)
@@ -347,6 +383,11 @@ class Predictor:
         else:
             lp.rate_modes.fly_to = None
         lp.seed_twists()
+        # The shaper's memory of the commands before the sample is not in telemetry, but the model shaped those
+        # same commands: it carries on from its own memory of that instant (else as if at the sampled rate).
+        at_sample = self._predicted_at(state.wall_time)
+        if at_sample is not None and at_sample.shaping is not None:
+            lp.rate_modes.recall_shaping(at_sample.shaping)
         self.t_robot = state.wall_time
         self._history_t.clear()
         self._history.clear()
@@ -376,7 +417,13 @@ class Predictor:
             self.t_robot = tick_end
             self._history_t.append(tick_end)
             servos = self.loop.servos
-            self._history.append(_Predicted(self.loop.world.q(), servos.setpoint.copy(), servos.setpoint_rate.copy()))
+            modes = self.loop.modes
+            if self._history and self._history[-1].modes == modes:
+                modes = self._history[-1].modes  # shared while unchanged: no copy a tick
+            else:
+                modes = dict(modes)
+            self._history.append(_Predicted(self.loop.world.q(), servos.setpoint.copy(), servos.setpoint_rate.copy(),
+                                            modes, self.loop.estop, self.loop.rate_modes.shaping_memory()))
 
     def _apply(self, e: _Event) -> None:
         """Applies one event to the model through the robot side's dispatch; a refusal is counted."""

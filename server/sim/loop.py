@@ -225,6 +225,8 @@ class SimLoop:
         if np.max(np.abs(qd[idx])) >= BRAKE_LATCH_RATE:
             return
         self.stopping.discard(arm)
+        if arm == "rms":
+            self.rate_modes.restart_shaping()  # the stop ended the command: no tail of it is left to play out
         mode = self.modes[arm]
         if mode == "teleop":
             self.teleop[arm].frozen = True

@@ -177,6 +177,8 @@ class RateModes:
         self._pitch = (w.joint_index["rms_shoulder_pitch"], w.joint_index["rms_elbow_pitch"])
         self.shaping = CommandShaping(w.controls["spar_srms"].primitive_period_s, len(RMS_JOINTS),
                                       self.first_mode_estimate_hz)
+        self._joint_ramped = np.zeros(len(self.rms_index))
+        """Single-joint mode's command after the acceleration limit, before shaping (:meth:`_joint_drive`)."""
         self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
         """The RMS setpoints the unshaped joint rates would have reached (option ``joint``): what the resolver
         plans from, so the shaped drive stays open loop, as the DRS shaped its straight-line joint paths."""
@@ -314,7 +316,7 @@ class RateModes:
         if mode in JOINT_DRIVE_MODES:
             self.servos.setpoint_rate[self.rms_index] = 0.0
         if arm == "rms":
-            self._restart_shaping()
+            self.restart_shaping()
 
     # --- per period ----------------------------------------------------------------------------------------
 
@@ -411,10 +413,35 @@ class RateModes:
         w = trapezoid_speed(angle, w_max, accel[1] * w_max / rates[1], period)
         return np.concatenate([dp / max(dist, 1e-12) * v, dr / max(angle, 1e-12) * w])
 
-    def _restart_shaping(self) -> None:
+    def shaping_memory(self) -> tuple[object, np.ndarray, np.ndarray] | None:
+        """The RMS's shaping state at this instant (None when nothing of a command is still being shaped): the
+        sequence's memory, single-joint mode's ramped command and the joint option's unshaped path."""
+        memory = self.shaping.memory()
+        if memory is None:
+            return None
+        return memory, self._joint_ramped.copy(), self._rms_unshaped.copy()
+
+    def recall_shaping(self, memory: tuple[object, np.ndarray, np.ndarray]) -> None:
+        """Puts back a :meth:`shaping_memory` (a model restarting from the instant it was taken)."""
+        shaped, ramped, unshaped = memory
+        if self.shaping.recall(shaped):  # type: ignore[arg-type]
+            self._joint_ramped[:] = ramped
+            self._rms_unshaped[:] = unshaped
+
+    def resume_joint_drive(self, rates: np.ndarray) -> None:
+        """A model restarting the RMS mid-move in a joint-drive mode (the station's predictor, after
+        :meth:`enter`): its joints carry on at ``rates`` (rad/s, RMS joint order) as if commanded so for the
+        whole shaping sequence, instead of ramping up again from rest."""
+        rates = np.asarray(rates, dtype=float)
+        self.servos.setpoint_rate[self.rms_index] = rates
+        self._joint_ramped = rates.copy()
+        self.shaping.prime(rates)
+
+    def restart_shaping(self) -> None:
         """The RMS starts anew (a mode entered, a goal given up): the shaper from rest, one path again."""
         self.shaping.reset()
         self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
+        self._joint_ramped = np.zeros(len(self.rms_index))
 
     def _shaped(self, arm: str) -> bool:
         return arm == "rms" and self.shaping.active
@@ -489,7 +516,7 @@ class RateModes:
                 goal.status = "stalled"
                 resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
                 if arm == "rms":
-                    self._restart_shaping()
+                    self.restart_shaping()
 
     def _site_pose_physics(self, site: str) -> tuple[np.ndarray, np.ndarray]:
         sid = self.world.model.site(site).id
@@ -508,7 +535,14 @@ class RateModes:
                 rate = math.copysign(fraction * limit, rate) if abs(rate) > 1e-9 else 0.0
             rates[i] = rate
         if mode == "single_joint" and self.shaping.active:
-            rates = self.shaping.step(rates)  # direct and backup drive bypass the computer: never shaped (ES-03)
+            # Ramp, then shape: the acceleration limit on the operator's command and the convolution are both
+            # linear there, so the sequence cancels the ramped command's ringing; limiting the shaped staircase
+            # instead would bend each of its steps. A convex mix of ramped rates stays inside both limits.
+            # Direct and backup drive bypass the computer: never shaped (ES-03).
+            dv = self.servos.accel_limit[self.rms_index] * period
+            self._joint_ramped = np.minimum(np.maximum(rates, self._joint_ramped - dv), self._joint_ramped + dv)
+            self.servos.drive(self.rms_index, self.shaping.step(self._joint_ramped), period, accel_limited=False)
+            return
         self.servos.drive(self.rms_index, rates, period, accel_limited=mode == "single_joint")
 
     # --- reporting ----------------------------------------------------------------------------------------

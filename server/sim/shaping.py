@@ -371,6 +371,30 @@ class CommandShaping:
                 self.filter = self._build()
             self.filter.reset(0.0)
 
+    def memory(self) -> tuple[ShapedCommand, np.ndarray, int] | None:
+        """What the running sequence remembers of the command (None with shaping off or at rest): for a model
+        that must restart from an earlier instant (:meth:`recall`)."""
+        f = self.filter
+        if f is None or f.settled:
+            return None
+        return f, f._history.copy(), f._head
+
+    def recall(self, memory: tuple[ShapedCommand, np.ndarray, int]) -> bool:
+        """Puts back a :meth:`memory` of this design; False (nothing changed) if the design has changed since."""
+        f, history, head = memory
+        if f is not self.filter:
+            return False
+        f._history[:] = history
+        f._head = head
+        return True
+
+    def prime(self, command: np.ndarray) -> None:
+        """As if ``command`` had been given for the whole sequence: a model restarting mid-move (the station's
+        predictor re-synchronising on telemetry, which has no shaper history) carries on at that command instead
+        of re-accelerating through the sequence."""
+        if self.filter is not None:
+            self.filter.reset(np.asarray(command, dtype=float))
+
     def step(self, command: np.ndarray) -> np.ndarray:
         """This period's shaped command (the command itself with shaping off)."""
         f = self.filter

@@ -378,3 +378,53 @@ def test_the_station_health_says_what_the_predictor_refused(pair: Pair) -> None:
     pair.command("joint_target", {"joint": "fts_head_pan", "q": 99.0})
     text = refusals_text(pair.pred.refused, pair.pred.last_refusal)
     assert text.startswith("3 (joint_target 2, mode 1) · last: joint_target: target 99"), text
+
+
+@pytest.mark.parametrize("shaper", ["off", "digital"])
+def test_a_shaped_rms_step_is_predicted_as_the_robot_will_fly_it(world, shaper: str) -> None:  # noqa: ANN001
+    """Issue 15 item 4: the predictor applies the same command shaping to the station's RMS commands, so the
+    phantom still leads the delayed arm: a single-joint rate step at 1.5 s each way, shaped or not, predicted at
+    robot time T where the robot's joint is when it gets to T."""
+    h = Harness(world, d_up=1.5, d_down=1.5)
+    if shaper != "off":
+        h.command("shaping", {"shaper": shaper, "freq_hz": 0.3})
+    h.command("mode", {"arm": "rms", "mode": "single_joint"})
+    h.run(2.0)  # the first telemetry is in: the predictor runs from it
+    joint = "rms_shoulder_pitch"
+    i = idx(h, joint)
+    start = h.robot.world.q()[i]
+    rate = float(h.robot.servos.rate_limit[i])
+    predictions: list[tuple[float, float]] = []
+    lead: list[float] = []  # the phantom ahead of what the station sees
+    t0 = h.t
+
+    def each() -> None:
+        h.send_input("rms_joint", {"joint": joint, "rate": rate if h.t - t0 < 3.0 else 0.0})
+        predictions.append((h.t + h.d_up, h.pred.joint_q()[joint]))
+        lead.append(predictions[-1][1] - h.delayed.joints[joint].q)
+
+    h.run(12.0, each)
+    assert h.robot.rate_modes.shaping.state()["shaper"] == shaper
+    moved = h.robot.world.q()[i] - start
+    assert moved == pytest.approx(rate * 3.0, rel=0.05), "the robot flew the step"
+    errors = [abs(q - h.truth_at(t)[i]) for t, q in predictions if t <= h.t]
+    assert len(errors) > 400
+    worst = math.degrees(max(errors))
+    print(f"{shaper}: worst prediction error {worst:.3f} deg over {len(errors)} samples, {h.pred.resyncs} re-syncs")
+    assert worst < 0.01 * math.degrees(moved), "the phantom is where the arm will be, shaped tail included"
+    # While the command plays out the phantom leads what the station sees by about the round trip's travel.
+    assert max(lead) > 0.5 * rate * (h.d_up + h.d_down), "the phantom leads the delayed arm"
+    assert abs(lead[-1]) < math.radians(0.01), "and they coincide at rest"
+
+
+def test_shaping_chosen_elsewhere_is_taken_from_telemetry(world) -> None:  # noqa: ANN001
+    """Another station sets the shaping (the predictor never saw the command): the first re-sync after
+    telemetry shows it makes the model shape the same way; until then the model did not."""
+    h = Harness(world, d_up=1.0, d_down=1.0)
+    h.run(2.5)
+    assert h.pred.loop.rate_modes.shaping.settings.shaper == "off"
+    h.command("shaping", {"shaper": "zvd", "freq_hz": 0.4}, predicted=False)
+    h.run(h.d_up + h.d_down + h.pred.resync_interval_s + 0.2)
+    settings = h.pred.loop.rate_modes.shaping.settings
+    assert (settings.shaper, settings.freq_hz) == ("zvd", 0.4)
+    assert h.robot.rate_modes.shaping.settings == settings
