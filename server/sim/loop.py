@@ -113,6 +113,7 @@ class SimLoop:
         )
         self.grasping = Grasping(self.world)
         self.rate_modes.contact_force = self.grasping.contact_force
+        self.rate_modes.tip_vibration_m = lambda: self.tip.amplitude
         self.tip = TipVibration(self.world, period_s=self._period_s["rms"])
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()

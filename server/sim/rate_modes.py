@@ -146,6 +146,9 @@ class RateModes:
     fly_to: FlyTo | None = None
     goals: dict[str, FlyTo | None] = field(default_factory=lambda: {"fts_left": None, "fts_right": None})
     contact_force: Callable[[str], float] | None = None
+    tip_vibration_m: Callable[[], float] | None = None
+    """The RMS tip's vibration amplitude now (m; server/sim/flex.py TipVibration): a fly-to has arrived only
+    once the tip is inside the tolerance however it rings (TR-07)."""
     """Contact force on what an FTS arm holds (server/sim/grasp.py), for seat moves; set by the loop."""
 
     def __post_init__(self) -> None:
@@ -507,7 +510,8 @@ class RateModes:
             r_now, p_now = self._site_pose_physics(resolver.point_site or self.point_site(arm, mode))
             dist = float(np.linalg.norm(goal.position_world - p_now))
             angle = float(np.linalg.norm(so3_log(goal.rotation_world @ r_now.T)))
-            if goal.status == "settling" and dist < tol[0] and angle < tol[1] \
+            ringing = self.tip_vibration_m() if arm == "rms" and self.tip_vibration_m is not None else 0.0
+            if goal.status == "settling" and dist + ringing < tol[0] and angle < tol[1] \
                     and np.max(np.abs(self.world.qd()[idx])) < 1e-3:
                 goal.status = "arrived"
             elif dist + angle < goal.best - 1e-3:

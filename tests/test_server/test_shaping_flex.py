@@ -65,3 +65,33 @@ def test_a_shaped_step_leaves_at_least_ten_times_less_residual_vibration(world: 
     assert not any(caution), "a shaped move never rings enough to light RMS OSCILLATION"
     i = world.joint_index[JOINT]
     assert loop.servos.setpoint_rate[i] == 0.0
+
+
+def test_a_fly_to_on_the_flexible_arm_arrives_only_once_the_ringing_tip_is_inside_the_tolerance(world: World) -> None:
+    """TR-07: arrived means inside 2 in / 1 deg, vibration included: from the arrival on the tip stays inside."""
+    import mujoco
+
+    from server.sim.rate_modes import FLY_TO_TOLERANCE
+
+    world.reset()
+    loop = SimLoop(world)
+    loop.set_mode("rms", "auto_sequence")
+    site = world.model.site("rms_end_effector").id
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, world.data.site_xmat[site])
+    goal_p = world.data.site_xpos[site] + np.array([-0.7, 0.0, -0.4])
+    goal = loop.set_fly_to(goal_p, quat)
+    arrived_at = None
+    worst_after = 0.0
+    for k in range(int(40.0 / DT)):
+        loop.tick(DT)
+        if goal.status == "arrived" and arrived_at is None:
+            arrived_at = k * DT
+            assert np.linalg.norm(world.data.site_xpos[site] - goal_p) + loop.tip.amplitude < FLY_TO_TOLERANCE[0]
+        if arrived_at is not None:
+            worst_after = max(worst_after, float(np.linalg.norm(world.data.site_xpos[site] - goal_p)))
+            if k * DT > arrived_at + 4.0:
+                break
+        assert goal.status in ("flying", "settling", "arrived"), goal.status
+    assert arrived_at is not None, "the fly-to arrives"
+    assert worst_after < FLY_TO_TOLERANCE[0], f"the tip left the tolerance after arriving: {worst_after * 1000:.0f} mm"
