@@ -2,27 +2,26 @@
 zero, unshaped and through each shaper, at three configurations, unloaded and with the FTS, in one run.
 
 Per case: the first mode (server/sim/resonance.py, at that configuration, servos holding), the residual
-vibration after the move (``--measure accel``, the default: the tip accelerometer's largest reading once every
-shaped command has ended, in mm/s^2, which weighs ringing over the servos' slow creep; ``deflection``: the tip's
-deflection from the rigid kinematics, server/sim/flex.py's measure, as its largest distance from the final
-value; each also as % of unshaped),
-the 5 % settling time (after the command ends, until the deflection stays within 5 % of the unshaped
-residual), the time the shaper adds to the move, and the energy the RMS actuators spend (integral of
-|torque x rate|, shaped over unshaped; the seed: 20 % less, SS-11). Then the design-frequency error from -30 %
-to +30 % at the middle configuration, unloaded.
+vibration after the move (``--measure deflection``, the default: the tip's deflection from the rigid kinematics,
+server/sim/flex.py's measure, as its largest distance from its final value once every shaped command has ended,
+in mm; ``accel``: the tip accelerometer's largest reading, mm/s^2, which weighs the higher modes by their
+frequency squared; each also as % of unshaped), the 5 % settling time (after the command ends, until the
+deflection stays within 5 % of the unshaped residual), the time the shaper adds to the move, and the energy the
+RMS actuators spend (integral of |torque x rate|, shaped over unshaped; the seed: 20 % less, SS-11). Then the
+design-frequency error from -30 % to +30 % at the middle configuration, unloaded.
 
 Physics only, no sim loop: the stand scenes of the modal analysis (the arm alone, or with the FTS on its end
-effector), flex on, every servo holding; the shoulder-pitch servo's setpoint moves at the shaped rate, the
-rate command held for each 80 ms servo period (SS-06) and the setpoint ramping within it. The step has no
-acceleration limit, as the seed's test input (the sim's single-joint mode ramps it, which shapes it a little
-itself). The servos are today's stiff position servos (the RMS rate loops of issue 15 item 2 are not in yet),
-whose damping is most of the first mode's: the numbers change when they land.
+effector), flex on, every servo holding; the shoulder pitch's rate servo is commanded as the sim commands it
+(server/sim/servo.py rate_servo_command: the setpoint's rate plus the hold term, once per 80 ms cycle, SS-06).
+The step has no acceleration limit, as the seed's test input (the sim's single-joint mode ramps it, which shapes
+it a little itself; tests/test_server/test_shaping_flex.py measures that path).
 
-First measurement (December 2026, servos as they are): the shapers cut the residual by 1.0-1.3x unloaded and
-up to 24x (ZV) with the FTS at one configuration, nowhere near the seed's 25x, and the residual hardly changes
-with the design-frequency error: what rings after the move is mostly not the first mode the shapers are
-designed for (the stiff position servos' coupling, higher boom modes, the 80 ms rate steps). The RMS rate
-loops and position hold (issue 15 item 2) come first; this bench is the yardstick for them.
+Measured (December 2026, rate servos): the digital sequence cuts the residual 26x, 32x and 81x unloaded at the
+three configurations (the seed: 25x, SS-08) and 23-60x with the FTS; ZV, ZVD and EI 7-113x. Over the design
+error the digital sequence keeps 4x at -20 % and 9x at +20 % (theory, Shaper.residual: 13x and 15x): what
+rings then is partly the second in-plane mode (0.97 Hz at elbow -90 deg), which a sequence designed for the
+first passes, and the rate step's brief torque saturation. Energy: 25-75 % less. With the first wave's stiff
+position servos (no feed-forward, a 1 s lag) the same bench gave 1.0-1.3x unloaded.
 Run: ``python bench/shaping.py [--move 3] [--measure accel|deflection]``.
 """
 
