@@ -141,7 +141,9 @@ class ShapingState(Message):
     ``auto`` (the frequency follows the configuration's first-mode estimate), ``freq_hz`` the frequency the
     sequence is designed for, ``zeta`` its design damping, ``option`` where a Cartesian command is shaped
     (``joint``: the joint rates after resolution; ``cartesian``: the command before it; seed SS-10),
-    ``duration_s`` how long the sequence delays a move's end, ``impulses`` how many it has."""
+    ``duration_s`` how long the sequence delays a move's end, ``impulses`` how many it has, ``mode_hz`` the
+    RMS's first-mode estimate where the arm is now (the mode table at its shoulder and elbow pitch: what AUTO
+    designs for once the arm is at rest; 0 where not reported)."""
 
     shaper: str
     auto: bool
@@ -150,6 +152,7 @@ class ShapingState(Message):
     option: str
     duration_s: float = 0.0
     impulses: Int = 0
+    mode_hz: float = 0.0
 
 
 class ShapingCommand(Message):

@@ -183,9 +183,9 @@ register(VerbSpec(
     "shaping", msg.ShapingCommand, msg.ShapingState, predicted=True,
     payload='`{"shaper"?: "off"\\|"zv"\\|"zvd"\\|"ei"\\|"digital", "freq_hz"?: HZ, "auto"?: true, "zeta"?, '
             '"option"?: "joint"\\|"cartesian"}`',
-    effect='`{"ok": true, "shaper", "auto", "freq_hz", "zeta", "option", "duration_s", "impulses"}`; RMS command '
-           'shaping (seed SS-01..SS-10): one sequence on all joints; refused while the RMS moves; direct and '
-           'backup drive are never shaped'))
+    effect='`{"ok": true, "shaper", "auto", "freq_hz", "zeta", "option", "duration_s", "impulses", "mode_hz"}`; '
+           'RMS command shaping (seed SS-01..SS-10): one sequence on all joints; refused while the RMS moves; '
+           'direct and backup drive are never shaped'))
 register(VerbSpec(
     "input_source", msg.InputSourceCommand, msg.InputSourceReply,
     payload='`{"source": "STATION/SOURCE"\\|null, "devices"?: [DEVICE, ...]}` (devices default all)',

@@ -420,7 +420,14 @@ class SimLoop:
             self.rate_modes.shaping.configure(settings)
         except ValueError as exc:
             raise OutOfRangeError(str(exc)) from None
-        return self.rate_modes.shaping.state()
+        return self.shaping_state()
+
+    def shaping_state(self) -> dict[str, object]:
+        """``fts/state`` ``shaping`` and the ``shaping`` reply: the choice, its design, and the first-mode estimate
+        at the arm's configuration now (a table lookup: cheap at the state rate)."""
+        state = self.rate_modes.shaping.state()
+        state["mode_hz"] = self.rate_modes.first_mode_estimate_hz()
+        return state
 
     def set_hand_controller(self, arm: str | None = None, frame: str | None = None, camera: str | None = None,
                             scale: str | None = None) -> HcSettings:
@@ -591,7 +598,7 @@ class SimLoop:
             ptz=self.cameras.actual_deg(), light_levels=self.lights.levels(), hc=self.rate_modes.hc_state(),
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
-            shaping=self.rate_modes.shaping.state(), rms_tip=self.tip.state(),
+            shaping=self.shaping_state(), rms_tip=self.tip.state(),
         )
 
 

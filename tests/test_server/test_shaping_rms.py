@@ -122,6 +122,10 @@ def test_auto_follows_the_first_mode_table_at_the_arms_configuration(loop: SimLo
     q = loop.world.q()
     sp, ep = (q[loop.world.joint_index[j]] for j in ("rms_shoulder_pitch", "rms_elbow_pitch"))
     assert loop.rate_modes.first_mode_estimate_hz() == pytest.approx(table.lookup(sp, ep))
+    # Telemetry reports it live, whatever the sequence is designed for.
+    loop.set_shaping(shaper="zv", freq_hz=1.0)
+    assert loop.snapshot().shaping["mode_hz"] == pytest.approx(table.lookup(sp, ep))
+    assert loop.snapshot().shaping["freq_hz"] == 1.0
     # Bilinear between grid points, clamped outside: the grid's own values come back at its points.
     i, k = 1, 2
     assert table.lookup(table.shoulder_pitch[i], table.elbow_pitch[k]) == pytest.approx(table.freq_hz[i, k])

@@ -28,11 +28,11 @@ def served():
     return StationModel("afd", BusCommandSink(bus)), sent
 
 
-def telemetry(model: StationModel, shaping: m.ShapingState | None) -> None:
+def telemetry(model: StationModel, shaping: m.ShapingState | None, tip: m.RmsTip | None = None) -> None:
     seq = model.state.seq + 1 if model.state else 1
     model.apply_state(m.State(seq=seq, sim_time=seq * 0.02, wall_time=1000.0 + seq, joints={},
                               mode={"fts_left": "hold", "fts_right": "hold", "rms": "hold"}, estop=False,
-                              shaping=shaping))
+                              shaping=shaping, rms_tip=tip))
 
 
 def face(model: StationModel, *legend: str) -> tuple[tuple[int, int], m.Switch]:
@@ -88,3 +88,18 @@ def test_rms_oscillation_has_its_annunciator() -> None:
     cw.update(["rms_oscillation"], [], 1.0)
     lit = {a.definition.legend: a.definition.level for a in cw.annunciators.values() if a.lit}
     assert lit == {"RMS OSC": "caution"}
+
+
+def test_the_page_shows_the_first_mode_estimate_and_the_tip_vibration_live(served) -> None:
+    model, _ = served
+    model.page = "SHAPING"
+    assert face(model, "MODE")[1].legend == ("MODE", "--") and face(model, "TIP VIB")[1].legend == ("TIP VIB", "--")
+    telemetry(model, m.ShapingState("digital", False, 0.40, 0.02, "joint", 3.5, 5, mode_hz=0.29),
+              m.RmsTip((0.0, 0.012, 0.0), 0.012, 0.0234))
+    assert face(model, "MODE")[1].legend == ("MODE", "0.29HZ"), "the estimate, not the set design frequency"
+    assert face(model, "FREQ", "0.40HZ")[1]
+    assert face(model, "TIP VIB")[1].legend == ("TIP VIB", "23MM")
+    telemetry(model, m.ShapingState("digital", False, 0.40, 0.02, "joint", 3.5, 5, mode_hz=0.31),
+              m.RmsTip((0.0, 0.0, 0.0), 0.0, 0.0004))
+    assert face(model, "MODE")[1].legend == ("MODE", "0.31HZ")
+    assert face(model, "TIP VIB")[1].legend == ("TIP VIB", "0MM")

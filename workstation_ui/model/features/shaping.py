@@ -1,6 +1,7 @@
 """The RMS's command shaping on the SHAPING page (seed SS-01..SS-10): which shaper, its frequency (AUTO, or
 set in 0.05 Hz steps), and where a Cartesian command is shaped (SS-10); the legends show the frequency the
-sequence is designed for and how long it makes a move. The robot side refuses a change while the RMS moves
+sequence is designed for, how long it makes a move, the arm's first-mode estimate where it is now and the tip's
+vibration amplitude (both live from telemetry). The robot side refuses a change while the RMS moves
 (the refusal is on the log); telemetry's ``shaping`` is what the keys show."""
 
 from __future__ import annotations
@@ -33,11 +34,16 @@ class Shaping(Feature):
         self.core.send("shaping", dict(fields))
 
     def legend_fields(self) -> dict[str, str]:
+        state = self.core.state
+        tip = state.rms_tip if state is not None else None
+        vibration = f"{tip.vibration_m * 1000:.0f}MM" if tip is not None else "--"
         s = self.setting()
         if s is None:
-            return {"shaper": "--", "shaping_freq": "--", "shaping_len": "--"}
+            return {"shaper": "--", "shaping_freq": "--", "shaping_len": "--", "mode_freq": "--",
+                    "tip_vib": vibration}
         return {"shaper": s.shaper.upper()[:7], "shaping_freq": f"{s.freq_hz:.2f}HZ",
-                "shaping_len": f"{s.duration_s:.2f}S" if s.shaper != "off" else "--"}
+                "shaping_len": f"{s.duration_s:.2f}S" if s.shaper != "off" else "--",
+                "mode_freq": f"{s.mode_hz:.2f}HZ" if s.mode_hz > 0 else "--", "tip_vib": vibration}
 
 
 class ShaperChoice(Action[Shaping]):
