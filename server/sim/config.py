@@ -19,6 +19,9 @@ class JointControl:
     rate_limit: float
     rate_limit_loaded: float | None = None
     servo: str = "position"
+    brake_torque: float | None = None
+    """Slip torque (N m) of the joint's brake, or None for a joint without one (server/sim/servo.py: a set brake
+    is a joint friction of this size)."""
     """``position``: a MuJoCo position actuator, ctrl the setpoint (gains kp, kv). ``rate``: a velocity actuator,
     a rate loop with tachometer feedback (gain kv), ctrl the commanded rate, with the sim's position-hold loop of
     stiffness kp around it once per primitive period (server/sim/servo.py)."""
@@ -38,6 +41,7 @@ class JointControl:
             rate_limit=float(d["rate_limit"]),
             rate_limit_loaded=float(d["rate_limit_loaded"]) if "rate_limit_loaded" in d else None,
             servo=_servo(d),
+            brake_torque=_brake_torque(d),
         )
 
 
@@ -46,6 +50,15 @@ RATE_COMMAND_LIMIT = 1.5
 """A rate servo's command (its setpoint rate plus the hold term) stays within this multiple of the joint's
 unloaded rate limit, the actuator's ctrlrange: the hold loop catches up after a push no faster than the motor is
 rated for (assumption)."""
+
+
+def _brake_torque(d: dict[str, Any]) -> float | None:
+    if "brake_torque" not in d:
+        return None
+    torque = d["brake_torque"]
+    if isinstance(torque, bool) or not isinstance(torque, int | float) or not torque > 0:
+        raise ValueError(f"joint {d.get('name')!r}: brake_torque = {torque!r}; expected a slip torque > 0 (N m)")
+    return float(torque)
 
 
 def _servo(d: dict[str, Any]) -> str:

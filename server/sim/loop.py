@@ -19,7 +19,7 @@ from server.sim.lights import LightBank
 from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES, ORUS, POSE_SITES
 from server.sim.rate_modes import RESOLVED_MODES, FlyTo, HcSettings, RateModes
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
-from server.sim.servo import BRAKE_LATCH_RATE, Servos
+from server.sim.servo import Servos
 from server.sim.shaping import ShapingSettings
 from server.sim.teleop import ArmTeleop, TeleopConfig
 from server.sim.world import World
@@ -29,9 +29,11 @@ STOP_WITHIN_S = {"fts_left": 0.5, "fts_right": 0.5, "rms": 1.5}
 lost (:meth:`SimLoop.hold_all`) to every joint of the arm below ``BRAKE_LATCH_RATE`` (1e-3 rad/s), from full
 rate. The seed gives no stopping time; these follow from the servos' torque limits and the arms' inertia
 (robots' README, assumptions), braking as :meth:`SimLoop._stop_step` does. Measured (tests/test_server/
-test_stopping.py): the RMS near its unloaded rate limit in 0.9 to 1.25 s, its tip travelling 105 to 155 mm,
-near the 100 mm stopping distance at maximum speed the seed gives for HERA, a 10 m payload-bay arm (CA-10,
-L6321); an FTS arm at up to its 30 deg/s limit in 0.1 to 0.15 s, 3 to 4 mm at the tool."""
+test_stopping.py): the RMS's joints near its unloaded rate limit (carrying the FTS) in 0.3 to 0.45 s, on its
+brakes from there, its tip 85 to 125 mm on, near the 100 mm stopping distance at maximum speed the seed gives for
+HERA, a 10 m payload-bay arm (CA-10, L6321); its flexible booms then ring on the brakes, 7 to 15 cm at the tip
+6 s later (the RMS OSCILLATION caution; the rigid arm of before stopped in 0.9 to 1.25 s without ringing). An
+FTS arm at up to its 30 deg/s limit in 0.1 to 0.15 s, 3 to 4 mm at the tool."""
 
 
 @dataclass(frozen=True)
@@ -188,6 +190,8 @@ class SimLoop:
                     # per call, not per joint.
                     skip = (skips[0] if len(skips) == 1 else np.concatenate(skips)) if skips else None
                     self.servos.primitive(groups[0] if len(groups) == 1 else tuple(groups), period, skip=skip)
+                if "rms" in due_groups and "rms" not in self.stopping and not self.estop:
+                    self._release_brakes_to_move("rms")
             until_due = math.ceil(min(next_due.values()) - now_steps)
             k = max(1, min(n, until_due))
             self._advance(k)
@@ -210,6 +214,7 @@ class SimLoop:
             stale = self._inputs_stale(arm)
             if stale and not self._was_stale[arm]:
                 self.stopping.add(arm)
+                self.servos.unlatch(self.servos.group_index[arm])
             self._was_stale[arm] = stale
 
     def _stop_step(self, arm: str, q: np.ndarray, qd: np.ndarray) -> None:
@@ -217,12 +222,15 @@ class SimLoop:
         joint's setpoint follows it, so the servo is a pure damper up to its torque limit; a stopped one
         latches), which brings the joints themselves to rest instead of only their setpoints. Holding the
         setpoints where the rate command ends instead left the joints creeping up to them for seconds: the
-        RMS servos lag their setpoints by ``kv / kp`` = 1 s times the rate (issue 13). When every joint of
-        the arm is at rest the stop ends: the arm holds there in its mode, resolved-rate modes resume from
-        the stopped pose and teleop re-indexes on the next master sample, so nothing jumps back."""
+        RMS servos lag their setpoints by ``kv / kp`` = 1 s times the rate (issue 13). A joint with a brake (the
+        RMS's) sets it as it comes to rest (``Servos.brake``), so the ringing booms cannot back-drive it. When every
+        joint of the arm has come to rest (latched: a ringing arm's joints need not stay below the latch rate) the
+        stop ends: the arm holds there in its mode, on its brakes until it is commanded to move
+        (:meth:`_release_brakes_to_move`), resolved-rate modes resume from the stopped pose and teleop
+        re-indexes on the next master sample, so nothing jumps back."""
         idx = self.servos.group_index[arm]
         self.servos.brake(arm, q, qd)
-        if np.max(np.abs(qd[idx])) >= BRAKE_LATCH_RATE:
+        if not self.servos.latched[idx].all():
             return
         self.stopping.discard(arm)
         mode = self.modes[arm]
@@ -231,6 +239,14 @@ class SimLoop:
         elif mode in RESOLVED_MODES[arm]:
             self.rate_modes.resolvers[arm].enter(self.rate_modes.point_site(arm, mode), self.world.data.qpos,
                                                  self.servos.setpoint)
+
+    def _release_brakes_to_move(self, group: str) -> None:
+        """Releases ``group``'s brakes once its setpoints are commanded to move (this period's primitive or rate
+        mode), before the physics steps; at rest they stay set. The brakes are released together, as one switch."""
+        idx = self.servos.group_index[group]
+        if self.servos.brakes_set(idx) and (np.any(self.servos.setpoint_rate[idx])
+                                            or not self.rate_modes.shaping.settled):
+            self.servos.set_brakes(idx, False)
 
     def _advance(self, steps: int) -> None:
         """The servo level and the plant: ``steps`` physics steps. A predictor replaces it with a cheaper
@@ -520,6 +536,11 @@ class SimLoop:
         self.estop = True
         self._all_hold()
         q, qd = self.world.q(), self.world.qd()
+        everything = np.arange(len(q))
+        self.servos.unlatch(everything)
+        # The seed's E-STOP sets the RMS brakes at once: they slip at their torque, stopping the arm with the
+        # servos' damping, and then hold it while the booms ring.
+        self.servos.set_brakes(everything, True)
         for group in self.servos.group_index:
             self.servos.brake(group, q, qd)
 
@@ -536,6 +557,7 @@ class SimLoop:
             for group in ARM_GROUPS[arm]:
                 idx = self.servos.group_index[group]
                 self.servos.target[idx] = self.servos.setpoint[idx]
+                self.servos.unlatch(idx)
         self._all_hold()
         self.stopping.update(ARMS)
 

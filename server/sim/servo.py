@@ -15,6 +15,10 @@ Two kinds of servo (``JointControl.servo``):
   ``u = rate + (kp / kv) (setpoint at the cycle's start - q)``. So a moving joint follows its setpoint without
   the lag, and a held one is a rate command that keeps it still (seed L285: the RMS has no true position
   control; the booms still flex under it) with the stiffness kp against a steady torque.
+
+Brakes (the RMS's, ``brake_torque`` in control.toml): a set brake is a MuJoCo joint friction of the brake's slip
+torque on the joint's DOF, with its rate servo commanded to zero (the brake carries the load, not the motor).
+It holds the joint while the flexible booms ring on their own; the servo hold loop alone is back-driven by them.
 """
 
 from __future__ import annotations
@@ -69,7 +73,37 @@ class Servos:
         self._limits: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
         self._runs: dict[bytes, np.ndarray | slice] = {}  # drive()'s joint sets, as slices where they can be
         self._rate_runs: dict[bytes, np.ndarray | slice | bool] = {}  # keep_still()'s: False if no rate servo
+        self.brake_torque = np.array([j.control.brake_torque or 0.0 for j in world.joints])
+        self._has_brake = self.brake_torque > 0
+        self.braked = np.zeros(len(self.target), dtype=bool)
+        """Joints whose brake is set (:meth:`set_brakes`)."""
+        self.latched = np.zeros(len(self.target), dtype=bool)
+        """Joints that :meth:`brake` has brought to rest since :meth:`unlatch`: they stay where they stopped."""
+        self._brake_qd = np.zeros(len(self.target))  # each joint's rate at the last brake(): a zero crossing is rest
+        # The brakes live in the model, which a world's next Servos inherits (tests reuse a world): all released.
+        world.model.dof_frictionloss[world.dof_adr[self.brake_torque > 0]] = 0.0
         self._write_ctrl(np.arange(len(world.joints)))
+
+    def set_brakes(self, idx: np.ndarray, on: bool) -> None:
+        """Sets (``on``) or releases the brakes of the joints ``idx`` that have one; the others are unchanged."""
+        idx = np.asarray(idx)
+        idx = idx[self.brake_torque[idx] > 0]
+        if not len(idx) or bool(np.all(self.braked[idx] == on)):
+            return
+        self.braked[idx] = on
+        self._world.model.dof_frictionloss[self._world.dof_adr[idx]] = self.brake_torque[idx] if on else 0.0
+        self._write_ctrl(idx)
+
+    def brakes_set(self, idx: np.ndarray) -> bool:
+        """Whether any joint of ``idx`` has its brake set."""
+        return bool(self.braked[idx].any())
+
+    def unlatch(self, idx: np.ndarray) -> None:
+        """The joints ``idx`` begin a new stop: :meth:`brake` treats those commanded to move as moving until they
+        come to rest. One commanded still is at rest already: if it moves, the arm's motion back-drives it (on the
+        flexible RMS, the ringing booms), and a setpoint following it would let it flop for seconds."""
+        self.latched[idx] = (self.setpoint_rate[idx] == 0.0) & self._has_brake[idx]
+        self._brake_qd[idx] = 0.0
 
     def set_loaded(self, group: str, loaded: bool) -> None:
         """Switches ``group`` between its unloaded and payload-specific (loaded) rate limits."""
@@ -92,6 +126,7 @@ class Servos:
         self.setpoint[:] = q_now
         self.setpoint_rate[:] = 0.0
         self.rate_clipped[:] = False
+        self.latched[:] = False
         self._write_ctrl(np.arange(len(self.target)))
 
     def primitive(self, group: str | tuple[str, ...], period_s: float, skip: np.ndarray | None = None) -> None:
@@ -203,11 +238,21 @@ class Servos:
         return limits
 
     def brake(self, group: str, q_now: np.ndarray, qd_now: np.ndarray) -> None:
-        """Emergency braking: moving joints get a setpoint that follows them (maximum damping, no
-        spring-back); stopped ones latch where they are."""
+        """Braking (an emergency or a controlled stop): moving joints get a setpoint that follows them (maximum
+        damping, no spring-back); a joint that comes to rest latches where it is, and its brake, if it has one,
+        sets. A latched joint stays latched until :meth:`unlatch` or :meth:`hold`: on the flexible RMS the ringing
+        booms shake a stopped joint above the latch rate, and a setpoint following that would let it walk."""
         idx = self.group_index[group]
-        moving = idx[np.abs(qd_now[idx]) > BRAKE_LATCH_RATE]
+        qd = qd_now[idx]
+        # A rate that changed sign since the last call passed through rest between the two: sampled once a period,
+        # a joint swung by the booms' ringing can cross zero faster than it stays below the latch rate.
+        latched = (self.latched[idx] | (np.abs(qd) <= BRAKE_LATCH_RATE)
+                   | ((qd * self._brake_qd[idx] < 0.0) & self._has_brake[idx]))
+        self._brake_qd[idx] = qd
+        self.latched[idx] = latched
+        moving = idx[~latched]
         self.setpoint[moving] = q_now[moving]
+        self.set_brakes(idx[latched], True)
         self.target[idx] = self.setpoint[idx]
         self.setpoint_rate[idx] = 0.0
         self.rate_clipped[idx] = False
@@ -227,6 +272,9 @@ class Servos:
             # MuJoCo clamps the command to the actuator's ctrlrange (JointControl.command_limit).
             u = (self.setpoint_rate[idx] * self._feed_forward[idx]
                  + self._hold_gain[idx] * (setpoint - w.data.qpos[w.qpos_adr[idx]]))
+            braked = self.braked[idx]
+            if braked.any():
+                u = np.where(braked, 0.0, u)
             w.data.ctrl[ids] = np.where(rate_servo, u, setpoint) if not rate_servo.all() else u
             return
         # Position servos: no velocity feed-forward. They are overdamped, so a ramp lags by (kv/kp) * rate but a

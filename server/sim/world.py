@@ -14,6 +14,11 @@ from server.sim.exceptions import UnknownNameError
 
 _log = logging.getLogger(__name__)
 
+BRAKE_SOLREF = (0.004, 1.0)
+"""The brakes' friction constraint (time constant s, damping ratio): MuJoCo's default 0.02 s lets a braked
+joint creep ~1e-3 rad/s under the ringing booms' torque; two physics steps is the stiffest MuJoCo advises."""
+BRAKE_SOLIMP = (0.99, 0.999, 0.001)
+
 # Joint groups are the units the primitive level commands and the modes apply to (ARCHITECTURE.md s.5).
 GROUP_PREFIXES = (("fts_left_", "fts_left"), ("fts_right_", "fts_right"), ("fts_head_", "fts_head"),
                   ("rms_", "rms"))
@@ -138,6 +143,12 @@ class World:
             if rate:
                 m.actuator_ctrlrange[aid] = (-jc.command_limit, jc.command_limit)
                 m.actuator_ctrllimited[aid] = 1
+            if jc.brake_torque is not None:
+                # The brake's friction is off (0) until Servos sets it; its constraint is made stiff once here.
+                dof = m.jnt_dofadr[jid]
+                m.dof_solref[dof] = BRAKE_SOLREF
+                m.dof_solimp[dof, :3] = BRAKE_SOLIMP
+                m.dof_frictionloss[dof] = 0.0
             kind = "slide" if m.jnt_type[jid] == mujoco.mjtJoint.mjJNT_SLIDE else "hinge"
             lower, upper = (float(v) for v in m.jnt_range[jid])
             out.append(ActuatedJoint(name, group_of(name), kind, lower, upper, int(m.jnt_qposadr[jid]),

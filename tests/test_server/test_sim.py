@@ -128,10 +128,18 @@ def test_emergency_stop_brakes_every_joint_until_reset(fresh_loop) -> None:
     loop.emergency_stop()
     assert loop.estop and all(m == "hold" for m in loop.modes.values())
     loop.tick(3.0)  # the RMS carries the 450 kg FTS: braking is torque-limited
-    braked_at = loop.world.q()
+    braked_at, setpoint = loop.world.q(), loop.servos.setpoint.copy()
     loop.tick(1.0)
-    assert np.max(np.abs(loop.world.qd())) < 1e-3
-    assert np.max(np.abs(loop.world.q() - braked_at)) < math.radians(0.05)
+    rms = loop.rate_modes.rms_index
+    assert loop.servos.braked[rms].all()
+    assert np.max(np.abs(loop.world.qd()[rms])) < 1e-3
+    assert np.max(np.abs(loop.world.q()[rms] - braked_at[rms])) < math.radians(0.05)
+    # The FTS's joints have no brakes: their setpoints stay latched, and the joints stay within their position
+    # servos' give to the ringing RMS under them (its booms ring on the brakes for many seconds; ~0.4 deg at the
+    # soft upper-arm roll), instead of walking off with it as setpoints that follow a shaken joint would.
+    assert np.array_equal(loop.servos.setpoint, setpoint)
+    fts = np.setdiff1d(np.arange(len(setpoint)), rms)
+    assert np.max(np.abs(loop.world.q() - setpoint)[fts]) < math.radians(1.0)
     assert abs(braked_at[loop.world.joint_index[j.name]] - stopped_at) < math.radians(2.0)
     with pytest.raises(EstopActiveError, match="reset"):
         loop.set_joint_target(j.name, 0.0)

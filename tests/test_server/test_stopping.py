@@ -109,9 +109,14 @@ def test_a_lost_operator_brings_every_arm_to_rest_within_its_stop_time(loop: Sim
     loop.hold_all()  # what the robot side does when the holder station goes silent (server/bridge/node.py)
     assert time_to_rest(loop, arm) <= STOP_WITHIN_S[arm] + DT
     assert loop.modes[arm] == "hold"
-    q = loop.world.q()
+    idx = arm_index(loop, arm)
+    q, setpoint = loop.world.q(), loop.servos.setpoint.copy()
     loop.tick(1.0)
-    assert np.max(np.abs(loop.world.q() - q)) < 1e-3, "it holds where it stopped: no creep back or on"
+    assert np.max(np.abs(loop.world.q()[idx] - q[idx])) < 1e-3, "it holds where it stopped: no creep back or on"
+    # Every arm holds: no setpoint moves. The other arms' joints are not compared: a stopped RMS's booms ring on its
+    # brakes for many seconds (spar_srms README, "Joint brakes"), and the FTS's position servos give a few mrad
+    # to that shaking of their base, which is no creep.
+    assert np.array_equal(loop.servos.setpoint, setpoint), "every arm holds its setpoints"
 
 
 def test_a_live_stream_flies_the_arm_again_after_its_stop(loop: SimLoop) -> None:
