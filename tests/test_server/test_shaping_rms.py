@@ -10,6 +10,7 @@ import pytest
 
 from server.sim import SimLoop
 from server.sim.exceptions import OutOfRangeError
+from server.sim.flex import tip_deflection
 
 JOINT = "rms_wrist_roll"
 DT = 0.02
@@ -75,7 +76,15 @@ def test_a_shaped_cartesian_move_ends_where_the_unshaped_one_does(world, option:
         loop.set_shaping(shaper=shaper, freq_hz=0.57, option=option)
         loop.set_mode("rms", "orbiter_unloaded")
         site = loop.world.model.site("rms_end_effector").id
-        p0 = loop.world.data.site_xpos[site].copy()
+
+        def rigid_tip() -> np.ndarray:
+            # Where the joints put the tip: the command's end point. The unshaped move leaves the booms ringing
+            # (their vibration is the point of shaping, measured apart: test_tip_vibration.py), and the two
+            # tips themselves were 1.8 cm apart 9 s in.
+            d = loop.world.data
+            return d.site_xpos[site] - tip_deflection(d, loop.tip.joint_ids, loop.world.flex_qpos_adr, site)
+
+        p0 = rigid_tip()
         last_motion = 0.0
         # A 30 % deflection: its edges stay inside the acceleration limit, shaped or not, so the resolver's
         # (nonlinear) limiter clips neither and both commands integrate to the same move.
@@ -85,7 +94,7 @@ def test_a_shaped_cartesian_move_ends_where_the_unshaped_one_does(world, option:
             loop.tick(DT)
             if np.max(np.abs(loop.servos.setpoint_rate[loop.rate_modes.rms_index])) > 1e-6:
                 last_motion = k * DT
-        return loop.world.data.site_xpos[site] - p0, last_motion
+        return rigid_tip() - p0, last_motion
 
     moved_plain, end_plain = run("off")
     moved_shaped, end_shaped = run("zvd")
