@@ -126,9 +126,16 @@ def test_entering_cartesian_is_bumpless_and_releasing_stops_the_arm(loop: SimLoo
     fly(loop, 0.5)  # released: the shaped twist ramps down within ramp_time_s
     assert np.max(np.abs(loop.servos.setpoint_rate)) < 1e-6, "the setpoints have stopped"
     fly(loop, 1.0)  # the overdamped servos close their lag
-    _, p_stop = site_pose(loop, "fts_left_tool")
+
+    def tool_in_base() -> np.ndarray:
+        # The FTS holds its tool in its own base frame (its resolver's): the flexible RMS under it sways 1.6 mm
+        # in this second from the arm's own reaction, which the FTS neither senses nor commands.
+        r_body, p_body = site_pose(loop, "fts_body")
+        return r_body.T @ (site_pose(loop, "fts_left_tool")[1] - p_body)
+
+    p_stop = tool_in_base()
     fly(loop, 1.0)
-    assert np.linalg.norm(site_pose(loop, "fts_left_tool")[1] - p_stop) < 1e-3, "released, it stays stopped"
+    assert np.linalg.norm(tool_in_base() - p_stop) < 1e-3, "released, it stays stopped"
 
 
 def test_a_stale_hand_controller_holds_the_arm_and_raises_a_caution(loop: SimLoop) -> None:
