@@ -301,7 +301,9 @@ class Seat(Place):
     optional = ("until_contact", "depth", "speed")
 
     def object_goal(self, args: dict[str, Any], p_site_world: np.ndarray) -> np.ndarray:
-        return p_site_world - np.array([0.0, 0.0, float(args.get("depth", 0.01))])
+        # 2 cm past the site: the contact force builds through the FTS's servos in series with the flexible RMS
+        # under it (~2.3 N/mm together), so 1 cm left the spare pressed at 22 N, short of its 30 N.
+        return p_site_world - np.array([0.0, 0.0, float(args.get("depth", 0.02))])
 
     def motion(self, args: dict[str, Any]) -> dict[str, float]:
         return {"until_contact": float(args.get("until_contact", 30.0)), "max_speed": float(args.get("speed", 0.02))}

@@ -61,9 +61,11 @@ GOAL_MODES = {"fts_left": "auto", "fts_right": "auto", "rms": "auto_sequence"}
 """Modes that run rate resolution every primitive period."""
 FLY_TO_TOLERANCE = (0.0508, math.radians(1.0))
 """The RMS tip positioning accuracy, 2 in and 1 deg (seed TR-07, L7557): fly-to has arrived inside it."""
-STALL_S = 3.0
+STALL_S = 10.0
 """A goal that has not come 1 mm (or 1 mrad) closer for this long is ``stalled``: out of reach, at a joint
-limit or a singularity; the arm holds where it got to, and a procedure can react (assumption)."""
+limit or a singularity; the arm holds where it got to, and a procedure can react (assumption). Two periods of
+the slowest first mode of the flexible RMS with the FTS on it (0.2 Hz, spar_srms README "Boom flexibility"):
+an FTS tool riding that sway comes no closer for a period at a time, and 3 s called that a stall."""
 TOOL_TOLERANCE = (0.001, math.radians(0.5))
 """An FTS tool move has arrived inside 1 mm and 0.5 deg (assumption: ORU seating needs 2 mm and 2 deg)."""
 FTS_REACH_M = 2.0
@@ -480,9 +482,13 @@ class RateModes:
             r_now, p_now = self._site_pose_physics(resolver.point_site or self.point_site(arm, mode))
             dist = float(np.linalg.norm(goal.position_world - p_now))
             angle = float(np.linalg.norm(so3_log(goal.rotation_world @ r_now.T)))
-            if goal.status == "settling" and dist < tol[0] and angle < tol[1] \
-                    and np.max(np.abs(self.world.qd()[idx])) < 1e-3:
+            inside = goal.status == "settling" and dist < tol[0] and angle < tol[1]
+            if inside and np.max(np.abs(self.world.qd()[idx])) < 1e-3:
                 goal.status = "arrived"
+            elif inside:
+                # Inside the tolerance, not yet at rest: an FTS tool riding the flexible RMS's sway passes through
+                # the tolerance each swing while the sway decays, and that is settling, not a stall.
+                goal.best_at = now
             elif dist + angle < goal.best - 1e-3:
                 goal.best, goal.best_at = dist + angle, now
             elif now - goal.best_at > STALL_S and goal.best_at > -math.inf:

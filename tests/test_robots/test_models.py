@@ -270,7 +270,18 @@ def _step_response(model: mujoco.MjModel, actuator: int, delta: float, seconds: 
     return worst / abs(delta), abs(data.qpos[qadr] - target) / abs(delta)
 
 
-def test_servos_track_steps_without_overshoot(scene: mujoco.MjModel) -> None:
+def test_servos_track_steps_without_overshoot() -> None:
+    from server.sim.world import BRAKE_SOLIMP, BRAKE_SOLREF
+
+    # On the RMS's brakes, as the sim sets them (server/sim/servo.py): with its rate servos idle and nothing
+    # holding it, the flexible RMS swings under an FTS arm's step and the upper-arm roll, the softest FTS
+    # servo, had 3 % of its step left at 1.5 s.
+    scene = robots.load_scene_model()
+    for joint in robots.load_control("spar_srms")["joints"]:
+        dof = scene.jnt_dofadr[scene.joint(joint["name"]).id]
+        scene.dof_frictionloss[dof] = joint["brake_torque"]
+        scene.dof_solref[dof] = BRAKE_SOLREF
+        scene.dof_solimp[dof, :3] = BRAKE_SOLIMP
     for a in range(scene.nu):
         name = scene.actuator(a).name
         if name.startswith("rms_"):
