@@ -98,3 +98,13 @@ def test_a_flex_joint_missing_from_the_scene_is_named(monkeypatch: pytest.Monkey
                         lambda name: {"flex": {"x": {"joints": ["rms_no_such"], "stiffness": 1.0, "damping": 0.0}}})
     with pytest.raises(ValueError, match="rms_no_such"):
         robots.apply_flex(spec, ("spar_srms",))
+
+
+@pytest.mark.parametrize("value", [0.0, -5.0, "9000", True])
+def test_a_bad_brake_torque_is_refused_naming_the_field(value: object) -> None:
+    from server.sim.config import JointControl
+
+    joint = {"name": "rms_shoulder_yaw", "kp": 1.0, "kv": 1.0, "torque_limit": 1.0, "rate_limit": 1.0,
+             "brake_torque": value}
+    with pytest.raises(ValueError, match="rms_shoulder_yaw.*brake_torque"):
+        JointControl.from_dict(joint)

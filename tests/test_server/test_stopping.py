@@ -136,3 +136,23 @@ def test_a_stop_ends_at_rest_without_a_jump_back_in_cartesian(loop: SimLoop) -> 
     q = loop.world.q()
     loop.tick(2.0)
     assert np.max(np.abs(loop.world.q() - q)) < 1e-3
+
+
+def test_a_stopped_rms_sits_on_its_brakes_while_its_booms_ring_and_releases_them_to_move(loop: SimLoop) -> None:
+    """The flexible booms ring on after the stop; the braked joints do not follow them (a servo hold alone was
+    back-driven by the ringing for 5 s and more), and the next command releases the brakes and moves the arm."""
+    rms = arm_index(loop, "rms")
+    dofs = loop.world.dof_adr[rms]
+    fly(loop, "rms", "single_joint", rms_joint("rms_shoulder_pitch", 0.04))
+    time_to_rest(loop, "rms")
+    assert loop.servos.braked[rms].all()
+    assert np.all(loop.world.model.dof_frictionloss[dofs] == loop.servos.brake_torque[rms])
+    q = loop.world.q()[rms]
+    loop.tick(2.0)
+    assert loop.tip.amplitude > loop.tip.threshold_m, "the booms still ring"
+    assert np.max(np.abs(loop.world.q()[rms] - q)) < 1e-4, "on the brakes"
+    fly(loop, "rms", "single_joint", rms_joint("rms_shoulder_pitch", -0.04), seconds=1.0)
+    assert not loop.servos.braked[rms].any()
+    assert np.all(loop.world.model.dof_frictionloss[dofs] == 0.0)
+    shoulder = loop.world.joint_index["rms_shoulder_pitch"]
+    assert loop.world.q()[shoulder] < q[list(rms).index(shoulder)] - 0.005, "released, it moves"
