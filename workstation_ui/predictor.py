@@ -90,7 +90,11 @@ class FreeSpaceLoop(SimLoop):
     """
 
     def __init__(self, world: World | None = None) -> None:
-        super().__init__(world)
+        # The rigid arm by default: the booms' deflection is not in telemetry (nor could it be known through a
+        # delay), so a flexible model restarts every re-sync with straight booms and its joints wobble out of
+        # step with the robot's (0.3 deg at the RMS shoulder, a re-sync storm); the rigid model predicts the
+        # arm its joints command, within the RMS's re-sync tolerance of the joints the booms shake.
+        super().__init__(world if world is not None else World(flex=False))
         w = self.world
         # This loop's model is the predictor's own copy (a station has its own), so changing its flags
         # changes nothing the robot side runs.
