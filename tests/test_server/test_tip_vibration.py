@@ -75,9 +75,11 @@ def test_ringing_after_the_arm_is_commanded_still_lights_rms_oscillation() -> No
     assert QUIET_S <= 2.0
 
 
-def test_the_rigid_arm_reports_no_deflection_and_no_caution(loop: SimLoop) -> None:
-    if loop.tip.flexible:
-        pytest.skip("the RMS model has flexible booms: tests/test_server/test_flex.py covers it")
+def test_the_rigid_arm_reports_no_deflection_and_no_caution() -> None:
+    from server.sim.world import World
+
+    loop = SimLoop(World(flex=False))  # control.toml's [flex] enabled = false: the booms welded rigid
+    assert not loop.tip.flexible
     loop.set_mode("rms", "single_joint")
     for _ in range(50):
         loop.hand_input("rms_joint", [0.04], joint="rms_shoulder_yaw")
