@@ -55,6 +55,7 @@ from server.sim.exceptions import SimError
 from server.sim.loop import SimLoop
 from server.sim.modes import JOINT_DRIVE_MODES
 from server.sim.rate_modes import RESOLVED_MODES, FlyTo, HcSettings, InputStream
+from server.sim.rms_shaping import ShapingMemory
 from server.sim.shaping import ShapingSettings
 from server.sim.world import World
 
@@ -206,7 +207,7 @@ class _Predicted(NamedTuple):
     setpoint_rate: np.ndarray
     modes: dict[str, str]
     estop: bool
-    shaping: Any = None  # RateModes.shaping_memory(): what a re-sync from this instant must shape on with
+    shaping: ShapingMemory | None = None  # what a re-sync from this instant must shape on with
 
 
 @dataclass(frozen=True, eq=False)  # identity: a replay must recognise the very event it refused before
@@ -391,7 +392,7 @@ class Predictor:
         # same commands: it carries on from its own memory of that instant (else as if at the sampled rate).
         at_sample = self._predicted_at(state.wall_time)
         if at_sample is not None and at_sample.shaping is not None:
-            lp.rate_modes.recall_shaping(at_sample.shaping)
+            lp.rate_modes.rms_shaping.recall(at_sample.shaping)
         self.t_robot = state.wall_time
         self._history_t.clear()
         self._history.clear()
@@ -427,7 +428,7 @@ class Predictor:
             else:
                 modes = dict(modes)
             self._history.append(_Predicted(self.loop.world.q(), servos.setpoint.copy(), servos.setpoint_rate.copy(),
-                                            modes, self.loop.estop, self.loop.rate_modes.shaping_memory()))
+                                            modes, self.loop.estop, self.loop.rate_modes.rms_shaping.memory()))
 
     def _apply(self, e: _Event) -> None:
         """Applies one event to the model through the robot side's dispatch; a refusal is counted."""

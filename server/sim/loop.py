@@ -235,7 +235,7 @@ class SimLoop:
             return
         self.stopping.discard(arm)
         if arm == "rms":
-            self.rate_modes.restart_shaping()  # the stop ended the command: no tail of it is left to play out
+            self.rate_modes.rms_shaping.restart()  # the stop ended the command: no tail of it is left to play out
         mode = self.modes[arm]
         if mode == "teleop":
             self.teleop[arm].frozen = True
@@ -442,7 +442,7 @@ class SimLoop:
         """``fts/state`` ``shaping`` and the ``shaping`` reply: the choice, its design, and the first-mode estimate
         at the arm's configuration now (a table lookup: cheap at the state rate)."""
         state = self.rate_modes.shaping.state()
-        state["mode_hz"] = self.rate_modes.first_mode_estimate_hz()
+        state["mode_hz"] = self.rate_modes.rms_shaping.first_mode_estimate_hz()
         return state
 
     def set_hand_controller(self, arm: str | None = None, frame: str | None = None, camera: str | None = None,

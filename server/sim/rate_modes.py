@@ -48,10 +48,10 @@ from server.sim.modes import (  # noqa: F401  (HC_MODES, JOINT_DRIVE_MODES re-ex
     RMS_JOINTS,
     SCALES,
 )
-from server.sim.resonance import load_tables
+from server.sim.rms_shaping import RmsShaping
 from server.sim.safety import Caution
 from server.sim.servo import Servos
-from server.sim.shaping import DEFAULT_FREQ_HZ, CommandShaping
+from server.sim.shaping import CommandShaping
 from server.sim.world import World
 
 RESOLVED_MODES = {"fts_left": ("cartesian", "auto"), "fts_right": ("cartesian", "auto"),
@@ -174,27 +174,10 @@ class RateModes:
         self.payload_mass = float(w.model.body_subtreemass[bid])
         factor = min(1.0, self.payload_momentum / (self.payload_mass * self.rms.max_linear))
         self.loaded_rates = (self.rms.max_linear * factor, self.rms.max_angular * factor)
-        # Command shaping of the RMS (seed SS-01..SS-10): one sequence on all six joints, at its servo period.
-        # AUTO's first-mode estimate: the committed table (server/sim/resonance.py) at the arm's shoulder and
-        # elbow pitch, with the FTS on the end effector (the composed scene always has it).
-        tables = load_tables()
-        self.mode_table = tables.get("fts")
-        self._pitch = (w.joint_index["rms_shoulder_pitch"], w.joint_index["rms_elbow_pitch"])
-        self.shaping = CommandShaping(w.controls["spar_srms"].primitive_period_s, len(RMS_JOINTS),
-                                      self.first_mode_estimate_hz)
-        self._joint_ramped = np.zeros(len(self.rms_index))
-        """Single-joint mode's command after the acceleration limit, before shaping (:meth:`_joint_drive`)."""
-        self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
-        """The RMS setpoints the unshaped joint rates would have reached (option ``joint``): what the resolver
-        plans from, so the shaped drive stays open loop, as the DRS shaped its straight-line joint paths."""
-
-    def first_mode_estimate_hz(self) -> float:
-        """The RMS's first mode where the arm is now (the table, bilinear in shoulder and elbow pitch), or
-        :data:`~server.sim.shaping.DEFAULT_FREQ_HZ` without a table."""
-        if self.mode_table is None:
-            return DEFAULT_FREQ_HZ
-        q = self.world.q()
-        return self.mode_table.lookup(float(q[self._pitch[0]]), float(q[self._pitch[1]]))
+        # Command shaping of the RMS (seed SS-01..SS-10): one sequence on all six joints, at its servo period;
+        # its state in one place (server/sim/rms_shaping.py). ``shaping`` is the operator's choice and design.
+        self.rms_shaping = RmsShaping(w, self.servos.setpoint, self.rms_index)
+        self.shaping: CommandShaping = self.rms_shaping.command
 
     # --- configuration and inputs (validated before anything changes) -----------------------------------
 
@@ -321,7 +304,7 @@ class RateModes:
         if mode in JOINT_DRIVE_MODES:
             self.servos.setpoint_rate[self.rms_index] = 0.0
         if arm == "rms":
-            self.restart_shaping()
+            self.rms_shaping.restart()
 
     # --- per period ----------------------------------------------------------------------------------------
 
@@ -418,35 +401,13 @@ class RateModes:
         w = trapezoid_speed(angle, w_max, accel[1] * w_max / rates[1], period)
         return np.concatenate([dp / max(dist, 1e-12) * v, dr / max(angle, 1e-12) * w])
 
-    def shaping_memory(self) -> tuple[object, np.ndarray, np.ndarray] | None:
-        """The RMS's shaping state at this instant (None when nothing of a command is still being shaped): the
-        sequence's memory, single-joint mode's ramped command and the joint option's unshaped path."""
-        memory = self.shaping.memory()
-        if memory is None:
-            return None
-        return memory, self._joint_ramped.copy(), self._rms_unshaped.copy()
-
-    def recall_shaping(self, memory: tuple[object, np.ndarray, np.ndarray]) -> None:
-        """Puts back a :meth:`shaping_memory` (a model restarting from the instant it was taken)."""
-        shaped, ramped, unshaped = memory
-        if self.shaping.recall(shaped):  # type: ignore[arg-type]
-            self._joint_ramped[:] = ramped
-            self._rms_unshaped[:] = unshaped
-
     def resume_joint_drive(self, rates: np.ndarray) -> None:
         """A model restarting the RMS mid-move in a joint-drive mode (the station's predictor, after
         :meth:`enter`): its joints carry on at ``rates`` (rad/s, RMS joint order) as if commanded so for the
         whole shaping sequence, instead of ramping up again from rest."""
         rates = np.asarray(rates, dtype=float)
         self.servos.setpoint_rate[self.rms_index] = rates
-        self._joint_ramped = rates.copy()
-        self.shaping.prime(rates)
-
-    def restart_shaping(self) -> None:
-        """The RMS starts anew (a mode entered, a goal given up): the shaper from rest, one path again."""
-        self.shaping.reset()
-        self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
-        self._joint_ramped = np.zeros(len(self.rms_index))
+        self.rms_shaping.resume(rates)
 
     def _shaped(self, arm: str) -> bool:
         return arm == "rms" and self.shaping.active
@@ -479,7 +440,7 @@ class RateModes:
         moving_goal = goal is not None and goal.status in ("flying", "settling")
         joint_shaped = shaped and self.shaping.settings.option == "joint"
         if shaped and not joint_shaped:
-            twist = self.shaping.step(twist)  # SS-10 (b): the Cartesian command, before resolution
+            twist = self.rms_shaping.twist(twist)  # SS-10 (b): the Cartesian command, before resolution
         if resolver.settled and not moving_goal and not twist.any() and (not shaped or self.shaping.settled):
             # An arm holding still (the one the hand controllers do not fly, or a flown one at rest): the solve
             # would return the same zero rates from the same setpoints, and the drive would change nothing.
@@ -490,8 +451,7 @@ class RateModes:
         rate_limit = self.servos.rate_limit[idx]
         setpoints = self.servos.setpoint
         if joint_shaped:
-            setpoints = setpoints.copy()
-            setpoints[idx] = self._rms_unshaped
+            setpoints = self.rms_shaping.plan_from(setpoints)
         result = resolver.step(self.world.data.qpos, setpoints, twist, period, rates, accel, rate_limit, lead)
         resolver.settled = (result.ok and not twist.any() and not resolver.twist_world.any()
                             and float(np.max(np.abs(result.qdot))) <= SETTLED_RATE)
@@ -499,13 +459,7 @@ class RateModes:
         saturated = np.abs(result.qdot) >= 0.999 * rate_limit if result.scaled > 1.0 else None
         qdot = result.qdot
         if joint_shaped:
-            # SS-10 (a): plan on the unshaped path, drive the shaped rates (a convex mix of past ones, so inside
-            # the rate limits); both paths end at the same place once the sequence has run out.
-            self._rms_unshaped = np.clip(self._rms_unshaped + qdot * period, self.world.lower[idx],
-                                         self.world.upper[idx])
-            qdot = self.shaping.step(qdot)
-            if self.shaping.settled and not qdot.any():
-                self._rms_unshaped = self.servos.setpoint[idx].copy()  # at rest: one path again
+            qdot = self.rms_shaping.joint_rates(qdot, period)  # SS-10 (a): plan unshaped, drive shaped
         self.servos.drive(idx, qdot, period, accel_limited=False, saturated=saturated)
         if goal is not None and goal.status in ("flying", "settling"):
             tol = FLY_TO_TOLERANCE if arm == "rms" else TOOL_TOLERANCE
@@ -526,7 +480,7 @@ class RateModes:
                 goal.status = "stalled"
                 resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
                 if arm == "rms":
-                    self.restart_shaping()
+                    self.rms_shaping.restart()
 
     def _site_pose_physics(self, site: str) -> tuple[np.ndarray, np.ndarray]:
         sid = self.world.model.site(site).id
@@ -545,13 +499,10 @@ class RateModes:
                 rate = math.copysign(fraction * limit, rate) if abs(rate) > 1e-9 else 0.0
             rates[i] = rate
         if mode == "single_joint" and self.shaping.active:
-            # Ramp, then shape: the acceleration limit on the operator's command and the convolution are both
-            # linear there, so the sequence cancels the ramped command's ringing; limiting the shaped staircase
-            # instead would bend each of its steps. A convex mix of ramped rates stays inside both limits.
-            # Direct and backup drive bypass the computer: never shaped (ES-03).
+            # Ramped, then shaped (RmsShaping.joint_drive); direct and backup drive bypass the computer: never
+            # shaped (ES-03).
             dv = self.servos.accel_limit[self.rms_index] * period
-            self._joint_ramped = np.minimum(np.maximum(rates, self._joint_ramped - dv), self._joint_ramped + dv)
-            self.servos.drive(self.rms_index, self.shaping.step(self._joint_ramped), period, accel_limited=False)
+            self.servos.drive(self.rms_index, self.rms_shaping.joint_drive(rates, dv), period, accel_limited=False)
             return
         self.servos.drive(self.rms_index, rates, period, accel_limited=mode == "single_joint")
 

@@ -242,6 +242,15 @@ class ShapedCommand:
         """Forgets the past: as if ``value`` had been commanded for ever (a bumpless start)."""
         self._history[:] = value
 
+    def memory(self) -> tuple[np.ndarray, int]:
+        """A copy of the commands it remembers and where it is in them (for :meth:`recall`)."""
+        return self._history.copy(), self._head
+
+    def recall(self, history: np.ndarray, head: int) -> None:
+        """Puts back a :meth:`memory` of this very filter."""
+        self._history[:] = history
+        self._head = head
+
     def step(self, u: np.ndarray) -> np.ndarray:
         """Takes this sample's command and returns the shaped one."""
         size = len(self._history)
@@ -370,23 +379,6 @@ class CommandShaping:
             if self.settings.freq_hz is None:
                 self.filter = self._build()
             self.filter.reset(0.0)
-
-    def memory(self) -> tuple[ShapedCommand, np.ndarray, int] | None:
-        """What the running sequence remembers of the command (None with shaping off or at rest): for a model
-        that must restart from an earlier instant (:meth:`recall`)."""
-        f = self.filter
-        if f is None or f.settled:
-            return None
-        return f, f._history.copy(), f._head
-
-    def recall(self, memory: tuple[ShapedCommand, np.ndarray, int]) -> bool:
-        """Puts back a :meth:`memory` of this design; False (nothing changed) if the design has changed since."""
-        f, history, head = memory
-        if f is not self.filter:
-            return False
-        f._history[:] = history
-        f._head = head
-        return True
 
     def prime(self, command: np.ndarray) -> None:
         """As if ``command`` had been given for the whole sequence: a model restarting mid-move (the station's

@@ -112,7 +112,7 @@ def test_shaping_is_validated_and_refused_while_the_rms_moves(loop: SimLoop) -> 
         loop.set_shaping(freq_hz=0.5, auto=True)
     assert loop.rate_modes.shaping.state()["shaper"] == "off", "a refused setting changes nothing"
     auto = loop.set_shaping(shaper="digital", auto=True)
-    estimate = loop.rate_modes.first_mode_estimate_hz()
+    estimate = loop.rate_modes.rms_shaping.first_mode_estimate_hz()
     assert auto["auto"] and auto["freq_hz"] == pytest.approx(estimate, abs=0.006) and auto["impulses"] == 5
     loop.set_mode("rms", "single_joint")
     loop.hand_input("rms_joint", [0.05], joint=JOINT)
@@ -130,7 +130,7 @@ def test_auto_follows_the_first_mode_table_at_the_arms_configuration(loop: SimLo
     table = tables["fts"]
     q = loop.world.q()
     sp, ep = (q[loop.world.joint_index[j]] for j in ("rms_shoulder_pitch", "rms_elbow_pitch"))
-    assert loop.rate_modes.first_mode_estimate_hz() == pytest.approx(table.lookup(sp, ep))
+    assert loop.rate_modes.rms_shaping.first_mode_estimate_hz() == pytest.approx(table.lookup(sp, ep))
     # Telemetry reports it live, whatever the sequence is designed for.
     loop.set_shaping(shaper="zv", freq_hz=1.0)
     assert loop.snapshot().shaping["mode_hz"] == pytest.approx(table.lookup(sp, ep))
