@@ -48,10 +48,10 @@ from server.sim.modes import (  # noqa: F401  (HC_MODES, JOINT_DRIVE_MODES re-ex
     RMS_JOINTS,
     SCALES,
 )
-from server.sim.resonance import load_tables
+from server.sim.rms_shaping import RmsShaping
 from server.sim.safety import Caution
 from server.sim.servo import Servos
-from server.sim.shaping import DEFAULT_FREQ_HZ, CommandShaping
+from server.sim.shaping import CommandShaping
 from server.sim.world import World
 
 RESOLVED_MODES = {"fts_left": ("cartesian", "auto"), "fts_right": ("cartesian", "auto"),
@@ -61,9 +61,11 @@ GOAL_MODES = {"fts_left": "auto", "fts_right": "auto", "rms": "auto_sequence"}
 """Modes that run rate resolution every primitive period."""
 FLY_TO_TOLERANCE = (0.0508, math.radians(1.0))
 """The RMS tip positioning accuracy, 2 in and 1 deg (seed TR-07, L7557): fly-to has arrived inside it."""
-STALL_S = 3.0
+STALL_S = 10.0
 """A goal that has not come 1 mm (or 1 mrad) closer for this long is ``stalled``: out of reach, at a joint
-limit or a singularity; the arm holds where it got to, and a procedure can react (assumption)."""
+limit or a singularity; the arm holds where it got to, and a procedure can react (assumption). Two periods of
+the slowest first mode of the flexible RMS with the FTS on it (0.2 Hz, spar_srms README "Boom flexibility"):
+an FTS tool riding that sway comes no closer for a period at a time, and 3 s called that a stall."""
 TOOL_TOLERANCE = (0.001, math.radians(0.5))
 """An FTS tool move has arrived inside 1 mm and 0.5 deg (assumption: ORU seating needs 2 mm and 2 deg)."""
 FTS_REACH_M = 2.0
@@ -146,6 +148,9 @@ class RateModes:
     fly_to: FlyTo | None = None
     goals: dict[str, FlyTo | None] = field(default_factory=lambda: {"fts_left": None, "fts_right": None})
     contact_force: Callable[[str], float] | None = None
+    tip_vibration_m: Callable[[], float] | None = None
+    """The RMS tip's vibration amplitude now (m; server/sim/flex.py TipVibration): a fly-to has arrived only
+    once the tip is inside the tolerance however it rings (TR-07)."""
     """Contact force on what an FTS arm holds (server/sim/grasp.py), for seat moves; set by the loop."""
 
     def __post_init__(self) -> None:
@@ -169,25 +174,10 @@ class RateModes:
         self.payload_mass = float(w.model.body_subtreemass[bid])
         factor = min(1.0, self.payload_momentum / (self.payload_mass * self.rms.max_linear))
         self.loaded_rates = (self.rms.max_linear * factor, self.rms.max_angular * factor)
-        # Command shaping of the RMS (seed SS-01..SS-10): one sequence on all six joints, at its servo period.
-        # AUTO's first-mode estimate: the committed table (server/sim/resonance.py) at the arm's shoulder and
-        # elbow pitch, with the FTS on the end effector (the composed scene always has it).
-        tables = load_tables()
-        self.mode_table = tables.get("fts")
-        self._pitch = (w.joint_index["rms_shoulder_pitch"], w.joint_index["rms_elbow_pitch"])
-        self.shaping = CommandShaping(w.controls["spar_srms"].primitive_period_s, len(RMS_JOINTS),
-                                      self.first_mode_estimate_hz)
-        self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
-        """The RMS setpoints the unshaped joint rates would have reached (option ``joint``): what the resolver
-        plans from, so the shaped drive stays open loop, as the DRS shaped its straight-line joint paths."""
-
-    def first_mode_estimate_hz(self) -> float:
-        """The RMS's first mode where the arm is now (the table, bilinear in shoulder and elbow pitch), or
-        :data:`~server.sim.shaping.DEFAULT_FREQ_HZ` without a table."""
-        if self.mode_table is None:
-            return DEFAULT_FREQ_HZ
-        q = self.world.q()
-        return self.mode_table.lookup(float(q[self._pitch[0]]), float(q[self._pitch[1]]))
+        # Command shaping of the RMS (seed SS-01..SS-10): one sequence on all six joints, at its servo period;
+        # its state in one place (server/sim/rms_shaping.py). ``shaping`` is the operator's choice and design.
+        self.rms_shaping = RmsShaping(w, self.servos.setpoint, self.rms_index)
+        self.shaping: CommandShaping = self.rms_shaping.command
 
     # --- configuration and inputs (validated before anything changes) -----------------------------------
 
@@ -314,7 +304,7 @@ class RateModes:
         if mode in JOINT_DRIVE_MODES:
             self.servos.setpoint_rate[self.rms_index] = 0.0
         if arm == "rms":
-            self._restart_shaping()
+            self.rms_shaping.restart()
 
     # --- per period ----------------------------------------------------------------------------------------
 
@@ -411,10 +401,13 @@ class RateModes:
         w = trapezoid_speed(angle, w_max, accel[1] * w_max / rates[1], period)
         return np.concatenate([dp / max(dist, 1e-12) * v, dr / max(angle, 1e-12) * w])
 
-    def _restart_shaping(self) -> None:
-        """The RMS starts anew (a mode entered, a goal given up): the shaper from rest, one path again."""
-        self.shaping.reset()
-        self._rms_unshaped = self.servos.setpoint[self.rms_index].copy()
+    def resume_joint_drive(self, rates: np.ndarray) -> None:
+        """A model restarting the RMS mid-move in a joint-drive mode (the station's predictor, after
+        :meth:`enter`): its joints carry on at ``rates`` (rad/s, RMS joint order) as if commanded so for the
+        whole shaping sequence, instead of ramping up again from rest."""
+        rates = np.asarray(rates, dtype=float)
+        self.servos.setpoint_rate[self.rms_index] = rates
+        self.rms_shaping.resume(rates)
 
     def _shaped(self, arm: str) -> bool:
         return arm == "rms" and self.shaping.active
@@ -447,7 +440,7 @@ class RateModes:
         moving_goal = goal is not None and goal.status in ("flying", "settling")
         joint_shaped = shaped and self.shaping.settings.option == "joint"
         if shaped and not joint_shaped:
-            twist = self.shaping.step(twist)  # SS-10 (b): the Cartesian command, before resolution
+            twist = self.rms_shaping.twist(twist)  # SS-10 (b): the Cartesian command, before resolution
         if resolver.settled and not moving_goal and not twist.any() and (not shaped or self.shaping.settled):
             # An arm holding still (the one the hand controllers do not fly, or a flown one at rest): the solve
             # would return the same zero rates from the same setpoints, and the drive would change nothing.
@@ -458,8 +451,7 @@ class RateModes:
         rate_limit = self.servos.rate_limit[idx]
         setpoints = self.servos.setpoint
         if joint_shaped:
-            setpoints = setpoints.copy()
-            setpoints[idx] = self._rms_unshaped
+            setpoints = self.rms_shaping.plan_from(setpoints)
         result = resolver.step(self.world.data.qpos, setpoints, twist, period, rates, accel, rate_limit, lead)
         resolver.settled = (result.ok and not twist.any() and not resolver.twist_world.any()
                             and float(np.max(np.abs(result.qdot))) <= SETTLED_RATE)
@@ -467,29 +459,28 @@ class RateModes:
         saturated = np.abs(result.qdot) >= 0.999 * rate_limit if result.scaled > 1.0 else None
         qdot = result.qdot
         if joint_shaped:
-            # SS-10 (a): plan on the unshaped path, drive the shaped rates (a convex mix of past ones, so inside
-            # the rate limits); both paths end at the same place once the sequence has run out.
-            self._rms_unshaped = np.clip(self._rms_unshaped + qdot * period, self.world.lower[idx],
-                                         self.world.upper[idx])
-            qdot = self.shaping.step(qdot)
-            if self.shaping.settled and not qdot.any():
-                self._rms_unshaped = self.servos.setpoint[idx].copy()  # at rest: one path again
+            qdot = self.rms_shaping.joint_rates(qdot, period)  # SS-10 (a): plan unshaped, drive shaped
         self.servos.drive(idx, qdot, period, accel_limited=False, saturated=saturated)
         if goal is not None and goal.status in ("flying", "settling"):
             tol = FLY_TO_TOLERANCE if arm == "rms" else TOOL_TOLERANCE
             r_now, p_now = self._site_pose_physics(resolver.point_site or self.point_site(arm, mode))
             dist = float(np.linalg.norm(goal.position_world - p_now))
             angle = float(np.linalg.norm(so3_log(goal.rotation_world @ r_now.T)))
-            if goal.status == "settling" and dist < tol[0] and angle < tol[1] \
-                    and np.max(np.abs(self.world.qd()[idx])) < 1e-3:
+            ringing = self.tip_vibration_m() if arm == "rms" and self.tip_vibration_m is not None else 0.0
+            inside = goal.status == "settling" and dist + ringing < tol[0] and angle < tol[1]
+            if inside and np.max(np.abs(self.world.qd()[idx])) < 1e-3:
                 goal.status = "arrived"
+            elif inside:
+                # Inside the tolerance, not yet at rest: an FTS tool riding the flexible RMS's sway passes through
+                # the tolerance each swing while the sway decays, and that is settling, not a stall.
+                goal.best_at = now
             elif dist + angle < goal.best - 1e-3:
                 goal.best, goal.best_at = dist + angle, now
             elif now - goal.best_at > STALL_S and goal.best_at > -math.inf:
                 goal.status = "stalled"
                 resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
                 if arm == "rms":
-                    self._restart_shaping()
+                    self.rms_shaping.restart()
 
     def _site_pose_physics(self, site: str) -> tuple[np.ndarray, np.ndarray]:
         sid = self.world.model.site(site).id
@@ -508,7 +499,11 @@ class RateModes:
                 rate = math.copysign(fraction * limit, rate) if abs(rate) > 1e-9 else 0.0
             rates[i] = rate
         if mode == "single_joint" and self.shaping.active:
-            rates = self.shaping.step(rates)  # direct and backup drive bypass the computer: never shaped (ES-03)
+            # Ramped, then shaped (RmsShaping.joint_drive); direct and backup drive bypass the computer: never
+            # shaped (ES-03).
+            dv = self.servos.accel_limit[self.rms_index] * period
+            self.servos.drive(self.rms_index, self.rms_shaping.joint_drive(rates, dv), period, accel_limited=False)
+            return
         self.servos.drive(self.rms_index, rates, period, accel_limited=mode == "single_joint")
 
     # --- reporting ----------------------------------------------------------------------------------------

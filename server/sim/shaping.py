@@ -242,6 +242,15 @@ class ShapedCommand:
         """Forgets the past: as if ``value`` had been commanded for ever (a bumpless start)."""
         self._history[:] = value
 
+    def memory(self) -> tuple[np.ndarray, int]:
+        """A copy of the commands it remembers and where it is in them (for :meth:`recall`)."""
+        return self._history.copy(), self._head
+
+    def recall(self, history: np.ndarray, head: int) -> None:
+        """Puts back a :meth:`memory` of this very filter."""
+        self._history[:] = history
+        self._head = head
+
     def step(self, u: np.ndarray) -> np.ndarray:
         """Takes this sample's command and returns the shaped one."""
         size = len(self._history)
@@ -370,6 +379,13 @@ class CommandShaping:
             if self.settings.freq_hz is None:
                 self.filter = self._build()
             self.filter.reset(0.0)
+
+    def prime(self, command: np.ndarray) -> None:
+        """As if ``command`` had been given for the whole sequence: a model restarting mid-move (the station's
+        predictor re-synchronising on telemetry, which has no shaper history) carries on at that command instead
+        of re-accelerating through the sequence."""
+        if self.filter is not None:
+            self.filter.reset(np.asarray(command, dtype=float))
 
     def step(self, command: np.ndarray) -> np.ndarray:
         """This period's shaped command (the command itself with shaping off)."""

@@ -10,6 +10,7 @@ import pytest
 
 from server.sim import SimLoop
 from server.sim.exceptions import OutOfRangeError
+from server.sim.flex import tip_deflection
 
 JOINT = "rms_wrist_roll"
 DT = 0.02
@@ -75,7 +76,15 @@ def test_a_shaped_cartesian_move_ends_where_the_unshaped_one_does(world, option:
         loop.set_shaping(shaper=shaper, freq_hz=0.57, option=option)
         loop.set_mode("rms", "orbiter_unloaded")
         site = loop.world.model.site("rms_end_effector").id
-        p0 = loop.world.data.site_xpos[site].copy()
+
+        def rigid_tip() -> np.ndarray:
+            # Where the joints put the tip: the command's end point. The unshaped move leaves the booms ringing
+            # (their vibration is the point of shaping, measured apart: test_tip_vibration.py), and the two
+            # tips themselves were 1.8 cm apart 9 s in.
+            d = loop.world.data
+            return d.site_xpos[site] - tip_deflection(d, loop.tip.joint_ids, loop.world.flex_qpos_adr, site)
+
+        p0 = rigid_tip()
         last_motion = 0.0
         # A 30 % deflection: its edges stay inside the acceleration limit, shaped or not, so the resolver's
         # (nonlinear) limiter clips neither and both commands integrate to the same move.
@@ -85,7 +94,7 @@ def test_a_shaped_cartesian_move_ends_where_the_unshaped_one_does(world, option:
             loop.tick(DT)
             if np.max(np.abs(loop.servos.setpoint_rate[loop.rate_modes.rms_index])) > 1e-6:
                 last_motion = k * DT
-        return loop.world.data.site_xpos[site] - p0, last_motion
+        return rigid_tip() - p0, last_motion
 
     moved_plain, end_plain = run("off")
     moved_shaped, end_shaped = run("zvd")
@@ -103,7 +112,7 @@ def test_shaping_is_validated_and_refused_while_the_rms_moves(loop: SimLoop) -> 
         loop.set_shaping(freq_hz=0.5, auto=True)
     assert loop.rate_modes.shaping.state()["shaper"] == "off", "a refused setting changes nothing"
     auto = loop.set_shaping(shaper="digital", auto=True)
-    estimate = loop.rate_modes.first_mode_estimate_hz()
+    estimate = loop.rate_modes.rms_shaping.first_mode_estimate_hz()
     assert auto["auto"] and auto["freq_hz"] == pytest.approx(estimate, abs=0.006) and auto["impulses"] == 5
     loop.set_mode("rms", "single_joint")
     loop.hand_input("rms_joint", [0.05], joint=JOINT)
@@ -121,7 +130,11 @@ def test_auto_follows_the_first_mode_table_at_the_arms_configuration(loop: SimLo
     table = tables["fts"]
     q = loop.world.q()
     sp, ep = (q[loop.world.joint_index[j]] for j in ("rms_shoulder_pitch", "rms_elbow_pitch"))
-    assert loop.rate_modes.first_mode_estimate_hz() == pytest.approx(table.lookup(sp, ep))
+    assert loop.rate_modes.rms_shaping.first_mode_estimate_hz() == pytest.approx(table.lookup(sp, ep))
+    # Telemetry reports it live, whatever the sequence is designed for.
+    loop.set_shaping(shaper="zv", freq_hz=1.0)
+    assert loop.snapshot().shaping["mode_hz"] == pytest.approx(table.lookup(sp, ep))
+    assert loop.snapshot().shaping["freq_hz"] == 1.0
     # Bilinear between grid points, clamped outside: the grid's own values come back at its points.
     i, k = 1, 2
     assert table.lookup(table.shoulder_pitch[i], table.elbow_pitch[k]) == pytest.approx(table.freq_hz[i, k])
