@@ -21,7 +21,9 @@ Pure: numpy and MuJoCo, no bus, no sim loop; the server's World is used only thr
 
 from __future__ import annotations
 
+import bisect
 import copy
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -287,19 +289,25 @@ class ModeTable:
                              "at least 2 x 2")
         return cls(str(d["payload"]), float(d["shoulder_yaw"]), sp, ep, freq, zeta)  # type: ignore[arg-type]
 
+    @functools.cached_property
+    def _grid(self) -> tuple[list[float], list[float], list[list[float]]]:
+        """The grid as plain lists, a point without a mode as the table's mean: :meth:`lookup` runs at the state
+        rate, where numpy's per-call overhead on a 5 x 6 grid cost 0.3 ms."""
+        f = np.where(np.isfinite(self.freq_hz), self.freq_hz, np.nanmean(self.freq_hz))
+        return [float(v) for v in self.shoulder_pitch], [float(v) for v in self.elbow_pitch], f.tolist()
+
     def lookup(self, shoulder_pitch: float, elbow_pitch: float) -> float:
         """The first-mode frequency at a configuration, bilinear between grid points and clamped to the grid
         (the AUTO shaper's estimate); a grid point without a mode counts as the table's mean."""
-        f = np.where(np.isfinite(self.freq_hz), self.freq_hz, np.nanmean(self.freq_hz))
-        sp, ep = self.shoulder_pitch, self.elbow_pitch
-        x = float(np.clip(shoulder_pitch, sp[0], sp[-1]))
-        y = float(np.clip(elbow_pitch, ep[0], ep[-1]))
-        i = int(np.clip(np.searchsorted(sp, x) - 1, 0, len(sp) - 2))
-        k = int(np.clip(np.searchsorted(ep, y) - 1, 0, len(ep) - 2))
+        sp, ep, f = self._grid
+        x = min(max(float(shoulder_pitch), sp[0]), sp[-1])
+        y = min(max(float(elbow_pitch), ep[0]), ep[-1])
+        i = min(max(bisect.bisect_left(sp, x) - 1, 0), len(sp) - 2)
+        k = min(max(bisect.bisect_left(ep, y) - 1, 0), len(ep) - 2)
         tx = (x - sp[i]) / (sp[i + 1] - sp[i])
         ty = (y - ep[k]) / (ep[k + 1] - ep[k])
-        return float((1 - tx) * (1 - ty) * f[i, k] + tx * (1 - ty) * f[i + 1, k] + (1 - tx) * ty * f[i, k + 1]
-                     + tx * ty * f[i + 1, k + 1])
+        return ((1 - tx) * (1 - ty) * f[i][k] + tx * (1 - ty) * f[i + 1][k] + (1 - tx) * ty * f[i][k + 1]
+                + tx * ty * f[i + 1][k + 1])
 
 
 TABLE_FILE = "first_modes.json"

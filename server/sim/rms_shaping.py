@@ -43,7 +43,8 @@ class RmsShaping:
         self._index = rms_index
         # AUTO's estimate: the table with the FTS on the end effector (the composed scene always has it).
         self.mode_table: ModeTable | None = load_tables().get("fts")
-        self._pitch = (world.joint_index["rms_shoulder_pitch"], world.joint_index["rms_elbow_pitch"])
+        self._pitch = (int(world.qpos_adr[world.joint_index["rms_shoulder_pitch"]]),
+                       int(world.qpos_adr[world.joint_index["rms_elbow_pitch"]]))  # qpos addresses
         self.command = CommandShaping(world.controls["spar_srms"].primitive_period_s, len(RMS_JOINTS),
                                       self.first_mode_estimate_hz)
         self.ramped = np.zeros(len(rms_index))
@@ -65,8 +66,8 @@ class RmsShaping:
         :data:`~server.sim.shaping.DEFAULT_FREQ_HZ` without a table."""
         if self.mode_table is None:
             return DEFAULT_FREQ_HZ
-        q = self._world.data.qpos[self._world.qpos_adr[list(self._pitch)]]
-        return self.mode_table.lookup(float(q[0]), float(q[1]))
+        qpos = self._world.data.qpos
+        return self.mode_table.lookup(float(qpos[self._pitch[0]]), float(qpos[self._pitch[1]]))
 
     def restart(self) -> None:
         """The RMS starts anew (a mode entered, a goal given up, a stop): the shaper from rest, one path again."""
