@@ -20,7 +20,7 @@ Measured (December 2026, rate servos): the digital sequence cuts the residual 26
 three configurations (the seed: 25x, SS-08) and 23-60x with the FTS; ZV, ZVD and EI 7-113x. Over the design
 error the digital sequence keeps 4x at -20 % and 9x at +20 % (theory, Shaper.residual: 13x and 15x): what
 rings then is partly the second in-plane mode (0.97 Hz at elbow -90 deg), which a sequence designed for the
-first passes, and the rate step's brief torque saturation. Energy: 25-75 % less. With the first wave's stiff
+first passes, and the rate step's brief torque saturation. Energy: 29-88 % less. With the first wave's stiff
 position servos (no feed-forward, a 1 s lag) the same bench gave 1.0-1.3x unloaded.
 Run: ``python bench/shaping.py [--move 3] [--measure accel|deflection]``.
 """
