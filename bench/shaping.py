@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 
 import robots
-from server.sim import resonance, shaping
+from server.sim import excitation, resonance, shaping
 from server.sim.flex import tip_deflection
 from server.sim.servo import rate_servo_command
 
@@ -57,14 +57,12 @@ class Run:
         resonance.hold(model, self.data, q_rms)
         self.start = mujoco.MjData(model)
         mujoco.mj_copyData(self.start, model, self.data)
-        self.actuator = model.actuator(JOINT).id
-        rms_actuators = [model.actuator(j).id for j in resonance.RMS_JOINTS]
-        self.rms_actuators = np.array(rms_actuators)
-        self.rms_dofs = np.array([model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in rms_actuators])
-        self.rms_qpos = np.array([model.jnt_qposadr[model.actuator_trnid[a, 0]] for a in rms_actuators])
+        servos = excitation.rms_servos(model)  # actuators, qpos and hold gains kp/kv, in RMS_JOINTS order
+        self.rms_actuators = np.array([s.actuator for s in servos])
+        self.rms_dofs = np.array([model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in self.rms_actuators])
+        self.rms_qpos = np.array([s.qpos for s in servos])
         self.joint = resonance.RMS_JOINTS.index(JOINT)
-        joints = {j["name"]: j for j in robots.load_control("spar_srms")["joints"]}
-        self.hold_gain = np.array([joints[j]["kp"] / joints[j]["kv"] for j in resonance.RMS_JOINTS])
+        self.hold_gain = np.array([s.kpos for s in servos])
         self.flex = np.array([model.joint(j).id for j in robots.flex_joints("spar_srms")], dtype=int)
         self.flex_qpos = model.jnt_qposadr[self.flex]
         self.tip = model.site(resonance.TIP_SITE).id
@@ -96,14 +94,6 @@ class Run:
                                        * self.data.qvel[self.rms_dofs]).sum()) * h
             out.append(self.data.sensordata[self.accel].copy() if self.accel_measure else self.deflection())
         return np.array(out), energy
-
-
-def shaped_rates(step: np.ndarray, shaper: shaping.Shaper | None) -> np.ndarray:
-    if shaper is None:
-        return step
-    f = shaping.ShapedCommand(shaper, PERIOD, 1)
-    tail = int(round(shaper.duration_s / PERIOD)) + 1
-    return np.array([f.step(np.array([u]))[0] for u in np.concatenate([step, np.zeros(tail)])])
 
 
 def residual(trace: np.ndarray, from_index: int, accel: bool) -> float:
@@ -150,7 +140,7 @@ def main() -> None:
                   f"{100.0:7.1f} {1.0:7.1f} {settling_s(plain_trace, end, 0.05 * plain):8.2f} {0.0:7.2f} {1.0:7.2f}")
             for name in SHAPERS:
                 sh = shaping.design(name, mode.freq_hz, mode.zeta, PERIOD)
-                trace, energy = run.drive(shaped_rates(step, sh), tail_s - sh.duration_s)
+                trace, energy = run.drive(excitation.shaped_rates(step, sh, PERIOD), tail_s - sh.duration_s)
                 r = residual(trace, judge, accel)
                 print(f"{'':<7} {'':>6} {'':>7} {'':>6} {name:<8} {r * 1000:11.2f} {100 * r / plain:7.2f} "
                       f"{plain / max(r, 1e-12):7.1f} {settling_s(trace, end, 0.05 * plain):8.2f} "
@@ -167,7 +157,7 @@ def main() -> None:
         cells = []
         for e in errors:
             sh = shaping.design(name, mode.freq_hz * (1 + e), mode.zeta, PERIOD)
-            trace, _ = run.drive(shaped_rates(step, sh), tail_s - sh.duration_s + 1.0)
+            trace, _ = run.drive(excitation.shaped_rates(step, sh, PERIOD), tail_s - sh.duration_s + 1.0)
             cells.append(100 * residual(trace, judge + int(round(max(0.0, sh.duration_s - 1.76) / PERIOD)), accel)
                          / plain)
         print(f"{name:<8} " + " ".join(f"{c:7.2f}" for c in cells))

@@ -105,8 +105,6 @@ class FreeSpaceLoop(SimLoop):
         self.torque_limit = np.array([j.control.torque_limit for j in w.joints])
         self.tau = self.kv / self.kp
         self.rate_servo = w.rate_servo
-        period = {j.name: rc.primitive_period_s for rc in w.controls.values() for j in rc.joints}
-        self.period = np.array([period[j.name] for j in w.joints])
         self._qacc = np.zeros(w.model.nv)
         self._force = np.zeros(w.model.nv)
         self._jacp = np.zeros((3, w.model.nv))
@@ -152,7 +150,7 @@ class FreeSpaceLoop(SimLoop):
             # setpoint (where the cycle ends) a cycle of it ahead. (Putting the force into a position offset
             # instead gives the same force now but pulls the joint back later: a decelerating arm reversed.)
             rate = np.where(self.rate_servo, qd + force / self.kv, qd + self.tau * qdd)
-            lead = np.where(self.rate_servo, rate * self.period, (force + self.kv * qd) / self.kp)
+            lead = np.where(self.rate_servo, rate * self.servos.period_s, (force + self.kv * qd) / self.kp)
             setpoint = np.clip(q + lead, w.lower, w.upper)
         servos = self.servos
         servos.setpoint[:] = setpoint

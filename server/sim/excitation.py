@@ -41,6 +41,7 @@ import numpy as np
 
 import robots
 from server.sim import resonance, shaping
+from server.sim.servo import rate_servo_command
 
 PERIOD_S = shaping.RMS_SERVO_PERIOD_S
 """The RMS servo period (seed SS-06): the position-hold loop and the rate command change once per period."""
@@ -409,7 +410,10 @@ def rate_response(model: mujoco.MjModel, data: mujoco.MjData, drive: Sequence[Se
         u = float(command[period]) if period < pulse_periods else 0.0
         for s in drive:  # the rate loops' outer position loop: sampled once per period, as the sim's primitive
             if s.velocity:
-                d.ctrl[s.actuator] = (u if s.joint == joint else 0.0) + s.kpos * (setpoint[s.joint] - d.qpos[s.qpos])
+                r = u if s.joint == joint else 0.0
+                # setpoint[] is where the cycle starts; the law takes where it ends.
+                d.ctrl[s.actuator] = rate_servo_command(r, setpoint[s.joint] + r * period_s, d.qpos[s.qpos], s.kpos,
+                                                        period_s)
         target = by_joint[joint]
         done = 0
         while done < steps:

@@ -53,14 +53,6 @@ class RmsShaping:
         """The RMS setpoints the unshaped joint rates would have reached (option ``joint``): what the resolver
         plans from, so the shaped drive stays open loop, as the DRS shaped its straight-line joint paths."""
 
-    @property
-    def active(self) -> bool:
-        return self.command.active
-
-    @property
-    def settled(self) -> bool:
-        return self.command.settled
-
     def first_mode_estimate_hz(self) -> float:
         """The RMS's first mode where the arm is now (the table, bilinear in shoulder and elbow pitch), or
         :data:`~server.sim.shaping.DEFAULT_FREQ_HZ` without a table."""

@@ -34,7 +34,7 @@ BRAKE_LATCH_RATE = 1e-3
 
 
 def rate_servo_command(rate: np.ndarray | float, setpoint: np.ndarray | float, q: np.ndarray | float,
-                       hold_gain: np.ndarray | float, period_s: float) -> np.ndarray | float:
+                       hold_gain: np.ndarray | float, period_s: np.ndarray | float) -> np.ndarray | float:
     """A rate servo's command for one servo cycle (module docstring): the setpoint's ``rate`` over the cycle
     plus ``hold_gain`` (kp/kv, 1/s) times how far the joint ``q`` is from where the setpoint starts the cycle
     (``setpoint`` is where it ends it)."""
@@ -65,11 +65,11 @@ class Servos:
         self._ctrl_ids = run_or_index(world.actuator_ids)  # actuators in joint order: views
         self._rate_servo = world.rate_servo
         period = {name: rc.primitive_period_s for rc in world.controls.values() for name in (j.name for j in rc.joints)}
+        self.period_s = np.array([period[j.name] for j in world.joints])
+        """Each joint's primitive (servo) period, s: its group's ``primitive_period_s``."""
         kp = np.array([j.control.kp for j in world.joints])
         kv = np.array([j.control.kv for j in world.joints])
         self._hold_gain = np.where(self._rate_servo, kp / np.maximum(kv, 1e-12), 0.0)  # 1/s
-        # The command's feed-forward share: u = rate + g (setpoint - rate T - q) = rate (1 - g T) + g (setpoint - q).
-        self._feed_forward = 1.0 - self._hold_gain * np.array([period[j.name] for j in world.joints])
         self._limits: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
         self._runs: dict[bytes, np.ndarray | slice] = {}  # drive()'s joint sets, as slices where they can be
         self._rate_runs: dict[bytes, np.ndarray | slice | bool] = {}  # keep_still()'s: False if no rate servo
@@ -270,8 +270,8 @@ class Servos:
             ids = w.actuator_ids[idx]
             setpoint = self.setpoint[idx]
             # MuJoCo clamps the command to the actuator's ctrlrange (JointControl.command_limit).
-            u = (self.setpoint_rate[idx] * self._feed_forward[idx]
-                 + self._hold_gain[idx] * (setpoint - w.data.qpos[w.qpos_adr[idx]]))
+            u = rate_servo_command(self.setpoint_rate[idx], setpoint, w.data.qpos[w.qpos_adr[idx]],
+                                   self._hold_gain[idx], self.period_s[idx])
             braked = self.braked[idx]
             if braked.any():
                 u = np.where(braked, 0.0, u)
