@@ -82,10 +82,9 @@ class FreeSpaceLoop(SimLoop):
     """A :class:`SimLoop` whose plant is the robot's own rigid-body dynamics and servos without contacts.
 
     The servos (the FTS's PD position servos, the RMS's rate loops, with their torque limits) act on the real arm
-    inertia, and an FTS arm's
-    reaction moves the compliant RMS under it: a first-order lag (``kv / kp``) of each joint misses the
-    inertial lag of an accelerating arm and the RMS's give, about 15 mm at the tool one 2 s delay ahead
-    (issue 12 item 5). So the plant is ``mj_step`` itself, on this loop's own model with contact detection
+    inertia, and an FTS arm's reaction moves the compliant RMS under it: a first-order lag (``kv / kp``) of each
+    joint misses the inertial lag of an accelerating arm and the RMS's give, about 15 mm at the tool one 2 s delay
+    ahead (issue 12 item 5). So the plant is ``mj_step`` itself, on this loop's own model with contact detection
     off: contacts are what the station cannot know; joint limits, welds (a held ORU) and the coupled
     joint-space inertia stay. About 40 us a physics step for this scene (the kinematics alone were 10).
     """
@@ -119,10 +118,9 @@ class FreeSpaceLoop(SimLoop):
         measured acceleration, if known).
 
         The setpoint is not in telemetry. A PD servo's force is ``kp (setpoint - q) - kv qd`` (a rate servo's
-        below), and that force
-        is what moves the joint: ``M qdd + bias`` on the actuated DOFs. So the setpoint is ``q + (kv qd +
-        M qdd + bias) / kp`` (on a steady ramp ``q + kv/kp qd``, the first-order model's seed), and its rate
-        ``qd + kv/kp qdd``; without the acceleration the joint counts as on a steady ramp. A servo on its
+        below), and that force is what moves the joint: ``M qdd + bias`` on the actuated DOFs. So the setpoint is
+        ``q + (kv qd + M qdd + bias) / kp`` (on a steady ramp ``q + kv/kp qd``, the first-order model's seed), and
+        its rate ``qd + kv/kp qdd``; without the acceleration the joint counts as on a steady ramp. A servo on its
         torque limit hides how far its setpoint has run ahead (this gives the nearest it can be), so a
         model that agreed with the sample passes its own setpoints instead.
         """

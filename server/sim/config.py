@@ -19,12 +19,12 @@ class JointControl:
     rate_limit: float
     rate_limit_loaded: float | None = None
     servo: str = "position"
-    brake_torque: float | None = None
-    """Slip torque (N m) of the joint's brake, or None for a joint without one (server/sim/servo.py: a set brake
-    is a joint friction of this size)."""
     """``position``: a MuJoCo position actuator, ctrl the setpoint (gains kp, kv). ``rate``: a velocity actuator,
     a rate loop with tachometer feedback (gain kv), ctrl the commanded rate, with the sim's position-hold loop of
     stiffness kp around it once per primitive period (server/sim/servo.py)."""
+    brake_torque: float | None = None
+    """Slip torque (N m) of the joint's brake, or None for a joint without one (server/sim/servo.py: a set brake
+    is a joint friction of this size)."""
 
     @property
     def command_limit(self) -> float:

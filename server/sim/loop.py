@@ -62,11 +62,12 @@ class SimState:
     grasped: dict[str, str | None] = field(default_factory=dict)
     """What each FTS hand holds."""
     latched: dict[str, str | None] = field(default_factory=dict)
+    """Where each ORU is latched (a latch site) or None while it floats or is held."""
     shaping: dict[str, object] = field(default_factory=dict)
-    """The RMS's command shaping: shaper, auto, freq_hz, zeta, option, duration_s, impulses."""
+    """The RMS's command shaping: shaper, auto, freq_hz, zeta, option, duration_s, impulses, and the first-mode
+    estimate mode_hz (:meth:`SimLoop.shaping_state`)."""
     rms_tip: dict[str, object] = field(default_factory=dict)
     """The RMS tip's deflection from the rigid kinematics and its vibration amplitude (server/sim/flex.py)."""
-    """Where each ORU is latched (a latch site) or None while it floats or is held."""
 
 
 class SimLoop:

@@ -148,10 +148,10 @@ class RateModes:
     fly_to: FlyTo | None = None
     goals: dict[str, FlyTo | None] = field(default_factory=lambda: {"fts_left": None, "fts_right": None})
     contact_force: Callable[[str], float] | None = None
+    """Contact force on what an FTS arm holds (server/sim/grasp.py), for seat moves; set by the loop."""
     tip_vibration_m: Callable[[], float] | None = None
     """The RMS tip's vibration amplitude now (m; server/sim/flex.py TipVibration): a fly-to has arrived only
-    once the tip is inside the tolerance however it rings (TR-07)."""
-    """Contact force on what an FTS arm holds (server/sim/grasp.py), for seat moves; set by the loop."""
+    once the tip is inside the tolerance however it rings (TR-07); set by the loop."""
 
     def __post_init__(self) -> None:
         w = self.world
