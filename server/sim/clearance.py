@@ -74,13 +74,13 @@ class ClearanceMonitor:
         self.range_m = range_m
         collision = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
         part_of_body = {b: self._part_of(m.body(b).name) for b in range(m.nbody)}
-        self._fixed: dict[str, list[int]] = {p: [] for p in PARTS}
+        fixed: dict[str, list[int]] = {p: [] for p in PARTS}
         structure: list[int] = []
         self._object_geoms: dict[str, np.ndarray] = {}
         for g in collision:
             part = part_of_body[int(m.geom_bodyid[g])]
             if part is not None:
-                self._fixed[part].append(g)
+                fixed[part].append(g)
             else:
                 structure.append(g)
         # Free objects a hand can hold (their own body and its children), by body name: grasping names them so.
@@ -91,7 +91,7 @@ class ClearanceMonitor:
             self._object_geoms[name] = np.array([g for g in structure if self._under(int(m.geom_bodyid[g]), bid)],
                                                 dtype=int)
         self._structure = np.array(structure, dtype=int)
-        self._parts = {p: np.array(g, dtype=int) for p, g in self._fixed.items()}
+        self._parts = {p: np.array(g, dtype=int) for p, g in fixed.items()}
         self._collision = np.array(collision, dtype=int)
         self._slot = np.full(m.ngeom, -1, dtype=int)
         self._slot[self._collision] = np.arange(len(collision))
@@ -176,9 +176,8 @@ class ClearanceMonitor:
         best = [self.range_m] * len(names)
         points: list[np.ndarray | None] = [None] * len(names)
         fromto = self._fromto
-        for k, g, low, a, b in zip(keep.tolist(), group[keep].tolist(), lower[keep].tolist(), ga[keep].tolist(),
-                                   gb[keep].tolist(), strict=True):
-            del k
+        for g, low, a, b in zip(group[keep].tolist(), lower[keep].tolist(), ga[keep].tolist(), gb[keep].tolist(),
+                                strict=True):
             if low >= best[g]:
                 continue
             d = mujoco.mj_geomDistance(m, data, a, b, best[g], fromto)
