@@ -120,6 +120,9 @@ class State(Message):
     """The RMS's command shaping (``shaping`` sets it; seed SS-01..SS-10)."""
     rms_tip: RmsTip | None = None
     """The RMS tip's deflection from its rigid kinematics and its vibration amplitude."""
+    clearance: ClearanceState | None = None
+    """The closest approaches of the moving parts to the structure, to each other and to keep-out regions, and
+    what the clearance rules do about them (docs/bus.md, "Clearance")."""
     inputs: dict[str, InputStatus] = msgspec.field(default_factory=dict)
     """Who drives each input device (``minimaster/left``, ``thc``, ...): one source at a time (docs/bus.md,
     "Input ownership")."""
@@ -134,6 +137,56 @@ class RmsTip(Message):
     deflection: tuple[float, float, float]
     deflection_m: float
     vibration_m: float
+
+
+class ClearancePair(Message, gc=False):
+    """One closest approach in ``State.clearance.pairs``: the moving part ``a`` (``rms_booms``, ``rms_wrist``,
+    ``fts_body``, ``fts_left``, ``fts_left_hand``, ``fts_right``, ``fts_right_hand``; a hand includes what it
+    holds), what it approaches ``b`` (another part, or a class of structure: ``orbiter``, ``payloads``,
+    ``keep_out``, ``caution_region``) and ``object``, the body, part or region the closest point of ``b`` lies
+    on; the distance (m, negative when they interpenetrate) and the two closest points (world frame). ``level``:
+    ``clear`` beyond the rule's caution distance, ``caution`` inside it (the arm is slowed toward it),
+    ``warning`` at the rule's stop distance (the arm is stopped toward it); ``rule``: the rule that applies
+    (``control.toml`` ``[[clearance.rules]]``), none if no rule covers the pair."""
+
+    a: str
+    b: str
+    object: str
+    distance_m: float
+    point_a: tuple[float, float, float]
+    point_b: tuple[float, float, float]
+    level: Literal["clear", "caution", "warning"] = "clear"
+    rule: str | None = None
+    caution_m: float | None = None
+    stop_m: float | None = None
+
+
+class ClearanceState(Message):
+    """``State.clearance``: the closest pairs, closest first (at most four), the smallest distance of each arm
+    (``rms`` for the booms and wrist, ``fts`` for the FTS body, ``fts_left`` and ``fts_right`` for each arm and
+    hand) to anything it is checked against, capped at ``range_m``; ``scale``, the factor the rules scale each
+    arm's commanded motion toward its nearest obstacle by this period (1 free, 0 stopped); ``inhibit``: the
+    CLEARANCE INHIBIT backup switch is on (the rules annunciate but do not slow or stop)."""
+
+    range_m: float
+    pairs: tuple[ClearancePair, ...] = ()
+    min_m: dict[str, float] = msgspec.field(default_factory=dict)
+    scale: dict[str, float] = msgspec.field(default_factory=dict)
+    inhibit: bool = False
+
+
+class Region(Message):
+    """``Info.regions``: a keep-out (``keep_out``: exclusionary, never entered, seed KR-02) or caution
+    (``caution_region``: slowed near, may be entered) region of the scene: ``shape`` ``box`` (``size``: half
+    extents x, y, z), ``sphere`` (radius) or ``capsule`` (radius, half length along its z), posed in the world
+    frame (``position``, ``quat`` w, x, y, z)."""
+
+    name: str
+    kind: Literal["keep_out", "caution_region"]
+    shape: Literal["box", "sphere", "capsule"]
+    position: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    size: tuple[float, ...]
 
 
 class ShapingState(Message):
@@ -236,12 +289,14 @@ class HcState(Message):
 class FlyToState(Message):
     """``State.fly_to`` and ``State.goals[arm]``: ``flying`` toward the target, ``settling`` on it,
     ``arrived`` within the tolerance (RMS: the 2 in and 1 deg tip accuracy of seed TR-07; FTS tool: 1 mm and
-    0.5 deg), ``contact`` (a move with ``until_contact`` stopped on that much contact force) or ``stalled``
-    (no progress for 3 s: out of reach, at a joint limit or a singularity; the arm holds)."""
+    0.5 deg), ``contact`` (a move with ``until_contact`` stopped on that much contact force), ``stalled``
+    (no progress for 10 s: out of reach, at a joint limit or a singularity; the arm holds) or ``blocked`` (a
+    clearance rule stopped the motion before its stop distance: ``State.clearance`` names the pair; the arm
+    holds)."""
 
     position: tuple[float, float, float]
     quat: tuple[float, float, float, float]
-    status: Literal["flying", "settling", "arrived", "contact", "stalled"]
+    status: Literal["flying", "settling", "arrived", "contact", "stalled", "blocked"]
 
 
 # --- commands (``<prefix>/cmd/<verb>``, a query whose payload is the JSON below) ------------------------
@@ -497,6 +552,8 @@ class Info(Message):
     sites: dict[str, tuple[float, float, float, float, float, float, float]] = msgspec.field(default_factory=dict)
     """World poses (x, y, z, qw, qx, qy, qz) of the fixed worksite and bay sites (``receptacle_target``,
     ``stow_target``, the bay corners): the frames procedures and ``move_tool`` name."""
+    regions: tuple[Region, ...] = ()
+    """The scene's keep-out and caution regions (``robots/orbiter_payload_bay/regions.toml``)."""
 
 
 class AuthorityInfo(Message):
@@ -720,7 +777,7 @@ class FlyToReply(Message):
     """``fly_to``: the world-frame target position (m) and its status (``flying`` when accepted)."""
 
     position: tuple[float, float, float]
-    status: Literal["flying", "settling", "arrived", "contact", "stalled"]
+    status: Literal["flying", "settling", "arrived", "contact", "stalled", "blocked"]
 
 
 class MoveToolReply(Message):
@@ -728,7 +785,7 @@ class MoveToolReply(Message):
 
     arm: str
     position: tuple[float, float, float]
-    status: Literal["flying", "settling", "arrived", "contact", "stalled"]
+    status: Literal["flying", "settling", "arrived", "contact", "stalled", "blocked"]
 
 
 class GraspReply(Message):

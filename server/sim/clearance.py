@@ -62,6 +62,9 @@ class Approach:
     distance_m: float
     point_a_world: tuple[float, float, float]
     point_b_world: tuple[float, float, float]
+    geom_a: int = -1
+    """The geoms the points lie on (model ids)."""
+    geom_b: int = -1
 
 
 class ClearanceMonitor:
@@ -175,6 +178,7 @@ class ClearanceMonitor:
         keep = keep[np.argsort(lower[keep])]
         best = [self.range_m] * len(names)
         points: list[np.ndarray | None] = [None] * len(names)
+        closest = [(-1, -1)] * len(names)
         fromto = self._fromto
         for g, low, a, b in zip(group[keep].tolist(), lower[keep].tolist(), ga[keep].tolist(), gb[keep].tolist(),
                                 strict=True):
@@ -184,8 +188,9 @@ class ClearanceMonitor:
             if d < best[g]:
                 best[g] = d
                 points[g] = fromto.copy()
+                closest[g] = (a, b)
         out = [Approach(a, b, float(best[k]), (float(p[0]), float(p[1]), float(p[2])),
-                        (float(p[3]), float(p[4]), float(p[5])))
+                        (float(p[3]), float(p[4]), float(p[5])), *closest[k])
                for k, ((a, b), p) in enumerate(zip(names, points, strict=True)) if p is not None]
         out.sort(key=lambda x: x.distance_m)
         self.approaches = out
