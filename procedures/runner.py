@@ -29,7 +29,7 @@ import numpy as np
 
 from procedures.conditions import Sites, condition_holds
 from procedures.model import Procedure, Step
-from procedures.verbs import VERBS
+from procedures.verbs import VERBS, Blocked
 from server.protocol import messages as msg
 from server.protocol.vocabulary import ARMS
 
@@ -83,6 +83,7 @@ class Runner:
         self._pending: list[Future[msg.Reply]] = []
         self._step_started_at = 0.0
         self._confirmed = False
+        self._ask = False  # a clearance rule blocked the step: it waits for CONFIRM as a confirmation point does
         self._goal_position: np.ndarray | None = None
 
     # --- operator controls (call from the thread that ticks) ----------------------------------------------
@@ -155,11 +156,13 @@ class Runner:
             self.fail(f"{step.title}: unknown verb {step.verb}")
             return
         if not self._started:
-            if step.waits_for_operator and not self._confirmed:
+            if (step.waits_for_operator or self._ask) and not self._confirmed:
                 st.state = "confirm"
-                st.message = str(step.args.get("prompt", f"confirm: {step.title}"))
+                if not self._ask:  # a blocked step keeps the reason it was stopped for
+                    st.message = str(step.args.get("prompt", f"confirm: {step.title}"))
                 return
             self._confirmed = False
+            self._ask = False
             st.state = "running"
             st.message = ""
             self._begin(step, state)
@@ -182,6 +185,16 @@ class Runner:
         if self._pending:
             return
         verdict = verb.done(self, step, state)
+        if isinstance(verdict, Blocked):
+            # The arm holds where the rule stopped it; CONFIRM begins the step again from there (the operator may
+            # have cleared the way, or set CLEARANCE INHIBIT), ABORT ends the run.
+            st.state = "confirm"
+            st.message = f"{step.title}: {verdict}; confirm to try the step again, or abort"
+            self.log(f"blocked: {st.message}")
+            self._started = False
+            self._confirmed = False
+            self._ask = True
+            return
         if verdict is True:
             self.log(f"done: {step.title}")
             st.step += 1

@@ -46,6 +46,12 @@ class StepContext(Protocol):
     def log(self, text: str) -> None: ...
 
 
+class Blocked(str):
+    """A step's verdict when a clearance rule stopped its motion short of the goal (the goal's status
+    ``blocked``, issue 16): the runner holds the step and asks the operator (seed CA-02: the on-line checker asks for
+    operator support whenever it detects a collision) instead of failing the run."""
+
+
 Verdict = bool | str | None
 """True when a step is complete, a reason string when it failed, None while it runs."""
 
@@ -159,6 +165,18 @@ class Mode(StepVerb):
         return True if state.mode.get(step.args["arm"]) == step.args["mode"] else None
 
 
+def clearance_reason(state: msg.State) -> str:
+    """The pair that stops an arm, from ``fts/state.clearance``: the closest one at warning level."""
+    c = state.clearance
+    if c is None:
+        return "no clearance data"
+    pair = next((p for p in c.pairs if p.level == "warning"), c.pairs[0] if c.pairs else None)
+    if pair is None:
+        return "nothing near"
+    rule = f" (rule {pair.rule}, stop at {pair.stop_m:.2f} m)" if pair.rule and pair.stop_m is not None else ""
+    return f"{pair.a} {pair.distance_m:.3f} m from {pair.object}{rule}"
+
+
 # --- tool moves (FTS arm in auto, judged on the commanded goal) --------------------------------------------
 
 class ToolMove(StepVerb):
@@ -175,6 +193,8 @@ class ToolMove(StepVerb):
             return None
         if goal.status == "stalled":
             return "the tool cannot get there (stalled: out of reach, a joint limit or a singularity)"
+        if goal.status == "blocked":
+            return Blocked(f"a clearance rule stopped the {step.args['arm']} tool: {clearance_reason(state)}")
         if goal.status == "contact":
             return True if self.ends_on_contact(step.args) else "unexpected contact"
         return True if goal.status == "arrived" else None
@@ -324,6 +344,8 @@ class RmsMove(StepVerb):
             return None
         if f.status == "stalled":
             return "the RMS cannot get there (stalled)"
+        if f.status == "blocked":
+            return Blocked(f"a clearance rule stopped the RMS: {clearance_reason(state)}")
         return True if f.status == "arrived" else None
 
 

@@ -50,11 +50,19 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         procedure=msg.ProcedureStatus(**procedure) if procedure else None,  # type: ignore[arg-type]
         shaping=msg.ShapingState(**state.shaping) if state.shaping else None,  # type: ignore[arg-type]
         rms_tip=msg.RmsTip(**state.rms_tip) if state.rms_tip else None,  # type: ignore[arg-type]
+        clearance=_clearance(state.clearance),
         inputs={device: msg.InputStatus(**status) for device, status in (inputs or {}).items()},  # type: ignore[arg-type]
         poses=state.poses,  # type: ignore[arg-type]  # tuples of 7 floats, fresh from each snapshot
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
     )
+
+
+def _clearance(c: dict[str, object]) -> msg.ClearanceState | None:
+    if not c:
+        return None
+    pairs = tuple(msg.ClearancePair(**p) for p in c["pairs"])  # type: ignore[attr-defined]
+    return msg.ClearanceState(c["range_m"], pairs, c["min_m"], c["scale"], c["inhibit"])  # type: ignore[arg-type]
 
 
 def _finite(state: msg.State, snap: SimState) -> bool:
@@ -78,6 +86,11 @@ def _finite(state: msg.State, snap: SimState) -> bool:
         total += state.shaping.freq_hz + state.shaping.zeta + state.shaping.duration_s
     if state.rms_tip is not None:
         total += sum(state.rms_tip.deflection) + state.rms_tip.vibration_m
+    if state.clearance is not None:
+        c = state.clearance
+        total += sum(c.min_m.values()) + sum(c.scale.values())
+        for p in c.pairs:
+            total += p.distance_m + sum(p.point_a) + sum(p.point_b)
     for status in state.inputs.values():
         total += status.rate_hz + (status.age_s or 0.0) + sum(status.heard.values())
     return math.isfinite(total)

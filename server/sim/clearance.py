@@ -31,31 +31,53 @@ PARTS: dict[str, tuple[str, ...]] = {
     "rms_booms": ("rms_base", "rms_shoulder_yaw_link", "rms_upper_arm", "rms_lower_arm"),
     "rms_wrist": ("rms_wrist_", "rms_end_effector_link", "rms_ee_attach"),
     "fts_body": ("fts_base", "fts_head_"),
+    "fts_left_hand": ("fts_left_wrist_", "fts_left_finger"),
     "fts_left": ("fts_left_",),
+    "fts_right_hand": ("fts_right_wrist_", "fts_right_finger"),
     "fts_right": ("fts_right_",),
 }
-"""Each moving part and the prefixes of its bodies' names (a body belongs to the first part whose prefix it has)."""
+"""Each moving part and the prefixes of its bodies' names (a body belongs to the first part whose prefix it has):
+a hand (palm and fingers) apart from its arm, since it may touch what it grasps and the arm may not."""
 ARM_OF_PART = {"rms_booms": "rms", "rms_wrist": "rms", "fts_body": "fts", "fts_left": "fts_left",
-               "fts_right": "fts_right"}
+               "fts_left_hand": "fts_left", "fts_right": "fts_right", "fts_right_hand": "fts_right"}
 """The arm (or robot) a part's minimum is reported under."""
+HAND_OF_ARM = {"fts_left": "fts_left_hand", "fts_right": "fts_right_hand"}
+"""The part an object held by an arm joins."""
+_FTS_LIMBS = ("fts_left", "fts_left_hand", "fts_right", "fts_right_hand")
 PART_PAIRS: tuple[tuple[str, str], ...] = (
-    ("fts_left", "fts_right"),
-    ("fts_left", "rms_booms"), ("fts_right", "rms_booms"), ("fts_body", "rms_booms"),
-    ("fts_left", "rms_wrist"), ("fts_right", "rms_wrist"),
+    ("fts_left", "fts_right"), ("fts_left", "fts_right_hand"), ("fts_left_hand", "fts_right"),
+    ("fts_left_hand", "fts_right_hand"),
+    *((limb, rms) for limb in _FTS_LIMBS for rms in ("rms_booms", "rms_wrist")),
+    ("fts_body", "rms_booms"),
 )
-"""Pairs of moving parts checked against each other, besides every part against the structure. The FTS body and
-the RMS wrist are joined (the FTS rides on the end effector) and so are not a pair."""
-STRUCTURE = "structure"
-RANGE_M = 3.0
-"""Distances are searched up to this (m): beyond it a pair is clear (2 ft and 5 ft are 0.61 m and 1.52 m)."""
+"""Pairs of moving parts checked against each other, besides every part against each class of structure. The FTS
+body and the RMS wrist are joined (the FTS rides on the end effector), as are each arm and its hand, so those are
+no pairs; the FTS body and its own arms are adjacent links (CA-04 prunes adjacent links)."""
+ORBITER = "orbiter"
+PAYLOADS = "payloads"
+KEEP_OUT = "keep_out"
+CAUTION_REGION = "caution_region"
+STRUCTURE_CLASSES = (ORBITER, PAYLOADS, KEEP_OUT, CAUTION_REGION)
+"""Structure by what it is: the Orbiter's own (the bay body: floor, sills, longerons, bulkheads), the payloads
+(worksite, receptacle, stowage, ORUs nobody holds), and the scene's keep-out and caution regions (geoms named
+``region_<name>`` that touch nothing, robots/orbiter_payload_bay/regions.toml)."""
+ORBITER_BODY = "bay"
+REGION_PREFIX = "region_"
+RANGE_M = 2.0
+"""Distances are searched up to this (m): beyond it a pair is clear (the widest rule's caution distance is 5 ft,
+1.52 m)."""
 REPORTED_PAIRS = 4
 """How many of the closest pairs ``fts/state.clearance`` carries."""
+MOTION_SLACK_M = 0.02
+"""How far any point of any geom may move before the broad phase runs again (temporal coherence, see
+:meth:`ClearanceMonitor.update`)."""
 
 
 @dataclass(frozen=True)
 class Approach:
-    """The closest approach of two parts: their names, the distance (m; negative when they interpenetrate) and the
-    nearest point on each, world frame."""
+    """The closest approach of two parts (or a part and a class of structure): their names, ``object`` (the body,
+    part or region the closest point of ``part_b`` lies on), the distance (m; negative when they interpenetrate),
+    the nearest point on each (world frame) and the geoms they lie on."""
 
     part_a: str
     part_b: str
@@ -63,52 +85,81 @@ class Approach:
     point_a_world: tuple[float, float, float]
     point_b_world: tuple[float, float, float]
     geom_a: int = -1
-    """The geoms the points lie on (model ids)."""
     geom_b: int = -1
+    object: str = ""
 
 
 class ClearanceMonitor:
     """Measures the closest approaches of the world's parts (module docstring); :meth:`update` once a period."""
 
-    def __init__(self, world: World, range_m: float = RANGE_M, grasped_bodies: Mapping[str, str] | None = None
-                 ) -> None:
+    def __init__(self, world: World, range_m: float = RANGE_M) -> None:
         m = world.model
         self._model = m
         self.range_m = range_m
-        collision = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
+        regions = {f"{REGION_PREFIX}{r.name}": r.kind for r in getattr(world, "regions", ())}
+        collision = [g for g in range(m.ngeom)
+                     if m.geom_contype[g] or m.geom_conaffinity[g] or m.geom(g).name in regions]
         part_of_body = {b: self._part_of(m.body(b).name) for b in range(m.nbody)}
+        bay = m.body(ORBITER_BODY).id
         fixed: dict[str, list[int]] = {p: [] for p in PARTS}
-        structure: list[int] = []
-        self._object_geoms: dict[str, np.ndarray] = {}
+        structure: dict[str, list[int]] = {c: [] for c in STRUCTURE_CLASSES}
+        self._object_of: dict[int, str] = {}
         for g in collision:
-            part = part_of_body[int(m.geom_bodyid[g])]
+            body = int(m.geom_bodyid[g])
+            part = part_of_body[body]
+            name = m.geom(g).name
             if part is not None:
                 fixed[part].append(g)
+                self._object_of[g] = part
+            elif name in regions:
+                structure[regions[name]].append(g)
+                self._object_of[g] = name[len(REGION_PREFIX):]
+            elif body == bay:  # its own geoms; the worksite is a child body of it, a payload
+                structure[ORBITER].append(g)
+                self._object_of[g] = name.removesuffix("_collision")  # bay_longeron_port: which bay structure
             else:
-                structure.append(g)
+                structure[PAYLOADS].append(g)
+                self._object_of[g] = m.body(body).name
         # Free objects a hand can hold (their own body and its children), by body name: grasping names them so.
-        self._free_objects = {m.body(b).name for b in range(1, m.nbody)
-                              if m.body_jntnum[b] and m.jnt_type[m.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE}
-        for name in self._free_objects:
-            bid = m.body(name).id
-            self._object_geoms[name] = np.array([g for g in structure if self._under(int(m.geom_bodyid[g]), bid)],
-                                                dtype=int)
-        self._structure = np.array(structure, dtype=int)
+        free = {m.body(b).name for b in range(1, m.nbody)
+                if m.body_jntnum[b] and m.jnt_type[m.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE}
+        self._object_geoms = {name: np.array([g for g in structure[PAYLOADS]
+                                              if self._under(int(m.geom_bodyid[g]), m.body(name).id)], dtype=int)
+                              for name in free}
+        self._structure = {c: np.array(g, dtype=int) for c, g in structure.items()}
         self._parts = {p: np.array(g, dtype=int) for p, g in fixed.items()}
         self._collision = np.array(collision, dtype=int)
         self._slot = np.full(m.ngeom, -1, dtype=int)
         self._slot[self._collision] = np.arange(len(collision))
         self._aabb_centre = m.geom_aabb[self._collision, :3].copy()  # geom frame
         self._aabb_half = m.geom_aabb[self._collision, 3:].copy()
+        self._rbound = m.geom_rbound[self._collision].copy()
         self._held: dict[str, str | None] = {}
+        self._owner = np.zeros(len(collision), dtype=int)  # which part or class each geom is (by slot): _compose
+        self._group_entities: list[tuple[int, int]] = []
+        self._n_entities = 0
         self._pairs = self._compose({})
         self._group_start = _starts(self._pairs[3])
         self._fromto = np.zeros(6)
+        # Per pair of parts: its (lower bound at the broad phase, geom a, geom b), by that bound: see update
+        self._candidates: list[tuple[int, list[tuple[float, int, int]]]] | None = None
+        self._xpos0 = np.zeros((len(collision), 3))
+        self._xmat0 = np.zeros((len(collision), 9))
+        self._xpos1 = np.zeros((len(collision), 3))  # at the last update
+        self._xmat1 = np.zeros((len(collision), 9))
+        self._found: list[Approach | None] = []  # per pair of parts, at the last update
+        self.full_updates = 0
+        """How many updates ran the broad phase (the rest reused its candidates): for the bench."""
         self.approaches: list[Approach] = []
         """Every checked pair within range, closest first (after :meth:`update`)."""
         self.min_by_arm: dict[str, float] = {}
         """The smallest distance of any part of each arm (``rms``, ``fts``, ``fts_left``, ``fts_right``) to anything
         it is checked against, capped at the range."""
+
+    @property
+    def pair_names(self) -> list[tuple[str, str]]:
+        """The checked pairs: (part, part or structure class)."""
+        return self._pairs[0]
 
     @staticmethod
     def _part_of(body: str) -> str | None:
@@ -127,19 +178,24 @@ class ClearanceMonitor:
     def _compose(self, held: Mapping[str, str | None]) -> tuple[list[tuple[str, str]], np.ndarray, np.ndarray,
                                                                  np.ndarray]:
         """The checked pairs of parts, and every geom pair of them as three arrays (geom a, geom b, which pair of
-        parts), with each held object moved from the structure to its arm."""
+        parts), with each held object moved from the payloads to its arm's hand."""
         geoms = dict(self._parts)
         taken: list[np.ndarray] = []
         for arm, obj in held.items():
-            if obj is None or obj not in self._object_geoms or arm not in geoms:
+            hand = HAND_OF_ARM.get(arm)
+            if obj is None or obj not in self._object_geoms or hand is None:
                 continue
-            geoms[arm] = np.concatenate([geoms[arm], self._object_geoms[obj]])
+            geoms[hand] = np.concatenate([geoms[hand], self._object_geoms[obj]])
             taken.append(self._object_geoms[obj])
-        structure = self._structure
-        if taken:
-            structure = structure[~np.isin(structure, np.concatenate(taken))]
-        geoms[STRUCTURE] = structure
-        names = [(part, STRUCTURE) for part in PARTS] + list(PART_PAIRS)
+        for cls, g in self._structure.items():
+            geoms[cls] = g[~np.isin(g, np.concatenate(taken))] if taken else g
+        names = [(part, cls) for part in PARTS for cls in STRUCTURE_CLASSES if len(geoms[cls])] + list(PART_PAIRS)
+        entities = list(geoms)
+        self._owner = np.zeros(len(self._collision), dtype=int)
+        for e, name in enumerate(entities):
+            self._owner[self._slot[geoms[name]]] = e
+        self._group_entities = [(entities.index(a), entities.index(b)) for a, b in names]
+        self._n_entities = len(entities)
         ga, gb, group = [], [], []
         for k, (a, b) in enumerate(names):
             aa, bb = np.meshgrid(geoms[a], geoms[b], indexing="ij")
@@ -150,48 +206,74 @@ class ClearanceMonitor:
 
     def update(self, data: mujoco.MjData, held: Mapping[str, str | None] | None = None) -> None:
         """Measures every pair from ``data``'s geometry (after a physics step: ``geom_xpos`` is current). ``held``:
-        the object each FTS arm holds (``Grasping.held``), which then counts as part of that arm."""
+        the object each FTS arm holds (``Grasping.held``), which then counts as part of that arm's hand.
+
+        Temporal coherence: the broad phase keeps, for each pair of parts, every geom pair whose lower bound was
+        within ``4 * MOTION_SLACK_M`` of that pair's best upper bound. While no point of any geom has moved more
+        than the slack since (its centre's displacement plus its bounding radius times its rotation's change), no
+        other geom pair can have become the closest (each distance changes by at most twice the slack, the best by
+        as much), so the update runs only the exact queries of those candidates."""
         held = dict(held or {})
         if held != self._held:
             self._held = held
             self._pairs = self._compose(held)
             self._group_start = _starts(self._pairs[3])
-        names, ga, gb, group = self._pairs
-        m = self._model
-        # Broad phase: world-aligned boxes around each collision geom (MuJoCo's local AABB, rotated), and the
-        # distance between the boxes of every geom pair, a lower bound of the geoms' distance. Tight for the bay's
-        # long axis-aligned boxes, where bounding spheres bound nothing.
+            self._candidates = None
         geoms = self._collision
-        rot = data.geom_xmat[geoms].reshape(-1, 3, 3)
-        centre = data.geom_xpos[geoms] + np.einsum("nij,nj->ni", rot, self._aabb_centre)
-        half = np.einsum("nij,nj->ni", np.abs(rot), self._aabb_half)
-        ia, ib = self._slot[ga], self._slot[gb]
-        delta = centre[ia] - centre[ib]
-        gap = np.maximum(np.abs(delta) - half[ia] - half[ib], 0.0)
-        lower = np.sqrt(np.einsum("ij,ij->i", gap, gap))
-        # An upper bound too: a convex primitive holds its own centre, so two geoms are no further apart than their
-        # centres. Only pairs whose lower bound is under the best upper bound of their pair of parts can be closest.
-        centres = data.geom_xpos[ga] - data.geom_xpos[gb]
-        upper = np.sqrt(np.einsum("ij,ij->i", centres, centres))
-        cap = np.minimum(np.minimum.reduceat(upper, self._group_start), self.range_m)
-        keep = np.flatnonzero(lower <= cap[group])
-        keep = keep[np.argsort(lower[keep])]
-        best = [self.range_m] * len(names)
-        points: list[np.ndarray | None] = [None] * len(names)
-        closest = [(-1, -1)] * len(names)
+        xpos = data.geom_xpos[geoms]
+        xmat = data.geom_xmat[geoms]
+        names = self._pairs[0]
+        since_last: np.ndarray | None = None
+        if self._candidates is not None:
+            moved = _moved(xpos, xmat, self._xpos0, self._xmat0, self._rbound)
+            if float(moved.max()) > MOTION_SLACK_M:
+                self._candidates = None
+            else:
+                per_geom = _moved(xpos, xmat, self._xpos1, self._xmat1, self._rbound)
+                since_last = np.zeros(self._n_entities)
+                np.maximum.at(since_last, self._owner, per_geom)
+        slack = 2.0 * MOTION_SLACK_M  # a geom pair's distance may have fallen by this since its bound was taken
+        if self._candidates is None:
+            self._candidates = self._broad_phase(data, xpos, xmat)
+            self._xpos0[:] = xpos
+            self._xmat0[:] = xmat
+            self.full_updates += 1
+            slack = 0.0
+        self._xpos1[:] = xpos
+        self._xmat1[:] = xmat
+        m = self._model
         fromto = self._fromto
-        for g, low, a, b in zip(group[keep].tolist(), lower[keep].tolist(), ga[keep].tolist(), gb[keep].tolist(),
-                                strict=True):
-            if low >= best[g]:
-                continue
-            d = mujoco.mj_geomDistance(m, data, a, b, best[g], fromto)
-            if d < best[g]:
-                best[g] = d
-                points[g] = fromto.copy()
-                closest[g] = (a, b)
-        out = [Approach(a, b, float(best[k]), (float(p[0]), float(p[1]), float(p[2])),
-                        (float(p[3]), float(p[4]), float(p[5])), *closest[k])
-               for k, ((a, b), p) in enumerate(zip(names, points, strict=True)) if p is not None]
+        found: list[Approach | None] = [None] * len(names)
+        entities = self._group_entities
+        object_of = self._object_of
+        for g, pairs in self._candidates:
+            limit = self.range_m
+            if since_last is not None:
+                # Each distance has changed by at most how far its two sides moved since the last update: a pair of
+                # parts neither of which moved keeps its answer, and a moved one's best is no more than the last
+                # best plus that (a bound that skips most of the exact queries).
+                ea, eb = entities[g]
+                shift = float(since_last[ea] + since_last[eb])
+                last = self._found[g]
+                if shift < 1e-7:
+                    found[g] = last
+                    continue
+                if last is not None:
+                    limit = min(limit, last.distance_m + shift + 1e-9)
+            best, point, closest = limit, None, (-1, -1)
+            for low, a, b in pairs:
+                if low - slack >= best:
+                    break  # sorted: no later pair of this group can be closer
+                d = mujoco.mj_geomDistance(m, data, a, b, best, fromto)
+                if d < best:
+                    best, point, closest = d, fromto.tolist(), (a, b)
+            if point is not None:
+                part_a, part_b = names[g]
+                found[g] = Approach(part_a, part_b, float(best), (point[0], point[1], point[2]),
+                                    (point[3], point[4], point[5]), closest[0], closest[1],
+                                    object_of.get(closest[1], part_b))
+        self._found = found
+        out = [x for x in found if x is not None]
         out.sort(key=lambda x: x.distance_m)
         self.approaches = out
         minimum = {arm: self.range_m for arm in ARM_OF_PART.values()}
@@ -202,12 +284,51 @@ class ClearanceMonitor:
                     minimum[arm] = x.distance_m
         self.min_by_arm = minimum
 
+    def _broad_phase(self, data: mujoco.MjData, xpos: np.ndarray, xmat: np.ndarray
+                     ) -> list[tuple[int, list[tuple[float, int, int]]]]:
+        """The candidate geom pairs of each pair of parts (lower bound, geom a, geom b), by their lower bound:
+        world-aligned boxes around
+        each collision geom (MuJoCo's local AABB, rotated) and the distance between the boxes of every geom pair, a
+        lower bound of the geoms' distance (tight for the bay's long axis-aligned boxes, where bounding spheres
+        bound nothing); and an upper bound, the distance of the geoms' centres (a convex primitive holds its own
+        centre). Only pairs whose lower bound is under the best upper bound of their pair of parts, plus the slack
+        the geoms may move before the next broad phase, can be closest until then."""
+        names, ga, gb, group = self._pairs
+        rot = xmat.reshape(-1, 3, 3)
+        centre = xpos + np.einsum("nij,nj->ni", rot, self._aabb_centre)
+        half = np.einsum("nij,nj->ni", np.abs(rot), self._aabb_half)
+        ia, ib = self._slot[ga], self._slot[gb]
+        delta = centre[ia] - centre[ib]
+        gap = np.maximum(np.abs(delta) - half[ia] - half[ib], 0.0)
+        lower = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+        centres = xpos[ia] - xpos[ib]
+        upper = np.sqrt(np.einsum("ij,ij->i", centres, centres))
+        cap = np.minimum(np.minimum.reduceat(upper, self._group_start), self.range_m) + 4.0 * MOTION_SLACK_M
+        keep = np.flatnonzero(lower <= cap[group])
+        keep = keep[np.lexsort((lower[keep], group[keep]))]  # by pair of parts, then by bound
+        out: dict[int, list[tuple[float, int, int]]] = {}
+        for g, low, a, b in zip(group[keep].tolist(), lower[keep].tolist(), ga[keep].tolist(), gb[keep].tolist(),
+                                strict=True):
+            out.setdefault(g, []).append((low, a, b))
+        return list(out.items())
+
     def state(self) -> dict[str, object]:
-        """``fts/state`` ``clearance``: the closest pairs (at most :data:`REPORTED_PAIRS`) and each arm's minimum."""
+        """``fts/state`` ``clearance`` without the rules' verdicts: the closest pairs (at most
+        :data:`REPORTED_PAIRS`) and each arm's minimum."""
         return {"range_m": self.range_m,
-                "pairs": [{"a": x.part_a, "b": x.part_b, "distance_m": x.distance_m, "point_a": x.point_a_world,
-                           "point_b": x.point_b_world} for x in self.approaches[:REPORTED_PAIRS]],
+                "pairs": [{"a": x.part_a, "b": x.part_b, "object": x.object, "distance_m": x.distance_m,
+                           "point_a": x.point_a_world, "point_b": x.point_b_world}
+                          for x in self.approaches[:REPORTED_PAIRS]],
                 "min_m": dict(self.min_by_arm)}
+
+
+def _moved(xpos: np.ndarray, xmat: np.ndarray, xpos0: np.ndarray, xmat0: np.ndarray, rbound: np.ndarray
+           ) -> np.ndarray:
+    """How far any point of each geom can have moved from the pose (``xpos0``, ``xmat0``): its centre's displacement
+    plus its bounding radius times the change of its rotation matrix (the Frobenius norm bounds the spectral one)."""
+    d = xpos - xpos0
+    r = xmat - xmat0
+    return np.sqrt(np.einsum("ij,ij->i", d, d)) + rbound * np.sqrt(np.einsum("ij,ij->i", r, r))
 
 
 def _starts(group: np.ndarray) -> np.ndarray:

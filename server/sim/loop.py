@@ -10,8 +10,10 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from server.sim.avoidance import ClearanceGovernor
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.cartesian import CartesianConfig
+from server.sim.clearance import REPORTED_PAIRS, ClearanceMonitor
 from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfRangeError, UnknownNameError
 from server.sim.flex import TipVibration
 from server.sim.grasp import Grasping
@@ -34,6 +36,9 @@ brakes from there, its tip 85 to 125 mm on, near the 100 mm stopping distance at
 HERA, a 10 m payload-bay arm (CA-10, L6321); its flexible booms then ring on the brakes, 7 to 15 cm at the tip
 6 s later (the RMS OSCILLATION caution; the rigid arm of before stopped in 0.9 to 1.25 s without ringing). An
 FTS arm at up to its 30 deg/s limit in 0.1 to 0.15 s, 3 to 4 mm at the tool."""
+CLEARANCE_IDLE_S = 0.2
+"""With nothing commanded to move, the distances are measured this often (for the display) instead of every
+primitive period: the rules act only on commanded motion."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +73,8 @@ class SimState:
     estimate mode_hz (:meth:`SimLoop.shaping_state`)."""
     rms_tip: dict[str, object] = field(default_factory=dict)
     """The RMS tip's deflection from the rigid kinematics and its vibration amplitude (server/sim/flex.py)."""
+    clearance: dict[str, object] = field(default_factory=dict)
+    """The closest approaches and what the clearance rules make of them (server/sim/avoidance.py)."""
 
 
 class SimLoop:
@@ -118,6 +125,12 @@ class SimLoop:
         self.rate_modes.contact_force = self.grasping.contact_force
         self.rate_modes.tip_vibration_m = lambda: self.tip.amplitude
         self.tip = TipVibration(self.world, period_s=self._period_s["rms"])
+        # Clearance (issue 16): measured before the arms' primitives each period, applied to their commanded rates.
+        self.clearance = ClearanceMonitor(self.world)
+        self.avoidance = ClearanceGovernor.from_world(self.world, self.clearance)
+        self.servos.governor = lambda group, idx, rate: self.avoidance.govern(group, idx, rate, self.sim_time)
+        self.rate_modes.clearance_stopped = self.avoidance.stopped_since.get
+        self._clearance_at = -math.inf
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
         self._joint_names = tuple(j.name for j in self.world.joints)
@@ -162,10 +175,12 @@ class SimLoop:
             due_groups = [g for g, due in next_due.items() if due <= now_steps]
             if due_groups:
                 self._note_stale_inputs(due_groups)
+                self._measure_clearance()
                 braking = self.estop or self.stopping
                 q, qd = (self.world.q(), self.world.qd()) if braking else (None, None)
                 # Groups on the position profile, by period, with the joints a rate mode drives instead.
                 positional: dict[float, tuple[list[str], list[np.ndarray]]] = {}
+                profiled: list[str] = []  # arms on a position profile this period: the clearance rules judge it
                 for group in due_groups:
                     if self.estop:
                         self.servos.brake(group, q, qd)
@@ -182,6 +197,8 @@ class SimLoop:
                         groups.append(group)
                         if driven is not None:
                             skips.append(driven)  # an FTS gripper still follows its position target
+                        elif group in self._was_stale:
+                            profiled.append(group)
                     next_due[group] += self._period_steps[group]
                 if "rms" in due_groups:
                     moving = (not self.rate_modes.shaping.settled
@@ -192,6 +209,9 @@ class SimLoop:
                     # per call, not per joint.
                     skip = (skips[0] if len(skips) == 1 else np.concatenate(skips)) if skips else None
                     self.servos.primitive(groups[0] if len(groups) == 1 else tuple(groups), period, skip=skip)
+                for group in profiled:
+                    self.servos.govern_profile(group, self._period_s[group])
+                self.avoidance.end_period(due_groups)
                 if "rms" in due_groups and "rms" not in self.stopping and not self.estop:
                     self._release_brakes_to_move("rms")
             until_due = math.ceil(min(next_due.values()) - now_steps)
@@ -199,6 +219,22 @@ class SimLoop:
             self._advance(k)
             self._steps += k
             n -= k
+
+    def _measure_clearance(self) -> None:
+        """Measures the clearances for this period's primitives (issue 16): every period while anything is commanded
+        to move or a mode could move it, every :data:`CLEARANCE_IDLE_S` otherwise."""
+        servos = self.servos
+        moving = (self.estop is False and (any(m != "hold" for m in self.modes.values())
+                                           or bool(servos.setpoint_rate.any())
+                                           or bool(np.any(servos.target != servos.setpoint))))
+        if not moving and self.sim_time - self._clearance_at < CLEARANCE_IDLE_S:
+            return
+        self.clearance.update(self.world.data, self.grasping.held)
+        self._clearance_at = self.sim_time
+
+    def set_clearance_inhibit(self, on: bool) -> None:
+        """The CLEARANCE INHIBIT backup switch (WH-28): on, the clearance rules annunciate but do not slow."""
+        self.avoidance.inhibited = bool(on)
 
     def _inputs_stale(self, arm: str) -> bool:
         """Whether the input stream that flies ``arm`` in its mode was live and has gone quiet."""
@@ -610,6 +646,7 @@ class SimLoop:
                 cautions += teleop.cautions()
         cautions += self.rate_modes.cautions(self.modes, self.sim_time)
         cautions += self.tip.cautions()
+        cautions += self.avoidance.cautions(self.sim_time)
         d = self.world.data
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
         return Capture(
@@ -622,6 +659,7 @@ class SimLoop:
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
             shaping=self.shaping_state(), rms_tip=self.tip.state(),
+            clearance=self.avoidance.state(self.sim_time, REPORTED_PAIRS),
         )
 
 
@@ -652,6 +690,7 @@ class Capture(NamedTuple):
     latched: dict[str, str | None]
     shaping: dict[str, object]
     rms_tip: dict[str, object]
+    clearance: dict[str, object]
 
     def state(self) -> SimState:
         """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
@@ -677,7 +716,7 @@ class Capture(NamedTuple):
             sim_time=self.sim_time, joint_names=loop._joint_names, q=q, qd=qd, modes=self.modes,
             estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
             poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
-            shaping=self.shaping, rms_tip=self.rms_tip,
+            shaping=self.shaping, rms_tip=self.rms_tip, clearance=self.clearance,
         )
 
 

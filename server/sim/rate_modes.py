@@ -66,6 +66,8 @@ STALL_S = 10.0
 limit or a singularity; the arm holds where it got to, and a procedure can react (assumption). Two periods of
 the slowest first mode of the flexible RMS with the FTS on it (0.2 Hz, spar_srms README "Boom flexibility"):
 an FTS tool riding that sway comes no closer for a period at a time, and 3 s called that a stall."""
+BLOCKED_AFTER_S = 1.0
+"""A goal whose motion the clearance rules have stopped for this long is ``blocked`` (the arm holds)."""
 TOOL_TOLERANCE = (0.001, math.radians(0.5))
 """An FTS tool move has arrived inside 1 mm and 0.5 deg (assumption: ORU seating needs 2 mm and 2 deg)."""
 FTS_REACH_M = 2.0
@@ -149,6 +151,9 @@ class RateModes:
     goals: dict[str, FlyTo | None] = field(default_factory=lambda: {"fts_left": None, "fts_right": None})
     contact_force: Callable[[str], float] | None = None
     """Contact force on what an FTS arm holds (server/sim/grasp.py), for seat moves; set by the loop."""
+    clearance_stopped: Callable[[str], float | None] | None = None
+    """Since when (sim time) the clearance rules have stopped an arm's motion toward something, or None
+    (server/sim/avoidance.py ClearanceGovernor.stopped_since); set by the loop. A goal they stop is ``blocked``."""
     tip_vibration_m: Callable[[], float] | None = None
     """The RMS tip's vibration amplitude now (m; server/sim/flex.py TipVibration): a fly-to has arrived only
     once the tip is inside the tolerance however it rings (TR-07); set by the loop."""
@@ -380,7 +385,7 @@ class RateModes:
     def _fly_twist(self, arm: str, target: FlyTo | None, period: float, rates: tuple[float, float],
                    accel: tuple[float, float]) -> np.ndarray:
         resolver = self.resolvers[arm]
-        if target is None or target.status in ("arrived", "contact", "stalled"):
+        if target is None or target.status in ("arrived", "contact", "stalled", "blocked"):
             # Done: the arm holds in its base frame (an FTS tool rides along if the RMS then moves).
             return np.zeros(6)
         r_cmd, p_cmd = resolver.commanded_pose_world()
@@ -460,7 +465,17 @@ class RateModes:
         qdot = result.qdot
         if joint_shaped:
             qdot = self.rms_shaping.joint_rates(qdot, period)  # SS-10 (a): plan unshaped, drive shaped
-        self.servos.drive(idx, qdot, period, accel_limited=False, saturated=saturated)
+        self.servos.drive(idx, qdot, period, accel_limited=False, saturated=saturated, governed=arm)
+        stopped_since = self.clearance_stopped(arm) if self.clearance_stopped is not None else None
+        if goal is not None and goal.status in ("flying", "settling") and stopped_since is not None \
+                and now - stopped_since >= BLOCKED_AFTER_S:
+            # A clearance rule holds the goal's motion at its stop distance: the arm holds there and a procedure
+            # asks the operator (CA-02), instead of pressing on until the stall timer gives up.
+            goal.status = "blocked"
+            resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
+            if arm == "rms":
+                self.rms_shaping.restart()
+            return
         if goal is not None and goal.status in ("flying", "settling"):
             tol = FLY_TO_TOLERANCE if arm == "rms" else TOOL_TOLERANCE
             r_now, p_now = self._site_pose_physics(resolver.point_site or self.point_site(arm, mode))
@@ -502,9 +517,12 @@ class RateModes:
             # Ramped, then shaped (RmsShaping.joint_drive); direct and backup drive bypass the computer: never
             # shaped (ES-03).
             dv = self.servos.accel_limit[self.rms_index] * period
-            self.servos.drive(self.rms_index, self.rms_shaping.joint_drive(rates, dv), period, accel_limited=False)
+            self.servos.drive(self.rms_index, self.rms_shaping.joint_drive(rates, dv), period, accel_limited=False,
+                              governed="rms")
             return
-        self.servos.drive(self.rms_index, rates, period, accel_limited=mode == "single_joint")
+        # Direct and backup drive bypass the computer (ES-03): the clearance rules only annunciate them.
+        self.servos.drive(self.rms_index, rates, period, accel_limited=mode == "single_joint",
+                          governed="rms" if mode == "single_joint" else None)
 
     # --- reporting ----------------------------------------------------------------------------------------
 

@@ -23,6 +23,8 @@ It holds the joint while the flexible booms ring on their own; the servo hold lo
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from server.sim.world import World, run_or_index
@@ -82,6 +84,10 @@ class Servos:
         self._brake_qd = np.zeros(len(self.target))  # each joint's rate at the last brake(): a zero crossing is rest
         # The brakes live in the model, which a world's next Servos inherits (tests reuse a world): all released.
         world.model.dof_frictionloss[world.dof_adr[self.brake_torque > 0]] = 0.0
+        self.governor: Callable[[str, np.ndarray, np.ndarray], np.ndarray] | None = None
+        """The clearance rules (server/sim/avoidance.py), set by the loop: ``governor(group, joints, rates)`` gives
+        the rates with their motion toward near obstacles slowed. :meth:`drive` applies it where told to,
+        :meth:`govern_profile` to a position profile."""
         self._write_ctrl(np.arange(len(world.joints)))
 
     def set_brakes(self, idx: np.ndarray, on: bool) -> None:
@@ -164,7 +170,7 @@ class Servos:
         self._write_ctrl(idx)
 
     def drive(self, idx: np.ndarray, rate: np.ndarray, period_s: float, accel_limited: bool = True,
-              saturated: np.ndarray | None = None) -> np.ndarray:
+              saturated: np.ndarray | None = None, governed: str | None = None) -> np.ndarray:
         """Rate mode for the joints ``idx``: their setpoints move at ``rate`` (rad/s) for one period.
 
         The rate is clipped to each joint's rate limit and, if ``accel_limited``, to what the joint's
@@ -174,6 +180,9 @@ class Servos:
         Args:
             saturated: Joints a caller already scaled down onto their limits (Cartesian control scales
                 the whole arm's rates, so none exceeds its limit here, yet the motion is held back).
+            governed: The joint group whose clearance rules slow these rates (:attr:`governor`), after the rate and
+                acceleration limits (a slow-down may brake harder than the ramp: it is a stop); None for a drive
+                that bypasses the computer (direct and backup drive).
 
         Returns:
             The rates applied.
@@ -194,6 +203,13 @@ class Servos:
             dv = self.accel_limit[at] * period_s
             prev = self.setpoint_rate[at]
             rate = np.minimum(np.maximum(rate, prev - dv), prev + dv)
+        if governed is not None and self.governor is not None:
+            governed_rate = self.governor(governed, idx, rate)
+            if governed_rate is not rate:
+                # Taking the approach off the rates can push another joint past its limit: scale the whole command
+                # back (which scales every approach speed down too, so the rules still hold).
+                over = float(np.max(np.abs(governed_rate) / limit))
+                rate = governed_rate / over if over > 1.0 else governed_rate
         old = self.setpoint[at]
         new = np.minimum(np.maximum(old + rate * period_s, self._world.lower[at]), self._world.upper[at])
         rate = (new - old) / period_s
@@ -202,6 +218,26 @@ class Servos:
         self.setpoint_rate[at] = rate
         self._write_ctrl(at)
         return rate
+
+    def govern_profile(self, group: str, period_s: float) -> None:
+        """The clearance rules on ``group``'s position profile after this period's :meth:`primitive` (teleop, stow,
+        joint targets): a rate they slow moves its setpoint less; the target stays, so the profile carries on
+        once the way is clear."""
+        if self.governor is None:
+            return
+        idx = self.group_index[group]
+        rate = self.setpoint_rate[idx]
+        if not rate.any():
+            return
+        new = self.governor(group, idx, rate)
+        if new is rate:
+            return
+        over = float(np.max(np.abs(new) / self.rate_limit[idx]))
+        if over > 1.0:
+            new = new / over
+        self.setpoint[idx] += (new - rate) * period_s
+        self.setpoint_rate[idx] = new
+        self._write_ctrl(idx)
 
     def keep_still(self, idx: np.ndarray) -> None:
         """The joints ``idx``, which their mode holds this period without driving them: a rate servo's hold loop

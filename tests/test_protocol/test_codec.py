@@ -26,6 +26,15 @@ SAMPLES = [
     m.MinimasterInput(q=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6), freeze=True, grip="close"),
     m.TranslationInput(v=(0.1, 0.0, -1.0), source="spacemouse"),
     m.RmsTip(deflection=(0.01, -0.002, 0.03), deflection_m=0.0317, vibration_m=0.012),
+    m.ClearancePair(a="fts_left_hand", b="payloads", object="receptacle", distance_m=0.04,
+                    point_a=(-9.8, 0.6, -0.3), point_b=(-9.8, 0.6, -0.34), level="caution", rule="hand_contact",
+                    caution_m=0.1, stop_m=0.02),
+    m.ClearanceState(range_m=2.0, pairs=(m.ClearancePair(a="rms_booms", b="orbiter", object="bay_longeron_port",
+                                                         distance_m=0.55, point_a=(0.0, 2.2, 0.5),
+                                                         point_b=(0.0, 2.3, 0.0)),),
+                     min_m={"rms": 0.55}, scale={"rms": 0.4}, inhibit=True),
+    m.Region(name="overhead_stay_out", kind="keep_out", shape="box", position=(-6.0, 0.0, 4.0),
+             quat=(1.0, 0.0, 0.0, 0.0), size=(1.0, 1.0, 0.5)),
     m.InputStatus(source="afd/onscreen", rate_hz=50.0, age_s=0.01, selected=None,
                   heard={"afd/onscreen": 50.0, "ops/replay": 30.0}, refused={"ops/replay": 120}),
     m.RotationInput(w=(0.0, 0.5, 0.0), station="afd"),
@@ -114,7 +123,7 @@ def test_state_wire_format_matches_the_contract() -> None:
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
                          "lights", "discretes", "hc", "poses", "fly_to",
                          "authority_pending", "link", "goals", "grasped", "latched", "procedure", "shaping", "rms_tip",
-                         "inputs"}
+                         "clearance", "inputs"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from server.sim.clearance import PART_PAIRS, PARTS, STRUCTURE, ClearanceMonitor
+from server.sim.clearance import PART_PAIRS, PARTS, PAYLOADS, STRUCTURE_CLASSES, ClearanceMonitor
 from server.sim.world import World
 
 
@@ -49,8 +49,8 @@ def test_the_broad_phase_finds_what_every_query_would(world: World) -> None:
         assert found.keys() == expected.keys(), trial
         for pair, d in expected.items():
             assert found[pair] == pytest.approx(d, abs=1e-9), (trial, pair)
-    assert {p for p, _ in found} <= set(PARTS) and {b for _, b in found} <= set(PARTS) | {STRUCTURE}
-    assert len(PART_PAIRS) + len(PARTS) >= len(found)
+    assert {p for p, _ in found} <= set(PARTS) and {b for _, b in found} <= set(PARTS) | set(STRUCTURE_CLASSES)
+    assert len(PART_PAIRS) + len(PARTS) * len(STRUCTURE_CLASSES) >= len(found)
 
 
 def test_each_closest_pair_has_its_points_on_its_parts_and_is_sorted(world: World) -> None:
@@ -80,11 +80,11 @@ def test_a_held_oru_is_part_of_its_arm_not_structure(world: World) -> None:
     assert oru and oru & set(gb.tolist()), "a free ORU is structure"
     monitor.update(world.data, {"fts_left": "oru", "fts_right": None})
     names, ga, gb, group = monitor._pairs
-    left_vs_structure = names.index(("fts_left", STRUCTURE))
-    assert oru <= set(ga[group == left_vs_structure].tolist()), "it moves with the left arm"
-    structure_rows = np.isin(group, [k for k, (_, b) in enumerate(names) if b == STRUCTURE])
+    hand_vs_payloads = names.index(("fts_left_hand", PAYLOADS))
+    assert oru <= set(ga[group == hand_vs_payloads].tolist()), "it moves with the left hand"
+    structure_rows = np.isin(group, [k for k, (_, b) in enumerate(names) if b in STRUCTURE_CLASSES])
     assert not oru & set(gb[structure_rows].tolist()), "and is no longer structure"
-    near = [x for x in monitor.approaches if x.part_a == "fts_left" and x.part_b == STRUCTURE]
+    near = [x for x in monitor.approaches if x.part_a == "fts_left_hand" and x.part_b == PAYLOADS]
     assert near and near[0].distance_m < 0.05, "the held ORU still sits in its receptacle: the arm is that close"
 
 

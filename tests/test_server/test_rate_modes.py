@@ -363,6 +363,9 @@ def test_estop_in_a_rate_mode_holds_everything(loop: SimLoop) -> None:
 
 
 def test_driving_a_joint_at_its_limit_is_not_a_rate_limit_caution_but_asking_for_more_is(loop: SimLoop) -> None:
+    # The elbow folding down carries the FTS toward the bay floor, inside 5 ft of it: the clearance rules would
+    # slow it there (ES-04, tests/test_server/test_avoidance.py). This is about the rate limit alone.
+    loop.set_clearance_inhibit(True)
     loop.set_mode("rms", "single_joint")
     elbow = loop.world.joint_index["rms_elbow_pitch"]
     limit = float(loop.servos.rate_limit[elbow])

@@ -1,0 +1,356 @@
+"""Collision avoidance by clearance (issue 16): the rules that act on the distances :mod:`server.sim.clearance`
+measures, slowing and stopping each arm's commanded motion toward what it approaches.
+
+The seed's rules are distances: the RMS operator slows the payload within 5 ft of structure and keeps at least
+2 ft from it (ES-04); a collision checker grows obstacles by the arm's stopping distance (CA-03, CA-07) and asks
+the operator for support when it finds one (CA-02); KRITIC perturbs the operator's command so it stays safe and
+surprises nobody (KR-01), with exclusionary regions never entered and cautionary ones contacted only under set
+conditions (KR-02). Here:
+
+- Rules are data (``[[clearance.rules]]`` in each robot's ``control.toml``): the parts a rule covers, what they
+  approach (structure classes or other parts), the caution distance (the slow-down starts), the stop distance,
+  and for a cautionary contact (a hand on what it grasps, a held ORU into its receptacle) a creep speed instead
+  of a stop. A rule from a robot's file governs that robot's joints only: the RMS's rules judge what the RMS's
+  motion does to every part it carries, the FTS's what an FTS arm's own joints do.
+- Once a primitive period, for each governed arm and each near pair: the approach speed the arm's commanded
+  joint rates give the pair, ``-n . (J_a - J_b) qdot`` (n from the closest point of b to that of a, J the point
+  Jacobians of the arm's joints), is scaled by ``(d - d_stop) / (d_caution - d_stop)``, clamped to [0, 1], where
+  ``d_stop`` is the stop distance grown by the stopping distance at the current approach speed,
+  ``v**2 / (2 a)`` (CA-03, CA-06): so the arm slows smoothly with distance and comes to rest before the limit,
+  not at it. Only the approaching part of the command is taken away (the joint rates are projected off the
+  pair's gradient), so motion away from the obstacle or along it is free.
+- Direct and backup drive bypass the computer (ES-03), so they are never slowed: the rules only annunciate.
+  The CLEARANCE INHIBIT backup switch (WH-28) overrides the slow-down the same way, logged and annunciated.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from server.sim.clearance import PARTS, STRUCTURE_CLASSES, Approach, ClearanceMonitor
+from server.sim.safety import Caution
+from server.sim.world import World
+
+GOVERNED_GROUPS = {"spar_srms": ("rms",), "nasa_fts": ("fts_left", "fts_right")}
+"""The joint groups each robot's rules govern."""
+STOPPED_RATE = 1e-6
+"""An approach speed (m/s) at or under this is no motion toward the obstacle."""
+WARNING_HOLD_S = 0.5
+"""A slow-down or stop stays annunciated this long after the last period it acted in, so a command that hovers at
+the margin does not flicker the legend."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One clearance rule (module docstring): ``parts`` approaching ``against`` (classes of structure or parts)
+    slow from ``caution_m`` and stop at ``stop_m``; with ``creep_m_s`` they may close the last of it (contact
+    included) at up to that speed instead (KR-02, a cautionary region)."""
+
+    name: str
+    parts: frozenset[str]
+    against: frozenset[str]
+    caution_m: float
+    stop_m: float
+    creep_m_s: float | None = None
+    source: str = ""
+
+    def covers(self, a: str, b: str) -> bool:
+        return (a in self.parts and b in self.against) or (b in self.parts and a in self.against)
+
+
+@dataclass(frozen=True)
+class RobotRules:
+    """A robot's ``[clearance]``: its rules, first match wins, and the deceleration its stopping distance is
+    computed with."""
+
+    rules: tuple[Rule, ...]
+    decel_m_s2: float
+
+    @classmethod
+    def from_dict(cls, robot: str, table: Mapping[str, object]) -> RobotRules:
+        """Raises:
+            ValueError: For a malformed table, naming the robot, the rule and the field."""
+        known = set(PARTS) | set(STRUCTURE_CLASSES)
+        decel = _positive(robot, "decel_m_s2", table.get("decel_m_s2"))
+        rules = []
+        raw = table.get("rules", [])
+        if not isinstance(raw, list):
+            raise ValueError(f"{robot} [clearance] rules must be an array of tables")
+        for i, r in enumerate(raw):
+            where = f"{robot} [[clearance.rules]] {i + 1}"
+            if not isinstance(r, dict):
+                raise ValueError(f"{where} must be a table")
+            extra = set(r) - {"name", "parts", "against", "caution_m", "stop_m", "creep_m_s", "source"}
+            if extra:
+                raise ValueError(f"{where}: unknown keys {sorted(extra)}")
+            name = r.get("name")
+            if not isinstance(name, str) or not name:
+                raise ValueError(f"{where}: name must be a non-empty string")
+            sides = {}
+            for key in ("parts", "against"):
+                names = r.get(key)
+                if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+                    raise ValueError(f"{where} ({name}): {key} must be a non-empty list of names")
+                unknown = sorted(set(names) - known)
+                if unknown:
+                    raise ValueError(f"{where} ({name}): unknown {key} {unknown}; known: {sorted(known)}")
+                sides[key] = frozenset(names)
+            unknown_parts = sides["parts"] - set(PARTS)
+            if unknown_parts:
+                raise ValueError(f"{where} ({name}): parts must be moving parts, not {sorted(unknown_parts)}")
+            caution = _positive(where, "caution_m", r.get("caution_m"))
+            stop = r.get("stop_m")
+            if not isinstance(stop, int | float) or not math.isfinite(stop) or not 0 <= stop < caution:
+                raise ValueError(f"{where} ({name}): stop_m must be >= 0 and under caution_m, got {stop!r}")
+            creep = r.get("creep_m_s")
+            creep_m_s = None if creep is None else _positive(where, "creep_m_s", creep)
+            rules.append(Rule(name, sides["parts"], sides["against"], caution, float(stop), creep_m_s,
+                              str(r.get("source", ""))))
+        return cls(tuple(rules), decel)
+
+
+def _positive(where: str, key: str, value: object) -> float:
+    if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{where}: {key} must be a positive number, got {value!r}")
+    return float(value)
+
+
+@dataclass
+class _Verdict:
+    """What the rules did to one pair this period (for the state and the annunciators)."""
+
+    rule: Rule
+    level: str  # clear | caution | warning
+    scale: float
+
+
+@dataclass
+class ClearanceGovernor:
+    """Applies the rules (module docstring) to the joint rates of each governed arm; the loop owns one.
+
+    Args:
+        world: The world.
+        monitor: The distances, updated by the loop before the arms' primitives run.
+        rules: Each governed group's rules (from its robot's ``control.toml``).
+    """
+
+    world: World
+    monitor: ClearanceMonitor
+    rules: dict[str, RobotRules]
+    inhibited: bool = False
+    """The CLEARANCE INHIBIT backup switch: the rules annunciate and do not slow."""
+    scale: dict[str, float] = field(default_factory=dict)
+    """Per governed arm: the smallest factor any rule scaled its approach by this period (1: free)."""
+    stopped_since: dict[str, float] = field(default_factory=dict)
+    """Per governed arm: since when (sim time) a rule has stopped its motion toward something, every period."""
+
+    def __post_init__(self) -> None:
+        w = self.world
+        self._dof_cache: dict[bytes, np.ndarray] = {}
+        self._nv = w.model.nv
+        self._jac_a = np.zeros((3, self._nv))
+        self._jac_b = np.zeros((3, self._nv))
+        self._rule_cache: dict[tuple[str, str, str], Rule | None] = {}
+        self._reach = {g: max((r.caution_m for r in rr.rules), default=0.0) for g, rr in self.rules.items()}
+        self._verdicts: dict[tuple[str, str], _Verdict] = {}
+        self._acted: dict[tuple[str, str], tuple[str, float]] = {}  # (part, object) -> (level, sim time) last acted
+        self._widest = max(self._reach.values(), default=0.0)
+        self._governed: set[str] = set()  # groups govern() saw this period
+        self.scale = dict.fromkeys(self.rules, 1.0)
+
+    @classmethod
+    def from_world(cls, world: World, monitor: ClearanceMonitor) -> ClearanceGovernor:
+        """The rules of every robot of ``world`` that has a ``[clearance]`` table."""
+        rules: dict[str, RobotRules] = {}
+        for robot, groups in GOVERNED_GROUPS.items():
+            table = world.controls[robot].extra.get("clearance") if robot in world.controls else None
+            if table:
+                robot_rules = RobotRules.from_dict(robot, table)
+                for group in groups:
+                    rules[group] = robot_rules
+        return cls(world, monitor, rules)
+
+    def rule(self, group: str, a: str, b: str) -> Rule | None:
+        """The first of ``group``'s rules that covers the pair (a, b)."""
+        key = (group, a, b)
+        if key not in self._rule_cache:
+            rr = self.rules.get(group)
+            self._rule_cache[key] = next((r for r in rr.rules if r.covers(a, b)), None) if rr else None
+        return self._rule_cache[key]
+
+    def govern(self, group: str, idx: np.ndarray, rate: np.ndarray, now: float) -> np.ndarray:
+        """``rate`` (rad/s, of the joints ``idx`` of ``group``, world joint order) with its motion toward every near
+        obstacle scaled by the rules (the same array if nothing changed it); unchanged for a group without rules,
+        while inhibited, or with nothing near."""
+        reach = self._reach.get(group)
+        if reach is None:
+            return rate
+        dofs = self._dofs_of(idx)
+        constraints = self._constraints(group, reach, dofs)
+        stopped = False
+        lowest = 1.0
+        if constraints:
+            data = self.world.data
+            qd = data.qvel[dofs]
+            decel = self.rules[group].decel_m_s2
+            limits = []
+            for x, rule, grad in constraints:
+                s = -float(grad @ rate)  # approach speed this command gives the pair
+                if s <= STOPPED_RATE:
+                    limits.append((grad, math.inf))
+                    continue
+                s_now = max(-float(grad @ qd), 0.0)
+                stop = rule.stop_m + s_now * s_now / (2.0 * decel)  # grown by the stopping distance (CA-07)
+                k = (x.distance_m - stop) / (rule.caution_m - stop) if rule.caution_m > stop else 0.0
+                k = min(max(k, 0.0), 1.0)
+                allowed = k * s
+                if rule.creep_m_s is not None:
+                    allowed = max(allowed, min(s, rule.creep_m_s))
+                lowest = min(lowest, allowed / s)
+                level = "warning" if allowed <= STOPPED_RATE else "caution"
+                stopped |= level == "warning"
+                key = (x.part_a, x.object)
+                last = self._acted.get(key)
+                if last is None or last[1] < now or level == "warning":
+                    self._acted[key] = (level, now)
+                limits.append((grad, allowed))
+                if not self.inhibited and allowed < s:
+                    rate = rate + (s - allowed) / float(grad @ grad) * grad
+            if not self.inhibited:
+                # Projections one after another can undo each other: any pair still approached faster than its
+                # limit scales the whole command down (approach speeds are linear in it).
+                factor = 1.0
+                for grad, allowed in limits:
+                    s = -float(grad @ rate)
+                    if s > allowed + STOPPED_RATE:
+                        factor = min(factor, max(allowed, 0.0) / s)
+                if factor < 1.0:
+                    rate = rate * factor
+        self.scale[group] = lowest
+        self._governed.add(group)
+        if stopped:
+            self.stopped_since.setdefault(group, now)
+        else:
+            self.stopped_since.pop(group, None)
+        return rate
+
+    def _dofs_of(self, idx: np.ndarray) -> np.ndarray:
+        key = idx.tobytes()
+        dofs = self._dof_cache.get(key)
+        if dofs is None:
+            dofs = self._dof_cache[key] = self.world.dof_adr[idx]
+        return dofs
+
+    def _constraints(self, group: str, reach: float, dofs: np.ndarray) -> list[tuple[Approach, Rule, np.ndarray]]:
+        """The near pairs a rule of ``group`` covers and the gradient of each one's distance in the rates of the
+        joints at ``dofs`` (m per rad), skipping pairs those joints do not move."""
+        out = []
+        m, d = self.world.model, self.world.data
+        for x in self.monitor.approaches:
+            if x.distance_m >= reach:
+                break  # closest first
+            rule = self.rule(group, x.part_a, x.part_b)
+            if rule is None or x.distance_m >= rule.caution_m:
+                continue
+            pa, pb = np.array(x.point_a_world), np.array(x.point_b_world)
+            n = pa - pb
+            length = float(np.linalg.norm(n))
+            if length < 1e-9:  # touching: the normal from the geoms' centres
+                n = d.geom_xpos[x.geom_a] - d.geom_xpos[x.geom_b]
+                length = float(np.linalg.norm(n))
+            if length < 1e-12:
+                continue
+            n /= length
+            if x.distance_m < 0.0:
+                n = -n  # interpenetrating: the closest points are crossed over
+            mujoco.mj_jac(m, d, self._jac_a, None, pa, int(m.geom_bodyid[x.geom_a]))
+            jac = self._jac_a[:, dofs]
+            if x.part_b in PARTS:
+                mujoco.mj_jac(m, d, self._jac_b, None, pb, int(m.geom_bodyid[x.geom_b]))
+                jac = jac - self._jac_b[:, dofs]
+            grad = n @ jac
+            if float(grad @ grad) < 1e-12:
+                continue
+            out.append((x, rule, grad))
+        return out
+
+    # --- reporting -------------------------------------------------------------------------------------------
+
+    def verdict(self, x: Approach, now: float) -> tuple[str, Rule | None]:
+        """The level of a pair (``clear``, ``caution``, ``warning``) and the rule that sets it, over every governed
+        group: ``warning`` inside a (non-creep) stop distance or where a rule stopped an arm toward it lately,
+        ``caution`` inside a caution distance, else ``clear``."""
+        level, chosen = "clear", None
+        order = {"clear": 0, "caution": 1, "warning": 2}
+        for group in self.rules:
+            rule = self.rule(group, x.part_a, x.part_b)
+            if rule is None:
+                continue
+            this = "clear"
+            if x.distance_m < rule.caution_m:
+                this = "caution"
+            if rule.creep_m_s is None and x.distance_m < rule.stop_m:
+                this = "warning"
+            acted = self._acted.get((x.part_a, x.object))
+            if acted is not None and now - acted[1] <= WARNING_HOLD_S and acted[0] == "warning":
+                this = "warning"
+            if chosen is None or order[this] > order[level]:
+                level, chosen = this, rule
+        return level, chosen
+
+    def cautions(self, now: float) -> list[Caution]:
+        """PROXIMITY (caution): a rule slowed an arm toward something in the last half second; CLEARANCE (warning):
+        an arm is inside a stop distance, or a rule stopped it toward something; CLEARANCE INHIBIT while the switch
+        is on. Each names the parts (CA-05: which objects are involved)."""
+        out: list[Caution] = []
+        seen: set[str] = set()
+        for x in self.monitor.approaches:
+            if x.distance_m >= self._widest:
+                break  # closest first: no rule reaches further
+            level, rule = self.verdict(x, now)
+            if rule is None or level == "clear":
+                continue
+            acted = self._acted.get((x.part_a, x.object))
+            if level == "caution" and (acted is None or now - acted[1] > WARNING_HOLD_S):
+                continue  # near, not approached: no nuisance caution (CA-06)
+            kind = "clearance" if level == "warning" else "proximity"
+            cid = f"{kind}/{x.part_a}/{x.object}"
+            if cid in seen:
+                continue
+            seen.add(cid)
+            text = f"{'CLEARANCE' if level == 'warning' else 'PROXIMITY'} {_label(x.part_a)} - {_label(x.object)}"
+            out.append(Caution(cid, level, text))
+        if self.inhibited:
+            out.append(Caution("clearance_inhibit", "caution", "CLEARANCE INHIBIT"))
+        return out
+
+    def state(self, now: float, reported: int) -> dict[str, object]:
+        """``fts/state`` ``clearance``: the monitor's closest pairs with each one's level and rule, the minimum per
+        arm, the scale per governed arm, and the inhibit switch."""
+        pairs = []
+        for x in self.monitor.approaches[:reported]:
+            level, rule = self.verdict(x, now)
+            pairs.append({"a": x.part_a, "b": x.part_b, "object": x.object, "distance_m": x.distance_m,
+                          "point_a": x.point_a_world, "point_b": x.point_b_world, "level": level,
+                          "rule": rule.name if rule else None, "caution_m": rule.caution_m if rule else None,
+                          "stop_m": rule.stop_m if rule else None})
+        return {"range_m": self.monitor.range_m, "pairs": pairs, "min_m": dict(self.monitor.min_by_arm),
+                "scale": dict(self.scale), "inhibit": self.inhibited}
+
+    def end_period(self, groups: Iterable[str]) -> None:
+        """The primitive period of ``groups`` is over: those no rule judged this period (holding, stopping, not
+        commanded) are free again."""
+        for g in groups:
+            if g in self.scale and g not in self._governed:
+                self.scale[g] = 1.0
+                self.stopped_since.pop(g, None)
+        self._governed.clear()
+
+
+def _label(name: str) -> str:
+    return name.upper().replace("_", " ")
