@@ -10,25 +10,34 @@ naming and collision conventions, and for how the composed scene is put together
     >>> rms = robots.load_model("spar_srms")   # one robot's own scene.xml
     >>> robots.load_control("nasa_fts")["robot"]["primitive_period_s"]
     0.025
+    >>> [r.name for r in robots.load_regions()]    # keep-out and caution regions (regions.toml)
+    ['stbd_radiator_fwd', ...]
 """
 
 from __future__ import annotations
 
+import math
+import re
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:  # for annotations only; never imported at run time here
     import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
 
 __all__ = [
+    "REGION_GEOM_PREFIX",
+    "REGION_GROUP",
     "ROBOT_NAMES",
     "SCENE_ROBOT",
+    "RegionSpec",
     "apply_flex",
     "flex_enabled",
     "flex_joints",
     "load_control",
     "load_model",
+    "load_regions",
     "load_scene_model",
     "load_scene_spec",
     "load_spec",
@@ -63,6 +72,136 @@ def load_control(name: str) -> dict[str, Any]:
     """The parsed ``control.toml`` of robot ``name``, as plain dicts and lists."""
     with open(robot_dir(name) / "control.toml", "rb") as f:
         return tomllib.load(f)
+
+
+REGIONS_FILE = "regions.toml"
+"""The scene's keep-out and caution regions, in the scene robot's folder (orbiter_payload_bay/README.md)."""
+
+REGION_GEOM_PREFIX = "region_"
+"""A region's geom in the compiled scene is named this plus the region's name."""
+
+REGION_GROUP = 4
+"""The region geoms' group: MuJoCo's default visualisation draws groups 0-2 only, so no camera feed shows them."""
+
+REGION_SIZES: dict[str, int] = {"box": 3, "sphere": 1, "capsule": 2}
+"""How many ``size`` numbers each shape takes: box half extents x, y, z; sphere radius; capsule radius and half
+length along its z (MuJoCo's own geom sizes, and ``Info.regions``' in the bus contract)."""
+
+REGION_RGBA: dict[str, tuple[float, float, float, float]] = {
+    "keep_out": (0.9, 0.1, 0.1, 0.25),
+    "caution_region": (1.0, 0.65, 0.0, 0.25),
+}
+"""Translucent red for keep-out, amber for caution: for a viewer that shows group 4."""
+
+_REGION_KEYS = frozenset(("name", "kind", "shape", "position", "quat", "size", "why"))
+_REGION_NAME = re.compile(r"[a-z][a-z0-9]*(_[a-z0-9]+)*")
+_QUAT_TOLERANCE = 0.01
+"""How far from unit length a written quaternion may be (rounded decimals) before it is taken for a mistake."""
+
+
+@dataclass(frozen=True)
+class RegionSpec:
+    """One keep-out (``keep_out``: never entered, seed KR-02) or caution (``caution_region``: slowed near, may be
+    entered) region of the scene, posed in the world frame; ``size`` by ``shape`` (``REGION_SIZES``); ``quat`` is
+    w, x, y, z, of unit length; ``why`` is the region's purpose."""
+
+    name: str
+    kind: Literal["keep_out", "caution_region"]
+    shape: Literal["box", "sphere", "capsule"]
+    position: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    size: tuple[float, ...]
+    why: str
+
+    @property
+    def geom_name(self) -> str:
+        """Its geom's name in the compiled scene."""
+        return REGION_GEOM_PREFIX + self.name
+
+
+def regions_path() -> Path:
+    """The composed scene's ``regions.toml``."""
+    return robot_dir(SCENE_ROBOT) / REGIONS_FILE
+
+
+def load_regions(path: Path | None = None) -> tuple[RegionSpec, ...]:
+    """The keep-out and caution regions of ``path`` (by default the scene's ``regions.toml``; none when that file
+    is absent), in file order: ``[[regions]]`` tables with ``name`` (snake_case, unique), ``kind``
+    (``keep_out`` | ``caution_region``), ``shape`` (``box`` | ``sphere`` | ``capsule``), ``position`` (x, y, z, m,
+    world frame), ``quat`` (w, x, y, z; optional, identity by default; normalised), ``size`` (m, ``REGION_SIZES``)
+    and ``why``.
+
+    Raises:
+        ValueError: Naming the file, the region and the field: an unknown or missing key, kind or shape, a size
+            count that does not fit the shape, a non-finite or non-positive size, a non-finite position, a
+            quaternion more than 1 % from unit length, a duplicate name.
+    """
+    if path is None:
+        path = regions_path()
+        if not path.exists():
+            return ()
+    with open(path, "rb") as f:
+        try:
+            data = tomllib.load(f)
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"{path}: not valid TOML: {e}") from None
+    unknown = sorted(set(data) - {"regions"})
+    if unknown:
+        raise ValueError(f"{path}: unknown top-level key(s) {unknown}; the file holds [[regions]] tables only")
+    tables = data.get("regions", [])
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        raise ValueError(f"{path}: regions must be [[regions]] tables")
+    out: list[RegionSpec] = []
+    seen: set[str] = set()
+    for i, table in enumerate(tables):
+        region = _region(table, path, i)
+        if region.name in seen:
+            raise ValueError(f"{path}: region {region.name!r} (regions[{i}]): duplicate name")
+        seen.add(region.name)
+        out.append(region)
+    return tuple(out)
+
+
+def _region(table: dict[str, Any], path: Path, index: int) -> RegionSpec:
+    """Table ``regions[index]`` of ``path``, validated."""
+    name = table.get("name")
+    where = f"{path}: region {name!r} (regions[{index}])" if isinstance(name, str) else f"{path}: regions[{index}]"
+    unknown = sorted(set(table) - _REGION_KEYS)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; known: {sorted(_REGION_KEYS)}")
+    missing = [k for k in ("name", "kind", "shape", "position", "size", "why") if k not in table]
+    if missing:
+        raise ValueError(f"{where}: missing {missing}")
+    if not isinstance(name, str) or not _REGION_NAME.fullmatch(name):
+        raise ValueError(f"{where}: name must be snake_case (a-z, 0-9, _), got {name!r}")
+    kind, shape, why = table["kind"], table["shape"], table["why"]
+    if kind not in REGION_RGBA:
+        raise ValueError(f"{where}: unknown kind {kind!r}; known: {', '.join(REGION_RGBA)}")
+    if shape not in REGION_SIZES:
+        raise ValueError(f"{where}: unknown shape {shape!r}; known: {', '.join(REGION_SIZES)}")
+    if not isinstance(why, str) or not why.strip():
+        raise ValueError(f"{where}: why must say the region's purpose")
+    position = _floats(table["position"], 3, f"{where}: position")
+    size = _floats(table["size"], REGION_SIZES[shape], f"{where}: size ({shape})")
+    if not all(v > 0.0 for v in size):
+        raise ValueError(f"{where}: size must be positive, got {list(size)}")
+    quat = _floats(table.get("quat", [1.0, 0.0, 0.0, 0.0]), 4, f"{where}: quat")
+    norm = math.sqrt(sum(v * v for v in quat))
+    if abs(norm - 1.0) > _QUAT_TOLERANCE:
+        raise ValueError(f"{where}: quat must be of unit length (w, x, y, z), got {list(quat)} of length {norm:.4g}")
+    quat = tuple(v / norm for v in quat)
+    return RegionSpec(name, kind, shape, position, quat, size, why.strip())  # type: ignore[arg-type]
+
+
+def _floats(value: object, count: int, where: str) -> tuple[float, ...]:
+    """``value`` as ``count`` finite floats (a bool is not a number here)."""
+    if (not isinstance(value, list) or len(value) != count
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        raise ValueError(f"{where}: expected {count} number{'s' if count > 1 else ''}, got {value!r}")
+    floats = tuple(float(v) for v in value)
+    if not all(math.isfinite(v) for v in floats):
+        raise ValueError(f"{where}: must be finite, got {list(floats)}")
+    return floats
 
 
 def flex_enabled(name: str) -> bool:
@@ -164,7 +303,7 @@ def _keyframe_values(path: Path, key: str) -> tuple[dict[str, list[float]], dict
     return qpos, ctrl
 
 
-def load_scene_spec(flex: bool | None = None) -> mujoco.MjSpec:
+def load_scene_spec(flex: bool | None = None, regions: tuple[RegionSpec, ...] | None = None) -> mujoco.MjSpec:
     """The composed scene (bay + RMS + FTS + worksite) as an editable, uncompiled ``mujoco.MjSpec``.
 
     ``scene.xml`` attaches the RMS in MJCF. MJCF cannot attach into a body that came from another
@@ -172,7 +311,8 @@ def load_scene_spec(flex: bool | None = None) -> mujoco.MjSpec:
     ``MjSpec``: the named body of the named file goes into the named parent body with the given prefix
     (``fts_``, which with the robot file's unprefixed names gives the exact names), and every scene
     keyframe that the robot's own scene file also defines gets that robot's joint values and servo
-    setpoints from it.
+    setpoints from it. Each keep-out and caution region (``regions``; by default ``load_regions()``) becomes a
+    geom of the worldbody (``_add_regions``).
     """
     import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
 
@@ -190,6 +330,7 @@ def load_scene_spec(flex: bool | None = None) -> mujoco.MjSpec:
         if fields.get("keyframes"):
             keyframe_sources.append((path.parent / fields["keyframes"]).resolve())
     _add_grasp_welds(spec)
+    _add_regions(spec, load_regions() if regions is None else regions)
     apply_flex(spec, ROBOT_NAMES, flex)
     if keyframe_sources:
         _merge_keyframes(spec, keyframe_sources)
@@ -233,6 +374,29 @@ def _add_grasp_welds(spec: mujoco.MjSpec) -> None:
                     weld(f"latch/{site_name}/{obj}", site.parent.name, obj)
 
 
+def _add_regions(spec: mujoco.MjSpec, regions: tuple[RegionSpec, ...]) -> None:
+    """A worldbody geom per region, named ``region_<name>``, so MuJoCo's distance queries (``mj_geomDistance``)
+    measure a region as they measure structure. It never takes part in contacts (contype and conaffinity 0: the
+    arm is kept out by the clearance rules, not pushed out by the physics), weighs nothing, and is in group 4, which
+    the camera feeds do not draw."""
+    import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
+
+    types = {"box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+             "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE}
+    for region in regions:
+        geom = spec.worldbody.add_geom()
+        geom.name = region.geom_name
+        geom.type = types[region.shape]
+        geom.size = [*region.size, *[0.0] * (3 - len(region.size))]
+        geom.pos = list(region.position)
+        geom.quat = list(region.quat)
+        geom.contype = 0
+        geom.conaffinity = 0
+        geom.group = REGION_GROUP
+        geom.density = 0.0
+        geom.rgba = list(REGION_RGBA[region.kind])
+
+
 def _merge_keyframes(spec: mujoco.MjSpec, sources: list[Path]) -> None:
     """Writes the attached robots' own keyframe values into the composed scene's keyframes of that name."""
     import mujoco  # noqa: PLC0415  (lazy: importing robots must not import MuJoCo)
@@ -256,9 +420,9 @@ def _merge_keyframes(spec: mujoco.MjSpec, sources: list[Path]) -> None:
         key.ctrl = ctrl
 
 
-def load_scene_model(flex: bool | None = None) -> mujoco.MjModel:
-    """The composed scene, compiled. Equivalent to ``load_scene_spec(flex).compile()``."""
-    return load_scene_spec(flex).compile()
+def load_scene_model(flex: bool | None = None, regions: tuple[RegionSpec, ...] | None = None) -> mujoco.MjModel:
+    """The composed scene, compiled. Equivalent to ``load_scene_spec(flex, regions).compile()``."""
+    return load_scene_spec(flex, regions).compile()
 
 
 def load_spec(name: str, flex: bool | None = None) -> mujoco.MjSpec:

@@ -147,6 +147,7 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         video=video or msg.VideoInfo(cameras=w.cameras),
         cartesian=cartesian_info(loop),
         sites=fixed_sites(loop),
+        regions=tuple(msg.Region(r.name, r.kind, r.shape, r.position, r.quat, r.size) for r in w.regions),
         authority=msg.AuthorityInfo(a.required, a.takeover_timeout_s, a.request_timeout_s, a.holder_timeout_s,
                                     verb_registry.free_verbs()) if (a := authority) else None,
     )

@@ -54,11 +54,17 @@ class World:
     truth for them, and written into the compiled model.
     """
 
-    def __init__(self, controls: dict[str, RobotControl] | None = None, flex: bool | None = None) -> None:
+    def __init__(self, controls: dict[str, RobotControl] | None = None, flex: bool | None = None,
+                 regions: tuple[robots.RegionSpec, ...] | None = None) -> None:
         self.controls = controls or load_all()
+        self.regions: tuple[robots.RegionSpec, ...] = robots.load_regions() if regions is None else tuple(regions)
+        """The keep-out and caution regions the model was built with (by default the scene's regions.toml)."""
         # flex: the RMS booms' passive flex joints in (True) or welded out (False); None: control.toml decides.
-        self.model: mujoco.MjModel = robots.load_scene_model(flex)
+        self.model: mujoco.MjModel = robots.load_scene_model(flex, self.regions)
         self.data = mujoco.MjData(self.model)
+        self.region_geoms: dict[str, int] = {
+            r.name: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, r.geom_name) for r in self.regions}
+        """Each region's geom id, by region name: what ``mj_geomDistance`` measures it by."""
         self.joints: tuple[ActuatedJoint, ...] = tuple(self._actuated_joints())
         self.joint_index = {j.name: i for i, j in enumerate(self.joints)}
         self.qpos_adr = np.array([j.qpos_adr for j in self.joints], dtype=int)

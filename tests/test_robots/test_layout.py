@@ -100,9 +100,12 @@ def test_every_actuator_has_a_control_entry(scene: mujoco.MjModel) -> None:
 def test_geoms_are_visual_or_collision(scene: mujoco.MjModel) -> None:
     for g in range(scene.ngeom):
         name = scene.geom(g).name
-        visual = scene.geom_group[g] == 2 and scene.geom_contype[g] == 0 and scene.geom_conaffinity[g] == 0
+        inert = scene.geom_contype[g] == 0 and scene.geom_conaffinity[g] == 0
+        visual = scene.geom_group[g] == 2 and inert
         collision = scene.geom_group[g] == 3 and (scene.geom_contype[g] or scene.geom_conaffinity[g])
-        assert visual or collision, f"geom {name!r} is neither class visual (group 2) nor collision (group 3)"
+        region = scene.geom_group[g] == robots.REGION_GROUP and inert and name.startswith(robots.REGION_GEOM_PREFIX)
+        assert visual or collision or region, \
+            f"geom {name!r} is neither class visual (group 2), collision (group 3) nor a region (group 4)"
 
 
 @pytest.mark.parametrize("name", robots.ROBOT_NAMES)

@@ -123,7 +123,8 @@ def test_composed_scene_options(scene: mujoco.MjModel) -> None:
     np.testing.assert_array_equal(scene.opt.gravity, [0.0, 0.0, 0.0])
     assert scene.opt.timestep == pytest.approx(0.002)
     assert scene.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    assert scene.ngeom < 150
+    # Region geoms (regions.toml) never collide, so they do not count against this budget.
+    assert sum(not scene.geom(g).name.startswith(robots.REGION_GEOM_PREFIX) for g in range(scene.ngeom)) < 150
     primitives = {int(t) for t in (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CAPSULE,
                                    mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE,
                                    mujoco.mjtGeom.mjGEOM_ELLIPSOID)}
