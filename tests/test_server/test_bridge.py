@@ -126,6 +126,19 @@ def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     assert info.physics_dt == pytest.approx(0.002)
 
 
+def test_info_carries_the_scenes_regions_and_they_round_trip_through_the_codec(node: SimNode) -> None:
+    payload = node.bus.request("fts/info", b"")
+    info = codec.decode(m.Info, payload)
+    specs = node.loop.world.regions
+    assert specs and len(info.regions) == len(specs)
+    for region, spec in zip(info.regions, specs, strict=True):
+        assert region == m.Region(spec.name, spec.kind, spec.shape, spec.position, spec.quat, spec.size)
+    assert {r.kind for r in info.regions} == {"keep_out", "caution_region"}
+    assert codec.decode(m.Info, codec.encode(info)) == info
+    raw = json.loads(payload)["regions"][0]
+    assert set(raw) == {"name", "kind", "shape", "position", "quat", "size"}
+
+
 def test_a_flood_is_served_over_several_ticks_without_dropping_replies(node: SimNode) -> None:
     # Three stations at their burst (each within its rate limit): more than one tick's 64 commands.
     futures = [node.bus.request_async(f"fts/station/{s}/cmd/reset", b"{}", 5.0)
