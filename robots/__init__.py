@@ -11,7 +11,7 @@ naming and collision conventions, and for how the composed scene is put together
     >>> robots.load_control("nasa_fts")["robot"]["primitive_period_s"]
     0.025
     >>> [r.name for r in robots.load_regions()]    # keep-out and caution regions (regions.toml)
-    ['stbd_radiator_fwd', ...]
+    ['overhead_stay_out', 'stbd_radiator_fwd', ...]
 """
 
 from __future__ import annotations
@@ -82,6 +82,9 @@ REGION_GEOM_PREFIX = "region_"
 
 REGION_GROUP = 4
 """The region geoms' group: MuJoCo's default visualisation draws groups 0-2 only, so no camera feed shows them."""
+
+REGION_KINDS = ("keep_out", "caution_region")
+"""Keep-out: exclusionary, never entered; caution: cautionary, slowed near, may be entered (seed KR-02)."""
 
 REGION_SIZES: dict[str, int] = {"box": 3, "sphere": 1, "capsule": 2}
 """How many ``size`` numbers each shape takes: box half extents x, y, z; sphere radius; capsule radius and half
@@ -175,8 +178,8 @@ def _region(table: dict[str, Any], path: Path, index: int) -> RegionSpec:
     if not isinstance(name, str) or not _REGION_NAME.fullmatch(name):
         raise ValueError(f"{where}: name must be snake_case (a-z, 0-9, _), got {name!r}")
     kind, shape, why = table["kind"], table["shape"], table["why"]
-    if kind not in REGION_RGBA:
-        raise ValueError(f"{where}: unknown kind {kind!r}; known: {', '.join(REGION_RGBA)}")
+    if kind not in REGION_KINDS:
+        raise ValueError(f"{where}: unknown kind {kind!r}; known: {', '.join(REGION_KINDS)}")
     if shape not in REGION_SIZES:
         raise ValueError(f"{where}: unknown shape {shape!r}; known: {', '.join(REGION_SIZES)}")
     if not isinstance(why, str) or not why.strip():
