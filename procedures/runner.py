@@ -126,6 +126,11 @@ class Runner:
     def finished(self) -> bool:
         return self.status.state in ("done", "failed", "aborted", "idle")
 
+    @property
+    def blocked(self) -> bool:
+        """Whether the run waits for the operator because a clearance rule stopped its step."""
+        return self._ask and self.status.state == "confirm"
+
     # --- the state machine -------------------------------------------------------------------------------
 
     def tick(self, state: msg.State) -> None:

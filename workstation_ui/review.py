@@ -301,6 +301,8 @@ class ProcedureReview:
         durations: list[float] = []
         step_started = start_t
         confirms = 0
+        closest: tuple[float, str] | None = None  # the closest approach under a rule, and where
+        broken: str | None = None  # the first rule the motion broke
         wall0 = self._clock()
         self._set(job, state="running", message="; ".join(notes), steps=runner.status.steps)
         while not runner.finished:
@@ -315,6 +317,26 @@ class ProcedureReview:
             t_busy = self._clock()
             for _ in range(max(1, round(BATCH_S / REVIEW_DT))):
                 runner.tick(robot.step(REVIEW_DT))
+                # Clearance along the whole motion (issue 16 item 5): the closest approach any rule covers, and the
+                # first stop distance the motion came inside.
+                for x in loop.clearance.approaches:
+                    level, rule = loop.avoidance.verdict(x, loop.sim_time)
+                    if rule is None:
+                        continue
+                    where = (f"{x.part_a} - {x.object} at step {min(runner.status.step + 1, runner.status.steps)} "
+                             f"({runner.status.step_title})")
+                    if closest is None or x.distance_m < closest[0]:
+                        closest = (x.distance_m, where)
+                    if level == "warning" and broken is None and rule.creep_m_s is None:
+                        broken = (f"{x.part_a} came {x.distance_m:.3f} m from {x.object}, inside rule {rule.name}'s "
+                                  f"{rule.stop_m:.2f} m stop distance, at step "
+                                  f"{min(runner.status.step + 1, runner.status.steps)} ({runner.status.step_title})")
+                    break  # closest first: the first covered pair is the closest
+                if runner.blocked:
+                    broken = broken or (f"a clearance rule stopped step {runner.status.step + 1}: "
+                                        f"{runner.status.message}")
+                    runner.abort(f"clearance: {broken}")
+                    break
                 if runner.status.state == "confirm":
                     runner.confirm()  # the review passes each marked point itself; the run will wait there
                     confirms += 1
@@ -334,8 +356,17 @@ class ProcedureReview:
                 break
         st = runner.status
         total = robot.t - start_t
+        if closest is not None:
+            self._set(job, min_clearance_m=closest[0], min_clearance_at=closest[1])
+        if broken is not None:
+            # A review that breaks a clearance rule refuses RUN with the reason (issue 16 item 5).
+            self._set(job, state="failed", message=f"review refused: {broken}", sim_s=total,
+                      durations=tuple(durations))
+            return
         if st.state == "done":
             message = f"review complete: {st.steps} steps, {total:.1f} s"
+            if closest is not None:
+                message += f"; closest {closest[0]:.2f} m, {closest[1]}"
             if confirms:
                 message += f" ({confirms} confirmation point{'s' if confirms != 1 else ''} the run will wait at)"
             if notes:

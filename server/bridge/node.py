@@ -389,6 +389,12 @@ class SimNode:
                 # The station's backup-switch flags ride in the command block (seed WH-28); a refused
                 # command changes nothing, its flags included, and only the holder's flags count: an
                 # estop from another station must not flip the holder's contingency enables.
+                inhibit = bool(outcome.discretes.get("clearance_inhibit"))
+                if inhibit != self.loop.avoidance.inhibited:
+                    # CLEARANCE INHIBIT (WH-28): the holder overrides the clearance slow-down, logged on its own
+                    # line besides the command that carried it, and annunciated while on.
+                    self.loop.set_clearance_inhibit(inhibit)
+                    self._log_event("clearance_inhibit", station, {"on": inhibit}, True, None)
                 self.discretes = outcome.discretes
             self._log_event(verb, station, body, True, None)  # type: ignore[arg-type]
             return msg.Reply(ok=True, data=outcome.data)

@@ -198,11 +198,13 @@ class ClearanceGovernor:
             data = self.world.data
             qd = data.qvel[dofs]
             decel = self.rules[group].decel_m_s2
-            limits = []
+            # Each pair's allowed approach speed, from the command as given (a second pair's scaling must not compound
+            # on the first's).
+            limits: list[tuple[np.ndarray, float, float]] = []  # gradient, commanded approach, allowed approach
             for x, rule, grad in constraints:
                 s = -float(grad @ rate)  # approach speed this command gives the pair
                 if s <= STOPPED_RATE:
-                    limits.append((grad, math.inf))
+                    limits.append((grad, s, math.inf))
                     continue
                 s_now = max(-float(grad @ qd), 0.0)
                 stop = rule.stop_m + s_now * s_now / (2.0 * decel)  # grown by the stopping distance (CA-07)
@@ -211,26 +213,31 @@ class ClearanceGovernor:
                 allowed = k * s
                 if rule.creep_m_s is not None:
                     allowed = max(allowed, min(s, rule.creep_m_s))
-                lowest = min(lowest, allowed / s)
                 level = "warning" if allowed <= STOPPED_RATE else "caution"
                 stopped |= level == "warning"
                 key = (x.part_a, x.object)
                 last = self._acted.get(key)
                 if last is None or last[1] < now or level == "warning":
                     self._acted[key] = (level, now)
-                limits.append((grad, allowed))
-                if not self.inhibited and allowed < s:
-                    rate = rate + (s - allowed) / float(grad @ grad) * grad
+                limits.append((grad, s, allowed))
             if not self.inhibited:
-                # Projections one after another can undo each other: any pair still approached faster than its
-                # limit scales the whole command down (approach speeds are linear in it).
+                # Take off each pair's excess approach along its gradient (what is left of the motion, along or away
+                # from the obstacle, stays); projections one after another can undo each other, so any pair still
+                # approached faster than allowed then scales the whole command down (approach is linear in it).
+                for grad, _, allowed in limits:
+                    s = -float(grad @ rate)
+                    if s > allowed:
+                        rate = rate + (s - allowed) / float(grad @ grad) * grad
                 factor = 1.0
-                for grad, allowed in limits:
+                for grad, _, allowed in limits:
                     s = -float(grad @ rate)
                     if s > allowed + STOPPED_RATE:
                         factor = min(factor, max(allowed, 0.0) / s)
                 if factor < 1.0:
                     rate = rate * factor
+            for grad, s0, allowed in limits:
+                if s0 > STOPPED_RATE:
+                    lowest = min(lowest, min(max(-float(grad @ rate), 0.0), allowed) / s0)
         self.scale[group] = lowest
         self._governed.add(group)
         if stopped:

@@ -115,6 +115,9 @@ class ReviewStatus:
     """Review seconds each finished step took: what the step bar of the real run is measured against."""
     confirms: int = 0
     """Confirmation points the review passed (it confirms each itself, the run will wait at each)."""
+    min_clearance_m: float | None = None
+    """The closest any part came to anything a clearance rule covers over the review (issue 16), and where:"""
+    min_clearance_at: str = ""
 
     @property
     def busy(self) -> bool:
