@@ -36,6 +36,7 @@ from workstation_ui.predictor import Predictor  # noqa: E402
 from workstation_ui.review import REVIEW_SPEED, ProcedureReview  # noqa: E402
 from workstation_ui.views.annunciators import AnnunciatorView  # noqa: E402
 from workstation_ui.views.backup import BackupView  # noqa: E402
+from workstation_ui.views.clearance import ClearanceView  # noqa: E402
 from workstation_ui.views.delay import DelayView  # noqa: E402
 from workstation_ui.views.gizmos import FlyToView, HandControllerView  # noqa: E402
 from workstation_ui.views.health import HealthView  # noqa: E402
@@ -195,6 +196,8 @@ class Station:
         with self.primary_panel.add_tab("VIDEO", viser.Icon.DEVICE_TV):
             self.primary = MonitorView(server.gui, model.cameras, "primary", "PRIMARY", self._primary_frame_of,
                                        note=lambda: "phantom overlay" if self.phantoms.overlay_shown() else "")
+            # Under the picture the operator flies by; its lines and regions go in the 3-D bay (issue 16).
+            self.clearance = ClearanceView(server, model.clearance)
             # The selected, reviewed or running procedure beside the picture the operator watches.
             self.procedure = ProcedureView(server.gui, model.procedures)
         with self.primary_panel.add_tab("HEALTH", viser.Icon.HEART_RATE_MONITOR):
@@ -409,6 +412,7 @@ class Station:
             self.procedure.refresh()
         self.hand_controller.refresh()
         self.fly_to.refresh()
+        self.clearance.refresh(text=text_due)
         self.cw.refresh()
         for view in (self.primary, *self.secondary):
             view.refresh(captions=text_due)

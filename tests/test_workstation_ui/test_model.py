@@ -47,7 +47,7 @@ def test_estop_and_reset_send_commands_stamped_with_the_station(served) -> None:
     assert model.press_estop().result(1.0).ok
     assert model.press_reset().result(1.0).ok
     off = {"rms_brakes": False, "rms_safing": False, "direct_drive_enable": False, "backup_drive_enable": False,
-           "fts_power_safe": False}
+           "fts_power_safe": False, "clearance_inhibit": False}
     assert received == [("estop", {"station": "afd", "discretes": off}),
                         ("reset", {"station": "afd", "discretes": off})]
 

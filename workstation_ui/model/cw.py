@@ -13,7 +13,7 @@ Rules:
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 from workstation_ui.model.panel_types import AnnunciatorDef
@@ -27,6 +27,7 @@ class Annunciator:
     active: bool = False
     acknowledged: bool = True
     sources: tuple[str, ...] = ()  # the cw ids or station conditions that hold it
+    details: tuple[str, ...] = ()  # the same, as the robot side's text names them where it sent one
 
     @property
     def lit(self) -> bool:
@@ -63,9 +64,16 @@ class CautionWarning:
         self.annunciators = {d.id: Annunciator(d) for d in self.definitions}
         self.history = deque(maxlen=HISTORY_LENGTH)
 
-    def update(self, robot_ids: Iterable[str], station_conditions: Iterable[str], now: float) -> bool:
-        """Applies the current conditions; returns whether any legend or the master alarm changed."""
+    def update(self, robot_ids: Iterable[str], station_conditions: Iterable[str], now: float,
+               texts: Mapping[str, str] | None = None) -> bool:
+        """Applies the current conditions; returns whether any legend or the master alarm changed.
+
+        ``texts``: the robot side's text of each id (``PROXIMITY FTS LEFT HAND - WORKSITE``), which the history
+        records instead of the id, so it names the parts. A source that joins an annunciator already active
+        gets an ``on`` entry of its own: a second arm closing on structure under a lit PROXIMITY is recorded.
+        """
         robot_ids = tuple(robot_ids)
+        texts = texts or {}
         station = set(station_conditions)
         changed = False
         for a in self.annunciators.values():
@@ -75,16 +83,21 @@ class CautionWarning:
             if d.station is not None and d.station in station:
                 sources += (d.station,)
             active = bool(sources)
+            details = tuple(texts.get(i) or i for i in sources)
             if active and not a.active:
                 a.acknowledged = False
-                self.history.append(HistoryEntry(now, d.id, "on", ", ".join(sources)))
+                self.history.append(HistoryEntry(now, d.id, "on", ", ".join(details)))
                 changed = True
+            elif active:
+                joined = [text for i, text in zip(sources, details, strict=True) if i not in a.sources]
+                if joined:
+                    self.history.append(HistoryEntry(now, d.id, "on", ", ".join(joined)))
             elif not active and a.active:
                 self.history.append(HistoryEntry(now, d.id, "off"))
                 changed = True
             if sources != a.sources:
                 changed = True
-            a.active, a.sources = active, sources
+            a.active, a.sources, a.details = active, sources, details
         return changed
 
     def acknowledge(self, now: float) -> bool:

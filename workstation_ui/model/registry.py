@@ -8,6 +8,7 @@ from workstation_ui.model.features.arms import Arms
 from workstation_ui.model.features.authority import Authority
 from workstation_ui.model.features.backup import BackupSwitches
 from workstation_ui.model.features.cameras import Cameras
+from workstation_ui.model.features.clearance import Clearance
 from workstation_ui.model.features.cw import CautionAndWarning
 from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
@@ -18,7 +19,7 @@ from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
 
 FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, InputSources, Arms, RmsDrive, Authority, LinkDisplay,
-                                       Procedures, CautionAndWarning, BackupSwitches, Shaping)
+                                       Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance)
 """Every feature model of a station, in the order they follow telemetry."""
 
 REGISTRY = ActionRegistry(FEATURES)

@@ -44,8 +44,9 @@ class CautionAndWarning(Feature):
     def update(self) -> None:
         """Re-evaluates caution and warning from the latest telemetry and the station's own checks."""
         state = self.core.state
-        robot_ids = [a.id for a in state.cw] if state else []
-        if self._logic.update(robot_ids, self._station_conditions(), self.core.wall_clock()):
+        cw = state.cw if state else ()
+        texts = {a.id: a.text for a in cw}
+        if self._logic.update([a.id for a in cw], self._station_conditions(), self.core.wall_clock(), texts):
             self.core.bump()
 
     def acknowledge(self) -> None:
