@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 import viser
+from viser._gui_handles import GuiEvent
 
 from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
@@ -311,3 +312,17 @@ def test_the_robot_side_echoes_the_inhibit_and_the_readout_shows_it(rig) -> None
     assert box.value is True
     assert station.model.clearance.readout().inhibit
     assert "CLEARANCE INHIBIT" in station.clearance.readout.content
+
+
+def test_a_click_on_the_switch_is_not_undone_by_a_refresh_before_its_post_runs(rig) -> None:
+    _, node, station = rig
+    box = station.backup.boxes["clearance_inhibit"]
+    for value in (True, False, True):
+        box.value = value  # as viser sets it when the operator clicks, then calls back
+        for cb in box._impl.update_cb:
+            cb(GuiEvent(client=None, client_id=None, target=box))
+        station.backup.refresh()  # a refresh of the view in between: it must not put the old flag back
+        assert box.value is value
+        cycle(node, station, n=2)
+        assert station.model.backup.flags["clearance_inhibit"] is value and box.value is value
+    assert station.model.state is not None and station.model.state.discretes["clearance_inhibit"] is True

@@ -13,14 +13,24 @@ class BackupView:
     def __init__(self, server: viser.ViserServer, backup: BackupSwitches) -> None:
         self._backup = backup
         self.boxes: dict[str, viser.GuiCheckboxHandle] = {}
-        post = backup.core.post
         for b in backup.switches:
             box = server.gui.add_checkbox(b.legend, initial_value=False,
                                           hint="discrete merged into every command block (seed WH-28)")
-            box.on_update(lambda ev, name=b.name: post(lambda: backup.set(name, ev.target.value)))
+            box.on_update(lambda ev, name=b.name: self._flip(name, bool(ev.target.value)))
             self.boxes[b.name] = box
+        self._shown = dict(backup.flags)
+
+    def _flip(self, name: str, value: bool) -> None:
+        # The value is taken now, on viser's thread: read when the post runs, it could already be the model's
+        # old flag, put back by a refresh in between, and the click would be lost.
+        self._backup.core.post(lambda: self._backup.set(name, value))
 
     def refresh(self) -> None:
+        # Only a change of the model's flag is pushed to the page (another path set it): pushing whenever the
+        # box differs would undo a click whose post has not run yet.
         for name, box in self.boxes.items():
-            if box.value != self._backup.flags[name]:
-                box.value = self._backup.flags[name]
+            flag = self._backup.flags[name]
+            if flag != self._shown[name]:
+                self._shown[name] = flag
+                if box.value != flag:
+                    box.value = flag

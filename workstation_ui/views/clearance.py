@@ -44,8 +44,8 @@ def readout_html(readout: Readout) -> str:
         rows.append(f'<div class="fts-clearance-inhibit" style="{_CELL};{_ROW_STYLE["caution"]}">'
                     f'CLEARANCE INHIBIT</div>')
     return (f'<div class="fts-clearance" data-live="{int(readout.live)}" data-inhibit="{int(readout.inhibit)}" '
-            f'style="display:grid;grid-template-columns:1fr 1fr;gap:3px">'
-            f'<div style="grid-column:span 2;font:bold 10px monospace;color:#888">CLEARANCE</div>'
+            f'style="display:grid;grid-template-columns:1fr;gap:3px">'
+            f'<div style="font:bold 10px monospace;color:#888">CLEARANCE</div>'
             f'{"".join(rows)}</div>')
 
 
