@@ -89,7 +89,7 @@ class FakeRobotSide:
 
 
 @pytest.fixture(scope="module")
-def station(tmp_path_factory) -> Iterator[tuple[str, FakeRobotSide]]:
+def fed_station(tmp_path_factory) -> Iterator[tuple[str, FakeRobotSide]]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     robot = FakeRobotSide(endpoint)
     port = free_port()
@@ -102,7 +102,7 @@ def station(tmp_path_factory) -> Iterator[tuple[str, FakeRobotSide]]:
 
 
 @pytest.fixture(scope="module")
-def page(station):
+def fed_page(fed_station):
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
@@ -111,7 +111,7 @@ def page(station):
         deadline = time.monotonic() + 60.0
         while True:  # the station process takes a few seconds to serve its page
             try:
-                page.goto(station[0], wait_until="load")
+                page.goto(fed_station[0], wait_until="load")
                 break
             except Exception:
                 if time.monotonic() > deadline:
@@ -125,9 +125,10 @@ def legend_state(page, annunciator: str) -> str | None:  # noqa: ANN001 - playwr
     return page.locator(f'.fts-cw[data-id="{annunciator}"]').get_attribute("data-state")
 
 
-def test_the_page_shows_the_clearance_readout_and_proximity_lit(station, page, artifacts) -> None:
+def test_the_page_shows_the_clearance_readout_and_proximity_lit(fed_page, artifacts) -> None:
     from playwright.sync_api import expect
 
+    page = fed_page
     rms = page.locator('.fts-clearance-row[data-arm="rms"]')
     expect(rms).to_have_text("RMS 1.42 m BOOMS-BAY · SLOW 40%", timeout=60000)
     assert rms.get_attribute("data-level") == "caution"
@@ -141,11 +142,12 @@ def test_the_page_shows_the_clearance_readout_and_proximity_lit(station, page, a
     page.screenshot(path=str(artifacts / "clearance_readout_proximity.png"))
 
 
-def test_clearance_inhibit_clicked_in_the_page_reaches_the_robot_side_and_lights_clr_inhibit(station, page,
+def test_clearance_inhibit_clicked_in_the_page_reaches_the_robot_side_and_lights_clr_inhibit(fed_station, fed_page,
                                                                                              artifacts) -> None:
     from playwright.sync_api import expect
 
-    _, robot = station
+    _, robot = fed_station
+    page = fed_page
     page.get_by_text("Backup switches", exact=True).first.click()  # the folder starts closed
     box = page.get_by_label("CLEARANCE INHIBIT")
     box.wait_for(timeout=30000)
@@ -162,3 +164,4 @@ def test_clearance_inhibit_clicked_in_the_page_reaches_the_robot_side_and_lights
     box.click()
     wait_for(lambda: robot.discretes.get("clearance_inhibit") is False, 30.0, "the inhibit off again")
     expect(page.locator(".fts-clearance-inhibit")).to_have_count(0, timeout=30000)
+

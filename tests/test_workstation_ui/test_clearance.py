@@ -85,6 +85,15 @@ def test_the_readout_names_each_arms_closest_pair_with_its_level_and_what_the_ru
     assert 'data-arm="fts_left" data-level="warning"' in page and "FTS L 0.06 m HAND-RECEPTACLE · STOPPED" in page
 
 
+def test_two_arms_name_each_other_by_part_whatever_body_the_point_is_on(model: StationModel) -> None:
+    arms = m.ClearancePair("fts_left", "fts_right", "fts_right_wrist_roll_link", 0.21, (0.0, 0.0, 0.0),
+                           (0.0, 0.21, 0.0), level="caution")
+    model.apply_state(state(1, clearance(arms, min_m={"fts_left": 0.21, "fts_right": 0.21}, scale={})))
+    r = rows(model)
+    assert r["fts_left"][0] == "FTS L 0.21 m ARM-FTS R ARM" and r["fts_right"][0] == "FTS R 0.21 m ARM-FTS L ARM"
+    assert r["fts_left"][1] == r["fts_right"][1] == "caution"
+
+
 def test_no_clearance_data_reads_dashes_and_draws_nothing(model: StationModel, clock: Clock) -> None:
     assert {text for text, _, _ in rows(model).values()} == {"RMS --", "FTS --", "FTS L --", "FTS R --"}
     model.apply_state(state(1, None))  # a robot side that does not measure clearance

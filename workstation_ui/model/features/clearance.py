@@ -121,7 +121,9 @@ def object_label(name: str) -> str:
 def pair_label(pair: msg.ClearancePair, arm: str) -> str:
     """The pair as ``arm``'s row names it: its own part, then what it approaches (``HAND-RECEPTACLE``)."""
     if PART_ARM.get(pair.a) == arm:
-        return f"{PART_SHORT.get(pair.a, object_label(pair.a))}-{object_label(pair.object)}"
+        # Another moving part by its part's name, not the body of it the closest point lies on.
+        other = pair.object if pair.object in PART_FULL or pair.b not in PART_FULL else pair.b
+        return f"{PART_SHORT.get(pair.a, object_label(pair.a))}-{object_label(other)}"
     # The arm is the pair's other side (the FTS arms checked against each other, the FTS against the RMS).
     own = pair.object if PART_ARM.get(pair.object) == arm else pair.b
     return f"{PART_SHORT.get(own, object_label(own))}-{object_label(pair.a)}"
