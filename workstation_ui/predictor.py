@@ -360,6 +360,9 @@ class Predictor:
         lp.forget_inputs()
         lp.estop = state.estop
         self.discretes = dict(state.discretes)
+        # The clearance rules slow the model's arms as the robot's (its world has the same structure and regions);
+        # CLEARANCE INHIBIT as the robot has it.
+        lp.set_clearance_inhibit(state.clearance is not None and state.clearance.inhibit)
         if state.shaping is not None:
             # Another station may have chosen it: the model shapes the RMS's commands as the robot does.
             sh = state.shaping

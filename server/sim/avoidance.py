@@ -38,6 +38,9 @@ from server.sim.world import World
 
 GOVERNED_GROUPS = {"spar_srms": ("rms",), "nasa_fts": ("fts_left", "fts_right")}
 """The joint groups each robot's rules govern."""
+MOVED_BY = {"rms": frozenset(PARTS), "fts_left": frozenset({"fts_left", "fts_left_hand"}),
+            "fts_right": frozenset({"fts_right", "fts_right_hand"})}
+"""The parts each governed group's joints move (the RMS carries everything)."""
 STOPPED_RATE = 1e-6
 """An approach speed (m/s) at or under this is no motion toward the obstacle."""
 WARNING_HOLD_S = 0.5
@@ -156,11 +159,16 @@ class ClearanceGovernor:
         self._jac_a = np.zeros((3, self._nv))
         self._jac_b = np.zeros((3, self._nv))
         self._rule_cache: dict[tuple[str, str, str], Rule | None] = {}
+        self._pair_rules: dict[tuple[str, str], list[Rule]] = {}
         self._reach = {g: max((r.caution_m for r in rr.rules), default=0.0) for g, rr in self.rules.items()}
         self._verdicts: dict[tuple[str, str], _Verdict] = {}
         self._acted: dict[tuple[str, str], tuple[str, float]] = {}  # (part, object) -> (level, sim time) last acted
         self._widest = max(self._reach.values(), default=0.0)
         self._governed: set[str] = set()  # groups govern() saw this period
+        # What cautions() and state() last made, and of what: they run at the telemetry rate, the distances change
+        # only once a primitive period, and the verdicts' half-second hold a little later.
+        self._report_key: tuple[object, ...] | None = None
+        self._report: tuple[list[Caution], dict[str, object]] | None = None
         self.scale = dict.fromkeys(self.rules, 1.0)
 
     @classmethod
@@ -258,9 +266,12 @@ class ClearanceGovernor:
         joints at ``dofs`` (m per rad), skipping pairs those joints do not move."""
         out = []
         m, d = self.world.model, self.world.data
+        moved = MOVED_BY.get(group, frozenset(PARTS))
         for x in self.monitor.approaches:
             if x.distance_m >= reach:
                 break  # closest first
+            if x.part_a not in moved and x.part_b not in moved:
+                continue
             rule = self.rule(group, x.part_a, x.part_b)
             if rule is None or x.distance_m >= rule.caution_m:
                 continue
@@ -294,10 +305,13 @@ class ClearanceGovernor:
         ``caution`` inside a caution distance, else ``clear``."""
         level, chosen = "clear", None
         order = {"clear": 0, "caution": 1, "warning": 2}
-        for group in self.rules:
-            rule = self.rule(group, x.part_a, x.part_b)
-            if rule is None:
-                continue
+        key = (x.part_a, x.part_b)
+        rules = self._pair_rules.get(key)
+        if rules is None:
+            # The distinct rules of every governed group for this pair (the two FTS arms share theirs).
+            found = [r for g in self.rules if (r := self.rule(g, *key)) is not None]
+            rules = self._pair_rules[key] = list({id(r): r for r in found}.values())
+        for rule in rules:
             this = "clear"
             if x.distance_m < rule.caution_m:
                 this = "caution"
@@ -309,6 +323,17 @@ class ClearanceGovernor:
             if chosen is None or order[this] > order[level]:
                 level, chosen = this, rule
         return level, chosen
+
+    def report(self, now: float, reported: int) -> tuple[list[Caution], dict[str, object]]:
+        """:meth:`cautions` and :meth:`state` together, remade only when the distances, the rules' last actions or
+        the inhibit switch changed, or a tenth of a second passed (a verdict's hold expiring)."""
+        key = (id(self.monitor.approaches), tuple(self._acted.values()), self.inhibited, tuple(self.scale.values()),
+               int(now * 10.0), reported)
+        if key != self._report_key or self._report is None:
+            self._report = (self.cautions(now), self.state(now, reported))
+            self._report_key = key
+        cautions, state = self._report
+        return list(cautions), state
 
     def cautions(self, now: float) -> list[Caution]:
         """PROXIMITY (caution): a rule slowed an arm toward something in the last half second; CLEARANCE (warning):

@@ -141,10 +141,11 @@ class ClearanceMonitor:
         self._pairs = self._compose({})
         self._group_start = _starts(self._pairs[3])
         self._fromto = np.zeros(6)
-        # Per pair of parts: its (lower bound at the broad phase, geom a, geom b), by that bound: see update
-        self._candidates: list[tuple[int, list[tuple[float, int, int]]]] | None = None
-        self._xpos0 = np.zeros((len(collision), 3))
-        self._xmat0 = np.zeros((len(collision), 9))
+        # Per pair of parts: its candidate geom pairs [key, geom a, geom b], by key: a lower bound of the pair's
+        # distance plus how far the two parts had moved since the broad phase when it was taken (see update).
+        self._candidates: list[tuple[int, list[list[float]]]] | None = None
+        self._drift: list[float] = []  # per pair of parts: how far its two sides have moved since the broad phase
+        self._moved_total = np.zeros(len(collision))  # per geom, since the broad phase (a sum of bounds)
         self._xpos1 = np.zeros((len(collision), 3))  # at the last update
         self._xmat1 = np.zeros((len(collision), 9))
         self._found: list[Approach | None] = []  # per pair of parts, at the last update
@@ -210,9 +211,10 @@ class ClearanceMonitor:
 
         Temporal coherence: the broad phase keeps, for each pair of parts, every geom pair whose lower bound was
         within ``4 * MOTION_SLACK_M`` of that pair's best upper bound. While no point of any geom has moved more
-        than the slack since (its centre's displacement plus its bounding radius times its rotation's change), no
-        other geom pair can have become the closest (each distance changes by at most twice the slack, the best by
-        as much), so the update runs only the exact queries of those candidates."""
+        than the slack since (its centre's displacement plus its bounding radius times its rotation's change, summed
+        over the updates), no other geom pair can have become the closest (each distance changes by at most twice
+        the slack, the best by as much), so the update runs only exact queries of those candidates, and of those
+        only the ones whose last known bound, less the motion since, is under the best found."""
         held = dict(held or {})
         if held != self._held:
             self._held = held
@@ -225,20 +227,18 @@ class ClearanceMonitor:
         names = self._pairs[0]
         since_last: np.ndarray | None = None
         if self._candidates is not None:
-            moved = _moved(xpos, xmat, self._xpos0, self._xmat0, self._rbound)
-            if float(moved.max()) > MOTION_SLACK_M:
+            per_geom = _moved(xpos, xmat, self._xpos1, self._xmat1, self._rbound)
+            self._moved_total += per_geom
+            if float(self._moved_total.max()) > MOTION_SLACK_M:
                 self._candidates = None
             else:
-                per_geom = _moved(xpos, xmat, self._xpos1, self._xmat1, self._rbound)
                 since_last = np.zeros(self._n_entities)
                 np.maximum.at(since_last, self._owner, per_geom)
-        slack = 2.0 * MOTION_SLACK_M  # a geom pair's distance may have fallen by this since its bound was taken
         if self._candidates is None:
             self._candidates = self._broad_phase(data, xpos, xmat)
-            self._xpos0[:] = xpos
-            self._xmat0[:] = xmat
+            self._drift = [0.0] * len(names)
+            self._moved_total[:] = 0.0
             self.full_updates += 1
-            slack = 0.0
         self._xpos1[:] = xpos
         self._xmat1[:] = xmat
         m = self._model
@@ -246,27 +246,39 @@ class ClearanceMonitor:
         found: list[Approach | None] = [None] * len(names)
         entities = self._group_entities
         object_of = self._object_of
+        drift = self._drift
         for g, pairs in self._candidates:
             limit = self.range_m
             if since_last is not None:
                 # Each distance has changed by at most how far its two sides moved since the last update: a pair of
                 # parts neither of which moved keeps its answer, and a moved one's best is no more than the last
-                # best plus that (a bound that skips most of the exact queries).
+                # best plus that.
                 ea, eb = entities[g]
                 shift = float(since_last[ea] + since_last[eb])
                 last = self._found[g]
                 if shift < 1e-7:
                     found[g] = last
                     continue
+                drift[g] += shift
                 if last is not None:
                     limit = min(limit, last.distance_m + shift + 1e-9)
+            # A geom pair's key less the drift is a lower bound of its distance now: its box bound at the broad
+            # phase, or its exact distance when last queried, each less the motion since. Keys are sorted, so the
+            # first bound at or over the best ends the search; most pairs are never queried twice.
+            now_drift = drift[g]
             best, point, closest = limit, None, (-1, -1)
-            for low, a, b in pairs:
-                if low - slack >= best:
-                    break  # sorted: no later pair of this group can be closer
+            queried = False
+            for entry in pairs:
+                if entry[0] - now_drift >= best:
+                    break
+                a, b = int(entry[1]), int(entry[2])
                 d = mujoco.mj_geomDistance(m, data, a, b, best, fromto)
+                entry[0] = d + now_drift  # exact, or at least best (MuJoCo stops at distmax)
+                queried = True
                 if d < best:
                     best, point, closest = d, fromto.tolist(), (a, b)
+            if queried:
+                pairs.sort()
             if point is not None:
                 part_a, part_b = names[g]
                 found[g] = Approach(part_a, part_b, float(best), (point[0], point[1], point[2]),
@@ -285,14 +297,13 @@ class ClearanceMonitor:
         self.min_by_arm = minimum
 
     def _broad_phase(self, data: mujoco.MjData, xpos: np.ndarray, xmat: np.ndarray
-                     ) -> list[tuple[int, list[tuple[float, int, int]]]]:
-        """The candidate geom pairs of each pair of parts (lower bound, geom a, geom b), by their lower bound:
-        world-aligned boxes around
-        each collision geom (MuJoCo's local AABB, rotated) and the distance between the boxes of every geom pair, a
-        lower bound of the geoms' distance (tight for the bay's long axis-aligned boxes, where bounding spheres
-        bound nothing); and an upper bound, the distance of the geoms' centres (a convex primitive holds its own
-        centre). Only pairs whose lower bound is under the best upper bound of their pair of parts, plus the slack
-        the geoms may move before the next broad phase, can be closest until then."""
+                     ) -> list[tuple[int, list[list[float]]]]:
+        """The candidate geom pairs of each pair of parts [lower bound, geom a, geom b], by their lower bound:
+        world-aligned boxes around each collision geom (MuJoCo's local AABB, rotated) and the distance between the
+        boxes of every geom pair, a lower bound of the geoms' distance (tight for the bay's long axis-aligned boxes,
+        where bounding spheres bound nothing); and an upper bound, the distance of the geoms' centres (a convex
+        primitive holds its own centre). Only pairs whose lower bound is under the best upper bound of their pair of
+        parts, plus the slack the geoms may move before the next broad phase, can be closest until then."""
         names, ga, gb, group = self._pairs
         rot = xmat.reshape(-1, 3, 3)
         centre = xpos + np.einsum("nij,nj->ni", rot, self._aabb_centre)
@@ -306,10 +317,12 @@ class ClearanceMonitor:
         cap = np.minimum(np.minimum.reduceat(upper, self._group_start), self.range_m) + 4.0 * MOTION_SLACK_M
         keep = np.flatnonzero(lower <= cap[group])
         keep = keep[np.lexsort((lower[keep], group[keep]))]  # by pair of parts, then by bound
-        out: dict[int, list[tuple[float, int, int]]] = {}
-        for g, low, a, b in zip(group[keep].tolist(), lower[keep].tolist(), ga[keep].tolist(), gb[keep].tolist(),
+        # Overlapping boxes bound nothing: the geoms may interpenetrate, and a signed distance can be any negative.
+        keys = np.where(lower[keep] > 0.0, lower[keep], -np.inf)
+        out: dict[int, list[list[float]]] = {}
+        for g, low, a, b in zip(group[keep].tolist(), keys.tolist(), ga[keep].tolist(), gb[keep].tolist(),
                                 strict=True):
-            out.setdefault(g, []).append((low, a, b))
+            out.setdefault(g, []).append([low, a, b])
         return list(out.items())
 
     def state(self) -> dict[str, object]:

@@ -646,7 +646,8 @@ class SimLoop:
                 cautions += teleop.cautions()
         cautions += self.rate_modes.cautions(self.modes, self.sim_time)
         cautions += self.tip.cautions()
-        cautions += self.avoidance.cautions(self.sim_time)
+        clearance_cautions, clearance = self.avoidance.report(self.sim_time, REPORTED_PAIRS)
+        cautions += clearance_cautions
         d = self.world.data
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
         return Capture(
@@ -659,7 +660,7 @@ class SimLoop:
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
             shaping=self.shaping_state(), rms_tip=self.tip.state(),
-            clearance=self.avoidance.state(self.sim_time, REPORTED_PAIRS),
+            clearance=clearance,
         )
 
 

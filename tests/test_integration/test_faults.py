@@ -138,7 +138,10 @@ def drive_joint(observer: Client, presser: Client) -> Iterator[float]:
     assert press(presser, MODE_RMS_SINGLE_JOINT) == "RMS JNT"
     observer.wait_until(lambda s: s.mode["rms"] == "single_joint", timeout=10.0)
     press(presser, JNT_SHOULDER_PITCH)
-    press(presser, JNT_DRIVE_PLUS if joint.upper - q > q - joint.lower else JNT_DRIVE_MINUS)
+    # Up: away from the worksite and the bay floor, which the clearance rules would slow the arm toward (the FTS
+    # rides within 5 ft of them at home, ES-04); the overhead keep-out box is 2 m off, a few seconds away.
+    assert joint.upper - q > 0.5
+    press(presser, JNT_DRIVE_PLUS)
     # Half the rate: it takes the 2 s ramp, and a station starved of CPU restarts it from a stale-input hold.
     observer.wait_until(lambda s: abs(s.joints[JOINT].qd) > 0.5 * joint.rate_limit, timeout=30.0)
     yield joint.rate_limit

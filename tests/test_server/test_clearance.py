@@ -100,3 +100,26 @@ def test_the_rms_distance_to_the_bay_falls_as_the_arm_swings_down(world: World) 
         monitor.update(world.data)
         seen.append(next(x.distance_m for x in monitor.approaches if x.part_a == "rms_booms"))
     assert seen[0] > seen[1] > seen[2], seen
+
+
+def test_the_coherent_updates_give_the_exact_answer_while_the_arms_move() -> None:
+    # Every 25 ms along real motion (every joint slewing to random targets): the monitor's temporally coherent update
+    # (most of them without a broad phase, most exact queries skipped) against the exact answer of every query.
+    from server.sim import SimLoop  # noqa: PLC0415  (the loop's own world: a moving, servoed one)
+
+    loop = SimLoop()
+    w = loop.world
+    rng = np.random.default_rng(11)
+    monitor = ClearanceMonitor(w)
+    for k in range(240):
+        if k % 80 == 0:
+            for j in w.joints:
+                loop.set_joint_target(j.name, j.lower + (j.upper - j.lower) * (0.3 + 0.4 * rng.random()))
+        loop.tick(0.025)
+        monitor.update(w.data)
+        found = {(x.part_a, x.part_b): x.distance_m for x in monitor.approaches}
+        expected = _brute(monitor, w.data)
+        assert found.keys() == expected.keys(), k
+        for pair, d in expected.items():
+            assert found[pair] == pytest.approx(d, abs=1e-9), (k, pair)
+    assert monitor.full_updates < 240, "the broad phase did not run every time"
