@@ -1,62 +1,132 @@
-"""Cost of the clearance queries (issue 16 item 7; server/sim/clearance.py), alone, per update, and as a share of
-the FTS's 25 ms and the RMS's 80 ms primitive periods, at poses the arms pass through.
+"""Cost of clearance at run time (issue 16 item 7): the distance queries (server/sim/clearance.py), the rules that
+act on them (server/sim/avoidance.py) and their report to the state, per primitive period, alone and as a share of
+the FTS's 25 ms and the RMS's 80 ms periods, in one run.
 
-Poses: home, then the arms driven through random joint targets (the sim loop's servos, every pose a real one),
-sampled every 25 ms. Per pose: one ClearanceMonitor.update (broad phase on world-aligned boxes, narrow phase by
-mj_geomDistance) against the exact answer's cost, every geom pair of every pair of parts through mj_geomDistance
-(what the broad phase saves). The issue's goal: under 0.1 of the 25 ms period with both arms moving. The
-monitor is not yet run by the sim loop (wiring it into the tick, the state and the rules is issue 16's next
-step): this bench is the yardstick for that.
-Run: ``python bench/clearance.py [--poses 400]``.
+Scenarios, each on a fresh SimLoop run as the robot side runs it (the loop measures before the arms' primitives
+every period anything may move, the rules judge every commanded rate, the state is captured at 60 Hz):
+
+- ``cartesian``: both FTS arms in ``cartesian`` (the left flown by the THC and RHC back and forth, the right
+  holding its tool pose, resolved every 25 ms), the RMS in ``single_joint`` with its shoulder pitch streamed: the
+  issue's case, goal under 0.1 of the 25 ms period;
+- ``random``: every joint slewing to random targets at its full rate (the arms sweep the bay: the worst case for
+  the temporal coherence, which reruns the broad phase once anything has moved 2 cm).
+
+Per scenario: the median and p95 cost of one measurement (ClearanceMonitor.update), of the rules per period (every
+ClearanceGovernor.govern call of the period) and of one report (ClearanceGovernor.report), their shares, how many
+updates needed the broad phase, and the cost of the exact answer without any of it (every geom pair through
+mj_geomDistance) for scale. The full tick's share is in ``bench/sim_rtf.py``. Run: ``python bench/clearance.py
+[--seconds 10]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
 import mujoco
 import numpy as np
 
 from server.sim import SimLoop
-from server.sim.clearance import ClearanceMonitor
+from server.sim.clearance import REPORTED_PAIRS
+
+TICK_S = 0.01
+
+
+def cartesian(loop: SimLoop) -> Callable[[int], None]:
+    loop.set_mode("fts_left", "cartesian")
+    loop.set_mode("fts_right", "cartesian")
+    loop.set_mode("rms", "single_joint")
+    loop.set_hand_controller(arm="fts_left", frame="tool")
+
+    def stream(tick: int) -> None:
+        if tick % 2:
+            return
+        s = 0.4 if (tick // 200) % 2 == 0 else -0.4  # back and forth every 2 s
+        loop.hand_input("thc", np.array([0.0, s, 0.5 * s]))
+        loop.hand_input("rhc", np.array([0.2 * s, 0.0, 0.0]))
+        loop.hand_input("rms_joint", np.array([0.005 * s]), "rms_shoulder_pitch")
+    return stream
+
+
+def random_targets(loop: SimLoop) -> Callable[[int], None]:
+    rng = np.random.default_rng(3)
+    w = loop.world
+
+    def stream(tick: int) -> None:
+        if tick % 200 == 0:  # new targets every 2 s
+            for j in w.joints:
+                loop.set_joint_target(j.name, j.lower + (j.upper - j.lower) * (0.3 + 0.4 * rng.random()))
+    return stream
+
+
+def run(name: str, setup: Callable[[SimLoop], Callable[[int], None]], seconds: float) -> None:
+    loop = SimLoop()
+    monitor, rules = loop.clearance, loop.avoidance
+    update_s: list[float] = []
+    govern_s: list[float] = []
+    report_s: list[float] = []
+    period_govern = [0.0]
+    update, govern, report = monitor.update, rules.govern, rules.report
+
+    def timed_update(*args: object) -> None:
+        t = time.perf_counter()
+        update(*args)  # type: ignore[arg-type]
+        update_s.append(time.perf_counter() - t)
+        if period_govern[0]:
+            govern_s.append(period_govern[0])
+        period_govern[0] = 0.0
+
+    def timed_govern(*args: object) -> np.ndarray:
+        t = time.perf_counter()
+        out = govern(*args)  # type: ignore[arg-type]
+        period_govern[0] += time.perf_counter() - t
+        return out
+
+    def timed_report(*args: object) -> object:
+        t = time.perf_counter()
+        out = report(*args)  # type: ignore[arg-type]
+        report_s.append(time.perf_counter() - t)
+        return out
+
+    monitor.update = timed_update  # type: ignore[method-assign]
+    rules.govern = timed_govern  # type: ignore[method-assign]
+    rules.report = timed_report  # type: ignore[method-assign]
+    stream = setup(loop)
+    every_state = round(1.0 / (60.0 * TICK_S)) or 1
+    for tick in range(round(seconds / TICK_S)):
+        stream(tick)
+        loop.tick(TICK_S)
+        if tick % every_state == 0:
+            loop.capture()
+    # The exact answer without the broad phase or the coherence, at the last pose, for scale.
+    names, ga, gb, _ = monitor._pairs
+    fromto = np.zeros(6)
+    t = time.perf_counter()
+    for a, b in zip(ga.tolist(), gb.tolist(), strict=True):
+        mujoco.mj_geomDistance(loop.world.model, loop.world.data, a, b, monitor.range_m, fromto)
+    brute = time.perf_counter() - t
+    up, gv, rp = (np.array(x) * 1e6 for x in (update_s, govern_s or [0.0], report_s))
+    print(f"{name}: {len(update_s)} measurements in {seconds:.0f} sim s, {monitor.full_updates} with the broad phase; "
+          f"{len(names)} pairs of parts, {len(ga)} geom pairs; closest now "
+          f"{monitor.approaches[0].distance_m if monitor.approaches else monitor.range_m:.3f} m; "
+          f"{REPORTED_PAIRS} reported")
+    for label, v in (("measure (update)", up), ("rules per period", gv), ("report (60 Hz)", rp)):
+        print(f"  {label:<18} median {np.median(v):7.1f} us  p95 {np.percentile(v, 95):7.1f} us")
+    per_period = np.median(up) + np.median(gv)
+    print(f"  measure + rules: {per_period:.1f} us a period = {per_period * 1e-6 / 0.025:.4f} of 25 ms, "
+          f"{per_period * 1e-6 / 0.08:.4f} of 80 ms (goal: under 0.1 of 25 ms)")
+    print(f"  every geom pair exactly, no broad phase: {brute * 1e6:.0f} us "
+          f"({brute * 1e6 / max(np.median(up), 1e-9):.1f}x the measurement)")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--poses", type=int, default=400, help="poses sampled every 25 ms of sim time")
+    parser.add_argument("--seconds", type=float, default=10.0, help="sim seconds per scenario")
     args = parser.parse_args()
-    loop = SimLoop()
-    w = loop.world
-    rng = np.random.default_rng(3)
-    monitor = ClearanceMonitor(w)
-    update_s, brute_s, narrow = [], [], []
-    names, ga, gb, _ = monitor._pairs
-    fromto = np.zeros(6)
-    for k in range(args.poses):
-        if k % 80 == 0:  # a new random target for every joint every 2 s
-            for j in w.joints:
-                loop.set_joint_target(j.name, j.lower + (j.upper - j.lower) * (0.3 + 0.4 * rng.random()))
-        loop.tick(0.025)
-        t = time.perf_counter()
-        monitor.update(w.data, loop.grasping.held)
-        update_s.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        for a, b in zip(ga.tolist(), gb.tolist(), strict=True):
-            mujoco.mj_geomDistance(w.model, w.data, a, b, monitor.range_m, fromto)
-        brute_s.append(time.perf_counter() - t)
-        narrow.append(min((x.distance_m for x in monitor.approaches), default=monitor.range_m))
-    up, br = np.array(update_s) * 1e6, np.array(brute_s) * 1e6
-    print(f"ClearanceMonitor over {args.poses} poses: {len(names)} pairs of parts, {len(ga)} geom pairs; "
-          f"closest approach {min(narrow):.3f}-{max(narrow):.3f} m")
-    print(f"update        median {np.median(up):7.1f} us  p95 {np.percentile(up, 95):7.1f} us  max {up.max():7.1f} us")
-    print(f"every pair    median {np.median(br):7.1f} us  (the exact answer without the broad phase; "
-          f"{np.median(br) / np.median(up):.1f}x the update)")
-    for period in (0.025, 0.08):
-        print(f"share of the {period * 1000:.0f} ms period: median {np.median(up) * 1e-6 / period:.4f}, "
-              f"p95 {np.percentile(up, 95) * 1e-6 / period:.4f}")
-    print("goal (issue 16): under 0.1 of the 25 ms period")
+    run("cartesian", cartesian, args.seconds)
+    run("random", random_targets, args.seconds)
 
 
 if __name__ == "__main__":
