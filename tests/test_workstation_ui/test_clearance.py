@@ -81,6 +81,7 @@ def test_the_readout_names_each_arms_closest_pair_with_its_level_and_what_the_ru
     }
     readout = model.clearance.readout()
     assert readout.live and not readout.inhibit
+    assert [r.arm for r in readout.rows] == ["fts_left", "rms", "fts", "fts_right"], "warning, caution, clear"
     page = readout_html(readout)
     assert 'data-arm="fts_left" data-level="warning"' in page and "FTS L 0.06 m HAND-RECEPTACLE · STOPPED" in page
 

@@ -30,21 +30,22 @@ _ROW_STYLE = {
     "caution": "color:#1a1200;background:#ffb000;border-color:#ffb000",
     "warning": "color:#fff;background:#d01010;border-color:#d01010",
 }
-_CELL = "font:bold 11px/14px 'Liberation Mono',monospace;padding:3px 6px;border:2px solid;border-radius:3px"
+_CELL = "font:bold 11px/14px 'Liberation Mono',monospace;padding:1px 6px;border:2px solid;border-radius:3px"
 
 
 def readout_html(readout: Readout) -> str:
-    """The readout as the page shows it: one row per arm, coloured by level, then CLEARANCE INHIBIT if on."""
+    """The readout as the page shows it: CLEARANCE INHIBIT if on, then one row per arm, coloured by level."""
     rows = []
+    if readout.inhibit:
+        # First, above the rows: the panel below the picture scrolls, and this is what must not scroll away.
+        rows.append(f'<div class="fts-clearance-inhibit" style="{_CELL};{_ROW_STYLE["caution"]}">'
+                    f'CLEARANCE INHIBIT</div>')
     for r in readout.rows:
         motion = f" · {html.escape(r.motion)}" if r.motion else ""
         rows.append(f'<div class="fts-clearance-row" data-arm="{html.escape(r.arm)}" data-level="{r.level}" '
                     f'style="{_CELL};{_ROW_STYLE[r.level]}">{html.escape(r.text)}{motion}</div>')
-    if readout.inhibit:
-        rows.append(f'<div class="fts-clearance-inhibit" style="{_CELL};{_ROW_STYLE["caution"]}">'
-                    f'CLEARANCE INHIBIT</div>')
     return (f'<div class="fts-clearance" data-live="{int(readout.live)}" data-inhibit="{int(readout.inhibit)}" '
-            f'style="display:grid;grid-template-columns:1fr;gap:3px">'
+            f'style="display:grid;grid-template-columns:1fr;gap:2px">'
             f'<div style="font:bold 10px monospace;color:#888">CLEARANCE</div>'
             f'{"".join(rows)}</div>')
 

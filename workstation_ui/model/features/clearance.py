@@ -232,6 +232,9 @@ class Clearance(Feature):
             if distance is None and closest is not None:
                 distance = closest.distance_m
             rows.append(_row(arm, label, distance, closest, data, inhibit))
+        # Warnings, then cautions, then the rest, each in the fixed arm order: the readout sits in a panel that
+        # scrolls, and the arm in trouble must be on top. Rows move only when a level changes.
+        rows.sort(key=lambda r: -LEVELS.index(r.level))
         return Readout(tuple(rows), inhibit, True)
 
     def lines(self) -> tuple[ClearanceLine, ...]:
