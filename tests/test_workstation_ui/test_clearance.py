@@ -179,11 +179,13 @@ def test_a_region_that_cannot_be_drawn_is_refused_by_name_and_field_and_the_othe
     model.apply_info(info(region("pod", "keep_out", "box", (0.5, 1.0)),
                           region("ball", "keep_out", "sphere", (-1.0,)),
                           region("spin", "caution_region", "sphere", (1.0,), quat=(0.0, 0.0, 0.0, 0.0)),
-                          region("ok", "caution_region", "sphere", (1.0,))))
-    assert [r.name for r in model.clearance.regions] == ["ok"]
+                          region("ok", "caution_region", "sphere", (1.0,)),
+                          region("ok", "keep_out", "sphere", (2.0,))))
+    assert [(r.name, r.kind) for r in model.clearance.regions] == [("ok", "caution_region")]
     notes = [e.text for e in model.log]
     assert any("region 'pod': size of a box is 3 positive number(s), got [0.5, 1.0]" in n for n in notes)
     assert any("region 'ball': size" in n for n in notes) and any("region 'spin': quat" in n for n in notes)
+    assert any("region 'ok': name used twice" in n for n in notes)
 
 
 # --- caution and warning ----------------------------------------------------------------------------------------

@@ -117,7 +117,7 @@ class ClearanceView:
         self.regions = {r.name: self._add_region(r) for r in model.regions}
 
     def _add_region(self, r: RegionShape) -> viser.SceneNodeHandle:
-        name = f"{self._root}/regions/{r.name}"
+        name = f"{self._root}/regions/{r.name.replace('/', '_')}"  # a / would make a child of another node
         common = {"color": r.color, "opacity": r.opacity, "position": r.position, "wxyz": r.wxyz,
                   "cast_shadow": False, "receive_shadow": False, "side": "double"}
         scene = self._server.scene

@@ -175,11 +175,16 @@ class Clearance(Feature):
     def on_info(self, info: msg.Info) -> None:
         shapes: list[RegionShape] = []
         rejected: list[str] = []
+        names: set[str] = set()
         for region in info.regions:
+            if region.name in names:
+                rejected.append(f"region {region.name!r}: name used twice (the first is drawn)")
+                continue
             try:
                 shapes.append(region_shape(region))
             except ValueError as exc:
                 rejected.append(str(exc))
+            names.add(region.name)
         if tuple(shapes) != self.regions:
             self.regions = tuple(shapes)
             self.region_serial += 1
