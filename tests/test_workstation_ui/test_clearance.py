@@ -113,13 +113,17 @@ def test_stale_telemetry_clears_the_lines_and_the_numbers(model: StationModel, c
 
 
 def test_beyond_the_range_no_pair_is_named_and_an_unreported_pair_is_not_guessed(model: StationModel) -> None:
-    far = clearance(BOOMS_BAY, min_m={"rms": 1.4213, "fts": 3.0, "fts_left": 0.9}, scale={})
+    far = clearance(BOOMS_BAY, min_m={"rms": 1.4213, "fts": 3.0, "fts_left": 0.9, "fts_right": 0.1},
+                    scale={"fts_right": 0.5})
     model.apply_state(state(1, far))
     r = rows(model)
     assert r["fts"] == ("FTS >3.0 m", "clear", "")
-    # fts_left's own closest pair is not among those reported: its distance, without another arm's pair.
+    # fts_left's own closest pair is not among those reported: its distance, without another arm's pair; its
+    # level from what the rules do to it.
     assert r["fts_left"] == ("FTS L 0.90 m", "clear", "")
-    assert r["fts_right"] == ("FTS R --", "clear", "")
+    assert r["fts_right"] == ("FTS R 0.10 m", "caution", "SLOW 50%")
+    model.apply_state(state(2, clearance(BOOMS_BAY, min_m={"rms": 1.42}, scale={})))  # min_m rounded
+    assert rows(model)["rms"][0] == "RMS 1.42 m BOOMS-BAY"
 
 
 def test_inhibit_shows_from_the_clearance_state_or_the_echoed_discrete(model: StationModel) -> None:
@@ -266,7 +270,7 @@ def test_the_view_reuses_its_nodes_and_draws_what_the_model_says(server: viser.V
     assert [h.visible for h in view.lines] == [True] + [False] * (MAX_LINES - 1)
     np.testing.assert_allclose(view.lines[0].points[0, 0], (1.0, 2.0, 2.81), atol=1e-6)
 
-    model.apply_state(state(30, clearance(HAND_RECEPTACLE)))
+    model.apply_state(state(30, clearance(HAND_RECEPTACLE, scale={})))
     view.refresh(text=False)  # between text refreshes, a level change still shows at once
     assert 'data-arm="rms" data-level="clear"' in view.readout.content
 

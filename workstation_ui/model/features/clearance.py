@@ -48,8 +48,9 @@ REGION_OPACITY = {"keep_out": 0.25, "caution_region": 0.18}
 """Translucent enough to see the arm inside a region and the structure behind it."""
 POINT_QUANTUM_M = 1e-3
 """Line ends are rounded to this, so an arm at rest (or one ringing by less) sends the page nothing new."""
-PAIR_MATCH_M = 1e-6
-"""A reported pair names an arm's minimum when it is this close to it (the same measurement)."""
+PAIR_MATCH_M = 0.005
+"""A reported pair names an arm's minimum when it is this close to it: the same measurement whatever rounding
+either went through, and at the readout's centimetres a pair within half of one names it well enough."""
 REGION_SIZES = {"box": 3, "sphere": 1, "capsule": 2}
 """``Region.size``: half extents x, y, z; radius; radius and half length along z."""
 
@@ -265,7 +266,10 @@ def _row(arm: str, label: str, distance: float | None, closest: msg.ClearancePai
         # min_m is capped at range_m: nothing is nearer than the range, and no pair need be named.
         return ReadoutRow(arm, label, f"{label} >{data.range_m:.1f} m", "clear", distance, None, motion)
     if closest is None or closest.distance_m > distance + PAIR_MATCH_M:
-        # The arm's own closest pair is not among the (at most four) reported: the distance without a name.
-        return ReadoutRow(arm, label, f"{label} {distance:.2f} m", "clear", distance, None, motion)
+        # The arm's own closest pair is not among the (at most four) reported: the distance without a name, and
+        # the level its scale implies (slowed: inside a caution distance; stopped: at a stop distance).
+        level = "clear" if inhibit or not math.isfinite(scale) or scale >= 1.0 else \
+            "warning" if scale <= 0.0 else "caution"
+        return ReadoutRow(arm, label, f"{label} {distance:.2f} m", level, distance, None, motion)
     pair = pair_label(closest, arm)
     return ReadoutRow(arm, label, f"{label} {distance:.2f} m {pair}", closest.level, distance, pair, motion)
