@@ -83,11 +83,11 @@ class ClearanceView:
         when a level or the inhibit changed (at once: a colour change is what the operator must not miss)."""
         self._refresh_regions()
         lines = self._model.lines()[:MAX_LINES]
-        for i in range(MAX_LINES):
-            line = lines[i] if i < len(lines) else None
-            if line != self.shown[i]:
+        shown = tuple(lines[i] if i < len(lines) else None for i in range(MAX_LINES))
+        for i, (line, was) in enumerate(zip(shown, self.shown, strict=True)):
+            if line != was:
                 self._place(i, line)
-        self.shown = tuple(lines[i] if i < len(lines) else None for i in range(MAX_LINES))
+        self.shown = shown
         readout = self._model.readout()
         levels = _levels(readout)
         if text or levels != self._levels:
@@ -133,4 +133,4 @@ class ClearanceView:
 
 
 def _levels(readout: Readout) -> tuple[object, ...]:
-    return (readout.inhibit, readout.live, *(r.level for r in readout.rows))
+    return (readout.inhibit, readout.live, *((r.arm, r.level) for r in readout.rows))
