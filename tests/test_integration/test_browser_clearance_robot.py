@@ -1,6 +1,6 @@
-"""Headless chromium on the embedded workstation: the clearance readout shows what the real robot side measures
-(issue 16 item 6). Apart from test_browser_clearance.py, whose page is on a station fed by the test: one
-playwright per module."""
+"""Headless chromium on the embedded workstation: the clearance readout shows what the real robot side measures,
+and the RMS driven from the page at a keep-out region lights PROXIMITY (issue 16 item 6). Apart from
+test_browser_clearance.py, whose page is on a station fed by the test: one playwright per module."""
 
 from __future__ import annotations
 
@@ -28,3 +28,46 @@ def test_the_embedded_workstation_shows_the_robot_sides_own_clearance(workstatio
     for row in probe.clearance.readout().rows:
         expect(page.locator(f'.fts-clearance-row[data-arm="{row.arm}"]')).to_contain_text(row.text, timeout=30000)
     page.screenshot(path=str(artifacts / "clearance_readout_robot.png"))
+
+
+def face(page, row: int, col: int):  # noqa: ANN001, ANN201 - playwright types
+    return page.locator(f'.fts-pdp-face[data-row="{row}"][data-col="{col}"]')
+
+
+def wait_state(page, row: int, col: int, state: str) -> None:  # noqa: ANN001
+    page.wait_for_function(f"document.querySelector('.fts-pdp-face[data-row=\"{row}\"][data-col=\"{col}\"]')"
+                           f".dataset.state === '{state}'", timeout=30000)
+
+
+def test_the_rms_driven_at_a_keep_out_region_from_the_page_lights_proximity(workstation, page, artifacts) -> None:
+    """The RMS's shoulder pitch driven up from the RMS JNT page carries the FTS body toward the overhead keep-out
+    box (robots/orbiter_payload_bay/regions.toml; tests/test_server/test_avoidance.py drives the same): the rules
+    slow it from 5 ft, and the page shows PROXIMITY and the FTS row in caution naming the region."""
+    from playwright.sync_api import expect
+
+    _, client = workstation
+    if client.wait_for_state().clearance is None:
+        pytest.skip("the robot side does not fill State.clearance yet (issue 16 items 1-2)")
+    face(page, 0, 4).click()  # MAIN: RMS JNT
+    page.get_by_text("page RMS JNT").first.wait_for(timeout=30000)
+    face(page, 3, 0).click()  # SINGLE JOINT
+    client.wait_until(lambda s: s.mode["rms"] == "single_joint", timeout=30.0)
+    face(page, 0, 1).click()  # SHLDR PITCH
+    wait_state(page, 0, 1, "latched")
+    wait_state(page, 2, 2, "unlit")
+    face(page, 2, 2).click()  # DRIVE +
+    try:
+        state = client.wait_until(lambda s: any(a.id == "proximity/fts_body/overhead_stay_out" for a in s.cw),
+                                  timeout=90.0)
+        assert state.clearance is not None and state.clearance.scale["rms"] < 1.0
+        page.wait_for_function("document.querySelector('.fts-cw[data-id=\"proximity\"]').dataset.state === 'alarm'",
+                               timeout=30000)
+        fts = page.locator('.fts-clearance-row[data-arm="fts"]')
+        expect(fts).to_contain_text("BODY-OVERHEAD STAY OUT", timeout=30000)
+        assert fts.get_attribute("data-level") in ("caution", "warning")
+        expect(page.locator('.fts-clearance-row[data-arm="rms"]')).to_contain_text("SLOW", timeout=30000)
+        page.screenshot(path=str(artifacts / "clearance_proximity_robot.png"))
+    finally:
+        face(page, 2, 1).click()  # STOP
+        face(page, 3, 3).click()  # RMS HOLD
+        face(page, 3, 4).click()  # MAIN
