@@ -300,6 +300,9 @@ class Predictor:
             previous = self._previous_state
             events = list(self._events)
         if state is not None:
+            # The clearance rules slow the model's arms as the robot's (its world has the same structure and
+            # regions), CLEARANCE INHIBIT as the robot last reported it.
+            self.loop.set_clearance_inhibit(state.clearance is not None and state.clearance.inhibit)
             if state.link is not None:
                 self.delay_up, self.delay_down = state.link.delay_up_s, state.link.delay_down_s
                 if not self._link_known:
@@ -360,9 +363,6 @@ class Predictor:
         lp.forget_inputs()
         lp.estop = state.estop
         self.discretes = dict(state.discretes)
-        # The clearance rules slow the model's arms as the robot's (its world has the same structure and regions);
-        # CLEARANCE INHIBIT as the robot has it.
-        lp.set_clearance_inhibit(state.clearance is not None and state.clearance.inhibit)
         if state.shaping is not None:
             # Another station may have chosen it: the model shapes the RMS's commands as the robot does.
             sh = state.shaping

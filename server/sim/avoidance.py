@@ -124,15 +124,6 @@ def _positive(where: str, key: str, value: object) -> float:
 
 
 @dataclass
-class _Verdict:
-    """What the rules did to one pair this period (for the state and the annunciators)."""
-
-    rule: Rule
-    level: str  # clear | caution | warning
-    scale: float
-
-
-@dataclass
 class ClearanceGovernor:
     """Applies the rules (module docstring) to the joint rates of each governed arm; the loop owns one.
 
@@ -161,7 +152,6 @@ class ClearanceGovernor:
         self._rule_cache: dict[tuple[str, str, str], Rule | None] = {}
         self._pair_rules: dict[tuple[str, str], list[Rule]] = {}
         self._reach = {g: max((r.caution_m for r in rr.rules), default=0.0) for g, rr in self.rules.items()}
-        self._verdicts: dict[tuple[str, str], _Verdict] = {}
         self._acted: dict[tuple[str, str], tuple[str, float]] = {}  # (part, object) -> (level, sim time) last acted
         self._widest = max(self._reach.values(), default=0.0)
         self._governed: set[str] = set()  # groups govern() saw this period

@@ -20,7 +20,7 @@ below the closest distance found so far for that pair of parts, so a handful of 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -68,16 +68,23 @@ RANGE_M = 2.0
 1.52 m)."""
 REPORTED_PAIRS = 4
 """How many of the closest pairs ``fts/state.clearance`` carries."""
+TOLERANCE_M = 0.001
+RELATIVE_TOLERANCE = 0.02
+"""A pair of parts whose two sides have together moved less than ``max(TOLERANCE_M, RELATIVE_TOLERANCE * d)`` since
+its last exact answer ``d`` keeps that answer: the distance is then within 1 mm, or 2 % of itself, of the truth:
+far inside every rule's margin (1.2 cm at the RMS's 2 ft; CA-06 asks that all margins together stay within the
+arm's stopping distance, 100 mm for HERA). Most parts move slowly most of the time (the RMS carrying the FTS), and
+far pairs matter least, so most pairs are not queried again every period."""
 MOTION_SLACK_M = 0.02
 """How far any point of any geom may move before the broad phase runs again (temporal coherence, see
 :meth:`ClearanceMonitor.update`)."""
 
 
-@dataclass(frozen=True)
-class Approach:
+class Approach(NamedTuple):
     """The closest approach of two parts (or a part and a class of structure): their names, ``object`` (the body,
     part or region the closest point of ``part_b`` lies on), the distance (m; negative when they interpenetrate),
-    the nearest point on each (world frame) and the geoms they lie on."""
+    the nearest point on each (world frame) and the geoms they lie on. A named tuple: a few dozen are made a period,
+    and a frozen dataclass costs several times as much to make."""
 
     part_a: str
     part_b: str
@@ -145,6 +152,7 @@ class ClearanceMonitor:
         # distance plus how far the two parts had moved since the broad phase when it was taken (see update).
         self._candidates: list[tuple[int, list[list[float]]]] | None = None
         self._drift: list[float] = []  # per pair of parts: how far its two sides have moved since the broad phase
+        self._stale: list[float] = []  # per pair of parts: how far they have moved since its last exact answer
         self._moved_total = np.zeros(len(collision))  # per geom, since the broad phase (a sum of bounds)
         self._xpos1 = np.zeros((len(collision), 3))  # at the last update
         self._xmat1 = np.zeros((len(collision), 9))
@@ -214,7 +222,8 @@ class ClearanceMonitor:
         than the slack since (its centre's displacement plus its bounding radius times its rotation's change, summed
         over the updates), no other geom pair can have become the closest (each distance changes by at most twice
         the slack, the best by as much), so the update runs only exact queries of those candidates, and of those
-        only the ones whose last known bound, less the motion since, is under the best found."""
+        only the ones whose last known bound, less the motion since, is under the best found; and none for a pair of
+        parts that has moved less than :data:`TOLERANCE_M` since its last answer."""
         held = dict(held or {})
         if held != self._held:
             self._held = held
@@ -225,18 +234,20 @@ class ClearanceMonitor:
         xpos = data.geom_xpos[geoms]
         xmat = data.geom_xmat[geoms]
         names = self._pairs[0]
-        since_last: np.ndarray | None = None
+        since_last: list[float] | None = None
         if self._candidates is not None:
             per_geom = _moved(xpos, xmat, self._xpos1, self._xmat1, self._rbound)
             self._moved_total += per_geom
             if float(self._moved_total.max()) > MOTION_SLACK_M:
                 self._candidates = None
             else:
-                since_last = np.zeros(self._n_entities)
-                np.maximum.at(since_last, self._owner, per_geom)
+                moved = np.zeros(self._n_entities)
+                np.maximum.at(moved, self._owner, per_geom)
+                since_last = moved.tolist()  # Python floats: read a few dozen times below
         if self._candidates is None:
             self._candidates = self._broad_phase(data, xpos, xmat)
             self._drift = [0.0] * len(names)
+            self._stale = [0.0] * len(names)
             self._moved_total[:] = 0.0
             self.full_updates += 1
         self._xpos1[:] = xpos
@@ -246,7 +257,7 @@ class ClearanceMonitor:
         found: list[Approach | None] = [None] * len(names)
         entities = self._group_entities
         object_of = self._object_of
-        drift = self._drift
+        drift, stale = self._drift, self._stale
         for g, pairs in self._candidates:
             limit = self.range_m
             if since_last is not None:
@@ -254,14 +265,16 @@ class ClearanceMonitor:
                 # parts neither of which moved keeps its answer, and a moved one's best is no more than the last
                 # best plus that.
                 ea, eb = entities[g]
-                shift = float(since_last[ea] + since_last[eb])
+                shift = since_last[ea] + since_last[eb]
+                drift[g] += shift
+                stale[g] += shift
                 last = self._found[g]
-                if shift < 1e-7:
+                if stale[g] < (TOLERANCE_M if last is None else max(TOLERANCE_M, RELATIVE_TOLERANCE * last.distance_m)):
                     found[g] = last
                     continue
-                drift[g] += shift
                 if last is not None:
-                    limit = min(limit, last.distance_m + shift + 1e-9)
+                    limit = min(limit, last.distance_m + stale[g] + 1e-9)
+                stale[g] = 0.0
             # A geom pair's key less the drift is a lower bound of its distance now: its box bound at the broad
             # phase, or its exact distance when last queried, each less the motion since. Keys are sorted, so the
             # first bound at or over the best ends the search; most pairs are never queried twice.

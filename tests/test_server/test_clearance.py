@@ -7,7 +7,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from server.sim.clearance import PART_PAIRS, PARTS, PAYLOADS, STRUCTURE_CLASSES, ClearanceMonitor
+from server.sim.clearance import (
+    PART_PAIRS,
+    PARTS,
+    PAYLOADS,
+    RELATIVE_TOLERANCE,
+    STRUCTURE_CLASSES,
+    TOLERANCE_M,
+    ClearanceMonitor,
+)
 from server.sim.world import World
 
 
@@ -119,7 +127,11 @@ def test_the_coherent_updates_give_the_exact_answer_while_the_arms_move() -> Non
         monitor.update(w.data)
         found = {(x.part_a, x.part_b): x.distance_m for x in monitor.approaches}
         expected = _brute(monitor, w.data)
-        assert found.keys() == expected.keys(), k
+        # A pair within range by less than the tolerance may be reported either way.
+        edge = {p for p, d in expected.items() if d > (1.0 - RELATIVE_TOLERANCE) * monitor.range_m - TOLERANCE_M}
+        assert found.keys() - edge == expected.keys() - edge, k
         for pair, d in expected.items():
-            assert found[pair] == pytest.approx(d, abs=1e-9), (k, pair)
+            if pair in found:
+                tolerance = max(TOLERANCE_M, RELATIVE_TOLERANCE * found[pair])
+                assert found[pair] == pytest.approx(d, abs=tolerance + 1e-9), (k, pair)
     assert monitor.full_updates < 240, "the broad phase did not run every time"

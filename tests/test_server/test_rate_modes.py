@@ -203,6 +203,9 @@ def test_loaded_limits_are_below_unloaded_and_enforced(loop: SimLoop) -> None:
 
 
 def test_a_straight_elbow_gives_no_runaway_rates_and_the_arm_backs_out(loop: SimLoop) -> None:
+    # Straight out carries the FTS toward structure: the clearance rules would slow it short of the singularity this
+    # is about.
+    loop.set_clearance_inhibit(True)
     loop.set_mode("rms", "orbiter_unloaded")
     d, m = loop.world.data, loop.world.model
     shoulder = d.xpos[m.body("rms_shoulder_yaw_link").id].copy()

@@ -30,6 +30,9 @@ def _step(world: World, shaper: str) -> tuple[SimLoop, np.ndarray, list[bool], f
     each tick, and when the shaped command ended (s)."""
     world.reset()
     loop = SimLoop(world)
+    # The step carries the FTS inside 5 ft of structure, where the clearance rules would slow it (and so shape it
+    # themselves): this is about the booms' ringing under the step as commanded.
+    loop.set_clearance_inhibit(True)
     if shaper != "off":
         loop.set_shaping(shaper=shaper, auto=True)
     loop.set_mode("rms", "single_joint")

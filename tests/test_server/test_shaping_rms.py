@@ -73,6 +73,8 @@ def test_a_shaped_cartesian_move_ends_where_the_unshaped_one_does(world, option:
     def run(shaper: str) -> tuple[np.ndarray, float]:
         world.reset()
         loop = SimLoop(world)
+        # Both moves as commanded: the clearance rules would slow them differently near structure.
+        loop.set_clearance_inhibit(True)
         loop.set_shaping(shaper=shaper, freq_hz=0.57, option=option)
         loop.set_mode("rms", "orbiter_unloaded")
         site = loop.world.model.site("rms_end_effector").id

@@ -386,10 +386,15 @@ def test_a_shaped_rms_step_is_predicted_as_the_robot_will_fly_it(world, shaper: 
     phantom still leads the delayed arm: a single-joint rate step at 1.5 s each way, shaped or not, predicted at
     robot time T where the robot's joint is when it gets to T."""
     h = Harness(world, d_up=1.5, d_down=1.5)
+    # The step raises the arm toward the overhead keep-out box, inside 5 ft of it, where the clearance rules would
+    # slow it (tests/test_server/test_avoidance.py); this is about shaping: CLEARANCE INHIBIT, which the predictor
+    # takes from telemetry.
+    h.robot.set_clearance_inhibit(True)
     if shaper != "off":
         h.command("shaping", {"shaper": shaper, "freq_hz": 0.3})
     h.command("mode", {"arm": "rms", "mode": "single_joint"})
     h.run(2.0)  # the first telemetry is in: the predictor runs from it
+    assert h.pred.loop.avoidance.inhibited
     joint = "rms_shoulder_pitch"
     i = idx(h, joint)
     start = h.robot.world.q()[i]
