@@ -1,6 +1,7 @@
 """Composition root of one workstation: viser server, bus subscriptions, model, views, and four self-paced
 threads (:class:`server.threads.Periodic`): ``station-<id>-refresh``, ``-inputs``, ``-predictor`` and
-``-overlay``; a fifth, the procedure review's, starts with the first REVIEW."""
+``-overlay``; a fifth, the procedure review's, starts with the first REVIEW, and a sixth, the fly-to preview's,
+with the first PREVIEW."""
 
 from __future__ import annotations
 
@@ -110,8 +111,11 @@ class Station:
         self.predictor = Predictor()
         # The graphical review of procedures (seed WH: "graphics generated review of task sequences").
         self.review = ProcedureReview(station=s.station_id, speed=s.review_speed)
+        # The fly-to's PREVIEW (issue 16 item 5): the same machinery on its own thread and model, so previewing a
+        # fly-to neither cancels nor invalidates a procedure's review.
+        self.preview = ProcedureReview(station=s.station_id, speed=s.review_speed, name="preview")
         self.model = StationModel(s.station_id, ObservedSink(BusCommandSink(bus, self.keys), self._on_sent),
-                                  reviewer=self.review)
+                                  reviewer=self.review, previewer=self.preview)
         self.predict_cost = CostMeter()
         self._procedure_key: tuple[Any, ...] | None = None
         self._lock = threading.Lock()
@@ -171,7 +175,7 @@ class Station:
         # The phantom (seed MS-07): the predicted robots, translucent, beside the delayed ones; the review's
         # in green; the predicted arm over the primary monitor's video.
         self.phantoms = Phantoms(server, model, self.predictor, self.predict_cost, self.review,
-                                 self.settings.video_overlay)
+                                 self.settings.video_overlay, preview=self.preview)
         self.phantom = self.phantoms.phantom
         self.review_phantom = self.phantoms.review_phantom
         self.hand_controller = HandControllerView(server, model.arms)
@@ -237,6 +241,7 @@ class Station:
             loop.stop_event.set()  # all at once, then join each
         self.phantoms.close()
         self.review.close()
+        self.preview.close()
         for loop in self.loops:
             loop.stop()
         with self._lock:
@@ -325,6 +330,7 @@ class Station:
         self._serve_presses()
         model.poll()
         model.procedures.apply_review(self.review.status())
+        model.rms.apply_preview(self.preview.status())
         with self._lock:
             latest, self._latest = self._latest, None
             frames = dict(self._frames)

@@ -27,20 +27,23 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from procedures.model import Procedure, load_library
+from procedures.model import EMove, Procedure, Step, load_library
 from procedures.runner import Runner
 from procedures.service import bus_sender
+from procedures.verbs import VERBS, clearance_reason
 from server.bridge.local import LocalRobot
 from server.protocol import messages as msg
+from server.protocol.vocabulary import FLY_TO_MODE
 from server.sim import SimLoop
 from server.sim.exceptions import SimError
 from server.sim.grasp import OBJECTS
@@ -69,6 +72,9 @@ BATCH_S = 0.2
 SEEDED_MODES = ("hold", "auto", "auto_sequence", "stow")
 """Modes a review starts an arm in as telemetry reports it; an arm in a manual mode (teleop, Cartesian, the RMS
 hand-controller and joint-drive modes) has no operator in the review and is reviewed from hold."""
+
+FLY_TO_PREVIEW = "fly_to_preview"
+"""The name the fly-to preview's procedure and its status carry."""
 
 Pose = tuple[float, float, float, float, float, float, float]
 
@@ -125,6 +131,32 @@ def seed_loop(loop: SimLoop, state: msg.State) -> list[str]:
     return notes
 
 
+def fly_to_procedure(position: Sequence[float], wxyz: Sequence[float], rms_mode: str | None) -> Procedure:
+    """The fly-to as a procedure of one E-move: the RMS into auto sequence unless ``rms_mode`` already is, then
+    the runner's own ``fly_to`` step, so a preview plays the fly-to exactly as a procedure's review does (the
+    goal the robot side sets, its arrival or stall, a clearance rule's block).
+
+    Raises:
+        ValueError: For a position that is not 3 finite numbers or a quaternion that is not 4 finite numbers
+            of non-zero norm.
+    """
+    target = [float(v) for v in position]
+    quat = [float(v) for v in wxyz]
+    if len(target) != 3 or not all(math.isfinite(v) for v in target):
+        raise ValueError(f"fly-to preview: position must be 3 finite numbers, got {list(position)!r}")
+    if len(quat) != 4 or not all(math.isfinite(v) for v in quat) or math.hypot(*quat) < 1e-9:
+        raise ValueError(f"fly-to preview: quat must be 4 finite numbers (w, x, y, z) of non-zero norm, got "
+                         f"{list(wxyz)!r}")
+    args: dict[str, Any] = {"position": target, "quat": quat}
+    VERBS["fly_to"].validate(args, "fly-to preview")
+    steps = [] if rms_mode == FLY_TO_MODE else [
+        Step("mode", {"arm": "rms", "mode": FLY_TO_MODE}, "RMS auto sequence")]
+    steps.append(Step("fly_to", args, "Fly to the placed target"))
+    return Procedure(FLY_TO_PREVIEW, "RMS fly-to preview", "Fly the RMS to the target placed in the 3-D view "
+                     "on the station's model before flying it (FLY TO's PREVIEW)", (),
+                     (EMove("Fly to the placed target", tuple(steps)),))
+
+
 def listing_mismatch(proc: Procedure, listed: ProcedureInfo) -> str | None:
     """None if the station's copy of a procedure has the steps the robot side lists, else the first
     difference."""
@@ -142,8 +174,11 @@ def listing_mismatch(proc: Procedure, listed: ProcedureInfo) -> str | None:
 class _Job:
     review_id: int
     name: str
-    listed: ProcedureInfo
+    listed: ProcedureInfo | None
+    """The robot side's listing the station's copy must match; None for a procedure built in code."""
     state: msg.State
+    procedure: Procedure | None = None
+    """The procedure to play when it is not one of the library's (the fly-to preview's)."""
 
 
 class _Cancelled(Exception):
@@ -163,14 +198,16 @@ class ProcedureReview:
         speed: Review time per wall second.
         max_review_s: Review time after which an unfinished review fails.
         clock: Monotonic wall clock, for the pacing.
+        name: Its thread's name, before the station id (the fly-to preview has one of its own).
     """
 
     def __init__(self, station: str = "afd", library: Mapping[str, Procedure] | None = None,
                  speed: float = REVIEW_SPEED, max_review_s: float = MAX_REVIEW_S,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, name: str = "review") -> None:
         if not speed > 0.0:
             raise ValueError(f"review speed must be positive, got {speed!r}")
         self.station = station
+        self.name = name
         self.speed = speed
         self.max_review_s = max_review_s
         self._library = dict(library) if library is not None else None
@@ -190,15 +227,33 @@ class ProcedureReview:
     # --- the model's side (any thread) ----------------------------------------------------------------
 
     def start(self, review_id: int, name: str, listed: ProcedureInfo, state: msg.State) -> None:
+        """Plays the station's copy of library procedure ``name``, once it matches the robot side's ``listed``."""
+        self._begin(_Job(review_id, name, listed, state), len(listed.steps))
+
+    def play(self, review_id: int, procedure: Procedure, state: msg.State) -> None:
+        """Plays a procedure built in code, as REVIEW plays a library one (it has no listing to match)."""
+        self._begin(_Job(review_id, procedure.name, None, state, procedure), len(procedure.steps))
+
+    def preview_fly_to(self, review_id: int, position: Sequence[float], wxyz: Sequence[float],
+                       state: msg.State) -> None:
+        """Plays the RMS's fly-to to a world target (the fly-to PREVIEW, issue 16 item 5) from the robot as
+        ``state`` shows it.
+
+        Raises:
+            ValueError: For a target that is not 3 finite numbers and a unit-able quaternion (naming which).
+        """
+        self.play(review_id, fly_to_procedure(position, wxyz, state.mode.get("rms")), state)
+
+    def _begin(self, job: _Job, steps: int) -> None:
         with self._cond:
             if self._closed:
                 return
-            self._job = _Job(review_id, name, listed, state)
-            self._wanted = review_id
-            self._status = ReviewStatus(review_id, name, "starting", steps=len(listed.steps), speed=self.speed,
+            self._job = job
+            self._wanted = job.review_id
+            self._status = ReviewStatus(job.review_id, job.name, "starting", steps=steps, speed=self.speed,
                                         message="building the station's model of the robot")
             if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name=f"review-{self.station}", daemon=True)
+                self._thread = threading.Thread(target=self._run, name=f"{self.name}-{self.station}", daemon=True)
                 self._thread.start()
             self._cond.notify_all()
 
@@ -255,6 +310,9 @@ class ProcedureReview:
             raise _Cancelled
 
     def _procedure(self, job: _Job) -> Procedure | str:
+        if job.procedure is not None:
+            return job.procedure
+        assert job.listed is not None  # a library procedure's job always carries the listing
         if self._library is None:
             self._library = load_library()
         proc = self._library.get(job.name)
@@ -301,8 +359,8 @@ class ProcedureReview:
         durations: list[float] = []
         step_started = start_t
         confirms = 0
-        closest: tuple[float, str] | None = None  # the closest approach under a rule, and where
-        broken: str | None = None  # the first rule the motion broke
+        closest: tuple[float, str, tuple[str, str]] | None = None  # the closest approach under a rule, where, the pair
+        broken: tuple[str, str] | None = None  # the first rule the motion broke, and at which step
         wall0 = self._clock()
         self._set(job, state="running", message="; ".join(notes), steps=runner.status.steps)
         while not runner.finished:
@@ -323,19 +381,21 @@ class ProcedureReview:
                     level, rule = loop.avoidance.verdict(x, loop.sim_time)
                     if rule is None:
                         continue
-                    where = (f"{x.part_a} - {x.object} at step {min(runner.status.step + 1, runner.status.steps)} "
-                             f"({runner.status.step_title})")
+                    step = f"at step {min(runner.status.step + 1, runner.status.steps)} ({runner.status.step_title})"
                     if closest is None or x.distance_m < closest[0]:
-                        closest = (x.distance_m, where)
+                        closest = (x.distance_m, f"{x.part_a} - {x.object} {step}", (x.part_a, x.object))
                     if level == "warning" and broken is None and rule.creep_m_s is None:
+                        # Warning outside the stop distance: the rule stopped the arm there, short of it by its
+                        # stopping distance; the motion still wanted to go on toward it.
                         broken = (f"{x.part_a} came {x.distance_m:.3f} m from {x.object}, inside rule {rule.name}'s "
-                                  f"{rule.stop_m:.2f} m stop distance, at step "
-                                  f"{min(runner.status.step + 1, runner.status.steps)} ({runner.status.step_title})")
+                                  f"{rule.stop_m:.2f} m stop distance" if x.distance_m < rule.stop_m else
+                                  f"rule {rule.name} stopped {x.part_a} {x.distance_m:.3f} m from {x.object} (stop "
+                                  f"distance {rule.stop_m:.2f} m and the stopping margin)", step)
                     break  # closest first: the first covered pair is the closest
                 if runner.blocked:
-                    broken = broken or (f"a clearance rule stopped step {runner.status.step + 1}: "
-                                        f"{runner.status.message}")
-                    runner.abort(f"clearance: {broken}")
+                    broken = broken or (f"blocked by a clearance rule: {clearance_reason(robot.state)}",
+                                        f"at step {runner.status.step + 1} ({runner.status.step_title})")
+                    runner.abort(f"clearance: {broken[0]}, {broken[1]}")
                     break
                 if runner.status.state == "confirm":
                     runner.confirm()  # the review passes each marked point itself; the run will wait there
@@ -357,11 +417,11 @@ class ProcedureReview:
         st = runner.status
         total = robot.t - start_t
         if closest is not None:
-            self._set(job, min_clearance_m=closest[0], min_clearance_at=closest[1])
+            self._set(job, min_clearance_m=closest[0], min_clearance_at=closest[1], min_clearance_pair=closest[2])
         if broken is not None:
             # A review that breaks a clearance rule refuses RUN with the reason (issue 16 item 5).
-            self._set(job, state="failed", message=f"review refused: {broken}", sim_s=total,
-                      durations=tuple(durations))
+            self._set(job, state="failed", message=f"review refused: {broken[0]}, {broken[1]}", refused=broken[0],
+                      sim_s=total, durations=tuple(durations))
             return
         if st.state == "done":
             message = f"review complete: {st.steps} steps, {total:.1f} s"

@@ -118,6 +118,11 @@ class ReviewStatus:
     min_clearance_m: float | None = None
     """The closest any part came to anything a clearance rule covers over the review (issue 16), and where:"""
     min_clearance_at: str = ""
+    min_clearance_pair: tuple[str, str] | None = None
+    """That approach's moving part and what it came close to (``("fts_body", "stow_slot")``)."""
+    refused: str = ""
+    """Why a clearance rule refuses what was reviewed (a stop distance broken, or the motion blocked), without
+    the step it happened at; empty while none does."""
 
     @property
     def busy(self) -> bool:

@@ -29,7 +29,7 @@ from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
-from workstation_ui.model.features.rms import RmsDrive
+from workstation_ui.model.features.rms import FlyToPreviewer, RmsDrive
 from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
 from workstation_ui.model.inputs import StreamSample
@@ -52,13 +52,15 @@ class StationModel:
         config: The panel definition (``panel.toml`` by default).
         wall_clock: Unix clock that telemetry ``wall_time`` is compared with and log entries carry.
         reviewer: Plays a procedure on the station's local model (REVIEW); None: no review, so no RUN.
+        previewer: Plays the RMS's fly-to on the station's local model (PREVIEW next to FLY TO); None: no preview.
         extra_features: More feature models, each made from the core (a panel file that uses their action
             kinds is parsed with ``REGISTRY.extended(...)`` of their classes).
     """
 
     def __init__(self, station_id: str, sink: CommandSink, clock: Callable[[], float] = time.monotonic,
                  config: PanelConfig | None = None, wall_clock: Callable[[], float] = time.time,
-                 reviewer: Reviewer | None = None, extra_features: Sequence[FeatureFactory] = ()) -> None:
+                 reviewer: Reviewer | None = None, extra_features: Sequence[FeatureFactory] = (),
+                 previewer: FlyToPreviewer | None = None) -> None:
         self.core = core = StationCore(station_id, sink, clock, wall_clock)
         self.config = config = config or load_panel_config(DEFAULT_PATH)
         self.cameras = Cameras(core, config.camera_labels, config.monitors)
@@ -66,7 +68,7 @@ class StationModel:
         self.link = LinkDisplay(core)
         self.sources = InputSources(core)
         self.arms = Arms(core, self.cameras, self.link, self.sources)
-        self.rms = RmsDrive(core, self.arms, self.link, self.sources)
+        self.rms = RmsDrive(core, self.arms, self.link, self.sources, previewer)
         self.pages = Pages(core, config.start_page, self.arms, self.rms)
         self.authority = Authority(core)
         self.procedures = Procedures(core, reviewer, config.procedure_labels)

@@ -1,4 +1,4 @@
-"""The station's control column: E-STOP, RESET, FLY TO, link, authority and hand-controller status, joint
+"""The station's control column: E-STOP, RESET, FLY TO, PREVIEW, link, authority and hand-controller status, joint
 readout and command log."""
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from workstation_ui.model.station import StationModel
 ESTOP_LABEL = "E-STOP"
 RESET_LABEL = "RESET"
 FLY_TO_LABEL = "FLY TO"
+PREVIEW_LABEL = "PREVIEW"
 
 
 class PanelView:
@@ -28,9 +29,13 @@ class PanelView:
         self.fly_to = gui.add_button(FLY_TO_LABEL, color="gray", icon=viser.Icon.SEND, disabled=True,
                                      hint="Fly the RMS end effector to the target placed in the 3-D view "
                                           "(RMS in AUTO SEQ; also FLY TO on the POS CTL page)")
+        self.preview = gui.add_button(PREVIEW_LABEL, color="gray", icon=viser.Icon.EYE, disabled=True,
+                                      hint="Play the fly-to to the placed target on the station's model first, "
+                                           "checking clearance along the whole motion (also PREVIEW on POS CTL)")
         self.estop.on_click(lambda _: model.post(model.press_estop))
         self.reset.on_click(lambda _: model.post(model.press_reset))
         self.fly_to.on_click(lambda _: model.post(model.rms.fly_to_send))
+        self.preview.on_click(lambda _: model.post(model.rms.preview_start))
         self._shown_revision = -1
 
     def refresh(self) -> None:
@@ -65,6 +70,9 @@ class PanelView:
         ready = m.rms.fly_to_ready()
         if self.fly_to.disabled == ready:
             self.fly_to.disabled = not ready
+        ready = m.rms.preview_ready()
+        if self.preview.disabled == ready:
+            self.preview.disabled = not ready
 
 
 def delay_status(model: StationModel) -> str:

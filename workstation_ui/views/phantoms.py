@@ -71,14 +71,17 @@ class Phantoms:
         predict_cost: The predictor step's cost, for HEALTH.
         review: The procedure review, whose pose the review phantom shows.
         video_overlay: Composite the phantom over the primary monitor's video (needs EGL).
+        preview: The fly-to preview, whose pose the review phantom shows instead while the placed target has one.
     """
 
     def __init__(self, server: viser.ViserServer, model: StationModel, predictor: Predictor,
-                 predict_cost: CostMeter, review: ProcedureReview, video_overlay: bool = True) -> None:
+                 predict_cost: CostMeter, review: ProcedureReview, video_overlay: bool = True,
+                 preview: ProcedureReview | None = None) -> None:
         self._model = model
         self._predictor = predictor
         self._predict_cost = predict_cost
         self._review = review
+        self._preview = preview
         self.composite_cost = CostMeter()
         self.phantom_error: str | None = None
         self.overlay_error: str | None = None if video_overlay else "off (StationSettings.video_overlay)"
@@ -87,7 +90,7 @@ class Phantoms:
         self._phantom_q: tuple[int, dict[str, float]] | None = None  # serial, joints: the predictor's snapshot
         self._phantom_drawn = -1
         self._phantom_shown = False
-        self._review_drawn = -1
+        self._review_drawn: tuple[bool, int] | None = None  # (from the preview, serial) of the pose drawn
         self._review_shown = False
         self.history_t: deque[float] = deque(maxlen=STATE_HISTORY)  # sim_time of each state taken
         self.history: deque[tuple[dict[str, float], dict[str, dict[str, float]]]] = deque(maxlen=STATE_HISTORY)
@@ -249,10 +252,13 @@ class Phantoms:
     def _refresh_review_phantom(self) -> None:
         if self.review_phantom is None:
             return
-        wanted = self._model.procedures.review_phantom_wanted()
-        pose = self._review.pose()
-        if pose is not None and pose[0] != self._review_drawn:
-            self._review_drawn = pose[0]
+        # One green phantom for both: the fly-to's preview while the placed target has one (the operator's
+        # latest question), else the selected procedure's review.
+        previewing = self._preview is not None and self._model.rms.preview_phantom_wanted()
+        wanted = previewing or self._model.procedures.review_phantom_wanted()
+        pose = self._preview.pose() if previewing and self._preview is not None else self._review.pose()
+        if pose is not None and (previewing, pose[0]) != self._review_drawn:
+            self._review_drawn = (previewing, pose[0])
             self.review_phantom.update(pose[1])  # hidden, it only keeps the values
             for obj, p in pose[2].items():
                 self.review_phantom.update_free(obj, p[:3], p[3:])
@@ -276,11 +282,17 @@ class Phantoms:
         reviewed = "none" if review is None else (
             f"{review.name} · {review.state} · {review.sim_s:.1f} s reviewed in {review.wall_s:.1f} s "
             f"({review.speed:g}x)")
-        return [("predictor", f"{p.resyncs} re-syncs · divergence {math.degrees(p.divergence):.2f} deg · step "
+        rows = [("predictor", f"{p.resyncs} re-syncs · divergence {math.degrees(p.divergence):.2f} deg · step "
                               f"{1000 * self._predict_cost.mean_s:.1f} ms mean"),
                 ("predictions refused", refusals_text(p.refused, p.last_refusal)),
                 ("phantom", phantom), ("video overlay", overlay),
                 ("procedure review", f"{reviewed} · thread busy {self._review.wall_busy_s:.1f} s in all")]
+        if self._preview is not None:
+            preview = self._model.rms.preview
+            previewed = "none" if preview is None else (
+                f"{preview.state} · {preview.sim_s:.1f} s previewed in {preview.wall_s:.1f} s ({preview.speed:g}x)")
+            rows.append(("fly-to preview", f"{previewed} · thread busy {self._preview.wall_busy_s:.1f} s in all"))
+        return rows
 
     def diagnostics(self) -> list[str]:
         lines = [f"Predictor step: {self._predict_cost.describe()}",

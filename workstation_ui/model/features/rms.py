@@ -1,25 +1,49 @@
 """The RMS joint drive (``single_joint``, ``direct_drive``, ``backup_drive``; the RMS JNT page, seed ES-03) and
-the fly-to of ``auto_sequence``: a world target the operator places and sends (POS CTL page, FLY TO)."""
+the fly-to of ``auto_sequence``: a world target the operator places and sends (POS CTL page, FLY TO), and its
+PREVIEW (issue 16 item 5): the fly-to played on the station's local model first, checking clearance along the
+whole motion (``workstation_ui/review.py``, the procedure review's machinery).
+
+The preview's rules: it stands for the target it played and the robot as it started from (moving the target
+drops it; the robot changing since makes it stale, :class:`ReviewSeed`); FLY TO is refused at the station while
+the preview of the same target plays or after it was refused by a clearance rule, and sent as always without a
+preview (the robot side's rules still protect the arm). A preview is used once: FLY TO drops it.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from concurrent.futures import Future
-from typing import ClassVar
+from typing import ClassVar, Protocol
 
 from server.protocol import messages as msg
 from server.protocol.vocabulary import FLY_TO_MODE, JOINT_DRIVE_MODES, RMS_JOINTS
 from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
 from workstation_ui.model.features.arms import Arms
+from workstation_ui.model.features.clearance import object_label
 from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.sources import InputSources
 from workstation_ui.model.hand_controllers import FlyToTarget
 from workstation_ui.model.inputs import ONSCREEN
 from workstation_ui.model.panel_types import PanelFacts
+from workstation_ui.model.procedures import ReviewSeed, ReviewStatus
 
 DRIVES = {"+": 1, "-": -1, "0": 0}
 """``drive:`` arguments and the direction each commands."""
+
+
+class FlyToPreviewer(Protocol):
+    """What the model asks of the station's fly-to preview (workstation_ui/review.py ``ProcedureReview``)."""
+
+    def preview_fly_to(self, review_id: int, position: Sequence[float], wxyz: Sequence[float],
+                       state: msg.State) -> None:
+        """Plays the fly-to to the target on a local robot side seeded from ``state``; a new one replaces any
+        still playing."""
+        ...
+
+    def cancel(self) -> None:
+        """Stops the preview that plays, if one does."""
+        ...
 
 
 class RmsDrive(Feature):
@@ -31,19 +55,26 @@ class RmsDrive(Feature):
         link: RATE LIM scales the drive rate.
         sources: Whether the screen streams ``rms_joint``; while another source drives it DRIVE is disabled.
             None: always.
+        previewer: Plays the fly-to on the station's local model (PREVIEW); None: no preview on this station.
     """
 
     ACTIONS: ClassVar[tuple[type[Action[RmsDrive]], ...]]
 
-    def __init__(self, core: StationCore, arms: Arms, link: LinkDisplay, sources: InputSources | None = None) -> None:
+    def __init__(self, core: StationCore, arms: Arms, link: LinkDisplay, sources: InputSources | None = None,
+                 previewer: FlyToPreviewer | None = None) -> None:
         self.core = core
         self._arms = arms
         self._link = link
         self._sources = sources
+        self._previewer = previewer
         self.rms_joint: str | None = None  # the RMS joint DRIVE moves
         self.rms_drive = 0  # -1, 0, +1
         self.fly_target: FlyToTarget | None = None
         self.fly_target_serial = 0  # +1 whenever the model, not the operator, moves the target
+        self.preview: ReviewStatus | None = None
+        """The latest preview of the placed target (None once the target moved or FLY TO used it)."""
+        self._preview_id = 0
+        self._preview_seed: ReviewSeed | None = None
 
     def on_state(self, last: msg.State | None, state: msg.State) -> None:
         rms = state.mode.get("rms")
@@ -55,6 +86,7 @@ class RmsDrive(Feature):
             self.rms_drive = 0
         if rms != FLY_TO_MODE:
             self.fly_target = None
+            self._drop_preview()
         elif self.fly_target is None and "rms_end_effector" in state.poses:
             # Entering auto sequence puts the target on the end effector, so the operator moves it from
             # where the arm is rather than from some stale pose.
@@ -120,9 +152,12 @@ class RmsDrive(Feature):
         if self.fly_target is None:
             return
         try:
-            self.fly_target = FlyToTarget.of(position, wxyz)
+            target = FlyToTarget.of(position, wxyz)
         except ValueError:
             return
+        if target != self.fly_target:
+            self._drop_preview()  # it previewed where the target was
+        self.fly_target = target
         self.core.bump()
 
     def fly_to_ready(self) -> bool:
@@ -130,19 +165,113 @@ class RmsDrive(Feature):
         return self.fly_target is not None and s is not None and not s.estop and s.mode.get("rms") == FLY_TO_MODE
 
     def fly_to_send(self) -> Future[msg.Reply] | None:
-        """Sends the fly-to target; None (and a log line saying why) when there is nothing to send."""
+        """Sends the fly-to target; None (and a log line saying why) when there is nothing to send, or when the
+        preview of this target still plays or was refused by a clearance rule."""
         target = self.fly_target
         if target is None or not self.fly_to_ready():
             self.core.note("FLY_TO: not sent: the RMS must be in AUTO SEQ")
             return None
+        blocked = self.fly_to_blocked()
+        if blocked is not None:
+            self.core.note(f"FLY_TO: not sent: {blocked}")
+            return None
+        self._drop_preview()  # used: it previewed this flight, from where the arm is now
         return self.core.send("fly_to", {"position": list(target.position), "quat": list(target.wxyz)})
 
     def fly_to_status(self) -> str | None:
-        """The fly-to's progress as reported, or None while no fly-to is under way or placed."""
+        """The fly-to's progress as reported, or None while no fly-to is under way or placed; then the
+        placed target's preview, if it has one."""
         reported = self.core.state.fly_to if self.core.state is not None else None
-        if reported is not None:
-            return reported.status
-        return "target placed" if self.fly_target is not None else None
+        status = reported.status if reported is not None else "target placed" if self.fly_target is not None else None
+        preview = self.preview_text()
+        if preview is None:
+            return status
+        return preview if status is None else f"{status} · {preview}"
+
+    # --- the fly-to preview ------------------------------------------------------------------------------
+
+    def preview_ready(self) -> bool:
+        return self._previewer is not None and self.fly_to_ready()
+
+    def preview_start(self) -> None:
+        """Plays the fly-to to the placed target on the station's local model from the robot as telemetry
+        shows it now (PREVIEW); a new preview replaces any still playing."""
+        state, target = self.core.state, self.fly_target
+        if self._previewer is None or state is None or target is None or not self.fly_to_ready():
+            why = ("no preview on this station" if self._previewer is None
+                   else "no telemetry yet" if state is None else "the RMS must be in AUTO SEQ with a target placed")
+            self.core.note(f"PREVIEW: not started: {why}")
+            return
+        self._preview_id += 1
+        self.preview = ReviewStatus(self._preview_id, "fly-to preview", "starting", steps=1,
+                                    message="building the station's model of the robot")
+        self._preview_seed = ReviewSeed.of(state)
+        self._previewer.preview_fly_to(self._preview_id, target.position, target.wxyz, state)
+        self.core.note("PREVIEW: playing the fly-to on the station's model", ok=True)
+
+    def apply_preview(self, status: ReviewStatus | None) -> None:
+        """Takes the preview thread's latest status; one of an older preview is ignored."""
+        if status is None or self.preview is None or status.review_id != self._preview_id or status == self.preview:
+            return
+        was_busy = self.preview.busy
+        self.preview = status
+        self.core.bump()
+        if was_busy and not status.busy:
+            text = self.preview_text()
+            self.core.note(text or "PREVIEW: ended", ok=status.state == "done")
+
+    def preview_changed(self) -> str | None:
+        """Why the finished preview no longer stands for the robot as it is now, or None."""
+        state, seed = self.core.state, self._preview_seed
+        if self.preview is None or self.preview.busy or state is None or seed is None:
+            return None
+        return seed.changed_in(state)
+
+    def preview_text(self) -> str | None:
+        """The placed target's preview as the status line shows it (``PREVIEW: closest 0.23 m FTS BODY - STOW
+        SLOT``, ``PREVIEW REFUSED: ...``), None without one."""
+        p = self.preview
+        if p is None:
+            return None
+        if p.busy:
+            return "PREVIEW: playing on the station's model"
+        if p.state == "cancelled":
+            return "PREVIEW: cancelled"
+        if p.refused:
+            text = f"PREVIEW REFUSED: {p.refused}"
+        elif p.state == "done":
+            text = ("PREVIEW: nothing a clearance rule covers came near" if p.min_clearance_m is None
+                    else f"PREVIEW: closest {p.min_clearance_m:.2f} m "
+                       f"{' - '.join(object_label(n) for n in p.min_clearance_pair or ())}")
+        else:
+            failed = p.message
+            if failed.startswith("review failed"):
+                failed = failed.partition(": ")[2] or failed  # the review's own prefix says what PREVIEW does
+            text = f"PREVIEW FAILED: {failed}"
+        changed = self.preview_changed()
+        return text if changed is None else f"{text} (stale: {changed}; PREVIEW again)"
+
+    def fly_to_blocked(self) -> str | None:
+        """Why FLY TO is refused at the station because of the placed target's preview, or None."""
+        p = self.preview
+        if p is None:
+            return None
+        if p.busy:
+            return "the PREVIEW of this target is still playing: wait for it, or move the target"
+        if p.refused and self.preview_changed() is None:
+            return f"PREVIEW REFUSED: {p.refused}"
+        return None
+
+    def preview_phantom_wanted(self) -> bool:
+        """The review phantom shows the placed target's preview once it has begun to play, until the target
+        moves or FLY TO uses it."""
+        return self.preview is not None and self.preview.state != "starting"
+
+    def _drop_preview(self) -> None:
+        if self.preview is not None and self.preview.busy and self._previewer is not None:
+            self._previewer.cancel()
+        self.preview = None
+        self._preview_seed = None
 
 
 class SelectJoint(Action[RmsDrive]):
@@ -197,4 +326,25 @@ class FlyTo(Action[RmsDrive]):
         self.feature.fly_to_send()
 
 
-RmsDrive.ACTIONS = (SelectJoint, Drive, FlyTo)
+class FlyToPreview(Action[RmsDrive]):
+    """``flyto_preview``: plays the fly-to to the placed target on the station's model (PREVIEW); latched while
+    it plays, lit once it passed (FLY TO then flies what was previewed)."""
+
+    kind, arity = "flyto_preview", 0
+
+    def enabled(self, args: tuple[str, ...]) -> bool:
+        return self.feature.preview_ready()
+
+    def state(self, args: tuple[str, ...]) -> str:
+        p = self.feature.preview
+        if p is None:
+            return "unlit"
+        if p.busy:
+            return "latched"
+        return "lit" if p.state == "done" and not p.refused and self.feature.preview_changed() is None else "unlit"
+
+    def press(self, args: tuple[str, ...]) -> None:
+        self.feature.preview_start()
+
+
+RmsDrive.ACTIONS = (SelectJoint, Drive, FlyTo, FlyToPreview)
