@@ -359,7 +359,7 @@ class ProcedureReview:
         durations: list[float] = []
         step_started = start_t
         confirms = 0
-        closest: tuple[float, str, tuple[str, str]] | None = None  # the closest approach under a rule, where, the pair
+        closest: tuple[float, str, tuple[str, str], float] | None = None  # under a rule: where, the pair, its stop
         broken: tuple[str, str] | None = None  # the first rule the motion broke, and at which step
         wall0 = self._clock()
         self._set(job, state="running", message="; ".join(notes), steps=runner.status.steps)
@@ -383,7 +383,7 @@ class ProcedureReview:
                         continue
                     step = f"at step {min(runner.status.step + 1, runner.status.steps)} ({runner.status.step_title})"
                     if closest is None or x.distance_m < closest[0]:
-                        closest = (x.distance_m, f"{x.part_a} - {x.object} {step}", (x.part_a, x.object))
+                        closest = (x.distance_m, f"{x.part_a} - {x.object} {step}", (x.part_a, x.object), rule.stop_m)
                     if level == "warning" and broken is None and rule.creep_m_s is None:
                         # Warning outside the stop distance: the rule stopped the arm there, short of it by its
                         # stopping distance; the motion still wanted to go on toward it.
@@ -417,7 +417,8 @@ class ProcedureReview:
         st = runner.status
         total = robot.t - start_t
         if closest is not None:
-            self._set(job, min_clearance_m=closest[0], min_clearance_at=closest[1], min_clearance_pair=closest[2])
+            self._set(job, min_clearance_m=closest[0], min_clearance_at=closest[1], min_clearance_pair=closest[2],
+                      min_clearance_stop_m=closest[3])
         if broken is not None:
             # A review that breaks a clearance rule refuses RUN with the reason (issue 16 item 5).
             self._set(job, state="failed", message=f"review refused: {broken[0]}, {broken[1]}", refused=broken[0],

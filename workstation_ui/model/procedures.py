@@ -119,7 +119,9 @@ class ReviewStatus:
     """The closest any part came to anything a clearance rule covers over the review (issue 16), and where:"""
     min_clearance_at: str = ""
     min_clearance_pair: tuple[str, str] | None = None
-    """That approach's moving part and what it came close to (``("fts_body", "stow_slot")``)."""
+    """That approach's moving part and what it came close to (``("fts_body", "stow_slot")``), and the stop
+    distance of the rule that covers it:"""
+    min_clearance_stop_m: float | None = None
     refused: str = ""
     """Why a clearance rule refuses what was reviewed (a stop distance broken, or the motion blocked), without
     the step it happened at; empty while none does."""

@@ -242,7 +242,8 @@ class RmsDrive(Feature):
         elif p.state == "done":
             text = ("PREVIEW: nothing a clearance rule covers came near" if p.min_clearance_m is None
                     else f"PREVIEW: closest {p.min_clearance_m:.2f} m "
-                       f"{' - '.join(object_label(n) for n in p.min_clearance_pair or ())}")
+                       f"{' - '.join(object_label(n) for n in p.min_clearance_pair or ())}"
+                       + (f" (stop {p.min_clearance_stop_m:.2f} m)" if p.min_clearance_stop_m is not None else ""))
         else:
             failed = p.message
             if failed.startswith("review failed"):
