@@ -16,6 +16,9 @@ station's process, faster than real time, and the operator watches it as the rev
 - Confirmation points are confirmed by the review itself (and counted): the run will wait at each.
 - The procedure is the station's own copy (``procedures/library``), checked step by step against the robot
   side's listing; a station whose copy differs says so instead of reviewing something else.
+- The fly-to's PREVIEW (issue 16 item 5) plays a procedure built in code on the same machinery
+  (:func:`fly_to_procedure`, :meth:`ProcedureReview.preview_fly_to`): the runner's own ``fly_to`` step, with
+  clearance checked along the whole motion as for any review.
 - Cost: one review at a time, on one thread; paced at ``speed`` x real time and never faster, so it takes a
   bounded share of a core (measured at 6x: busy 15.6 s of the ORU changeout's 24.8 s, about 60 % of one;
   unpaced, it reviews 10-15x real time here);

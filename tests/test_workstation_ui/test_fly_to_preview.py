@@ -211,6 +211,20 @@ def test_a_refusal_from_a_robot_that_has_since_moved_is_stale(station) -> None:
     assert model.rms.fly_to_blocked() is None
 
 
+def test_a_target_the_previewer_refuses_starts_nothing_and_says_why(station) -> None:
+    model, _, previewer = station
+    telemetry(model)
+
+    def refuse(*args: Any) -> None:
+        raise ValueError("fly-to preview: position must be 3 finite numbers, got [1e400, 0, 0]")
+
+    previewer.preview_fly_to = refuse  # type: ignore[method-assign]
+    model.rms.preview_start()
+    assert model.rms.preview is None and model.rms.fly_to_blocked() is None
+    assert model.log[-1].text == ("PREVIEW: not started: fly-to preview: position must be 3 finite numbers, got "
+                                  "[1e400, 0, 0]") and not model.log[-1].ok
+
+
 def test_the_preview_procedure_is_the_runners_fly_to_step_and_bad_targets_are_refused() -> None:
     proc = fly_to_procedure(TARGET, DOWN, "auto_sequence")
     assert [s.verb for _, s in proc.steps] == ["fly_to"]

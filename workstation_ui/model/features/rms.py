@@ -206,7 +206,12 @@ class RmsDrive(Feature):
         self.preview = ReviewStatus(self._preview_id, "fly-to preview", "starting", steps=1,
                                     message="building the station's model of the robot")
         self._preview_seed = ReviewSeed.of(state)
-        self._previewer.preview_fly_to(self._preview_id, target.position, target.wxyz, state)
+        try:
+            self._previewer.preview_fly_to(self._preview_id, target.position, target.wxyz, state)
+        except ValueError as exc:  # FlyToTarget is checked already; the previewer's own check still wins
+            self._drop_preview()
+            self.core.note(f"PREVIEW: not started: {exc}")
+            return
         self.core.note("PREVIEW: playing the fly-to on the station's model", ok=True)
 
     def apply_preview(self, status: ReviewStatus | None) -> None:
