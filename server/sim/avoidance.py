@@ -158,6 +158,7 @@ class ClearanceGovernor:
         # What cautions() and state() last made, and of what: they run at the telemetry rate, the distances change
         # only once a primitive period, and the verdicts' half-second hold a little later.
         self._report_key: tuple[object, ...] | None = None
+        self._last_acted = -math.inf  # when a rule last slowed or stopped anything
         self._report: tuple[list[Caution], dict[str, object]] | None = None
         self.scale = dict.fromkeys(self.rules, 1.0)
 
@@ -193,18 +194,15 @@ class ClearanceGovernor:
         stopped = False
         lowest = 1.0
         if constraints:
-            data = self.world.data
-            qd = data.qvel[dofs]
             decel = self.rules[group].decel_m_s2
             # Each pair's allowed approach speed, from the command as given (a second pair's scaling must not compound
             # on the first's).
             limits: list[tuple[np.ndarray, float, float]] = []  # gradient, commanded approach, allowed approach
-            for x, rule, grad in constraints:
+            for x, rule, grad, s_now in constraints:
                 s = -float(grad @ rate)  # approach speed this command gives the pair
                 if s <= STOPPED_RATE:
                     limits.append((grad, s, math.inf))
                     continue
-                s_now = max(-float(grad @ qd), 0.0)
                 stop = rule.stop_m + s_now * s_now / (2.0 * decel)  # grown by the stopping distance (CA-07)
                 k = (x.distance_m - stop) / (rule.caution_m - stop) if rule.caution_m > stop else 0.0
                 k = min(max(k, 0.0), 1.0)
@@ -217,6 +215,7 @@ class ClearanceGovernor:
                 last = self._acted.get(key)
                 if last is None or last[1] < now or level == "warning":
                     self._acted[key] = (level, now)
+                    self._last_acted = now
                 limits.append((grad, s, allowed))
             if not self.inhibited:
                 # Take off each pair's excess approach along its gradient (what is left of the motion, along or away
@@ -251,9 +250,10 @@ class ClearanceGovernor:
             dofs = self._dof_cache[key] = self.world.dof_adr[idx]
         return dofs
 
-    def _constraints(self, group: str, reach: float, dofs: np.ndarray) -> list[tuple[Approach, Rule, np.ndarray]]:
-        """The near pairs a rule of ``group`` covers and the gradient of each one's distance in the rates of the
-        joints at ``dofs`` (m per rad), skipping pairs those joints do not move."""
+    def _constraints(self, group: str, reach: float, dofs: np.ndarray
+                     ) -> list[tuple[Approach, Rule, np.ndarray, float]]:
+        """The near pairs a rule of ``group`` covers, the gradient of each one's distance in the rates of the joints
+        at ``dofs`` (m per rad) and how fast it closes now (m/s), skipping pairs those joints do not move."""
         out = []
         m, d = self.world.model, self.world.data
         moved = MOVED_BY.get(group, frozenset(PARTS))
@@ -277,14 +277,18 @@ class ClearanceGovernor:
             if x.distance_m < 0.0:
                 n = -n  # interpenetrating: the closest points are crossed over
             mujoco.mj_jac(m, d, self._jac_a, None, pa, int(m.geom_bodyid[x.geom_a]))
-            jac = self._jac_a[:, dofs]
+            jac = self._jac_a
             if x.part_b in PARTS:
                 mujoco.mj_jac(m, d, self._jac_b, None, pb, int(m.geom_bodyid[x.geom_b]))
-                jac = jac - self._jac_b[:, dofs]
-            grad = n @ jac
+                jac = jac - self._jac_b
+            grad_all = n @ jac  # over every DOF: the booms' flex included
+            grad = grad_all[dofs]
             if float(grad @ grad) < 1e-12:
                 continue
-            out.append((x, rule, grad))
+            # How fast the pair closes now, the flexible booms' ringing included (the stopping margin must cover
+            # it: the servos hold the joints, not the booms).
+            closing = max(-float(grad_all @ d.qvel), 0.0)
+            out.append((x, rule, grad, closing))
         return out
 
     # --- reporting -------------------------------------------------------------------------------------------
@@ -317,8 +321,9 @@ class ClearanceGovernor:
     def report(self, now: float, reported: int) -> tuple[list[Caution], dict[str, object]]:
         """:meth:`cautions` and :meth:`state` together, remade only when the distances, the rules' last actions or
         the inhibit switch changed, or a tenth of a second passed (a verdict's hold expiring)."""
-        key = (id(self.monitor.approaches), tuple(self._acted.values()), self.inhibited, tuple(self.scale.values()),
-               int(now * 10.0), reported)
+        # A verdict's hold expiring changes the report with time alone; with nothing acted on lately, nothing does.
+        expiring = int(now * 10.0) if now - self._last_acted <= WARNING_HOLD_S + 0.1 else None
+        key = (self.monitor.updates, self._last_acted, self.inhibited, tuple(self.scale.values()), expiring, reported)
         if key != self._report_key or self._report is None:
             self._report = (self.cautions(now), self.state(now, reported))
             self._report_key = key

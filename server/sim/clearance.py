@@ -63,7 +63,7 @@ STRUCTURE_CLASSES = (ORBITER, PAYLOADS, KEEP_OUT, CAUTION_REGION)
 ``region_<name>`` that touch nothing, robots/orbiter_payload_bay/regions.toml)."""
 ORBITER_BODY = "bay"
 REGION_PREFIX = "region_"
-RANGE_M = 2.0
+RANGE_M = 1.6
 """Distances are searched up to this (m): beyond it a pair is clear (the widest rule's caution distance is 5 ft,
 1.52 m)."""
 REPORTED_PAIRS = 4
@@ -75,7 +75,7 @@ its last exact answer ``d`` keeps that answer: the distance is then within 1 mm,
 far inside every rule's margin (1.2 cm at the RMS's 2 ft; CA-06 asks that all margins together stay within the
 arm's stopping distance, 100 mm for HERA). Most parts move slowly most of the time (the RMS carrying the FTS), and
 far pairs matter least, so most pairs are not queried again every period."""
-MOTION_SLACK_M = 0.02
+MOTION_SLACK_M = 0.05
 """How far any point of any geom may move before the broad phase runs again (temporal coherence, see
 :meth:`ClearanceMonitor.update`)."""
 
@@ -150,13 +150,19 @@ class ClearanceMonitor:
         self._fromto = np.zeros(6)
         # Per pair of parts: its candidate geom pairs [key, geom a, geom b], by key: a lower bound of the pair's
         # distance plus how far the two parts had moved since the broad phase when it was taken (see update).
-        self._candidates: list[tuple[int, list[list[float]]]] | None = None
-        self._drift: list[float] = []  # per pair of parts: how far its two sides have moved since the broad phase
-        self._stale: list[float] = []  # per pair of parts: how far they have moved since its last exact answer
+        self._candidates: list[list[list[float]]] | None = None
+        self._drift = np.zeros(0)  # per pair of parts: how far its two sides have moved since the broad phase
+        self._stale = np.zeros(0)  # per pair of parts: how far they have moved since its last exact answer
+        self._last_m = np.zeros(0)  # per pair of parts: its last answer's distance (0 without one)
         self._moved_total = np.zeros(len(collision))  # per geom, since the broad phase (a sum of bounds)
-        self._xpos1 = np.zeros((len(collision), 3))  # at the last update
-        self._xmat1 = np.zeros((len(collision), 9))
+        # Each geom's centre and its rotation scaled by its bounding radius, at the last update: one difference bounds
+        # how far any of its points has moved (see _moved).
+        self._pose1 = np.zeros((len(collision), 12))
+        self._pose = np.zeros((len(collision), 12))
         self._found: list[Approach | None] = []  # per pair of parts, at the last update
+        self._masks: dict[frozenset[str], np.ndarray] = {}  # per set of parts: the pairs of parts with one of them
+        self.updates = 0
+        """How many updates ran (a new answer each)."""
         self.full_updates = 0
         """How many updates ran the broad phase (the rest reused its candidates): for the bench."""
         self.approaches: list[Approach] = []
@@ -204,7 +210,10 @@ class ClearanceMonitor:
         for e, name in enumerate(entities):
             self._owner[self._slot[geoms[name]]] = e
         self._group_entities = [(entities.index(a), entities.index(b)) for a, b in names]
+        self._entity_a = np.array([e for e, _ in self._group_entities], dtype=int)
+        self._entity_b = np.array([e for _, e in self._group_entities], dtype=int)
         self._n_entities = len(entities)
+        self._masks = {}
         ga, gb, group = [], [], []
         for k, (a, b) in enumerate(names):
             aa, bb = np.meshgrid(geoms[a], geoms[b], indexing="ij")
@@ -213,9 +222,12 @@ class ClearanceMonitor:
             group.append(np.full(aa.size, k))
         return names, np.concatenate(ga), np.concatenate(gb), np.concatenate(group)
 
-    def update(self, data: mujoco.MjData, held: Mapping[str, str | None] | None = None) -> None:
+    def update(self, data: mujoco.MjData, held: Mapping[str, str | None] | None = None,
+               parts: frozenset[str] | None = None) -> None:
         """Measures every pair from ``data``'s geometry (after a physics step: ``geom_xpos`` is current). ``held``:
-        the object each FTS arm holds (``Grasping.held``), which then counts as part of that arm's hand.
+        the object each FTS arm holds (``Grasping.held``), which then counts as part of that arm's hand. ``parts``:
+        measure only the pairs with one of these parts (the others keep their last answers, their motion counted
+        for the next time), e.g. those of the FTS arms whose primitive period this is.
 
         Temporal coherence: the broad phase keeps, for each pair of parts, every geom pair whose lower bound was
         within ``4 * MOTION_SLACK_M`` of that pair's best upper bound. While no point of any geom has moved more
@@ -233,52 +245,57 @@ class ClearanceMonitor:
         geoms = self._collision
         xpos = data.geom_xpos[geoms]
         xmat = data.geom_xmat[geoms]
+        pose = self._pose
+        pose[:, :3] = xpos
+        np.multiply(xmat, self._rbound[:, None], out=pose[:, 3:])
         names = self._pairs[0]
-        since_last: list[float] | None = None
+        groups: list[int]
         if self._candidates is not None:
-            per_geom = _moved(xpos, xmat, self._xpos1, self._xmat1, self._rbound)
+            per_geom = _moved(pose, self._pose1)
             self._moved_total += per_geom
             if float(self._moved_total.max()) > MOTION_SLACK_M:
                 self._candidates = None
-            else:
-                moved = np.zeros(self._n_entities)
-                np.maximum.at(moved, self._owner, per_geom)
-                since_last = moved.tolist()  # Python floats: read a few dozen times below
         if self._candidates is None:
             self._candidates = self._broad_phase(data, xpos, xmat)
-            self._drift = [0.0] * len(names)
-            self._stale = [0.0] * len(names)
+            self._drift = np.zeros(len(names))
+            self._stale = np.zeros(len(names))
+            self._last_m = np.zeros(len(names))
+            self._found = [None] * len(names)
             self._moved_total[:] = 0.0
             self.full_updates += 1
-        self._xpos1[:] = xpos
-        self._xmat1[:] = xmat
+            groups = list(range(len(names)))
+            fresh = True
+        else:
+            # Each distance has changed by at most how far its two sides moved since the last update: a pair of parts
+            # that has moved less than its tolerance since its last answer keeps it, and a moved one's best is no
+            # more than the last best plus that motion.
+            moved = np.zeros(self._n_entities)
+            np.maximum.at(moved, self._owner, per_geom)
+            shift = moved[self._entity_a] + moved[self._entity_b]
+            self._drift += shift
+            self._stale += shift
+            need = self._stale >= np.maximum(TOLERANCE_M, RELATIVE_TOLERANCE * self._last_m)
+            if parts is not None:
+                need &= self._mask(parts)
+            groups = np.flatnonzero(need).tolist()
+            fresh = False
+        self._pose1[:] = pose
         m = self._model
         fromto = self._fromto
-        found: list[Approach | None] = [None] * len(names)
-        entities = self._group_entities
+        found = self._found
         object_of = self._object_of
-        drift, stale = self._drift, self._stale
-        for g, pairs in self._candidates:
-            limit = self.range_m
-            if since_last is not None:
-                # Each distance has changed by at most how far its two sides moved since the last update: a pair of
-                # parts neither of which moved keeps its answer, and a moved one's best is no more than the last
-                # best plus that.
-                ea, eb = entities[g]
-                shift = since_last[ea] + since_last[eb]
-                drift[g] += shift
-                stale[g] += shift
-                last = self._found[g]
-                if stale[g] < (TOLERANCE_M if last is None else max(TOLERANCE_M, RELATIVE_TOLERANCE * last.distance_m)):
-                    found[g] = last
-                    continue
-                if last is not None:
-                    limit = min(limit, last.distance_m + stale[g] + 1e-9)
-                stale[g] = 0.0
+        drift, stale, last_m = self._drift, self._stale, self._last_m
+        candidates = self._candidates
+        changed = fresh
+        for g in groups:
+            pairs = candidates[g]
+            last = found[g]
+            limit = self.range_m if fresh or last is None else min(self.range_m, last.distance_m + stale[g] + 1e-9)
+            stale[g] = 0.0
             # A geom pair's key less the drift is a lower bound of its distance now: its box bound at the broad
             # phase, or its exact distance when last queried, each less the motion since. Keys are sorted, so the
             # first bound at or over the best ends the search; most pairs are never queried twice.
-            now_drift = drift[g]
+            now_drift = float(drift[g])
             best, point, closest = limit, None, (-1, -1)
             queried = False
             for entry in pairs:
@@ -297,10 +314,18 @@ class ClearanceMonitor:
                 found[g] = Approach(part_a, part_b, float(best), (point[0], point[1], point[2]),
                                     (point[3], point[4], point[5]), closest[0], closest[1],
                                     object_of.get(closest[1], part_b))
-        self._found = found
+                last_m[g] = best
+                changed = True
+            elif last is not None and limit >= self.range_m:
+                found[g] = None  # moved out of range
+                last_m[g] = 0.0
+                changed = True
+        if not changed:
+            return  # nothing moved enough to change an answer
         out = [x for x in found if x is not None]
         out.sort(key=lambda x: x.distance_m)
         self.approaches = out
+        self.updates += 1
         minimum = {arm: self.range_m for arm in ARM_OF_PART.values()}
         for x in out:
             for part in (x.part_a, x.part_b):
@@ -309,8 +334,14 @@ class ClearanceMonitor:
                     minimum[arm] = x.distance_m
         self.min_by_arm = minimum
 
+    def _mask(self, parts: frozenset[str]) -> np.ndarray:
+        mask = self._masks.get(parts)
+        if mask is None:
+            mask = self._masks[parts] = np.array([a in parts or b in parts for a, b in self._pairs[0]])
+        return mask
+
     def _broad_phase(self, data: mujoco.MjData, xpos: np.ndarray, xmat: np.ndarray
-                     ) -> list[tuple[int, list[list[float]]]]:
+                     ) -> list[list[list[float]]]:
         """The candidate geom pairs of each pair of parts [lower bound, geom a, geom b], by their lower bound:
         world-aligned boxes around each collision geom (MuJoCo's local AABB, rotated) and the distance between the
         boxes of every geom pair, a lower bound of the geoms' distance (tight for the bay's long axis-aligned boxes,
@@ -332,11 +363,11 @@ class ClearanceMonitor:
         keep = keep[np.lexsort((lower[keep], group[keep]))]  # by pair of parts, then by bound
         # Overlapping boxes bound nothing: the geoms may interpenetrate, and a signed distance can be any negative.
         keys = np.where(lower[keep] > 0.0, lower[keep], -np.inf)
-        out: dict[int, list[list[float]]] = {}
+        out: list[list[list[float]]] = [[] for _ in names]
         for g, low, a, b in zip(group[keep].tolist(), keys.tolist(), ga[keep].tolist(), gb[keep].tolist(),
                                 strict=True):
-            out.setdefault(g, []).append([low, a, b])
-        return list(out.items())
+            out[g].append([low, a, b])
+        return out
 
     def state(self) -> dict[str, object]:
         """``fts/state`` ``clearance`` without the rules' verdicts: the closest pairs (at most
@@ -348,13 +379,12 @@ class ClearanceMonitor:
                 "min_m": dict(self.min_by_arm)}
 
 
-def _moved(xpos: np.ndarray, xmat: np.ndarray, xpos0: np.ndarray, xmat0: np.ndarray, rbound: np.ndarray
-           ) -> np.ndarray:
-    """How far any point of each geom can have moved from the pose (``xpos0``, ``xmat0``): its centre's displacement
-    plus its bounding radius times the change of its rotation matrix (the Frobenius norm bounds the spectral one)."""
-    d = xpos - xpos0
-    r = xmat - xmat0
-    return np.sqrt(np.einsum("ij,ij->i", d, d)) + rbound * np.sqrt(np.einsum("ij,ij->i", r, r))
+def _moved(pose: np.ndarray, pose0: np.ndarray) -> np.ndarray:
+    """How far any point of each geom can have moved from ``pose0``: rows of its centre and its rotation matrix
+    times its bounding radius; the centre's displacement plus the radius times the rotation's change (whose
+    Frobenius norm bounds the spectral one) is at most sqrt(2) times the norm of the whole row's change."""
+    d = pose - pose0
+    return np.sqrt(2.0 * np.einsum("ij,ij->i", d, d))
 
 
 def _starts(group: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from server.sim.avoidance import ClearanceGovernor
+from server.sim.avoidance import MOVED_BY, ClearanceGovernor
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.cartesian import CartesianConfig
 from server.sim.clearance import REPORTED_PAIRS, ClearanceMonitor
@@ -36,7 +36,7 @@ brakes from there, its tip 85 to 125 mm on, near the 100 mm stopping distance at
 HERA, a 10 m payload-bay arm (CA-10, L6321); its flexible booms then ring on the brakes, 7 to 15 cm at the tip
 6 s later (the RMS OSCILLATION caution; the rigid arm of before stopped in 0.9 to 1.25 s without ringing). An
 FTS arm at up to its 30 deg/s limit in 0.1 to 0.15 s, 3 to 4 mm at the tool."""
-CLEARANCE_IDLE_S = 0.2
+CLEARANCE_IDLE_S = 0.5
 """With nothing commanded to move, the distances are measured this often (for the display) instead of every
 primitive period: the rules act only on commanded motion."""
 
@@ -175,7 +175,7 @@ class SimLoop:
             due_groups = [g for g, due in next_due.items() if due <= now_steps]
             if due_groups:
                 self._note_stale_inputs(due_groups)
-                self._measure_clearance()
+                self._measure_clearance(due_groups)
                 braking = self.estop or self.stopping
                 q, qd = (self.world.q(), self.world.qd()) if braking else (None, None)
                 # Groups on the position profile, by period, with the joints a rate mode drives instead.
@@ -209,8 +209,9 @@ class SimLoop:
                     # per call, not per joint.
                     skip = (skips[0] if len(skips) == 1 else np.concatenate(skips)) if skips else None
                     self.servos.primitive(groups[0] if len(groups) == 1 else tuple(groups), period, skip=skip)
-                for group in profiled:
-                    self.servos.govern_profile(group, self._period_s[group])
+                if profiled and self.servos.setpoint_rate.any():
+                    for group in profiled:
+                        self.servos.govern_profile(group, self._period_s[group])
                 self.avoidance.end_period(due_groups)
                 if "rms" in due_groups and "rms" not in self.stopping and not self.estop:
                     self._release_brakes_to_move("rms")
@@ -220,16 +221,35 @@ class SimLoop:
             self._steps += k
             n -= k
 
-    def _measure_clearance(self) -> None:
-        """Measures the clearances for this period's primitives (issue 16): every period while anything is commanded
-        to move or a mode could move it, every :data:`CLEARANCE_IDLE_S` otherwise."""
+    def _measure_clearance(self, due_groups: Sequence[str]) -> None:
+        """Measures the clearances for this period's primitives (issue 16): every pair at the RMS's period (its
+        motion moves every part), the pairs of the FTS arms that are moving at theirs, and every
+        :data:`CLEARANCE_IDLE_S` with nothing commanded to move (the rules act only on commanded motion)."""
         servos = self.servos
-        moving = (self.estop is False and (any(m != "hold" for m in self.modes.values())
-                                           or bool(servos.setpoint_rate.any())
-                                           or bool(np.any(servos.target != servos.setpoint))))
-        if not moving and self.sim_time - self._clearance_at < CLEARANCE_IDLE_S:
+        moving: list[str] = []
+        if not self.estop and (any(m != "hold" for m in self.modes.values()) or servos.setpoint_rate.any()
+                               or (servos.target - servos.setpoint).any()):
+            # Something may move (the common case in hold skips this): which arms.
+            for arm in ARMS:
+                idx = servos.group_index[arm]
+                if (self.modes[arm] != "hold" or servos.setpoint_rate[idx].any()
+                        or not np.array_equal(servos.target[idx], servos.setpoint[idx])):
+                    moving.append(arm)
+        if not moving:
+            # For the display only: and only while something still moves (the booms ringing after a stop).
+            if self.sim_time - self._clearance_at >= CLEARANCE_IDLE_S and (
+                    self.clearance.updates == 0 or float(np.max(np.abs(self.world.data.qvel))) > 1e-3):
+                self.clearance.update(self.world.data, self.grasping.held)
+                self._clearance_at = self.sim_time
             return
-        self.clearance.update(self.world.data, self.grasping.held)
+        if "rms" in due_groups and "rms" in moving:
+            parts = None
+        else:
+            arms = [a for a in moving if a in due_groups and a != "rms"]
+            if not arms:
+                return
+            parts = frozenset().union(*(MOVED_BY[a] for a in arms))
+        self.clearance.update(self.world.data, self.grasping.held, parts)
         self._clearance_at = self.sim_time
 
     def set_clearance_inhibit(self, on: bool) -> None:

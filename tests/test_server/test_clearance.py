@@ -128,7 +128,8 @@ def test_the_coherent_updates_give_the_exact_answer_while_the_arms_move() -> Non
         found = {(x.part_a, x.part_b): x.distance_m for x in monitor.approaches}
         expected = _brute(monitor, w.data)
         # A pair within range by less than the tolerance may be reported either way.
-        edge = {p for p, d in expected.items() if d > (1.0 - RELATIVE_TOLERANCE) * monitor.range_m - TOLERANCE_M}
+        edge = {p for p, d in (*expected.items(), *found.items())
+                if d > (1.0 - RELATIVE_TOLERANCE) * monitor.range_m - TOLERANCE_M}
         assert found.keys() - edge == expected.keys() - edge, k
         for pair, d in expected.items():
             if pair in found:
