@@ -24,6 +24,8 @@ bench: system-deps $(STAMP)
 	$(PY) bench/delay_tracking.py
 	$(PY) bench/robustness.py
 	$(PY) bench/shaping.py
+	$(PY) bench/clearance.py
+	$(PY) bench/region_clearance.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

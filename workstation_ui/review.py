@@ -68,6 +68,10 @@ REVIEW_STATE_HZ = 1.25 / REVIEW_DT
 after its command's reply, and a state from before the command (still showing the previous goal
 ``arrived`` or ``contact``) would end or fail the step wrongly (measured: at 25 Hz with 20 ms steps the ORU
 changeout failed at "Right tool clear: unexpected contact")."""
+BREAK_MARGIN = 0.1
+"""A review refuses a motion that comes more than this fraction inside a rule's stop distance. The rules close on a
+stop distance asymptotically, and an arm they slide along structure comes a few millimetres under it (the step's
+linearisation, the booms' ringing): that is the rule working, not broken (issue 16)."""
 MAX_REVIEW_S = 900.0
 """A review still unfinished after this much review time has failed (a step that never completes)."""
 BATCH_S = 0.2
@@ -387,13 +391,13 @@ class ProcedureReview:
                     step = f"at step {min(runner.status.step + 1, runner.status.steps)} ({runner.status.step_title})"
                     if closest is None or x.distance_m < closest[0]:
                         closest = (x.distance_m, f"{x.part_a} - {x.object} {step}", (x.part_a, x.object), rule.stop_m)
-                    if level == "warning" and broken is None and rule.creep_m_s is None:
-                        # Warning outside the stop distance: the rule stopped the arm there, short of it by its
-                        # stopping distance; the motion still wanted to go on toward it.
+                    inside = x.distance_m < (1.0 - BREAK_MARGIN) * rule.stop_m
+                    if broken is None and rule.creep_m_s is None and inside:
+                        # Inside a stop distance: a break. A rule that only stopped the arm short of one for a
+                        # moment (the motion then slid on and arrived) is not; one that stopped the step for good
+                        # blocks it, below.
                         broken = (f"{x.part_a} came {x.distance_m:.3f} m from {x.object}, inside rule {rule.name}'s "
-                                  f"{rule.stop_m:.2f} m stop distance" if x.distance_m < rule.stop_m else
-                                  f"rule {rule.name} stopped {x.part_a} {x.distance_m:.3f} m from {x.object} (stop "
-                                  f"distance {rule.stop_m:.2f} m and the stopping margin)", step)
+                                  f"{rule.stop_m:.2f} m stop distance", step)
                     break  # closest first: the first covered pair is the closest
                 if runner.blocked:
                     broken = broken or (f"blocked by a clearance rule: {clearance_reason(robot.state)}",

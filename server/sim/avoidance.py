@@ -43,6 +43,11 @@ MOVED_BY = {"rms": frozenset(PARTS), "fts_left": frozenset({"fts_left", "fts_lef
 """The parts each governed group's joints move (the RMS carries everything)."""
 STOPPED_RATE = 1e-6
 """An approach speed (m/s) at or under this is no motion toward the obstacle."""
+SEPARATION_S = 1.0
+SEPARATION_M_S = 0.02
+"""Inside a stop distance a moving arm's command must open the gap by at least the shortfall over
+``SEPARATION_S``, at most ``SEPARATION_M_S`` (the velocity damper of mink's collision-avoidance limit, with a
+gentle gain: it only steers what the operator commands, it never moves a held arm)."""
 WARNING_HOLD_S = 0.5
 """A slow-down or stop stays annunciated this long after the last period it acted in, so a command that hovers at
 the margin does not flicker the legend."""
@@ -189,6 +194,12 @@ class ClearanceGovernor:
         reach = self._reach.get(group)
         if reach is None:
             return rate
+        if not rate.any():
+            # Nothing commanded: nothing to slow (and a held arm is never moved: the rules only steer commands).
+            self.scale[group] = 1.0
+            self._governed.add(group)
+            self.stopped_since.pop(group, None)
+            return rate
         dofs = self._dofs_of(idx)
         constraints = self._constraints(group, reach, dofs)
         stopped = False
@@ -200,6 +211,15 @@ class ClearanceGovernor:
             limits: list[tuple[np.ndarray, float, float]] = []  # gradient, commanded approach, allowed approach
             for x, rule, grad, s_now in constraints:
                 s = -float(grad @ rate)  # approach speed this command gives the pair
+                if x.distance_m < rule.stop_m and rule.creep_m_s is None:
+                    # Inside the stop distance (the booms rang it in, or motion sliding along the structure crept
+                    # under it): a command that moves the arm at all must open the gap again, gently.
+                    allowed = -min(SEPARATION_M_S, (rule.stop_m - x.distance_m) / SEPARATION_S)
+                    self._act((x.part_a, x.object), "warning", now)
+                    limits.append((grad, s, allowed))
+                    lowest = 0.0
+                    stopped |= s > STOPPED_RATE  # the command presses on toward it: held back
+                    continue
                 if s <= STOPPED_RATE:
                     limits.append((grad, s, math.inf))
                     continue
@@ -211,11 +231,7 @@ class ClearanceGovernor:
                     allowed = max(allowed, min(s, rule.creep_m_s))
                 level = "warning" if allowed <= STOPPED_RATE else "caution"
                 stopped |= level == "warning"
-                key = (x.part_a, x.object)
-                last = self._acted.get(key)
-                if last is None or last[1] < now or level == "warning":
-                    self._acted[key] = (level, now)
-                    self._last_acted = now
+                self._act((x.part_a, x.object), level, now)
                 limits.append((grad, s, allowed))
             if not self.inhibited:
                 # Take off each pair's excess approach along its gradient (what is left of the motion, along or away
@@ -234,7 +250,7 @@ class ClearanceGovernor:
                     rate = rate * factor
             for grad, s0, allowed in limits:
                 if s0 > STOPPED_RATE:
-                    lowest = min(lowest, min(max(-float(grad @ rate), 0.0), allowed) / s0)
+                    lowest = min(lowest, max(min(-float(grad @ rate), allowed), 0.0) / s0)
         self.scale[group] = lowest
         self._governed.add(group)
         if stopped:
@@ -242,6 +258,13 @@ class ClearanceGovernor:
         else:
             self.stopped_since.pop(group, None)
         return rate
+
+    def _act(self, key: tuple[str, str], level: str, now: float) -> None:
+        """Records that a rule slowed (caution) or stopped (warning) an arm toward ``key`` (part, object) now."""
+        last = self._acted.get(key)
+        if last is None or last[1] < now or level == "warning":
+            self._acted[key] = (level, now)
+            self._last_acted = now
 
     def _dofs_of(self, idx: np.ndarray) -> np.ndarray:
         key = idx.tobytes()

@@ -12,7 +12,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from procedures import Runner, load_library
+from procedures import Runner, load, load_library
 from procedures.service import describe
 from server.protocol import messages as m
 from server.sim import SimLoop
@@ -150,3 +150,32 @@ def test_an_estopped_robot_is_reviewed_estopped(robot: ProcedureRobot, review: P
     review.start(1, "camera_survey", listed("camera_survey"), state)
     status = wait_end(review)
     assert status.state == "failed" and "emergency stop is latched" in status.message
+
+
+def test_a_review_of_a_procedure_edited_to_pass_through_structure_refuses_run_naming_the_pair(
+        robot: ProcedureRobot, review: ProcedureReview, tmp_path) -> None:  # noqa: ANN001
+    # Issue 16 item 5: the RMS fly-to of rms_to_worksite edited to put the FTS half a metre into the worksite. The
+    # rules stop the arm short (its goal is blocked), and the review says which pair and which rule, so RUN is
+    # refused; the unedited procedure reviews clean with its closest approach reported.
+    source = LIBRARY["rms_to_worksite"].source
+    assert source is not None
+    text = source.read_text()
+    edited = text.replace("position = [-8.7, 0.0, 0.15]", "position = [-8.0, 0.0, -0.5]")
+    assert edited != text
+    path = tmp_path / "rms_to_worksite.toml"
+    path.write_text(edited)
+    proc = load(path)
+    rev = ProcedureReview(speed=20.0, library={proc.name: proc})
+    try:
+        rev.start(1, proc.name, ProcedureInfo.from_listing(describe(proc)), robot.state)
+        status = wait_end(rev, timeout=60.0)
+        assert status.state == "failed", status.message
+        assert status.message.startswith("review refused"), status.message
+        assert "worksite" in status.message and "payload_worksite" in status.message, status.message
+        assert status.min_clearance_m is not None and status.min_clearance_m < 0.2
+        review.start(2, "rms_to_worksite", listed("rms_to_worksite"), robot.state)  # the library's own
+        clean = wait_end(review, timeout=60.0)
+        assert clean.state == "done", clean.message
+        assert "closest" in clean.message and clean.min_clearance_m is not None and clean.min_clearance_m > 0.1
+    finally:
+        rev.close()
