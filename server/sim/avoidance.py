@@ -156,9 +156,11 @@ class ClearanceGovernor:
         self._jac_b = np.zeros((3, self._nv))
         self._rule_cache: dict[tuple[str, str, str], Rule | None] = {}
         self._pair_rules: dict[tuple[str, str], list[Rule]] = {}
+        self._gradients: dict[int, tuple[Approach, np.ndarray]] = {}  # per answer of the monitor (see _constraints)
         self._reach = {g: max((r.caution_m for r in rr.rules), default=0.0) for g, rr in self.rules.items()}
         self._acted: dict[tuple[str, str], tuple[str, float]] = {}  # (part, object) -> (level, sim time) last acted
         self._widest = max(self._reach.values(), default=0.0)
+        self._deepest_stop = max((r.stop_m for rr in self.rules.values() for r in rr.rules), default=0.0)
         self._governed: set[str] = set()  # groups govern() saw this period
         # What cautions() and state() last made, and of what: they run at the telemetry rate, the distances change
         # only once a primitive period, and the verdicts' half-second hold a little later.
@@ -280,6 +282,7 @@ class ClearanceGovernor:
         out = []
         m, d = self.world.model, self.world.data
         moved = MOVED_BY.get(group, frozenset(PARTS))
+        fresh: dict[int, tuple[Approach, np.ndarray]] = {}
         for x in self.monitor.approaches:
             if x.distance_m >= reach:
                 break  # closest first
@@ -288,23 +291,14 @@ class ClearanceGovernor:
             rule = self.rule(group, x.part_a, x.part_b)
             if rule is None or x.distance_m >= rule.caution_m:
                 continue
-            pa, pb = np.array(x.point_a_world), np.array(x.point_b_world)
-            n = pa - pb
-            length = float(np.linalg.norm(n))
-            if length < 1e-9:  # touching: the normal from the geoms' centres
-                n = d.geom_xpos[x.geom_a] - d.geom_xpos[x.geom_b]
-                length = float(np.linalg.norm(n))
-            if length < 1e-12:
-                continue
-            n /= length
-            if x.distance_m < 0.0:
-                n = -n  # interpenetrating: the closest points are crossed over
-            mujoco.mj_jac(m, d, self._jac_a, None, pa, int(m.geom_bodyid[x.geom_a]))
-            jac = self._jac_a
-            if x.part_b in PARTS:
-                mujoco.mj_jac(m, d, self._jac_b, None, pb, int(m.geom_bodyid[x.geom_b]))
-                jac = jac - self._jac_b
-            grad_all = n @ jac  # over every DOF: the booms' flex included
+            cached = self._gradients.get(id(x))
+            if cached is not None and cached[0] is x:
+                grad_all = cached[1]  # the monitor kept this answer: the pose moved too little to matter
+            else:
+                grad_all = self._gradient(x, m, d)
+                if grad_all is None:
+                    continue
+                fresh[id(x)] = (x, grad_all)
             grad = grad_all[dofs]
             if float(grad @ grad) < 1e-12:
                 continue
@@ -312,7 +306,34 @@ class ClearanceGovernor:
             # it: the servos hold the joints, not the booms).
             closing = max(-float(grad_all @ d.qvel), 0.0)
             out.append((x, rule, grad, closing))
+        if fresh:
+            # Keyed by the answer object (kept alive with it, so its id is not reused): the monitor replaces the
+            # object when it measures the pair again.
+            live = {id(x) for x in self.monitor.approaches}
+            self._gradients = {k: v for k, v in self._gradients.items() if k in live}
+            self._gradients.update(fresh)
         return out
+
+    def _gradient(self, x: Approach, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray | None:
+        """The gradient of the pair's distance over every DOF (the booms' flex included): the unit normal between
+        the closest points times the difference of their point Jacobians; None where there is no normal."""
+        pa, pb = np.array(x.point_a_world), np.array(x.point_b_world)
+        n = pa - pb
+        length = float(np.linalg.norm(n))
+        if length < 1e-9:  # touching: the normal from the geoms' centres
+            n = d.geom_xpos[x.geom_a] - d.geom_xpos[x.geom_b]
+            length = float(np.linalg.norm(n))
+        if length < 1e-12:
+            return None
+        n /= length
+        if x.distance_m < 0.0:
+            n = -n  # interpenetrating: the closest points are crossed over
+        mujoco.mj_jac(m, d, self._jac_a, None, pa, int(m.geom_bodyid[x.geom_a]))
+        jac = self._jac_a
+        if x.part_b in PARTS:
+            mujoco.mj_jac(m, d, self._jac_b, None, pb, int(m.geom_bodyid[x.geom_b]))
+            jac = jac - self._jac_b
+        return n @ jac
 
     # --- reporting -------------------------------------------------------------------------------------------
 
@@ -362,11 +383,14 @@ class ClearanceGovernor:
         for x in self.monitor.approaches:
             if x.distance_m >= self._widest:
                 break  # closest first: no rule reaches further
+            acted = self._acted.get((x.part_a, x.object))
+            recent = acted is not None and now - acted[1] <= WARNING_HOLD_S
+            if not recent and x.distance_m >= self._deepest_stop:
+                continue  # neither inside a stop distance nor approached lately: nothing to annunciate
             level, rule = self.verdict(x, now)
             if rule is None or level == "clear":
                 continue
-            acted = self._acted.get((x.part_a, x.object))
-            if level == "caution" and (acted is None or now - acted[1] > WARNING_HOLD_S):
+            if level == "caution" and not recent:
                 continue  # near, not approached: no nuisance caution (CA-06)
             kind = "clearance" if level == "warning" else "proximity"
             cid = f"{kind}/{x.part_a}/{x.object}"

@@ -24,7 +24,7 @@ from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rat
 from server.sim.servo import Servos
 from server.sim.shaping import ShapingSettings
 from server.sim.teleop import ArmTeleop, TeleopConfig
-from server.sim.world import World
+from server.sim.world import World, run_or_index
 
 STOP_WITHIN_S = {"fts_left": 0.5, "fts_right": 0.5, "rms": 1.5}
 """Sim seconds from an arm's input going stale (``stale_after_s`` after its last sample) or its operator being
@@ -131,6 +131,7 @@ class SimLoop:
         self.servos.governor = lambda group, idx, rate: self.avoidance.govern(group, idx, rate, self.sim_time)
         self.rate_modes.clearance_stopped = self.avoidance.stopped_since.get
         self._clearance_at = -math.inf
+        self._arm_runs = {arm: run_or_index(self.servos.group_index[arm]) for arm in ARMS}
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
         self._joint_names = tuple(j.name for j in self.world.joints)
@@ -227,14 +228,12 @@ class SimLoop:
         :data:`CLEARANCE_IDLE_S` with nothing commanded to move (the rules act only on commanded motion)."""
         servos = self.servos
         moving: list[str] = []
-        if not self.estop and (any(m != "hold" for m in self.modes.values()) or servos.setpoint_rate.any()
-                               or (servos.target - servos.setpoint).any()):
-            # Something may move (the common case in hold skips this): which arms.
-            for arm in ARMS:
-                idx = servos.group_index[arm]
-                if (self.modes[arm] != "hold" or servos.setpoint_rate[idx].any()
-                        or not np.array_equal(servos.target[idx], servos.setpoint[idx])):
-                    moving.append(arm)
+        if not self.estop:
+            rate = servos.setpoint_rate
+            ahead = servos.target != servos.setpoint
+            # An arm may move if a mode drives it or its setpoints move or have somewhere to go (views of one run each).
+            moving = [arm for arm, at in self._arm_runs.items()
+                      if self.modes[arm] != "hold" or rate[at].any() or ahead[at].any()]
         if not moving:
             # For the display only: and only while something still moves (the booms ringing after a stop).
             if self.sim_time - self._clearance_at >= CLEARANCE_IDLE_S and (
