@@ -223,17 +223,18 @@ class SimLoop:
             n -= k
 
     def _measure_clearance(self, due_groups: Sequence[str]) -> None:
-        """Measures the clearances for this period's primitives (issue 16): every pair at the RMS's period (its
-        motion moves every part), the pairs of the FTS arms that are moving at theirs, and every
+        """Measures the clearances for this period's primitives (issue 16): every pair at the RMS's period while it
+        moves (its motion moves every part), the pairs of the FTS arms that are moving at theirs, and every
         :data:`CLEARANCE_IDLE_S` with nothing commanded to move (the rules act only on commanded motion)."""
         servos = self.servos
         moving: list[str] = []
         if not self.estop:
             rate = servos.setpoint_rate
             ahead = servos.target != servos.setpoint
-            # An arm may move if a mode drives it or its setpoints move or have somewhere to go (views of one run each).
-            moving = [arm for arm, at in self._arm_runs.items()
-                      if self.modes[arm] != "hold" or rate[at].any() or ahead[at].any()]
+            # An arm is moving if its setpoints moved last period or have somewhere to go (views of one run each). An
+            # arm about to start (a first hand-controller sample) is measured from its next period on: until then
+            # the answers it is judged by are from when it last moved, and exact, since nothing moved it since.
+            moving = [arm for arm, at in self._arm_runs.items() if rate[at].any() or ahead[at].any()]
         if not moving:
             # For the display only: and only while something still moves (the booms ringing after a stop).
             if self.sim_time - self._clearance_at >= CLEARANCE_IDLE_S and (
