@@ -57,6 +57,33 @@ def test_the_rms_slows_from_5_ft_stops_before_2_ft_and_backs_away_at_full_rate(l
     assert back[-1][0] > closest
 
 
+def test_the_rms_swinging_the_fts_at_the_bay_sill_is_slowed_and_never_comes_inside_2_ft(loop: SimLoop) -> None:
+    # The shoulder yaw swings the FTS toward the starboard sill longeron, already inside 5 ft of it at home: the
+    # rules hold the approach to a crawl that slows further as it closes (ES-04, against Orbiter structure itself).
+    loop.set_mode("rms", "single_joint")
+    i = loop.world.joint_index["rms_shoulder_yaw"]
+    limit = float(loop.servos.rate_limit[i])
+
+    def sill_m() -> float:
+        return min(x.distance_m for x in loop.clearance.approaches
+                   if x.part_b == "orbiter" and x.part_a.startswith("fts") and x.object == "bay_longeron_stbd")
+
+    loop.tick(0.02)  # the first measurement
+    start = sill_m()
+    assert STOP_M < start < CAUTION_M
+    seen = []
+    for k in range(round(30.0 / 0.02)):
+        loop.hand_input("rms_joint", [limit], joint="rms_shoulder_yaw")
+        loop.tick(0.02)
+        if k % 25 == 24:
+            seen.append((sill_m(), float(loop.servos.setpoint_rate[i]) / limit))
+    assert seen[-1][0] < start - 0.2, "it did close on the sill"
+    assert min(d for d, _ in seen) > STOP_M, "never inside 2 ft"
+    assert max(r for _, r in seen) < 0.5 and seen[-1][1] < 0.1, "slowed, and slower as it closes"
+    assert any(c.id.startswith("proximity/fts") and c.id.endswith("/bay_longeron_stbd")
+               for c in loop.snapshot().cautions)
+
+
 def test_clearance_inhibit_lets_the_rms_through_with_the_warning_lit(loop: SimLoop) -> None:
     loop.set_clearance_inhibit(True)
     loop.set_mode("rms", "single_joint")
