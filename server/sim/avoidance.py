@@ -196,14 +196,8 @@ class ClearanceGovernor:
         reach = self._reach.get(group)
         if reach is None:
             return rate
-        if not rate.any():
-            # Nothing commanded: nothing to slow (and a held arm is never moved: the rules only steer commands).
-            self.scale[group] = 1.0
-            self._governed.add(group)
-            self.stopped_since.pop(group, None)
-            return rate
-        dofs = self._dofs_of(idx)
-        constraints = self._constraints(group, reach, dofs)
+        # Nothing commanded, nothing to slow (and a held arm is never moved: the rules only steer commands).
+        constraints = self._constraints(group, reach, self._dofs_of(idx)) if rate.any() else []
         stopped = False
         lowest = 1.0
         if constraints:

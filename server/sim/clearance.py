@@ -62,7 +62,6 @@ STRUCTURE_CLASSES = (ORBITER, PAYLOADS, KEEP_OUT, CAUTION_REGION)
 (worksite, receptacle, stowage, ORUs nobody holds), and the scene's keep-out and caution regions (geoms named
 ``region_<name>`` that touch nothing, robots/orbiter_payload_bay/regions.toml)."""
 ORBITER_BODY = "bay"
-REGION_PREFIX = "region_"
 RANGE_M = 1.6
 """Distances are searched up to this (m): beyond it a pair is clear (the widest rule's caution distance is 5 ft,
 1.52 m)."""
@@ -103,9 +102,8 @@ class ClearanceMonitor:
         m = world.model
         self._model = m
         self.range_m = range_m
-        regions = {f"{REGION_PREFIX}{r.name}": r.kind for r in getattr(world, "regions", ())}
-        collision = [g for g in range(m.ngeom)
-                     if m.geom_contype[g] or m.geom_conaffinity[g] or m.geom(g).name in regions]
+        region_of = {world.region_geoms[r.name]: r for r in world.regions}  # geom id: its region
+        collision = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g] or g in region_of]
         part_of_body = {b: self._part_of(m.body(b).name) for b in range(m.nbody)}
         bay = m.body(ORBITER_BODY).id
         fixed: dict[str, list[int]] = {p: [] for p in PARTS}
@@ -114,16 +112,15 @@ class ClearanceMonitor:
         for g in collision:
             body = int(m.geom_bodyid[g])
             part = part_of_body[body]
-            name = m.geom(g).name
             if part is not None:
                 fixed[part].append(g)
                 self._object_of[g] = part
-            elif name in regions:
-                structure[regions[name]].append(g)
-                self._object_of[g] = name[len(REGION_PREFIX):]
+            elif g in region_of:
+                structure[region_of[g].kind].append(g)
+                self._object_of[g] = region_of[g].name
             elif body == bay:  # its own geoms; the worksite is a child body of it, a payload
                 structure[ORBITER].append(g)
-                self._object_of[g] = name.removesuffix("_collision")  # bay_longeron_port: which bay structure
+                self._object_of[g] = m.geom(g).name.removesuffix("_collision")  # bay_longeron_port: which piece
             else:
                 structure[PAYLOADS].append(g)
                 self._object_of[g] = m.body(body).name
@@ -142,11 +139,7 @@ class ClearanceMonitor:
         self._aabb_half = m.geom_aabb[self._collision, 3:].copy()
         self._rbound = m.geom_rbound[self._collision].copy()
         self._held: dict[str, str | None] = {}
-        self._owner = np.zeros(len(collision), dtype=int)  # which part or class each geom is (by slot): _compose
-        self._group_entities: list[tuple[int, int]] = []
-        self._n_entities = 0
         self._pairs = self._compose({})
-        self._group_start = _starts(self._pairs[3])
         self._fromto = np.zeros(6)
         # Per pair of parts: its candidate geom pairs [key, geom a, geom b], by key: a lower bound of the pair's
         # distance plus how far the two parts had moved since the broad phase when it was taken (see update).
@@ -193,7 +186,8 @@ class ClearanceMonitor:
     def _compose(self, held: Mapping[str, str | None]) -> tuple[list[tuple[str, str]], np.ndarray, np.ndarray,
                                                                  np.ndarray]:
         """The checked pairs of parts, and every geom pair of them as three arrays (geom a, geom b, which pair of
-        parts), with each held object moved from the payloads to its arm's hand."""
+        parts), with each held object moved from the payloads to its arm's hand; sets the bookkeeping of them the
+        updates use (each geom's part or class, each pair's two, where each pair's run of geom pairs starts)."""
         geoms = dict(self._parts)
         taken: list[np.ndarray] = []
         for arm, obj in held.items():
@@ -205,13 +199,14 @@ class ClearanceMonitor:
         for cls, g in self._structure.items():
             geoms[cls] = g[~np.isin(g, np.concatenate(taken))] if taken else g
         names = [(part, cls) for part in PARTS for cls in STRUCTURE_CLASSES if len(geoms[cls])] + list(PART_PAIRS)
+        # Each part and class of structure by number ("entity"), which one each geom is (by slot), and the two of
+        # each pair of parts: how far each has moved is what the coherent updates track.
         entities = list(geoms)
         self._owner = np.zeros(len(self._collision), dtype=int)
         for e, name in enumerate(entities):
             self._owner[self._slot[geoms[name]]] = e
-        self._group_entities = [(entities.index(a), entities.index(b)) for a, b in names]
-        self._entity_a = np.array([e for e, _ in self._group_entities], dtype=int)
-        self._entity_b = np.array([e for _, e in self._group_entities], dtype=int)
+        self._entity_a = np.array([entities.index(a) for a, _ in names], dtype=int)
+        self._entity_b = np.array([entities.index(b) for _, b in names], dtype=int)
         self._n_entities = len(entities)
         self._masks = {}
         ga, gb, group = [], [], []
@@ -220,7 +215,9 @@ class ClearanceMonitor:
             ga.append(aa.ravel())
             gb.append(bb.ravel())
             group.append(np.full(aa.size, k))
-        return names, np.concatenate(ga), np.concatenate(gb), np.concatenate(group)
+        groups = np.concatenate(group)
+        self._group_start = _starts(groups)
+        return names, np.concatenate(ga), np.concatenate(gb), groups
 
     def update(self, data: mujoco.MjData, held: Mapping[str, str | None] | None = None,
                parts: frozenset[str] | None = None) -> None:
@@ -240,7 +237,6 @@ class ClearanceMonitor:
         if held != self._held:
             self._held = held
             self._pairs = self._compose(held)
-            self._group_start = _starts(self._pairs[3])
             self._candidates = None
         geoms = self._collision
         xpos = data.geom_xpos[geoms]

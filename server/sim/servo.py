@@ -203,13 +203,8 @@ class Servos:
             dv = self.accel_limit[at] * period_s
             prev = self.setpoint_rate[at]
             rate = np.minimum(np.maximum(rate, prev - dv), prev + dv)
-        if governed is not None and self.governor is not None:
-            governed_rate = self.governor(governed, idx, rate)
-            if governed_rate is not rate:
-                # Taking the approach off the rates can push another joint past its limit: scale the whole command
-                # back (which scales every approach speed down too, so the rules still hold).
-                over = float(np.max(np.abs(governed_rate) / limit))
-                rate = governed_rate / over if over > 1.0 else governed_rate
+        if governed is not None:
+            rate = self._governed(governed, idx, rate, limit)
         old = self.setpoint[at]
         new = np.minimum(np.maximum(old + rate * period_s, self._world.lower[at]), self._world.upper[at])
         rate = (new - old) / period_s
@@ -223,21 +218,28 @@ class Servos:
         """The clearance rules on ``group``'s position profile after this period's :meth:`primitive` (teleop, stow,
         joint targets): a rate they slow moves its setpoint less; the target stays, so the profile carries on
         once the way is clear."""
-        if self.governor is None:
-            return
         idx = self.group_index[group]
         rate = self.setpoint_rate[idx]
         if not rate.any():
             return
-        new = self.governor(group, idx, rate)
+        new = self._governed(group, idx, rate, self.rate_limit[idx])
         if new is rate:
             return
-        over = float(np.max(np.abs(new) / self.rate_limit[idx]))
-        if over > 1.0:
-            new = new / over
         self.setpoint[idx] += (new - rate) * period_s
         self.setpoint_rate[idx] = new
         self._write_ctrl(idx)
+
+    def _governed(self, group: str, idx: np.ndarray, rate: np.ndarray, limit: np.ndarray) -> np.ndarray:
+        """``rate`` through :attr:`governor` (the same array if it changed nothing). Taking the approach off the
+        rates can push another joint past its ``limit``: then the whole command is scaled back, which scales every
+        approach speed down too, so the rules still hold."""
+        if self.governor is None:
+            return rate
+        new = self.governor(group, idx, rate)
+        if new is rate:
+            return rate
+        over = float(np.max(np.abs(new) / limit))
+        return new / over if over > 1.0 else new
 
     def keep_still(self, idx: np.ndarray) -> None:
         """The joints ``idx``, which their mode holds this period without driving them: a rate servo's hold loop
