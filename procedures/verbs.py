@@ -23,6 +23,9 @@ HANDLE_HEIGHT_M = 0.262
 APPROACH_HEIGHT_M = 0.12
 VECTOR_ARGS = ("position", "offset", "rpy_deg")
 """Arguments that must be three finite numbers, whichever verb takes them."""
+QUAT_ARGS = ("quat",)
+"""Arguments that must be a quaternion (w, x, y, z): four finite numbers of non-zero norm, whichever verb takes
+them (``move_tool`` and ``fly_to``; the step normalises it)."""
 
 
 class StepContext(Protocol):
@@ -121,6 +124,14 @@ class StepVerb:
                 if not (isinstance(v, list) and len(v) == 3
                         and all(isinstance(x, int | float) and math.isfinite(x) for x in v)):
                     raise ProcedureError(f"{where} ({self.name}): {key} must be 3 finite numbers, got {v!r}")
+        for key in QUAT_ARGS:
+            if key in args:
+                v = args[key]
+                if not (isinstance(v, list) and len(v) == 4
+                        and all(isinstance(x, int | float) and math.isfinite(x) for x in v)
+                        and math.hypot(*v) > 1e-9):
+                    raise ProcedureError(f"{where} ({self.name}): {key} must be 4 finite numbers (w, x, y, z) of "
+                                         f"non-zero norm, got {v!r}")
         self.check_values(args, where)
 
     def check_values(self, args: dict[str, Any], where: str) -> None:

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -145,16 +144,9 @@ def fly_to_procedure(position: Sequence[float], wxyz: Sequence[float], rms_mode:
 
     Raises:
         ValueError: For a position that is not 3 finite numbers or a quaternion that is not 4 finite numbers
-            of non-zero norm.
+            of non-zero norm (the step's own checks, as at a procedure file's load).
     """
-    target = [float(v) for v in position]
-    quat = [float(v) for v in wxyz]
-    if len(target) != 3 or not all(math.isfinite(v) for v in target):
-        raise ValueError(f"fly-to preview: position must be 3 finite numbers, got {list(position)!r}")
-    if len(quat) != 4 or not all(math.isfinite(v) for v in quat) or math.hypot(*quat) < 1e-9:
-        raise ValueError(f"fly-to preview: quat must be 4 finite numbers (w, x, y, z) of non-zero norm, got "
-                         f"{list(wxyz)!r}")
-    args: dict[str, Any] = {"position": target, "quat": quat}
+    args: dict[str, Any] = {"position": [float(v) for v in position], "quat": [float(v) for v in wxyz]}
     VERBS["fly_to"].validate(args, "fly-to preview")
     steps = [] if rms_mode == FLY_TO_MODE else [
         Step("mode", {"arm": "rms", "mode": FLY_TO_MODE}, "RMS auto sequence")]

@@ -44,6 +44,7 @@ HEAD = '[procedure]\nname="x"\ntitle="X"\npurpose="p"\n'
     (HEAD + '[[emoves]]\nsteps=[{verb="grasp", arm="fts_left"}]', "missing ['object']"),
     (HEAD + 'preconditions=["moon_up"]\n[[emoves]]\nsteps=[{verb="wait", seconds=1}]', "unknown condition 'moon_up'"),
     (HEAD + '[[emoves]]\nsteps=[{verb="fly_to", position=[1, 2]}]', "3 finite"),
+    (HEAD + '[[emoves]]\nsteps=[{verb="fly_to", position=[1, 2, 3], quat=[0, 0, 0, 0]}]', "quat must be 4 finite"),
     ('[procedure]\nname="x"\ntitle="X"\n[[emoves]]\nsteps=[{verb="wait", seconds=1}]', "needs a purpose"),
 ])
 def test_a_bad_procedure_file_is_refused_naming_the_problem(tmp_path: Path, text: str, fragment: str) -> None:
