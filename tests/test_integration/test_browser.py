@@ -6,6 +6,7 @@ import re
 
 import pytest
 
+from tests.test_integration.pdp_page import face
 from tests.test_integration.procs import wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.zenoh]
@@ -26,10 +27,6 @@ def test_clicking_estop_in_the_browser_stops_the_robot(workstation, page, artifa
     page.get_by_role("button", name="RESET").click()
     client.wait_until(lambda s: not s.estop, timeout=30.0)
     wait_for(lambda: page.get_by_text(re.compile(r"E-stop:\s*clear")).count() > 0, 10.0, "panel to show clear")
-
-
-def face(page, row: int, col: int):  # noqa: ANN001, ANN201 - playwright types
-    return page.locator(f'.fts-pdp-face[data-row="{row}"][data-col="{col}"]')
 
 
 def wait_page(page, name: str) -> None:  # noqa: ANN001

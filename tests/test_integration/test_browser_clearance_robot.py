@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import pytest
 
+from tests.test_integration.pdp_page import face, wait_state
+
 pytestmark = [pytest.mark.browser, pytest.mark.zenoh]
 
 
 def test_the_embedded_workstation_shows_the_robot_sides_own_clearance(workstation, page, artifacts) -> None:
-    """The same readout from the real robot side, once it fills ``State.clearance`` (issue 16 items 1-2: until
-    then it skips). PROXIMITY from a real approach is left to a test that knows where the rules' distances
-    are (the robot side's, issue 16 item 6)."""
+    """The same readout from the real robot side's ``State.clearance`` as the station's model makes of it."""
     from playwright.sync_api import expect
 
     from server.protocol import MemoryBus
@@ -20,23 +20,12 @@ def test_the_embedded_workstation_shows_the_robot_sides_own_clearance(workstatio
     from workstation_ui.model.station import StationModel
 
     _, client = workstation
-    state = client.wait_for_state()
-    if state.clearance is None:
-        pytest.skip("the robot side does not fill State.clearance yet (issue 16 items 1-2)")
+    assert client.wait_for_state().clearance is not None, "the robot side publishes its clearance"
     probe = StationModel("probe", BusCommandSink(MemoryBus()))
     probe.apply_state(client.wait_for_state())  # the arms are at rest: the page shows the same numbers
     for row in probe.clearance.readout().rows:
         expect(page.locator(f'.fts-clearance-row[data-arm="{row.arm}"]')).to_contain_text(row.text, timeout=30000)
     page.screenshot(path=str(artifacts / "clearance_readout_robot.png"))
-
-
-def face(page, row: int, col: int):  # noqa: ANN001, ANN201 - playwright types
-    return page.locator(f'.fts-pdp-face[data-row="{row}"][data-col="{col}"]')
-
-
-def wait_state(page, row: int, col: int, state: str) -> None:  # noqa: ANN001
-    page.wait_for_function(f"document.querySelector('.fts-pdp-face[data-row=\"{row}\"][data-col=\"{col}\"]')"
-                           f".dataset.state === '{state}'", timeout=30000)
 
 
 def test_the_rms_driven_at_a_keep_out_region_from_the_page_lights_proximity(workstation, page, artifacts) -> None:
@@ -46,8 +35,7 @@ def test_the_rms_driven_at_a_keep_out_region_from_the_page_lights_proximity(work
     from playwright.sync_api import expect
 
     _, client = workstation
-    if client.wait_for_state().clearance is None:
-        pytest.skip("the robot side does not fill State.clearance yet (issue 16 items 1-2)")
+    assert client.wait_for_state().clearance is not None, "the robot side publishes its clearance"
     face(page, 0, 4).click()  # MAIN: RMS JNT
     page.get_by_text("page RMS JNT").first.wait_for(timeout=30000)
     face(page, 3, 0).click()  # SINGLE JOINT

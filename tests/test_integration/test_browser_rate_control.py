@@ -5,16 +5,9 @@ from __future__ import annotations
 
 import pytest
 
+from tests.test_integration.pdp_page import face, wait_state
+
 pytestmark = [pytest.mark.browser, pytest.mark.zenoh]
-
-
-def face(page, row: int, col: int):  # noqa: ANN001, ANN201 - playwright types
-    return page.locator(f'.fts-pdp-face[data-row="{row}"][data-col="{col}"]')
-
-
-def wait_state(page, row: int, col: int, state: str) -> None:  # noqa: ANN001
-    page.wait_for_function(f"document.querySelector('.fts-pdp-face[data-row=\"{row}\"][data-col=\"{col}\"]')"
-                           f".dataset.state === '{state}'", timeout=30000)
 
 
 def test_the_rms_jnt_page_drives_the_elbow_and_stops_it(workstation, page, artifacts) -> None:
