@@ -33,8 +33,10 @@ import mujoco
 import numpy as np
 
 from server.sim.clearance import PARTS, STRUCTURE_CLASSES, Approach, ClearanceMonitor
+from server.sim.modes import ARMS
 from server.sim.safety import Caution
-from server.sim.world import World
+from server.sim.servo import Servos
+from server.sim.world import World, run_or_index
 
 GOVERNED_GROUPS = {"spar_srms": ("rms",), "nasa_fts": ("fts_left", "fts_right")}
 """The joint groups each robot's rules govern."""
@@ -48,6 +50,9 @@ SEPARATION_M_S = 0.02
 """Inside a stop distance a moving arm's command must open the gap by at least the shortfall over
 ``SEPARATION_S``, at most ``SEPARATION_M_S`` (the velocity damper of mink's collision-avoidance limit, with a
 gentle gain: it only steers what the operator commands, it never moves a held arm)."""
+IDLE_S = 0.5
+"""With nothing commanded to move, the distances are measured this often (for the display) instead of every
+primitive period: the rules act only on commanded motion."""
 WARNING_HOLD_S = 0.5
 """A slow-down or stop stays annunciated this long after the last period it acted in, so a command that hovers at
 the margin does not flicker the legend."""
@@ -134,13 +139,16 @@ class ClearanceGovernor:
 
     Args:
         world: The world.
-        monitor: The distances, updated by the loop before the arms' primitives run.
+        monitor: The distances, measured (:meth:`measure`) before the arms' primitives run.
         rules: Each governed group's rules (from its robot's ``control.toml``).
+        servos: The servos whose commanded motion decides what :meth:`measure` measures; None: everything, each
+            time it is asked.
     """
 
     world: World
     monitor: ClearanceMonitor
     rules: dict[str, RobotRules]
+    servos: Servos | None = None
     inhibited: bool = False
     """The CLEARANCE INHIBIT backup switch: the rules annunciate and do not slow."""
     scale: dict[str, float] = field(default_factory=dict)
@@ -168,9 +176,12 @@ class ClearanceGovernor:
         self._last_acted = -math.inf  # when a rule last slowed or stopped anything
         self._report: tuple[list[Caution], dict[str, object]] | None = None
         self.scale = dict.fromkeys(self.rules, 1.0)
+        self._measured_at = -math.inf
+        self._arm_runs = ({arm: run_or_index(self.servos.group_index[arm]) for arm in ARMS}
+                          if self.servos is not None else {})
 
     @classmethod
-    def from_world(cls, world: World, monitor: ClearanceMonitor) -> ClearanceGovernor:
+    def from_world(cls, world: World, monitor: ClearanceMonitor, servos: Servos | None = None) -> ClearanceGovernor:
         """The rules of every robot of ``world`` that has a ``[clearance]`` table."""
         rules: dict[str, RobotRules] = {}
         for robot, groups in GOVERNED_GROUPS.items():
@@ -179,7 +190,38 @@ class ClearanceGovernor:
                 robot_rules = RobotRules.from_dict(robot, table)
                 for group in groups:
                     rules[group] = robot_rules
-        return cls(world, monitor, rules)
+        return cls(world, monitor, rules, servos)
+
+    def measure(self, due_groups: Iterable[str], estop: bool, held: Mapping[str, str | None], now: float) -> None:
+        """Measures the clearances for this period's primitives: every pair at the RMS's period while it moves (its
+        motion moves every part), the pairs of the FTS arms that are moving at theirs, and every :data:`IDLE_S`
+        with nothing commanded to move (for the display, while anything still moves: the booms ringing after a
+        stop)."""
+        due = set(due_groups)
+        moving: list[str] = []
+        if not estop and self.servos is not None:
+            rate = self.servos.setpoint_rate
+            ahead = self.servos.target != self.servos.setpoint
+            # An arm is moving if its setpoints moved last period or have somewhere to go (views of one run each). An
+            # arm about to start (a first hand-controller sample) is measured from its next period on: until then
+            # the answers it is judged by are from when it last moved, and exact, since nothing moved it since.
+            moving = [arm for arm, at in self._arm_runs.items() if rate[at].any() or ahead[at].any()]
+        data = self.world.data
+        if not moving:
+            if now - self._measured_at >= IDLE_S and (
+                    self.monitor.updates == 0 or float(np.max(np.abs(data.qvel))) > 1e-3):
+                self.monitor.update(data, held)
+                self._measured_at = now
+            return
+        if "rms" in due and "rms" in moving:
+            parts = None
+        else:
+            arms = [a for a in moving if a in due and a != "rms"]
+            if not arms:
+                return
+            parts = frozenset().union(*(MOVED_BY[a] for a in arms))
+        self.monitor.update(data, held, parts)
+        self._measured_at = now
 
     def rule(self, group: str, a: str, b: str) -> Rule | None:
         """The first of ``group``'s rules that covers the pair (a, b)."""

@@ -10,7 +10,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from server.sim.avoidance import MOVED_BY, ClearanceGovernor
+from server.sim.avoidance import ClearanceGovernor
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.cartesian import CartesianConfig
 from server.sim.clearance import REPORTED_PAIRS, ClearanceMonitor
@@ -24,7 +24,7 @@ from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rat
 from server.sim.servo import Servos
 from server.sim.shaping import ShapingSettings
 from server.sim.teleop import ArmTeleop, TeleopConfig
-from server.sim.world import World, run_or_index
+from server.sim.world import World
 
 STOP_WITHIN_S = {"fts_left": 0.5, "fts_right": 0.5, "rms": 1.5}
 """Sim seconds from an arm's input going stale (``stale_after_s`` after its last sample) or its operator being
@@ -36,9 +36,6 @@ brakes from there, its tip 85 to 125 mm on, near the 100 mm stopping distance at
 HERA, a 10 m payload-bay arm (CA-10, L6321); its flexible booms then ring on the brakes, 7 to 15 cm at the tip
 6 s later (the RMS OSCILLATION caution; the rigid arm of before stopped in 0.9 to 1.25 s without ringing). An
 FTS arm at up to its 30 deg/s limit in 0.1 to 0.15 s, 3 to 4 mm at the tool."""
-CLEARANCE_IDLE_S = 0.5
-"""With nothing commanded to move, the distances are measured this often (for the display) instead of every
-primitive period: the rules act only on commanded motion."""
 
 
 @dataclass(frozen=True)
@@ -127,11 +124,9 @@ class SimLoop:
         self.tip = TipVibration(self.world, period_s=self._period_s["rms"])
         # Clearance (issue 16): measured before the arms' primitives each period, applied to their commanded rates.
         self.clearance = ClearanceMonitor(self.world)
-        self.avoidance = ClearanceGovernor.from_world(self.world, self.clearance)
+        self.avoidance = ClearanceGovernor.from_world(self.world, self.clearance, self.servos)
         self.servos.governor = lambda group, idx, rate: self.avoidance.govern(group, idx, rate, self.sim_time)
         self.rate_modes.clearance_stopped = self.avoidance.stopped_since.get
-        self._clearance_at = -math.inf
-        self._arm_runs = {arm: run_or_index(self.servos.group_index[arm]) for arm in ARMS}
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
         self._joint_names = tuple(j.name for j in self.world.joints)
@@ -176,7 +171,7 @@ class SimLoop:
             due_groups = [g for g, due in next_due.items() if due <= now_steps]
             if due_groups:
                 self._note_stale_inputs(due_groups)
-                self._measure_clearance(due_groups)
+                self.avoidance.measure(due_groups, self.estop, self.grasping.held, self.sim_time)
                 braking = self.estop or self.stopping
                 q, qd = (self.world.q(), self.world.qd()) if braking else (None, None)
                 # Groups on the position profile, by period, with the joints a rate mode drives instead.
@@ -221,36 +216,6 @@ class SimLoop:
             self._advance(k)
             self._steps += k
             n -= k
-
-    def _measure_clearance(self, due_groups: Sequence[str]) -> None:
-        """Measures the clearances for this period's primitives (issue 16): every pair at the RMS's period while it
-        moves (its motion moves every part), the pairs of the FTS arms that are moving at theirs, and every
-        :data:`CLEARANCE_IDLE_S` with nothing commanded to move (the rules act only on commanded motion)."""
-        servos = self.servos
-        moving: list[str] = []
-        if not self.estop:
-            rate = servos.setpoint_rate
-            ahead = servos.target != servos.setpoint
-            # An arm is moving if its setpoints moved last period or have somewhere to go (views of one run each). An
-            # arm about to start (a first hand-controller sample) is measured from its next period on: until then
-            # the answers it is judged by are from when it last moved, and exact, since nothing moved it since.
-            moving = [arm for arm, at in self._arm_runs.items() if rate[at].any() or ahead[at].any()]
-        if not moving:
-            # For the display only: and only while something still moves (the booms ringing after a stop).
-            if self.sim_time - self._clearance_at >= CLEARANCE_IDLE_S and (
-                    self.clearance.updates == 0 or float(np.max(np.abs(self.world.data.qvel))) > 1e-3):
-                self.clearance.update(self.world.data, self.grasping.held)
-                self._clearance_at = self.sim_time
-            return
-        if "rms" in due_groups and "rms" in moving:
-            parts = None
-        else:
-            arms = [a for a in moving if a in due_groups and a != "rms"]
-            if not arms:
-                return
-            parts = frozenset().union(*(MOVED_BY[a] for a in arms))
-        self.clearance.update(self.world.data, self.grasping.held, parts)
-        self._clearance_at = self.sim_time
 
     def set_clearance_inhibit(self, on: bool) -> None:
         """The CLEARANCE INHIBIT backup switch (WH-28): on, the clearance rules annunciate but do not slow."""
