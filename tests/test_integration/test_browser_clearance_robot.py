@@ -4,6 +4,8 @@ test_browser_clearance.py, whose page is on a station fed by the test: one playw
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from tests.test_integration.pdp_page import face, wait_state
@@ -52,7 +54,10 @@ def test_the_rms_driven_at_a_keep_out_region_from_the_page_lights_proximity(work
                                timeout=30000)
         fts = page.locator('.fts-clearance-row[data-arm="fts"]')
         expect(fts).to_contain_text("BODY-OVERHEAD STAY OUT", timeout=30000)
-        assert fts.get_attribute("data-level") in ("caution", "warning")
+        # The level, like the text, is waited for: the flexible booms' tip rebounds as the rules slow the drive, and
+        # on a loaded machine a stale-telemetry pause zeroes the page's drive for a moment, so the body can step back
+        # out past 5 ft (level clear, the pair still named) after PROXIMITY lit; the drive then carries it in again.
+        expect(fts).to_have_attribute("data-level", re.compile("caution|warning"), timeout=30000)
         expect(page.locator('.fts-clearance-row[data-arm="rms"]')).to_contain_text("SLOW", timeout=30000)
         page.screenshot(path=str(artifacts / "clearance_proximity_robot.png"))
     finally:
