@@ -112,7 +112,8 @@ class RobotSide:
         self.link_bus = LinkedBus(bus, self.link, video_prefix=f"{self.keys.prefix}/video/")
         self.node = SimNode(self.loop, self.link_bus, self.keys, self.settings.state_rate_hz,
                             video=self.settings.video, authority=self.settings.authority, link=self.link,
-                            link_bus=self.link_bus, procedures=tuple(procedure_names), publisher_thread=True)
+                            link_bus=self.link_bus, procedures=tuple(procedure_names), publisher_thread=True,
+                            feedback_rate_hz=self.settings.tick_hz)
         self.services: list[Service] = []
         self._stop = threading.Event()
         # Fixed schedule: the mean rate holds, and after a stall the deadlines restart from now (no burst).

@@ -24,9 +24,14 @@ VALID: dict[str, dict[str, Any]] = {
     "authority": {"station": "afd", "action": "request"},
     "link": {"delay_up_s": 0.5, "delay_down_s": 0.5, "jitter_s": 0.0, "loss": 0.0, "video_bps": 0.0},
     "move_tool": {"arm": "fts_left", "position": [0.0, 0.0, 1.0], "quat": [1.0, 0.0, 0.0, 0.0], "frame": "world",
-                  "until_contact": 1.0, "max_speed": 0.05},
+                  "until_contact": 1.0, "max_speed": 0.05,
+                  "comply": {"stiffness": [300.0, 300.0, 1000.0, 30.0, 30.0, 30.0],
+                             "damping": [300.0, 300.0, 600.0, 15.0, 15.0, 15.0]}},
     "grasp": {"arm": "fts_left", "object": "oru"},
     "release": {"arm": "fts_left", "object": "oru"},
+    "tare": {"sensor": "fts_left"},
+    "comply": {"arm": "fts_left", "on": True, "stiffness": [300.0, 300.0, 1000.0, 30.0, 30.0, 30.0],
+               "damping": [300.0, 300.0, 600.0, 15.0, 15.0, 15.0]},
 }
 """One payload per robot-served verb with every field it takes, each a decodable value."""
 VALID_INPUTS: dict[str, dict[str, Any]] = {

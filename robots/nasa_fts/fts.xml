@@ -169,33 +169,40 @@
                   <geom name="left_wrist_pitch_housing" class="visual" type="cylinder"
                         fromto="0 -0.055 0 0 0.055 0" size="0.055" material="metal"/>
                   <body name="left_wrist_yaw_link">
-                    <inertial pos="0.1 0 0" mass="2" diaginertia="0.004 0.005 0.005"/>
+                    <inertial pos="0.02 0 0" mass="0.6" diaginertia="0.001 0.001 0.001"/>
                     <joint name="left_wrist_yaw" class="wrist" axis="0 0 1" range="-1.75 1.75"/>
                     <geom name="left_wrist_yaw_housing" class="visual" type="cylinder" fromto="0 0 -0.05 0 0 0.05"
                           size="0.05" material="metal"/>
-                    <geom name="left_palm" class="visual" type="box" pos="0.12 0 0" size="0.05 0.07 0.035"
-                          material="metal"/>
-                    <geom name="left_palm_collision" class="collision_left" type="box" pos="0.12 0 0"
-                          size="0.05 0.07 0.035"/>
                     <geom name="left_wrist_camera_housing" class="visual" type="box" pos="0.08 0 0.075"
                           size="0.03 0.022 0.022" material="dark"/>
                     <camera name="left_wrist" pos="0.111 0 0.09" xyaxes="0 -1 0 0.2490 0 0.9685" fovy="70"/>
-                    <site name="left_tool" pos="0.27 0 0" zaxis="1 0 0" size="0.01" group="4"/>
-                    <body name="left_finger">
-                      <inertial pos="0.23 0.012 0" mass="0.25" diaginertia="0.0003 0.0003 0.0003"/>
-                      <joint name="left_gripper" class="gripper" axis="0 1 0"/>
-                      <geom name="left_finger_pad" class="visual" type="box" pos="0.23 0.012 0" size="0.06 0.01 0.018"
-                            material="dark"/>
-                      <geom name="left_finger_collision" class="collision_left" type="box" pos="0.23 0.012 0"
-                            size="0.06 0.01 0.018"/>
-                    </body>
-                    <body name="left_finger_follower">
-                      <inertial pos="0.23 -0.012 0" mass="0.25" diaginertia="0.0003 0.0003 0.0003"/>
-                      <joint name="left_gripper_follower" class="gripper" axis="0 -1 0"/>
-                      <geom name="left_finger_follower_pad" class="visual" type="box" pos="0.23 -0.012 0"
-                            size="0.06 0.01 0.018" material="dark"/>
-                      <geom name="left_finger_follower_collision" class="collision_left" type="box"
-                            pos="0.23 -0.012 0" size="0.06 0.01 0.018"/>
+                    <!-- The hand on its 6-axis force/torque sensor (issue 17; JL-02): a body of its own, so MuJoCo's force
+                         and torque sensors at left_ft read what passes from the hand, its fingers and what it grasps (the
+                         grasp weld is on this body) into the wrist. Same frame as the wrist link. -->
+                    <body name="left_hand">
+                      <inertial pos="0.125 0 0" mass="1.4" diaginertia="0.003 0.004 0.004"/>
+                      <site name="left_ft" pos="0.06 0 0" zaxis="1 0 0" size="0.012" group="4"/>
+                      <geom name="left_palm" class="visual" type="box" pos="0.12 0 0" size="0.05 0.07 0.035"
+                            material="metal"/>
+                      <geom name="left_palm_collision" class="collision_left" type="box" pos="0.12 0 0"
+                            size="0.05 0.07 0.035"/>
+                      <site name="left_tool" pos="0.27 0 0" zaxis="1 0 0" size="0.01" group="4"/>
+                      <body name="left_finger">
+                        <inertial pos="0.23 0.012 0" mass="0.25" diaginertia="0.0003 0.0003 0.0003"/>
+                        <joint name="left_gripper" class="gripper" axis="0 1 0"/>
+                        <geom name="left_finger_pad" class="visual" type="box" pos="0.23 0.012 0" size="0.06 0.01 0.018"
+                              material="dark"/>
+                        <geom name="left_finger_collision" class="collision_left" type="box" pos="0.23 0.012 0"
+                              size="0.06 0.01 0.018"/>
+                      </body>
+                      <body name="left_finger_follower">
+                        <inertial pos="0.23 -0.012 0" mass="0.25" diaginertia="0.0003 0.0003 0.0003"/>
+                        <joint name="left_gripper_follower" class="gripper" axis="0 -1 0"/>
+                        <geom name="left_finger_follower_pad" class="visual" type="box" pos="0.23 -0.012 0"
+                              size="0.06 0.01 0.018" material="dark"/>
+                        <geom name="left_finger_follower_collision" class="collision_left" type="box"
+                              pos="0.23 -0.012 0" size="0.06 0.01 0.018"/>
+                      </body>
                     </body>
                   </body>
                 </body>
@@ -239,33 +246,40 @@
                   <geom name="right_wrist_pitch_housing" class="visual" type="cylinder"
                         fromto="0 -0.055 0 0 0.055 0" size="0.055" material="metal"/>
                   <body name="right_wrist_yaw_link">
-                    <inertial pos="0.1 0 0" mass="2" diaginertia="0.004 0.005 0.005"/>
+                    <inertial pos="0.02 0 0" mass="0.6" diaginertia="0.001 0.001 0.001"/>
                     <joint name="right_wrist_yaw" class="wrist" axis="0 0 -1" range="-1.75 1.75"/>
                     <geom name="right_wrist_yaw_housing" class="visual" type="cylinder"
                           fromto="0 0 -0.05 0 0 0.05" size="0.05" material="metal"/>
-                    <geom name="right_palm" class="visual" type="box" pos="0.12 0 0" size="0.05 0.07 0.035"
-                          material="metal"/>
-                    <geom name="right_palm_collision" class="collision_right" type="box" pos="0.12 0 0"
-                          size="0.05 0.07 0.035"/>
                     <geom name="right_wrist_camera_housing" class="visual" type="box" pos="0.08 0 0.075"
                           size="0.03 0.022 0.022" material="dark"/>
                     <camera name="right_wrist" pos="0.111 0 0.09" xyaxes="0 -1 0 0.2490 0 0.9685" fovy="70"/>
-                    <site name="right_tool" pos="0.27 0 0" zaxis="1 0 0" size="0.01" group="4"/>
-                    <body name="right_finger">
-                      <inertial pos="0.23 -0.012 0" mass="0.25" diaginertia="0.0003 0.0003 0.0003"/>
-                      <joint name="right_gripper" class="gripper" axis="0 -1 0"/>
-                      <geom name="right_finger_pad" class="visual" type="box" pos="0.23 -0.012 0"
-                            size="0.06 0.01 0.018" material="dark"/>
-                      <geom name="right_finger_collision" class="collision_right" type="box" pos="0.23 -0.012 0"
-                            size="0.06 0.01 0.018"/>
-                    </body>
-                    <body name="right_finger_follower">
-                      <inertial pos="0.23 0.012 0" mass="0.25" diaginertia="0.0003 0.0003 0.0003"/>
-                      <joint name="right_gripper_follower" class="gripper" axis="0 1 0"/>
-                      <geom name="right_finger_follower_pad" class="visual" type="box" pos="0.23 0.012 0"
-                            size="0.06 0.01 0.018" material="dark"/>
-                      <geom name="right_finger_follower_collision" class="collision_right" type="box"
-                            pos="0.23 0.012 0" size="0.06 0.01 0.018"/>
+                    <!-- The hand on its 6-axis force/torque sensor (issue 17; JL-02): a body of its own, so MuJoCo's force
+                         and torque sensors at right_ft read what passes from the hand, its fingers and what it grasps (the
+                         grasp weld is on this body) into the wrist. Same frame as the wrist link. -->
+                    <body name="right_hand">
+                      <inertial pos="0.125 0 0" mass="1.4" diaginertia="0.003 0.004 0.004"/>
+                      <site name="right_ft" pos="0.06 0 0" zaxis="1 0 0" size="0.012" group="4"/>
+                      <geom name="right_palm" class="visual" type="box" pos="0.12 0 0" size="0.05 0.07 0.035"
+                            material="metal"/>
+                      <geom name="right_palm_collision" class="collision_right" type="box" pos="0.12 0 0"
+                            size="0.05 0.07 0.035"/>
+                      <site name="right_tool" pos="0.27 0 0" zaxis="1 0 0" size="0.01" group="4"/>
+                      <body name="right_finger">
+                        <inertial pos="0.23 -0.012 0" mass="0.25" diaginertia="0.0003 0.0003 0.0003"/>
+                        <joint name="right_gripper" class="gripper" axis="0 -1 0"/>
+                        <geom name="right_finger_pad" class="visual" type="box" pos="0.23 -0.012 0"
+                              size="0.06 0.01 0.018" material="dark"/>
+                        <geom name="right_finger_collision" class="collision_right" type="box" pos="0.23 -0.012 0"
+                              size="0.06 0.01 0.018"/>
+                      </body>
+                      <body name="right_finger_follower">
+                        <inertial pos="0.23 0.012 0" mass="0.25" diaginertia="0.0003 0.0003 0.0003"/>
+                        <joint name="right_gripper_follower" class="gripper" axis="0 1 0"/>
+                        <geom name="right_finger_follower_pad" class="visual" type="box" pos="0.23 0.012 0"
+                              size="0.06 0.01 0.018" material="dark"/>
+                        <geom name="right_finger_follower_collision" class="collision_right" type="box"
+                              pos="0.23 0.012 0" size="0.06 0.01 0.018"/>
+                      </body>
                     </body>
                   </body>
                 </body>
@@ -301,6 +315,15 @@
     <joint name="right_gripper_coupling" joint1="right_gripper_follower" joint2="right_gripper"
            polycoef="0 1 0 0 0"/>
   </equality>
+
+  <sensor>
+    <!-- The wrist force/torque sensors (issue 17): site frame, the force and torque the hand passes to the wrist.
+         server/sim/force.py filters, tares and turns them into the tool frame. -->
+    <force name="left_ft_force" site="left_ft"/>
+    <torque name="left_ft_torque" site="left_ft"/>
+    <force name="right_ft_force" site="right_ft"/>
+    <torque name="right_ft_torque" site="right_ft"/>
+  </sensor>
 
   <actuator>
     <position name="left_shoulder_yaw" class="shoulder" joint="left_shoulder_yaw"/>

@@ -38,7 +38,7 @@
          closed gripper holds the object's handle (server/sim/grasp.py): an explicit, documented grasp
          constraint instead of friction alone (issue 7). -->
     <text name="grasp:fts"
-          data="hands=fts_left_wrist_yaw_link,fts_right_wrist_yaw_link objects=oru,oru_spare"/>
+          data="hands=fts_left_hand,fts_right_hand objects=oru,oru_spare"/>
     <!-- Receptacle latches: one inactive weld per latch site and object, named latch/<site>/<object>,
          between the site's body and the object. An ORU released (or starting) seated within the capture
          range of a latch site is latched there; grasping it unlatches it (server/sim/grasp.py). -->

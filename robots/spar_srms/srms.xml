@@ -210,7 +210,11 @@
                             <site name="end_effector" pos="-0.7 0 0" zaxis="-1 0 0" size="0.03" group="4"/>
                             <!-- The tip accelerometer (rms_tip_accel) of the resonance tool, at the tip. -->
                             <site name="tip_accel" pos="-0.7 0 0" size="0.02" group="4"/>
-                            <body name="ee_attach" pos="-0.7 0 0" quat="0 0 0 1"/>
+                            <body name="ee_attach" pos="-0.7 0 0" quat="0 0 0 1">
+                              <!-- The end-effector force/torque sensor (issue 17; DM-01: the DEE began as an F/T
+                                   sensor for the RMS): what the payload on ee_attach passes into the snare. -->
+                              <site name="ft" pos="0 0 0" zaxis="1 0 0" size="0.03" group="4"/>
+                            </body>
                           </body>
                         </body>
                       </body>
@@ -237,5 +241,8 @@
   <sensor>
     <!-- Tip acceleration for the resonance tool (issue 15, item 5): site frame, linear, m/s^2. -->
     <accelerometer name="tip_accel" site="tip_accel"/>
+    <!-- The end-effector force/torque sensor (issue 17): site frame; server/sim/force.py takes it on. -->
+    <force name="ft_force" site="ft"/>
+    <torque name="ft_torque" site="ft"/>
   </sensor>
 </mujoco>

@@ -51,6 +51,9 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         shaping=msg.ShapingState(**state.shaping) if state.shaping else None,  # type: ignore[arg-type]
         rms_tip=msg.RmsTip(**state.rms_tip) if state.rms_tip else None,  # type: ignore[arg-type]
         clearance=_clearance(state.clearance),
+        wrench={name: msg.Wrench(w["force"], w["torque"], w["level"], w["limiting"])  # type: ignore[arg-type]
+                for name, w in state.wrench.items()},
+        compliance={arm: msg.ComplianceState(**c) for arm, c in state.compliance.items()},  # type: ignore[arg-type]
         inputs={device: msg.InputStatus(**status) for device, status in (inputs or {}).items()},  # type: ignore[arg-type]
         poses=state.poses,  # type: ignore[arg-type]  # tuples of 7 floats, fresh from each snapshot
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
@@ -91,6 +94,10 @@ def _finite(state: msg.State, snap: SimState) -> bool:
         total += sum(c.min_m.values()) + sum(c.scale.values())
         for p in c.pairs:
             total += p.distance_m + sum(p.point_a) + sum(p.point_b)
+    for w in state.wrench.values():
+        total += sum(w.force) + sum(w.torque)
+    for c in state.compliance.values():
+        total += sum(c.offset)
     for status in state.inputs.values():
         total += status.rate_hz + (status.age_s or 0.0) + sum(status.heard.values())
     return math.isfinite(total)
@@ -134,7 +141,8 @@ def package_version() -> str:
 
 def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
                  video: msg.VideoInfo | None = None, authority: AuthorityConfig | None = None,
-                 link: dict[str, float] | None = None, procedures: tuple[str, ...] = ()) -> msg.Info:
+                 link: dict[str, float] | None = None, procedures: tuple[str, ...] = (),
+                 feedback_rate_hz: float = 0.0) -> msg.Info:
     w = loop.world
     return msg.Info(
         version=package_version(),
@@ -161,6 +169,11 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         cartesian=cartesian_info(loop),
         sites=fixed_sites(loop),
         regions=tuple(msg.Region(r.name, r.kind, r.shape, r.position, r.quat, r.size) for r in w.regions),
+        force_sensors={s.name: msg.ForceSensorInfo(s.arm, s.frame, s.force_limit_n, s.torque_limit_nm,
+                                                   s.force_overload_n, s.torque_overload_nm, s.force_range_n,
+                                                   s.torque_range_nm, loop.force.config.filter_hz, s.source)
+                       for s in loop.force.config.sensors},
+        feedback_rate_hz=feedback_rate_hz,
         authority=msg.AuthorityInfo(a.required, a.takeover_timeout_s, a.request_timeout_s, a.holder_timeout_s,
                                     verb_registry.free_verbs()) if (a := authority) else None,
     )

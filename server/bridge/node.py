@@ -15,6 +15,7 @@ from typing import NamedTuple
 import msgspec
 
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
+from server.bridge.feedback import FeedbackJob, FeedbackStream
 from server.bridge.inputs import InputIntake, InputOwnership, OwnerChange
 from server.bridge.intake import CommandIntake, IntakeLimits, key_station
 from server.bridge.mapping import encode_state, info_message, stamp, state_message
@@ -90,7 +91,7 @@ class SimNode:
                  monotonic: Callable[[], float] = time.monotonic, authority: AuthorityConfig | None = None,
                  link: LinkModel | None = None, link_bus: LinkedBus | None = None,
                  procedures: tuple[str, ...] = (), publisher_thread: bool = False,
-                 intake: IntakeLimits | None = None) -> None:
+                 intake: IntakeLimits | None = None, feedback_rate_hz: float = 100.0) -> None:
         self.loop = loop
         self.bus = bus
         self.keys = keys or Keys()
@@ -120,6 +121,7 @@ class SimNode:
         self._next_video = loop.sim_time
         self.link = link
         self._link_bus = link_bus
+        self.feedback = FeedbackStream(loop, bus, self.keys, feedback_rate_hz, clock)
         self._info = b""
         self._rebuild_info()
         self.input_intake = InputIntake(self.rejected)
@@ -129,7 +131,7 @@ class SimNode:
         # Handlers reach the robot side's services through this; each command gets it with its discretes.
         self._context = VerbContext(loop, authority=self.authority, video=self.video, link=link,
                                     rebuild_info=self._rebuild_info, monotonic=monotonic, inputs=self.inputs)
-        self._publisher: queue.SimpleQueue[_StateJob | None] | None = None
+        self._publisher: queue.SimpleQueue[_StateJob | FeedbackJob | None] | None = None
         self._emitted_seq = 0  # the last seq the publisher thread finished with
         self._publisher_thread: threading.Thread | None = None
         if publisher_thread:
@@ -179,7 +181,8 @@ class SimNode:
         link = self.link.params.as_dict() if self.link is not None else None
         self._info = codec.encode(info_message(self.loop, verbs.robot_verbs(), self.state_rate_hz,
                                                self.video.info(), self.authority.config, link,
-                                               self.procedures))
+                                               self.procedures, self.feedback.rate_hz if self.feedback.enabled
+                                               else 0.0))
 
     def _link_state(self) -> dict[str, float] | None:
         if self.link is None:
@@ -310,6 +313,12 @@ class SimNode:
         if self.inputs.changes:
             self._log_owner_changes()
         self.loop.tick(dt)
+        if self.feedback.due():
+            job = self.feedback.capture()
+            if self._publisher is None:
+                self.feedback.emit(job)
+            else:
+                self._publisher.put(job)
         if self.video.enabled and self.loop.sim_time + 1e-9 >= self._next_video:
             self.video.offer(self.loop)
             period = 1.0 / self.video.settings.rate_hz
@@ -445,7 +454,7 @@ class SimNode:
         if self._publisher is None:
             self._emit(job)
         else:
-            while self._publisher.qsize() > 2:  # the publisher is behind (a stalled bus): wait, keep every seq
+            while self._publisher.qsize() > 4:  # the publisher is behind (a stalled bus): wait, keep every seq
                 time.sleep(0.001)
             self._publisher.put(job)
 
@@ -464,6 +473,13 @@ class SimNode:
     def _publish_forever(self) -> None:
         assert self._publisher is not None
         while (job := self._publisher.get()) is not None:
+            if isinstance(job, FeedbackJob):
+                try:
+                    self.feedback.emit(job)
+                except Exception:  # as for a state: one round that cannot go out must not stop the rest
+                    self.rejected["feedback_unpublishable"] += 1
+                    _log.exception("force feedback not published")
+                continue
             try:
                 self._emit(job)
             except Exception:  # a state that cannot go out (NaN from the physics) must not stop the others

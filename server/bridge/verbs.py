@@ -382,8 +382,21 @@ def _link(ctx: VerbContext, cmd: msg.LinkCommand) -> msg.LinkReply:
 @handler("move_tool")
 def _move_tool(ctx: VerbContext, cmd: msg.MoveTool) -> msg.MoveToolReply:
     position, quat = ctx.loop.frame_to_world(cmd.frame, cmd.position, cmd.quat)
-    goal = ctx.loop.set_tool_goal(cmd.arm, position, quat, cmd.until_contact, cmd.max_speed)  # type: ignore[arg-type]
+    comply = (cmd.comply.stiffness, cmd.comply.damping) if cmd.comply is not None else None
+    goal = ctx.loop.set_tool_goal(cmd.arm, position, quat, cmd.until_contact, cmd.max_speed,  # type: ignore[arg-type]
+                                  comply)
     return msg.MoveToolReply(cmd.arm, tuple(goal.position_world.tolist()), goal.status)  # type: ignore[arg-type]
+
+
+@handler("tare")
+def _tare(ctx: VerbContext, cmd: msg.TareCommand) -> msg.TareReply:
+    bias = ctx.loop.tare(cmd.sensor)
+    return msg.TareReply(tuple(bias), bias)  # type: ignore[arg-type]
+
+
+@handler("comply")
+def _comply(ctx: VerbContext, cmd: msg.ComplyCommand) -> msg.ComplianceState:
+    return msg.ComplianceState(**ctx.loop.set_compliance(cmd.arm, cmd.on, cmd.stiffness, cmd.damping))  # type: ignore[arg-type]
 
 
 @handler("grasp")

@@ -135,6 +135,16 @@ class Keys:
     def station(self, station_id: str, topic: str) -> str:
         return f"{self.prefix}/station/{check_chunk(station_id, 'station id')}/{check_chunk(topic, 'topic')}"
 
+    def feedback(self, device: str) -> str:
+        """``<prefix>/feedback/<device>``: the force reflection for one hand controller (``ForceFeedback``)."""
+        for chunk in device.split("/"):
+            check_chunk(chunk, "device")
+        return f"{self.prefix}/feedback/{device}"
+
+    @property
+    def feedback_any(self) -> str:
+        return f"{self.prefix}/feedback/**"
+
     @property
     def procedure_status(self) -> str:
         return f"{self.prefix}/procedure/status"

@@ -126,6 +126,11 @@ class State(Message):
     inputs: dict[str, InputStatus] = msgspec.field(default_factory=dict)
     """Who drives each input device (``minimaster/left``, ``thc``, ...): one source at a time (docs/bus.md,
     "Input ownership")."""
+    wrench: dict[str, Wrench] = msgspec.field(default_factory=dict)
+    """Each force/torque sensor's wrench (``fts_left``, ``fts_right``: the FTS wrists; ``rms``: the RMS end
+    effector), filtered and tared, in its tool frame (docs/bus.md, "Force and torque")."""
+    compliance: dict[str, ComplianceState] = msgspec.field(default_factory=dict)
+    """Each FTS arm's compliance (``comply``; a tool move's own)."""
 
 
 class RmsTip(Message):
@@ -173,6 +178,74 @@ class ClearanceState(Message):
     min_m: dict[str, float] = msgspec.field(default_factory=dict)
     scale: dict[str, float] = msgspec.field(default_factory=dict)
     inhibit: bool = False
+
+
+class Wrench(Message, gc=False):
+    """``State.wrench[sensor]``: one 6-axis force/torque sensor, filtered and tared (docs/bus.md, "Force and
+    torque"). ``force`` (N) and ``torque`` (N m, about the frame's origin) are what the environment exerts on the
+    tool, in the axes of ``Info.force_sensors[sensor].frame`` (the tool frame: z out of the palm along the approach
+    axis, so a tool pressed straight on a surface reads negative ``force[2]``). ``level``: ``clear``, ``limit``
+    (past the load limit: FORCE LIMIT, the arm stops pushing) or ``overload`` (past the overload level: a
+    warning); ``limiting``: the load limiter holds the arm back now (it backs off along the wrench, then holds
+    until the push is taken away)."""
+
+    force: tuple[float, float, float]
+    torque: tuple[float, float, float]
+    level: Literal["clear", "limit", "overload"] = "clear"
+    limiting: bool = False
+
+
+class ForceSensorInfo(Message):
+    """``Info.force_sensors[sensor]``: the arm the sensor is on, the site whose axes and origin ``State.wrench``
+    is given in, the load limit and the overload level (force N, torque N m; ``control.toml`` ``[force]``), the
+    sensor's range (its bar graphs' full scale), the low-pass filter's corner (Hz) and where the numbers come
+    from."""
+
+    arm: str
+    frame: str
+    force_limit_n: float
+    torque_limit_nm: float
+    force_overload_n: float
+    torque_overload_nm: float
+    force_range_n: float
+    torque_range_nm: float
+    filter_hz: float
+    source: str = ""
+
+
+class ComplianceState(Message, gc=False):
+    """``State.compliance[arm]`` and the ``comply`` reply, per FTS arm: ``on``, the arm's COMPLY switch (the
+    hand controllers and masters fly it compliantly); ``active``, compliance acts now (the switch, or a tool move
+    that asked for it); ``stiffness`` (N/m x, y, z then N m/rad about x, y, z) and ``damping`` (N s/m, N m s/rad)
+    in the tool frame, those in force now; ``offset``, how far the compliance has moved the tool off its commanded
+    pose now (m, then rad), tool frame."""
+
+    on: bool
+    active: bool
+    stiffness: tuple[float, float, float, float, float, float]
+    damping: tuple[float, float, float, float, float, float]
+    offset: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+class ForceFeedback(Message, gc=False):
+    """``<prefix>/feedback/<device>`` (``minimaster/left``, ``minimaster/right``, ``thc``, ``rhc``): the force and
+    torque a force-reflecting hand controller should render (seed WH-30, MC-10), at the feedback rate (>= 100 Hz),
+    through the link like all telemetry (under delay it arrives late). ``force`` and ``torque`` are the wrench of
+    ``sensor`` (the arm the device drives now; null: it drives nothing, zeros) scaled to the device (``scale``
+    device newtons per sensed newton, ``torque_scale`` likewise) and clipped to its maximum (``saturated``), in the
+    device's own axes (docs/devices.md, "Force reflection"). A THC renders ``force``, an RHC ``torque``, a 6-DOF
+    master both."""
+
+    device: str
+    seq: Int
+    sim_time: float
+    wall_time: float
+    sensor: str | None
+    force: tuple[float, float, float]
+    torque: tuple[float, float, float]
+    scale: float
+    torque_scale: float
+    saturated: bool = False
 
 
 class Region(Message):
@@ -554,6 +627,10 @@ class Info(Message):
     ``stow_target``, the bay corners): the frames procedures and ``move_tool`` name."""
     regions: tuple[Region, ...] = ()
     """The scene's keep-out and caution regions (``robots/orbiter_payload_bay/regions.toml``)."""
+    force_sensors: dict[str, ForceSensorInfo] = msgspec.field(default_factory=dict)
+    """The force/torque sensors: frame, limits, range, filter (``State.wrench``)."""
+    feedback_rate_hz: float = 0.0
+    """The rate of ``<prefix>/feedback/<device>``, the force reflection to hand controllers."""
 
 
 class AuthorityInfo(Message):
@@ -665,6 +742,33 @@ class LinkCommand(Message):
     station: str | None = None
 
 
+class ComplianceGains(Message):
+    """Stiffness (N/m x, y, z then N m/rad about x, y, z) and damping (N s/m, N m s/rad) of an FTS tool's
+    compliance, tool frame; either omitted keeps the arm's configured one (``control.toml`` ``[force.comply]``)."""
+
+    stiffness: tuple[float, float, float, float, float, float] | None = None
+    damping: tuple[float, float, float, float, float, float] | None = None
+
+
+class ComplyCommand(Message):
+    """``comply``: the COMPLY switch of an FTS arm (``on``), and optionally its gains. Replies with
+    ``State.compliance[arm]``."""
+
+    arm: str
+    on: bool
+    stiffness: tuple[float, float, float, float, float, float] | None = None
+    damping: tuple[float, float, float, float, float, float] | None = None
+    station: str | None = None
+
+
+class TareCommand(Message):
+    """``tare``: zero a force/torque sensor (``sensor``), or all of them (null): its reading now becomes its bias
+    (taken off every later reading). Moves nothing, so it is allowed during an emergency stop."""
+
+    sensor: str | None = None
+    station: str | None = None
+
+
 class MoveTool(Message):
     """``move_tool``: fly an FTS arm's tool (arm in ``auto``) to a pose given in ``frame``: ``world`` or any
     site of the scene (``receptacle_target``, ``stow_target``, ``fts_body``, ...), rate limited; with
@@ -676,8 +780,12 @@ class MoveTool(Message):
     quat: tuple[float, float, float, float]
     frame: str = "world"
     until_contact: float | None = None
+    """N: a guarded move, which stops (status ``contact``) once the wrist sensor's force, tared as the move
+    starts, reaches this much."""
     max_speed: float | None = None
     """m/s, below the arm's maximum: a careful insertion."""
+    comply: ComplianceGains | None = None
+    """Compliance for this move only (an insertion: soft across the axis, so the part finds its seat)."""
     station: str | None = None
 
 
@@ -786,6 +894,13 @@ class MoveToolReply(Message):
     arm: str
     position: tuple[float, float, float]
     status: Literal["flying", "settling", "arrived", "contact", "stalled", "blocked"]
+
+
+class TareReply(Message):
+    """``tare``: the sensors zeroed and each one's bias now (force N then torque N m, sensor frame)."""
+
+    sensors: tuple[str, ...]
+    bias: dict[str, tuple[float, float, float, float, float, float]]
 
 
 class GraspReply(Message):

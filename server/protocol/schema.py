@@ -41,6 +41,7 @@ def _messages() -> dict[str, tuple[type, str]]:
         "VideoFrame": (msg.VideoFrame, "attachment of a put on <prefix>/video/<camera> (payload: JPEG)"),
         "CommandLogEntry": (msg.CommandLogEntry, "put on <prefix>/log/cmd"),
         "Heartbeat": (msg.Heartbeat, "put on <prefix>/station/<id>/alive"),
+        "ForceFeedback": (msg.ForceFeedback, "put on <prefix>/feedback/<device>"),
     }
     served = {"robot": "", "station": " (answered by station <id>, whose panel it presses)",
               "procedures": " (answered by the procedure service)"}

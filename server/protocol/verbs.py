@@ -208,11 +208,13 @@ register(VerbSpec(
 register(VerbSpec(
     "move_tool", msg.MoveTool, msg.MoveToolReply, predicted=True,
     payload='`{"arm": "fts_left"\\|"fts_right", "position": [3], "quat": [w, x, y, z], "frame": "world"\\|SITE, '
-            '"until_contact"?: N}`',
+            '"until_contact"?: N, "max_speed"?: M/S, "comply"?: {"stiffness"?: [6], "damping"?: [6]}}`',
     effect='`{"ok": true, "arm", "position" (world), "status": "flying"}`; the arm must be in `auto`; the tool '
-           'flies there rate limited (1 mm / 0.5 deg arrival); with `until_contact` it stops on that much '
-           'contact force (a seat move); `fts/state` `goals[arm]` reports `flying`, `settling`, `arrived`, '
-           '`contact` or `stalled` (no progress for 3 s: the arm holds)'))
+           'flies there rate limited (1 mm / 0.5 deg arrival); with `until_contact` it is a guarded move that stops '
+           'once the wrist sensor reads that much force (tared as it starts); with `comply` the tool is compliant '
+           'for this move (an insertion); `fts/state` `goals[arm]` reports `flying`, `settling`, `arrived`, '
+           '`contact` (stopped on force: the guarded threshold, or the load limit), `stalled` (no progress for '
+           '10 s) or `blocked` (a clearance rule stopped it); the arm then holds'))
 register(VerbSpec(
     "grasp", msg.GraspCommand, msg.GraspReply, predicted=True,
     payload='`{"arm", "object": "oru"\\|"oru_spare"}`',
@@ -222,6 +224,17 @@ register(VerbSpec(
 register(VerbSpec(
     "release", msg.GraspCommand, msg.ReleaseReply, predicted=True, payload='`{"arm"}`',
     effect='`{"ok": true, "arm", "released": OBJECT\\|null}`; opens the gripper and drops the weld'))
+register(VerbSpec(
+    "tare", msg.TareCommand, msg.TareReply,
+    payload='`{"sensor"?: "fts_left"\\|"fts_right"\\|"rms"}` (all when absent)',
+    effect='`{"ok": true, "sensors", "bias"}`; the sensor\'s reading now becomes its bias, so it reads zero; see '
+           '[Force and torque](#force-and-torque)'))
+register(VerbSpec(
+    "comply", msg.ComplyCommand, msg.ComplianceState, predicted=True,
+    payload='`{"arm": "fts_left"\\|"fts_right", "on": BOOL, "stiffness"?: [6], "damping"?: [6]}` (tool frame: N/m '
+            'then N m/rad; N s/m then N m s/rad)',
+    effect='`{"ok": true, "on", "active", "stiffness", "damping", "offset"}`; the COMPLY switch: the arm\'s tool '
+           'yields to what it touches (admittance) in every Cartesian mode; see [Force and torque](#force-and-torque)'))
 register(VerbSpec(
     "procedure", msg.ProcedureCommand, msg.ProcedureReply, served_by="procedures",
     payload='`{"action": "list"\\|"start"\\|"pause"\\|"resume"\\|"abort"\\|"confirm"\\|"status", "name"?}`',

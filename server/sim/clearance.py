@@ -31,9 +31,9 @@ PARTS: dict[str, tuple[str, ...]] = {
     "rms_booms": ("rms_base", "rms_shoulder_yaw_link", "rms_upper_arm", "rms_lower_arm"),
     "rms_wrist": ("rms_wrist_", "rms_end_effector_link", "rms_ee_attach"),
     "fts_body": ("fts_base", "fts_head_"),
-    "fts_left_hand": ("fts_left_wrist_", "fts_left_finger"),
+    "fts_left_hand": ("fts_left_wrist_", "fts_left_hand", "fts_left_finger"),
     "fts_left": ("fts_left_",),
-    "fts_right_hand": ("fts_right_wrist_", "fts_right_finger"),
+    "fts_right_hand": ("fts_right_wrist_", "fts_right_hand", "fts_right_finger"),
     "fts_right": ("fts_right_",),
 }
 """Each moving part and the prefixes of its bodies' names (a body belongs to the first part whose prefix it has):

@@ -43,14 +43,9 @@ class Grasping:
         for i in range(m.neq):
             parts = m.equality(i).name.split("/")
             if parts[0] == "grasp" and parts[2] in OBJECTS:
-                self._eq[(parts[1].removesuffix("_wrist_yaw_link"), parts[2])] = i
+                self._eq[(parts[1].removesuffix("_hand"), parts[2])] = i
             elif parts[0] == "latch" and parts[2] in OBJECTS:
                 self._latch[(parts[1], parts[2])] = i
-        # Bodies of each arm, and what a seat move probes when the hand is empty (fingers and palm): fixed
-        # by the model, so found once rather than every primitive period of a seat move.
-        self._own = {arm: {b for b in range(m.nbody) if m.body(b).name.startswith(f"{arm}_")} for arm in self.held}
-        self._hand = {arm: {m.body(f"{arm}_{b}").id for b in ("wrist_yaw_link", "finger", "finger_follower")}
-                      for arm in self.held}
         for obj in OBJECTS:
             self._try_latch(obj)
 
@@ -79,7 +74,7 @@ class Grasping:
             raise OutOfRangeError(f"{obj}'s handle is {dist * 100:.1f} cm from {arm}'s tool; "
                                   f"it must be within {GRASP_RANGE_M * 100:.0f} cm (between the fingers)")
         self._unlatch(obj)
-        self._weld(self._eq[(arm, obj)], f"{arm}_wrist_yaw_link", obj)
+        self._weld(self._eq[(arm, obj)], f"{arm}_hand", obj)
         self.held[arm] = obj
 
     def _weld(self, eid: int, body1: str, body2: str) -> None:
@@ -156,21 +151,3 @@ class Grasping:
             self.held[arm] = None
             self._try_latch(obj)
         return obj
-
-    def contact_force(self, arm: str) -> float:
-        """Normal force (N) between what ``arm`` holds (or its fingers and palm, if nothing) and anything
-        that is not the arm itself: what a seat move stops on."""
-        m, d = self.world.model, self.world.data
-        obj = self.held.get(arm)
-        own = self._own[arm]
-        probe = {m.body(obj).id} if obj else self._hand[arm]
-        force = np.zeros(6)
-        total = 0.0
-        for i in range(d.ncon):
-            c = d.contact[i]
-            b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
-            touching = (b1 in probe and b2 not in own | probe) or (b2 in probe and b1 not in own | probe)
-            if touching:
-                mujoco.mj_contactForce(m, d, i, force)
-                total += abs(float(force[0]))
-        return total

@@ -16,9 +16,20 @@ from server.sim.cartesian import CartesianConfig
 from server.sim.clearance import REPORTED_PAIRS, ClearanceMonitor
 from server.sim.exceptions import EstopActiveError, ModeUnavailableError, OutOfRangeError, UnknownNameError
 from server.sim.flex import TipVibration
+from server.sim.force import ForceControl
 from server.sim.grasp import Grasping
 from server.sim.lights import LightBank
-from server.sim.modes import ARM_GROUPS, ARM_JOINTS, ARMS, AVAILABLE, LOADED_MODES, MODES, ORUS, POSE_SITES
+from server.sim.modes import (
+    ARM_GROUPS,
+    ARM_JOINTS,
+    ARMS,
+    AVAILABLE,
+    BYPASS_MODES,
+    LOADED_MODES,
+    MODES,
+    ORUS,
+    POSE_SITES,
+)
 from server.sim.rate_modes import RESOLVED_MODES, FlyTo, HcSettings, RateModes
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import Servos
@@ -72,6 +83,10 @@ class SimState:
     """The RMS tip's deflection from the rigid kinematics and its vibration amplitude (server/sim/flex.py)."""
     clearance: dict[str, object] = field(default_factory=dict)
     """The closest approaches and what the clearance rules make of them (server/sim/avoidance.py)."""
+    wrench: dict[str, dict[str, object]] = field(default_factory=dict)
+    """Per force/torque sensor: force, torque (tool frame, filtered, tared), level, limiting (server/sim/force.py)."""
+    compliance: dict[str, dict[str, object]] = field(default_factory=dict)
+    """Per FTS arm: the COMPLY switch, whether compliance acts, its gains and the offset it holds the tool at."""
 
 
 class SimLoop:
@@ -119,13 +134,18 @@ class SimLoop:
             backup_drive_fraction=float(rms["backup_drive_fraction"]),
         )
         self.grasping = Grasping(self.world)
-        self.rate_modes.contact_force = self.grasping.contact_force
         self.rate_modes.tip_vibration_m = lambda: self.tip.amplitude
         self.tip = TipVibration(self.world, period_s=self._period_s["rms"])
         # Clearance (issue 16): measured before the arms' primitives each period, applied to their commanded rates.
         self.clearance = ClearanceMonitor(self.world)
         self.avoidance = ClearanceGovernor.from_world(self.world, self.clearance, self.servos)
-        self.servos.governor = lambda group, idx, rate: self.avoidance.govern(group, idx, rate, self.sim_time)
+        # Force and torque (issue 17): the sensors sampled after physics, the load limiter judged before the arms'
+        # primitives and taking the push off their rates after the clearance rules, the tools' compliance.
+        self.force = ForceControl(self.world)
+        limiter = self.force.limiter
+        self.servos.governor = lambda group, idx, rate: limiter.govern(
+            group, idx, self.avoidance.govern(group, idx, rate, self.sim_time))
+        self.rate_modes.force = self.force
         self.rate_modes.clearance_stopped = self.avoidance.stopped_since.get
         # The stow pose is the home keyframe's (control.toml [stow]); the world starts there.
         self._stow_q = self.world.q()
@@ -172,6 +192,7 @@ class SimLoop:
             if due_groups:
                 self._note_stale_inputs(due_groups)
                 self.avoidance.measure(due_groups, self.estop, self.grasping.held, self.sim_time)
+                self.force.limiter.update(due_groups)
                 braking = self.estop or self.stopping
                 q, qd = (self.world.q(), self.world.qd()) if braking else (None, None)
                 # Groups on the position profile, by period, with the joints a rate mode drives instead.
@@ -209,13 +230,32 @@ class SimLoop:
                     for group in profiled:
                         self.servos.govern_profile(group, self._period_s[group])
                 self.avoidance.end_period(due_groups)
+                self._back_off(due_groups)
                 if "rms" in due_groups and "rms" not in self.stopping and not self.estop:
                     self._release_brakes_to_move("rms")
             until_due = math.ceil(min(next_due.values()) - now_steps)
             k = max(1, min(n, until_due))
             self._advance(k)
+            self.force.sensing.sample(self.world.data)
             self._steps += k
             n -= k
+
+    def _back_off(self, groups: Sequence[str]) -> None:
+        """The load limiter's back-off for arms whose mode resolves no twist (the resolved modes back off in their
+        twist, server/sim/rate_modes.py): teleop, hold, stow, joint drive. Not while stopping or braked, not in the
+        bypass modes (they only annunciate), not for the RMS in hold (its brakes hold it)."""
+        if self.estop:
+            return
+        limiter = self.force.limiter
+        for group in groups:
+            mode = self.modes.get(group)
+            if mode is None or group in self.stopping or not limiter.limiting(group) or mode in BYPASS_MODES \
+                    or mode in RESOLVED_MODES.get(group, ()) or (group == "rms" and mode == "hold"):
+                continue
+            idx = self.servos.group_index[group]
+            rates = limiter.back_off_rates(group, idx)
+            if rates is not None:
+                self.servos.shift(idx, rates * self._period_s[group], move_target=mode != "teleop")
 
     def set_clearance_inhibit(self, on: bool) -> None:
         """The CLEARANCE INHIBIT backup switch (WH-28): on, the clearance rules annunciate but do not slow."""
@@ -500,7 +540,8 @@ class SimLoop:
         return self.rate_modes.set_fly_to(self.modes["rms"], position, quat_wxyz)
 
     def set_tool_goal(self, arm: str, position: np.ndarray, quat_wxyz: np.ndarray,
-                      until_contact: float | None = None, max_speed: float | None = None) -> FlyTo:
+                      until_contact: float | None = None, max_speed: float | None = None,
+                      comply: tuple[Sequence[float] | None, Sequence[float] | None] | None = None) -> FlyTo:
         """Flies an FTS tool to a world-frame pose (``auto`` only); see :meth:`RateModes.set_tool_goal`.
 
         Raises:
@@ -511,7 +552,27 @@ class SimLoop:
             raise EstopActiveError("emergency stop is active: send reset first")
         if arm not in self.modes:
             raise UnknownNameError(f"unknown arm {arm!r}; arms: {', '.join(ARMS)}")
-        return self.rate_modes.set_tool_goal(arm, self.modes[arm], position, quat_wxyz, until_contact, max_speed)
+        return self.rate_modes.set_tool_goal(arm, self.modes[arm], position, quat_wxyz, until_contact, max_speed,
+                                             comply)
+
+    def tare(self, sensor: str | None = None) -> dict[str, tuple[float, ...]]:
+        """Zeroes a force/torque sensor (or all): its reading now becomes its bias (server/sim/force.py).
+
+        Raises:
+            UnknownNameError: For an unknown sensor.
+        """
+        return self.force.sensing.tare(sensor)
+
+    def set_compliance(self, arm: str, on: bool, stiffness: Sequence[float] | None = None,
+                       damping: Sequence[float] | None = None) -> dict[str, object]:
+        """The COMPLY switch of an FTS arm and its gains (tool frame); returns the arm's compliance state.
+
+        Raises:
+            UnknownNameError: For an arm without a compliant tool.
+            OutOfRangeError: For gains that are not six finite positive numbers each.
+        """
+        self.force.compliance.set(arm, on, stiffness, damping)
+        return self.force.compliance.state(arm)
 
     def frame_to_world(self, frame: str, position: Sequence[float], quat_wxyz: Sequence[float]) -> tuple[list, list]:
         """A pose given in ``frame`` (``world`` or any site of the scene) as world position and quaternion.
@@ -633,6 +694,7 @@ class SimLoop:
         cautions += self.tip.cautions()
         clearance_cautions, clearance = self.avoidance.report(self.sim_time, REPORTED_PAIRS)
         cautions += clearance_cautions
+        cautions += self.force.limiter.cautions()
         d = self.world.data
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
         return Capture(
@@ -645,7 +707,7 @@ class SimLoop:
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
             shaping=self.shaping_state(), rms_tip=self.tip.state(),
-            clearance=clearance,
+            clearance=clearance, wrench=self.force.state(), compliance=self.force.compliance_state(),
         )
 
 
@@ -677,6 +739,8 @@ class Capture(NamedTuple):
     shaping: dict[str, object]
     rms_tip: dict[str, object]
     clearance: dict[str, object]
+    wrench: dict[str, dict[str, object]]
+    compliance: dict[str, dict[str, object]]
 
     def state(self) -> SimState:
         """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
@@ -702,7 +766,8 @@ class Capture(NamedTuple):
             sim_time=self.sim_time, joint_names=loop._joint_names, q=q, qd=qd, modes=self.modes,
             estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
             poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
-            shaping=self.shaping, rms_tip=self.rms_tip, clearance=self.clearance,
+            shaping=self.shaping, rms_tip=self.rms_tip, clearance=self.clearance, wrench=self.wrench,
+            compliance=self.compliance,
         )
 
 

@@ -23,7 +23,7 @@ section 5).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -39,6 +39,7 @@ from server.sim.cartesian import (
     trapezoid_speed,
 )
 from server.sim.exceptions import ModeUnavailableError, OutOfRangeError, UnknownNameError
+from server.sim.force import ForceControl
 from server.sim.modes import (  # noqa: F401  (HC_MODES, JOINT_DRIVE_MODES re-exported for the sim's users)
     ARM_JOINTS,
     BYPASS_MODES,
@@ -111,8 +112,9 @@ class FlyTo:
     rotation_world: np.ndarray
     position_world: np.ndarray
     status: str = "flying"  # flying | settling | arrived | contact | stalled
-    until_contact: float | None = None  # N: stop early (status "contact") on this much contact force
+    until_contact: float | None = None  # N: a guarded move, stopped (status "contact") on this much sensed force
     max_speed: float | None = None  # m/s: slower than the arm's maximum (a careful insertion)
+    force_ref: np.ndarray | None = None  # the wrist sensor's wrench as the guarded move began (tool frame)
     best: float = math.inf  # closest the point has come (m + rad), for stall detection
     best_at: float = -math.inf  # sim time of that
 
@@ -149,8 +151,9 @@ class RateModes:
     hc: HcSettings = field(default_factory=HcSettings)
     fly_to: FlyTo | None = None
     goals: dict[str, FlyTo | None] = field(default_factory=lambda: {"fts_left": None, "fts_right": None})
-    contact_force: Callable[[str], float] | None = None
-    """Contact force on what an FTS arm holds (server/sim/grasp.py), for seat moves; set by the loop."""
+    force: ForceControl | None = None
+    """The force/torque sensors, load limiter and compliance (server/sim/force.py); set by the loop: a guarded
+    move stops on its wrist sensor, a load-limited arm's twist loses its push, a compliant tool yields."""
     clearance_stopped: Callable[[str], float | None] | None = None
     """Since when (sim time) the clearance rules have stopped an arm's motion toward something, or None
     (server/sim/avoidance.py ClearanceGovernor.stopped_since); set by the loop. A goal they stop is ``blocked``."""
@@ -245,9 +248,12 @@ class RateModes:
         return self.fly_to
 
     def set_tool_goal(self, arm: str, mode: str, position: np.ndarray, quat_wxyz: np.ndarray,
-                      until_contact: float | None = None, max_speed: float | None = None) -> FlyTo:
-        """Flies an FTS arm's tool to a world-frame pose in ``auto`` (an E-move of a procedure), stopping
-        early if ``until_contact`` newtons of contact build up (a seat move).
+                      until_contact: float | None = None, max_speed: float | None = None,
+                      comply: tuple[Sequence[float] | None, Sequence[float] | None] | None = None) -> FlyTo:
+        """Flies an FTS arm's tool to a world-frame pose in ``auto`` (an E-move of a procedure). With
+        ``until_contact`` it is a guarded move: it stops once the wrist sensor reads that many newtons more than
+        as it began. With ``comply`` (stiffness, damping; None for the arm's own) the tool is compliant for this
+        move only (an insertion, seed MC-03).
 
         Raises:
             UnknownNameError: For an arm without a tool.
@@ -260,10 +266,37 @@ class RateModes:
             raise OutOfRangeError(f"until_contact must be a positive force in N, got {until_contact!r}")
         if max_speed is not None and not (math.isfinite(max_speed) and max_speed > 0):
             raise OutOfRangeError(f"max_speed must be a positive speed in m/s, got {max_speed!r}")
+        gains = None
+        if comply is not None and self.force is not None:
+            gains = self.force.compliance.goal_gains(arm, *comply)
         goal = self._goal(arm, mode, position, quat_wxyz, until_contact, "move_tool")
         goal.max_speed = max_speed
+        if self.force is not None:
+            if until_contact is not None:
+                goal.force_ref = self.force.wrench_now(arm)
+            previous = self.goals.get(arm)
+            if previous is not None and previous.status in ("flying", "settling"):
+                self._end_goal(arm, mode, previous, previous.status)
+            self.force.compliance.arms[arm].goal_gains = gains
         self.goals[arm] = goal
         return goal
+
+    def _end_goal(self, arm: str, mode: str, goal: FlyTo, status: str) -> None:
+        """A goal stops short (contact, stalled, blocked): the arm holds where it is. A compliance offset is taken
+        into the commanded pose (the resolver starts again from the pose the tool is at), so the tool does not
+        spring back when a move's own compliance ends."""
+        goal.status = status
+        self.resolvers[arm].enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
+        self._end_goal_compliance(arm)
+        if arm == "rms":
+            self.rms_shaping.restart()
+
+    def _end_goal_compliance(self, arm: str) -> None:
+        if self.force is not None and arm in self.force.compliance.arms:
+            c = self.force.compliance.arms[arm]
+            c.goal_gains = None
+            if not c.on:
+                c.offset[:] = 0.0
 
     def _goal(self, arm: str, mode: str, position: np.ndarray, quat_wxyz: np.ndarray, until_contact: float | None,
               verb: str) -> FlyTo:
@@ -302,6 +335,10 @@ class RateModes:
             self.fly_to = None
         else:
             self.goals[arm] = None
+        if self.force is not None and arm in self.force.compliance.arms:
+            # A mode change starts from where the arm is: no compliance offset carries over.
+            self.force.compliance.arms[arm].goal_gains = None
+            self.force.compliance.arms[arm].offset[:] = 0.0
         if mode in RESOLVED_MODES[arm]:
             self.resolvers[arm].enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
             if mode in HC_MODES[arm]:
@@ -389,6 +426,13 @@ class RateModes:
             # Done: the arm holds in its base frame (an FTS tool rides along if the RMS then moves).
             return np.zeros(6)
         r_cmd, p_cmd = resolver.commanded_pose_world()
+        offset = self.force.compliance.offset_world(arm) if self.force is not None else None
+        if offset is not None:
+            # The goal steers the nominal pose; compliance holds the commanded one off it by its offset.
+            p_cmd = p_cmd - offset[0]
+            r_off = np.empty(9)
+            mujoco.mju_quat2Mat(r_off, _quat_of_rotvec(-offset[1]))
+            r_cmd = r_off.reshape(3, 3) @ r_cmd
         dp = target.position_world - p_cmd
         dr = so3_log(target.rotation_world @ r_cmd.T)
         dist, angle = float(np.linalg.norm(dp)), float(np.linalg.norm(dr))
@@ -419,8 +463,11 @@ class RateModes:
 
     def _resolve(self, arm: str, mode: str, period: float, now: float) -> None:
         shaped = self._shaped(arm)
+        force = self.force
+        forced = force is not None and (force.limiter.limiting(arm) or force.compliance.active(arm)
+                                        or force.compliance.offset_world(arm) is not None)
         if self.resolvers[arm].settled and mode != GOAL_MODES[arm] and self.hc.arm != arm \
-                and (not shaped or self.shaping.settled):
+                and (not shaped or self.shaping.settled) and not forced:
             self.servos.keep_still(self.resolvers[arm].index)
             return  # held, settled and flown by nobody: nothing below can move it (see the settled check)
         config = self.rms if arm == "rms" else self.fts
@@ -432,15 +479,25 @@ class RateModes:
             rates = (goal.max_speed, rates[1] * scale)
             accel = (accel[0] * scale, accel[1] * scale)
         if mode == GOAL_MODES[arm]:
-            if goal is not None and goal.until_contact is not None and goal.status in ("flying", "settling") \
-                    and self.contact_force is not None and self.contact_force(arm) >= goal.until_contact:
-                # A seat move: stop where the contact built up and hold there.
-                goal.status = "contact"
-                self.resolvers[arm].enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
+            if goal is not None and goal.status in ("flying", "settling") and force is not None \
+                    and goal.until_contact is not None \
+                    and force.guard_force(arm, goal.force_ref) >= goal.until_contact:
+                # A guarded move: stop where the force built up and hold there.
+                self._end_goal(arm, mode, goal, "contact")
             twist = self._fly_twist(arm, goal, period, rates, accel)
             accel = (accel[0] * 1.01, accel[1] * 1.01)  # the profile already respects it; no double shaping
         else:
             twist = self._hc_twist(arm, mode, now, config, rates)
+        if forced:
+            assert force is not None
+            comply = force.compliance.step(arm, period) if arm in force.compliance.arms else None
+            if comply is not None:
+                twist = twist + comply
+            twist = force.limiter.twist(arm, twist)
+            if goal is not None and goal.status in ("flying", "settling") and force.limiter.pushed(arm):
+                # The load limit stops a goal that pushes on past it (it backs off and holds); a goal away from
+                # the push flies on, and the limit lets go once the load has fallen.
+                self._end_goal(arm, mode, goal, "contact")
         resolver = self.resolvers[arm]
         moving_goal = goal is not None and goal.status in ("flying", "settling")
         joint_shaped = shaped and self.shaping.settings.option == "joint"
@@ -471,10 +528,7 @@ class RateModes:
                 and now - stopped_since >= BLOCKED_AFTER_S:
             # A clearance rule holds the goal's motion at its stop distance: the arm holds there and a procedure
             # asks the operator (CA-02), instead of pressing on until the stall timer gives up.
-            goal.status = "blocked"
-            resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
-            if arm == "rms":
-                self.rms_shaping.restart()
+            self._end_goal(arm, mode, goal, "blocked")
             return
         if goal is not None and goal.status in ("flying", "settling"):
             tol = FLY_TO_TOLERANCE if arm == "rms" else TOOL_TOLERANCE
@@ -485,6 +539,7 @@ class RateModes:
             inside = goal.status == "settling" and dist + ringing < tol[0] and angle < tol[1]
             if inside and np.max(np.abs(self.world.qd()[idx])) < 1e-3:
                 goal.status = "arrived"
+                self._end_goal_compliance(arm)
             elif inside:
                 # Inside the tolerance, not yet at rest: an FTS tool riding the flexible RMS's sway passes through
                 # the tolerance each swing while the sway decays, and that is settling, not a stall.
@@ -492,10 +547,7 @@ class RateModes:
             elif dist + angle < goal.best - 1e-3:
                 goal.best, goal.best_at = dist + angle, now
             elif now - goal.best_at > STALL_S and goal.best_at > -math.inf:
-                goal.status = "stalled"
-                resolver.enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
-                if arm == "rms":
-                    self.rms_shaping.restart()
+                self._end_goal(arm, mode, goal, "stalled")
 
     def _site_pose_physics(self, site: str) -> tuple[np.ndarray, np.ndarray]:
         sid = self.world.model.site(site).id
@@ -593,3 +645,11 @@ def _goal_state(goal: FlyTo | None) -> dict[str, object] | None:
     mujoco.mju_mat2Quat(quat, goal.rotation_world.reshape(9))
     return {"position": goal.position_world.tolist(), "quat": quat.tolist(), "status": goal.status}
 
+
+def _quat_of_rotvec(v: np.ndarray) -> np.ndarray:
+    """The unit quaternion (w, x, y, z) of a rotation vector."""
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    half = 0.5 * angle
+    return np.concatenate([[math.cos(half)], math.sin(half) * v / angle])

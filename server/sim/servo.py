@@ -229,6 +229,16 @@ class Servos:
         self.setpoint_rate[idx] = new
         self._write_ctrl(idx)
 
+    def shift(self, idx: np.ndarray, delta: np.ndarray, move_target: bool = True) -> None:
+        """Moves the setpoints of ``idx`` by ``delta`` (rad) within the joint limits, outside any profile (the load
+        limiter's back-off); ``move_target``: the target moves with them, so a position profile holds where they
+        went instead of walking them back."""
+        new = np.minimum(np.maximum(self.setpoint[idx] + delta, self._world.lower[idx]), self._world.upper[idx])
+        if move_target:
+            self.target[idx] += new - self.setpoint[idx]
+        self.setpoint[idx] = new
+        self._write_ctrl(idx)
+
     def _governed(self, group: str, idx: np.ndarray, rate: np.ndarray, limit: np.ndarray) -> np.ndarray:
         """``rate`` through :attr:`governor` (the same array if it changed nothing). Taking the approach off the
         rates can push another joint past its ``limit``: then the whole command is scaled back, which scales every

@@ -101,6 +101,16 @@ SAMPLES = [
     m.ProcedureStepInfo("Seat", "Seat the ORU", "move_tool", True),
     m.ProcedureInfo("stow", "Stow", "both arms home", (), ()),
     m.PdpPressReply(page="MAIN"),
+    m.Wrench(force=(1.0, -2.0, -30.5), torque=(0.1, 0.0, -0.2), level="limit", limiting=True),
+    m.ForceSensorInfo(arm="fts_left", frame="fts_left_tool", force_limit_n=67.0, torque_limit_nm=10.0,
+                      force_overload_n=89.0, torque_overload_nm=15.0, force_range_n=445.0, torque_range_nm=50.0,
+                      filter_hz=10.0, source="JL-02"),
+    m.ComplianceGains(stiffness=(300.0, 300.0, 1000.0, 30.0, 30.0, 30.0)),
+    m.MoveTool(arm="fts_left", position=(0.1, 0.2, 0.3), quat=(1.0, 0.0, 0.0, 0.0), until_contact=30.0,
+               comply=m.ComplianceGains(damping=(1.0, 2.0, 3.0, 4.0, 5.0, 6.0))),
+    m.ForceFeedback(device="minimaster/left", seq=12, sim_time=3.5, wall_time=1.7e9, sensor="fts_left",
+                    force=(0.2, 0.0, -6.1), torque=(0.0, 0.01, 0.0), scale=0.2, torque_scale=0.2, saturated=False),
+    m.TareReply(sensors=("fts_left",), bias={"fts_left": (0.8, -0.5, 1.1, 0.02, -0.03, 0.01)}),
 ]
 
 
@@ -123,7 +133,7 @@ def test_state_wire_format_matches_the_contract() -> None:
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
                          "lights", "discretes", "hc", "poses", "fly_to",
                          "authority_pending", "link", "goals", "grasped", "latched", "procedure", "shaping", "rms_tip",
-                         "clearance", "inputs"}
+                         "clearance", "inputs", "wrench", "compliance"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

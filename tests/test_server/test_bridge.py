@@ -118,7 +118,9 @@ def test_info_describes_joints_cameras_and_verbs(node: SimNode) -> None:
     assert info.contract == 2
     assert set(info.verbs) == {"estop", "reset", "joint_target", "camera_ptz", "light", "discretes", "mode",
                                "video_request", "hand_controller", "fly_to", "authority", "link", "move_tool",
-                               "grasp", "release", "input_source", "shaping"}
+                               "grasp", "release", "input_source", "shaping", "tare", "comply"}
+    assert set(info.force_sensors) == {"fts_left", "fts_right", "rms"} and info.feedback_rate_hz == 100.0
+    assert info.force_sensors["fts_left"].frame == "fts_left_tool"
     assert info.cartesian["rms"].loaded_linear < info.cartesian["rms"].max_linear
     assert len(info.cameras) == 10 and "rms_wrist" in info.cameras
     limits = {j.name: (j.lower, j.upper) for j in info.joints}

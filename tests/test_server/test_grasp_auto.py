@@ -106,24 +106,30 @@ def test_a_grasp_needs_the_handle_between_the_fingers_and_then_holds_the_oru(loo
     assert d.xpos[m.body("oru").id][2] - held[2] < 0.04
 
 
-def test_contact_force_sees_what_the_held_object_touches(loop: SimLoop) -> None:
+def test_the_wrist_sensor_feels_what_the_held_object_touches(loop: SimLoop) -> None:
+    """The grasp weld is on the hand, beyond the wrist's F/T sensor: a contact on the held ORU reads at the wrist
+    (what the seat move's guard stops on, server/sim/force.py)."""
     put_in_hand(loop, "fts_right", "oru")
     loop.grasp("fts_right", "oru")
+    loop.tick(0.5)
+    loop.tare("fts_right")
     loop.tick(0.2)
-    assert loop.grasping.contact_force("fts_right") == 0.0
+    assert np.linalg.norm(loop.force.sensing.wrench("fts_right")[:3]) < 0.5
     m, d = loop.world.model, loop.world.data
     adr = m.jnt_qposadr[m.joint("oru_spare_free").id]
     d.qpos[adr:adr + 3] = d.xpos[m.body("oru").id] + [0.0, 0.0, -0.199]  # overlapping the held ORU's bottom
     mujoco.mj_forward(m, d)
-    loop.tick(0.01)
-    assert loop.grasping.contact_force("fts_right") > 1.0
+    loop.tick(0.1)
+    assert np.linalg.norm(loop.force.sensing.wrench("fts_right")[:3]) > 1.0
 
 
 def test_a_seat_move_stops_and_holds_where_contact_builds_up(loop: SimLoop, monkeypatch) -> None:  # noqa: ANN001
     loop.set_mode("fts_right", "auto")
     r, p = tool(loop)
     force = {"n": 0.0}
-    monkeypatch.setattr(loop.rate_modes, "contact_force", lambda arm: force["n"])
+    # The wrist sensor's reading beyond the move's start, set by the test (tests/test_server/test_force.py presses
+    # a real tool on the worksite).
+    monkeypatch.setattr(loop.force, "guard_force", lambda arm, reference: force["n"])
     loop.set_tool_goal("fts_right", p + [0.0, 0.0, -0.2], quat(r), until_contact=25.0)
     loop.tick(1.5)
     assert loop.snapshot().goals["fts_right"]["status"] == "flying"

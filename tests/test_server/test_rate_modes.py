@@ -372,8 +372,10 @@ def test_driving_a_joint_at_its_limit_is_not_a_rate_limit_caution_but_asking_for
     loop.set_mode("rms", "single_joint")
     elbow = loop.world.joint_index["rms_elbow_pitch"]
     limit = float(loop.servos.rate_limit[elbow])
-    for rate, lit in ((limit, False), (2.0 * limit, True)):
-        for _ in range(150):  # 3 s: past the 2 s acceleration ramp
+    # 3 s at the limit (past the 2 s acceleration ramp), then 1 s asking for twice it: 3 s more would bring the
+    # FTS down onto the bay floor, and the load limiter would take the rate off (tests/test_server/test_force.py).
+    for rate, lit, ticks in ((limit, False, 150), (2.0 * limit, True, 50)):
+        for _ in range(ticks):
             loop.hand_input("rms_joint", [-rate], joint="rms_elbow_pitch")
             loop.tick(0.02)
         assert loop.servos.setpoint_rate[elbow] == pytest.approx(-limit)

@@ -73,6 +73,9 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
         ("move_tool", {"arm": "fts_left", "position": [tool[0], tool[1], tool[2] + 0.02], "quat": list(tool[3:]),
                        "station": "afd"}),
         ("release", {"arm": "fts_left", "station": "afd"}),
+        ("tare", {"sensor": "fts_left", "station": "afd"}),
+        ("comply", {"arm": "fts_right", "on": True, "stiffness": [200.0, 200.0, 800.0, 20.0, 20.0, 20.0],
+                    "station": "afd"}),
         ("authority", {"station": "afd", "action": "request"}),
         ("authority", {"station": "ssf", "action": "request"}),  # pending: the reply carries it
     ]

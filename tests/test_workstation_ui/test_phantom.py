@@ -86,10 +86,11 @@ def test_phantom_draws_only_the_robots_moving_bodies_translucent(
 
     names = set(view.body_names)
     # 6 RMS links from the shoulder out, 4 more boom segments and the end-effector link (robots/spar_srms: the
-    # flex hinges sit between them), and 21 FTS bodies (base, 7 links and 2 fingers per arm, head pan and
-    # head); rms_ee_attach has no geometry, rms_base is welded to the longeron.
-    assert len(names) == 32
-    assert {"rms_shoulder_yaw_link", "rms_wrist_roll_link", "fts_base", "fts_head_link", "fts_left_finger",
+    # flex hinges sit between them), and 23 FTS bodies (base, 7 links, the hand on its wrist force/torque sensor
+    # and 2 fingers per arm, head pan and head); rms_ee_attach has no geometry, rms_base is welded to the longeron.
+    assert len(names) == 34
+    assert {"rms_shoulder_yaw_link", "rms_wrist_roll_link", "fts_base", "fts_head_link", "fts_left_hand",
+            "fts_left_finger",
             "fts_right_finger_follower"} <= names
     assert names.isdisjoint({"bay", "worksite", "receptacle", "stow_slot", "oru", "oru_spare", "rms_base",
                              "rms_mount", "world"})

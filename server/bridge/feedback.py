@@ -1,0 +1,112 @@
+"""Force reflection on the bus: ``<prefix>/feedback/<device>`` for every force-reflecting hand controller (seed
+WH-30: "a high data rate for force-reflective hand controllers"; MC-10: reflection through the hand controller's
+Jacobian), at its own rate, through the link like all telemetry (docs/bus.md, "Force and torque";
+docs/devices.md, "Force reflection").
+
+The loop thread takes only copies (:meth:`FeedbackStream.capture`: each device's sensor, its wrench row and the
+two frames); scaling, encoding and the puts happen where the state's do (:meth:`FeedbackStream.emit`, on the
+publisher thread when there is one)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from server.protocol import codec
+from server.protocol import messages as msg
+from server.protocol.bus import Bus
+from server.protocol.keys import Keys
+from server.sim.force import FeedbackDevice, reflect
+from server.sim.loop import SimLoop
+from server.sim.modes import HC_MODES
+
+MASTER_ARMS = {"minimaster/left": "fts_left", "minimaster/right": "fts_right"}
+
+
+class FeedbackJob(NamedTuple):
+    """One round of feedback, copied on the loop thread."""
+
+    sim_time: float
+    rows: tuple[tuple[FeedbackDevice, str | None, np.ndarray | None, np.ndarray | None, np.ndarray], ...]
+
+
+class FeedbackStream:
+    """Which arm each device reflects and in which axes; a round every ``1 / rate_hz`` of sim time.
+
+    - ``minimaster/left`` and ``minimaster/right`` reflect their arm's wrist sensor while that arm is in
+      ``teleop`` (they drive it), in the FTS body frame (the frame a master's motion maps to);
+    - ``thc`` and ``rhc`` reflect the sensor of the arm the hand controllers fly while it is in a hand-controller
+      mode (the RMS's end-effector sensor for the RMS), in the hand controllers' frame (the axes their deflections
+      are in, ``fts/state`` ``poses.hc_frame``);
+    - any other time a device drives nothing and gets zeros, so a device that was pushing back lets go.
+    """
+
+    def __init__(self, loop: SimLoop, bus: Bus, keys: Keys, rate_hz: float = 100.0,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.loop = loop
+        self.bus = bus
+        self.keys = keys
+        self.rate_hz = rate_hz
+        self._clock = clock
+        self.devices = dict(loop.force.feedback_devices)
+        self._keys = {device: keys.feedback(device) for device in self.devices}
+        self._next = loop.sim_time
+        self.seq = 0
+        m = loop.world.model
+        self._body_site = m.site("fts_body").id
+        self._frame_site = dict(loop.force.sensing.frame_site)
+
+    @property
+    def enabled(self) -> bool:
+        return self.rate_hz > 0 and bool(self.devices)
+
+    def due(self) -> bool:
+        return self.enabled and self.loop.sim_time + 1e-9 >= self._next
+
+    def capture(self) -> FeedbackJob:
+        """The loop-thread half: each device's sensor, wrench and frames, copied; schedules the next round."""
+        loop = self.loop
+        period = 1.0 / self.rate_hz
+        while self._next <= loop.sim_time + 1e-9:  # skip missed slots rather than burst after a stall
+            self._next += period
+        d = loop.world.data
+        force = loop.force
+        wrenches = force.sensing.wrenches()
+        names = force.sensing.names
+        modes = loop.modes
+        hc_arm = loop.rate_modes.hc.arm
+        hc_axes: np.ndarray | None = None
+        body_axes = d.site_xmat[self._body_site].reshape(3, 3).copy()
+        rows = []
+        for device, dev in self.devices.items():
+            if device in MASTER_ARMS:
+                arm: str | None = MASTER_ARMS[device] if modes.get(MASTER_ARMS[device]) == "teleop" else None
+            else:
+                arm = hc_arm if hc_arm is not None and modes.get(hc_arm) in HC_MODES.get(hc_arm, ()) else None
+            if dev.axes == "hc":
+                if hc_axes is None:
+                    hc_axes = loop.rate_modes.hc_frame_pose_world(modes)[0]
+                axes = hc_axes
+            else:
+                axes = body_axes
+            sensor = force.sensor_of(arm)
+            if sensor is None:
+                rows.append((dev, None, None, None, axes))
+                continue
+            r_tool = d.site_xmat[self._frame_site[sensor]].reshape(3, 3).copy()
+            rows.append((dev, sensor, wrenches[names.index(sensor)].copy(), r_tool, axes))
+        return FeedbackJob(loop.sim_time, tuple(rows))
+
+    def emit(self, job: FeedbackJob) -> None:
+        """Scales, encodes and puts one round (any thread)."""
+        wall = self._clock()
+        self.seq += 1  # one per round: a driver sees a gap in its own stream as a lost round
+        for dev, sensor, wrench, r_tool, axes in job.rows:
+            out = reflect(dev, sensor, wrench, r_tool, axes)
+            message = msg.ForceFeedback(dev.device, self.seq, job.sim_time, wall, out["sensor"],  # type: ignore[arg-type]
+                                        out["force"], out["torque"], out["scale"], out["torque_scale"],  # type: ignore[arg-type]
+                                        bool(out["saturated"]))
+            self.bus.put(self._keys[dev.device], codec.encode(message))
