@@ -300,7 +300,7 @@ class Place(ToolMove):
     def object_goal(self, args: dict[str, Any], p_site_world: np.ndarray) -> np.ndarray:
         return p_site_world + np.array([0.0, 0.0, float(args.get("height", 0.05))])
 
-    def motion(self, args: dict[str, Any]) -> dict[str, float]:
+    def motion(self, args: dict[str, Any]) -> dict[str, Any]:
         return {"max_speed": float(args["speed"])} if "speed" in args else {}
 
     def begin(self, ctx: StepContext, step: Step, state: msg.State) -> None:
@@ -325,7 +325,8 @@ class Place(ToolMove):
 
 @step_verb
 class Seat(Place):
-    """Moves the held object ``depth`` below a site, stopping on contact."""
+    """Moves the held object ``depth`` below a site: a guarded move that stops once the wrist sensor reads
+    ``until_contact`` newtons more than as it began (server/sim/force.py)."""
 
     name = "seat"
     required = ("arm", "target")
@@ -336,11 +337,51 @@ class Seat(Place):
         # under it (~2.3 N/mm together), so 1 cm left the spare pressed at 22 N, short of its 30 N.
         return p_site_world - np.array([0.0, 0.0, float(args.get("depth", 0.02))])
 
-    def motion(self, args: dict[str, Any]) -> dict[str, float]:
+    def motion(self, args: dict[str, Any]) -> dict[str, Any]:
         return {"until_contact": float(args.get("until_contact", 30.0)), "max_speed": float(args.get("speed", 0.02))}
 
     def ends_on_contact(self, args: dict[str, Any]) -> bool:
         return True
+
+
+INSERT_STIFFNESS = (1000.0, 1000.0, 20000.0, 20.0, 20.0, 50.0)
+"""An insertion's compliance (tool frame: x, y across the approach axis, z along it, then about them; N/m, N m/rad):
+softer across and in tilt than the arm, so a part that meets a wall or a chamfer slides and turns into its seat
+(seed MC-03: guarded and compliant moves; KC-01's active stiffness), yet not so soft that the friction of the seat
+moves it off (1 N across is 1 mm, inside the latch's 5 mm capture); stiff along the axis, so the push reaches the
+guard's force (a 30 N push is 1.5 mm). Assumption."""
+INSERT_DAMPING = (1000.0, 1000.0, 4000.0, 10.0, 10.0, 25.0)
+"""N s/m, N m s/rad: a second to settle across, a fifth of one along, half one in tilt (assumption)."""
+
+
+@step_verb
+class Insert(Seat):
+    """Seat with the tool compliant: a guarded move on the wrist sensor (``force``, N, tared as it starts) with
+    the tool soft across the approach axis and in tilt for this move only (``stiffness``, ``damping``: six numbers
+    each, tool frame; default :data:`INSERT_STIFFNESS`, :data:`INSERT_DAMPING`)."""
+
+    name = "insert"
+    required = ("arm", "target")
+    optional = ("force", "depth", "speed", "stiffness", "damping")
+
+    def check_values(self, args: dict[str, Any], where: str) -> None:
+        for key in ("stiffness", "damping"):
+            v = args.get(key)
+            if v is not None and not (isinstance(v, list) and len(v) == 6 and all(
+                    isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+                    for x in v)):
+                raise ProcedureError(f"{where} ({self.name}): {key} must be 6 finite numbers > 0 (tool frame x, y, "
+                                     f"z, then about x, y, z), got {v!r}")
+        for key in ("force", "depth", "speed"):
+            v = args.get(key)
+            if v is not None and not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                                      and v > 0):
+                raise ProcedureError(f"{where} ({self.name}): {key} must be a number > 0, got {v!r}")
+
+    def motion(self, args: dict[str, Any]) -> dict[str, Any]:
+        return {"until_contact": float(args.get("force", 30.0)), "max_speed": float(args.get("speed", 0.01)),
+                "comply": {"stiffness": [float(x) for x in args.get("stiffness", INSERT_STIFFNESS)],
+                           "damping": [float(x) for x in args.get("damping", INSERT_DAMPING)]}}
 
 
 # --- the RMS (auto_sequence fly-to) --------------------------------------------------------------------------

@@ -211,7 +211,7 @@ def test_each_verb_declares_its_mode_and_the_arms_it_drives() -> None:
     from procedures.verbs import VERBS
 
     assert {n: v.mode for n, v in VERBS.items() if v.mode} == {
-        "move_tool": "auto", "approach": "auto", "lift": "auto", "place": "auto", "seat": "auto",
+        "move_tool": "auto", "approach": "auto", "lift": "auto", "place": "auto", "seat": "auto", "insert": "auto",
         "fly_to": "auto_sequence", "rms_offset": "auto_sequence"}
     assert VERBS["fly_to"].arms({"position": [0, 0, 0]}) == ("rms",)
     assert VERBS["grasp"].arms({"arm": "fts_left", "object": "oru"}) == ("fts_left",)
