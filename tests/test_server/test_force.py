@@ -251,3 +251,63 @@ def test_inertia_is_not_a_load(loop: SimLoop) -> None:
         assert np.linalg.norm(loop.force.sensing.wrench("rms")[:3]) < 1.0
     assert raw_peak > 20.0, "the FTS's inertia does load the snare"
     assert not loop.force.limiter.limiting("rms")
+
+
+def test_load_limiting_holds_a_joint_move_in_hold_mode_and_backs_off(pressed: SimLoop) -> None:
+    """The joint path: an elbow target that drives the pressed tool on into the panel (a position profile, hold
+    mode) loses its push at the limit and backs off to the hold level."""
+    loop = pressed
+    s = loop.force.sensing.sensors[ARM]
+    loop.set_mode(ARM, "hold")
+    m, d = loop.world.model, loop.world.data
+    jacp = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, None, m.site(f"{ARM}_tool").id)
+    joint = f"{ARM}_elbow_pitch"
+    i = loop.world.joint_index[joint]
+    down = -1.0 if jacp[2, loop.world.dof_adr[i]] > 0 else 1.0  # the elbow's sense that drives the tool down
+    target = float(loop.world.q()[i]) + down * 0.4
+    z_start = loop.snapshot().poses[f"{ARM}_tool"][2]
+    loop.set_joint_target(joint, target)
+
+    def load(over: str = "limit") -> float:
+        """The larger of force and torque as a fraction of their limit (or overload) level."""
+        w = loop.force.sensing.wrench(ARM)
+        f, t = (s.force_limit_n, s.torque_limit_nm) if over == "limit" else (s.force_overload_n, s.torque_overload_nm)
+        return max(float(np.linalg.norm(w[:3])) / f, float(np.linalg.norm(w[3:])) / t)
+
+    peak, peak_overload, lit = 0.0, 0.0, False
+    for _ in range(120):
+        loop.tick(0.05)
+        peak, peak_overload = max(peak, load()), max(peak_overload, load("overload"))
+        lit |= any(c.id == f"force_limit/{ARM}" for c in loop.snapshot().cautions)
+    assert lit and peak > 0.9 and peak_overload < 1.0, f"peak {peak:.2f} of the limit"
+    assert load() <= loop.force.config.hold_fraction * 1.05, "backed off to the hold level"
+    # What is left of the elbow's motion once the push is taken off moves the tool along the panel, not into it.
+    assert loop.snapshot().poses[f"{ARM}_tool"][2] > z_start - 0.003
+
+
+def test_direct_drive_only_annunciates(at_worksite: SimLoop) -> None:
+    """The RMS in direct drive bypasses the computer (ES-03): driving it down presses the FTS's tool onto the panel
+    past the wrist's limit; FORCE LIMIT (or OVERLOAD) lights, and the RMS's own drive is not held back."""
+    loop = at_worksite
+    loop.set_mode(ARM, "auto")
+    above = np.array([*PRESS_XY, PANEL_TOP_Z + 0.04])
+    assert fly(loop, above) == "arrived"
+    loop.set_mode(ARM, "hold")
+    loop.tare("rms")
+    loop.set_mode("rms", "direct_drive")
+    i = loop.world.joint_index["rms_shoulder_pitch"]
+    m, d = loop.world.model, loop.world.data
+    jacp = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, None, m.site(f"{ARM}_tool").id)
+    sign = -1.0 if jacp[2, loop.world.dof_adr[i]] > 0 else 1.0
+    seen = set()
+    rates = []
+    for _ in range(150):
+        loop.hand_input("rms_joint", [sign], joint="rms_shoulder_pitch")
+        loop.tick(0.02)
+        seen |= {c.id for c in loop.snapshot().cautions}
+        rates.append(abs(float(loop.servos.setpoint_rate[i])))
+    assert f"force_limit/{ARM}" in seen or f"force_overload/{ARM}" in seen
+    assert "drive_bypass/rms" in seen or any(c.startswith("drive_bypass") for c in seen)
+    assert min(rates[-20:]) > 0.0, "direct drive is not held back by the limiter"
