@@ -155,6 +155,13 @@ def check_gains(stiffness: Iterable[float], damping: Iterable[float]) -> None:
                                   f"then about x, y, z), got {values!r}")
 
 
+_SKEW = np.zeros((3, 9))
+"""``a @ _SKEW`` is the 3 x 3 cross-product matrix of ``a``, flattened (row-major)."""
+for _i, _j, _k, _sign in ((0, 1, 2, -1.0), (0, 2, 1, 1.0), (1, 0, 2, 1.0), (1, 2, 0, -1.0), (2, 0, 1, -1.0),
+                          (2, 1, 0, 1.0)):
+    _SKEW[_k, 3 * _i + _j] = _sign  # entry (i, j) of [a]x is sign * a[k]
+
+
 class ForceSensing:
     """The F/T sensors: sampled after physics steps, inertia taken off, filtered, tared, in their tool frames.
 
@@ -215,23 +222,27 @@ class ForceSensing:
         self._last_t = -math.inf
 
     def _external(self, data: mujoco.MjData) -> np.ndarray:
-        """(n, 6): force then torque (about the tool origin) the environment exerts beyond each sensor, tool frame."""
+        """(n, 6): force then torque (about the tool origin) the environment exerts beyond each sensor, tool frame.
+
+        Every primitive period and more, so in a few batched products (np.cross and einsum cost several times
+        their arithmetic on arrays this small)."""
         ext = self._select @ data.cfrc_ext  # com-based: torque about the tree's centre of mass, then force
+        if not ext.any():
+            return np.zeros((len(self.names), 6))  # nothing touches, holds or pushes: most periods of most runs
         f_world = ext[:, 3:]
         lever = data.subtree_com[self._roots] - data.site_xpos[self._tools]
-        t_world = ext[:, :3] + np.cross(lever, f_world)
+        skew = (lever @ _SKEW).reshape(-1, 3, 3)  # lever x f == skew @ f
+        t_world = ext[:, :3] + np.matmul(skew, f_world[:, :, None])[:, :, 0]
+        both = np.concatenate([f_world, t_world], axis=1).reshape(-1, 2, 3)
         r = data.site_xmat[self._tools].reshape(-1, 3, 3)
-        out = np.empty((len(self.names), 6))
-        out[:, :3] = np.einsum("kji,kj->ki", r, f_world)
-        out[:, 3:] = np.einsum("kji,kj->ki", r, t_world)
-        return out
+        return np.matmul(both, r).reshape(-1, 6)  # rows times R: R^T applied to each, world to tool axes
 
     def raw(self) -> np.ndarray:
         """(n, 6): the MuJoCo force and torque sensors now, unfiltered, inertia included, in the tool frames with
         the sign of :meth:`wrenches` (MuJoCo's sensor reads what the hand passes to the wrist: minus that)."""
         raw = self.world.data.sensordata[self._adr].reshape(-1, 6)
         f = -np.einsum("kij,kj->ki", self._r_ts, raw[:, :3])
-        t = -np.einsum("kij,kj->ki", self._r_ts, raw[:, 3:]) + np.cross(self._p_st, f)
+        t = -np.einsum("kij,kj->ki", self._r_ts, raw[:, 3:]) + np.cross(self._p_st, f)  # tests and tools only
         return np.concatenate([f, t], axis=1)
 
     def sample(self, data: mujoco.MjData) -> None:
@@ -244,8 +255,13 @@ class ForceSensing:
             dt = now - self._last_t
             if dt <= 0.0:
                 return
+            if not x.any() and not self._filtered.any():
+                self._last_t = now
+                return  # at rest at zero, and nothing new: the filter would change nothing
             alpha = 1.0 - math.exp(-2.0 * math.pi * self.config.filter_hz * dt)
             self._filtered += alpha * (x - self._filtered)
+            if not x.any() and float(np.max(np.abs(self._filtered))) < 1e-6:
+                self._filtered[:] = 0.0  # decayed below a micronewton: zero, so the rest above holds again
         self._last_t = now
 
     def _untared(self) -> np.ndarray:
@@ -313,29 +329,38 @@ class ForceLimiter:
         self.state = {n: _Limit() for n in self.sensing.names}
 
     def update(self, arms: Iterable[str]) -> None:
-        """Judges the sensors of ``arms`` (those whose primitive period starts): trip, hold, release."""
+        """Judges the sensors of ``arms`` (those whose primitive period starts): trip, hold, release. Every
+        period: the norms on Python floats (a rotation keeps them, so the tool frame's do), the world directions
+        only once a sensor is past a limit."""
+        wrenches = None
+        config = self.config
         for arm in arms:
             name = self.by_arm.get(arm)
             if name is None:
                 continue
+            if wrenches is None:
+                wrenches = self.sensing.wrenches().tolist()
             s, st = self.sensing.sensors[name], self.state[name]
-            f_world, t_world = self.sensing.wrench_world(name)
-            fn, tn = float(np.linalg.norm(f_world)), float(np.linalg.norm(t_world))
+            fx, fy, fz, tx, ty, tz = wrenches[self.sensing.names.index(name)]
+            fn, tn = math.sqrt(fx * fx + fy * fy + fz * fz), math.sqrt(tx * tx + ty * ty + tz * tz)
             over = fn > s.force_limit_n or tn > s.torque_limit_nm
-            st.level = "overload" if fn > s.force_overload_n or tn > s.torque_overload_nm else \
-                "limit" if over or st.limiting else "clear"
+            if not over and not st.limiting:
+                st.level = "clear"
+                st.pushing = False
+                continue
+            st.level = "overload" if fn > s.force_overload_n or tn > s.torque_overload_nm else "limit"
             if over:
-                if not st.limiting or fn > 1e-9:
-                    # The arm pushes against what pushes back: along minus the force on the tool.
-                    st.push_force = -f_world / fn if fn > s.force_limit_n * 0.5 else np.zeros(3)
-                    st.push_torque = -t_world / tn if tn > s.torque_limit_nm * 0.5 else np.zeros(3)
+                f_world, t_world = self.sensing.wrench_world(name)
+                # The arm pushes against what pushes back: along minus the force on the tool.
+                st.push_force = -f_world / fn if fn > s.force_limit_n * 0.5 else np.zeros(3)
+                st.push_torque = -t_world / tn if tn > s.torque_limit_nm * 0.5 else np.zeros(3)
                 st.limiting = True
-            elif st.limiting and not st.pushing and fn < self.config.release_fraction * s.force_limit_n \
-                    and tn < self.config.release_fraction * s.torque_limit_nm:
+            elif not st.pushing and fn < config.release_fraction * s.force_limit_n \
+                    and tn < config.release_fraction * s.torque_limit_nm:
                 st.limiting = False
                 st.level = "clear"
-            st.excess_force_n = max(0.0, fn - self.config.hold_fraction * s.force_limit_n) if st.limiting else 0.0
-            st.excess_torque_nm = max(0.0, tn - self.config.hold_fraction * s.torque_limit_nm) if st.limiting else 0.0
+            st.excess_force_n = max(0.0, fn - config.hold_fraction * s.force_limit_n) if st.limiting else 0.0
+            st.excess_torque_nm = max(0.0, tn - config.hold_fraction * s.torque_limit_nm) if st.limiting else 0.0
             st.pushing = False
 
     def limiting(self, arm: str) -> bool:
