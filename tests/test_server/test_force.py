@@ -311,3 +311,69 @@ def test_direct_drive_only_annunciates(at_worksite: SimLoop) -> None:
     assert f"force_limit/{ARM}" in seen or f"force_overload/{ARM}" in seen
     assert "drive_bypass/rms" in seen or any(c.startswith("drive_bypass") for c in seen)
     assert min(rates[-20:]) > 0.0, "direct drive is not held back by the limiter"
+
+
+def test_the_hand_controllers_pushing_on_past_the_limit_lose_the_push(at_worksite: SimLoop) -> None:
+    """The resolved-rate path: the THC held forward (tool frame: down onto the panel) presses the tool on until
+    the limit, which takes that part of the command off and backs off; pulling back lets go of it."""
+    loop = at_worksite
+    s = loop.force.sensing.sensors[ARM]
+    loop.set_mode(ARM, "auto")
+    assert fly(loop, np.array([*PRESS_XY, PANEL_TOP_Z + 0.06])) == "arrived"
+    loop.tare(ARM)
+    loop.set_mode(ARM, "cartesian")
+    loop.set_hand_controller(arm=ARM, frame="tool", scale="vernier")
+    peak, lit = 0.0, False
+    for _ in range(600):
+        loop.hand_input("thc", np.array([0.0, 0.0, 1.0]))
+        loop.hand_input("rhc", np.zeros(3))
+        loop.tick(0.02)
+        w = loop.force.sensing.wrench(ARM)
+        peak = max(peak, float(np.linalg.norm(w[:3])) / s.force_limit_n,
+                   float(np.linalg.norm(w[3:])) / s.torque_limit_nm)
+        lit |= any(c.id == f"force_limit/{ARM}" for c in loop.snapshot().cautions)
+    w = loop.force.sensing.wrench(ARM)
+    assert lit and 0.9 < peak, f"peak {peak:.2f} of the limit"
+    assert float(np.linalg.norm(w[:3])) < s.force_overload_n and float(np.linalg.norm(w[3:])) < s.torque_overload_nm
+    assert hand_contact_world(loop)[2] > 0.0 and loop.force.limiter.limiting(ARM)
+    # Pulled back: the commanded pose the THC drove into the panel before the limit first comes back up through
+    # the servos' stand-off, then the tool leaves the panel.
+    for _ in range(500):
+        loop.hand_input("thc", np.array([0.0, 0.0, -1.0]))
+        loop.hand_input("rhc", np.zeros(3))
+        loop.tick(0.02)
+    assert not loop.force.limiter.limiting(ARM)
+    assert np.linalg.norm(hand_contact_world(loop)) < 1e-6, "off the panel"
+
+
+def test_a_tool_move_can_be_compliant_for_itself_alone(at_worksite: SimLoop) -> None:
+    """``move_tool`` ``comply``: the tool is compliant while that move flies (it gives way to a push) and not
+    after; the arm's own COMPLY switch stays off."""
+    loop = at_worksite
+    loop.set_mode(ARM, "auto")
+    m, d = loop.world.model, loop.world.data
+    tool, hand = m.site(f"{ARM}_tool").id, m.body(f"{ARM}_hand").id
+    p = np.array([*PRESS_XY, PANEL_TOP_Z + 0.15])
+    assert fly(loop, p) == "arrived"
+    loop.tare(ARM)
+    goal = loop.set_tool_goal(ARM, p + [0.0, 0.0, 0.05], quat(DOWN), max_speed=0.005,
+                              comply=((100.0, 100.0, 5000.0, 20.0, 20.0, 20.0),
+                                      (100.0, 100.0, 2500.0, 10.0, 10.0, 10.0)))
+    state = loop.snapshot().compliance[ARM]
+    assert state["active"] and not state["on"] and state["stiffness"][0] == 100.0
+    push = np.array([0.0, 5.0, 0.0])
+    for _ in range(round(4.0 / 0.01)):
+        d.xfrc_applied[hand, :3] = push
+        d.xfrc_applied[hand, 3:] = np.cross(d.site_xpos[tool] - d.xipos[hand], push)
+        loop.tick(0.01)
+    offset = loop.snapshot().compliance[ARM]["offset"]
+    r_tool = d.site_xmat[tool].reshape(3, 3)
+    assert (r_tool @ np.array(offset[:3]))[1] > 0.02, "the push moved the commanded pose (5 N at 100 N/m: 5 cm)"
+    d.xfrc_applied[hand] = 0.0
+    for _ in range(600):
+        loop.tick(0.05)
+        if goal.status == "arrived":
+            break
+    assert goal.status == "arrived"
+    state = loop.snapshot().compliance[ARM]
+    assert not state["active"] and state["offset"] == (0.0,) * 6
