@@ -46,6 +46,10 @@ HEAD = '[procedure]\nname="x"\ntitle="X"\npurpose="p"\n'
     (HEAD + '[[emoves]]\nsteps=[{verb="fly_to", position=[1, 2]}]', "3 finite"),
     (HEAD + '[[emoves]]\nsteps=[{verb="fly_to", position=[1, 2, 3], quat=[0, 0, 0, 0]}]', "quat must be 4 finite"),
     ('[procedure]\nname="x"\ntitle="X"\n[[emoves]]\nsteps=[{verb="wait", seconds=1}]', "needs a purpose"),
+    (HEAD + '[[emoves]]\nsteps=[{verb="insert", arm="fts_left", target="receptacle_target", stiffness=[1, 2, 3]}]',
+     "stiffness must be 6 finite numbers > 0"),
+    (HEAD + '[[emoves]]\nsteps=[{verb="insert", arm="fts_left", target="receptacle_target", force=-5}]',
+     "force must be a number > 0"),
 ])
 def test_a_bad_procedure_file_is_refused_naming_the_problem(tmp_path: Path, text: str, fragment: str) -> None:
     path = tmp_path / "bad.toml"
