@@ -39,6 +39,7 @@ from workstation_ui.views.annunciators import AnnunciatorView  # noqa: E402
 from workstation_ui.views.backup import BackupView  # noqa: E402
 from workstation_ui.views.clearance import ClearanceView  # noqa: E402
 from workstation_ui.views.delay import DelayView  # noqa: E402
+from workstation_ui.views.force import FeedbackView, ForceView  # noqa: E402
 from workstation_ui.views.gizmos import FlyToView, HandControllerView  # noqa: E402
 from workstation_ui.views.health import HealthView  # noqa: E402
 from workstation_ui.views.masters import MastersView  # noqa: E402
@@ -121,6 +122,7 @@ class Station:
         self._lock = threading.Lock()
         self._latest: tuple[bytes, float, float] | None = None  # payload, received (monotonic, unix)
         self._frames: dict[str, tuple[int, float, bytes, float]] = {}  # camera -> seq, sim_time, JPEG, received
+        self._feedback: dict[str, tuple[bytes, float]] = {}  # device -> newest payload, received (monotonic)
         self._presses: list[Request] = []
         self._pressing = True  # presses are queued for the refresh; False once stop() has taken the queue
         self._log_payloads: list[bytes] = []
@@ -134,12 +136,14 @@ class Station:
         self.command_file = CommandLogFile(s.log_dir, s.station_id) if s.log_dir is not None else None
         self.bad_states = 0
         self.bad_frames = 0
+        self.bad_feedback = 0
         self.bad_log_entries = 0
         self.info_failures = 0
         self._info_errors_seen: set[str] = set()
         self._subs = [
             bus.serve(self.keys.station(s.station_id, "health"), self._on_health),
             bus.subscribe(self.keys.state, self._on_state),
+            bus.subscribe(self.keys.feedback_any, self._on_feedback),
             bus.subscribe(self.keys.video_any, self._on_video),
             bus.subscribe(self.keys.command_log, self._on_command_log),
             # Only this station's own key: the ACL lets only this station's user declare it.
@@ -185,12 +189,14 @@ class Station:
         self.panel = PanelView(server, model)
         self.pdp = PdpView(server, model)
         self.sources = InputSourcesView(server, model.sources)  # who drives what, under the POS CTL keys
+        # What the THC and RHC are told to push back with (fts/feedback/<device>); the masters' are in their folders.
+        self.feedback_view = FeedbackView(server, model.force, ("thc", "rhc"))
         with server.gui.add_folder("Caution & warning"):
             self.cw = AnnunciatorView(server, model.cw)
         self.delay_view = DelayView(server, model.link)
         with server.gui.add_folder("Backup switches", expand_by_default=False):
             self.backup = BackupView(server, model.backup)
-        self.masters = MastersView(server, model.arms)
+        self.masters = MastersView(server, model.arms, model.force)
         with server.gui.add_folder("Command log", expand_by_default=False):
             self.log = server.gui.add_markdown("")
 
@@ -208,6 +214,9 @@ class Station:
             self.health = server.gui.add_markdown("")
         with self.primary_panel.add_tab("JOINTS", viser.Icon.ADJUSTMENTS):
             self.joints = server.gui.add_markdown("")
+        with self.primary_panel.add_tab("FORCE", viser.Icon.GAUGE):
+            # The bars, the 10 s plots, and the arrows at the tools in the 3-D bay (issue 17; seed JL-07).
+            self.force = ForceView(server, model.force)
         with self.primary_panel.add_tab("SAFETY", viser.Icon.ALERT_TRIANGLE):
             self.diagnostics = server.gui.add_markdown("")
             self.history = server.gui.add_markdown("")
@@ -268,6 +277,11 @@ class Station:
             # Latest wins; stamped here, on arrival, since its age is the downlink delay (seed MS-06 c).
             self._latest = (sample.payload, time.monotonic(), time.time())
 
+    def _on_feedback(self, sample: Sample) -> None:
+        # 100 Hz or more per device: only the newest is kept and decoded, by the refresh.
+        with self._lock:
+            self._feedback[sample.key.rsplit("/feedback/", 1)[-1]] = (sample.payload, time.monotonic())
+
     def _on_sent(self, verb: str, body: dict[str, Any]) -> None:
         self.predictor.on_command(verb, body, sent_at=time.time())
 
@@ -306,6 +320,7 @@ class Station:
 
     def _dropped(self) -> dict[str, int]:
         return {"Malformed telemetry messages": self.bad_states, "Malformed video frames": self.bad_frames,
+                "Malformed force feedback messages": self.bad_feedback,
                 "Malformed command log entries": self.bad_log_entries, "fts/info replies": self.info_failures}
 
     # --- the phantom and the video overlay (seed MS-07), as tests and benches drive them ----------------
@@ -334,6 +349,12 @@ class Station:
         with self._lock:
             latest, self._latest = self._latest, None
             frames = dict(self._frames)
+            feedback, self._feedback = self._feedback, {}
+        for payload, received in feedback.values():
+            try:
+                model.force.apply_feedback(codec.decode(msg.ForceFeedback, payload), received_at=received)
+            except ProtocolError:
+                self.bad_feedback += 1
         for camera, (seq, sim_time, _, received) in frames.items():
             known = model.cameras.frames.get(camera)
             if known is None or known[0] != seq:
@@ -419,6 +440,7 @@ class Station:
         self.hand_controller.refresh()
         self.fly_to.refresh()
         self.clearance.refresh(text=text_due)
+        self.force.refresh(text=text_due)
         self.cw.refresh()
         for view in (self.primary, *self.secondary):
             view.refresh(captions=text_due)
@@ -426,6 +448,7 @@ class Station:
         if not text_due:
             return
         self.masters.refresh()
+        self.feedback_view.refresh()
         self.sources.refresh()
         self.delay_view.refresh()
         self.health_view.refresh()

@@ -10,6 +10,7 @@ from workstation_ui.model.features.backup import BackupSwitches
 from workstation_ui.model.features.cameras import Cameras
 from workstation_ui.model.features.clearance import Clearance
 from workstation_ui.model.features.cw import CautionAndWarning
+from workstation_ui.model.features.force import Force
 from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.pages import Pages
@@ -19,7 +20,7 @@ from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
 
 FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, InputSources, Arms, RmsDrive, Authority, LinkDisplay,
-                                       Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance)
+                                       Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance, Force)
 """Every feature model of a station, in the order they follow telemetry."""
 
 REGISTRY = ActionRegistry(FEATURES)

@@ -1,9 +1,9 @@
 """StationModel: one workstation's feature models composed over their shared core.
 
 Each feature model (cameras, lights, arms, RMS drive, authority, link, procedures, C&W, backup switches, the
-PDP's pages, the clearance display) holds its own state and owns its PDP action kinds; this class builds them,
-hands each the core and the features it depends on, and routes telemetry, presses and the inbox to them. All
-mutation happens on the station loop's thread (:meth:`StationModel.post`, :meth:`StationModel.poll`).
+PDP's pages, the clearance display, the force display) holds its own state and owns its PDP action kinds; this
+class builds them, hands each the core and the features it depends on, and routes telemetry, presses and the inbox
+to them. All mutation happens on the station loop's thread (:meth:`StationModel.post`, :meth:`StationModel.poll`).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from workstation_ui.model.features.backup import BackupSwitches
 from workstation_ui.model.features.cameras import Cameras
 from workstation_ui.model.features.clearance import Clearance
 from workstation_ui.model.features.cw import CautionAndWarning
+from workstation_ui.model.features.force import Force
 from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.pages import Pages
@@ -75,12 +76,13 @@ class StationModel:
         self.backup = BackupSwitches(core, config.backup_switches)
         self.shaping = Shaping(core)
         self.clearance = Clearance(core)
+        self.force = Force(core, self.arms)
         self.cw = CautionAndWarning(core, config.annunciators, self.station_conditions)
         self.extra = tuple(make(core) for make in extra_features)
         # Telemetry reaches them in this order: the display filter first, so the others see what is shown.
         self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.sources,
                                               self.arms, self.rms, self.authority, self.procedures, self.cw,
-                                              self.backup, self.shaping, self.clearance, *self.extra)
+                                              self.backup, self.shaping, self.clearance, self.force, *self.extra)
         used = {sw.action.kind for page in config.pages.values() for sw in page.switches.values()}
         self.actions = LiveActions(self.features, used)
 

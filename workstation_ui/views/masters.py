@@ -1,4 +1,5 @@
-"""On-screen replica mini-masters: seven joint sliders, FREEZE, OPEN and CLOSE per FTS arm (seed WH-26)."""
+"""On-screen replica mini-masters: seven joint sliders, FREEZE, OPEN and CLOSE per FTS arm (seed WH-26), and the
+force the arm reflects to its master (``fts/feedback/minimaster/<side>``, seed WH-30)."""
 
 from __future__ import annotations
 
@@ -7,14 +8,17 @@ import math
 import viser
 
 from workstation_ui.model.features.arms import Arms
+from workstation_ui.model.features.force import Force
+from workstation_ui.views.force import FeedbackView
 
 
 class MastersView:
     """One folder per arm; the sliders follow the slave until the arm is in teleop and this screen drives its
     master device, then drive it."""
 
-    def __init__(self, server: viser.ViserServer, arms: Arms) -> None:
+    def __init__(self, server: viser.ViserServer, arms: Arms, force: Force | None = None) -> None:
         self._arms = arms
+        self.feedback: dict[str, FeedbackView] = {}
         post = arms.core.post
         self.sliders: dict[str, list[viser.GuiSliderHandle]] = {}
         self.freeze: dict[str, viser.GuiCheckboxHandle] = {}
@@ -33,11 +37,15 @@ class MastersView:
                                               hint="the slave holds while the master moves; re-indexes on release")
                 box.on_update(lambda ev, arm=arm: post(lambda: arms.set_master_freeze(arm, ev.target.value)))
                 self.freeze[arm] = box
+                if force is not None:
+                    self.feedback[arm] = FeedbackView(server, force, (master.device,))
                 grips = server.gui.add_button_group("Gripper", ["OPEN", "CLOSE"])
                 grips.on_click(lambda ev, arm=arm: post(lambda: arms.master_grip(arm, ev.target.value.lower())))
         self._limits_applied = False
 
     def refresh(self) -> None:
+        for view in self.feedback.values():
+            view.refresh()
         arms, info = self._arms, self._arms.core.info
         if not self._limits_applied and info is not None:
             limits = {j.name: (j.lower, j.upper) for j in info.joints}
