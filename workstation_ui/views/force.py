@@ -57,7 +57,7 @@ def _bar_html(sensor: str, b: Bar) -> str:
     value = "" if b.value is None else f"{b.value:.1f}" if not b.axis.startswith("T") else f"{b.value:.2f}"
     return (f'<div class="fts-force-bar" data-sensor="{html.escape(sensor)}" data-axis="{b.axis}" '
             f'data-value="{value}" data-level="{b.level}" '
-            f'style="display:grid;grid-template-columns:22px 1fr 76px;gap:4px;align-items:center">'
+            f'style="display:grid;grid-template-columns:22px 1fr 70px;gap:4px;align-items:center">'
             f'<span style="color:#888">{b.axis}</span>'
             f'<span style="position:relative;height:10px;background:#222;border:1px solid #333">'
             f'<span style="position:absolute;top:0;bottom:0;left:calc(50% - 0.5px);width:1px;background:#555"></span>'
@@ -80,7 +80,7 @@ def bars_html(rows: Sequence[SensorRow]) -> str:
             f'</div>{"".join(_bar_html(r.sensor, b) for b in r.bars)}</div>')
     if not blocks:
         blocks.append('<div style="color:#888">no force/torque sensors reported</div>')
-    return (f'<div class="fts-force" style="{_FONT};display:grid;gap:2px">'
+    return (f'<div class="fts-force" style="{_FONT};display:grid;gap:2px;padding:0 8px 0 4px">'
             f'<div style="font:bold 10px monospace;color:#888">FORCE / TORQUE (tool frame; marks: limit, '
             f'overload)</div>{"".join(blocks)}</div>')
 
@@ -98,7 +98,7 @@ def feedback_html(rows: Sequence[FeedbackRow]) -> str:
             f'<span style="position:relative;height:8px;background:#222;border:1px solid #333">'
             f'<span style="position:absolute;top:0;bottom:0;left:0;width:{width:.1f}%;background:{colour}"></span>'
             f'</span></div>')
-    return (f'<div class="fts-feedback-list" style="{_FONT};display:grid;gap:2px">'
+    return (f'<div class="fts-feedback-list" style="{_FONT};display:grid;gap:2px;padding:0 12px">'
             f'<div style="font:bold 10px monospace;color:#888">FORCE REFLECTION</div>{"".join(cells)}</div>')
 
 
