@@ -46,6 +46,8 @@ def test_the_force_bars_move_while_the_left_tool_presses_on_the_worksite(worksta
     open_tab(page, "FORCE")  # the tab's content is mounted only while it is selected
     bar = page.locator(FZ_BAR)
     expect(bar).to_be_visible(timeout=30000)
+    # fts/feedback/<device> reaches the page: the THC's stream is live (zeros while it flies nothing).
+    expect(page.locator('.fts-feedback[data-device="thc"]')).to_have_attribute("data-live", "1", timeout=30000)
 
     # The hands may touch the worksite: clearance would stop them short of it (this is about the forces).
     client.cmd("discretes", discretes={"clearance_inhibit": True})

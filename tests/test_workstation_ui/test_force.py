@@ -14,10 +14,13 @@ from typing import Any
 import pytest
 import viser
 
-from server.protocol import MemoryBus, codec
+from server.bridge import SimNode
+from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
+from server.sim import SimLoop
 from tests.conftest import free_port
-from tests.test_workstation_ui.conftest import Clock
+from tests.test_workstation_ui.conftest import Clock, cycle
+from workstation_ui.app import Station, StationSettings
 from workstation_ui.model.commands import BusCommandSink
 from workstation_ui.model.core import STALE_AFTER_S
 from workstation_ui.model.features.force import (
@@ -379,3 +382,45 @@ def test_the_feedback_view_shows_a_bar_per_device(server: viser.ViserServer, mod
     assert 'data-device="thc" data-live="1"' in view.html.content and "THC 5.0 N" in view.html.content
     assert 'data-device="rhc" data-live="0"' in view.html.content
     assert math.isclose(model.force.feedback_row("thc").fraction or 0.0, 5.0 / model.force.devices["thc"].max_force_n)
+
+
+# --- the station's wiring: the real sim node on a memory bus ----------------------------------------------------------
+
+
+@pytest.fixture
+def rig(world: Any) -> Iterator[tuple[MemoryBus, SimNode, Station]]:
+    world.reset()
+    bus = MemoryBus()
+    node = SimNode(SimLoop(world), bus, Keys())
+    station = Station(bus, StationSettings(station_id="afd", port=free_port()))
+    cycle(node, station, n=1)
+    yield bus, node, station
+    station.stop()
+    node.close()
+
+
+def test_the_station_takes_the_robot_sides_feedback_and_wrenches_and_drops_a_malformed_one(rig: Any) -> None:
+    bus, node, station = rig
+    cycle(node, station, n=3)
+    force = station.model.force
+    assert [r.live for r in force.feedback_rows()] == [True] * 4, "every device's stream is heard, zeros at rest"
+    assert force.feedback_row("thc").text == "THC 0.0 N" and force.feedback_row("thc").fraction == 0.0
+    assert {r.sensor for r in force.rows()} == {"fts_left", "fts_right", "rms"} and all(r.live for r in force.rows())
+    assert force.sensor_info["fts_left"].force_limit_n > 0.0, "fts/info's limits are taken"
+    bus.put(Keys().feedback("thc"), b'{"device": "thc", "seq": "x"}')
+    station.refresh_once()
+    assert station.bad_feedback == 1 and station._dropped()["Malformed force feedback messages"] == 1
+
+
+def test_tare_from_the_force_page_zeroes_the_robot_sides_sensor(rig: Any) -> None:
+    _, node, station = rig
+    cycle(node, station, n=3)
+    model = station.model
+    before = model.state.wrench["fts_left"].force  # type: ignore[union-attr]
+    assert math.dist(before, (0.0, 0.0, 0.0)) > 0.5, "the power-up offset reads until tared"
+    model.page = "FORCE"
+    assert model.press(*find(model, "TARE", "L")) is None
+    cycle(node, station, n=30)
+    after = model.state.wrench["fts_left"].force  # type: ignore[union-attr]
+    assert math.dist(after, (0.0, 0.0, 0.0)) < 0.1
+    assert any(e.text.startswith("TARE: ok") for e in model.log)
