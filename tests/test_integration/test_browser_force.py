@@ -22,8 +22,9 @@ FZ_BAR = '.fts-force-bar[data-sensor="fts_left"][data-axis="Fz"]'
 
 
 def open_tab(page, title: str) -> None:  # noqa: ANN001 - playwright types
-    """Selects a primary-display tab. The dock's tabs are draggable (``touch-action: none``): playwright's own click
-    never completes on them, so the pointer and mouse events a click makes are dispatched on the tab itself."""
+    """Selects a primary-display tab. A playwright click on the dock's (draggable) tabs timed out here after the
+    click was dispatched, so the pointer and mouse events a click makes are dispatched on the tab itself, and the
+    tab's own ``aria-selected`` says it took."""
     tab = page.locator(f'[role=tab][title="{title}"]')
     tab.wait_for(timeout=30000)
     tab.evaluate("t => { for (const type of ['pointerdown', 'mousedown', 'pointerup', 'mouseup', 'click']) "
