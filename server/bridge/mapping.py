@@ -174,6 +174,9 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
                                                    s.torque_range_nm, loop.force.config.filter_hz, s.source)
                        for s in loop.force.config.sensors},
         feedback_rate_hz=feedback_rate_hz,
+        feedback_devices={f.device: msg.FeedbackDeviceInfo(f.force_scale, f.torque_scale, f.max_force_n,
+                                                           f.max_torque_nm, f.axes)  # type: ignore[arg-type]
+                          for f in loop.force.config.feedback},
         authority=msg.AuthorityInfo(a.required, a.takeover_timeout_s, a.request_timeout_s, a.holder_timeout_s,
                                     verb_registry.free_verbs()) if (a := authority) else None,
     )

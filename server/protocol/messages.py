@@ -213,6 +213,19 @@ class ForceSensorInfo(Message):
     source: str = ""
 
 
+class FeedbackDeviceInfo(Message):
+    """``Info.feedback_devices[device]``: how a force-reflecting device renders (``fts/feedback/<device>``): device
+    newtons per sensed newton (``force_scale``) and newton-metres per sensed newton-metre (``torque_scale``), the
+    largest force and torque it renders (0: it renders none, as an RHC renders no force), and its axes (``body``:
+    the FTS body frame; ``hc``: the hand controllers' frame)."""
+
+    force_scale: float
+    torque_scale: float
+    max_force_n: float
+    max_torque_nm: float
+    axes: Literal["body", "hc"]
+
+
 class ComplianceState(Message, gc=False):
     """``State.compliance[arm]`` and the ``comply`` reply, per FTS arm: ``on``, the arm's COMPLY switch (the
     hand controllers and masters fly it compliantly); ``active``, compliance acts now (the switch, or a tool move
@@ -631,6 +644,8 @@ class Info(Message):
     """The force/torque sensors: frame, limits, range, filter (``State.wrench``)."""
     feedback_rate_hz: float = 0.0
     """The rate of ``<prefix>/feedback/<device>``, the force reflection to hand controllers."""
+    feedback_devices: dict[str, FeedbackDeviceInfo] = msgspec.field(default_factory=dict)
+    """Each force-reflecting device's scaling, maxima and axes (``<prefix>/feedback/<device>``)."""
 
 
 class AuthorityInfo(Message):

@@ -111,6 +111,7 @@ SAMPLES = [
     m.ForceFeedback(device="minimaster/left", seq=12, sim_time=3.5, wall_time=1.7e9, sensor="fts_left",
                     force=(0.2, 0.0, -6.1), torque=(0.0, 0.01, 0.0), scale=0.2, torque_scale=0.2, saturated=False),
     m.TareReply(sensors=("fts_left",), bias={"fts_left": (0.8, -0.5, 1.1, 0.02, -0.03, 0.01)}),
+    m.FeedbackDeviceInfo(force_scale=0.2, torque_scale=0.2, max_force_n=10.0, max_torque_nm=1.0, axes="body"),
 ]
 
 

@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import pytest
 import viser
 
@@ -244,9 +245,21 @@ def test_a_device_whose_largest_is_unknown_shows_the_number_without_a_bar(clock:
     assert row.live and row.fraction is None and row.text == "MASTER L 1.5 N"
 
 
-def test_the_station_reads_the_devices_largest_from_the_robots_configuration(model: StationModel) -> None:
-    assert model.force.devices["thc"].max_force_n > 0.0 and model.force.devices["rhc"].max_torque_nm > 0.0
-    assert set(model.force.devices) == {"minimaster/left", "minimaster/right", "thc", "rhc"}
+def test_the_station_reads_the_devices_largest_from_fts_info(model: StationModel) -> None:
+    assert model.force.devices == {}, "nothing known before fts/info"
+    devices = {"thc": m.FeedbackDeviceInfo(0.3, 0.0, 20.0, 0.0, "hc"),
+               "rhc": m.FeedbackDeviceInfo(0.0, 0.2, 0.0, 2.0, "hc")}
+    model.apply_info(msgspec.structs.replace(info(), feedback_devices=devices))
+    assert model.force.devices == {"thc": DeviceLimits(20.0, 0.0), "rhc": DeviceLimits(0.0, 2.0)}
+
+
+def test_the_robot_side_tells_every_devices_largest() -> None:
+    from server.bridge.mapping import info_message
+    from server.sim import SimLoop
+
+    info = info_message(SimLoop(), (), 60.0)
+    assert set(info.feedback_devices) == {"minimaster/left", "minimaster/right", "thc", "rhc"}
+    assert info.feedback_devices["thc"].max_force_n > 0.0 and info.feedback_devices["rhc"].max_torque_nm > 0.0
 
 
 # --- COMPLY and TARE --------------------------------------------------------------------------------------------------
@@ -377,6 +390,8 @@ def test_the_view_draws_the_bars_arrows_and_plot_from_the_model(server: viser.Vi
 
 def test_the_feedback_view_shows_a_bar_per_device(server: viser.ViserServer, model: StationModel) -> None:
     view = FeedbackView(server, model.force)
+    model.apply_info(msgspec.structs.replace(info(), feedback_devices={
+        "thc": m.FeedbackDeviceInfo(0.3, 0.0, 20.0, 0.0, "hc"), "rhc": m.FeedbackDeviceInfo(0.0, 0.2, 0.0, 2.0, "hc")}))
     model.force.apply_feedback(feedback("thc", 1, force=(5.0, 0.0, 0.0)))
     view.refresh()
     assert 'data-device="thc" data-live="1"' in view.html.content and "THC 5.0 N" in view.html.content

@@ -21,7 +21,6 @@ import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from functools import cache
 from typing import ClassVar
 
 from server.protocol import messages as msg
@@ -76,20 +75,6 @@ class DeviceLimits:
 
     max_force_n: float
     max_torque_nm: float
-
-
-@cache
-def configured_devices() -> dict[str, DeviceLimits]:
-    """The devices' limits from the robots' ``control.toml`` ``[force.feedback]`` (``fts/info`` does not carry
-    them); none if it cannot be read, and the bars then show the number without a scale."""
-    import robots  # deferred: only a station that draws the bars reads the robot's files
-
-    try:
-        table = robots.load_control("nasa_fts").get("force", {}).get("feedback", {})
-        return {device: DeviceLimits(float(d["max_force_n"]), float(d["max_torque_nm"]))
-                for device, d in table.items()}
-    except (OSError, KeyError, TypeError, ValueError):
-        return {}
 
 
 @dataclass(frozen=True)
@@ -207,7 +192,8 @@ class Force(Feature):
     Args:
         core: The station's shared core.
         arms: Which arm the hand controllers fly (``comply:hc``).
-        devices: Each force-reflecting device's largest force and torque (:func:`configured_devices` if None).
+        devices: Each force-reflecting device's largest force and torque; ``fts/info`` ``feedback_devices``
+            replaces them when it comes.
     """
 
     ACTIONS: ClassVar[tuple[type[Action[Force]], ...]]
@@ -215,7 +201,7 @@ class Force(Feature):
     def __init__(self, core: StationCore, arms: Arms, devices: Mapping[str, DeviceLimits] | None = None) -> None:
         self.core = core
         self.arms = arms
-        self.devices = dict(configured_devices() if devices is None else devices)
+        self.devices = dict(devices or {})
         self.sensor_info: dict[str, msg.ForceSensorInfo] = {}
         self.history = ForceHistory()
         self.feedback: dict[str, tuple[msg.ForceFeedback, float]] = {}
@@ -224,8 +210,11 @@ class Force(Feature):
     # --- telemetry ------------------------------------------------------------------------------------------
 
     def on_info(self, info: msg.Info) -> None:
-        if dict(info.force_sensors) != self.sensor_info:
+        devices = {d: DeviceLimits(f.max_force_n, f.max_torque_nm) for d, f in info.feedback_devices.items()}
+        if dict(info.force_sensors) != self.sensor_info or (devices and devices != self.devices):
             self.sensor_info = dict(info.force_sensors)
+            if devices:
+                self.devices = devices
             self.core.bump()
 
     def on_state(self, last: msg.State | None, state: msg.State) -> None:
