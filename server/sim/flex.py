@@ -15,7 +15,7 @@ booms: only ringing after the move is a caution).
 
 from __future__ import annotations
 
-from collections import deque
+import math
 
 import mujoco
 import numpy as np
@@ -35,8 +35,12 @@ TR-07, so a quarter of it)."""
 def tip_deflection(data: mujoco.MjData, joint_ids: np.ndarray, qpos_adr: np.ndarray, tip_site: int) -> np.ndarray:
     """The tip's offset (world axes, m) from where the rigid arm at the same joint angles would put it, to first
     order in the flex hinges' angles: ``sum_j theta_j axis_j x (tip - anchor_j)``, from ``data``'s kinematics."""
-    lever = data.site_xpos[tip_site] - data.xanchor[joint_ids]
-    return data.qpos[qpos_adr] @ np.cross(data.xaxis[joint_ids], lever)
+    # The cross products on floats: np.cross's own overhead is most of this at a dozen hinges (the same arithmetic).
+    tx, ty, tz = data.site_xpos[tip_site].tolist()
+    rows = [(ay * (tz - pz) - az * (ty - py), az * (tx - px) - ax * (tz - pz), ax * (ty - py) - ay * (tx - px))
+            for (ax, ay, az), (px, py, pz) in zip(data.xaxis[joint_ids].tolist(), data.xanchor[joint_ids].tolist(),
+                                                  strict=True)]
+    return data.qpos[qpos_adr] @ np.array(rows).reshape(len(rows), 3)
 
 
 class TipVibration:
@@ -57,7 +61,12 @@ class TipVibration:
         self._qpos_adr = world.flex_qpos_adr
         self._tip = m.site(tip_site).id
         self.threshold_m = threshold_m
-        self._samples: deque[np.ndarray] = deque(maxlen=max(2, int(round(WINDOW_S / period_s))))
+        # The window's samples, oldest first, in a ring written twice over (each sample at i and i + n), so the window
+        # is always one contiguous slice, without copying the samples into an array each period.
+        self._window = max(2, int(round(WINDOW_S / period_s)))
+        self._ring = np.zeros((2 * self._window, 3))
+        self._count = 0  # samples taken, up to the window
+        self._next = 0  # where the next sample goes
         self.deflection = np.zeros(3)
         self.amplitude = 0.0
         self._state: dict[str, object] = {"deflection": (0.0, 0.0, 0.0), "deflection_m": 0.0, "vibration_m": 0.0}
@@ -77,12 +86,20 @@ class TipVibration:
             self._still_since = now
         if not self.flexible:
             return
-        self.deflection = tip_deflection(data, self.joint_ids, self._qpos_adr, self._tip)
-        self._samples.append(self.deflection.copy())
-        window = np.array(self._samples)
-        self.amplitude = float(np.max(np.linalg.norm(window - window.mean(axis=0), axis=1)))
-        d = self.deflection.tolist()
-        self._state = {"deflection": (d[0], d[1], d[2]), "deflection_m": float(np.linalg.norm(self.deflection)),
+        self.deflection = deflection = tip_deflection(data, self.joint_ids, self._qpos_adr, self._tip)
+        n, i = self._window, self._next
+        ring = self._ring
+        ring[i] = deflection
+        ring[i + n] = deflection
+        self._next = (i + 1) % n
+        self._count = min(self._count + 1, n)
+        window = ring[self._next:self._next + n] if self._count == n else ring[:self._count]
+        # The largest distance from the window's mean, spelled as np.linalg.norm and mean spell it (same arithmetic,
+        # a third of the calls: this runs every RMS period).
+        off = window - np.add.reduce(window, axis=0) / self._count
+        self.amplitude = float(np.sqrt(np.add.reduce(off * off, axis=1)).max())
+        d = deflection.tolist()
+        self._state = {"deflection": (d[0], d[1], d[2]), "deflection_m": math.sqrt(deflection.dot(deflection)),
                        "vibration_m": self.amplitude}
 
     def ringing(self) -> bool:
