@@ -56,6 +56,7 @@ primitive period: the rules act only on commanded motion."""
 WARNING_HOLD_S = 0.5
 """A slow-down or stop stays annunciated this long after the last period it acted in, so a command that hovers at
 the margin does not flicker the legend."""
+_ORDER = {"clear": 0, "caution": 1, "warning": 2}
 
 
 @dataclass(frozen=True)
@@ -177,6 +178,12 @@ class ClearanceGovernor:
         self._report: tuple[list[Caution], dict[str, object]] | None = None
         self.scale = dict.fromkeys(self.rules, 1.0)
         self._measured_at = -math.inf
+        self._speed = np.zeros(self._nv)  # scratch for measure's check of the joint speeds
+        # Per group: the monitor's answers its last constraints were found in, for which joints, and what was found
+        # (see _constraints).
+        self._constraint_cache: dict[str, tuple[object, bytes, list[tuple[Approach, Rule]], np.ndarray,
+                                                np.ndarray]] = {}
+        self._caution_cache: dict[tuple[str, str, str], Caution] = {}  # (level, part, object): its Caution
         self._arm_runs = ({arm: run_or_index(self.servos.group_index[arm]) for arm in ARMS}
                           if self.servos is not None else {})
 
@@ -205,11 +212,14 @@ class ClearanceGovernor:
             # An arm is moving if its setpoints moved last period or have somewhere to go (views of one run each). An
             # arm about to start (a first hand-controller sample) is measured from its next period on: until then
             # the answers it is judged by are from when it last moved, and exact, since nothing moved it since.
-            moving = [arm for arm, at in self._arm_runs.items() if rate[at].any() or ahead[at].any()]
+            # count_nonzero, not any(): this runs every period, and any()'s Python wrapper costs several times more.
+            if np.count_nonzero(rate) or np.count_nonzero(ahead):
+                moving = [arm for arm, at in self._arm_runs.items()
+                          if np.count_nonzero(rate[at]) or np.count_nonzero(ahead[at])]
         data = self.world.data
         if not moving:
             if now - self._measured_at >= IDLE_S and (
-                    self.monitor.updates == 0 or float(np.max(np.abs(data.qvel))) > 1e-3):
+                    self.monitor.updates == 0 or float(np.abs(data.qvel, out=self._speed).max()) > 1e-3):
                 self.monitor.update(data, held)
                 self._measured_at = now
             return
@@ -238,28 +248,32 @@ class ClearanceGovernor:
         reach = self._reach.get(group)
         if reach is None:
             return rate
-        # Nothing commanded, nothing to slow (and a held arm is never moved: the rules only steer commands).
-        constraints = self._constraints(group, reach, self._dofs_of(idx)) if rate.any() else []
+        # Nothing commanded, nothing to slow (and a held arm is never moved: the rules only steer commands); nothing
+        # within the group's widest caution distance (the answers are closest first), nothing to judge.
+        approaches = self.monitor.approaches
+        near = bool(approaches) and approaches[0].distance_m < reach and np.count_nonzero(rate) > 0
+        pairs, grads, closing = self._constraints(group, reach, idx) if near else ([], None, None)
         stopped = False
         lowest = 1.0
-        if constraints:
+        if pairs:
             decel = self.rules[group].decel_m_s2
-            # Each pair's allowed approach speed, from the command as given (a second pair's scaling must not compound
-            # on the first's).
-            limits: list[tuple[np.ndarray, float, float]] = []  # gradient, commanded approach, allowed approach
-            for x, rule, grad, s_now in constraints:
-                s = -float(grad @ rate)  # approach speed this command gives the pair
+            # Each pair's approach speed this command gives it, and its allowed one, from the command as given (a
+            # second pair's scaling must not compound on the first's): one product for all the pairs, the rest on
+            # floats (a numpy call costs more than its arithmetic at this size).
+            approach = (-(grads @ rate)).tolist()
+            s_now_all = closing.tolist()
+            allowed_all: list[float] = []
+            for (x, rule), s, s_now in zip(pairs, approach, s_now_all, strict=True):
                 if x.distance_m < rule.stop_m and rule.creep_m_s is None:
                     # Inside the stop distance (the booms rang it in, or motion sliding along the structure crept
                     # under it): a command that moves the arm at all must open the gap again, gently.
-                    allowed = -min(SEPARATION_M_S, (rule.stop_m - x.distance_m) / SEPARATION_S)
+                    allowed_all.append(-min(SEPARATION_M_S, (rule.stop_m - x.distance_m) / SEPARATION_S))
                     self._act((x.part_a, x.object), "warning", now)
-                    limits.append((grad, s, allowed))
                     lowest = 0.0
                     stopped |= s > STOPPED_RATE  # the command presses on toward it: held back
                     continue
                 if s <= STOPPED_RATE:
-                    limits.append((grad, s, math.inf))
+                    allowed_all.append(math.inf)
                     continue
                 stop = rule.stop_m + s_now * s_now / (2.0 * decel)  # grown by the stopping distance (CA-07)
                 k = (x.distance_m - stop) / (rule.caution_m - stop) if rule.caution_m > stop else 0.0
@@ -270,25 +284,28 @@ class ClearanceGovernor:
                 level = "warning" if allowed <= STOPPED_RATE else "caution"
                 stopped |= level == "warning"
                 self._act((x.part_a, x.object), level, now)
-                limits.append((grad, s, allowed))
+                allowed_all.append(allowed)
+            now_approach = approach  # the approach speeds of ``rate`` as it now is
             if not self.inhibited:
                 # Take off each pair's excess approach along its gradient (what is left of the motion, along or away
                 # from the obstacle, stays); projections one after another can undo each other, so any pair still
                 # approached faster than allowed then scales the whole command down (approach is linear in it).
-                for grad, _, allowed in limits:
-                    s = -float(grad @ rate)
+                for i, allowed in enumerate(allowed_all):
+                    s = now_approach[i]
                     if s > allowed:
+                        grad = grads[i]
                         rate = rate + (s - allowed) / float(grad @ grad) * grad
+                        now_approach = (-(grads @ rate)).tolist()
                 factor = 1.0
-                for grad, _, allowed in limits:
-                    s = -float(grad @ rate)
+                for s, allowed in zip(now_approach, allowed_all, strict=True):
                     if s > allowed + STOPPED_RATE:
                         factor = min(factor, max(allowed, 0.0) / s)
                 if factor < 1.0:
                     rate = rate * factor
-            for grad, s0, allowed in limits:
+                    now_approach = (-(grads @ rate)).tolist()
+            for s0, s, allowed in zip(approach, now_approach, allowed_all, strict=True):
                 if s0 > STOPPED_RATE:
-                    lowest = min(lowest, max(min(-float(grad @ rate), allowed), 0.0) / s0)
+                    lowest = min(lowest, max(min(s, allowed), 0.0) / s0)
         self.scale[group] = lowest
         self._governed.add(group)
         if stopped:
@@ -304,21 +321,42 @@ class ClearanceGovernor:
             self._acted[key] = (level, now)
             self._last_acted = now
 
-    def _dofs_of(self, idx: np.ndarray) -> np.ndarray:
+    def _dofs_of(self, idx: np.ndarray) -> tuple[bytes, np.ndarray]:
         key = idx.tobytes()
         dofs = self._dof_cache.get(key)
         if dofs is None:
             dofs = self._dof_cache[key] = self.world.dof_adr[idx]
-        return dofs
+        return key, dofs
 
-    def _constraints(self, group: str, reach: float, dofs: np.ndarray
-                     ) -> list[tuple[Approach, Rule, np.ndarray, float]]:
-        """The near pairs a rule of ``group`` covers, the gradient of each one's distance in the rates of the joints
-        at ``dofs`` (m per rad) and how fast it closes now (m/s), skipping pairs those joints do not move."""
-        out = []
+    def _constraints(self, group: str, reach: float, idx: np.ndarray
+                     ) -> tuple[list[tuple[Approach, Rule]], np.ndarray | None, np.ndarray | None]:
+        """The near pairs a rule of ``group`` covers, with the rule, skipping pairs the joints ``idx`` do not move;
+        the gradient of each one's distance in those joints' rates (m per rad, one row a pair); and how fast each
+        closes now (m/s). What the pairs and gradients are changes only with the monitor's answers, so they are kept
+        until it answers again; how fast each closes is the joints' speeds of now."""
+        key, dofs = self._dofs_of(idx)
+        approaches = self.monitor.approaches
+        cached = self._constraint_cache.get(group)
+        if cached is not None and cached[0] is approaches and cached[1] == key:
+            _, _, pairs, grads, grads_all = cached
+        else:
+            pairs, grads, grads_all = self._find_constraints(group, reach, dofs)
+            self._constraint_cache[group] = (approaches, key, pairs, grads, grads_all)
+        if not pairs:
+            return pairs, None, None
+        # How fast each pair closes now, the flexible booms' ringing included (the stopping margin must cover it: the
+        # servos hold the joints, not the booms).
+        closing = np.maximum(-(grads_all @ self.world.data.qvel), 0.0)
+        return pairs, grads, closing
+
+    def _find_constraints(self, group: str, reach: float, dofs: np.ndarray
+                          ) -> tuple[list[tuple[Approach, Rule]], np.ndarray, np.ndarray]:
+        """:meth:`_constraints`' pairs, their gradients in the joints at ``dofs`` and over every DOF."""
         m, d = self.world.model, self.world.data
         moved = MOVED_BY.get(group, frozenset(PARTS))
         fresh: dict[int, tuple[Approach, np.ndarray]] = {}
+        pairs: list[tuple[Approach, Rule]] = []
+        rows: list[np.ndarray] = []
         for x in self.monitor.approaches:
             if x.distance_m >= reach:
                 break  # closest first
@@ -335,20 +373,24 @@ class ClearanceGovernor:
                 if grad_all is None:
                     continue
                 fresh[id(x)] = (x, grad_all)
-            grad = grad_all[dofs]
-            if float(grad @ grad) < 1e-12:
-                continue
-            # How fast the pair closes now, the flexible booms' ringing included (the stopping margin must cover
-            # it: the servos hold the joints, not the booms).
-            closing = max(-float(grad_all @ d.qvel), 0.0)
-            out.append((x, rule, grad, closing))
+            pairs.append((x, rule))
+            rows.append(grad_all)
         if fresh:
             # Keyed by the answer object (kept alive with it, so its id is not reused): the monitor replaces the
             # object when it measures the pair again.
             live = {id(x) for x in self.monitor.approaches}
             self._gradients = {k: v for k, v in self._gradients.items() if k in live}
             self._gradients.update(fresh)
-        return out
+        if not rows:
+            return [], np.zeros((0, len(dofs))), np.zeros((0, self._nv))
+        grads_all = np.array(rows)
+        grads = grads_all[:, dofs]
+        moves = np.einsum("ij,ij->i", grads, grads) >= 1e-12  # a pair these joints do not move is none of theirs
+        if not moves.all():
+            keep = np.flatnonzero(moves)
+            pairs = [pairs[i] for i in keep.tolist()]
+            grads_all, grads = grads_all[keep], grads[keep]
+        return pairs, grads, grads_all
 
     def _gradient(self, x: Approach, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray | None:
         """The gradient of the pair's distance over every DOF (the booms' flex included): the unit normal between
@@ -378,23 +420,21 @@ class ClearanceGovernor:
         group: ``warning`` inside a (non-creep) stop distance or where a rule stopped an arm toward it lately,
         ``caution`` inside a caution distance, else ``clear``."""
         level, chosen = "clear", None
-        order = {"clear": 0, "caution": 1, "warning": 2}
         key = (x.part_a, x.part_b)
         rules = self._pair_rules.get(key)
         if rules is None:
             # The distinct rules of every governed group for this pair (the two FTS arms share theirs).
             found = [r for g in self.rules if (r := self.rule(g, *key)) is not None]
             rules = self._pair_rules[key] = list({id(r): r for r in found}.values())
+        acted = self._acted.get((x.part_a, x.object))
+        stopped = acted is not None and now - acted[1] <= WARNING_HOLD_S and acted[0] == "warning"
         for rule in rules:
             this = "clear"
             if x.distance_m < rule.caution_m:
                 this = "caution"
-            if rule.creep_m_s is None and x.distance_m < rule.stop_m:
+            if stopped or (rule.creep_m_s is None and x.distance_m < rule.stop_m):
                 this = "warning"
-            acted = self._acted.get((x.part_a, x.object))
-            if acted is not None and now - acted[1] <= WARNING_HOLD_S and acted[0] == "warning":
-                this = "warning"
-            if chosen is None or order[this] > order[level]:
+            if chosen is None or _ORDER[this] > _ORDER[level]:
                 level, chosen = this, rule
         return level, chosen
 
@@ -428,13 +468,16 @@ class ClearanceGovernor:
                 continue
             if level == "caution" and not recent:
                 continue  # near, not approached: no nuisance caution (CA-06)
-            kind = "clearance" if level == "warning" else "proximity"
-            cid = f"{kind}/{x.part_a}/{x.object}"
-            if cid in seen:
+            key = (level, x.part_a, x.object)
+            caution = self._caution_cache.get(key)
+            if caution is None:  # one per pair and level, reused: they are immutable, and built at the state rate
+                kind = "clearance" if level == "warning" else "proximity"
+                text = f"{'CLEARANCE' if level == 'warning' else 'PROXIMITY'} {_label(x.part_a)} - {_label(x.object)}"
+                caution = self._caution_cache[key] = Caution(f"{kind}/{x.part_a}/{x.object}", level, text)
+            if caution.id in seen:
                 continue
-            seen.add(cid)
-            text = f"{'CLEARANCE' if level == 'warning' else 'PROXIMITY'} {_label(x.part_a)} - {_label(x.object)}"
-            out.append(Caution(cid, level, text))
+            seen.add(caution.id)
+            out.append(caution)
         if self.inhibited:
             out.append(Caution("clearance_inhibit", "caution", "CLEARANCE INHIBIT"))
         return out

@@ -20,6 +20,7 @@ below the closest distance found so far for that pair of parts, so a handful of 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from operator import itemgetter
 from typing import NamedTuple
 
 import mujoco
@@ -41,6 +42,7 @@ a hand (palm and fingers) apart from its arm, since it may touch what it grasps 
 ARM_OF_PART = {"rms_booms": "rms", "rms_wrist": "rms", "fts_body": "fts", "fts_left": "fts_left",
                "fts_left_hand": "fts_left", "fts_right": "fts_right", "fts_right_hand": "fts_right"}
 """The arm (or robot) a part's minimum is reported under."""
+_ARMS = tuple(dict.fromkeys(ARM_OF_PART.values()))
 HAND_OF_ARM = {"fts_left": "fts_left_hand", "fts_right": "fts_right_hand"}
 """The part an object held by an arm joins."""
 _FTS_LIMBS = ("fts_left", "fts_left_hand", "fts_right", "fts_right_hand")
@@ -95,6 +97,9 @@ class Approach(NamedTuple):
     object: str = ""
 
 
+_distance = itemgetter(2)  # an Approach's distance_m, as a sort key
+
+
 class ClearanceMonitor:
     """Measures the closest approaches of the world's parts (module docstring); :meth:`update` once a period."""
 
@@ -138,6 +143,13 @@ class ClearanceMonitor:
         self._aabb_centre = m.geom_aabb[self._collision, :3].copy()  # geom frame
         self._aabb_half = m.geom_aabb[self._collision, 3:].copy()
         self._rbound = m.geom_rbound[self._collision].copy()
+        # Geoms on bodies welded to the world never move: the motion bookkeeping skips them (their motion is zero,
+        # so no maximum or sum it feeds changes), which halves its arrays.
+        weld = m.body_weldid[m.geom_bodyid[self._collision]]
+        moving = np.flatnonzero(weld != 0)
+        self._moving_geoms = self._collision[moving]
+        self._moving_slots = moving
+        self._moving_rbound = self._rbound[moving][:, None].copy()
         self._held: dict[str, str | None] = {}
         self._pairs = self._compose({})
         self._fromto = np.zeros(6)
@@ -147,11 +159,15 @@ class ClearanceMonitor:
         self._drift = np.zeros(0)  # per pair of parts: how far its two sides have moved since the broad phase
         self._stale = np.zeros(0)  # per pair of parts: how far they have moved since its last exact answer
         self._last_m = np.zeros(0)  # per pair of parts: its last answer's distance (0 without one)
-        self._moved_total = np.zeros(len(collision))  # per geom, since the broad phase (a sum of bounds)
-        # Each geom's centre and its rotation scaled by its bounding radius, at the last update: one difference bounds
-        # how far any of its points has moved (see _moved).
-        self._pose1 = np.zeros((len(collision), 12))
-        self._pose = np.zeros((len(collision), 12))
+        self._threshold = np.zeros(0)  # per pair of parts: how far it may move before its answer is stale
+        n = len(moving)
+        self._moved_total = np.zeros(n)  # per moving geom, since the broad phase (a sum of bounds)
+        # Each moving geom's centre and its rotation scaled by its bounding radius, at the last update and now (the
+        # two swap each update): one difference bounds how far any of its points has moved (see _moved).
+        self._pose1 = np.zeros((n, 12))
+        self._pose = np.zeros((n, 12))
+        self._delta = np.zeros((n, 12))
+        self._per_geom = np.zeros(n)
         self._found: list[Approach | None] = []  # per pair of parts, at the last update
         self._masks: dict[frozenset[str], np.ndarray] = {}  # per set of parts: the pairs of parts with one of them
         self.updates = 0
@@ -202,9 +218,11 @@ class ClearanceMonitor:
         # Each part and class of structure by number ("entity"), which one each geom is (by slot), and the two of
         # each pair of parts: how far each has moved is what the coherent updates track.
         entities = list(geoms)
-        self._owner = np.zeros(len(self._collision), dtype=int)
+        owner = np.zeros(len(self._collision), dtype=int)
         for e, name in enumerate(entities):
-            self._owner[self._slot[geoms[name]]] = e
+            owner[self._slot[geoms[name]]] = e
+        self._owner = owner[self._moving_slots]  # of the moving geoms, which the motion bookkeeping covers
+        self._moved = np.zeros(len(entities))  # per part or class of structure: how far it moved, this update
         self._entity_a = np.array([entities.index(a) for a, _ in names], dtype=int)
         self._entity_b = np.array([entities.index(b) for _, b in names], dtype=int)
         self._n_entities = len(entities)
@@ -233,29 +251,30 @@ class ClearanceMonitor:
         the slack, the best by as much), so the update runs only exact queries of those candidates, and of those
         only the ones whose last known bound, less the motion since, is under the best found; and none for a pair of
         parts that has moved less than :data:`TOLERANCE_M` since its last answer."""
-        held = dict(held or {})
-        if held != self._held:
-            self._held = held
-            self._pairs = self._compose(held)
+        if (held or {}) != self._held:
+            self._held = dict(held or {})
+            self._pairs = self._compose(self._held)
             self._candidates = None
-        geoms = self._collision
-        xpos = data.geom_xpos[geoms]
-        xmat = data.geom_xmat[geoms]
-        pose = self._pose
-        pose[:, :3] = xpos
-        np.multiply(xmat, self._rbound[:, None], out=pose[:, 3:])
+        # Once or twice a primitive period: the bookkeeping below is a few whole-array steps, and each numpy call
+        # costs more than its arithmetic on these few rows, so the steps write into kept arrays.
+        pose, pose1 = self._pose, self._pose1
+        moving = self._moving_geoms
+        pose[:, :3] = data.geom_xpos[moving]
+        np.multiply(data.geom_xmat[moving], self._moving_rbound, out=pose[:, 3:])
         names = self._pairs[0]
         groups: list[int]
         if self._candidates is not None:
-            per_geom = _moved(pose, self._pose1)
+            per_geom = _moved(pose, pose1, self._delta, self._per_geom)
             self._moved_total += per_geom
-            if float(self._moved_total.max()) > MOTION_SLACK_M:
+            if float(self._moved_total.max(initial=0.0)) > MOTION_SLACK_M:
                 self._candidates = None
         if self._candidates is None:
-            self._candidates = self._broad_phase(data, xpos, xmat)
+            geoms = self._collision
+            self._candidates = self._broad_phase(data, data.geom_xpos[geoms], data.geom_xmat[geoms])
             self._drift = np.zeros(len(names))
             self._stale = np.zeros(len(names))
             self._last_m = np.zeros(len(names))
+            self._threshold = np.full(len(names), TOLERANCE_M)
             self._found = [None] * len(names)
             self._moved_total[:] = 0.0
             self.full_updates += 1
@@ -265,28 +284,32 @@ class ClearanceMonitor:
             # Each distance has changed by at most how far its two sides moved since the last update: a pair of parts
             # that has moved less than its tolerance since its last answer keeps it, and a moved one's best is no
             # more than the last best plus that motion.
-            moved = np.zeros(self._n_entities)
+            moved = self._moved
+            moved[:] = 0.0
             np.maximum.at(moved, self._owner, per_geom)
             shift = moved[self._entity_a] + moved[self._entity_b]
             self._drift += shift
             self._stale += shift
-            need = self._stale >= np.maximum(TOLERANCE_M, RELATIVE_TOLERANCE * self._last_m)
+            need = self._stale >= self._threshold
             if parts is not None:
                 need &= self._mask(parts)
-            groups = np.flatnonzero(need).tolist()
+            groups = need.nonzero()[0].tolist()
             fresh = False
-        self._pose1[:] = pose
+        self._pose, self._pose1 = pose1, pose  # this update's pose is the next one's reference
         m = self._model
         fromto = self._fromto
         found = self._found
         object_of = self._object_of
-        drift, stale, last_m = self._drift, self._stale, self._last_m
+        drift, stale, last_m, threshold = self._drift, self._stale, self._last_m, self._threshold
         candidates = self._candidates
+        range_m = self.range_m
         changed = fresh
         for g in groups:
             pairs = candidates[g]
+            if not pairs:
+                continue  # nothing of this pair of parts within range at the broad phase: no answer to keep either
             last = found[g]
-            limit = self.range_m if fresh or last is None else min(self.range_m, last.distance_m + stale[g] + 1e-9)
+            limit = range_m if fresh or last is None else min(range_m, last.distance_m + float(stale[g]) + 1e-9)
             stale[g] = 0.0
             # A geom pair's key less the drift is a lower bound of its distance now: its box bound at the broad
             # phase, or its exact distance when last queried, each less the motion since. Keys are sorted, so the
@@ -297,7 +320,7 @@ class ClearanceMonitor:
             for entry in pairs:
                 if entry[0] - now_drift >= best:
                     break
-                a, b = int(entry[1]), int(entry[2])
+                a, b = entry[1], entry[2]
                 d = mujoco.mj_geomDistance(m, data, a, b, best, fromto)
                 entry[0] = d + now_drift  # exact, or at least best (MuJoCo stops at distmax)
                 queried = True
@@ -311,23 +334,29 @@ class ClearanceMonitor:
                                     (point[3], point[4], point[5]), closest[0], closest[1],
                                     object_of.get(closest[1], part_b))
                 last_m[g] = best
+                threshold[g] = max(TOLERANCE_M, RELATIVE_TOLERANCE * best)
                 changed = True
-            elif last is not None and limit >= self.range_m:
+            elif last is not None and limit >= range_m:
                 found[g] = None  # moved out of range
                 last_m[g] = 0.0
+                threshold[g] = TOLERANCE_M
                 changed = True
         if not changed:
             return  # nothing moved enough to change an answer
         out = [x for x in found if x is not None]
-        out.sort(key=lambda x: x.distance_m)
+        out.sort(key=_distance)
         self.approaches = out
         self.updates += 1
-        minimum = {arm: self.range_m for arm in ARM_OF_PART.values()}
+        minimum = dict.fromkeys(_ARMS, range_m)
+        arm_of = ARM_OF_PART
         for x in out:
-            for part in (x.part_a, x.part_b):
-                arm = ARM_OF_PART.get(part)
-                if arm is not None and x.distance_m < minimum[arm]:
-                    minimum[arm] = x.distance_m
+            d = x.distance_m
+            arm = arm_of.get(x.part_a)
+            if arm is not None and d < minimum[arm]:
+                minimum[arm] = d
+            arm = arm_of.get(x.part_b)
+            if arm is not None and d < minimum[arm]:
+                minimum[arm] = d
         self.min_by_arm = minimum
 
     def _mask(self, parts: frozenset[str]) -> np.ndarray:
@@ -375,12 +404,15 @@ class ClearanceMonitor:
                 "min_m": dict(self.min_by_arm)}
 
 
-def _moved(pose: np.ndarray, pose0: np.ndarray) -> np.ndarray:
+def _moved(pose: np.ndarray, pose0: np.ndarray, delta: np.ndarray, out: np.ndarray) -> np.ndarray:
     """How far any point of each geom can have moved from ``pose0``: rows of its centre and its rotation matrix
     times its bounding radius; the centre's displacement plus the radius times the rotation's change (whose
-    Frobenius norm bounds the spectral one) is at most sqrt(2) times the norm of the whole row's change."""
-    d = pose - pose0
-    return np.sqrt(2.0 * np.einsum("ij,ij->i", d, d))
+    Frobenius norm bounds the spectral one) is at most sqrt(2) times the norm of the whole row's change. Into
+    ``out`` (``delta``: scratch of the poses' shape)."""
+    np.subtract(pose, pose0, out=delta)
+    np.einsum("ij,ij->i", delta, delta, out=out)
+    np.multiply(out, 2.0, out=out)
+    return np.sqrt(out, out=out)
 
 
 def _starts(group: np.ndarray) -> np.ndarray:
