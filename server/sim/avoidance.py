@@ -164,7 +164,12 @@ class ClearanceGovernor:
         self._jac_a = np.zeros((3, self._nv))
         self._jac_b = np.zeros((3, self._nv))
         self._rule_cache: dict[tuple[str, str, str], Rule | None] = {}
+        self._geom_body: list[int] = w.model.geom_bodyid.tolist()
         self._pair_rules: dict[tuple[str, str], list[Rule]] = {}
+        self._verdicts: dict[int, tuple[Approach, str, Rule | None]] = {}  # per answer: its verdict by distance
+        # Per group, per pair of parts: the rule that judges the group's motion of it (None: none, or the group moves
+        # neither part).
+        self._group_pair_rules: dict[str, dict[tuple[str, str], Rule | None]] = {}
         self._gradients: dict[int, tuple[Approach, np.ndarray]] = {}  # per answer of the monitor (see _constraints)
         self._reach = {g: max((r.caution_m for r in rr.rules), default=0.0) for g, rr in self.rules.items()}
         self._acted: dict[tuple[str, str], tuple[str, float]] = {}  # (part, object) -> (level, sim time) last acted
@@ -354,15 +359,17 @@ class ClearanceGovernor:
         """:meth:`_constraints`' pairs, their gradients in the joints at ``dofs`` and over every DOF."""
         m, d = self.world.model, self.world.data
         moved = MOVED_BY.get(group, frozenset(PARTS))
+        rules = self._group_pair_rules.setdefault(group, {})
         fresh: dict[int, tuple[Approach, np.ndarray]] = {}
         pairs: list[tuple[Approach, Rule]] = []
         rows: list[np.ndarray] = []
         for x in self.monitor.approaches:
             if x.distance_m >= reach:
                 break  # closest first
-            if x.part_a not in moved and x.part_b not in moved:
-                continue
-            rule = self.rule(group, x.part_a, x.part_b)
+            pair = (x.part_a, x.part_b)
+            rule = rules.get(pair, False)
+            if rule is False:  # first time: the group's rule for it, if the group moves either part
+                rule = rules[pair] = (self.rule(group, *pair) if x.part_a in moved or x.part_b in moved else None)
             if rule is None or x.distance_m >= rule.caution_m:
                 continue
             cached = self._gradients.get(id(x))
@@ -385,7 +392,7 @@ class ClearanceGovernor:
             return [], np.zeros((0, len(dofs))), np.zeros((0, self._nv))
         grads_all = np.array(rows)
         grads = grads_all[:, dofs]
-        moves = np.einsum("ij,ij->i", grads, grads) >= 1e-12  # a pair these joints do not move is none of theirs
+        moves = np.add.reduce(grads * grads, axis=1) >= 1e-12  # a pair these joints do not move is none of theirs
         if not moves.all():
             keep = np.flatnonzero(moves)
             pairs = [pairs[i] for i in keep.tolist()]
@@ -395,23 +402,24 @@ class ClearanceGovernor:
     def _gradient(self, x: Approach, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray | None:
         """The gradient of the pair's distance over every DOF (the booms' flex included): the unit normal between
         the closest points times the difference of their point Jacobians; None where there is no normal."""
-        pa, pb = np.array(x.point_a_world), np.array(x.point_b_world)
-        n = pa - pb
-        length = float(np.linalg.norm(n))
+        a, b = x.point_a_world, x.point_b_world
+        nx, ny, nz = a[0] - b[0], a[1] - b[1], a[2] - b[2]  # on floats: a handful of numpy calls fewer a pair
+        length = math.sqrt(nx * nx + ny * ny + nz * nz)
         if length < 1e-9:  # touching: the normal from the geoms' centres
-            n = d.geom_xpos[x.geom_a] - d.geom_xpos[x.geom_b]
-            length = float(np.linalg.norm(n))
+            (ax, ay, az), (bx, by, bz) = d.geom_xpos[x.geom_a].tolist(), d.geom_xpos[x.geom_b].tolist()
+            nx, ny, nz = ax - bx, ay - by, az - bz
+            length = math.sqrt(nx * nx + ny * ny + nz * nz)
         if length < 1e-12:
             return None
-        n /= length
         if x.distance_m < 0.0:
-            n = -n  # interpenetrating: the closest points are crossed over
-        mujoco.mj_jac(m, d, self._jac_a, None, pa, int(m.geom_bodyid[x.geom_a]))
-        jac = self._jac_a
+            length = -length  # interpenetrating: the closest points are crossed over
+        n = np.array((nx / length, ny / length, nz / length))
+        body = self._geom_body
+        mujoco.mj_jac(m, d, self._jac_a, None, np.array(a), body[x.geom_a])
         if x.part_b in PARTS:
-            mujoco.mj_jac(m, d, self._jac_b, None, pb, int(m.geom_bodyid[x.geom_b]))
-            jac = jac - self._jac_b
-        return n @ jac
+            mujoco.mj_jac(m, d, self._jac_b, None, np.array(b), body[x.geom_b])
+            return n @ np.subtract(self._jac_a, self._jac_b, out=self._jac_b)
+        return n @ self._jac_a
 
     # --- reporting -------------------------------------------------------------------------------------------
 
@@ -419,23 +427,38 @@ class ClearanceGovernor:
         """The level of a pair (``clear``, ``caution``, ``warning``) and the rule that sets it, over every governed
         group: ``warning`` inside a (non-creep) stop distance or where a rule stopped an arm toward it lately,
         ``caution`` inside a caution distance, else ``clear``."""
-        level, chosen = "clear", None
+        acted = self._acted.get((x.part_a, x.object))
+        return self._verdict(x, acted is not None and now - acted[1] <= WARNING_HOLD_S and acted[0] == "warning")
+
+    def _verdict(self, x: Approach, stopped: bool) -> tuple[str, Rule | None]:
+        """:meth:`verdict`, told whether a rule stopped an arm toward the pair lately (then every rule says
+        ``warning`` and the first is chosen); otherwise it depends on the answer alone, so it is kept with it."""
         key = (x.part_a, x.part_b)
         rules = self._pair_rules.get(key)
         if rules is None:
             # The distinct rules of every governed group for this pair (the two FTS arms share theirs).
             found = [r for g in self.rules if (r := self.rule(g, *key)) is not None]
             rules = self._pair_rules[key] = list({id(r): r for r in found}.values())
-        acted = self._acted.get((x.part_a, x.object))
-        stopped = acted is not None and now - acted[1] <= WARNING_HOLD_S and acted[0] == "warning"
+        if stopped:
+            return ("warning", rules[0]) if rules else ("clear", None)
+        kept = self._verdicts.get(id(x))
+        if kept is not None and kept[0] is x:
+            return kept[1], kept[2]
+        level, chosen = "clear", None
         for rule in rules:
             this = "clear"
             if x.distance_m < rule.caution_m:
                 this = "caution"
-            if stopped or (rule.creep_m_s is None and x.distance_m < rule.stop_m):
+            if rule.creep_m_s is None and x.distance_m < rule.stop_m:
                 this = "warning"
             if chosen is None or _ORDER[this] > _ORDER[level]:
                 level, chosen = this, rule
+        if len(self._verdicts) > 4 * len(self.monitor.approaches) + 16:
+            # Keyed by the answer object (kept alive with it, so its id is not reused): the monitor's current
+            # answers' only, now and then.
+            live = {id(a) for a in self.monitor.approaches}
+            self._verdicts = {k: v for k, v in self._verdicts.items() if k in live}
+        self._verdicts[id(x)] = (x, level, chosen)
         return level, chosen
 
     def report(self, now: float, reported: int) -> tuple[list[Caution], dict[str, object]]:
@@ -463,7 +486,7 @@ class ClearanceGovernor:
             recent = acted is not None and now - acted[1] <= WARNING_HOLD_S
             if not recent and x.distance_m >= self._deepest_stop:
                 continue  # neither inside a stop distance nor approached lately: nothing to annunciate
-            level, rule = self.verdict(x, now)
+            level, rule = self._verdict(x, recent and acted is not None and acted[0] == "warning")
             if rule is None or level == "clear":
                 continue
             if level == "caution" and not recent:

@@ -150,6 +150,8 @@ class ClearanceMonitor:
         self._moving_geoms = self._collision[moving]
         self._moving_slots = moving
         self._moving_rbound = self._rbound[moving][:, None].copy()
+        self._data: mujoco.MjData | None = None
+        self._xpos = self._xmat = np.zeros((0, 3))
         self._held: dict[str, str | None] = {}
         self._pairs = self._compose({})
         self._fromto = np.zeros(6)
@@ -226,6 +228,8 @@ class ClearanceMonitor:
         self._entity_a = np.array([entities.index(a) for a, _ in names], dtype=int)
         self._entity_b = np.array([entities.index(b) for _, b in names], dtype=int)
         self._n_entities = len(entities)
+        self._arms_of = {(a, b): tuple(dict.fromkeys(ARM_OF_PART[p] for p in (a, b) if p in ARM_OF_PART))
+                         for a, b in names}
         self._masks = {}
         ga, gb, group = [], [], []
         for k, (a, b) in enumerate(names):
@@ -257,24 +261,27 @@ class ClearanceMonitor:
             self._candidates = None
         # Once or twice a primitive period: the bookkeeping below is a few whole-array steps, and each numpy call
         # costs more than its arithmetic on these few rows, so the steps write into kept arrays.
+        if data is not self._data:  # MjData's arrays are views of one buffer: taken once, not at every update
+            self._data, self._xpos, self._xmat = data, data.geom_xpos, data.geom_xmat
         pose, pose1 = self._pose, self._pose1
         moving = self._moving_geoms
-        pose[:, :3] = data.geom_xpos[moving]
-        np.multiply(data.geom_xmat[moving], self._moving_rbound, out=pose[:, 3:])
+        pose[:, :3] = self._xpos.take(moving, axis=0)
+        np.multiply(self._xmat.take(moving, axis=0), self._moving_rbound, out=pose[:, 3:])
         names = self._pairs[0]
         groups: list[int]
         if self._candidates is not None:
             per_geom = _moved(pose, pose1, self._delta, self._per_geom)
             self._moved_total += per_geom
-            if float(self._moved_total.max(initial=0.0)) > MOTION_SLACK_M:
+            if max(self._moved_total.tolist(), default=0.0) > MOTION_SLACK_M:  # (a list's max: cheaper here)
                 self._candidates = None
         if self._candidates is None:
             geoms = self._collision
-            self._candidates = self._broad_phase(data, data.geom_xpos[geoms], data.geom_xmat[geoms])
+            self._candidates = self._broad_phase(data, self._xpos[geoms], self._xmat[geoms])
             self._drift = np.zeros(len(names))
             self._stale = np.zeros(len(names))
             self._last_m = np.zeros(len(names))
-            self._threshold = np.full(len(names), TOLERANCE_M)
+            # A pair of parts with no candidates has no answer to refresh until the next broad phase: never stale.
+            self._threshold = np.where([bool(c) for c in self._candidates], TOLERANCE_M, np.inf)
             self._found = [None] * len(names)
             self._moved_total[:] = 0.0
             self.full_updates += 1
@@ -347,17 +354,16 @@ class ClearanceMonitor:
         out.sort(key=_distance)
         self.approaches = out
         self.updates += 1
-        minimum = dict.fromkeys(_ARMS, range_m)
-        arm_of = ARM_OF_PART
+        # Closest first, so an arm's first pair is its minimum (every answer is within range).
+        first: dict[str, float] = {}
+        arms_of = self._arms_of
         for x in out:
-            d = x.distance_m
-            arm = arm_of.get(x.part_a)
-            if arm is not None and d < minimum[arm]:
-                minimum[arm] = d
-            arm = arm_of.get(x.part_b)
-            if arm is not None and d < minimum[arm]:
-                minimum[arm] = d
-        self.min_by_arm = minimum
+            for arm in arms_of[x.part_a, x.part_b]:
+                if arm not in first:
+                    first[arm] = x.distance_m
+            if len(first) == len(_ARMS):
+                break
+        self.min_by_arm = {arm: first.get(arm, range_m) for arm in _ARMS}
 
     def _mask(self, parts: frozenset[str]) -> np.ndarray:
         mask = self._masks.get(parts)
