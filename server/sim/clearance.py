@@ -410,14 +410,18 @@ class ClearanceMonitor:
                 "min_m": dict(self.min_by_arm)}
 
 
+_TWOS = np.full(12, 2.0)
+
+
 def _moved(pose: np.ndarray, pose0: np.ndarray, delta: np.ndarray, out: np.ndarray) -> np.ndarray:
     """How far any point of each geom can have moved from ``pose0``: rows of its centre and its rotation matrix
     times its bounding radius; the centre's displacement plus the radius times the rotation's change (whose
     Frobenius norm bounds the spectral one) is at most sqrt(2) times the norm of the whole row's change. Into
-    ``out`` (``delta``: scratch of the poses' shape)."""
+    ``out`` (``delta``: scratch of the poses' shape); the rows' sums as one product (an einsum's setup costs
+    several times more at this size)."""
     np.subtract(pose, pose0, out=delta)
-    np.einsum("ij,ij->i", delta, delta, out=out)
-    np.multiply(out, 2.0, out=out)
+    np.square(delta, out=delta)
+    np.matmul(delta, _TWOS, out=out)
     return np.sqrt(out, out=out)
 
 
