@@ -26,6 +26,7 @@ conditions (KR-02). Here:
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
@@ -167,6 +168,7 @@ class ClearanceGovernor:
         self._geom_body: list[int] = w.model.geom_bodyid.tolist()
         self._pair_rules: dict[tuple[str, str], list[Rule]] = {}
         self._verdicts: dict[int, tuple[Approach, str, Rule | None]] = {}  # per answer: its verdict by distance
+        self._verdicts_lock = threading.Lock()
         # Per group, per pair of parts: the rule that judges the group's motion of it (None: none, or the group moves
         # neither part).
         self._group_pair_rules: dict[str, dict[tuple[str, str], Rule | None]] = {}
@@ -180,7 +182,7 @@ class ClearanceGovernor:
         # only once a primitive period, and the verdicts' half-second hold a little later.
         self._report_key: tuple[object, ...] | None = None
         self._last_acted = -math.inf  # when a rule last slowed or stopped anything
-        self._report: tuple[list[Caution], dict[str, object]] | None = None
+        self._pending: PendingReport | None = None
         self.scale = dict.fromkeys(self.rules, 1.0)
         self._measured_at = -math.inf
         self._speed = np.zeros(self._nv)  # scratch for measure's check of the joint speeds
@@ -453,36 +455,48 @@ class ClearanceGovernor:
                 this = "warning"
             if chosen is None or _ORDER[this] > _ORDER[level]:
                 level, chosen = this, rule
-        if len(self._verdicts) > 4 * len(self.monitor.approaches) + 16:
-            # Keyed by the answer object (kept alive with it, so its id is not reused): the monitor's current
-            # answers' only, now and then.
-            live = {id(a) for a in self.monitor.approaches}
-            self._verdicts = {k: v for k, v in self._verdicts.items() if k in live}
-        self._verdicts[id(x)] = (x, level, chosen)
+        with self._verdicts_lock:  # reports are finished on the publisher thread, verdicts asked on the loop's
+            if len(self._verdicts) > 4 * len(self.monitor.approaches) + 16:
+                # Keyed by the answer object (kept alive with it, so its id is not reused): the monitor's current
+                # answers' only, now and then.
+                live = {id(a) for a in self.monitor.approaches}
+                self._verdicts = {k: v for k, v in self._verdicts.items() if k in live}
+            self._verdicts[id(x)] = (x, level, chosen)
         return level, chosen
 
     def report(self, now: float, reported: int) -> tuple[list[Caution], dict[str, object]]:
-        """:meth:`cautions` and :meth:`state` together, remade only when the distances, the rules' last actions or
-        the inhibit switch changed, or a tenth of a second passed (a verdict's hold expiring)."""
+        """:meth:`cautions` and :meth:`state` together (:meth:`report_later`, finished here)."""
+        return self.report_later(now, reported).finish()
+
+    def report_later(self, now: float, reported: int) -> PendingReport:
+        """:meth:`report` as of now, to be finished on any thread (the state publisher's: the loop thread only takes
+        what it reads), remade only when the distances, the rules' last actions or the inhibit switch changed, or
+        a tenth of a second passed (a verdict's hold expiring)."""
         # A verdict's hold expiring changes the report with time alone; with nothing acted on lately, nothing does.
         expiring = int(now * 10.0) if now - self._last_acted <= WARNING_HOLD_S + 0.1 else None
         key = (self.monitor.updates, self._last_acted, self.inhibited, tuple(self.scale.values()), expiring, reported)
-        if key != self._report_key or self._report is None:
-            self._report = (self.cautions(now), self.state(now, reported))
+        if key != self._report_key or self._pending is None:
+            # The monitor replaces its answers (and their list and minima) rather than changing them: references
+            # are a snapshot; the rules' own records are copied.
+            self._pending = PendingReport(self, (self.monitor.approaches, self.monitor.min_by_arm, dict(self._acted),
+                                                 dict(self.scale), self.inhibited, now, reported))
             self._report_key = key
-        cautions, state = self._report
-        return list(cautions), state
+        return self._pending
 
     def cautions(self, now: float) -> list[Caution]:
         """PROXIMITY (caution): a rule slowed an arm toward something in the last half second; CLEARANCE (warning):
         an arm is inside a stop distance, or a rule stopped it toward something; CLEARANCE INHIBIT while the switch
         is on. Each names the parts (CA-05: which objects are involved)."""
+        return self._cautions(self.monitor.approaches, self._acted, self.inhibited, now)
+
+    def _cautions(self, approaches: list[Approach], acted_at: Mapping[tuple[str, str], tuple[str, float]],
+                  inhibited: bool, now: float) -> list[Caution]:
         out: list[Caution] = []
         seen: set[str] = set()
-        for x in self.monitor.approaches:
+        for x in approaches:
             if x.distance_m >= self._widest:
                 break  # closest first: no rule reaches further
-            acted = self._acted.get((x.part_a, x.object))
+            acted = acted_at.get((x.part_a, x.object))
             recent = acted is not None and now - acted[1] <= WARNING_HOLD_S
             if not recent and x.distance_m >= self._deepest_stop:
                 continue  # neither inside a stop distance nor approached lately: nothing to annunciate
@@ -501,22 +515,36 @@ class ClearanceGovernor:
                 continue
             seen.add(caution.id)
             out.append(caution)
-        if self.inhibited:
+        if inhibited:
             out.append(Caution("clearance_inhibit", "caution", "CLEARANCE INHIBIT"))
         return out
 
     def state(self, now: float, reported: int) -> dict[str, object]:
         """``fts/state`` ``clearance``: the monitor's closest pairs with each one's level and rule, the minimum per
         arm, the scale per governed arm, and the inhibit switch."""
+        return self._state(self.monitor.approaches, self.monitor.min_by_arm, self._acted, self.scale, self.inhibited,
+                           now, reported)
+
+    def _state(self, approaches: list[Approach], min_by_arm: Mapping[str, float],
+               acted_at: Mapping[tuple[str, str], tuple[str, float]], scale: Mapping[str, float], inhibited: bool,
+               now: float, reported: int) -> dict[str, object]:
         pairs = []
-        for x in self.monitor.approaches[:reported]:
-            level, rule = self.verdict(x, now)
+        for x in approaches[:reported]:
+            acted = acted_at.get((x.part_a, x.object))
+            level, rule = self._verdict(x, acted is not None and now - acted[1] <= WARNING_HOLD_S
+                                        and acted[0] == "warning")
             pairs.append({"a": x.part_a, "b": x.part_b, "object": x.object, "distance_m": x.distance_m,
                           "point_a": x.point_a_world, "point_b": x.point_b_world, "level": level,
                           "rule": rule.name if rule else None, "caution_m": rule.caution_m if rule else None,
                           "stop_m": rule.stop_m if rule else None})
-        return {"range_m": self.monitor.range_m, "pairs": pairs, "min_m": dict(self.monitor.min_by_arm),
-                "scale": dict(self.scale), "inhibit": self.inhibited}
+        return {"range_m": self.monitor.range_m, "pairs": pairs, "min_m": dict(min_by_arm), "scale": dict(scale),
+                "inhibit": inhibited}
+
+    def _finish(self, approaches: list[Approach], min_by_arm: Mapping[str, float],
+                acted: Mapping[tuple[str, str], tuple[str, float]], scale: Mapping[str, float], inhibited: bool,
+                now: float, reported: int) -> tuple[list[Caution], dict[str, object]]:
+        return (self._cautions(approaches, acted, inhibited, now),
+                self._state(approaches, min_by_arm, acted, scale, inhibited, now, reported))
 
     def end_period(self, groups: Iterable[str]) -> None:
         """The primitive period of ``groups`` is over: those no rule judged this period (holding, stopping, not
@@ -526,6 +554,26 @@ class ClearanceGovernor:
                 self.scale[g] = 1.0
                 self.stopped_since.pop(g, None)
         self._governed.clear()
+
+
+class PendingReport:
+    """One state capture's clearance report (:meth:`ClearanceGovernor.report_later`): what it reads, taken on the
+    loop thread; :meth:`finish` makes the cautions and the ``fts/state`` ``clearance`` block from it, once, on any
+    thread."""
+
+    __slots__ = ("_args", "_governor", "_result")
+
+    def __init__(self, governor: ClearanceGovernor, args: tuple) -> None:
+        self._governor = governor
+        self._args = args
+        self._result: tuple[list[Caution], dict[str, object]] | None = None
+
+    def finish(self) -> tuple[list[Caution], dict[str, object]]:
+        """The cautions (a new list) and the state block."""
+        result = self._result
+        if result is None:  # two threads finishing it at once make the same report twice, harmlessly
+            result = self._result = self._governor._finish(*self._args)
+        return list(result[0]), result[1]
 
 
 def _label(name: str) -> str:

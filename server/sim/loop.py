@@ -10,7 +10,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from server.sim.avoidance import ClearanceGovernor
+from server.sim.avoidance import ClearanceGovernor, PendingReport
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.cartesian import CartesianConfig
 from server.sim.clearance import REPORTED_PAIRS, ClearanceMonitor
@@ -631,8 +631,6 @@ class SimLoop:
                 cautions += teleop.cautions()
         cautions += self.rate_modes.cautions(self.modes, self.sim_time)
         cautions += self.tip.cautions()
-        clearance_cautions, clearance = self.avoidance.report(self.sim_time, REPORTED_PAIRS)
-        cautions += clearance_cautions
         d = self.world.data
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
         return Capture(
@@ -645,7 +643,7 @@ class SimLoop:
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
             shaping=self.shaping_state(), rms_tip=self.tip.state(),
-            clearance=clearance,
+            clearance=self.avoidance.report_later(self.sim_time, REPORTED_PAIRS),
         )
 
 
@@ -676,7 +674,7 @@ class Capture(NamedTuple):
     latched: dict[str, str | None]
     shaping: dict[str, object]
     rms_tip: dict[str, object]
-    clearance: dict[str, object]
+    clearance: PendingReport  # finished in state(): its cautions follow the live ones
 
     def state(self) -> SimState:
         """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
@@ -686,6 +684,8 @@ class Capture(NamedTuple):
         cautions = joint_limit_cautions(loop.world, q)
         cautions += rate_limit_cautions(loop.world, self.rate_clipped)
         cautions += self.live_cautions
+        clearance_cautions, clearance = self.clearance.finish()
+        cautions += clearance_cautions
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
         poses_array = np.empty((len(loop._pose_names), 7))
@@ -702,7 +702,7 @@ class Capture(NamedTuple):
             sim_time=self.sim_time, joint_names=loop._joint_names, q=q, qd=qd, modes=self.modes,
             estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
             poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
-            shaping=self.shaping, rms_tip=self.rms_tip, clearance=self.clearance,
+            shaping=self.shaping, rms_tip=self.rms_tip, clearance=clearance,
         )
 
 
