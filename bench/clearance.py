@@ -12,8 +12,9 @@ every period anything may move, the rules judge every commanded rate, the state 
   the temporal coherence, which reruns the broad phase once anything has moved 2 cm).
 
 Per scenario: the median and p95 cost of one measurement (ClearanceMonitor.update), of the rules per period (every
-ClearanceGovernor.govern call of the period) and of one report (ClearanceGovernor.report), their shares, how many
-updates needed the broad phase, and the cost of the exact answer without any of it (every geom pair through
+ClearanceGovernor.govern call of the period) and of one report, on the loop thread (ClearanceGovernor.report_later,
+in SimLoop.capture) and where the state publisher finishes it (PendingReport.finish, in Capture.state), their shares,
+how many updates needed the broad phase, and the cost of the exact answer without any of it (every geom pair through
 mj_geomDistance) for scale. The full tick's share is in ``bench/sim_rtf.py``. Run: ``python bench/clearance.py
 [--seconds 10]``.
 """
@@ -67,8 +68,9 @@ def run(name: str, setup: Callable[[SimLoop], Callable[[int], None]], seconds: f
     update_s: list[float] = []
     govern_s: list[float] = []
     report_s: list[float] = []
+    finish_s: list[float] = []
     period_govern = [0.0]
-    update, govern, report = monitor.update, rules.govern, rules.report
+    update, govern, report = monitor.update, rules.govern, rules.report_later
 
     def timed_update(*args: object) -> None:
         t = time.perf_counter()
@@ -92,14 +94,17 @@ def run(name: str, setup: Callable[[SimLoop], Callable[[int], None]], seconds: f
 
     monitor.update = timed_update  # type: ignore[method-assign]
     rules.govern = timed_govern  # type: ignore[method-assign]
-    rules.report = timed_report  # type: ignore[method-assign]
+    rules.report_later = timed_report  # type: ignore[method-assign]
     stream = setup(loop)
     every_state = round(1.0 / (60.0 * TICK_S)) or 1
     for tick in range(round(seconds / TICK_S)):
         stream(tick)
         loop.tick(TICK_S)
         if tick % every_state == 0:
-            loop.capture()
+            pending = loop.capture().clearance
+            t = time.perf_counter()
+            pending.finish()  # as the state publisher does (a report made again for a capture whose key changed)
+            finish_s.append(time.perf_counter() - t)
     # The exact answer without the broad phase or the coherence, at the last pose, for scale.
     names, ga, gb, _ = monitor._pairs
     fromto = np.zeros(6)
@@ -107,13 +112,15 @@ def run(name: str, setup: Callable[[SimLoop], Callable[[int], None]], seconds: f
     for a, b in zip(ga.tolist(), gb.tolist(), strict=True):
         mujoco.mj_geomDistance(loop.world.model, loop.world.data, a, b, monitor.range_m, fromto)
     brute = time.perf_counter() - t
-    up, gv, rp = (np.array(x) * 1e6 for x in (update_s, govern_s or [0.0], report_s))
+    up, gv, rp, fn = (np.array(x) * 1e6 for x in (update_s, govern_s or [0.0], report_s, finish_s))
     print(f"{name}: {len(update_s)} measurements in {seconds:.0f} sim s, {monitor.full_updates} with the broad phase; "
           f"{len(names)} pairs of parts, {len(ga)} geom pairs; closest now "
           f"{monitor.approaches[0].distance_m if monitor.approaches else monitor.range_m:.3f} m; "
           f"{REPORTED_PAIRS} reported")
-    for label, v in (("measure (update)", up), ("rules per period", gv), ("report (60 Hz)", rp)):
-        print(f"  {label:<18} median {np.median(v):7.1f} us  p95 {np.percentile(v, 95):7.1f} us")
+    for label, v in (("measure (update)", up), ("rules per period", gv), ("report, loop (60 Hz)", rp),
+                     ("report, publisher", fn)):
+        print(f"  {label:<20} median {np.median(v):7.1f} us  p95 {np.percentile(v, 95):7.1f} us  "
+              f"mean {np.mean(v):7.1f} us")
     per_period = np.median(up) + np.median(gv)
     print(f"  measure + rules: {per_period:.1f} us a period = {per_period * 1e-6 / 0.025:.4f} of 25 ms, "
           f"{per_period * 1e-6 / 0.08:.4f} of 80 ms (goal: under 0.1 of 25 ms)")

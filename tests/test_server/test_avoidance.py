@@ -10,6 +10,7 @@ import pytest
 
 from server.sim import SimLoop
 from server.sim.avoidance import RobotRules
+from server.sim.clearance import REPORTED_PAIRS
 
 KEEP_OUT = "overhead_stay_out"  # robots/orbiter_payload_bay/regions.toml: reached by raising the shoulder pitch
 CAUTION_M, STOP_M = 1.524, 0.6096  # spar_srms control.toml rule payload_orbiter (ES-04)
@@ -82,6 +83,21 @@ def test_the_rms_swinging_the_fts_at_the_bay_sill_is_slowed_and_never_comes_insi
     assert max(r for _, r in seen) < 0.5 and seen[-1][1] < 0.1, "slowed, and slower as it closes"
     assert any(c.id.startswith("proximity/fts") and c.id.endswith("/bay_longeron_stbd")
                for c in loop.snapshot().cautions)
+
+
+def test_a_captured_clearance_report_is_that_of_its_capture_however_late_it_is_finished(loop: SimLoop) -> None:
+    # The state publisher finishes the report after the loop has moved on (SimLoop.capture takes it with
+    # ClearanceGovernor.report_later): it is the report of the capture's instant, not of the finishing one.
+    loop.set_mode("rms", "single_joint")
+    _raise_shoulder(loop, 16.0)
+    capture = loop.capture()
+    then = (loop.avoidance.cautions(loop.sim_time), loop.avoidance.state(loop.sim_time, REPORTED_PAIRS))
+    assert any(c.id == f"proximity/fts_body/{KEEP_OUT}" for c in then[0]) and then[1]["scale"]["rms"] < 1.0
+    _raise_shoulder(loop, 3.0, sign=-1.0)  # away: new distances, the slow-down over
+    assert loop.snapshot().clearance["pairs"] != then[1]["pairs"] and loop.snapshot().clearance["scale"]["rms"] == 1.0
+    late = capture.state()
+    assert late.clearance == then[1]
+    assert [c for c in late.cautions if c.id.startswith(("proximity/", "clearance"))] == then[0]
 
 
 def test_clearance_inhibit_lets_the_rms_through_with_the_warning_lit(loop: SimLoop) -> None:
