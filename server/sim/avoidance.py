@@ -186,6 +186,7 @@ class ClearanceGovernor:
         self.scale = dict.fromkeys(self.rules, 1.0)
         self._measured_at = -math.inf
         self._speed = np.zeros(self._nv)  # scratch for measure's check of the joint speeds
+        self._qvel = w.data.qvel  # a view of the world's one MjData: taken once, not every period
         # Per group: the monitor's answers its last constraints were found in, for which joints, and what was found
         # (see _constraints).
         self._constraint_cache: dict[str, tuple[object, bytes, list[tuple[Approach, Rule]], np.ndarray,
@@ -211,7 +212,7 @@ class ClearanceGovernor:
         motion moves every part), the pairs of the FTS arms that are moving at theirs, and every :data:`IDLE_S`
         with nothing commanded to move (for the display, while anything still moves: the booms ringing after a
         stop)."""
-        due = set(due_groups)
+        due = due_groups if isinstance(due_groups, list) else list(due_groups)  # a few names: a list is enough
         moving: list[str] = []
         if not estop and self.servos is not None:
             rate = self.servos.setpoint_rate
@@ -226,7 +227,7 @@ class ClearanceGovernor:
         data = self.world.data
         if not moving:
             if now - self._measured_at >= IDLE_S and (
-                    self.monitor.updates == 0 or float(np.abs(data.qvel, out=self._speed).max()) > 1e-3):
+                    self.monitor.updates == 0 or float(np.abs(self._qvel, out=self._speed).max()) > 1e-3):
                 self.monitor.update(data, held)
                 self._measured_at = now
             return
