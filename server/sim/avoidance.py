@@ -194,6 +194,10 @@ class ClearanceGovernor:
         self._caution_cache: dict[tuple[str, str, str], Caution] = {}  # (level, part, object): its Caution
         self._arm_runs = ({arm: run_or_index(self.servos.group_index[arm]) for arm in ARMS}
                           if self.servos is not None else {})
+        # Each arm's joints as (start, stop), where every arm's are one run (None otherwise).
+        runs = self._arm_runs.values()
+        self._arm_spans = ({arm: (at.start, at.stop) for arm, at in self._arm_runs.items()}
+                           if all(isinstance(at, slice) and at.step in (None, 1) for at in runs) else None)
 
     @classmethod
     def from_world(cls, world: World, monitor: ClearanceMonitor, servos: Servos | None = None) -> ClearanceGovernor:
@@ -217,13 +221,18 @@ class ClearanceGovernor:
         if not estop and self.servos is not None:
             rate = self.servos.setpoint_rate
             ahead = self.servos.target != self.servos.setpoint
-            # An arm is moving if its setpoints moved last period or have somewhere to go (views of one run each). An
-            # arm about to start (a first hand-controller sample) is measured from its next period on: until then
-            # the answers it is judged by are from when it last moved, and exact, since nothing moved it since.
-            # count_nonzero, not any(): this runs every period, and any()'s Python wrapper costs several times more.
-            if np.count_nonzero(rate) or np.count_nonzero(ahead):
-                moving = [arm for arm, at in self._arm_runs.items()
-                          if np.count_nonzero(rate[at]) or np.count_nonzero(ahead[at])]
+            # An arm is moving if its setpoints moved last period or have somewhere to go. An arm about to start (a
+            # first hand-controller sample) is measured from its next period on: until then the answers it is judged
+            # by are from when it last moved, and exact, since nothing moved it since. This runs every period, after
+            # physics, where each numpy call costs a few microseconds: one array of what moves, read per arm as a
+            # slice of a list.
+            np.logical_or(ahead, rate, out=ahead)
+            if self._arm_spans is not None:
+                active = ahead.tolist()
+                if any(active):
+                    moving = [arm for arm, (start, stop) in self._arm_spans.items() if any(active[start:stop])]
+            elif np.count_nonzero(ahead):
+                moving = [arm for arm, at in self._arm_runs.items() if np.count_nonzero(ahead[at])]
         data = self.world.data
         if not moving:
             if now - self._measured_at >= IDLE_S and (
