@@ -172,7 +172,10 @@ class ClearanceGovernor:
         # Per group, per pair of parts: the rule that judges the group's motion of it (None: none, or the group moves
         # neither part).
         self._group_pair_rules: dict[str, dict[tuple[str, str], Rule | None]] = {}
-        self._gradients: dict[int, tuple[Approach, np.ndarray]] = {}  # per answer of the monitor (see _constraints)
+        self._gradients: dict[int, tuple[Approach, np.ndarray]] = {}  # per answer of the monitor (see _pick)
+        # Per group and joints, per answer: what the answer gives them (see _pick).
+        self._picks: dict[tuple[str, bytes], dict[int, tuple[Approach, Rule | None, np.ndarray | None,
+                                                               np.ndarray | None]]] = {}
         self._reach = {g: max((r.caution_m for r in rr.rules), default=0.0) for g, rr in self.rules.items()}
         self._acted: dict[tuple[str, str], tuple[str, float]] = {}  # (part, object) -> (level, sim time) last acted
         self._widest = max(self._reach.values(), default=0.0)
@@ -357,7 +360,7 @@ class ClearanceGovernor:
         if cached is not None and cached[0] is approaches and cached[1] == key:
             _, _, pairs, grads, grads_all = cached
         else:
-            pairs, grads, grads_all = self._find_constraints(group, reach, dofs)
+            pairs, grads, grads_all = self._find_constraints(group, reach, key, dofs)
             self._constraint_cache[group] = (approaches, key, pairs, grads, grads_all)
         if not pairs:
             return pairs, None, None
@@ -366,50 +369,65 @@ class ClearanceGovernor:
         closing = np.maximum(-(grads_all @ self.world.data.qvel), 0.0)
         return pairs, grads, closing
 
-    def _find_constraints(self, group: str, reach: float, dofs: np.ndarray
+    def _find_constraints(self, group: str, reach: float, key: bytes, dofs: np.ndarray
                           ) -> tuple[list[tuple[Approach, Rule]], np.ndarray, np.ndarray]:
-        """:meth:`_constraints`' pairs, their gradients in the joints at ``dofs`` and over every DOF."""
+        """:meth:`_constraints`' pairs, their gradients in the joints at ``dofs`` and over every DOF. What a pair
+        contributes is kept with the monitor's answer for it (most answers outlive a period), per group and joints."""
         m, d = self.world.model, self.world.data
-        moved = MOVED_BY.get(group, frozenset(PARTS))
-        rules = self._group_pair_rules.setdefault(group, {})
-        fresh: dict[int, tuple[Approach, np.ndarray]] = {}
+        picks = self._picks.setdefault((group, key), {})
+        fresh: dict[int, tuple[Approach, Rule | None, np.ndarray | None, np.ndarray | None]] = {}
         pairs: list[tuple[Approach, Rule]] = []
+        rows_all: list[np.ndarray] = []
         rows: list[np.ndarray] = []
         for x in self.monitor.approaches:
             if x.distance_m >= reach:
                 break  # closest first
-            pair = (x.part_a, x.part_b)
-            rule = rules.get(pair, False)
-            if rule is False:  # first time: the group's rule for it, if the group moves either part
-                rule = rules[pair] = (self.rule(group, *pair) if x.part_a in moved or x.part_b in moved else None)
-            if rule is None or x.distance_m >= rule.caution_m:
-                continue
-            cached = self._gradients.get(id(x))
-            if cached is not None and cached[0] is x:
-                grad_all = cached[1]  # the monitor kept this answer: the pose moved too little to matter
-            else:
-                grad_all = self._gradient(x, m, d)
-                if grad_all is None:
-                    continue
-                fresh[id(x)] = (x, grad_all)
-            pairs.append((x, rule))
-            rows.append(grad_all)
+            pick = picks.get(id(x))
+            if pick is None or pick[0] is not x:
+                pick = fresh[id(x)] = self._pick(group, x, dofs, m, d)
+            if pick[1] is not None:
+                pairs.append((x, pick[1]))
+                rows_all.append(pick[2])
+                rows.append(pick[3])
         if fresh:
             # Keyed by the answer object (kept alive with it, so its id is not reused): the monitor replaces the
             # object when it measures the pair again.
             live = {id(x) for x in self.monitor.approaches}
-            self._gradients = {k: v for k, v in self._gradients.items() if k in live}
-            self._gradients.update(fresh)
+            self._picks[group, key] = {k: v for k, v in picks.items() if k in live}
+            self._picks[group, key].update(fresh)
         if not rows:
             return [], np.zeros((0, len(dofs))), np.zeros((0, self._nv))
-        grads_all = np.array(rows)
-        grads = grads_all[:, dofs]
-        moves = np.add.reduce(grads * grads, axis=1) >= 1e-12  # a pair these joints do not move is none of theirs
-        if not moves.all():
-            keep = np.flatnonzero(moves)
-            pairs = [pairs[i] for i in keep.tolist()]
-            grads_all, grads = grads_all[keep], grads[keep]
-        return pairs, grads, grads_all
+        return pairs, np.array(rows), np.array(rows_all)
+
+    def _pick(self, group: str, x: Approach, dofs: np.ndarray, m: mujoco.MjModel, d: mujoco.MjData
+              ) -> tuple[Approach, Rule | None, np.ndarray | None, np.ndarray | None]:
+        """What the answer ``x`` gives ``group``'s joints at ``dofs``: (x, rule, gradient over every DOF, over those
+        joints), or (x, None, None, None) for a pair no rule of the group covers within its caution distance, one
+        without a normal, or one those joints do not move."""
+        none = (x, None, None, None)
+        rules = self._group_pair_rules.setdefault(group, {})
+        pair = (x.part_a, x.part_b)
+        rule = rules.get(pair, False)
+        if rule is False:  # first time: the group's rule for it, if the group moves either part
+            moved = MOVED_BY.get(group, frozenset(PARTS))
+            rule = rules[pair] = (self.rule(group, *pair) if x.part_a in moved or x.part_b in moved else None)
+        if rule is None or x.distance_m >= rule.caution_m:
+            return none
+        cached = self._gradients.get(id(x))
+        if cached is not None and cached[0] is x:
+            grad_all = cached[1]  # another group's pick of the same answer
+        else:
+            grad_all = self._gradient(x, m, d)
+            if grad_all is None:
+                return none
+            if len(self._gradients) > 4 * len(self.monitor.approaches) + 16:
+                live = {id(a) for a in self.monitor.approaches}
+                self._gradients = {k: v for k, v in self._gradients.items() if k in live}
+            self._gradients[id(x)] = (x, grad_all)
+        grad = grad_all[dofs]
+        if float(grad @ grad) < 1e-12:
+            return none  # these joints do not move the pair
+        return x, rule, grad_all, grad
 
     def _gradient(self, x: Approach, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray | None:
         """The gradient of the pair's distance over every DOF (the booms' flex included): the unit normal between
