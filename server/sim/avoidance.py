@@ -366,7 +366,7 @@ class ClearanceGovernor:
             return pairs, None, None
         # How fast each pair closes now, the flexible booms' ringing included (the stopping margin must cover it: the
         # servos hold the joints, not the booms).
-        closing = np.maximum(-(grads_all @ self.world.data.qvel), 0.0)
+        closing = np.maximum(-(grads_all @ self._qvel), 0.0)
         return pairs, grads, closing
 
     def _find_constraints(self, group: str, reach: float, key: bytes, dofs: np.ndarray
