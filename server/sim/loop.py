@@ -10,7 +10,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from server.sim.avoidance import ClearanceGovernor
+from server.sim.avoidance import ClearanceGovernor, PendingReport
 from server.sim.cameras import CameraRig, RenderSnapshot
 from server.sim.cartesian import CartesianConfig
 from server.sim.clearance import REPORTED_PAIRS, ClearanceMonitor
@@ -692,8 +692,6 @@ class SimLoop:
                 cautions += teleop.cautions()
         cautions += self.rate_modes.cautions(self.modes, self.sim_time)
         cautions += self.tip.cautions()
-        clearance_cautions, clearance = self.avoidance.report(self.sim_time, REPORTED_PAIRS)
-        cautions += clearance_cautions
         cautions += self.force.limiter.cautions()
         d = self.world.data
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
@@ -707,7 +705,8 @@ class SimLoop:
             fly_to=self.rate_modes.fly_to_state(), goals=self.rate_modes.goals_state(),
             grasped=dict(self.grasping.held), latched=dict(self.grasping.latched),
             shaping=self.shaping_state(), rms_tip=self.tip.state(),
-            clearance=clearance, wrench=self.force.state(), compliance=self.force.compliance_state(),
+            clearance=self.avoidance.report_later(self.sim_time, REPORTED_PAIRS),
+            wrench=self.force.state(), compliance=self.force.compliance_state(),
         )
 
 
@@ -738,7 +737,7 @@ class Capture(NamedTuple):
     latched: dict[str, str | None]
     shaping: dict[str, object]
     rms_tip: dict[str, object]
-    clearance: dict[str, object]
+    clearance: PendingReport  # finished in state(): its cautions follow the live ones
     wrench: dict[str, dict[str, object]]
     compliance: dict[str, dict[str, object]]
 
@@ -750,6 +749,8 @@ class Capture(NamedTuple):
         cautions = joint_limit_cautions(loop.world, q)
         cautions += rate_limit_cautions(loop.world, self.rate_clipped)
         cautions += self.live_cautions
+        clearance_cautions, clearance = self.clearance.finish()
+        cautions += clearance_cautions
         if self.estop:
             cautions.insert(0, Caution("estop", "warning", "EMERGENCY STOP"))
         poses_array = np.empty((len(loop._pose_names), 7))
@@ -766,7 +767,7 @@ class Capture(NamedTuple):
             sim_time=self.sim_time, joint_names=loop._joint_names, q=q, qd=qd, modes=self.modes,
             estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
             poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
-            shaping=self.shaping, rms_tip=self.rms_tip, clearance=self.clearance, wrench=self.wrench,
+            shaping=self.shaping, rms_tip=self.rms_tip, clearance=clearance, wrench=self.wrench,
             compliance=self.compliance,
         )
 
