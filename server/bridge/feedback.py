@@ -64,13 +64,15 @@ class FeedbackStream:
         return self.rate_hz > 0 and bool(self.devices)
 
     def due(self) -> bool:
-        return self.enabled and self.loop.sim_time + 1e-9 >= self._next
+        # Half a period of slack: the rate is the tick rate, so without it a tick that lands a little early (the
+        # loop's pacing jitter) would find its round not yet due and skip it, and the stream would run under rate.
+        return self.enabled and self.loop.sim_time + 0.5 / self.rate_hz + 1e-9 >= self._next
 
     def capture(self) -> FeedbackJob:
         """The loop-thread half: each device's sensor, wrench and frames, copied; schedules the next round."""
         loop = self.loop
         period = 1.0 / self.rate_hz
-        while self._next <= loop.sim_time + 1e-9:  # skip missed slots rather than burst after a stall
+        while self._next <= loop.sim_time + 0.5 * period + 1e-9:  # skip missed slots rather than burst after a stall
             self._next += period
         d = loop.world.data
         force = loop.force

@@ -79,6 +79,20 @@ def test_a_round_every_tick_at_the_default_rate(node: SimNode) -> None:
     assert np.diff([fb.sim_time for fb in thc]) == pytest.approx(np.full(49, 0.01))
 
 
+def test_pacing_jitter_loses_no_round(node: SimNode) -> None:
+    """The robot side paces its ticks on the wall clock, so they come a little early or late; the stream runs at the
+    tick rate and must take a round on every tick, not skip the one that came early."""
+    for _ in range(33):
+        for dt in (0.012, 0.006, 0.012):  # 100 Hz on average; the middle tick lands 2 ms before its round
+            node.step(dt)
+    assert len(node.heard["thc"]) == 99  # type: ignore[attr-defined]
+    # Ticks twice as fast as the rate: a round every other tick, the rate kept.
+    node.heard["thc"].clear()  # type: ignore[attr-defined]
+    for _ in range(100):
+        node.step(0.005)
+    assert len(node.heard["thc"]) == 50  # type: ignore[attr-defined]
+
+
 def test_the_hand_controllers_reflect_the_arm_they_fly_in_their_own_axes(node: SimNode) -> None:
     loop = node.loop
     loop.set_mode("fts_left", "cartesian")  # entering it selects the arm for the hand controllers
