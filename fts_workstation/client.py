@@ -10,9 +10,9 @@ from __future__ import annotations
 from devices.cli import DRIVE
 from fts_workstation.resonance import RESONANCE
 from server.protocol import cli
-from server.protocol.cli import Subcommand
+from server.protocol.cli import FEEDBACK, Subcommand
 
-SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE)
+SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK)
 
 
 def main(argv: list[str] | None = None) -> int:

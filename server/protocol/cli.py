@@ -1,4 +1,4 @@
-"""``fts-client``: a headless command-line client of the bus (watch, info, cmd).
+"""``fts-client``: a headless command-line client of the bus (watch, info, cmd, feedback).
 
 The subcommands here need only the contract. Layers above it add theirs from outside as :class:`Subcommand`
 values passed to :func:`build_parser` and :func:`main` (``fts_workstation/client.py`` is the ``fts-client``
@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fnmatch import fnmatch
 from typing import TYPE_CHECKING
 
@@ -22,6 +25,7 @@ from server.protocol.errors import BusTimeout, ProtocolError
 from server.protocol.keys import DEFAULT_PREFIX
 
 if TYPE_CHECKING:
+    from server.protocol.bus import Sample
     from server.protocol.client import Client
 
 Runner = Callable[["Client"], int]
@@ -221,5 +225,140 @@ def _watch(client, args: argparse.Namespace) -> int:  # noqa: ANN001 - Client, i
     return 0
 
 
+FEEDBACK_DEVICES = ("minimaster/left", "minimaster/right", "thc", "rhc")
+"""The force-reflecting devices of ``<prefix>/feedback/<device>`` (``messages.ForceFeedback``)."""
+
+
+@dataclass
+class _Heard:
+    latest: msg.ForceFeedback
+    received: float  # unix s
+    arrivals: deque[float] = field(default_factory=deque)  # monotonic s, the last second's
+
+
+class FeedbackMonitor:
+    """What ``fts-client feedback`` shows of each device's stream: its rate over the last second, the age of its
+    newest message (now minus its ``wall_time``: the link's delay is in it) and that message's force and torque.
+    Bus threads offer samples, the printing thread reads lines: a lock guards the table."""
+
+    def __init__(self, prefix: str, devices: Sequence[str] = FEEDBACK_DEVICES, window_s: float = 1.0) -> None:
+        self._strip = f"{prefix}/feedback/"
+        self.devices = tuple(devices)
+        self.window_s = window_s
+        self.heard: dict[str, _Heard] = {}
+        self.undecodable = 0
+        self._lock = threading.Lock()
+
+    def on_sample(self, sample: Sample) -> None:
+        self.offer(sample.key.removeprefix(self._strip), sample.payload, time.time(), time.monotonic())
+
+    def offer(self, device: str, payload: bytes, wall: float, mono: float) -> None:
+        try:
+            message = codec.decode(msg.ForceFeedback, payload)
+        except ProtocolError:
+            with self._lock:
+                self.undecodable += 1
+            return
+        with self._lock:
+            h = self.heard.get(device)
+            if h is None:
+                h = self.heard[device] = _Heard(message, wall)
+            h.latest, h.received = message, wall
+            h.arrivals.append(mono)
+
+    def lines(self, wall: float, mono: float) -> list[str]:
+        """One line per device, the contract's four first, then any other heard (a newer robot side's)."""
+        with self._lock:
+            names = [*self.devices, *sorted(set(self.heard) - set(self.devices))]
+            out = []
+            for device in names:
+                h = self.heard.get(device)
+                if h is None:
+                    out.append(f"{device:<17} no feedback heard")
+                    continue
+                while h.arrivals and h.arrivals[0] < mono - self.window_s:
+                    h.arrivals.popleft()
+                out.append(format_feedback(h.latest, len(h.arrivals) / self.window_s, wall - h.latest.wall_time))
+            return out
+
+
+def format_feedback(fb: msg.ForceFeedback, rate_hz: float, age_s: float) -> str:
+    """``thc  99.0 Hz  age 0.012 s  fts_left  F [+3.600 -1.500 -9.000] N  T [...] N m``; ``-`` for no sensor
+    (the device drives nothing: zeros), ``SATURATED`` when the device's maximum clipped it."""
+    def vec(v: tuple[float, float, float]) -> str:
+        return " ".join(f"{x:+7.3f}" for x in v)
+
+    return (f"{fb.device:<17} {rate_hz:6.1f} Hz  age {age_s:6.3f} s  {fb.sensor or '-':<9} "
+            f"F [{vec(fb.force)}] N  T [{vec(fb.torque)}] N m{'  SATURATED' if fb.saturated else ''}")
+
+
+def _fail_feedback(message: str) -> int:
+    print(f"fts-client feedback: {message}", file=sys.stderr)
+    return 2
+
+
+def _configure_feedback(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--device", default=None, metavar="D",
+                        help=f"only this device's stream ({', '.join(FEEDBACK_DEVICES)}; default all)")
+    parser.add_argument("--seconds", type=float, default=5.0, help="how long to listen (default 5)")
+    parser.add_argument("--interval", type=float, default=1.0, help="seconds between printouts (default 1)")
+
+
+def _start_feedback(args: argparse.Namespace) -> int | Runner:
+    if args.device is not None and args.device not in FEEDBACK_DEVICES:
+        return _fail_feedback(f"--device {args.device!r}: not a force-reflecting device; devices: "
+                              f"{', '.join(FEEDBACK_DEVICES)}")
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        return _fail_feedback(f"--seconds {args.seconds:g}: must be a positive number of seconds")
+    if not (math.isfinite(args.interval) and 0.05 <= args.interval <= 60):
+        return _fail_feedback(f"--interval {args.interval:g}: must be 0.05 to 60 s")
+
+    def run(client: Client) -> int:
+        return _feedback(client, args)
+
+    return run
+
+
+def _feedback(client, args: argparse.Namespace) -> int:  # noqa: ANN001 - Client, imported lazily
+    """Listens for ``args.seconds``, printing each device's line every ``args.interval``; exit 3 when nothing was
+    heard (no robot side, or one that publishes none)."""
+    rate = client.info().feedback_rate_hz  # no robot side: BusTimeout, exit 3
+    key = client.keys.feedback(args.device) if args.device else client.keys.feedback_any
+    if rate <= 0:
+        print("fts-client feedback: the robot side publishes no force feedback (fts/info feedback_rate_hz 0)",
+              file=sys.stderr)
+        return 3
+    devices = (args.device,) if args.device else FEEDBACK_DEVICES
+    monitor = FeedbackMonitor(client.keys.prefix, devices)
+    sub = client.bus.subscribe(key, monitor.on_sample)
+    print(f"feedback: {key} at {rate:g} Hz (fts/info); age = now - wall_time (the link delay is in it)", flush=True)
+    try:
+        start = time.monotonic()
+        end = start + args.seconds
+        next_print = start + min(args.interval, args.seconds)
+        while True:
+            now = time.monotonic()
+            if now >= next_print:
+                print(f"t={now - start:.1f} s", flush=True)
+                for line in monitor.lines(time.time(), now):
+                    print(f"  {line}", flush=True)
+                if now >= end:
+                    break
+                next_print = min(next_print + args.interval, end)
+            time.sleep(max(0.0, min(next_print - time.monotonic(), 0.1)))
+    finally:
+        sub.close()
+    if monitor.undecodable:
+        print(f"fts-client feedback: {monitor.undecodable} messages did not decode as ForceFeedback", file=sys.stderr)
+    if not monitor.heard:
+        print(f"fts-client feedback: nothing heard on {key} in {args.seconds:g} s", file=sys.stderr)
+        return 3
+    return 0
+
+
+FEEDBACK = Subcommand("feedback", "show the force-reflection streams (fts/feedback/<device>): each device's rate, "
+                      "age and latest force and torque (docs/devices.md)", _configure_feedback, _start_feedback)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(extra=(FEEDBACK,)))

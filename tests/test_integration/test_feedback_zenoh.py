@@ -1,0 +1,164 @@
+"""The force-reflection stream over real Zenoh (issue 17 item 5): an ``fts-workstation sim`` in another process on a
+free loopback port, a client on its own session. The stream runs at its rate, carries the wrench of the arm the hand
+controllers fly (zeros while they fly nothing), crosses the simulated link like all telemetry (under a downlink
+delay it arrives that much later, with the state of the same instant), and ``fts-client feedback`` shows it."""
+
+from __future__ import annotations
+
+import statistics
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from server.protocol import codec
+from server.protocol import messages as msg
+from server.protocol.client import Client
+from tests.test_integration.procs import robot_side, run_cli
+
+pytestmark = pytest.mark.zenoh
+
+DELAY_S = 0.5
+THC_FORCE_SCALE = 0.3  # robots/nasa_fts/control.toml [force.feedback.thc]
+
+
+class Listener:
+    """Every message of one device's stream with its arrival time (unix s), from the bus thread."""
+
+    def __init__(self, client: Client, device: str) -> None:
+        self._lock = threading.Lock()
+        self._heard: list[tuple[float, msg.ForceFeedback]] = []
+        self._sub = client.bus.subscribe(client.keys.feedback(device), self._on)
+
+    def _on(self, sample) -> None:  # noqa: ANN001 - a bus Sample
+        arrived = time.time()
+        fb = codec.decode(msg.ForceFeedback, sample.payload)
+        with self._lock:
+            self._heard.append((arrived, fb))
+
+    def take(self) -> list[tuple[float, msg.ForceFeedback]]:
+        with self._lock:
+            out, self._heard = self._heard, []
+        return out
+
+    def close(self) -> None:
+        self._sub.close()
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Client]]:
+    # Replies cross the link too: a command's reply comes a downlink delay late.
+    with robot_side(tmp_path_factory.mktemp("sim") / "sim.log", "--video-rate", "0",
+                    timeout=2 * DELAY_S + 3.0) as (endpoint, client, _):
+        yield endpoint, client
+
+
+@pytest.fixture
+def thc(sim: tuple[str, Client]) -> Iterator[Listener]:
+    listener = Listener(sim[1], "thc")
+    yield listener
+    listener.close()
+
+
+def newest_after(listener: Listener, sim_time: float, timeout: float = 5.0) -> msg.ForceFeedback:
+    """The newest message of a round after ``sim_time`` (a command applied by then shows in it)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        later = [fb for _, fb in listener.take() if fb.sim_time > sim_time]
+        if later:
+            return later[-1]
+        time.sleep(0.05)
+    raise AssertionError(f"no feedback after sim_time {sim_time}")
+
+
+def test_the_stream_runs_at_its_rate(sim: tuple[str, Client], thc: Listener) -> None:
+    _, client = sim
+    rate = client.info().feedback_rate_hz
+    assert rate == 100.0
+    time.sleep(0.5)
+    thc.take()
+    time.sleep(2.0)
+    heard = thc.take()
+    assert len(heard) / 2.0 >= 95.0, f"{len(heard)} messages in 2 s"
+    seqs = [fb.seq for _, fb in heard]
+    times = [fb.sim_time for _, fb in heard]
+    assert seqs == sorted(set(seqs)) and times == sorted(set(times)), "one message a round, in order"
+    assert all(fb.device == "thc" for _, fb in heard)
+
+
+def test_it_carries_the_flown_arms_wrench_and_zeros_when_the_hand_controllers_fly_nothing(
+        sim: tuple[str, Client], thc: Listener) -> None:
+    _, client = sim
+    try:
+        client.cmd("mode", arm="fts_left", mode="cartesian")  # selects the arm for the hand controllers
+        # In the tool frame the THC's axes are the sensor's own: its force is the scaled wrench itself.
+        client.cmd("hand_controller", frame="tool")
+        state = client.wait_until(lambda s: s.mode["fts_left"] == "cartesian" and s.hc.frame == "tool")
+        fb = newest_after(thc, state.sim_time)
+        # The sensor is untared: it reads its power-up offset (control.toml), a wrench a driver must render.
+        wrench = client.wait_for_state(newer_than=state.seq).wrench["fts_left"]
+        assert fb.sensor == "fts_left" and max(abs(f) for f in wrench.force) > 0.5
+        assert fb.force == pytest.approx(tuple(THC_FORCE_SCALE * f for f in wrench.force), abs=0.02)
+        assert fb.torque == (0.0, 0.0, 0.0) and not fb.saturated  # a THC renders force only
+        client.cmd("mode", arm="fts_left", mode="hold")
+        state = client.wait_until(lambda s: s.mode["fts_left"] == "hold")
+        fb = newest_after(thc, state.sim_time)
+        assert fb.sensor is None and fb.force == (0.0, 0.0, 0.0) and fb.torque == (0.0, 0.0, 0.0)
+    finally:
+        client.cmd("mode", arm="fts_left", mode="hold")
+        client.cmd("hand_controller", frame="body")
+
+
+def lags(listener: Listener, client: Client, seconds: float = 1.5) -> tuple[list[float], list[float]]:
+    """Over ``seconds``: each feedback message's arrival minus its ``wall_time`` stamp, and its arrival minus that
+    of the state of the same ``sim_time`` (both streams are sampled on the same ticks)."""
+    states: dict[float, float] = {}
+    sub = client.on_state(lambda s: states.setdefault(s.sim_time, time.time()))
+    listener.take()
+    time.sleep(seconds)
+    heard = listener.take()
+    sub.close()
+    stamped = [arrived - fb.wall_time for arrived, fb in heard]
+    paired = [arrived - states[fb.sim_time] for arrived, fb in heard if fb.sim_time in states]
+    return stamped, paired
+
+
+def test_it_arrives_a_downlink_delay_late_with_the_state_of_its_instant(
+        sim: tuple[str, Client], thc: Listener) -> None:
+    _, client = sim
+    undelayed, _ = lags(thc, client)
+    try:
+        client.cmd("link", delay_down_s=DELAY_S)
+        client.wait_until(lambda s: s.link is not None and s.link.delay_down_s == DELAY_S)
+        time.sleep(DELAY_S + 0.2)  # what was on the line before the change has landed
+        delayed, paired = lags(thc, client)
+    finally:
+        client.cmd("link", delay_down_s=0.0)
+    assert len(undelayed) > 50 and len(delayed) > 50
+    # The delay line's property, not the machine's speed: the difference of the two medians.
+    extra = statistics.median(delayed) - statistics.median(undelayed)
+    assert extra == pytest.approx(DELAY_S, abs=0.15)
+    # Not a stream of its own pace: the feedback of an instant lands with that instant's state.
+    assert len(paired) > 20 and abs(statistics.median(paired)) < 0.1
+
+
+def test_fts_client_feedback_shows_each_devices_stream(sim: tuple[str, Client]) -> None:
+    endpoint, _ = sim
+    out = run_cli(["fts_workstation.client", "--connect", endpoint, "feedback", "--seconds", "1.5"])
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("feedback: fts/feedback/** at 100 Hz")
+    last = {line.split()[0]: line for line in lines if line.startswith("  ")}
+    assert set(last) == {"minimaster/left", "minimaster/right", "thc", "rhc"}
+    for line in last.values():
+        rate = float(line.split()[1])
+        assert rate > 0.0 and " age " in line and " F [" in line and " T [" in line, line
+
+
+def test_fts_client_feedback_without_a_robot_side_is_exit_3() -> None:
+    from tests.conftest import free_port
+
+    out = run_cli(["fts_workstation.client", "--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "1",
+                   "feedback", "--seconds", "1"])
+    assert out.returncode == 3 and "is the workstation running" in out.stderr
