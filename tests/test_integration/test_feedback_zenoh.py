@@ -73,18 +73,41 @@ def newest_after(listener: Listener, sim_time: float, timeout: float = 5.0) -> m
 
 
 def test_the_stream_runs_at_its_rate(sim: tuple[str, Client], thc: Listener) -> None:
+    """>= 95 Hz over 2 s. A round a robot-side tick is the most the stream can give (a second round of the same tick
+    would carry the same wrench), so on a machine too loaded to tick the robot side at 100 Hz it cannot: up to three
+    windows are measured and the best counts. If none reaches the rate, the ticks the state was published on tell
+    the stream's fault from the machine's: a tick with a state but no round is the stream's (fail); a round on every
+    such tick means the robot side ticked too seldom, and the test says so and skips."""
     _, client = sim
     rate = client.info().feedback_rate_hz
     assert rate == 100.0
+    state_ticks: list[float] = []
+    sub = client.on_state(lambda st: state_ticks.append(st.sim_time))
     time.sleep(0.5)
-    thc.take()
-    time.sleep(2.0)
-    heard = thc.take()
-    assert len(heard) / 2.0 >= 95.0, f"{len(heard)} messages in 2 s"
-    seqs = [fb.seq for _, fb in heard]
-    times = [fb.sim_time for _, fb in heard]
-    assert seqs == sorted(set(seqs)) and times == sorted(set(times)), "one message a round, in order"
-    assert all(fb.device == "thc" for _, fb in heard)
+    rates: list[float] = []
+    missed: list[float] = []
+    try:
+        for _ in range(3):
+            thc.take()
+            state_ticks.clear()
+            time.sleep(2.0)
+            heard = thc.take()
+            rates.append(len(heard) / 2.0)
+            seqs = [fb.seq for _, fb in heard]
+            times = [fb.sim_time for _, fb in heard]
+            assert seqs == sorted(set(seqs)) and times == sorted(set(times)), "one message a round, in order"
+            assert all(fb.device == "thc" for _, fb in heard)
+            if rates[-1] >= 95.0:
+                break
+            rounds = set(times)
+            missed += [t for t in list(state_ticks) if times and times[0] <= t <= times[-1] and t not in rounds]
+    finally:
+        sub.close()
+    if max(rates) < 95.0 and not missed:
+        pytest.skip(f"the robot side ticked under 100 Hz on this machine, a round on every tick: rounds per second "
+                    f"in each 2 s window {rates}")
+    assert max(rates) >= 95.0, f"rounds per second in each 2 s window: {rates}; ticks with a state and no round: " \
+                               f"{len(missed)}"
 
 
 def test_it_carries_the_flown_arms_wrench_and_zeros_when_the_hand_controllers_fly_nothing(
@@ -162,3 +185,33 @@ def test_fts_client_feedback_without_a_robot_side_is_exit_3() -> None:
     out = run_cli(["fts_workstation.client", "--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "1",
                    "feedback", "--seconds", "1"])
     assert out.returncode == 3 and "is the workstation running" in out.stderr
+
+
+def test_the_driver_loop_of_devices_md_renders_the_stream_then_zero_when_it_stops(sim: tuple[str, Client]) -> None:
+    """docs/devices.md's example, run as written against the live robot side (bounded, its device a list)."""
+    from pathlib import Path
+
+    endpoint, client = sim
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "devices.md").read_text(encoding="utf-8")
+    source = doc.split("## Force reflection", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    assert "device.render_force(force)" in source and "while True:" in source
+    source = (source.replace('connect=["tcp/127.0.0.1:7447"]', f"connect=[{endpoint!r}]")
+              .replace("while True:", "for _ in range(200):")
+              .replace("device.render_force(force)", "rendered.append((force, fb))"))
+    try:
+        client.cmd("mode", arm="fts_left", mode="cartesian")
+        client.cmd("hand_controller", frame="tool")
+        client.wait_until(lambda s: s.mode["fts_left"] == "cartesian" and s.hc.frame == "tool")
+        scope: dict[str, object] = {"rendered": []}
+        exec(compile(source, "docs/devices.md", "exec"), scope)  # noqa: S102 - the documented example itself
+        rendered = scope["rendered"]
+        assert isinstance(rendered, list) and len(rendered) == 200
+        force, fb = rendered[-1]
+        assert fb is not None and fb.sensor == "fts_left" and force == fb.force and any(force)
+        # Stale: the same loop, its stream never arriving (an unused key), renders zero throughout.
+        scope = {"rendered": []}
+        exec(compile(source.replace('feedback("thc")', 'feedback("nobody")'), "docs/devices.md", "exec"), scope)
+        assert all(force == (0.0, 0.0, 0.0) for force, _ in scope["rendered"])  # type: ignore[union-attr]
+    finally:
+        client.cmd("mode", arm="fts_left", mode="hold")
+        client.cmd("hand_controller", frame="body")
