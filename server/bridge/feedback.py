@@ -9,6 +9,7 @@ publisher thread when there is one)."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from typing import NamedTuple
@@ -24,13 +25,15 @@ from server.sim.loop import SimLoop
 from server.sim.modes import HC_MODES
 
 MASTER_ARMS = {"minimaster/left": "fts_left", "minimaster/right": "fts_right"}
+IDLE_PERIOD_S = 0.1
+"""How often a device that drives nothing gets its zeros (sim seconds)."""
 
 
 class FeedbackJob(NamedTuple):
     """One round of feedback, copied on the loop thread."""
 
     sim_time: float
-    rows: tuple[tuple[FeedbackDevice, str | None, np.ndarray | None, np.ndarray | None, np.ndarray], ...]
+    rows: tuple[tuple[FeedbackDevice, str | None, np.ndarray | None, np.ndarray | None, np.ndarray | None], ...]
 
 
 class FeedbackStream:
@@ -41,7 +44,10 @@ class FeedbackStream:
     - ``thc`` and ``rhc`` reflect the sensor of the arm the hand controllers fly while it is in a hand-controller
       mode (the RMS's end-effector sensor for the RMS), in the hand controllers' frame (the axes their deflections
       are in, ``fts/state`` ``poses.hc_frame``);
-    - any other time a device drives nothing and gets zeros, so a device that was pushing back lets go.
+    - any other time a device drives nothing and gets zeros, so a device that was pushing back lets go: in the
+      first round after it stops driving, then every :data:`IDLE_PERIOD_S` (a keep-alive inside a driver's 0.2 s
+      staleness, docs/devices.md), not every round: four puts a tick of zeros cost the robot side more than the
+      rest of the stream.
     """
 
     def __init__(self, loop: SimLoop, bus: Bus, keys: Keys, rate_hz: float = 100.0,
@@ -54,6 +60,8 @@ class FeedbackStream:
         self.devices = dict(loop.force.feedback_devices)
         self._keys = {device: keys.feedback(device) for device in self.devices}
         self._next = loop.sim_time
+        self._idle_next = dict.fromkeys(self.devices, -math.inf)  # sim time of an idle device's next keep-alive
+        self._driving = dict.fromkeys(self.devices, False)
         self.seq = 0
         m = loop.world.model
         self._body_site = m.site("fts_body").id
@@ -76,31 +84,36 @@ class FeedbackStream:
             self._next += period
         d = loop.world.data
         force = loop.force
-        wrenches = force.sensing.wrenches()
-        names = force.sensing.names
+        now = loop.sim_time
         modes = loop.modes
         hc_arm = loop.rate_modes.hc.arm
+        wrenches: np.ndarray | None = None
         hc_axes: np.ndarray | None = None
-        body_axes = d.site_xmat[self._body_site].reshape(3, 3).copy()
         rows = []
         for device, dev in self.devices.items():
             if device in MASTER_ARMS:
                 arm: str | None = MASTER_ARMS[device] if modes.get(MASTER_ARMS[device]) == "teleop" else None
             else:
                 arm = hc_arm if hc_arm is not None and modes.get(hc_arm) in HC_MODES.get(hc_arm, ()) else None
+            sensor = force.sensor_of(arm)
+            if sensor is None:
+                if self._driving[device] or now + 1e-9 >= self._idle_next[device]:
+                    rows.append((dev, None, None, None, None))
+                    self._idle_next[device] = now + IDLE_PERIOD_S
+                self._driving[device] = False
+                continue
+            self._driving[device] = True
             if dev.axes == "hc":
                 if hc_axes is None:
                     hc_axes = loop.rate_modes.hc_frame_pose_world(modes)[0]
                 axes = hc_axes
             else:
-                axes = body_axes
-            sensor = force.sensor_of(arm)
-            if sensor is None:
-                rows.append((dev, None, None, None, axes))
-                continue
+                axes = d.site_xmat[self._body_site].reshape(3, 3).copy()
+            if wrenches is None:
+                wrenches = force.sensing.wrenches()
             r_tool = d.site_xmat[self._frame_site[sensor]].reshape(3, 3).copy()
-            rows.append((dev, sensor, wrenches[names.index(sensor)].copy(), r_tool, axes))
-        return FeedbackJob(loop.sim_time, tuple(rows))
+            rows.append((dev, sensor, wrenches[force.sensing.names.index(sensor)], r_tool, axes))
+        return FeedbackJob(now, tuple(rows))
 
     def emit(self, job: FeedbackJob) -> None:
         """Scales, encodes and puts one round (any thread)."""

@@ -608,22 +608,26 @@ class ForceControl:
 
 
 def reflect(dev: FeedbackDevice, sensor: str | None, wrench_tool: np.ndarray | None, r_tool_world: np.ndarray | None,
-            axes_world: np.ndarray) -> dict[str, object]:
+            axes_world: np.ndarray | None) -> dict[str, object]:
     """What ``dev`` should render of ``sensor``'s wrench (tool frame; None: zeros): scaled to the device, clipped to
     its largest force and torque, in its axes (``axes_world``: its axes as columns in world coordinates). Pure, so
     the bridge can finish it off the loop thread."""
-    if sensor is None or wrench_tool is None or r_tool_world is None:
+    if sensor is None or wrench_tool is None or r_tool_world is None or axes_world is None:
         zero = (0.0, 0.0, 0.0)
         return {"sensor": None, "force": zero, "torque": zero, "scale": dev.force_scale,
                 "torque_scale": dev.torque_scale, "saturated": False}
-    to_device = axes_world.T @ r_tool_world
-    f = to_device @ wrench_tool[:3] * dev.force_scale
-    t = to_device @ wrench_tool[3:] * dev.torque_scale
+    # Both vectors in one product (columns: force, torque), then the scaling on floats: at 100 Hz per device,
+    # numpy's per-call cost is most of the work.
+    rows = ((axes_world.T @ r_tool_world) @ wrench_tool.reshape(2, 3).T).tolist()
+    out = []
     saturated = False
-    for part, cap in ((f, dev.max_force_n), (t, dev.max_torque_nm)):
-        n = float(np.linalg.norm(part))
+    for col, scale, cap in ((0, dev.force_scale, dev.max_force_n), (1, dev.torque_scale, dev.max_torque_nm)):
+        v = [rows[0][col] * scale, rows[1][col] * scale, rows[2][col] * scale]
+        n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         if n > cap:
-            part[:] = part * (cap / n if cap > 0 else 0.0)  # in place: f and t themselves
+            k = cap / n if cap > 0 else 0.0
+            v = [x * k for x in v]
             saturated = saturated or cap > 0
-    return {"sensor": sensor, "force": tuple(f.tolist()), "torque": tuple(t.tolist()), "scale": dev.force_scale,
+        out.append((v[0], v[1], v[2]))
+    return {"sensor": sensor, "force": out[0], "torque": out[1], "scale": dev.force_scale,
             "torque_scale": dev.torque_scale, "saturated": saturated}

@@ -72,6 +72,7 @@ def test_every_device_gets_zeros_while_it_drives_nothing(node: SimNode) -> None:
 
 
 def test_a_round_every_tick_at_the_default_rate(node: SimNode) -> None:
+    node.loop.set_mode("fts_left", "cartesian")  # the hand controllers fly the left arm: the THC reflects it
     for _ in range(50):
         node.step(0.01)
     thc = node.heard["thc"]  # type: ignore[attr-defined]
@@ -82,6 +83,7 @@ def test_a_round_every_tick_at_the_default_rate(node: SimNode) -> None:
 def test_pacing_jitter_loses_no_round(node: SimNode) -> None:
     """The robot side paces its ticks on the wall clock, so they come a little early or late; the stream runs at the
     tick rate and must take a round on every tick, not skip the one that came early."""
+    node.loop.set_mode("fts_left", "cartesian")
     for _ in range(33):
         for dt in (0.012, 0.006, 0.012):  # 100 Hz on average; the middle tick lands 2 ms before its round
             node.step(dt)
@@ -91,6 +93,24 @@ def test_pacing_jitter_loses_no_round(node: SimNode) -> None:
     for _ in range(100):
         node.step(0.005)
     assert len(node.heard["thc"]) == 50  # type: ignore[attr-defined]
+
+
+def test_a_device_that_drives_nothing_gets_its_zeros_at_once_then_every_tenth_of_a_second(node: SimNode) -> None:
+    """Zeros every round for every idle device would be four puts a tick for nothing: they go out when a device
+    stops driving, then as a keep-alive every 0.1 s (inside a driver's 0.2 s staleness, docs/devices.md)."""
+    node.loop.set_mode("fts_left", "cartesian")
+    for _ in range(20):
+        node.step(0.01)
+    thc, master = node.heard["thc"], node.heard["minimaster/left"]  # type: ignore[attr-defined]
+    assert len(thc) == 20 and all(fb.sensor == "fts_left" for fb in thc)
+    assert len(master) == 2, "the idle master: its first round and one keep-alive 0.1 s on"
+    node.loop.set_mode("fts_left", "hold")
+    thc.clear()
+    for _ in range(30):
+        node.step(0.01)
+    assert thc[0].sensor is None and thc[0].sim_time == pytest.approx(node.loop.sim_time - 0.29), \
+        "zeros in the first round after it stopped driving"
+    assert len(thc) == 3 and np.diff([fb.sim_time for fb in thc]) == pytest.approx([0.1, 0.1])
 
 
 def test_the_hand_controllers_reflect_the_arm_they_fly_in_their_own_axes(node: SimNode) -> None:
