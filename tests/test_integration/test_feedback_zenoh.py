@@ -81,6 +81,9 @@ def test_the_stream_runs_at_its_rate(sim: tuple[str, Client], thc: Listener) -> 
     _, client = sim
     rate = client.info().feedback_rate_hz
     assert rate == 100.0
+    # The THC reflects while the hand controllers fly an arm (idle, it gets zeros every 0.1 s only).
+    client.cmd("mode", arm="fts_left", mode="cartesian")
+    client.wait_until(lambda s: s.mode["fts_left"] == "cartesian")
     state_ticks: list[float] = []
     sub = client.on_state(lambda st: state_ticks.append(st.sim_time))
     time.sleep(0.5)
@@ -103,6 +106,7 @@ def test_the_stream_runs_at_its_rate(sim: tuple[str, Client], thc: Listener) -> 
             missed += [t for t in list(state_ticks) if times and times[0] <= t <= times[-1] and t not in rounds]
     finally:
         sub.close()
+        client.cmd("mode", arm="fts_left", mode="hold")
     if max(rates) < 95.0 and not missed:
         pytest.skip(f"the robot side ticked under 100 Hz on this machine, a round on every tick: rounds per second "
                     f"in each 2 s window {rates}")
@@ -150,6 +154,8 @@ def lags(listener: Listener, client: Client, seconds: float = 1.5) -> tuple[list
 def test_it_arrives_a_downlink_delay_late_with_the_state_of_its_instant(
         sim: tuple[str, Client], thc: Listener) -> None:
     _, client = sim
+    client.cmd("mode", arm="fts_left", mode="cartesian")  # the THC reflects the left arm: every round
+    client.wait_until(lambda s: s.mode["fts_left"] == "cartesian")
     undelayed, _ = lags(thc, client)
     try:
         client.cmd("link", delay_down_s=DELAY_S)
@@ -158,6 +164,7 @@ def test_it_arrives_a_downlink_delay_late_with_the_state_of_its_instant(
         delayed, paired = lags(thc, client)
     finally:
         client.cmd("link", delay_down_s=0.0)
+        client.cmd("mode", arm="fts_left", mode="hold")
     assert len(undelayed) > 50 and len(delayed) > 50
     # The delay line's property, not the machine's speed: the difference of the two medians.
     extra = statistics.median(delayed) - statistics.median(undelayed)
