@@ -19,6 +19,7 @@ import numpy as np
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus
+from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
 from server.sim.force import FeedbackDevice, reflect
 from server.sim.loop import SimLoop
@@ -62,6 +63,8 @@ class FeedbackStream:
         self._next = loop.sim_time
         self._idle_next = dict.fromkeys(self.devices, -math.inf)  # sim time of an idle device's next keep-alive
         self._driving = dict.fromkeys(self.devices, False)
+        self._any_driving = False
+        self._idle_due = -math.inf  # the earliest keep-alive due
         self.seq = 0
         m = loop.world.model
         self._body_site = m.site("fts_body").id
@@ -74,14 +77,32 @@ class FeedbackStream:
     def due(self) -> bool:
         # Half a period of slack: the rate is the tick rate, so without it a tick that lands a little early (the
         # loop's pacing jitter) would find its round not yet due and skip it, and the stream would run under rate.
-        return self.enabled and self.loop.sim_time + 0.5 / self.rate_hz + 1e-9 >= self._next
+        if not self.enabled or self.loop.sim_time + 0.5 / self.rate_hz + 1e-9 < self._next:
+            return False
+        if self._any_driving or self.loop.sim_time + 1e-9 >= self._idle_due:
+            return True
+        if not self._drives_something():
+            self._skip_round()  # nobody drives an arm and no keep-alive is due: no round to take
+            return False
+        return True
+
+    def _drives_something(self) -> bool:
+        """Whether any device drives an arm now (a master's arm in teleop, the hand controllers' in its mode)."""
+        modes = self.loop.modes
+        if "teleop" in (modes.get("fts_left"), modes.get("fts_right")):
+            return True
+        hc_arm = self.loop.rate_modes.hc.arm
+        return hc_arm is not None and modes.get(hc_arm) in HC_MODES.get(hc_arm, ())
+
+    def _skip_round(self) -> None:
+        period = 1.0 / self.rate_hz
+        while self._next <= self.loop.sim_time + 0.5 * period + 1e-9:  # skip missed slots, never burst
+            self._next += period
 
     def capture(self) -> FeedbackJob:
         """The loop-thread half: each device's sensor, wrench and frames, copied; schedules the next round."""
         loop = self.loop
-        period = 1.0 / self.rate_hz
-        while self._next <= loop.sim_time + 0.5 * period + 1e-9:  # skip missed slots rather than burst after a stall
-            self._next += period
+        self._skip_round()
         d = loop.world.data
         force = loop.force
         now = loop.sim_time
@@ -113,6 +134,9 @@ class FeedbackStream:
                 wrenches = force.sensing.wrenches()
             r_tool = d.site_xmat[self._frame_site[sensor]].reshape(3, 3).copy()
             rows.append((dev, sensor, wrenches[force.sensing.names.index(sensor)], r_tool, axes))
+        self._any_driving = any(self._driving.values())
+        self._idle_due = min((self._idle_next[dev] for dev, driving in self._driving.items() if not driving),
+                             default=math.inf)
         return FeedbackJob(now, tuple(rows))
 
     def emit(self, job: FeedbackJob) -> None:
@@ -121,7 +145,11 @@ class FeedbackStream:
         self.seq += 1  # one per round: a driver sees a gap in its own stream as a lost round
         for dev, sensor, wrench, r_tool, axes in job.rows:
             out = reflect(dev, sensor, wrench, r_tool, axes)
+            force, torque = out["force"], out["torque"]
+            if not math.isfinite(sum(force) + sum(torque)):  # type: ignore[arg-type]
+                raise ProtocolError(f"feedback for {dev.device}: non-finite wrench from {sensor}")
             message = msg.ForceFeedback(dev.device, self.seq, job.sim_time, wall, out["sensor"],  # type: ignore[arg-type]
-                                        out["force"], out["torque"], out["scale"], out["torque_scale"],  # type: ignore[arg-type]
+                                        force, torque, out["scale"], out["torque_scale"],  # type: ignore[arg-type]
                                         bool(out["saturated"]))
-            self.bus.put(self._keys[dev.device], codec.encode(message))
+            # Checked above (a null sensor would send codec's own check walking the message every time).
+            self.bus.put(self._keys[dev.device], codec.encode(message, assume_finite=True))

@@ -200,6 +200,17 @@ class ForceSensing:
         self._adr = np.array(adr, dtype=np.intp)
         self._select = select
         self._roots = np.array(roots, dtype=np.intp)
+        # What can load a sensor: a contact (any, counted by MuJoCo), an applied push, or a weld or connect
+        # equality on a body beyond it (a grasp). With none of them the reading is zero, known without numpy:
+        # most periods of most runs, and numpy's calls cost most right after mj_step.
+        beyond = {b for k in range(n) for b in range(m.nbody) if select[k, b]}
+        self._eq_beyond = [i for i in range(m.neq)
+                           if int(m.eq_type[i]) in (int(mujoco.mjtEq.mjEQ_WELD), int(mujoco.mjtEq.mjEQ_CONNECT))
+                           and (int(m.eq_obj1id[i]) in beyond or int(m.eq_obj2id[i]) in beyond)]
+        self._data = d
+        self._eq_active = d.eq_active  # views kept: MjData's properties build a new array per read
+        self._xfrc = d.xfrc_applied
+        self._zero = True  # the filtered reading is exactly zero
         self.frame_site = {s.name: m.site(s.frame).id for s in config.sensors}
         self._tools = np.array([self.frame_site[s.name] for s in config.sensors], dtype=np.intp)
         # The sensor site and the tool frame are on one rigid body chain (the hand; the snare's attach body),
@@ -220,6 +231,7 @@ class ForceSensing:
     def reset(self) -> None:
         self._filtered = None
         self._last_t = -math.inf
+        self._zero = True
 
     def _external(self, data: mujoco.MjData) -> np.ndarray:
         """(n, 6): force then torque (about the tool origin) the environment exerts beyond each sensor, tool frame.
@@ -227,8 +239,6 @@ class ForceSensing:
         Every primitive period and more, so in a few batched products (np.cross and einsum cost several times
         their arithmetic on arrays this small)."""
         ext = self._select @ data.cfrc_ext  # com-based: torque about the tree's centre of mass, then force
-        if not ext.any():
-            return np.zeros((len(self.names), 6))  # nothing touches, holds or pushes: most periods of most runs
         f_world = ext[:, 3:]
         lever = data.subtree_com[self._roots] - data.site_xpos[self._tools]
         skew = (lever @ _SKEW).reshape(-1, 3, 3)  # lever x f == skew @ f
@@ -245,23 +255,39 @@ class ForceSensing:
         t = -np.einsum("kij,kj->ki", self._r_ts, raw[:, 3:]) + np.cross(self._p_st, f)  # tests and tools only
         return np.concatenate([f, t], axis=1)
 
+    def _loaded(self, data: mujoco.MjData) -> bool:
+        """Whether anything can load a sensor now (see ``__init__``); False means the reading is zero."""
+        if data.ncon:
+            return True
+        eq = self._eq_active
+        if any(eq[i] for i in self._eq_beyond):
+            return True
+        return bool(np.count_nonzero(self._xfrc)) if data is self._data else True  # count_nonzero: cheaper than any()
+
     def sample(self, data: mujoco.MjData) -> None:
         """Feeds the reading now to the filter (the sim time since the last sample sets its gain)."""
-        now = float(data.time)
-        x = self._external(data)
+        now = data.time
+        loaded = self._loaded(data)
         if self._filtered is None or now < self._last_t:
-            self._filtered = x
+            self._filtered = self._external(data) if loaded else np.zeros((len(self.names), 6))
+            self._zero = not loaded
         else:
             dt = now - self._last_t
             if dt <= 0.0:
                 return
-            if not x.any() and not self._filtered.any():
+            if not loaded and self._zero:
                 self._last_t = now
                 return  # at rest at zero, and nothing new: the filter would change nothing
+            x = self._external(data) if loaded else None
             alpha = 1.0 - math.exp(-2.0 * math.pi * self.config.filter_hz * dt)
-            self._filtered += alpha * (x - self._filtered)
-            if not x.any() and float(np.max(np.abs(self._filtered))) < 1e-6:
-                self._filtered[:] = 0.0  # decayed below a micronewton: zero, so the rest above holds again
+            if x is None:
+                self._filtered *= 1.0 - alpha
+                if float(np.max(np.abs(self._filtered))) < 1e-6:
+                    self._filtered[:] = 0.0  # decayed below a micronewton: zero, so the rest above holds again
+                    self._zero = True
+            else:
+                self._filtered += alpha * (x - self._filtered)
+                self._zero = False
         self._last_t = now
 
     def _untared(self) -> np.ndarray:
