@@ -26,6 +26,7 @@ bench: system-deps $(STAMP)
 	$(PY) bench/shaping.py
 	$(PY) bench/clearance.py
 	$(PY) bench/region_clearance.py
+	$(PY) bench/force.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
