@@ -581,6 +581,10 @@ class ForceControl:
         self.limiter = ForceLimiter(world, self.sensing)
         self.compliance = Compliance(self.sensing, [s.arm for s in self.config.sensors if s.arm != "rms"])
         self.feedback_devices: Mapping[str, FeedbackDevice] = {f.device: f for f in self.config.feedback}
+        self._state: dict[str, dict[str, object]] | None = None
+        self._state_key: object = None
+        self._compliance: dict[str, dict[str, object]] | None = None
+        self._compliance_key: object = None
 
     def reset(self) -> None:
         self.sensing.reset()
@@ -600,18 +604,35 @@ class ForceControl:
         return None if name is None else self.sensing.wrench(name).copy()
 
     def state(self) -> dict[str, dict[str, object]]:
-        """``fts/state`` ``wrench``: per sensor, force and torque (tool frame), level, limiting."""
-        w = self.sensing.wrenches()
+        """``fts/state`` ``wrench``: per sensor, force and torque (tool frame), level, limiting. Built at the
+        telemetry rate on the loop thread, so while nothing loads the sensors and nothing changed the last one is
+        handed out again (snapshots only read it)."""
+        sensing = self.sensing
+        levels = tuple((st.level, st.limiting) for st in self.limiter.state.values())
+        key = (levels, sensing.bias.tobytes()) if sensing._zero else None
+        if key is not None and key == self._state_key and self._state is not None:
+            return self._state
+        w = sensing.wrenches().tolist()
         out: dict[str, dict[str, object]] = {}
-        for k, name in enumerate(self.sensing.names):
+        for k, name in enumerate(sensing.names):
             st = self.limiter.state[name]
-            row = w[k].tolist()
+            row = w[k]
             out[name] = {"force": tuple(row[:3]), "torque": tuple(row[3:]), "level": st.level,
                          "limiting": st.limiting}
+        self._state, self._state_key = out, key
         return out
 
     def compliance_state(self) -> dict[str, dict[str, object]]:
-        return {arm: self.compliance.state(arm) for arm in self.compliance.arms}
+        """``fts/state`` ``compliance``; the last one again while no offset is held and no setting changed."""
+        arms = self.compliance.arms
+        key = None
+        if not any(c.offset.any() for c in arms.values()):
+            key = tuple((c.on, id(c.stiffness), id(c.damping), id(c.goal_gains)) for c in arms.values())
+        if key is not None and key == self._compliance_key and self._compliance is not None:
+            return self._compliance
+        self._compliance = {arm: self.compliance.state(arm) for arm in arms}
+        self._compliance_key = key
+        return self._compliance
 
     def sensor_of(self, arm: str | None) -> str | None:
         return self.limiter.by_arm.get(arm) if arm is not None else None
