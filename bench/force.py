@@ -236,6 +236,8 @@ def latency(seconds: float) -> None:
 
     bus = ZenohBus(ZenohSettings(listen=(endpoint,)))
     side = build_robot_side(bus, RobotSideSettings(video=VideoSettings(rate_hz=0.0)), procedures=False)
+    # The hand controllers fly the left arm, so the THC reflects it every round (idle, it gets zeros every 0.1 s).
+    side.loop.set_mode("fts_left", "cartesian")
     sizes: list[int] = []
     bus_put = bus.put
 
