@@ -42,6 +42,7 @@ from typing import Any
 import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
 import numpy as np
 from _common import free_port, peak_rss_mib, percentile
+from clearance import cartesian as clearance_cartesian
 
 from server.bridge import SimNode
 from server.bridge.feedback import FeedbackStream
@@ -84,20 +85,7 @@ class Timers:
 
 
 def cartesian(node: SimNode) -> Callable[[int], None]:
-    loop = node.loop
-    loop.set_mode("fts_left", "cartesian")
-    loop.set_mode("fts_right", "cartesian")
-    loop.set_mode("rms", "single_joint")
-    loop.set_hand_controller(arm="fts_left", frame="tool")
-
-    def stream(tick: int) -> None:
-        if tick % 2:
-            return
-        s = 0.4 if (tick // 200) % 2 == 0 else -0.4  # back and forth every 2 s
-        loop.hand_input("thc", np.array([0.0, s, 0.5 * s]))
-        loop.hand_input("rhc", np.array([0.2 * s, 0.0, 0.0]))
-        loop.hand_input("rms_joint", np.array([0.005 * s]), "rms_shoulder_pitch")
-    return stream
+    return clearance_cartesian(node.loop)  # bench/clearance.py's heavy scenario, as bench/sim_rtf.py's
 
 
 def limiting(node: SimNode) -> Callable[[int], None]:

@@ -3,11 +3,15 @@ threads (``cycle``), for tests that drive a :class:`Station` without starting it
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
+import viser
 
 from server.bridge import SimNode
 from server.sim import SimLoop
 from server.sim.world import World
+from tests.conftest import free_port
 from workstation_ui.app import Station
 
 
@@ -42,3 +46,12 @@ def cycle(node: SimNode, *stations: Station, n: int = 2, predict: bool = False) 
             station.stream_once()
             if predict:
                 station.predict_once()
+
+
+@pytest.fixture
+def server() -> Iterator[viser.ViserServer]:
+    """A real viser server on a free loopback port, for the views' tests."""
+    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    assert srv.get_port() > 0
+    yield srv
+    srv.stop()

@@ -5,7 +5,6 @@ through the real sim node."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -229,11 +228,6 @@ def test_the_cw_history_names_the_parts_and_a_second_pair_joining(model: Station
 # --- the view on a real viser server --------------------------------------------------------------------------
 
 
-@pytest.fixture
-def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    yield srv
-    srv.stop()
 
 
 def test_the_view_reuses_its_nodes_and_draws_what_the_model_says(server: viser.ViserServer, model: StationModel,

@@ -356,11 +356,6 @@ def test_every_action_kind_and_legend_field_is_in_the_panel_doc() -> None:
 # --- the views --------------------------------------------------------------------------------------------------------
 
 
-@pytest.fixture
-def server() -> Iterator[viser.ViserServer]:
-    s = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    yield s
-    s.stop()
 
 
 def test_the_view_draws_the_bars_arrows_and_plot_from_the_model(server: viser.ViserServer, model: StationModel,

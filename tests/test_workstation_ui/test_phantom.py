@@ -32,8 +32,6 @@ from workstation_ui.views.phantom import (
     tint,
 )
 
-from ..conftest import free_port
-
 W, H = 320, 240
 BAY_CAMERA = "bay_aft_port"  # sees the whole RMS and the FTS at home (checked: 3.6 % of its pixels are robot)
 YAW = "rms_shoulder_yaw"
@@ -54,11 +52,6 @@ def home(world: World) -> dict[str, float]:
     return {j.name: float(world.data.qpos[j.qpos_adr]) for j in world.joints}
 
 
-@pytest.fixture
-def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    yield srv
-    srv.stop()
 
 
 def fk(model: mujoco.MjModel, q: dict[str, float]) -> mujoco.MjData:

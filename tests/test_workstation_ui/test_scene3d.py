@@ -15,8 +15,6 @@ import viser
 
 from workstation_ui.views.scene3d import RobotSceneView, body_visual_mesh
 
-from ..conftest import free_port
-
 # Everything the view must handle: a plane, a group-3 collision geom and an invisible geom that must not
 # be drawn, a body welded to world, a hinge arm, a welded child of a moving body, a leader/follower pair
 # coupled by a joint equality with an offset, a free box with a mesh, and a moving body with nothing to draw.
@@ -78,12 +76,6 @@ def model() -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(MJCF)
 
 
-@pytest.fixture
-def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    assert srv.get_port() > 0
-    yield srv
-    srv.stop()
 
 
 class PoseSpy:
