@@ -21,11 +21,13 @@ from server.protocol import messages as msg
 from server.protocol.bus import Bus
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys
+from server.protocol.vocabulary import MASTER_DEVICES
 from server.sim.force import FeedbackDevice, reflect
 from server.sim.loop import SimLoop
 from server.sim.modes import HC_MODES
 
-MASTER_ARMS = {"minimaster/left": "fts_left", "minimaster/right": "fts_right"}
+MASTER_ARMS = {device: arm for arm, device in MASTER_DEVICES.items()}
+"""Each mini-master's arm (the contract's own pairing)."""
 IDLE_PERIOD_S = 0.1
 """How often a device that drives nothing gets its zeros (sim seconds)."""
 
@@ -86,13 +88,18 @@ class FeedbackStream:
             return False
         return True
 
-    def _drives_something(self) -> bool:
-        """Whether any device drives an arm now (a master's arm in teleop, the hand controllers' in its mode)."""
+    def _arm_of(self, device: str) -> str | None:
+        """The arm ``device`` drives now: a master's own arm in teleop, the hand controllers' arm in one of its
+        hand-controller modes; None when it drives nothing."""
         modes = self.loop.modes
-        if "teleop" in (modes.get("fts_left"), modes.get("fts_right")):
-            return True
+        master_arm = MASTER_ARMS.get(device)
+        if master_arm is not None:
+            return master_arm if modes.get(master_arm) == "teleop" else None
         hc_arm = self.loop.rate_modes.hc.arm
-        return hc_arm is not None and modes.get(hc_arm) in HC_MODES.get(hc_arm, ())
+        return hc_arm if hc_arm is not None and modes.get(hc_arm) in HC_MODES.get(hc_arm, ()) else None
+
+    def _drives_something(self) -> bool:
+        return any(self._arm_of(device) is not None for device in self.devices)
 
     def _skip_round(self) -> None:
         period = 1.0 / self.rate_hz
@@ -106,17 +113,11 @@ class FeedbackStream:
         d = loop.world.data
         force = loop.force
         now = loop.sim_time
-        modes = loop.modes
-        hc_arm = loop.rate_modes.hc.arm
         wrenches: np.ndarray | None = None
         hc_axes: np.ndarray | None = None
         rows = []
         for device, dev in self.devices.items():
-            if device in MASTER_ARMS:
-                arm: str | None = MASTER_ARMS[device] if modes.get(MASTER_ARMS[device]) == "teleop" else None
-            else:
-                arm = hc_arm if hc_arm is not None and modes.get(hc_arm) in HC_MODES.get(hc_arm, ()) else None
-            sensor = force.sensor_of(arm)
+            sensor = force.sensor_of(self._arm_of(device))
             if sensor is None:
                 if self._driving[device] or now + 1e-9 >= self._idle_next[device]:
                     rows.append((dev, None, None, None, None))
@@ -126,7 +127,7 @@ class FeedbackStream:
             self._driving[device] = True
             if dev.axes == "hc":
                 if hc_axes is None:
-                    hc_axes = loop.rate_modes.hc_frame_pose_world(modes)[0]
+                    hc_axes = loop.rate_modes.hc_frame_pose_world(loop.modes)[0]
                 axes = hc_axes
             else:
                 axes = d.site_xmat[self._body_site].reshape(3, 3).copy()

@@ -20,8 +20,8 @@
   admittance per FTS tool: the commanded pose yields to the sensed wrench as a spring and damper per tool axis,
   ``D x' + K x = W``, so at rest the tool stands off its commanded pose by ``W / K``. On while the arm's COMPLY
   switch is (the hand controllers fly it compliantly) or a tool move asks for it (an insertion).
-- **Force reflection** (WH-30, MC-10, DC-02): :meth:`ForceControl.reflected`, a device's wrench scaled to it and
-  in its own axes; the bridge publishes it.
+- **Force reflection** (WH-30, MC-10, DC-02): :func:`reflect`, a device's wrench scaled to it and in its own
+  axes; the bridge publishes it (server/bridge/feedback.py).
 
 Numbers: ``control.toml`` ``[force]`` of each robot, sourced or marked assumptions in its README.
 """
@@ -39,8 +39,6 @@ import numpy as np
 from server.sim.exceptions import OutOfRangeError, UnknownNameError
 from server.sim.safety import Caution
 from server.sim.world import World
-
-LEVELS = ("clear", "limit", "overload")
 
 
 def _six(value: Any, what: str) -> tuple[float, ...]:
@@ -228,11 +226,6 @@ class ForceSensing:
         self._last_t = -math.inf
         self.bias = np.zeros((n, 6))
 
-    def reset(self) -> None:
-        self._filtered = None
-        self._last_t = -math.inf
-        self._zero = True
-
     def _external(self, data: mujoco.MjData) -> np.ndarray:
         """(n, 6): force then torque (about the tool origin) the environment exerts beyond each sensor, tool frame.
 
@@ -350,9 +343,6 @@ class ForceLimiter:
         m = world.model
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
-
-    def reset(self) -> None:
-        self.state = {n: _Limit() for n in self.sensing.names}
 
     def update(self, arms: Iterable[str]) -> None:
         """Judges the sensors of ``arms`` (those whose primitive period starts): trip, hold, release. Every
@@ -496,11 +486,6 @@ class Compliance:
         c = sensing.config
         self.arms = {a: _Comply(stiffness=np.array(c.stiffness), damping=np.array(c.damping)) for a in arms}
 
-    def reset(self) -> None:
-        for s in self.arms.values():
-            s.on, s.goal_gains = False, None
-            s.offset[:] = 0.0
-
     def _arm(self, arm: str) -> _Comply:
         s = self.arms.get(arm)
         if s is None:
@@ -510,15 +495,19 @@ class Compliance:
     def set(self, arm: str, on: bool, stiffness: Iterable[float] | None = None,
             damping: Iterable[float] | None = None) -> None:
         """The COMPLY switch of ``arm``, and new gains if given (validated before anything changes)."""
-        s = self._arm(arm)
-        k = np.array(tuple(stiffness), dtype=float) if stiffness is not None else s.stiffness
-        b = np.array(tuple(damping), dtype=float) if damping is not None else s.damping
-        check_gains(k.tolist(), b.tolist())
+        k, b = self.goal_gains(arm, stiffness, damping)
+        s = self.arms[arm]
         s.on, s.stiffness, s.damping = bool(on), k, b
 
     def goal_gains(self, arm: str, stiffness: Iterable[float] | None,
                    damping: Iterable[float] | None) -> tuple[np.ndarray, np.ndarray]:
-        """A tool move's own gains (its omitted ones the arm's), validated."""
+        """Gains given for ``arm`` (a tool move's own, or its switch's new ones), the arm's own for any omitted,
+        validated.
+
+        Raises:
+            UnknownNameError: For an arm without a compliant tool.
+            OutOfRangeError: For gains that are not six finite positive numbers each.
+        """
         s = self._arm(arm)
         k = np.array(tuple(stiffness), dtype=float) if stiffness is not None else s.stiffness
         b = np.array(tuple(damping), dtype=float) if damping is not None else s.damping
@@ -528,6 +517,32 @@ class Compliance:
     def active(self, arm: str) -> bool:
         s = self.arms.get(arm)
         return s is not None and (s.on or s.goal_gains is not None)
+
+    def engaged(self, arm: str) -> bool:
+        """Whether :meth:`step` has anything to do for ``arm``: compliance acts, or an offset is left to return."""
+        s = self.arms.get(arm)
+        return s is not None and (s.on or s.goal_gains is not None or bool(s.offset.any()))
+
+    def begin_move(self, arm: str, gains: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """A tool move starts, compliant with ``gains`` (from :meth:`goal_gains`) or not (None)."""
+        if arm in self.arms:
+            self.arms[arm].goal_gains = gains
+
+    def end_move(self, arm: str) -> None:
+        """A tool move is over: its own compliance ends; the offset goes too unless the COMPLY switch keeps
+        acting (the resolver has taken the pose the tool is at, offset and all, as its commanded one)."""
+        s = self.arms.get(arm)
+        if s is not None:
+            s.goal_gains = None
+            if not s.on:
+                s.offset[:] = 0.0
+
+    def restart(self, arm: str) -> None:
+        """A mode change: no move's compliance and no offset carries over."""
+        s = self.arms.get(arm)
+        if s is not None:
+            s.goal_gains = None
+            s.offset[:] = 0.0
 
     def step(self, arm: str, period: float) -> np.ndarray | None:
         """The admittance's twist for this period (world axes, linear then angular) and the offset it moves the
@@ -586,11 +601,6 @@ class ForceControl:
         self._compliance: dict[str, dict[str, object]] | None = None
         self._compliance_key: object = None
 
-    def reset(self) -> None:
-        self.sensing.reset()
-        self.limiter.reset()
-        self.compliance.reset()
-
     def guard_force(self, arm: str, reference: np.ndarray | None) -> float:
         """The force (N) an arm's wrist sensor reads beyond ``reference`` (a guarded move's reading as it began)."""
         name = self.limiter.by_arm.get(arm)
@@ -636,22 +646,6 @@ class ForceControl:
 
     def sensor_of(self, arm: str | None) -> str | None:
         return self.limiter.by_arm.get(arm) if arm is not None else None
-
-    def reflected(self, device: str, arm: str | None, axes_world: np.ndarray) -> dict[str, object]:
-        """What ``device`` should render: the wrench of ``arm``'s sensor (None: zeros) scaled and clipped to the
-        device, in the device's axes (``axes_world``: its axes as columns in world coordinates).
-
-        Raises:
-            UnknownNameError: For a device without a ``[force.feedback]`` entry.
-        """
-        dev = self.feedback_devices.get(device)
-        if dev is None:
-            raise UnknownNameError(f"no force feedback for device {device!r}")
-        name = self.sensor_of(arm)
-        if name is None:
-            return reflect(dev, None, None, None, axes_world)
-        r_tool = self.sensing.world.data.site_xmat[self.sensing.frame_site[name]].reshape(3, 3)
-        return reflect(dev, name, self.sensing.wrench(name), r_tool, axes_world)
 
 
 def reflect(dev: FeedbackDevice, sensor: str | None, wrench_tool: np.ndarray | None, r_tool_world: np.ndarray | None,

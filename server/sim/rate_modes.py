@@ -277,7 +277,7 @@ class RateModes:
             previous = self.goals.get(arm)
             if previous is not None and previous.status in ("flying", "settling"):
                 self._end_goal(arm, mode, previous, previous.status)
-            self.force.compliance.arms[arm].goal_gains = gains
+            self.force.compliance.begin_move(arm, gains)
         self.goals[arm] = goal
         return goal
 
@@ -287,16 +287,10 @@ class RateModes:
         spring back when a move's own compliance ends."""
         goal.status = status
         self.resolvers[arm].enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
-        self._end_goal_compliance(arm)
+        if self.force is not None:
+            self.force.compliance.end_move(arm)
         if arm == "rms":
             self.rms_shaping.restart()
-
-    def _end_goal_compliance(self, arm: str) -> None:
-        if self.force is not None and arm in self.force.compliance.arms:
-            c = self.force.compliance.arms[arm]
-            c.goal_gains = None
-            if not c.on:
-                c.offset[:] = 0.0
 
     def _goal(self, arm: str, mode: str, position: np.ndarray, quat_wxyz: np.ndarray, until_contact: float | None,
               verb: str) -> FlyTo:
@@ -335,10 +329,8 @@ class RateModes:
             self.fly_to = None
         else:
             self.goals[arm] = None
-        if self.force is not None and arm in self.force.compliance.arms:
-            # A mode change starts from where the arm is: no compliance offset carries over.
-            self.force.compliance.arms[arm].goal_gains = None
-            self.force.compliance.arms[arm].offset[:] = 0.0
+        if self.force is not None:
+            self.force.compliance.restart(arm)  # a mode change starts from where the arm is
         if mode in RESOLVED_MODES[arm]:
             self.resolvers[arm].enter(self.point_site(arm, mode), self.world.data.qpos, self.servos.setpoint)
             if mode in HC_MODES[arm]:
@@ -464,8 +456,7 @@ class RateModes:
     def _resolve(self, arm: str, mode: str, period: float, now: float) -> None:
         shaped = self._shaped(arm)
         force = self.force
-        forced = force is not None and (force.limiter.limiting(arm) or force.compliance.active(arm)
-                                        or force.compliance.offset_world(arm) is not None)
+        forced = force is not None and (force.limiter.limiting(arm) or force.compliance.engaged(arm))
         if self.resolvers[arm].settled and mode != GOAL_MODES[arm] and self.hc.arm != arm \
                 and (not shaped or self.shaping.settled) and not forced:
             self.servos.keep_still(self.resolvers[arm].index)
@@ -490,7 +481,7 @@ class RateModes:
             twist = self._hc_twist(arm, mode, now, config, rates)
         if forced:
             assert force is not None
-            comply = force.compliance.step(arm, period) if arm in force.compliance.arms else None
+            comply = force.compliance.step(arm, period)
             if comply is not None:
                 twist = twist + comply
             twist = force.limiter.twist(arm, twist)
@@ -539,7 +530,8 @@ class RateModes:
             inside = goal.status == "settling" and dist + ringing < tol[0] and angle < tol[1]
             if inside and np.max(np.abs(self.world.qd()[idx])) < 1e-3:
                 goal.status = "arrived"
-                self._end_goal_compliance(arm)
+                if self.force is not None:
+                    self.force.compliance.end_move(arm)
             elif inside:
                 # Inside the tolerance, not yet at rest: an FTS tool riding the flexible RMS's sway passes through
                 # the tolerance each swing while the sway decays, and that is settling, not a stall.
