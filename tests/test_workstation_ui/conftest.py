@@ -9,10 +9,11 @@ import pytest
 import viser
 
 from server.bridge import SimNode
+from server.protocol import Keys, MemoryBus
 from server.sim import SimLoop
 from server.sim.world import World
 from tests.conftest import free_port
-from workstation_ui.app import Station
+from workstation_ui.app import Station, StationSettings
 
 
 class Clock:
@@ -55,3 +56,17 @@ def server() -> Iterator[viser.ViserServer]:
     assert srv.get_port() > 0
     yield srv
     srv.stop()
+
+
+@pytest.fixture
+def rig(world: World) -> Iterator[tuple[MemoryBus, SimNode, Station]]:
+    """The real sim node and a station ``afd`` on one memory bus, the station's first panel already heard (the
+    robot side knows afd is on the bus). Stepped by the test with :func:`cycle`."""
+    world.reset()
+    bus = MemoryBus()
+    node = SimNode(SimLoop(world), bus, Keys())
+    station = Station(bus, StationSettings(station_id="afd", port=free_port()))
+    cycle(node, station, n=1)
+    yield bus, node, station
+    station.stop()
+    node.close()

@@ -12,13 +12,9 @@ import pytest
 import viser
 from viser._gui_handles import GuiEvent
 
-from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
-from server.sim import SimLoop
-from tests.conftest import free_port
 from tests.test_workstation_ui.conftest import Clock, cycle
-from workstation_ui.app import Station, StationSettings
 from workstation_ui.model.commands import BusCommandSink
 from workstation_ui.model.core import STALE_AFTER_S
 from workstation_ui.model.features.clearance import LEVEL_COLORS, REGION_COLORS
@@ -282,16 +278,6 @@ def test_the_view_reuses_its_nodes_and_draws_what_the_model_says(server: viser.V
 # --- the CLEARANCE INHIBIT switch through the real sim node ---------------------------------------------------
 
 
-@pytest.fixture
-def rig(world):
-    world.reset()
-    bus = MemoryBus()
-    node = SimNode(SimLoop(world), bus, Keys())
-    station = Station(bus, StationSettings(station_id="afd", port=free_port()))
-    cycle(node, station, n=1)
-    yield bus, node, station
-    station.stop()
-    node.close()
 
 
 def test_the_inhibit_switch_rides_in_every_command_block() -> None:

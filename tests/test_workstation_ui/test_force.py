@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -15,13 +14,10 @@ import msgspec
 import pytest
 import viser
 
-from server.bridge import SimNode
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
 from server.sim import SimLoop
-from tests.conftest import free_port
 from tests.test_workstation_ui.conftest import Clock, cycle
-from workstation_ui.app import Station, StationSettings
 from workstation_ui.model.commands import BusCommandSink
 from workstation_ui.model.core import STALE_AFTER_S
 from workstation_ui.model.features.force import (
@@ -255,7 +251,6 @@ def test_the_station_reads_the_devices_largest_from_fts_info(model: StationModel
 
 def test_the_robot_side_tells_every_devices_largest() -> None:
     from server.bridge.mapping import info_message
-    from server.sim import SimLoop
 
     info = info_message(SimLoop(), (), 60.0)
     assert set(info.feedback_devices) == {"minimaster/left", "minimaster/right", "thc", "rhc"}
@@ -397,16 +392,6 @@ def test_the_feedback_view_shows_a_bar_per_device(server: viser.ViserServer, mod
 # --- the station's wiring: the real sim node on a memory bus ----------------------------------------------------------
 
 
-@pytest.fixture
-def rig(world: Any) -> Iterator[tuple[MemoryBus, SimNode, Station]]:
-    world.reset()
-    bus = MemoryBus()
-    node = SimNode(SimLoop(world), bus, Keys())
-    station = Station(bus, StationSettings(station_id="afd", port=free_port()))
-    cycle(node, station, n=1)
-    yield bus, node, station
-    station.stop()
-    node.close()
 
 
 def test_the_station_takes_the_robot_sides_feedback_and_wrenches_and_drops_a_malformed_one(rig: Any) -> None:
