@@ -23,7 +23,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
+import numpy as np
+
 from server.protocol import messages as msg
+from server.protocol.poses import quat_to_matrix
 from server.protocol.vocabulary import FTS_ARMS
 from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
@@ -293,7 +296,7 @@ class Force(Feature):
             qn = math.sqrt(sum(c * c for c in quat))
             if magnitude < ARROW_MIN_N or qn < 1e-9:
                 continue
-            world = _rotate(tuple(c / qn for c in quat), w.force)  # type: ignore[arg-type]
+            world = (quat_to_matrix(quat) @ np.asarray(w.force)).tolist()  # tool axes to world axes
             length = min(ARROW_MAX_M, magnitude * ARROW_M_PER_N)
             start = pose[:3]
             end = tuple(p + d / magnitude * length for p, d in zip(start, world, strict=True))
@@ -411,16 +414,6 @@ def _norm(v: Sequence[float]) -> float:
 def _q(point: Sequence[float]) -> Vec3:
     x, y, z = (round(v / ARROW_QUANTUM_M) * ARROW_QUANTUM_M + 0.0 for v in point)
     return (x, y, z)
-
-
-def _rotate(wxyz: tuple[float, float, float, float], v: Sequence[float]) -> Vec3:
-    """``v`` rotated by the unit quaternion ``wxyz`` (tool axes to world axes)."""
-    w, x, y, z = wxyz
-    vx, vy, vz = v
-    # v + 2 w (q x v) + 2 q x (q x v), q the vector part
-    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
-    ddx, ddy, ddz = y * cz - z * cy, z * cx - x * cz, x * cy - y * cx
-    return (vx + 2.0 * (w * cx + ddx), vy + 2.0 * (w * cy + ddy), vz + 2.0 * (w * cz + ddz))
 
 
 def _bar(axis: str, value: float | None, full: float, limit: float | None, overload: float | None,
