@@ -35,6 +35,7 @@ from server.sim.cartesian import (
     CartesianConfig,
     clamp3,
     deadband3,
+    so3_exp,
     so3_log,
     trapezoid_speed,
 )
@@ -422,9 +423,7 @@ class RateModes:
         if offset is not None:
             # The goal steers the nominal pose; compliance holds the commanded one off it by its offset.
             p_cmd = p_cmd - offset[0]
-            r_off = np.empty(9)
-            mujoco.mju_quat2Mat(r_off, _quat_of_rotvec(-offset[1]))
-            r_cmd = r_off.reshape(3, 3) @ r_cmd
+            r_cmd = so3_exp(-offset[1]) @ r_cmd
         dp = target.position_world - p_cmd
         dr = so3_log(target.rotation_world @ r_cmd.T)
         dist, angle = float(np.linalg.norm(dp)), float(np.linalg.norm(dr))
@@ -637,11 +636,3 @@ def _goal_state(goal: FlyTo | None) -> dict[str, object] | None:
     mujoco.mju_mat2Quat(quat, goal.rotation_world.reshape(9))
     return {"position": goal.position_world.tolist(), "quat": quat.tolist(), "status": goal.status}
 
-
-def _quat_of_rotvec(v: np.ndarray) -> np.ndarray:
-    """The unit quaternion (w, x, y, z) of a rotation vector."""
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    half = 0.5 * angle
-    return np.concatenate([[math.cos(half)], math.sin(half) * v / angle])
