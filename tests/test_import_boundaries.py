@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("server", "workstation_ui", "procedures", "devices", "robots", "fts_workstation")
+PACKAGES = ("server", "workstation_ui", "procedures", "devices", "recording", "robots", "fts_workstation")
 """The first-party packages, lowest first; ``fts_workstation`` is the composition root above the rest."""
 
 CASES = [
@@ -35,6 +35,9 @@ CASES = [
     ("procedures.service", ("zenoh", "viser", "mujoco", "server.sim", "server.bridge", "workstation_ui")),
     # A device driver is a client of the contract: it loads no sim, no station, and no Zenoh until connected.
     ("devices.cli", ("zenoh", "viser", "mujoco", "mink", "server.sim", "server.bridge", "workstation_ui")),
+    # The run metrics are pure, so a station's model computes them live; the recorder loads MuJoCo only to derive.
+    ("recording.metrics", ("zenoh", "viser", "mujoco", "foxglove", "mcap", "server.sim", "workstation_ui")),
+    ("recording.recorder", ("zenoh", "viser", "mujoco", "server.sim", "workstation_ui")),
 ]
 
 
@@ -82,7 +85,7 @@ class Rule:
     except_in: tuple[str, ...] = ()
 
 
-ABOVE_SERVER = ("workstation_ui", "procedures", "devices", "fts_workstation")
+ABOVE_SERVER = ("workstation_ui", "procedures", "devices", "recording", "fts_workstation")
 RULES = [
     Rule("robots", forbidden=("server", *ABOVE_SERVER), why="model data and a standard-library loader"),
     Rule("server", forbidden=ABOVE_SERVER, why="no package imports a layer above it"),
@@ -105,10 +108,16 @@ RULES = [
          why="device drivers reach the robot through the contract only, as any client does"),
     Rule("", forbidden=("devices",), except_in=("devices", "fts_workstation"),
          why="only the composition root (the fts-client entry point) imports the device drivers"),
+    Rule("recording", first_party_only=("server.protocol", "server.threads", "robots"),
+         forbidden=("zenoh", "viser"),
+         why="a recorder, a player and the metrics are bus clients: they see what any client sees"),
+    Rule("recording.metrics", forbidden=("mujoco", "foxglove", "mcap", "numpy"),
+         why="pure: the station's model computes the run metrics live from the same code"),
+    Rule("recording.model", forbidden=("mujoco", "foxglove", "mcap", "numpy"), why="the shared vocabulary, pure"),
     Rule("workstation_ui", forbidden=("fts_workstation", "server.app"),
          why="a station reaches the robot side through the bus only"),
     Rule("workstation_ui.model", forbidden=("server.sim", "server.bridge", "server.link", "procedures", "mujoco",
-                                            "zenoh", "viser"),
+                                            "zenoh", "viser", "foxglove", "mcap"),
          why="pure station logic: testable without a sim, a bus or a browser"),
     Rule("workstation_ui.views", forbidden=("server.sim", "server.bridge", "server.link", "procedures", "zenoh"),
          why="thin viser bindings over the model"),

@@ -150,6 +150,16 @@ class Keys:
         return f"{self.prefix}/procedure/status"
 
     @property
+    def replay_status(self) -> str:
+        """``<prefix>/replay/status``: a recording's player says where it is (``ReplayStatus``)."""
+        return f"{self.prefix}/replay/status"
+
+    @property
+    def metrics(self) -> str:
+        """``<prefix>/metrics``: run metrics (``RunMetrics``), in a recording."""
+        return f"{self.prefix}/metrics"
+
+    @property
     def diagnostics(self) -> str:
         return f"{self.prefix}/diagnostics"
 

@@ -724,6 +724,99 @@ class AuthorityCommand(Message):
     station: str | None = None
 
 
+class ReplayEvent(Message, gc=False):
+    """A place on a replay's timeline the operator can jump to (docs/recording.md, "Replay")."""
+
+    t: float
+    """Seconds from the recording's start."""
+    kind: Literal["cw", "procedure", "metrics"]
+    """``cw``: a caution or warning came on; ``procedure``: a procedure step began or a run ended;
+    ``metrics``: the run metrics were written (a run's end)."""
+    label: str
+
+
+class ReplayStatus(Message):
+    """Where a replay is: put on ``<prefix>/replay/status`` by the player (5 Hz and on change) and the reply of
+    the ``replay`` verb."""
+
+    file: str
+    duration_s: float
+    position_s: float
+    playing: bool
+    speed: float
+    start_wall_time: float = 0.0
+    """Unix seconds of the recording's first message: ``position_s`` after it is the wall time then."""
+    events: tuple[ReplayEvent, ...] = ()
+    seq: Int = 0
+    wall_time: float = 0.0
+
+
+REPLAY_SPEEDS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+"""The speeds a replay plays at (issue 18: 0.25x to 8x)."""
+
+
+class ReplayCommand(Message):
+    """The ``replay`` verb: drive a replay's timeline (answered by the player, docs/recording.md)."""
+
+    action: Literal["play", "pause", "seek", "speed", "status"]
+    t: float | None = None
+    """``seek``: seconds from the recording's start (clamped to it)."""
+    speed: float | None = None
+    """``speed`` (and optionally ``play``): one of :data:`REPLAY_SPEEDS`."""
+    station: str | None = None
+
+
+class StepTime(Message, gc=False):
+    """How long one procedure step took (seconds from its start to the next step's, or to the run's end)."""
+
+    step: Int
+    emove: str
+    title: str
+    seconds: float
+
+
+class ProcedureMetrics(Message):
+    """One procedure run: its outcome, its time and the time of each step."""
+
+    name: str
+    outcome: str
+    """The run's last state: ``completed``, ``failed``, ``aborted``, or ``running`` if it had not ended."""
+    seconds: float
+    steps: tuple[StepTime, ...] = ()
+
+
+class PeakWrench(Message, gc=False):
+    """A force/torque sensor's largest reading over the run (the magnitudes of force and torque)."""
+
+    force_n: float
+    torque_nm: float
+
+
+class RunMetrics(Message):
+    """Run metrics computed from the bus stream (``recording.metrics``; docs/recording.md, "Run metrics"): put on
+    ``<prefix>/metrics`` into a recording when a procedure run ends and when a file closes."""
+
+    start_wall_time: float
+    end_wall_time: float
+    task_time_s: float
+    """From the first state to the last."""
+    move_and_wait_fraction: float | None
+    """The share of the time with a hand controller in use (the operator's part of the run) spent with every
+    controller at rest: waiting (seed MS-05). None when no controller was used."""
+    wait_s: float = 0.0
+    move_s: float = 0.0
+    limit_time_s: dict[str, float] = msgspec.field(default_factory=dict)
+    """Seconds with a rate or joint limit reached, by kind: ``rate``, ``joint``."""
+    cw_counts: dict[str, Int] = msgspec.field(default_factory=dict)
+    """How many times each caution or warning came on, by its id."""
+    min_clearance_m: dict[str, float] = msgspec.field(default_factory=dict)
+    """Each arm's closest approach over the run, where the state reports clearance."""
+    peak_wrench: dict[str, PeakWrench] = msgspec.field(default_factory=dict)
+    procedures: tuple[ProcedureMetrics, ...] = ()
+    states: Int = 0
+    """How many states the metrics were computed from."""
+
+
 class CommandLogEntry(Message):
     """``<prefix>/log/cmd``: one command the robot side handled (or an authority event), for every station
     to show and store."""

@@ -42,9 +42,12 @@ def _messages() -> dict[str, tuple[type, str]]:
         "CommandLogEntry": (msg.CommandLogEntry, "put on <prefix>/log/cmd"),
         "Heartbeat": (msg.Heartbeat, "put on <prefix>/station/<id>/alive"),
         "ForceFeedback": (msg.ForceFeedback, "put on <prefix>/feedback/<device>"),
+        "ProcedureStatus": (msg.ProcedureStatus, "put on <prefix>/procedure/status"),
+        "RunMetrics": (msg.RunMetrics, "put on <prefix>/metrics (into a recording, docs/recording.md)"),
+        "ReplayStatus": (msg.ReplayStatus, "put on <prefix>/replay/status by a recording's player"),
     }
     served = {"robot": "", "station": " (answered by station <id>, whose panel it presses)",
-              "procedures": " (answered by the procedure service)"}
+              "procedures": " (answered by the procedure service)", "player": " (answered by a recording's player)"}
     for spec in verbs.VERBS.values():
         key = f"<prefix>/station/<id>/cmd/{spec.name}"  # contract v2: <id> is the sender (docs/bus.md)
         for cls, where in ((spec.request, f"get on {key}{served[spec.served_by]}"),
@@ -122,7 +125,8 @@ def render(schema: dict[str, Any]) -> str:
     return json.dumps(schema, indent=2, sort_keys=False) + "\n"
 
 
-_SERVER_NAMES = {"robot": "robot side", "station": "that station", "procedures": "procedure service"}
+_SERVER_NAMES = {"robot": "robot side", "station": "that station", "procedures": "procedure service",
+                 "player": "recording's player"}
 
 
 def verb_table() -> str:

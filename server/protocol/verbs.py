@@ -21,9 +21,10 @@ from typing import Any, Literal
 from server.protocol import codec
 from server.protocol import messages as msg
 
-ServedBy = Literal["robot", "station", "procedures"]
+ServedBy = Literal["robot", "station", "procedures", "player"]
 """Who answers ``<prefix>/station/<id>/cmd/<verb>``: the robot side's node, station ``<id>`` itself (its
-``pdp_press``) or the procedure service. Every other server declines the request (docs/bus.md)."""
+``pdp_press``), the procedure service or a recording's player (``replay``, docs/recording.md). Every other server
+declines the request (docs/bus.md)."""
 
 
 @dataclass(frozen=True)
@@ -245,3 +246,8 @@ register(VerbSpec(
     "pdp_press", msg.PdpPress, msg.PdpPressReply, served_by="station",
     payload='`{"station": ID, "row": R, "col": C}` (from 0, row 0 at the top)',
     effect='answered by station ID only: `{"ok": true, "page": PAGE}`; see [Stations](#stations)'))
+register(VerbSpec(
+    "replay", msg.ReplayCommand, msg.ReplayStatus, served_by="player",
+    payload='`{"action": "play"\\|"pause"\\|"seek"\\|"speed"\\|"status", "t"?: S, "speed"?: 0.25..8}`',
+    effect='answered by the player of a recording (`fts-workstation replay`, `fts-client play`): `{"ok": true, '
+           '"file", "duration_s", "position_s", "playing", "speed", "events"}`; see [recording.md](recording.md)'))

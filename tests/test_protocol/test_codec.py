@@ -112,6 +112,19 @@ SAMPLES = [
                     force=(0.2, 0.0, -6.1), torque=(0.0, 0.01, 0.0), scale=0.2, torque_scale=0.2, saturated=False),
     m.TareReply(sensors=("fts_left",), bias={"fts_left": (0.8, -0.5, 1.1, 0.02, -0.03, 0.01)}),
     m.FeedbackDeviceInfo(force_scale=0.2, torque_scale=0.2, max_force_n=10.0, max_torque_nm=1.0, axes="body"),
+    m.ReplayCommand(action="seek", t=12.5),
+    m.ReplayEvent(t=41.0, kind="procedure", label="step 3: Seat the ORU"),
+    m.StepTime(step=2, emove="Grasp", title="Grasp the ORU", seconds=4.5),
+    m.PeakWrench(force_n=12.0, torque_nm=0.5),
+    m.ProcedureMetrics(name="stow", outcome="aborted", seconds=7.0),
+    m.ReplayStatus(file="run.mcap", duration_s=60.0, position_s=12.5, playing=True, speed=2.0,
+                   start_wall_time=1.7e9, events=(m.ReplayEvent(t=3.0, kind="cw", label="PROXIMITY"),), seq=4),
+    m.RunMetrics(start_wall_time=1.7e9, end_wall_time=1.7e9 + 60.0, task_time_s=60.0, move_and_wait_fraction=0.4,
+                 wait_s=12.0, move_s=18.0, limit_time_s={"rate": 1.5}, cw_counts={"proximity": 2},
+                 min_clearance_m={"rms": 0.8}, peak_wrench={"fts_left": m.PeakWrench(force_n=30.0, torque_nm=2.0)},
+                 procedures=(m.ProcedureMetrics(name="oru_changeout", outcome="completed", seconds=50.0,
+                                                steps=(m.StepTime(step=1, emove="Approach", title="Fly",
+                                                                  seconds=10.0),)),), states=3600),
 ]
 
 

@@ -41,6 +41,7 @@ def test_info_lists_exactly_the_registrys_robot_verbs_each_with_a_handler_and_sc
     assert info.authority is not None and set(info.authority.free_verbs) == {"estop", "authority", "video_request"}
     assert info.authority.free_verbs == verbs.free_verbs()
     assert set(verbs.served_by("station")) == {"pdp_press"} and set(verbs.served_by("procedures")) == {"procedure"}
+    assert set(verbs.served_by("player")) == {"replay"}
     for name in info.verbs:
         spec = verbs.VERBS[name]
         assert spec.served_by == "robot" and name in handlers.HANDLERS
@@ -101,7 +102,7 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
 
 def test_the_node_declines_exactly_the_verbs_other_servers_answer(node: SimNode) -> None:
     for verb in verbs.VERBS:
-        assert verbs.declined_by_robot(verb) == (verb in ("pdp_press", "procedure"))
+        assert verbs.declined_by_robot(verb) == (verb in ("pdp_press", "procedure", "replay"))
     node.bus.put("fts/station/afd/panel", b"{}")  # afd is on the bus: its presses are its own to answer
     future = node.bus.request_async("fts/station/afd/cmd/pdp_press",
                                     b'{"station": "afd", "row": 0, "col": 0}', timeout=0.5)
