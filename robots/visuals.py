@@ -14,6 +14,7 @@ One implementation for every view of the model that is not the simulation itself
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
@@ -244,7 +245,7 @@ class Kinematics:
             adr = adrs.get(name)
             if adr is None:
                 unknown.add(name)
-            elif np.isfinite(q):
+            elif math.isfinite(q):  # math, not numpy: a tenth of the cost per scalar
                 qpos[adr] = q
         return unknown
 
