@@ -14,6 +14,9 @@ copy of the scene model's kinematics (:class:`robots.visuals.Kinematics`, the on
 - ``foxglove/joints`` (``JointStates``), per state: every joint of ``State.joints`` with a finite position and rate.
 - ``foxglove/cw`` (``Log``): a caution (level warning) or warning (level error) as it comes on, and info as it
   clears, named by the annunciator id.
+- ``foxglove/calibration/<camera>`` (``CameraCalibration``), with the scene and when a camera zooms: a pinhole
+  of the info's video size and the camera's field of view, for each camera that streams, so the 3-D panel can
+  project ``<prefix>/video/<camera>`` into the scene.
 
 A camera's frame is the optical convention Foxglove's ``CameraCalibration`` expects (z forward, x right, y down),
 not MuJoCo's (looking along -z, y up), so a ``CompressedImage`` with ``frame_id`` = the camera sits in the 3-D
@@ -33,6 +36,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 from foxglove.messages import (
+    CameraCalibration,
     Color,
     CubePrimitive,
     CylinderPrimitive,
@@ -56,12 +60,12 @@ from foxglove.messages import (
 )
 
 import robots
-from recording.model import CW_TOPIC, JOINTS_TOPIC, SCENE_TOPIC, TF_TOPIC
+from recording.model import CW_TOPIC, DERIVED_PREFIX, JOINTS_TOPIC, SCENE_TOPIC, TF_TOPIC
 from robots.visuals import Kinematics, body_visual_geoms, geom_primitive, geom_rgba, is_static_body
 from server.protocol import messages as msg
 from server.protocol.keys import Keys
 
-__all__ = ["REGION_COLOURS", "WORLD_FRAME", "FoxgloveDeriver", "layout"]
+__all__ = ["CALIBRATION_TOPIC", "REGION_COLOURS", "WORLD_FRAME", "FoxgloveDeriver", "calibration_topic", "layout"]
 
 WORLD_FRAME = "world"
 """The root of every transform and the frame of the static bodies and the regions (MuJoCo's world body)."""
@@ -73,6 +77,14 @@ REGION_COLOURS: dict[str, tuple[float, float, float, float]] = {
 """RGBA of a region by kind: translucent, so what is inside stays visible."""
 
 REGION_ENTITY_PREFIX = "region/"
+
+CALIBRATION_TOPIC = f"{DERIVED_PREFIX}/calibration"
+"""``<this>/<camera>``: the camera's ``CameraCalibration``."""
+
+
+def calibration_topic(camera: str) -> str:
+    return f"{CALIBRATION_TOPIC}/{camera}"
+
 
 _CW_LEVELS = {"caution": LogLevel.Warning, "warning": LogLevel.Error}
 
@@ -201,6 +213,9 @@ class FoxgloveDeriver:
         self._cam_pointing: tuple[tuple[float, float], ...] | None = None
         self._cam_local = np.zeros((len(cams), 4))
         self._free = tuple(self._kin.free_adr)
+        self._fovy = {m.camera(c).name: float(m.cam_fovy[c]) for c in cams}
+        self._video_size: tuple[int, int] | None = None
+        self._streamed: tuple[str, ...] = ()
         self._cw: dict[str, tuple[str, str]] = {}
 
         # The bodies' geometry never changes: built once, only the regions depend on the info.
@@ -247,7 +262,22 @@ class FoxgloveDeriver:
         deletions = [SceneEntityDeletion(timestamp=ts, type=SceneEntityDeletionType.MatchingId, id=gone)
                      for gone in sorted(self._region_ids - current)]
         self._region_ids = current
-        return [(SCENE_TOPIC, SceneUpdate(deletions=deletions, entities=entities))]
+        if info is not None and info.video.width > 0 and info.video.height > 0:
+            self._video_size = (int(info.video.width), int(info.video.height))
+            self._streamed = tuple(c for c in self.cameras if c in info.video.cameras)
+        return [(SCENE_TOPIC, SceneUpdate(deletions=deletions, entities=entities)),
+                *((calibration_topic(c), self._calibration(c, ts)) for c in self._streamed)]
+
+    def _calibration(self, camera: str, ts: Timestamp) -> CameraCalibration:
+        """A pinhole with square pixels and the principal point in the middle: what MuJoCo renders."""
+        assert self._video_size is not None
+        w, h = self._video_size
+        f = 0.5 * h / math.tan(math.radians(self._fovy[camera]) / 2.0)
+        cx, cy = w / 2.0, h / 2.0
+        return CameraCalibration(timestamp=ts, frame_id=camera, width=w, height=h, distortion_model="plumb_bob",
+                                 D=[0.0] * 5, K=[f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+                                 R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                                 P=[f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
 
     @staticmethod
     def _region(region: msg.Region) -> _Primitives:
@@ -292,6 +322,11 @@ class FoxgloveDeriver:
                 for name, j in joints.items() if math.isfinite(j.q) and math.isfinite(j.qd)])),
         ]
         out += [(CW_TOPIC, log) for log in self._cw_logs(state.cw, ts)]
+        for camera in self._streamed:
+            ptz = state.cameras.get(camera)
+            if ptz is not None and ptz.fovy != self._fovy[camera] and 0.0 < ptz.fovy < 180.0:
+                self._fovy[camera] = ptz.fovy
+                out.append((calibration_topic(camera), self._calibration(camera, ts)))
         return out
 
     def _camera_poses(self, state: msg.State) -> tuple[_FloatArray, _FloatArray]:

@@ -15,7 +15,14 @@ import numpy as np
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-from recording.foxglove import REGION_ENTITY_PREFIX, WORLD_FRAME, FoxgloveDeriver, layout
+from recording.foxglove import (
+    CALIBRATION_TOPIC,
+    REGION_ENTITY_PREFIX,
+    WORLD_FRAME,
+    FoxgloveDeriver,
+    calibration_topic,
+    layout,
+)
 from recording.model import CW_TOPIC, JOINTS_TOPIC, SCENE_TOPIC, TF_TOPIC
 from robots.visuals import Kinematics, body_visual_geoms, is_static_body
 from server.bridge.local import LocalRobot
@@ -206,8 +213,9 @@ def decode_log_levels() -> dict[str, int]:
 
 def entities(deriver: FoxgloveDeriver, info: msg.Info | None) -> tuple[dict[str, Any], list[Any]]:
     items = deriver.scene(info, 42)
-    assert [topic for topic, _ in items] == [SCENE_TOPIC]
-    update = decode(items[0][1])
+    scenes = [message for topic, message in items if topic == SCENE_TOPIC]
+    assert len(scenes) == 1 and items[0][0] == SCENE_TOPIC
+    update = decode(scenes[0])
     return {e.id: e for e in update.entities}, list(update.deletions)
 
 
@@ -273,6 +281,28 @@ def test_a_capsule_is_a_cylinder_with_a_sphere_on_each_end() -> None:
         msg.State(seq=1, sim_time=0.0, wall_time=0.0, joints={"j": msg.JointSample(q=0.5, qd=0.0)}, mode={},
                   estop=False), 1)[0][1]).transforms}
     assert tf == {"link"}
+
+
+def test_each_streamed_camera_has_a_calibration_that_follows_its_zoom(robot: LocalRobot) -> None:
+    deriver = FoxgloveDeriver()
+    info = robot.info()
+    assert info.video.width > 0 and "bay_aft_port" in info.video.cameras
+    calibrations = {topic: decode(message) for topic, message in deriver.scene(info, 1)
+                    if topic.startswith(CALIBRATION_TOPIC)}
+    assert set(calibrations) == {calibration_topic(c) for c in info.video.cameras if c in deriver.cameras}
+    c = calibrations[calibration_topic("fts_head")]
+    fovy = float(deriver.model.cam_fovy[deriver.model.camera("fts_head").id])
+    assert (c.frame_id, c.width, c.height) == ("fts_head", info.video.width, info.video.height)
+    assert c.K[4] == pytest.approx(0.5 * info.video.height / math.tan(math.radians(fovy) / 2))
+    assert (c.K[2], c.K[5]) == (info.video.width / 2, info.video.height / 2)
+    state = robot.state
+    assert not [t for t, _ in deriver.state(state, 2) if t.startswith(CALIBRATION_TOPIC)]  # nothing changed
+    ptz = state.cameras["bay_aft_port"]
+    zoomed = {**state.cameras, "bay_aft_port": msgspec.structs.replace(ptz, fovy=ptz.fovy / 2)}
+    out = [(t, decode(m)) for t, m in deriver.state(msgspec.structs.replace(state, cameras=zoomed), 3)
+           if t.startswith(CALIBRATION_TOPIC)]
+    assert [t for t, _ in out] == [calibration_topic("bay_aft_port")]
+    assert out[0][1].K[0] == pytest.approx(0.5 * info.video.height / math.tan(math.radians(ptz.fovy / 2) / 2))
 
 
 def test_the_layout_file_is_the_generated_layout() -> None:
