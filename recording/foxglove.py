@@ -233,7 +233,8 @@ class FoxgloveDeriver:
             else:
                 prims = _geom_primitives(m, geoms, np.asarray(m.geom_pos[geoms]), np.asarray(m.geom_quat[geoms]))
                 self._bodies.append((self._body_name(b), self._body_name(b), True, prims))
-        self._regions: dict[tuple[msg.Region, ...], list[tuple[str, _Primitives]]] = {}
+        self._regions: tuple[tuple[msg.Region, ...], list[tuple[str, _Primitives]]] = ((), [])
+        """The last info's regions and their primitives: an info is asked for again every few seconds."""
         self._region_ids: set[str] = set()
 
     def _body_name(self, b: int) -> str:
@@ -250,10 +251,10 @@ class FoxgloveDeriver:
         """The scene's geometry and ``info``'s regions (none without an info) as one ``SceneUpdate``."""
         ts = _stamp(log_time_ns)
         regions = info.regions if info is not None else ()
-        region_prims = self._regions.get(regions)
-        if region_prims is None:
-            region_prims = self._regions[regions] = [(f"{REGION_ENTITY_PREFIX}{r.name}", self._region(r))
-                                                     for r in regions]
+        if self._regions[0] != regions:
+            self._regions = (regions, [(f"{REGION_ENTITY_PREFIX}{r.name}", prims) for r in regions
+                                       if (prims := self._region(r)) is not None])
+        region_prims = self._regions[1]
         entities = [SceneEntity(timestamp=ts, frame_id=frame, id=name, frame_locked=locked, **prims)
                     for name, frame, locked, prims in self._bodies]
         entities += [SceneEntity(timestamp=ts, frame_id=WORLD_FRAME, id=name, **prims) for name, prims in region_prims]
@@ -280,7 +281,13 @@ class FoxgloveDeriver:
                                  P=[f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
 
     @staticmethod
-    def _region(region: msg.Region) -> _Primitives:
+    def _region(region: msg.Region) -> _Primitives | None:
+        """The region's primitives, or None for one that cannot be drawn (too few or non-finite sizes): the
+        info comes off the bus, and one bad region must not cost the rest of the scene."""
+        needed = {"box": 3, "sphere": 1, "capsule": 2}.get(region.shape, 0)
+        numbers = (*region.size[:needed], *region.position)
+        if not needed or len(region.size) < needed or not all(map(math.isfinite, numbers)):
+            return None
         prims: _Primitives = {"cubes": [], "spheres": [], "cylinders": []}
         colour = _colour(REGION_COLOURS.get(region.kind, REGION_COLOURS["caution_region"]))
         wxyz = np.asarray(region.quat, dtype=np.float64)

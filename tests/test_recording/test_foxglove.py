@@ -254,7 +254,9 @@ def test_the_regions_are_in_the_scene_and_a_dropped_one_is_deleted(robot: LocalR
     assert deletions == []
     box = msg.Region(name="test_box", kind="keep_out", shape="box", position=(1.0, 2.0, 3.0),
                      quat=(1.0, 0.0, 0.0, 0.0), size=(0.1, 0.2, 0.3))
-    ents, deletions = entities(deriver, msgspec.structs.replace(info, regions=(box,)))
+    broken = msg.Region(name="broken", kind="caution_region", shape="capsule", position=(0.0, 0.0, math.nan),
+                        quat=(1.0, 0.0, 0.0, 0.0), size=(0.1,))
+    ents, deletions = entities(deriver, msgspec.structs.replace(info, regions=(broken, box)))
     cube = ents["region/test_box"].cubes[0]
     assert (cube.size.x, cube.size.y, cube.size.z) == pytest.approx((0.2, 0.4, 0.6))
     assert (cube.pose.position.x, cube.pose.position.y, cube.pose.position.z) == (1.0, 2.0, 3.0)
@@ -265,15 +267,26 @@ def test_the_regions_are_in_the_scene_and_a_dropped_one_is_deleted(robot: LocalR
     assert "fts_left_hand" in ents and not [k for k in ents if k.startswith(REGION_ENTITY_PREFIX)]
 
 
-def test_a_capsule_is_a_cylinder_with_a_sphere_on_each_end() -> None:
+def test_each_geom_type_has_its_primitive() -> None:
     model = mujoco.MjModel.from_xml_string("""
-<mujoco><worldbody><body name="link"><joint name="j" type="hinge"/>
+<mujoco><asset><mesh name="tetra" vertex="0 0 0  1 0 0  0 1 0  0 0 1"/></asset>
+<worldbody><geom type="plane" size="2 3 0.1" rgba="1 1 1 1"/>
+<body name="link"><joint name="j" type="hinge"/>
   <geom type="capsule" size="0.05 0.2" pos="0 0 1" rgba="0 1 0 1"/>
   <geom type="sphere" size="0.1" group="3"/>
+  <geom type="ellipsoid" size="0.1 0.2 0.3" pos="0 1 0"/>
+  <geom type="mesh" mesh="tetra" pos="1 0 0"/>
 </body></worldbody></mujoco>""")
     ents, _ = entities(FoxgloveDeriver(model), None)
+    assert len(ents["world"].cubes) == 1  # a finite plane: a thin slab
+    assert (ents["world"].cubes[0].size.x, ents["world"].cubes[0].size.y) == pytest.approx((4.0, 6.0))
     e = ents["link"]
-    assert len(e.cylinders) == 1 and len(e.spheres) == 2 and not e.cubes  # the group-3 sphere is not drawn
+    # The capsule as a cylinder and two spheres, the ellipsoid a sphere, the group-3 sphere not drawn.
+    assert len(e.cylinders) == 1 and len(e.spheres) == 3 and not e.cubes
+    ellipsoid = next(s for s in e.spheres if s.pose.position.y > 0.5)
+    assert (ellipsoid.size.x, ellipsoid.size.y, ellipsoid.size.z) == pytest.approx((0.2, 0.4, 0.6))
+    assert len(e.triangles) == 1 and len(e.triangles[0].indices) == 3 * model.mesh_facenum[0]
+    e.spheres.remove(ellipsoid)
     assert sorted(s.pose.position.z for s in e.spheres) == pytest.approx([0.8, 1.2])
     c = e.cylinders[0]
     assert (c.size.x, c.size.z, c.color.g) == pytest.approx((0.1, 0.4, 1.0))
