@@ -767,26 +767,39 @@ class ReplayCommand(Message):
 
 
 class StepTime(Message, gc=False):
-    """How long one procedure step took (seconds from its start to the next step's, or to the run's end)."""
+    """How long one procedure step took: from the status that first names it to the next step's, or to the
+    run's end (pauses and confirmations inside the step count)."""
 
     step: Int
+    """The step's number, from 1 (``ProcedureStatus.step`` + 1)."""
     emove: str
     title: str
     seconds: float
 
 
 class ProcedureMetrics(Message):
-    """One procedure run: its outcome, its time and the time of each step."""
+    """One procedure run: its outcome, its time, the time of each step and its move-and-wait."""
 
     name: str
     outcome: str
-    """The run's last state: ``completed``, ``failed``, ``aborted``, or ``running`` if it had not ended."""
+    """``completed`` (the status said ``done``), ``failed``, ``aborted``; or the state it was in (``running``,
+    ``paused``, ``confirm``, ``manual``) if it had not ended."""
     seconds: float
+    """From the first status that shows it under way to the one that ends it."""
     steps: tuple[StepTime, ...] = ()
+    start_wall_time: float = 0.0
+    """Unix seconds (log time) of its start."""
+    message: str = ""
+    """The status's last message (why it failed, say)."""
+    move_and_wait_fraction: float | None = None
+    """As :attr:`RunMetrics.move_and_wait_fraction`, over the run's own time."""
+    wait_s: float = 0.0
+    move_s: float = 0.0
 
 
 class PeakWrench(Message, gc=False):
-    """A force/torque sensor's largest reading over the run (the magnitudes of force and torque)."""
+    """A force/torque sensor's largest reading over the run (the magnitudes of force and torque, each its own
+    largest, not necessarily at the same moment)."""
 
     force_n: float
     torque_nm: float
@@ -797,20 +810,22 @@ class RunMetrics(Message):
     ``<prefix>/metrics`` into a recording when a procedure run ends and when a file closes."""
 
     start_wall_time: float
+    """Unix seconds (log time) of the first state."""
     end_wall_time: float
     task_time_s: float
     """From the first state to the last."""
     move_and_wait_fraction: float | None
-    """The share of the time with a hand controller in use (the operator's part of the run) spent with every
-    controller at rest: waiting (seed MS-05). None when no controller was used."""
+    """The share of the time the controllers were in use (from their first motion to the end of their last)
+    spent with every controller at rest or stale: waiting (seed MS-05). None when no controller moved."""
     wait_s: float = 0.0
     move_s: float = 0.0
     limit_time_s: dict[str, float] = msgspec.field(default_factory=dict)
-    """Seconds with a rate or joint limit reached, by kind: ``rate``, ``joint``."""
+    """Seconds with a rate or joint limit reached, by kind: ``rate`` (a ``rate_limit/<joint>`` caution on),
+    ``joint`` (a ``joint_at_limit/<joint>`` warning on)."""
     cw_counts: dict[str, Int] = msgspec.field(default_factory=dict)
     """How many times each caution or warning came on, by its id."""
     min_clearance_m: dict[str, float] = msgspec.field(default_factory=dict)
-    """Each arm's closest approach over the run, where the state reports clearance."""
+    """Each arm's closest approach over the run (``State.clearance.min_m``), where the state reports clearance."""
     peak_wrench: dict[str, PeakWrench] = msgspec.field(default_factory=dict)
     procedures: tuple[ProcedureMetrics, ...] = ()
     states: Int = 0

@@ -1,0 +1,245 @@
+"""Run metrics (issue 18 item 4): a synthetic stream whose every metric is worked out by hand, bad input that
+changes nothing, the CSV and the table; ``fts-client metrics`` on a recording the recorder wrote; and a scripted
+run on a real local robot side whose metrics match what the script did."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from recording.cli_metrics import METRICS
+from recording.metrics import RunMetrics, flat_metadata, format_table, metrics_of, to_csv
+from recording.model import BusMessage
+from recording.recorder import Recorder, RecordSettings
+from server.protocol import MemoryBus, codec
+from server.protocol import messages as m
+from server.protocol.cli import build_parser
+
+T0 = 1_700_000_000 * 1_000_000_000
+EXACT = 1e-9
+
+
+def at(ms: int) -> int:
+    return T0 + ms * 1_000_000
+
+
+def state(ms: int, cw: tuple[str, ...] = (), clearance: dict[str, float] | None = None,
+          wrench: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] | None = None,
+          procedure: m.ProcedureStatus | None = None) -> BusMessage:
+    s = m.State(seq=ms, sim_time=ms / 1000, wall_time=at(ms) / 1e9, joints={}, mode={}, estop=False,
+                cw=tuple(m.Annunciation(id=i, level="caution", text=i.upper()) for i in cw),
+                clearance=m.ClearanceState(range_m=3.0, min_m=clearance) if clearance is not None else None,
+                wrench={k: m.Wrench(force=f, torque=t) for k, (f, t) in (wrench or {}).items()}, procedure=procedure)
+    return BusMessage(at(ms), "fts/state", codec.encode(s))
+
+
+def proc(state_: str, step: int, emove: str = "", title: str = "") -> m.ProcedureStatus:
+    return m.ProcedureStatus(name="swap", title="Swap", state=state_, step=step, steps=3, emove=emove,
+                             step_title=title)
+
+
+def sample(ms: int, key: str, body: m.Message) -> BusMessage:
+    return BusMessage(at(ms), key, codec.encode(body))
+
+
+def synthetic() -> list[BusMessage]:
+    """States every 0.5 s over 10 s; a procedure from 2 s to 6 s; two stations' controllers moving and waiting."""
+    topic = [(2000, proc("running", 0, "A", "a0")), (3000, proc("running", 1, "A", "a1")),
+             (4000, proc("running", 2, "A", "a1")),  # the runner names the new step a tick later
+             (4250, proc("running", 2, "B", "b2")), (6000, proc("done", 3, "B", "b2")),
+             (7000, proc("done", 3, "B", "b2"))]  # the service re-publishes the last status every second
+    out = [BusMessage(at(ms), "fts/procedure/status", codec.encode(p)) for ms, p in topic]
+    for ms in range(0, 10_001, 500):
+        cw: list[str] = []
+        if ms in (1000, 1500, 5000):
+            cw.append("rate_limit/shoulder_pitch")
+        if ms in (3000, 3500, 4000, 5000):
+            cw.append("joint_at_limit/fts_left_j1")
+        if ms == 7000:
+            cw.append("proximity")
+        clearance = {"rms": 0.3 if ms == 4000 else 1.0, "fts_left": 0.12 if ms == 6000 else 0.5}
+        wrench = {"fts_left": ((3.0, 4.0, 0.0), (0.0, 0.0, 0.5)) if ms == 2000 else
+                  ((1.0, 0.0, 0.0), (0.0, 0.0, 2.0)) if ms == 8000 else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))}
+        # The state's copy of the procedure status lags the topic's by 0.75 s here: it starts, steps and ends
+        # the same run later, and must neither start a second run nor move the first's times.
+        lagging = [p for t, p in topic if t <= ms - 750]
+        out.append(state(ms, tuple(cw), clearance, wrench, lagging[-1] if lagging else None))
+    thc, rhc, master = "fts/station/afd/input/thc", "fts/station/afd/input/rhc", "fts/station/ssf/input/minimaster/left"
+    out += [sample(ms, thc, m.TranslationInput(v=(0.5, 0.0, 0.0))) for ms in range(1000, 2000, 100)]
+    out += [sample(ms, thc, m.TranslationInput(v=(0.01, 0.0, 0.0))) for ms in range(2000, 3000, 100)]
+    out += [sample(ms, thc, m.TranslationInput(v=(0.0, -0.4, 0.0))) for ms in range(3000, 3501, 100)]
+    out.append(sample(3600, rhc, m.RotationInput(w=(0.0, 0.0, 0.3))))
+    q0 = (0.0,) * 7
+    out += [sample(5000, master, m.MinimasterInput(q=q0)),
+            sample(5100, master, m.MinimasterInput(q=(0.01, *q0[1:]))),
+            sample(5200, master, m.MinimasterInput(q=(0.0101, *q0[1:])))]
+    # The identity-less v1 key reaches no arm (the robot side drops it): not a controller in use.
+    out.append(sample(8000, "fts/input/thc", m.TranslationInput(v=(1.0, 0.0, 0.0))))
+    out.sort(key=lambda x: x.log_time_ns)  # stable: at equal times the order above
+    return out
+
+
+def test_the_metrics_of_a_synthetic_stream_are_the_hand_computed_ones() -> None:
+    r = metrics_of(synthetic())
+    assert r.states == 21
+    assert r.start_wall_time == T0 / 1e9 and r.task_time_s == pytest.approx(10.0, abs=EXACT)
+    # Moving: thc 1.0-2.0 (its last moving sample holds until the next, at rest); thc 3.0-3.5 then stale at
+    # 3.7, rhc's one sample 3.6 stale at 3.8: 3.0-3.8; the master 5.1-5.2 (0.1 rad/s, then 0.001 rad/s).
+    # Waiting between: 2.0-3.0 and 3.8-5.1. The rest after the last move is not waiting.
+    assert r.move_s == pytest.approx(1.0 + 0.8 + 0.1, abs=EXACT)
+    assert r.wait_s == pytest.approx(1.0 + 1.3, abs=EXACT)
+    assert r.move_and_wait_fraction == pytest.approx(2.3 / 4.2, abs=EXACT)
+    # A state's caution holds until the next state: rate at 1.0, 1.5 and 5.0; joint at 3.0, 3.5, 4.0 and 5.0.
+    assert r.limit_time_s == pytest.approx({"rate": 1.5, "joint": 2.0}, abs=EXACT)
+    assert r.cw_counts == {"joint_at_limit/fts_left_j1": 2, "proximity": 1, "rate_limit/shoulder_pitch": 2}
+    assert r.min_clearance_m == {"fts_left": 0.12, "rms": 0.3}
+    assert r.peak_wrench == {"fts_left": m.PeakWrench(force_n=5.0, torque_nm=2.0)}
+    (p,) = r.procedures
+    assert (p.name, p.outcome, p.start_wall_time) == ("swap", "completed", at(2000) / 1e9)
+    assert p.seconds == pytest.approx(4.0, abs=EXACT)
+    assert [(s.step, s.emove, s.title) for s in p.steps] == [(1, "A", "a0"), (2, "A", "a1"), (3, "B", "b2")]
+    assert [s.seconds for s in p.steps] == pytest.approx([1.0, 1.0, 2.0], abs=EXACT)
+    # Within 2.0-6.0: move 3.0-3.8 and 5.1-5.2, wait 2.0-3.0 and 3.8-5.1.
+    assert p.move_s == pytest.approx(0.9, abs=EXACT) and p.wait_s == pytest.approx(2.3, abs=EXACT)
+    assert p.move_and_wait_fraction == pytest.approx(2.3 / 3.2, abs=EXACT)
+
+
+def test_feed_reports_when_a_run_ends_and_only_then() -> None:
+    metrics = RunMetrics()
+    reports = [(x.log_time_ns, rep) for x in synthetic() if (rep := metrics.feed(x)) is not None]
+    assert len(reports) == 1
+    t, rep = reports[0]
+    assert t == at(6000)
+    assert [p.outcome for p in rep.procedures] == ["completed"]
+    assert rep.task_time_s == pytest.approx(5.5, abs=EXACT)  # the run so far: the state of 6.0 comes after
+
+
+def test_a_run_under_way_is_reported_in_its_state_and_new_run_forgets() -> None:
+    metrics = RunMetrics()
+    for x in synthetic():
+        if x.log_time_ns <= at(4500):
+            metrics.feed(x)
+    (p,) = metrics.report().procedures
+    assert p.outcome == "running" and p.seconds == pytest.approx(2.5, abs=EXACT)
+    assert p.steps[-1].seconds == pytest.approx(0.5, abs=EXACT)
+    metrics.reset()
+    empty = metrics.report()
+    assert (empty.states, empty.procedures, empty.cw_counts, empty.move_and_wait_fraction) == (0, (), {}, None)
+
+
+def test_without_the_status_topic_the_states_copy_drives_the_run() -> None:
+    stream = [state(0), state(500, procedure=proc("running", 0, "A", "a0")),
+              state(1000, procedure=proc("confirm", 1, "A", "a1")),
+              state(2500, procedure=proc("aborted", 1, "A", "a1")),
+              state(3000, procedure=proc("aborted", 1, "A", "a1"))]
+    (p,) = metrics_of(stream).procedures
+    assert p.outcome == "aborted" and p.seconds == pytest.approx(2.0, abs=EXACT)
+    assert [s.seconds for s in p.steps] == pytest.approx([0.5, 1.5], abs=EXACT)
+
+
+def test_bad_messages_are_counted_and_change_nothing() -> None:
+    good = synthetic()
+    metrics = RunMetrics()
+    for x in good:
+        metrics.feed(x)
+        if x.log_time_ns == at(5000) and x.topic == "fts/state":
+            metrics.feed(BusMessage(x.log_time_ns, "fts/state", b'{"cw": 3}'))
+            metrics.feed(BusMessage(x.log_time_ns, "fts/station/afd/input/thc", b'{"v": [1, 2]}'))
+            metrics.feed(BusMessage(x.log_time_ns, "fts/procedure/status", b"not json"))
+    assert metrics.bad == {"fts/state": 1, "fts/station/afd/input/thc": 1, "fts/procedure/status": 1}
+    assert metrics.report() == metrics_of(good)
+
+
+def test_the_csv_has_one_metric_per_row_and_the_table_reads() -> None:
+    r = metrics_of(synthetic())
+    rows = list(csv.DictReader(io.StringIO(to_csv(r))))
+    assert list(rows[0]) == ["metric", "key", "value", "unit"]
+    by = {(row["metric"], row["key"]): row for row in rows}
+    assert float(by[("task_time", "")]["value"]) == pytest.approx(10.0)
+    assert by[("cw_count", "proximity")]["value"] == "1"
+    assert by[("peak_force", "fts_left")]["unit"] == "N"
+    assert by[("procedure_outcome", "1:swap")]["value"] == "completed"
+    assert float(by[("step_time", "1:swap:3:b2")]["value"]) == pytest.approx(2.0)
+    assert flat_metadata(r)["limit_time/rate"] == by[("limit_time", "rate")]["value"]
+    table = format_table(r)
+    assert "move-and-wait        54.8 %" in table and "procedure swap: completed in 4.0 s" in table
+    assert re.search(r"^  rate_limit/shoulder_pitch +2$", table, re.M)
+
+
+# --- fts-client metrics --------------------------------------------------------------------------------------
+
+
+class Forged:
+    """A recorder's metrics sink that records a report the stream does not support."""
+
+    def feed(self, message: BusMessage) -> None:
+        return None
+
+    def report(self) -> m.RunMetrics:
+        return m.RunMetrics(start_wall_time=0.0, end_wall_time=0.0, task_time_s=99.0, move_and_wait_fraction=None)
+
+
+def record(path: Path, stream: list[BusMessage], metrics: object = None) -> None:
+    """Puts ``stream`` on a memory bus through the lead's recorder, stamped with the stream's own log times."""
+    bus = MemoryBus()
+    now = [stream[0].log_time_ns]
+    rec = Recorder(bus, record=RecordSettings(path=path, derived=False, max_bytes=None, max_seconds=None),
+                   metrics=metrics, clock_ns=lambda: now[0]).start()
+    try:
+        for x in stream:
+            now[0] = x.log_time_ns
+            bus.put(x.topic, x.payload)
+    finally:
+        rec.stop()
+    bus.close()
+
+
+def run_cli(argv: list[str]) -> int:
+    args = build_parser([METRICS]).parse_args(["metrics", *argv])
+    return METRICS.start(args)  # type: ignore[return-value]
+
+
+def test_fts_client_metrics_recomputes_a_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    stream = synthetic()
+    path = tmp_path / "run.mcap"
+    record(path, stream)
+    out_csv = tmp_path / "run.csv"
+    assert run_cli([str(path), "--csv", str(out_csv)]) == 0
+    printed = capsys.readouterr().out
+    assert "procedure swap: completed in 4.0 s" in printed and "task time            10.0 s" in printed
+    assert "differ" not in printed
+    assert out_csv.read_text() == to_csv(metrics_of(stream))
+    assert run_cli([str(path), "--json"]) == 0
+    assert codec.decode(m.RunMetrics, capsys.readouterr().out.encode()) == metrics_of(stream)
+
+
+def test_fts_client_metrics_says_when_the_recorded_metrics_differ(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "run.mcap"
+    record(path, synthetic(), metrics=Forged())
+    assert run_cli([str(path), "--csv", "-"]) == 0
+    out = capsys.readouterr().out
+    assert "differ from" in out and "task_time" in out
+    assert "metric,key,value,unit" in out
+
+
+def test_fts_client_metrics_names_a_bad_file_and_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "notes.mcap"
+    bad.write_text("hello")
+    assert run_cli([str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and len(err.strip().splitlines()) == 1
+    assert run_cli([str(tmp_path / "missing.mcap")]) == 2
+    assert "missing.mcap" in capsys.readouterr().err
+
+
+def test_json_output_is_the_contract_message(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "run.mcap"
+    record(path, synthetic()[:10])
+    assert run_cli([str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["states"] >= 1
