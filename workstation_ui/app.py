@@ -43,6 +43,7 @@ from workstation_ui.views.force import FeedbackView, ForceView  # noqa: E402
 from workstation_ui.views.gizmos import FlyToView, HandControllerView  # noqa: E402
 from workstation_ui.views.health import HealthView  # noqa: E402
 from workstation_ui.views.masters import MastersView  # noqa: E402
+from workstation_ui.views.metrics import MetricsView  # noqa: E402
 from workstation_ui.views.monitors import MonitorView  # noqa: E402
 from workstation_ui.views.panel import PanelView, command_log, joint_table  # noqa: E402
 from workstation_ui.views.pdp import PdpView  # noqa: E402
@@ -146,6 +147,7 @@ class Station:
             bus.subscribe(self.keys.feedback_any, self._on_feedback),
             bus.subscribe(self.keys.video_any, self._on_video),
             bus.subscribe(self.keys.command_log, self._on_command_log),
+            bus.subscribe(self.keys.station_input_any, lambda s: self.model.metrics.queue_input(s.key, s.payload)),
             # Only this station's own key: the ACL lets only this station's user declare it.
             bus.serve(self.keys.station_cmd(s.station_id, "pdp_press"), self._on_press),
         ]
@@ -197,6 +199,7 @@ class Station:
         with server.gui.add_folder("Backup switches", expand_by_default=False):
             self.backup = BackupView(server, model.backup)
         self.masters = MastersView(server, model.arms, model.force)
+        self.metrics = MetricsView(server, model)  # the run metrics, and each procedure run's summary (issue 18)
         with server.gui.add_folder("Command log", expand_by_default=False):
             self.log = server.gui.add_markdown("")
 
@@ -445,6 +448,7 @@ class Station:
         for view in (self.primary, *self.secondary):
             view.refresh(captions=text_due)
         self.backup.refresh()
+        self.metrics.refresh(text=text_due)
         if not text_due:
             return
         self.masters.refresh()

@@ -243,3 +243,99 @@ def test_json_output_is_the_contract_message(tmp_path: Path, capsys: pytest.Capt
     record(path, synthetic()[:10])
     assert run_cli([str(path), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["states"] >= 1
+
+
+# --- a scripted run on a real local robot side -------------------------------------------------------------
+
+PROC = """[procedure]
+name = "pause_and_look"
+title = "Pause and look"
+purpose = "Three timed waits in two E-moves: a procedure whose step times the script knows."
+[[emoves]]
+name = "Settle"
+steps = [{verb = "wait", seconds = 0.5, title = "Settle the arm"}, {verb = "wait", seconds = 1.0, title = "Look"}]
+[[emoves]]
+name = "Finish"
+steps = [{verb = "wait", seconds = 0.3, title = "Hold"}]
+"""
+
+
+def test_a_scripted_run_on_the_real_robot_side_gives_the_metrics_the_script_implies(tmp_path: Path) -> None:
+    from procedures import Runner, load
+    from procedures.service import bus_sender
+    from server.bridge.local import LocalRobot
+
+    robot = LocalRobot(state_rate_hz=50.0)
+    heard: list[BusMessage] = []
+    sub = robot.bus.subscribe("fts/**", lambda s: heard.append(BusMessage(round(robot.t * 1e9), s.key, s.payload)))
+    try:
+        send = bus_sender(robot.bus, robot.keys, "afd")
+        mode = send("mode", {"arm": "rms", "mode": "single_joint"})
+        robot.step(0.02)  # the node serves commands as it steps
+        assert mode.result(1.0).ok
+        heard.clear()
+        path = tmp_path / "pause_and_look.toml"
+        path.write_text(PROC)
+        r = Runner(load(path), send, robot.sites, clock=lambda: robot.t)
+        r.start(robot.state)
+        key = robot.keys.station_input("afd", "rms_joint")
+        published: dict[str, object] | None = None
+        # Every 20 ms: the RMS elbow driven from 0.5 s to 1.5 s, at rest (zero samples) to 2.5 s, silent
+        # (stale) to 3.5 s, driven to 4.0 s, then silent; the procedure ticked and its status put as the
+        # service puts it.
+        for i in range(300):
+            rate = 0.02 if 25 <= i < 75 or 175 <= i < 200 else 0.0
+            if 25 <= i < 125 or 175 <= i < 200:
+                robot.bus.put(key, codec.encode(m.RmsJointInput(joint="rms_elbow_pitch", rate=rate, station="afd")))
+            state = robot.step(0.02)
+            if not r.finished:
+                r.tick(state)
+            status = r.status.as_dict()
+            if status != published:
+                robot.bus.put(robot.keys.procedure_status, codec.dumps(status))
+                published = status
+        assert r.status.state == "done", r.status.message
+    finally:
+        sub.close()
+        robot.close()
+    report = metrics_of(heard)
+    states = [(x.log_time_ns, codec.decode(m.State, x.payload)) for x in heard if x.topic == "fts/state"]
+    assert report.states == len(states)
+    assert report.task_time_s == pytest.approx((states[-1][0] - states[0][0]) / 1e9, abs=1e-9)
+    # The samples are stamped with the robot's clock as they are put, every 20 ms: moving from the first
+    # (i = 25) to the first zero sample (i = 75), and from i = 175 to the last (i = 199) and 0.2 s on, when it
+    # goes stale; waiting between, i = 75 to 175 (zero samples, then silence).
+    assert report.move_s == pytest.approx(1.0 + 0.48 + 0.2, abs=1e-6)
+    assert report.wait_s == pytest.approx(2.0, abs=1e-6)
+    # C&W onsets, clearance and wrench peaks counted the plain way over the same states.
+    onsets: dict[str, int] = {}
+    before: set[str] = set()
+    for _, s in states:
+        ids = {a.id for a in s.cw}
+        for cw in ids - before:
+            onsets[cw] = onsets.get(cw, 0) + 1
+        before = ids
+    assert report.cw_counts == onsets
+    arms = {arm for _, s in states if s.clearance is not None for arm in s.clearance.min_m}
+    assert arms and report.min_clearance_m == {a: min(s.clearance.min_m[a] for _, s in states
+                                                      if s.clearance is not None and a in s.clearance.min_m)
+                                               for a in arms}
+    sensors = {k for _, s in states for k in s.wrench}
+    assert set(report.peak_wrench) == sensors
+    # The procedure: one run, its steps as long as the statuses that named them say.
+    statuses = [(x.log_time_ns, codec.decode(m.ProcedureStatus, x.payload)) for x in heard
+                if x.topic == "fts/procedure/status"]
+    starts = {}
+    for t, st in statuses:
+        if st.state == "running" and st.step not in starts:
+            starts[st.step] = t
+    end = next(t for t, st in statuses if st.state == "done")
+    (p,) = report.procedures
+    assert (p.name, p.outcome) == ("pause_and_look", "completed")
+    assert [(s.step, s.emove, s.title) for s in p.steps] == [(1, "Settle", "Settle the arm"), (2, "Settle", "Look"),
+                                                              (3, "Finish", "Hold")]
+    bounds = [starts[0], starts[1], starts[2], end]
+    assert [s.seconds for s in p.steps] == pytest.approx([(b - a) / 1e9 for a, b in zip(bounds, bounds[1:])],
+                                                          abs=1e-9)
+    # Each wait lasts its seconds, to the runner's tick.
+    assert all(w <= s.seconds <= w + 0.061 for s, w in zip(p.steps, (0.5, 1.0, 0.3), strict=True)), p.steps

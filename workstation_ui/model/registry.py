@@ -13,6 +13,7 @@ from workstation_ui.model.features.cw import CautionAndWarning
 from workstation_ui.model.features.force import Force
 from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
+from workstation_ui.model.features.metrics import RunMetricsDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
 from workstation_ui.model.features.rms import RmsDrive
@@ -20,7 +21,8 @@ from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
 
 FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, InputSources, Arms, RmsDrive, Authority, LinkDisplay,
-                                       Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance, Force)
+                                       Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance, Force,
+                                       RunMetricsDisplay)
 """Every feature model of a station, in the order they follow telemetry."""
 
 REGISTRY = ActionRegistry(FEATURES)

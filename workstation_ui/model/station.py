@@ -28,6 +28,7 @@ from workstation_ui.model.features.cw import CautionAndWarning
 from workstation_ui.model.features.force import Force
 from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
+from workstation_ui.model.features.metrics import RunMetricsDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
 from workstation_ui.model.features.rms import FlyToPreviewer, RmsDrive
@@ -77,12 +78,14 @@ class StationModel:
         self.shaping = Shaping(core)
         self.clearance = Clearance(core)
         self.force = Force(core, self.arms)
+        self.metrics = RunMetricsDisplay(core)
         self.cw = CautionAndWarning(core, config.annunciators, self.station_conditions)
         self.extra = tuple(make(core) for make in extra_features)
         # Telemetry reaches them in this order: the display filter first, so the others see what is shown.
         self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.sources,
                                               self.arms, self.rms, self.authority, self.procedures, self.cw,
-                                              self.backup, self.shaping, self.clearance, self.force, *self.extra)
+                                              self.backup, self.shaping, self.clearance, self.force, self.metrics,
+                                              *self.extra)
         used = {sw.action.kind for page in config.pages.values() for sw in page.switches.values()}
         self.actions = LiveActions(self.features, used)
 
