@@ -19,7 +19,6 @@ import io
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
 
 import msgspec
 
@@ -110,7 +109,6 @@ class _Run:
     name: str
     start_ns: int
     state: str
-    source: str
     message: str = ""
     steps: list[_Step] = field(default_factory=list)
     wait_at_start_ns: int = 0
@@ -224,7 +222,7 @@ class RunMetrics:
         self._advance(t_ns)
         return self._procedure(t_ns, status, "topic")
 
-    def feed_input(self, t_ns: int, device: str, sample: Any) -> None:
+    def feed_input(self, t_ns: int, device: str, sample: msg.InputSample) -> None:
         """Takes one input sample heard at ``t_ns`` from ``device`` (``<station>/<device>``: each station's
         stream of a device is a controller of its own)."""
         self._advance(t_ns)
@@ -251,6 +249,8 @@ class RunMetrics:
         d.moving_until_ns = t_ns + int(INPUT_STALE_S * NS) if moving else None
         if moving:
             self._in_use = True
+            self._wait_ns += self._pending_wait_ns  # the wait before this move is over: it counts now
+            self._pending_wait_ns = 0
 
     # --- the report ------------------------------------------------------------------------------------
 
@@ -307,7 +307,7 @@ class RunMetrics:
         if active and not was:
             if run is None:
                 self._serial += 1
-                run = self._run = _Run(self._serial, status.name, t_ns, status.state, source=source,
+                run = self._run = _Run(self._serial, status.name, t_ns, status.state,
                                        wait_at_start_ns=self._wait_ns, move_at_start_ns=self._move_ns)
             self._source_run[source] = run.serial
         if run is None or self._source_run.get(source) != run.serial:

@@ -15,6 +15,7 @@ import pytest
 from recording.cli_metrics import METRICS
 from recording.metrics import RunMetrics, flat_metadata, format_table, metrics_of, to_csv
 from recording.model import BusMessage
+from recording.reader import open_recording
 from recording.recorder import Recorder, RecordSettings
 from server.protocol import MemoryBus, codec
 from server.protocol import messages as m
@@ -214,6 +215,10 @@ def test_fts_client_metrics_recomputes_a_recording(tmp_path: Path, capsys: pytes
     assert "procedure swap: completed in 4.0 s" in printed and "task time            10.0 s" in printed
     assert "differ" not in printed
     assert out_csv.read_text() == to_csv(metrics_of(stream))
+    # The recorder wrote the report as the run ended, and again as the file closed.
+    written = open_recording(path).topic("fts/metrics")
+    assert [x.log_time_ns for x in written] == [at(6000), at(10_000)]
+    assert [p.outcome for p in codec.decode(m.RunMetrics, written[0].payload).procedures] == ["completed"]
     assert run_cli([str(path), "--json"]) == 0
     assert codec.decode(m.RunMetrics, capsys.readouterr().out.encode()) == metrics_of(stream)
 
