@@ -63,8 +63,9 @@ class MetricsView:
             self.summary.visible = summary is not None
             self.folder.label = f"{TITLE}: {summary.headline.removeprefix('procedure ')}" if summary else TITLE
             if summary is not None:
-                self.folder.expand_by_default = True
-                body = "\n".join((summary.headline, *summary.lines))
+                self.folder.expand_by_default = True  # pages opened from now on; an open page gets the notification
+                # The notification shows plain text on one flow (newlines collapse): the steps follow the headline.
+                body = "; ".join((summary.headline, *summary.lines))
                 for client in self._server.get_clients().values():
                     client.add_notification("Procedure run ended", body, auto_close_seconds=NOTIFY_CLOSE_S,
                                             color="green" if summary.ok else "yellow")
