@@ -57,6 +57,7 @@ OUTCOMES = {"done": "completed", "failed": "failed", "aborted": "aborted"}
 # does not build the joints, poses and clearance pairs it never reads.
 class _CwView(msgspec.Struct):
     id: str
+    level: str = "caution"
 
 
 class _ClearanceView(msgspec.Struct):
@@ -138,6 +139,7 @@ class RunMetrics:
         self._states = 0
         self._state_cw: frozenset[str] = frozenset()
         self._cw_counts: dict[str, int] = {}
+        self._cw_levels: dict[str, int] = {}
         self._limits_on: frozenset[str] = frozenset()
         self._limit_ns: dict[str, int] = {}
         self._min_clearance: dict[str, float] = {}
@@ -198,8 +200,10 @@ class RunMetrics:
         self._last_state_ns = max(t_ns, self._last_state_ns or t_ns)
         self._states += 1
         ids = frozenset(a.id for a in state.cw)
-        for cw in ids - self._state_cw:
-            self._cw_counts[cw] = self._cw_counts.get(cw, 0) + 1
+        for a in state.cw:
+            if a.id not in self._state_cw:
+                self._cw_counts[a.id] = self._cw_counts.get(a.id, 0) + 1
+                self._cw_levels[a.level] = self._cw_levels.get(a.level, 0) + 1
         self._state_cw = ids
         self._limits_on = frozenset(kind for prefix, kind in LIMIT_KINDS.items()
                                     if any(cw.startswith(prefix) for cw in ids))
@@ -269,6 +273,7 @@ class RunMetrics:
             wait_s=self._wait_ns / NS, move_s=self._move_ns / NS,
             limit_time_s={kind: ns / NS for kind, ns in sorted(self._limit_ns.items())},
             cw_counts=dict(sorted(self._cw_counts.items())),
+            cw_kinds=cw_kinds(self._cw_counts), cw_levels=dict(sorted(self._cw_levels.items())),
             min_clearance_m=dict(sorted(self._min_clearance.items())),
             peak_wrench={s: msg.PeakWrench(force_n=self._peak_force[s], torque_nm=self._peak_torque.get(s, 0.0))
                          for s in sorted(self._peak_force)},
@@ -369,6 +374,8 @@ def rows(report: msg.RunMetrics) -> list[tuple[str, str, float | int | str | Non
         ("move_time", "", report.move_s, "s"),
     ]
     out += [("limit_time", kind, s, "s") for kind, s in report.limit_time_s.items()]
+    out += [("cw_level", level, n, "count") for level, n in report.cw_levels.items()]
+    out += [("cw_kind", kind, n, "count") for kind, n in report.cw_kinds.items()]
     out += [("cw_count", cw, n, "count") for cw, n in report.cw_counts.items()]
     out += [("min_clearance", arm, d, "m") for arm, d in report.min_clearance_m.items()]
     for sensor, w in report.peak_wrench.items():
@@ -402,6 +409,16 @@ def flat_metadata(report: msg.RunMetrics) -> dict[str, str]:
             for metric, key, value, _ in rows(report)}
 
 
+def cw_kinds(counts: dict[str, int]) -> dict[str, int]:
+    """Onsets by kind: an annunciator id's first chunk (``rate_limit`` of ``rate_limit/rms_shoulder_pitch``), the
+    family the robot side raises it from (``server/sim/safety.py``, ``avoidance.py``, ``force.py``)."""
+    out: dict[str, int] = {}
+    for cw, n in counts.items():
+        kind = cw.split("/", 1)[0]
+        out[kind] = out.get(kind, 0) + n
+    return dict(sorted(out.items()))
+
+
 def _s(seconds: float) -> str:
     return f"{seconds:.1f} s"
 
@@ -423,7 +440,9 @@ def format_table(report: msg.RunMetrics) -> str:
         lines.append("peak wrench          " + ", ".join(f"{s} {w.force_n:.1f} N {w.torque_nm:.2f} N m"
                                                         for s, w in report.peak_wrench.items()))
     if report.cw_counts:
-        lines.append("C&W onsets")
+        levels = ", ".join(f"{n} {level}" for level, n in report.cw_levels.items())
+        kinds = ", ".join(f"{kind} {n}" for kind, n in report.cw_kinds.items())
+        lines.append(f"C&W onsets           {levels}; by kind: {kinds}")
         width = max(len(cw) for cw in report.cw_counts)
         lines += [f"  {cw:<{width}}  {n}" for cw, n in report.cw_counts.items()]
     else:

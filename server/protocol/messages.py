@@ -824,6 +824,10 @@ class RunMetrics(Message):
     ``joint`` (a ``joint_at_limit/<joint>`` warning on)."""
     cw_counts: dict[str, Int] = msgspec.field(default_factory=dict)
     """How many times each caution or warning came on, by its id."""
+    cw_kinds: dict[str, Int] = msgspec.field(default_factory=dict)
+    """The same onsets by kind: the id's first chunk (``rate_limit``, ``joint_at_limit``, ``proximity``...)."""
+    cw_levels: dict[str, Int] = msgspec.field(default_factory=dict)
+    """The same onsets by level: ``caution``, ``warning``."""
     min_clearance_m: dict[str, float] = msgspec.field(default_factory=dict)
     """Each arm's closest approach over the run (``State.clearance.min_m``), where the state reports clearance."""
     peak_wrench: dict[str, PeakWrench] = msgspec.field(default_factory=dict)

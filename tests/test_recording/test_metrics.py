@@ -33,7 +33,8 @@ def state(ms: int, cw: tuple[str, ...] = (), clearance: dict[str, float] | None 
           wrench: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] | None = None,
           procedure: m.ProcedureStatus | None = None) -> BusMessage:
     s = m.State(seq=ms, sim_time=ms / 1000, wall_time=at(ms) / 1e9, joints={}, mode={}, estop=False,
-                cw=tuple(m.Annunciation(id=i, level="caution", text=i.upper()) for i in cw),
+                cw=tuple(m.Annunciation(id=i, level="warning" if i.startswith("joint_at") else "caution",
+                                        text=i.upper()) for i in cw),
                 clearance=m.ClearanceState(range_m=3.0, min_m=clearance) if clearance is not None else None,
                 wrench={k: m.Wrench(force=f, torque=t) for k, (f, t) in (wrench or {}).items()}, procedure=procedure)
     return BusMessage(at(ms), "fts/state", codec.encode(s))
@@ -98,6 +99,8 @@ def test_the_metrics_of_a_synthetic_stream_are_the_hand_computed_ones() -> None:
     # A state's caution holds until the next state: rate at 1.0, 1.5 and 5.0; joint at 3.0, 3.5, 4.0 and 5.0.
     assert r.limit_time_s == pytest.approx({"rate": 1.5, "joint": 2.0}, abs=EXACT)
     assert r.cw_counts == {"joint_at_limit/fts_left_j1": 2, "proximity": 1, "rate_limit/shoulder_pitch": 2}
+    assert r.cw_kinds == {"joint_at_limit": 2, "proximity": 1, "rate_limit": 2}
+    assert r.cw_levels == {"caution": 3, "warning": 2}
     assert r.min_clearance_m == {"fts_left": 0.12, "rms": 0.3}
     assert r.peak_wrench == {"fts_left": m.PeakWrench(force_n=5.0, torque_nm=2.0)}
     (p,) = r.procedures
