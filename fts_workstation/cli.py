@@ -17,7 +17,7 @@ from server.bridge.video import VideoSettings, parse_size
 from server.link import LinkParams
 from server.protocol.keys import DEFAULT_PREFIX
 
-ROLES = ("embedded", "sim", "station", "certs")
+ROLES = ("embedded", "sim", "station", "certs", "replay")
 LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
 
 _log = logging.getLogger(__name__)
@@ -175,6 +175,10 @@ def main(argv: list[str] | None = None) -> int:
         from fts_workstation.certs import main as certs_main
 
         return certs_main(argv)
+    if role == "replay":
+        from fts_workstation.replay import main as replay_main
+
+        return replay_main(argv)
 
     parser = build_parser(role)
     args = parser.parse_args(argv)

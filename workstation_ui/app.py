@@ -48,6 +48,7 @@ from workstation_ui.views.panel import PanelView, command_log, joint_table  # no
 from workstation_ui.views.pdp import PdpView  # noqa: E402
 from workstation_ui.views.phantoms import OverlayJob, Phantoms  # noqa: E402
 from workstation_ui.views.procedure import ProcedureView  # noqa: E402
+from workstation_ui.views.replay import ReplayView  # noqa: E402
 from workstation_ui.views.scene3d import RobotSceneView  # noqa: E402
 from workstation_ui.views.sources import InputSourcesView  # noqa: E402
 
@@ -148,6 +149,12 @@ class Station:
             bus.subscribe(self.keys.command_log, self._on_command_log),
             # Only this station's own key: the ACL lets only this station's user declare it.
             bus.serve(self.keys.station_cmd(s.station_id, "pdp_press"), self._on_press),
+            # A recording's player and the recorded stations' panels (the feature ignores panels unless a
+            # player is heard); both only enqueue for the refresh.
+            bus.subscribe(self.keys.replay_status, lambda m: self.model.post(lambda: self.model.replay.apply_status(
+                m.payload))),
+            bus.subscribe(self.keys.station_any("panel"), lambda m: self.model.post(
+                lambda: self.model.replay.apply_panel(self.keys.station_of(m.key), m.payload))),
         ]
         self._info_future: Any = None
         self._panel_published: tuple[msg.PanelState, float] | None = None
@@ -187,6 +194,7 @@ class Station:
 
         # Main column: stop, status, the PDP matrix, C&W, backup switches (seed WH-22, WH-28, WH-29).
         self.panel = PanelView(server, model)
+        self.replay_view = ReplayView(server, model.replay)  # the timeline, hidden unless replaying a recording
         self.pdp = PdpView(server, model)
         self.sources = InputSourcesView(server, model.sources)  # who drives what, under the POS CTL keys
         # What the THC and RHC are told to push back with (fts/feedback/<device>); the masters' are in their folders.
@@ -445,6 +453,7 @@ class Station:
         for view in (self.primary, *self.secondary):
             view.refresh(captions=text_due)
         self.backup.refresh()
+        self.replay_view.refresh(text=text_due)
         if not text_due:
             return
         self.masters.refresh()

@@ -15,12 +15,13 @@ from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
+from workstation_ui.model.features.replay import Replay
 from workstation_ui.model.features.rms import RmsDrive
 from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
 
 FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, InputSources, Arms, RmsDrive, Authority, LinkDisplay,
-                                       Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance, Force)
+                                       Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance, Force, Replay)
 """Every feature model of a station, in the order they follow telemetry."""
 
 REGISTRY = ActionRegistry(FEATURES)
