@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     if role == "replay":
         from fts_workstation.replay import main as replay_main
 
-        return replay_main(argv)
+        return replay_main(argv, wait=wait_for_signal, freeze=freeze_heap, log_format=LOG_FORMAT)
 
     parser = build_parser(role)
     args = parser.parse_args(argv)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -115,9 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str]) -> int:
-    from fts_workstation.cli import LOG_FORMAT, freeze_heap, wait_for_signal
-
+def main(argv: Sequence[str], *, wait: Callable[[], None], freeze: Callable[[], None], log_format: str) -> int:
+    """The role's entry; ``fts_workstation.cli`` hands in how the process waits, freezes its heap and logs
+    (its own helpers: this module does not import it back)."""
     args = build_parser().parse_args(list(argv))
     try:
         recording = open_recording(args.files)
@@ -127,21 +127,21 @@ def main(argv: Sequence[str]) -> int:
     if not recording.messages:
         print(f"fts-workstation replay: {', '.join(map(str, args.files))}: no messages to replay", file=sys.stderr)
         return 2
-    logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
+    logging.basicConfig(level=logging.INFO, format=log_format)
     try:
         session = start_replay(recording, port=args.port, station_id=args.station_id, speed=args.speed,
                                paused=args.paused, follow_station=args.follow_station, prefix=args.prefix)
     except ValueError as exc:
         print(f"fts-workstation replay: {exc}", file=sys.stderr)
         return 2
-    freeze_heap()
+    freeze()
     for path in recording.truncated:
         print(f"note: {path} ended without its summary (its writer died); replayed up to its last whole chunk",
               flush=True)
     print(f"FTS replay of {session.player.name} ({recording.duration_s:.1f} s, {len(recording.messages)} messages) "
           f"at {session.station.url}", flush=True)  # type: ignore[attr-defined]
     try:
-        wait_for_signal()
+        wait()
     finally:
         session.stop()
     return 0
