@@ -61,7 +61,8 @@ class Player:
         speed: One of :data:`messages.REPLAY_SPEEDS`.
         playing: Start playing (else paused at ``start_s``).
         fast: Ignore the timing: put everything as fast as the bus takes it (``fts-client play --fast``).
-        start_s: Start here (seconds from the recording's start; the sticky messages before it go first).
+        start_s: Start here (seconds from the recording's start; the sticky messages before it go first); None:
+            at the first state, so a replay that starts paused shows the robot at once.
         end_s: Stop here (None: the recording's end).
         name: The file name the status and the refusals give; default the recording's first file.
         serve: Serve ``<prefix>/info`` and the commands (False: only put the messages, for a bus on which a live
@@ -70,7 +71,7 @@ class Player:
 
     def __init__(self, bus: Bus, recording: Recording, keys: Keys | None = None, *,
                  clock: Callable[[], float] = time.monotonic, speed: float = 1.0, playing: bool = True,
-                 fast: bool = False, start_s: float = 0.0, end_s: float | None = None, name: str | None = None,
+                 fast: bool = False, start_s: float | None = None, end_s: float | None = None, name: str | None = None,
                  serve: bool = True) -> None:
         if speed not in msg.REPLAY_SPEEDS:
             raise ValueError(f"speed {speed!r}: one of {', '.join(f'{s:g}' for s in msg.REPLAY_SPEEDS)}")
@@ -94,10 +95,14 @@ class Player:
         self._stop = threading.Event()
         self._speed = speed
         self._playing = playing
+        if start_s is None:
+            first = next((m for m in self._messages if m.topic == keys.state), None)
+            start_s = (first.log_time_ns - self._start_ns) * 1e-9 if first is not None else 0.0
         self._anchor_pos = self._clamp(start_s)  # the position at _anchor_wall
         self._anchor_wall = clock()
         self._cursor = 0
         self._seek_pending = True  # the first step puts the sticky messages at the start position
+        self._first_of: tuple[str, ...] = ()
         self._dirty = True
         self._seq = 0
         self._next_status = 0.0
@@ -219,7 +224,7 @@ class Player:
                 self._seek_pending = False
                 pos = self._position(now)
                 at_ns = self._start_ns + round(pos * 1e9)
-                out.extend(self._sticky.at(at_ns))
+                out.extend(self._sticky.at(at_ns, first_of=self._first_of))
                 self._cursor = bisect_right(self._times, at_ns)
             if self._playing:
                 end = self._end_index()
@@ -280,6 +285,9 @@ class Player:
 
     def _set_position(self, t: float) -> None:
         self._anchor_pos, self._anchor_wall = self._clamp(t), self._clock()
+        # A seek before the first state (back to 0) shows the first state and info: else the station would keep
+        # showing the moment it left. The start of a play is strict, so `fts-client play` puts each message once.
+        self._first_of = (self.keys.state, self.keys.info)
         self._seek_pending = True
         self._dirty = True
 
@@ -402,13 +410,16 @@ class _StickyIndex:
                 times.append(m.log_time_ns)
                 items.append(m)
 
-    def at(self, t_ns: int) -> list[BusMessage]:
-        """The latest message at or before ``t_ns`` of every sticky topic that has one, in time order."""
+    def at(self, t_ns: int, first_of: tuple[str, ...] = ()) -> list[BusMessage]:
+        """The latest message at or before ``t_ns`` of every sticky topic that has one (of a topic in
+        ``first_of``, its first if none is that early), in time order."""
         out = []
-        for times, items in self._by_topic.values():
+        for topic, (times, items) in self._by_topic.items():
             i = bisect_right(times, t_ns)
             if i:
                 out.append(items[i - 1])
+            elif topic in first_of:
+                out.append(items[0])
         out.sort(key=lambda m: m.log_time_ns)
         return out
 

@@ -142,7 +142,7 @@ def replayed(recorded: RecordedRun) -> Iterator[Replayed]:
     bus.subscribe(KEYS.station_any("panel"),
                   lambda s: model.post(lambda: model.replay.apply_panel(KEYS.station_of(s.key), s.payload)))
     bus.subscribe(f"{KEYS.prefix}/**", heard.append)
-    player = Player(bus, recorded.recording, KEYS, clock=clock, playing=False).start(thread=False)
+    player = Player(bus, recorded.recording, KEYS, clock=clock, playing=False, start_s=0.0).start(thread=False)
     try:
         yield Replayed(bus, player, model, clock, heard)
     finally:
@@ -152,6 +152,7 @@ def replayed(recorded: RecordedRun) -> Iterator[Replayed]:
 def recorded_state_at(recording: Recording, t: float) -> msg.State:
     states = recording.topic(KEYS.state)
     i = bisect_right([m.log_time_ns for m in states], recording.start_ns + round(t * 1e9))
+    assert i, f"no state at or before {t} s"
     return codec.decode(msg.State, states[i - 1].payload)
 
 
@@ -258,7 +259,7 @@ def test_fast_puts_every_bus_message_in_order(recorded: RecordedRun) -> None:
     bus = MemoryBus()
     heard: list[Sample] = []
     bus.subscribe(f"{KEYS.prefix}/**", lambda s: heard.append(s) if s.key != KEYS.replay_status else None)
-    with Player(bus, recorded.recording, KEYS, fast=True) as player:
+    with Player(bus, recorded.recording, KEYS, fast=True, start_s=0.0) as player:
         assert player.wait(timeout=30.0)
     want = bus_messages(recorded.recording)
     assert [(s.key, s.payload) for s in heard] == [(m.topic, m.payload) for m in want]

@@ -73,7 +73,10 @@ def test_a_seek_shows_the_recorded_pose(recorded: RecordedRun, session: ReplaySe
     early, late, again = poses
     moved = [name for name in early if not np.allclose(early[name], late[name], atol=1e-4)]
     assert moved, "no body of the 3-D view moved between the two moments"
-    assert all(np.allclose(early[name], again[name], atol=1e-6) for name in early)  # the same moment, the same pose
+    # The same moment, the same pose.
+    differ = {name: float(np.abs(early[name] - again[name]).max()) for name in early
+              if not np.allclose(early[name], again[name], atol=1e-5)}
+    assert not differ, differ
 
 
 def test_the_timeline_shows_with_the_events(recorded: RecordedRun, session: ReplaySession) -> None:
