@@ -119,3 +119,12 @@ def test_fts_workstation_replay_refuses_a_bad_file(tmp_path: Path) -> None:
     done = run_cli(["fts_workstation", "replay", str(tmp_path / "missing.mcap")])
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [f"fts-workstation replay: {tmp_path / 'missing.mcap'}: no such file"]
+
+
+def test_the_station_logs_no_refusals_by_itself(session: ReplaySession) -> None:
+    """The station's own requests (its info; the procedure listing, answered from the recording, see
+    test_player) are answered: the operator's log holds no read-only refusal that the operator did not cause."""
+    model = session.station.model  # type: ignore[attr-defined]
+    wait_until(lambda: model.info is not None, "the station to have the recording's info")
+    time.sleep(0.5)  # some refreshes more, for anything the station would send by itself
+    assert [e.text for e in model.log if not e.ok and "read-only" in e.text] == []
