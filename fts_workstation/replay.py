@@ -14,12 +14,16 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from recording.player import Player
 from recording.reader import Recording, RecordingError, open_recording
 from server.protocol import messages as msg
 from server.protocol.bus import MemoryBus
 from server.protocol.keys import DEFAULT_PREFIX, Keys, check_chunk
+
+if TYPE_CHECKING:
+    from workstation_ui.app import Station  # viser and MuJoCo: imported when a replay starts
 
 DEFAULT_STATION_ID = "replay"
 """The replay station's own id: the recorded stations' panels are replayed on their own keys beside it."""
@@ -31,11 +35,11 @@ class ReplaySession:
 
     bus: MemoryBus
     player: Player
-    station: object  # workstation_ui.app.Station, imported lazily (viser, MuJoCo)
+    station: Station
 
     def stop(self) -> None:
         self.player.stop()
-        self.station.stop()  # type: ignore[attr-defined]
+        self.station.stop()
         self.bus.close()
 
 
@@ -139,7 +143,7 @@ def main(argv: Sequence[str], *, wait: Callable[[], None], freeze: Callable[[], 
         print(f"note: {path} ended without its summary (its writer died); replayed up to its last whole chunk",
               flush=True)
     print(f"FTS replay of {session.player.name} ({recording.duration_s:.1f} s, {len(recording.messages)} messages) "
-          f"at {session.station.url}", flush=True)  # type: ignore[attr-defined]
+          f"at {session.station.url}", flush=True)
     try:
         wait()
     finally:

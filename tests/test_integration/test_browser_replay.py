@@ -39,18 +39,18 @@ def page(session: ReplaySession):  # noqa: ANN201 - a playwright Page
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
         page = browser.new_page(viewport={"width": 1400, "height": 900})
-        page.goto(session.station.url, wait_until="load")  # type: ignore[attr-defined]
+        page.goto(session.station.url, wait_until="load")
         yield page
         browser.close()
 
 
 def scene_pose(session: ReplaySession) -> dict[str, np.ndarray]:
-    handles = session.station.scene.handles  # type: ignore[attr-defined]
+    handles = session.station.scene.handles
     return {name: np.concatenate([np.asarray(h.position), np.asarray(h.wxyz)]) for name, h in handles.items()}
 
 
 def shown_seq(session: ReplaySession) -> int | None:
-    state = session.station.model.state  # type: ignore[attr-defined]
+    state = session.station.model.state
     return state.seq if state is not None else None
 
 

@@ -53,12 +53,12 @@ def seek(session: ReplaySession, t: float) -> dict:
 
 
 def scene_pose(session: ReplaySession) -> dict[str, np.ndarray]:
-    handles = session.station.scene.handles  # type: ignore[attr-defined]
+    handles = session.station.scene.handles
     return {name: np.concatenate([np.asarray(h.position), np.asarray(h.wxyz)]) for name, h in handles.items()}
 
 
 def shown_seq(session: ReplaySession) -> int | None:
-    state = session.station.model.state  # type: ignore[attr-defined]
+    state = session.station.model.state
     return state.seq if state is not None else None
 
 
@@ -80,7 +80,7 @@ def test_a_seek_shows_the_recorded_pose(recorded: RecordedRun, session: ReplaySe
 
 
 def test_the_timeline_shows_with_the_events(recorded: RecordedRun, session: ReplaySession) -> None:
-    view = session.station.replay_view  # type: ignore[attr-defined]
+    view = session.station.replay_view
     wait_until(lambda: view.folder.visible, "the timeline to show")
     wait_until(lambda: "REPLAY" in view.title.content, "the timeline's title")
     assert "run.mcap" in view.title.content and "PAUSED" in view.title.content
@@ -90,7 +90,7 @@ def test_the_timeline_shows_with_the_events(recorded: RecordedRun, session: Repl
 
 
 def test_the_monitors_are_routed_as_the_recorded_station_did(session: ReplaySession) -> None:
-    model = session.station.model  # type: ignore[attr-defined]
+    model = session.station.model
     wait_until(lambda: model.cameras.monitors == MONITORS, "the monitors to follow station afd")
     assert model.replay.follow == "afd"
 
@@ -124,7 +124,7 @@ def test_fts_workstation_replay_refuses_a_bad_file(tmp_path: Path) -> None:
 def test_the_station_logs_no_refusals_by_itself(session: ReplaySession) -> None:
     """The station's own requests (its info; the procedure listing, answered from the recording, see
     test_player) are answered: the operator's log holds no read-only refusal that the operator did not cause."""
-    model = session.station.model  # type: ignore[attr-defined]
+    model = session.station.model
     wait_until(lambda: model.info is not None, "the station to have the recording's info")
     time.sleep(0.5)  # some refreshes more, for anything the station would send by itself
     assert [e.text for e in model.log if not e.ok and "read-only" in e.text] == []
