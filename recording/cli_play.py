@@ -9,6 +9,8 @@ cannot be read is one line and exit 2, before the bus opens.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import math
 import sys
 import time
@@ -17,6 +19,7 @@ from typing import TYPE_CHECKING
 from recording.player import Player
 from recording.reader import Recording, RecordingError, open_recording
 from server.protocol import messages as msg
+from server.protocol.bus import Bus
 from server.protocol.cli import Runner, Subcommand
 
 if TYPE_CHECKING:
@@ -66,9 +69,29 @@ def start(args: argparse.Namespace) -> int | Runner:
     return run
 
 
+def lossless_bus(bus: Bus, prefix: str) -> Bus | None:
+    """A second session like ``bus``'s whose puts under ``prefix`` block instead of dropping, or None for a bus
+    without Zenoh settings (a MemoryBus drops nothing).
+
+    The bus drops what a congested link cannot take at once, for telemetry that is latest-wins; with express
+    puts a Zenoh link queues two messages, so a burst of a recording's same-instant messages (a state and the
+    four feedback streams) loses some whenever the sender's network thread is a millisecond late. A replay is
+    for analysis: every message must arrive. The session's class is the given bus's own, so this module needs
+    no Zenoh import (the recording package stays off it).
+    """
+    settings = getattr(bus, "settings", None)
+    if settings is None or not dataclasses.is_dataclass(settings) or not hasattr(settings, "extra"):
+        return None
+    block = [{"key_exprs": [f"{prefix}/**"], "config": {"congestion_control": "block"}}]
+    extra = {**settings.extra, "qos/publication": json.dumps(block)}
+    return type(bus)(dataclasses.replace(settings, extra=extra))  # type: ignore[call-arg]
+
+
 def play(client: Client, recording: Recording, args: argparse.Namespace) -> int:
+    own = lossless_bus(client.bus, client.keys.prefix)
+    bus = own or client.bus
     time.sleep(SETTLE_S)
-    player = Player(client.bus, recording, client.keys, speed=args.speed, fast=args.fast, start_s=args.start,
+    player = Player(bus, recording, client.keys, speed=args.speed, fast=args.fast, start_s=args.start,
                     end_s=args.end)
     t0 = time.monotonic()
     player.start()
@@ -79,6 +102,8 @@ def play(client: Client, recording: Recording, args: argparse.Namespace) -> int:
         pass
     finally:
         player.stop()
+        if own is not None:
+            own.close()
     stats = player.stats()
     print(f"played {stats.sent} messages of {player.name} ({stats.position_s - args.start:.1f} s of the recording) "
           f"in {time.monotonic() - t0 - DRAIN_S:.1f} s", flush=True)

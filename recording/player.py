@@ -32,8 +32,13 @@ _log = logging.getLogger(__name__)
 
 STATUS_HZ = 5.0
 """``<prefix>/replay/status`` goes out this often, and at once on every change."""
-FAST_BATCH = 256
+FAST_BATCH = 64
 """Messages a fast replay puts per step, between looks at its commands."""
+FAST_MESSAGES_PER_S = 20_000.0
+FAST_BYTES_PER_S = 50e6
+"""A fast replay's ceiling: the Zenoh bus drops what a congested link cannot take (telemetry is latest-wins), so
+"as fast as possible" is as fast as a loopback link takes it without dropping: after each batch the player
+waits as long as its count or its bytes take at these rates."""
 MAX_WAIT_S = 0.05
 """The longest the thread sleeps while playing: a speed change or a seek wakes it anyway, this bounds a lost
 wake-up."""
@@ -99,10 +104,12 @@ class Player:
             first = next((m for m in self._messages if m.topic == keys.state), None)
             start_s = (first.log_time_ns - self._start_ns) * 1e-9 if first is not None else 0.0
         self._anchor_pos = self._clamp(start_s)  # the position at _anchor_wall
+        self._seek_to = self._anchor_pos
         self._anchor_wall = clock()
         self._cursor = 0
         self._seek_pending = True  # the first step puts the sticky messages at the start position
         self._first_of: tuple[str, ...] = ()
+        self._fast_pause = 0.0
         self._dirty = True
         self._seq = 0
         self._next_status = 0.0
@@ -222,7 +229,8 @@ class Player:
             status: msg.ReplayStatus | None = None
             if self._seek_pending:
                 self._seek_pending = False
-                pos = self._position(now)
+                # At the target, not at now: what came between them is played below, each message once.
+                pos = self._seek_to
                 at_ns = self._start_ns + round(pos * 1e9)
                 out.extend(self._sticky.at(at_ns, first_of=self._first_of))
                 self._cursor = bisect_right(self._times, at_ns)
@@ -233,6 +241,8 @@ class Player:
                     if upto > self._cursor:
                         self._anchor_pos = (self._times[upto - 1] - self._start_ns) * 1e-9
                         self._anchor_wall = now
+                        size = sum(len(m.payload) for m in self._messages[self._cursor:upto])
+                        self._fast_pause = max((upto - self._cursor) / FAST_MESSAGES_PER_S, size / FAST_BYTES_PER_S)
                 else:
                     upto = min(end, bisect_right(self._times, self._start_ns + round(self._position(now) * 1e9)))
                 out.extend(self._messages[self._cursor:upto])
@@ -285,6 +295,7 @@ class Player:
 
     def _set_position(self, t: float) -> None:
         self._anchor_pos, self._anchor_wall = self._clamp(t), self._clock()
+        self._seek_to = self._anchor_pos
         # A seek before the first state (back to 0) shows the first state and info: else the station would keep
         # showing the moment it left. The start of a play is strict, so `fts-client play` puts each message once.
         self._first_of = (self.keys.state, self.keys.info)
@@ -301,7 +312,7 @@ class Player:
         if not self._playing:
             return status_in
         if self._fast:
-            return 0.0
+            return self._fast_pause
         if self._cursor < len(self._times):
             due = (self._times[self._cursor] - self._start_ns) * 1e-9
             until = max(0.0, (due - self._position(now)) / self._speed)

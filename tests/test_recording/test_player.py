@@ -245,6 +245,29 @@ def test_playing_follows_the_clock_at_its_speed(recorded: RecordedRun, replayed:
     assert (status.playing, status.speed) == (False, 2.0)
 
 
+def test_a_late_step_puts_every_message_once(recorded: RecordedRun) -> None:
+    """The thread's first step (or the one after a seek) comes a little after the player started: what fell due
+    in between is put, each message once, not only the latest of each sticky topic."""
+    bus, clock = MemoryBus(), ManualClock()
+    heard: list[tuple[str, bytes]] = []
+    bus.subscribe(f"{KEYS.prefix}/**", lambda s: heard.append((s.key, s.payload)) if s.key != KEYS.replay_status
+                  else None)
+    player = Player(bus, recorded.recording, KEYS, clock=clock, start_s=0.0)
+    clock.t += 0.5
+    player.step()
+    end = recorded.recording.start_ns + round(0.5 * 1e9)
+    assert heard == [(m.topic, m.payload) for m in bus_messages(recorded.recording) if m.log_time_ns <= end]
+    heard.clear()
+    player.seek(1.0)
+    clock.t += 0.25
+    player.step()
+    states = [codec.decode(msg.State, p).seq for k, p in heard if k == KEYS.state]
+    start = recorded.recording.start_ns
+    after = [codec.decode(msg.State, m.payload).seq for m in recorded.recording.topic(KEYS.state)
+             if start + 1e9 < m.log_time_ns <= start + 1.25e9]
+    assert after and states == [recorded_state_at(recorded.recording, 1.0).seq, *after]
+
+
 def test_play_to_the_end_stops_there(recorded: RecordedRun, replayed: Replayed) -> None:
     player, clock = replayed.player, replayed.clock
     player.play()
@@ -416,7 +439,8 @@ def test_fts_client_play_delivers_the_recording_over_zenoh(recorded: RecordedRun
     assert done.returncode == 0, done.stderr
     want = [(m.topic, m.payload) for m in bus_messages(recorded.recording)]
     assert f"played {len(want)} messages" in done.stdout
-    assert heard == want
+    lost = [(i, k) for i, (k, p) in enumerate(want) if (k, p) not in heard]
+    assert heard == want, f"{len(heard)} of {len(want)} heard; lost {lost[:6]}"
 
 
 def test_fts_client_play_refuses_a_bad_file(tmp_path: Path) -> None:
