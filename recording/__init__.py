@@ -10,6 +10,7 @@ Modules, bottom up: ``model`` (one recorded bus message, the derived topics), ``
 MCAP channel and the contract's JSON Schema for it), ``reader`` (a recording back as bus messages, a crashed
 file too), ``recorder`` (bus to MCAP with rotation, and the live Foxglove WebSocket server), ``foxglove``
 (the well-known messages derived from the state), ``metrics`` (run metrics from a message stream),
-``player`` (a recording back onto a bus, with its timeline), ``cli`` (``fts-client record --mcap``,
-``play``, ``metrics``).
+``player`` (a recording back onto a bus, with its timeline, serving the ``replay`` verb), and one module per
+``fts-client`` subcommand: ``cli_record`` (``record --mcap``), ``cli_play`` (``play``), ``cli_metrics``
+(``metrics``).
 """
