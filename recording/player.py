@@ -13,6 +13,7 @@ One thread (``replay-player``) publishes; the bus callbacks only change the time
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from bisect import bisect_right
@@ -450,12 +451,22 @@ def is_sticky(topic: str, keys: Keys) -> bool:
             or (topic.startswith(f"{p}/station/") and topic.endswith("/panel")))
 
 
+CW_EVENT_HOLDOFF_S = 10.0
+"""A caution that comes on again within this long of its last event is not a new event: a rate limit flapping at
+the tick rate would otherwise bury the steps in the timeline's list (and bloat every ReplayStatus)."""
+MAX_CW_EVENTS = 400
+"""At most this many C&W events on a timeline (the first ones); steps, run ends and metrics are always listed."""
+
+
 def timeline_events(messages: list[BusMessage], keys: Keys, start_ns: int) -> tuple[msg.ReplayEvent, ...]:
-    """The places a replay's timeline can jump to: every C&W onset (from the states), every procedure step's start
-    and every run's end (from ``<prefix>/procedure/status`` if the recording has it, else the states'
-    ``procedure``), every run metrics message."""
+    """The places a replay's timeline can jump to: every C&W onset (from the states; a flapping one once per
+    :data:`CW_EVENT_HOLDOFF_S`, at most :data:`MAX_CW_EVENTS`), every procedure step's start and every run's end
+    (from ``<prefix>/procedure/status`` if the recording has it, else the states' ``procedure``), every run metrics
+    message."""
     has_status = any(m.topic == keys.procedure_status for m in messages)
     events: list[msg.ReplayEvent] = []
+    last_cw_event: dict[str, float] = {}
+    cw_events = 0
     active: set[str] = set()
     last_step: tuple[str, str, int] | None = None
     for m in messages:
@@ -468,8 +479,11 @@ def timeline_events(messages: list[BusMessage], keys: Keys, start_ns: int) -> tu
                 continue
             now = {a.id: a for a in state.cw}
             for cid, a in now.items():
-                if cid not in active:
+                if cid not in active and cw_events < MAX_CW_EVENTS and (
+                        t - last_cw_event.get(cid, -math.inf) >= CW_EVENT_HOLDOFF_S):
                     events.append(msg.ReplayEvent(t, "cw", f"{a.level.upper()}: {a.text}"))
+                    last_cw_event[cid] = t
+                    cw_events += 1
             active = set(now)
             if not has_status:
                 procedure = state.procedure

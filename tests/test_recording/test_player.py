@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from recording.model import BusMessage
 from recording.player import Player, timeline_events
 from recording.reader import Recording, open_recording
 from recording.recorder import Recorder, RecordSettings
@@ -451,3 +452,22 @@ def test_fts_client_play_refuses_a_bad_file(tmp_path: Path) -> None:
     done = run_cli(["fts_workstation.client", "play", str(bad)])
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [f"fts-client play: {bad}: not an MCAP file"]
+
+
+def test_a_flapping_caution_is_one_event_per_holdoff_and_the_steps_stay_listed() -> None:
+    from recording.player import CW_EVENT_HOLDOFF_S
+
+
+    def state(i: int, on: bool) -> BusMessage:
+        cw = (msg.Annunciation(id="rate_limit/rms_shoulder_pitch", level="caution", text="RATE LIMIT"),) if on else ()
+        body = msg.State(seq=i, sim_time=0.25 * i, wall_time=0.0, joints={}, mode={}, estop=False, cw=cw,
+                       procedure=msg.ProcedureStatus(name="p", state="running", step=i // 40, steps=3,
+                                                   step_title=f"s{i // 40}"))
+        return BusMessage(int(0.25 * i * 1e9), KEYS.state, codec.encode(body))
+
+    # On and off every other state (0.5 s period) for 30 s, over three procedure steps of 10 s each.
+    messages = [state(i, i % 2 == 0) for i in range(120)]
+    events = timeline_events(messages, KEYS, 0)
+    cw_times = [e.t for e in events if e.kind == "cw"]
+    assert cw_times == [0.0, CW_EVENT_HOLDOFF_S, 2 * CW_EVENT_HOLDOFF_S]
+    assert [e.label for e in events if e.kind == "procedure"] == ["p 1/3: s0", "p 2/3: s1", "p 3/3: s2"]
