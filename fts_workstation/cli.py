@@ -11,6 +11,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from server.bridge.authority import AuthorityConfig
 from server.bridge.video import VideoSettings, parse_size
@@ -20,7 +21,14 @@ from server.protocol.keys import DEFAULT_PREFIX
 ROLES = ("embedded", "sim", "station", "certs")
 LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
 
+if TYPE_CHECKING:
+    from recording.recorder import Recorder, RecordSettings
+    from server.protocol.bus import Bus
+
 _log = logging.getLogger(__name__)
+
+FOXGLOVE_PORT = 8765
+"""``--foxglove`` without a port: the Foxglove app's default WebSocket port."""
 
 
 def build_parser(role: str) -> argparse.ArgumentParser:
@@ -41,6 +49,7 @@ def build_parser(role: str) -> argparse.ArgumentParser:
     parser.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
                         help="store every command the robot side handles (fts/log/cmd, any station) in "
                              "DIR/cmdlog-<station>-<time>.jsonl (default: not stored)")
+    add_recording_arguments(parser)
     if role == "station":
         add_zenoh_arguments(parser, default_connect=(DEFAULT_ENDPOINT,))
     else:
@@ -63,6 +72,7 @@ def build_sim_parser() -> argparse.ArgumentParser:
                         help="video image size (default %(default)s)")
     parser.add_argument("--video-quality", type=int, default=defaults.jpeg_quality,
                         help="JPEG quality 1-95 (default %(default)s)")
+    add_recording_arguments(parser)
     add_authority_arguments(parser)
     add_link_arguments(parser)
     add_zenoh_arguments(parser, default_listen=(DEFAULT_ENDPOINT,))
@@ -78,6 +88,80 @@ def add_link_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--jitter", type=float, default=0.0, metavar="S", help="added uniform 0..S per message")
     group.add_argument("--loss", type=float, default=0.0, metavar="P", help="message loss probability [0, 1)")
     group.add_argument("--video-bps", type=float, default=0.0, metavar="BPS", help="video bandwidth cap (0: none)")
+
+
+def add_recording_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("recording and live Foxglove (docs/recording.md)")
+    group.add_argument("--record", type=Path, default=None, metavar="DIR",
+                       help="record every bus message to MCAP files in DIR (default: not recorded)")
+    group.add_argument("--record-max-mb", type=float, default=512.0, metavar="N",
+                       help="start a new file after N MiB (default %(default)s; 0: no limit)")
+    group.add_argument("--record-max-minutes", type=float, default=10.0, metavar="M",
+                       help="start a new file after M minutes (default %(default)s; 0: no limit)")
+    group.add_argument("--record-no-video", action="store_true", help="leave the camera frames out of the files")
+    group.add_argument("--foxglove", type=int, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
+                       help=f"serve the same channels live to Foxglove on ws://127.0.0.1:PORT "
+                            f"(default port {FOXGLOVE_PORT}; loopback only)")
+
+
+def record_settings_from_args(args: argparse.Namespace, stem: str) -> RecordSettings | None:
+    """The ``--record`` settings, None without ``--record``.
+
+    Raises:
+        ValueError: For a size or age out of range, naming the option.
+    """
+    if args.record is None:
+        return None
+    from recording.recorder import MIB, RecordSettings
+
+    mb, minutes = args.record_max_mb, args.record_max_minutes
+    if not (mb == 0 or 0.0625 <= mb):
+        raise ValueError(f"--record-max-mb {mb:g}: at least 0.0625 (64 KiB), or 0 for no limit")
+    if not (minutes == 0 or 1 / 60 <= minutes):
+        raise ValueError(f"--record-max-minutes {minutes:g}: at least 1/60 (one second), or 0 for no limit")
+    return RecordSettings(directory=args.record, stem=stem, max_bytes=int(mb * MIB) if mb else None,
+                          max_seconds=minutes * 60.0 if minutes else None, video=not args.record_no_video)
+
+
+def check_recording_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Exits through ``parser.error`` for a recording option out of range, before anything starts."""
+    try:
+        record_settings_from_args(args, "fts")
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.foxglove is not None and not 0 <= args.foxglove <= 65535:
+        parser.error(f"--foxglove {args.foxglove}: a TCP port, 0..65535 (0: any free port)")
+
+
+def start_recorder(bus: Bus, args: argparse.Namespace, stem: str) -> Recorder | None:
+    """The ``--record``/``--foxglove`` recorder on ``bus``, started, or None if neither was asked for or it
+    could not start: a recording that cannot be written is reported (one line, stderr and the log) and the
+    workstation carries on without it."""
+    record = record_settings_from_args(args, stem)
+    if record is None and args.foxglove is None:
+        return None
+    from recording.recorder import Recorder, RecorderError
+    from server.protocol.keys import Keys
+
+    try:
+        recorder = Recorder(bus, Keys(args.prefix), record=record, foxglove_port=args.foxglove).start()
+    except RecorderError as exc:
+        _log.error("not recording: %s", exc)
+        print(f"fts-workstation: not recording: {exc}", file=sys.stderr, flush=True)
+        return None
+    status = recorder.status()
+    if status.path is not None:
+        print(f"recording to {status.path}", flush=True)
+    if recorder.live_port is not None:
+        print(f"Foxglove: ws://127.0.0.1:{recorder.live_port}", flush=True)
+    return recorder
+
+
+def stop_recorder(recorder: Recorder | None) -> None:
+    if recorder is not None:
+        status = recorder.stop()
+        if status.files:
+            _log.info("recorded %d messages to %s", status.messages, ", ".join(str(f) for f in status.files))
 
 
 def link_from_args(args: argparse.Namespace) -> LinkParams:
@@ -152,15 +236,18 @@ def sim_main(argv: list[str]) -> int:
         link = link_from_args(args)
     except ValueError as exc:
         parser.error(str(exc))
+    check_recording_args(parser, args)
     logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
     bus = ZenohBus(settings_from_args(args))  # exits with the reason first if it would listen insecurely
     side = build_robot_side(bus, RobotSideSettings(state_rate_hz=args.state_rate, prefix=args.prefix, video=video,
                                                    authority=authority_from_args(args), link=link)).start()
+    recorder = start_recorder(bus, args, "fts-sim")
     freeze_heap()
     _log.info("robot side running; zenoh listen=%s connect=%s", bus.settings.listen, bus.settings.connect)
     try:
         wait_for_signal()
     finally:
+        stop_recorder(recorder)
         side.stop()
         bus.close()
     return 0
@@ -180,6 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format=LOG_FORMAT)
     check_web_host(parser, args)
+    check_recording_args(parser, args)
     from server.protocol.zenoh_bus import ZenohBus, settings_from_args
     from workstation_ui.app import Station, StationSettings
 
@@ -196,6 +284,7 @@ def main(argv: list[str] | None = None) -> int:
                                                        link=link_from_args(args))).start()
     station = Station(bus, StationSettings(args.station_id, args.host, args.port, prefix=args.prefix,
                                            log_dir=args.log_dir)).start()
+    recorder = start_recorder(bus, args, f"fts-{args.station_id}")
     freeze_heap()
     print(f"FTS workstation '{args.station_id}' at {station.url}  (zenoh: listen {list(bus.settings.listen)} "
           f"connect {list(bus.settings.connect)})", flush=True)
@@ -204,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         wait_for_signal()
     finally:
+        stop_recorder(recorder)
         station.stop()
         if side is not None:
             side.stop()

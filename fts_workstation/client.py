@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from devices.cli import DRIVE
 from fts_workstation.resonance import RESONANCE
+from recording.cli_record import RECORD
 from server.protocol import cli
 from server.protocol.cli import FEEDBACK, Subcommand
 
-SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK)
+SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK, RECORD)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,7 +33,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import CompressedImage, Timestamp
 
 from recording.channels import ChannelMap
-from recording.model import BusMessage
+from recording.model import VIDEO_FRAME_SUFFIX, BusMessage
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
@@ -46,10 +46,14 @@ MIB = 1024 * 1024
 INFO_RETRY_S = 2.0
 INFO_REFRESH_S = 10.0
 """How often the recorder asks for ``<prefix>/info`` again (a new one is recorded only if it changed)."""
+MAX_QUEUED = 20_000
+"""Messages waiting for the writer beyond which new ones are dropped (and counted in ``dropped``): a writer
+that cannot keep up (a slow disk) must cost the process a bounded amount of memory, never the bus."""
 
 
 class RecorderError(Exception):
-    """The recording cannot start: the directory or file cannot be written (the reason is in the text)."""
+    """The recording cannot start: the directory or file cannot be written, or the Foxglove port is taken (the
+    reason is in the text)."""
 
 
 @dataclass(frozen=True)
@@ -205,7 +209,8 @@ class Recorder:
         """Opens the first file, starts the live server and subscribes.
 
         Raises:
-            RecorderError: If the directory or file cannot be written, naming it and why.
+            RecorderError: If the directory or file cannot be written, or the Foxglove port cannot be bound,
+                naming it and why.
         """
         if self._deriver is None and self._derive_wanted:
             from recording.foxglove import FoxgloveDeriver
@@ -218,9 +223,14 @@ class Recorder:
         if self.settings is not None:
             self._open_next()
         if self._foxglove_port is not None:
-            self._server = foxglove.start_server(
-                name="FTS Orbiter Workstation", host="127.0.0.1", port=self._foxglove_port, context=self._context,
-                server_listener=_Listener(self._resend_scene))
+            try:
+                # Loopback only: the WebSocket server has no authentication, and it would show anyone the robot.
+                self._server = foxglove.start_server(
+                    name="FTS Orbiter Workstation", host="127.0.0.1", port=self._foxglove_port,
+                    context=self._context, server_listener=_Listener(self._resend_scene))
+            except RuntimeError as exc:  # the SDK's FoxgloveError: the port is taken
+                self._close_file(final=True)
+                raise RecorderError(f"cannot serve Foxglove on 127.0.0.1:{self._foxglove_port}: {exc}") from None
             with self._lock:
                 self._status.live_port = int(self._server.port)
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
@@ -268,11 +278,20 @@ class Recorder:
     # -- bus callbacks (bus threads: stamp and queue only) -------------------------------------------------
 
     def _on_sample(self, sample: Sample) -> None:
-        self._queue.put(BusMessage(self._clock_ns(), sample.key, sample.payload, sample.attachment))
+        self._enqueue(BusMessage(self._clock_ns(), sample.key, sample.payload, sample.attachment))
 
     def _on_request(self, request: Request) -> None:
-        self._queue.put(BusMessage(self._clock_ns(), request.key, request.payload))
-        request.decline()  # the addressee answers; the recorder only listens
+        try:
+            self._enqueue(BusMessage(self._clock_ns(), request.key, request.payload))
+        finally:
+            request.decline()  # the addressee answers; the recorder only listens
+
+    def _enqueue(self, m: BusMessage) -> None:
+        if self._queue.qsize() >= MAX_QUEUED:
+            with self._lock:
+                self._status.dropped += 1
+            return
+        self._queue.put(m)
 
     def _ask_info(self) -> None:
         self._info_asked = time.monotonic()
@@ -282,7 +301,7 @@ class Recorder:
                 payload = future.result()
             except Exception:
                 return  # asked again later
-            self._queue.put(BusMessage(self._clock_ns(), self.keys.info, payload))
+            self._enqueue(BusMessage(self._clock_ns(), self.keys.info, payload))
 
         try:
             self.bus.request_async(self.keys.info, b"", timeout=INFO_RETRY_S).add_done_callback(done)
@@ -375,6 +394,8 @@ class Recorder:
         self._count(m.topic, len(m.payload))
 
     def _log_metrics(self, report: Any, log_time_ns: int) -> None:
+        if report is None:  # nothing measured yet
+            return
         topic = f"{self.keys.prefix}/metrics"
         payload = codec.encode(report)
         self._channel_json(topic).log(payload, log_time=log_time_ns)
@@ -441,7 +462,7 @@ class Recorder:
             return
         options = MCAPWriteOptions(chunk_size=s.chunk_bytes, compression=MCAPCompression.Zstd,
                                    profile="fts", compression_threads=0)
-        filter_video = None if s.video else (lambda ch: self._map.is_video(ch.topic) is None)
+        filter_video = None if s.video else self._not_video
         self._writer = foxglove.open_mcap(guarded, context=self._context, writer_options=options,
                                           channel_filter=filter_video)
         self._file = guarded
@@ -456,6 +477,13 @@ class Recorder:
             self._log_bus(BusMessage(now, m.topic, m.payload, m.attachment), self._map.is_video(m.topic))
         self._log_derived(self._scene(), now)
 
+    def _not_video(self, channel: Any) -> bool:
+        """The file's channel filter without video: neither the images nor their ``VideoFrame`` channels."""
+        topic = channel.topic
+        if topic.endswith("/" + VIDEO_FRAME_SUFFIX):
+            topic = topic[: -len(VIDEO_FRAME_SUFFIX) - 1]
+        return self._map.is_video(topic) is None
+
     def _close_file(self, final: bool) -> None:
         writer, guarded = self._writer, self._file
         if writer is None or guarded is None:
@@ -463,10 +491,11 @@ class Recorder:
         if guarded.error is None and self._metrics is not None:
             try:
                 report = self._metrics.report()
-                self._log_metrics(report, self._clock_ns())
-                from recording.metrics import flat_metadata
+                if report is not None:
+                    self._log_metrics(report, self._clock_ns())
+                    from recording.metrics import flat_metadata
 
-                writer.write_metadata(self._metadata_name(), flat_metadata(report))
+                    writer.write_metadata(self._metadata_name(), flat_metadata(report))
             except Exception:
                 _log.exception("recorder: writing the run metrics failed")
         self._writer = self._file = None

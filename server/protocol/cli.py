@@ -87,9 +87,6 @@ def build_parser(extra: Sequence[Subcommand] = ()) -> argparse.ArgumentParser:
     rep.add_argument("--speed", type=float, default=1.0, help="time scale (2 plays twice as fast)")
     rep.add_argument("--source", default="replay",
                      help="source id the samples carry (fts/state inputs shows STATION/SOURCE as the owner)")
-    rec = sub.add_parser("record", help="record every station's inputs (fts/station/*/input/**) to a file for replay")
-    rec.add_argument("file")
-    rec.add_argument("--seconds", type=float, default=10.0)
     run = sub.add_parser("run-procedure", help="run a procedure on the procedure service and follow it")
     run.add_argument("name", nargs="?", help="procedure name (omit with --list)")
     run.add_argument("--list", action="store_true", help="list the procedures and their steps")
@@ -143,11 +140,6 @@ def main(argv: list[str] | None = None, extra: Sequence[Subcommand] = ()) -> int
                 time.sleep(0.5)  # let the subscription reach the robot side (early puts can be lost)
                 sent = replay(bus, events, client.keys, speed=args.speed, station=client.sender, source=args.source)
                 print(f"replayed {sent} samples", flush=True)
-                return 0
-            if args.command == "record":
-                from server.protocol.replay import record
-
-                print(f"recorded {record(bus, args.file, args.seconds, client.keys)} samples", flush=True)
                 return 0
             if args.command == "run-procedure":
                 return _run_procedure(client, args)
