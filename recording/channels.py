@@ -104,6 +104,9 @@ class ChannelMap:
 
     @staticmethod
     def _variable(chunks: list[str]) -> str | None:
+        if chunks[0] == "cmd" and len(chunks) == 2:  # a v1 command (only estop is answered there)
+            spec = verbs.VERBS.get(chunks[1])
+            return spec.request.__name__ if spec is not None else None
         if chunks[0] == "feedback" and len(chunks) >= 2:
             return "ForceFeedback"
         if chunks[0] == "video" and len(chunks) == 3 and chunks[2] == VIDEO_FRAME_SUFFIX:

@@ -82,6 +82,10 @@ class RecordSettings:
     derived: bool = True
 
     def __post_init__(self) -> None:
+        for name in ("directory", "path"):  # a str from a script is as good as a Path
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, Path):
+                object.__setattr__(self, name, Path(value))
         if (self.directory is None) == (self.path is None):
             raise ValueError("record to a directory or to a file, one of the two")
         if self.max_bytes is not None and self.max_bytes < 64 * 1024:
@@ -109,11 +113,15 @@ class _GuardedFile:
     """The MCAP file as foxglove-sdk writes it, keeping the first OSError: the SDK reports a failed write only by
     logging it, so this is how the recorder learns that the disk is full."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, exclusive: bool) -> None:
         self.path = path
         self.error: OSError | None = None
         self.written = 0
-        self._f: BinaryIO = open(path, "xb")  # noqa: SIM115 - closed in close()
+        # Unbuffered: the SDK hands over whole chunks, and a chunk it has written must be on the OS's side
+        # when the process is killed, not in a Python buffer (a crash loses at most the chunk being filled).
+        # Exclusive for a directory's generated names, never to overwrite another recorder's file; a file
+        # the user named is theirs to overwrite.
+        self._f: BinaryIO = open(path, "xb" if exclusive else "wb", buffering=0)  # noqa: SIM115 - close()
 
     def write(self, data: bytes) -> int:
         try:
@@ -237,7 +245,8 @@ class Recorder:
         self._thread.start()
         p = self.keys.prefix
         self._subs = [self.bus.subscribe(f"{p}/**", self._on_sample),
-                      self.bus.serve(self.keys.station_cmd_any, self._on_request)]
+                      self.bus.serve(self.keys.station_cmd_any, self._on_request),
+                      self.bus.serve(self.keys.cmd_any, self._on_request)]  # the v1 keys: an e-stop from a v1 client
         self._ask_info()
         return self
 
@@ -453,7 +462,7 @@ class Recorder:
         path = self._next_path()
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            guarded = _GuardedFile(path)
+            guarded = _GuardedFile(path, exclusive=s.path is None)
         except OSError as exc:
             message = f"cannot record to {path}: {exc.strerror or exc}"
             if self._file_index == 1:
