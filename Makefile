@@ -27,6 +27,7 @@ bench: system-deps $(STAMP)
 	$(PY) bench/clearance.py
 	$(PY) bench/region_clearance.py
 	$(PY) bench/force.py
+	$(PY) bench/recording.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
