@@ -42,6 +42,9 @@ KEYS = Keys()
 STATION = "itest"
 DERIVED = importlib.util.find_spec("recording.foxglove") is not None
 """The Foxglove messages derived from the state (helper "fox"): checked when they are there."""
+DEFAULTS = pytest.mark.skipif(not (DERIVED and hasattr(recording.metrics, "RunMetrics")),
+                              reason="the command lines build the default deriver and metrics: recording.foxglove "
+                                     "and recording.metrics.RunMetrics (helpers fox and metrics)")
 
 
 class _NoMetrics:
@@ -368,6 +371,7 @@ def test_a_full_disk_stops_the_file_with_a_clear_error_and_nothing_else(sim, tmp
     assert not failed, [r.getMessage() for r in failed]
 
 
+@DEFAULTS
 def test_record_and_foxglove_wiring_and_an_unwritable_directory(sim, tmp_path) -> None:
     """``fts-workstation sim --record DIR --foxglove 0`` prints where it records and serves; a DIR under a regular
     file is one clear line and the robot side runs without recording."""
@@ -448,6 +452,7 @@ class _NoDeriver:
 
 
 
+@DEFAULTS
 def test_fts_client_record_writes_mcap_and_still_records_inputs(sim, tmp_path) -> None:
     from tests.test_integration.procs import run_cli
 

@@ -4,11 +4,13 @@ on Zenoh against a real robot side): refusals that name the cause, what a file h
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
+import recording.metrics
 from fts_workstation.cli import build_parser, build_sim_parser, check_recording_args, record_settings_from_args
 from recording.cli_record import RECORD
 from recording.reader import open_recording
@@ -150,6 +152,9 @@ def test_fts_client_record_refuses_bad_arguments_before_any_bus(argv, fragment, 
     assert fragment in capsys.readouterr().err
 
 
+@pytest.mark.skipif(
+    importlib.util.find_spec("recording.foxglove") is None or not hasattr(recording.metrics, "RunMetrics"),
+    reason="the command line builds the default deriver and metrics (helpers fox and metrics)")
 def test_fts_client_record_mcap_records_the_clients_bus(tmp_path, capsys) -> None:
     from server.protocol.client import Client
 
