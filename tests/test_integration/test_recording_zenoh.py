@@ -128,13 +128,16 @@ def sim(tmp_path_factory):
 
 
 def contiguous_in(recorded: list[bytes], heard: list[bytes]) -> tuple[int, int]:
-    """Where ``recorded`` sits in ``heard`` as one unbroken run: (missed before it, missed after it)."""
-    assert recorded, "nothing recorded"
+    """Where ``recorded`` sits in ``heard`` as one unbroken run: (how many of ``heard`` before it, after it)."""
+    assert recorded, "nothing heard"
     # A payload can repeat (a still camera's frame), so try each place the first one occurs.
     for start in (i for i, p in enumerate(heard) if p == recorded[0]):
         if heard[start:start + len(recorded)] == recorded:
             return start, len(heard) - start - len(recorded)
-    raise AssertionError(f"the recording ({len(recorded)}) is not an unbroken run of what was heard ({len(heard)})")
+    kept = set(heard)
+    missing = [i for i, p in enumerate(recorded) if p not in kept]
+    raise AssertionError(f"{len(recorded)} messages are not an unbroken run of the {len(heard)} that should hold "
+                         f"them; absent from the run: indexes {missing[:20]}")
 
 
 def validator(schema: bytes) -> jsonschema.protocols.Validator:
@@ -150,11 +153,17 @@ def test_an_oru_changeout_is_recorded_whole_and_every_channel_validates(sim, tmp
     endpoint, client, _ = sim
     cameras = list(client.info().video.cameras)[:3]
     path = tmp_path / "changeout.mcap"
-    with session(endpoint) as tap_bus, session(endpoint) as rec_bus, session(endpoint) as station_bus:
+    # One session for the station and its recorder, as ``fts-workstation station --record`` has: peers connected
+    # only to the robot side do not hear each other, so a recorder elsewhere would miss this station's panel.
+    with session(endpoint) as rec_bus:
         from server.protocol.client import Client
 
-        tap = Tap(tap_bus)
+        station_bus = rec_bus
         rec = recorder(rec_bus, path=path).start()
+        wait_for(lambda: rec.status().counts.get(KEYS.state, 0) > 0, 30.0, "the recorder's first state")
+        # On the recorder's own session, so it hears exactly what the recorder hears (a link that drops a sample
+        # under load drops it for both), and within the recorder's time: all it hears must be in the file.
+        tap = Tap(rec_bus)
         panels = PanelLoop(station_bus, cameras)
         sent: list[tuple[str, bytes, m.Reply]] = []
         with Client(bus=station_bus, station=STATION, timeout=15.0) as station:
@@ -178,9 +187,8 @@ def test_an_oru_changeout_is_recorded_whole_and_every_channel_validates(sim, tmp
                 time.sleep(0.05)
             assert p is not None and p.state == "done", p
         panels.stop()
-        status = rec.stop()
-        time.sleep(0.5)  # what the recorder heard last reaches the tap too
         heard = tap.close()
+        status = rec.stop()
 
     assert status.error is None and status.dropped == 0 and status.files == [path]
     rec_file = open_recording(path)
@@ -189,10 +197,10 @@ def test_an_oru_changeout_is_recorded_whole_and_every_channel_validates(sim, tmp
     for msg_ in rec_file.messages:
         recorded.setdefault(msg_.topic, []).append(msg_.payload)
 
-    # Every key the tap heard is in the file, as an unbroken run of what the tap heard; only its ends may
-    # differ (the two subscriptions start and stop a moment apart).
+    # Everything the plain subscriber heard is in the file, as an unbroken run, for every key; the file has
+    # more only at its ends, before the subscriber's subscription took effect and after it closed.
     for key, payloads in heard.items():
-        before, after = contiguous_in(recorded.get(key, []), payloads)
+        before, after = contiguous_in(payloads, recorded.get(key, []))
         assert before + after <= 3 + len(payloads) // 50, (key, before, after, len(payloads))
     for key in (KEYS.state, KEYS.command_log, KEYS.procedure_status, KEYS.station(STATION, "panel")):
         assert key in heard
