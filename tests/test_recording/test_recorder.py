@@ -164,9 +164,19 @@ def test_fts_client_record_mcap_records_the_clients_bus(tmp_path, capsys) -> Non
     assert callable(runner)
     import threading
 
-    threading.Timer(0.1, lambda: bus.put(KEYS.state, json.dumps({"seq": 7}).encode())).start()
+    done = threading.Event()
+
+    def robot() -> None:  # the state keeps coming, whenever the recorder is ready for it
+        while not done.wait(0.05):
+            bus.put(KEYS.state, json.dumps({"seq": 7}).encode())
+
+    threading.Thread(target=robot, daemon=True).start()
     with Client(bus=bus) as client:
-        assert runner(client) == 0
+        try:
+            assert runner(client) == 0
+        finally:
+            done.set()
     out = capsys.readouterr().out
     assert f"recording to {path}" in out and "recorded" in out
-    assert [x.payload for x in open_recording(path).topic(KEYS.state)] == [b'{"seq": 7}']
+    states = [x.payload for x in open_recording(path).topic(KEYS.state)]
+    assert states and set(states) == {b'{"seq": 7}'}
