@@ -46,6 +46,8 @@ MIB = 1024 * 1024
 INFO_RETRY_S = 2.0
 INFO_REFRESH_S = 10.0
 """How often the recorder asks for ``<prefix>/info`` again (a new one is recorded only if it changed)."""
+WRITE_PERIOD_S = 0.02
+"""How often the writer thread takes what is queued."""
 MAX_QUEUED = 20_000
 """Messages waiting for the writer beyond which new ones are dropped (and counted in ``dropped``): a writer
 that cannot keep up (a slow disk) must cost the process a bounded amount of memory, never the bus."""
@@ -320,19 +322,28 @@ class Recorder:
     # -- the writer thread -------------------------------------------------------------------------------
 
     def _run(self) -> None:
+        # Woken on a clock, not by each message: woken by a put, this thread would take the GIL while the
+        # putting thread (the robot side's state publisher, in the same process) is still sending, and every
+        # state would leave later (bench/recording.py: telemetry p50 1.46x with the deriver's millisecond per
+        # state). Between messages it lets a waiting thread have the GIL at once.
         while True:
-            try:
-                item: BusMessage | None = self._queue.get(timeout=0.5)
-            except queue.Empty:
-                item = _IDLE
-            if item is None:
-                return
-            try:
-                if item is not _IDLE:
+            time.sleep(WRITE_PERIOD_S)
+            while True:
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                if item is None:
+                    return
+                try:
                     self._write(item)
+                except Exception:  # a bug here must not end the recording of everything after it
+                    _log.exception("recorder: writing %s failed", item.topic)
+                time.sleep(0)
+            try:
                 self._housekeeping()
-            except Exception:  # a bug here must not end the recording of everything after it
-                _log.exception("recorder: writing %s failed", getattr(item, "topic", "?"))
+            except Exception:
+                _log.exception("recorder: housekeeping failed")
 
     def _housekeeping(self) -> None:
         now = time.monotonic()
@@ -545,10 +556,6 @@ class Recorder:
             guarded.close()
             self._closed_bytes += guarded.written
         self.settings = None  # no more files: a full disk stays full
-
-
-_IDLE = BusMessage(0, "", b"")
-"""What the writer thread handles when nothing arrived for a while: only its housekeeping."""
 
 
 def _stamp(log_time_ns: int) -> Timestamp:
