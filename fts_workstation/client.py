@@ -11,10 +11,11 @@ from devices.cli import DRIVE
 from fts_workstation.resonance import RESONANCE
 from recording.cli_metrics import METRICS
 from recording.cli_play import PLAY
+from recording.cli_record import RECORD
 from server.protocol import cli
 from server.protocol.cli import FEEDBACK, Subcommand
 
-SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK, METRICS, PLAY)
+SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK, METRICS, PLAY, RECORD)
 
 
 def main(argv: list[str] | None = None) -> int:

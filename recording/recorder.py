@@ -33,7 +33,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import CompressedImage, Timestamp
 
 from recording.channels import ChannelMap
-from recording.model import BusMessage
+from recording.model import VIDEO_FRAME_SUFFIX, BusMessage
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
@@ -46,10 +46,16 @@ MIB = 1024 * 1024
 INFO_RETRY_S = 2.0
 INFO_REFRESH_S = 10.0
 """How often the recorder asks for ``<prefix>/info`` again (a new one is recorded only if it changed)."""
+WRITE_PERIOD_S = 0.02
+"""How often the writer thread takes what is queued."""
+MAX_QUEUED = 20_000
+"""Messages waiting for the writer beyond which new ones are dropped (and counted in ``dropped``): a writer
+that cannot keep up (a slow disk) must cost the process a bounded amount of memory, never the bus."""
 
 
 class RecorderError(Exception):
-    """The recording cannot start: the directory or file cannot be written (the reason is in the text)."""
+    """The recording cannot start: the directory or file cannot be written, or the Foxglove port is taken (the
+    reason is in the text)."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,10 @@ class RecordSettings:
     derived: bool = True
 
     def __post_init__(self) -> None:
+        for name in ("directory", "path"):  # a str from a script is as good as a Path
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, Path):
+                object.__setattr__(self, name, Path(value))
         if (self.directory is None) == (self.path is None):
             raise ValueError("record to a directory or to a file, one of the two")
         if self.max_bytes is not None and self.max_bytes < 64 * 1024:
@@ -105,11 +115,15 @@ class _GuardedFile:
     """The MCAP file as foxglove-sdk writes it, keeping the first OSError: the SDK reports a failed write only by
     logging it, so this is how the recorder learns that the disk is full."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, exclusive: bool) -> None:
         self.path = path
         self.error: OSError | None = None
         self.written = 0
-        self._f: BinaryIO = open(path, "xb")  # noqa: SIM115 - closed in close()
+        # Unbuffered: the SDK hands over whole chunks, and a chunk it has written must be on the OS's side
+        # when the process is killed, not in a Python buffer (a crash loses at most the chunk being filled).
+        # Exclusive for a directory's generated names, never to overwrite another recorder's file; a file
+        # the user named is theirs to overwrite.
+        self._f: BinaryIO = open(path, "xb" if exclusive else "wb", buffering=0)  # noqa: SIM115 - close()
 
     def write(self, data: bytes) -> int:
         try:
@@ -205,7 +219,8 @@ class Recorder:
         """Opens the first file, starts the live server and subscribes.
 
         Raises:
-            RecorderError: If the directory or file cannot be written, naming it and why.
+            RecorderError: If the directory or file cannot be written, or the Foxglove port cannot be bound,
+                naming it and why.
         """
         if self._deriver is None and self._derive_wanted:
             from recording.foxglove import FoxgloveDeriver
@@ -218,16 +233,22 @@ class Recorder:
         if self.settings is not None:
             self._open_next()
         if self._foxglove_port is not None:
-            self._server = foxglove.start_server(
-                name="FTS Orbiter Workstation", host="127.0.0.1", port=self._foxglove_port, context=self._context,
-                server_listener=_Listener(self._resend_scene))
+            try:
+                # Loopback only: the WebSocket server has no authentication, and it would show anyone the robot.
+                self._server = foxglove.start_server(
+                    name="FTS Orbiter Workstation", host="127.0.0.1", port=self._foxglove_port,
+                    context=self._context, server_listener=_Listener(self._resend_scene))
+            except RuntimeError as exc:  # the SDK's FoxgloveError: the port is taken
+                self._close_file(final=True)
+                raise RecorderError(f"cannot serve Foxglove on 127.0.0.1:{self._foxglove_port}: {exc}") from None
             with self._lock:
                 self._status.live_port = int(self._server.port)
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
         p = self.keys.prefix
         self._subs = [self.bus.subscribe(f"{p}/**", self._on_sample),
-                      self.bus.serve(self.keys.station_cmd_any, self._on_request)]
+                      self.bus.serve(self.keys.station_cmd_any, self._on_request),
+                      self.bus.serve(self.keys.cmd_any, self._on_request)]  # the v1 keys: an e-stop from a v1 client
         self._ask_info()
         return self
 
@@ -268,11 +289,20 @@ class Recorder:
     # -- bus callbacks (bus threads: stamp and queue only) -------------------------------------------------
 
     def _on_sample(self, sample: Sample) -> None:
-        self._queue.put(BusMessage(self._clock_ns(), sample.key, sample.payload, sample.attachment))
+        self._enqueue(BusMessage(self._clock_ns(), sample.key, sample.payload, sample.attachment))
 
     def _on_request(self, request: Request) -> None:
-        self._queue.put(BusMessage(self._clock_ns(), request.key, request.payload))
-        request.decline()  # the addressee answers; the recorder only listens
+        try:
+            self._enqueue(BusMessage(self._clock_ns(), request.key, request.payload))
+        finally:
+            request.decline()  # the addressee answers; the recorder only listens
+
+    def _enqueue(self, m: BusMessage) -> None:
+        if self._queue.qsize() >= MAX_QUEUED:
+            with self._lock:
+                self._status.dropped += 1
+            return
+        self._queue.put(m)
 
     def _ask_info(self) -> None:
         self._info_asked = time.monotonic()
@@ -282,7 +312,7 @@ class Recorder:
                 payload = future.result()
             except Exception:
                 return  # asked again later
-            self._queue.put(BusMessage(self._clock_ns(), self.keys.info, payload))
+            self._enqueue(BusMessage(self._clock_ns(), self.keys.info, payload))
 
         try:
             self.bus.request_async(self.keys.info, b"", timeout=INFO_RETRY_S).add_done_callback(done)
@@ -292,19 +322,28 @@ class Recorder:
     # -- the writer thread -------------------------------------------------------------------------------
 
     def _run(self) -> None:
+        # Woken on a clock, not by each message: woken by a put, this thread would take the GIL while the
+        # putting thread (the robot side's state publisher, in the same process) is still sending, and every
+        # state would leave later (bench/recording.py: telemetry p50 1.46x with the deriver's millisecond per
+        # state). Between messages it lets a waiting thread have the GIL at once.
         while True:
-            try:
-                item: BusMessage | None = self._queue.get(timeout=0.5)
-            except queue.Empty:
-                item = _IDLE
-            if item is None:
-                return
-            try:
-                if item is not _IDLE:
+            time.sleep(WRITE_PERIOD_S)
+            while True:
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                if item is None:
+                    return
+                try:
                     self._write(item)
+                except Exception:  # a bug here must not end the recording of everything after it
+                    _log.exception("recorder: writing %s failed", item.topic)
+                time.sleep(0)
+            try:
                 self._housekeeping()
-            except Exception:  # a bug here must not end the recording of everything after it
-                _log.exception("recorder: writing %s failed", getattr(item, "topic", "?"))
+            except Exception:
+                _log.exception("recorder: housekeeping failed")
 
     def _housekeeping(self) -> None:
         now = time.monotonic()
@@ -375,6 +414,8 @@ class Recorder:
         self._count(m.topic, len(m.payload))
 
     def _log_metrics(self, report: Any, log_time_ns: int) -> None:
+        if report is None:  # nothing measured yet
+            return
         topic = f"{self.keys.prefix}/metrics"
         payload = codec.encode(report)
         self._channel_json(topic).log(payload, log_time=log_time_ns)
@@ -432,7 +473,7 @@ class Recorder:
         path = self._next_path()
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            guarded = _GuardedFile(path)
+            guarded = _GuardedFile(path, exclusive=s.path is None)
         except OSError as exc:
             message = f"cannot record to {path}: {exc.strerror or exc}"
             if self._file_index == 1:
@@ -441,7 +482,7 @@ class Recorder:
             return
         options = MCAPWriteOptions(chunk_size=s.chunk_bytes, compression=MCAPCompression.Zstd,
                                    profile="fts", compression_threads=0)
-        filter_video = None if s.video else (lambda ch: self._map.is_video(ch.topic) is None)
+        filter_video = None if s.video else self._not_video
         self._writer = foxglove.open_mcap(guarded, context=self._context, writer_options=options,
                                           channel_filter=filter_video)
         self._file = guarded
@@ -456,6 +497,13 @@ class Recorder:
             self._log_bus(BusMessage(now, m.topic, m.payload, m.attachment), self._map.is_video(m.topic))
         self._log_derived(self._scene(), now)
 
+    def _not_video(self, channel: Any) -> bool:
+        """The file's channel filter without video: neither the images nor their ``VideoFrame`` channels."""
+        topic = channel.topic
+        if topic.endswith("/" + VIDEO_FRAME_SUFFIX):
+            topic = topic[: -len(VIDEO_FRAME_SUFFIX) - 1]
+        return self._map.is_video(topic) is None
+
     def _close_file(self, final: bool) -> None:
         writer, guarded = self._writer, self._file
         if writer is None or guarded is None:
@@ -463,10 +511,11 @@ class Recorder:
         if guarded.error is None and self._metrics is not None:
             try:
                 report = self._metrics.report()
-                self._log_metrics(report, self._clock_ns())
-                from recording.metrics import flat_metadata
+                if report is not None:
+                    self._log_metrics(report, self._clock_ns())
+                    from recording.metrics import flat_metadata
 
-                writer.write_metadata(self._metadata_name(), flat_metadata(report))
+                    writer.write_metadata(self._metadata_name(), flat_metadata(report))
             except Exception:
                 _log.exception("recorder: writing the run metrics failed")
         self._writer = self._file = None
@@ -507,10 +556,6 @@ class Recorder:
             guarded.close()
             self._closed_bytes += guarded.written
         self.settings = None  # no more files: a full disk stays full
-
-
-_IDLE = BusMessage(0, "", b"")
-"""What the writer thread handles when nothing arrived for a while: only its housekeeping."""
 
 
 def _stamp(log_time_ns: int) -> Timestamp:
