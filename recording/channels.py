@@ -109,6 +109,8 @@ class ChannelMap:
             return spec.request.__name__ if spec is not None else None
         if chunks[0] == "feedback" and len(chunks) >= 2:
             return "ForceFeedback"
+        if chunks[0] == "recorder" and len(chunks) == 3 and chunks[2] == "status":
+            return "RecordingStatus"
         if chunks[0] == "video" and len(chunks) == 3 and chunks[2] == VIDEO_FRAME_SUFFIX:
             return "VideoFrame"
         if chunks[0] == "station" and len(chunks) >= 3:

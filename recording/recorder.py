@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime
 import logging
 import queue
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -38,12 +39,15 @@ from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
-from server.protocol.keys import Keys
+from server.protocol.keys import Keys, check_chunk
 
 _log = logging.getLogger(__name__)
 
 MIB = 1024 * 1024
 INFO_RETRY_S = 2.0
+STATUS_PERIOD_S = 1.0
+"""How often the recorder puts its ``RecordingStatus`` on ``<prefix>/recorder/<id>/status`` (and at once when it
+fails or stops), so a station shows that the session is recorded."""
 INFO_REFRESH_S = 10.0
 """How often the recorder asks for ``<prefix>/info`` again (a new one is recorded only if it changed)."""
 WRITE_PERIOD_S = 0.02
@@ -119,6 +123,8 @@ class _GuardedFile:
         self.path = path
         self.error: OSError | None = None
         self.written = 0
+        """The file's size so far: the furthest byte written (the SDK seeks back to fill in each chunk's
+        header, so the bytes handed over add up to more than the file holds)."""
         # Unbuffered: the SDK hands over whole chunks, and a chunk it has written must be on the OS's side
         # when the process is killed, not in a Python buffer (a crash loses at most the chunk being filled).
         # Exclusive for a directory's generated names, never to overwrite another recorder's file; a file
@@ -131,7 +137,9 @@ class _GuardedFile:
         except OSError as exc:
             self.error = self.error or exc
             raise
-        self.written += len(data)
+        end = self._f.tell()
+        if end > self.written:
+            self.written = end
         return n
 
     def seek(self, offset: int, whence: int = 0) -> int:
@@ -178,13 +186,19 @@ class Recorder:
             default one from the scene model if anything is derived.
         metrics: Accumulates the run metrics; None builds the default one.
         clock_ns: The log clock (unix ns).
+        recorder_id: Its id on ``<prefix>/recorder/<id>/status``; None: the files' stem (a directory's) or the
+            file's name (``fts-client record --mcap FILE``), ``foxglove`` for a live server alone.
     """
 
     def __init__(self, bus: Bus, keys: Keys | None = None, *, record: RecordSettings | None = None,
                  foxglove_port: int | None = None, deriver: Deriver | None = None, metrics: MetricsSink | None = None,
-                 clock_ns: Callable[[], int] = time.time_ns) -> None:
+                 clock_ns: Callable[[], int] = time.time_ns, recorder_id: str | None = None) -> None:
         if record is None and foxglove_port is None:
             raise ValueError("nothing to do: give a recording, a Foxglove port or both")
+        self.recorder_id = check_chunk(recorder_id or _default_id(record), "recorder id")
+        self._status_key = (keys or Keys()).recorder_status(self.recorder_id)
+        self._status_sent = 0.0
+        self._status_due = threading.Event()
         self.bus = bus
         self.keys = keys or Keys()
         self.settings = record
@@ -269,6 +283,7 @@ class Recorder:
             self._server = None
         with self._lock:
             self._status.recording = False
+        self._publish_status()
         return self.status()
 
     def __enter__(self) -> Recorder:
@@ -281,6 +296,20 @@ class Recorder:
         with self._lock:
             s = self._status
             return replace(s, files=list(s.files), counts=dict(s.counts))
+
+    def status_message(self) -> msg.RecordingStatus:
+        """The status as the contract puts it on ``<prefix>/recorder/<id>/status``."""
+        s = self.status()
+        return msg.RecordingStatus(recorder=self.recorder_id, recording=s.recording,
+                                   path=str(s.path) if s.path is not None else None, files=len(s.files),
+                                   bytes=s.bytes, messages=s.messages, dropped=s.dropped, error=s.error,
+                                   live_port=s.live_port, wall_time=self._clock_ns() * 1e-9)
+
+    def _publish_status(self) -> None:
+        try:
+            self.bus.put(self._status_key, codec.encode(self.status_message()))
+        except Exception:  # a closing bus: the status is a courtesy, the recording goes on
+            _log.debug("putting %s failed", self._status_key, exc_info=True)
 
     @property
     def live_port(self) -> int | None:
@@ -347,6 +376,10 @@ class Recorder:
 
     def _housekeeping(self) -> None:
         now = time.monotonic()
+        if self._status_due.is_set() or now - self._status_sent >= STATUS_PERIOD_S:
+            self._status_due.clear()
+            self._status_sent = now
+            self._publish_status()
         if now - self._info_asked > (INFO_RETRY_S if self._info_payload is None else INFO_REFRESH_S):
             self._ask_info()
         if self._resend_scene.is_set():
@@ -545,6 +578,7 @@ class Recorder:
                 self._status.error = text
                 _log.error("%s (the sim carries on; nothing more is written)", text)
             self._status.recording = False
+        self._status_due.set()
         writer = self._writer
         self._writer = self._file = None
         if writer is not None:
@@ -556,6 +590,13 @@ class Recorder:
             guarded.close()
             self._closed_bytes += guarded.written
         self.settings = None  # no more files: a full disk stays full
+
+
+def _default_id(record: RecordSettings | None) -> str:
+    if record is None:
+        return "foxglove"
+    name = record.stem if record.path is None else Path(record.path).stem
+    return re.sub(r"[^A-Za-z0-9_.\-]", "_", name)[:64] or "fts"
 
 
 def _stamp(log_time_ns: int) -> Timestamp:

@@ -155,6 +155,8 @@ class Station:
             # player is heard); both only enqueue for the refresh.
             bus.subscribe(self.keys.replay_status, lambda m: self.model.post(lambda: self.model.replay.apply_status(
                 m.payload))),
+            bus.subscribe(self.keys.recorder_status_any, lambda m: self.model.post(
+                lambda: self.model.recordings.apply_status(m.payload))),
             bus.subscribe(self.keys.station_any("panel"), lambda m: self.model.post(
                 lambda: self.model.replay.apply_panel(self.keys.station_of(m.key), m.payload))),
         ]

@@ -154,6 +154,14 @@ class Keys:
         """``<prefix>/replay/status``: a recording's player says where it is (``ReplayStatus``)."""
         return f"{self.prefix}/replay/status"
 
+    def recorder_status(self, recorder: str) -> str:
+        """``<prefix>/recorder/<id>/status``: what recorder ``<id>`` is doing (``RecordingStatus``)."""
+        return f"{self.prefix}/recorder/{check_chunk(recorder, 'recorder id')}/status"
+
+    @property
+    def recorder_status_any(self) -> str:
+        return f"{self.prefix}/recorder/*/status"
+
     @property
     def metrics(self) -> str:
         """``<prefix>/metrics``: run metrics (``RunMetrics``), in a recording."""

@@ -766,6 +766,28 @@ class ReplayCommand(Message):
     station: str | None = None
 
 
+class RecordingStatus(Message):
+    """What a recorder is doing: put on ``<prefix>/recorder/<id>/status`` once a second and at once when it stops
+    or fails (``fts-workstation --record``, ``--foxglove``, ``fts-client record --mcap``; docs/recording.md), so a
+    station shows that the session is recorded, or that it no longer is and why."""
+
+    recorder: str
+    """The recorder's id: its files' stem (``fts-afd``), or ``foxglove`` for a live server alone."""
+    recording: bool
+    """A file is being written now."""
+    path: str | None = None
+    """The file being written, or the last one."""
+    files: Int = 0
+    bytes: Int = 0
+    messages: Int = 0
+    dropped: Int = 0
+    error: str | None = None
+    """Why the recording stopped (a full disk, a directory gone), or None."""
+    live_port: Int | None = None
+    """The port of its Foxglove WebSocket server on 127.0.0.1, or None."""
+    wall_time: float = 0.0
+
+
 class StepTime(Message, gc=False):
     """How long one procedure step took: from the status that first names it to the next step's, or to the
     run's end (pauses and confirmations inside the step count)."""

@@ -45,6 +45,7 @@ def _messages() -> dict[str, tuple[type, str]]:
         "ProcedureStatus": (msg.ProcedureStatus, "put on <prefix>/procedure/status"),
         "RunMetrics": (msg.RunMetrics, "put on <prefix>/metrics (into a recording, docs/recording.md)"),
         "ReplayStatus": (msg.ReplayStatus, "put on <prefix>/replay/status by a recording's player"),
+        "RecordingStatus": (msg.RecordingStatus, "put on <prefix>/recorder/<id>/status by a recorder"),
     }
     served = {"robot": "", "station": " (answered by station <id>, whose panel it presses)",
               "procedures": " (answered by the procedure service)", "player": " (answered by a recording's player)"}

@@ -362,12 +362,18 @@ def test_a_full_disk_stops_the_file_with_a_clear_error_and_nothing_else(sim, tmp
     full = tmp_path / "full.mcap"
     os.symlink("/dev/full", full)
     caplog.set_level(logging.ERROR)
-    with session(endpoint) as bus:
+    heard: list[m.RecordingStatus] = []
+    with session(endpoint) as bus, session(endpoint) as watcher:
+        # Another session on the bus, as a station is: it hears the recorder say why it stopped.
+        watcher.subscribe("fts/recorder/*/status", lambda s: heard.append(codec.decode(m.RecordingStatus, s.payload)))
         rec = recorder(bus, path=full, chunk_bytes=16 * 1024).start()
         wait_for(lambda: rec.status().error is not None, 30.0, "the recorder to notice the full disk")
         status = rec.status()
         assert "No space left on device" in status.error and str(full) in status.error
         assert not status.recording
+        wait_for(lambda: any(h.error for h in heard), 5.0, "the recorder's status with the error on the bus")
+        said = next(h for h in heard if h.error)
+        assert said.recorder == "full" and said.error == status.error and not said.recording
         seq = client.wait_for_state(timeout=5.0).seq
         later = client.wait_for_state(timeout=5.0, newer_than=seq + 60)  # the sim carries on
         assert later.seq > seq + 60

@@ -180,3 +180,30 @@ def test_fts_client_record_mcap_records_the_clients_bus(tmp_path, capsys) -> Non
     assert f"recording to {path}" in out and "recorded" in out
     states = [x.payload for x in open_recording(path).topic(KEYS.state)]
     assert states and set(states) == {b'{"seq": 7}'}
+
+
+def test_the_recorder_says_on_the_bus_what_it_records_and_when_it_stops(tmp_path) -> None:
+    from server.protocol import codec
+    from server.protocol import messages as m
+
+    bus = MemoryBus()
+    heard: list[m.RecordingStatus] = []
+    bus.subscribe(KEYS.recorder_status_any, lambda s: heard.append(codec.decode(m.RecordingStatus, s.payload)))
+    rec = Recorder(bus, KEYS, record=RecordSettings(directory=tmp_path, stem="fts-afd", derived=False),
+                   metrics=NoMetrics()).start()
+    for i in range(50):
+        bus.put(KEYS.state, b'{"seq": %d}' % i)
+    import time
+
+    deadline = time.monotonic() + 5.0
+    while not heard and time.monotonic() < deadline:
+        time.sleep(0.05)
+    first = heard[0]
+    assert first.recorder == "fts-afd" and first.recording and first.path == str(rec.status().path)
+    rec.stop()
+    last = heard[-1]
+    assert not last.recording and last.error is None and last.messages >= 50 and last.files == 1
+    assert last.bytes == rec.status().path.stat().st_size
+    # A file named by the user names the recorder; a live server alone is "foxglove".
+    assert Recorder(bus, KEYS, record=RecordSettings(path=tmp_path / "my run.mcap")).recorder_id == "my_run"
+    assert Recorder(bus, KEYS, foxglove_port=0).recorder_id == "foxglove"

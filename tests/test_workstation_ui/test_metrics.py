@@ -108,3 +108,46 @@ def test_a_station_hears_another_stations_inputs(rig, clock: Clock) -> None:  # 
     report = station.model.metrics.report()
     # Moving 200.0-200.5, at rest 200.5-202.0, moving again from 202.0.
     assert report.wait_s == 1.5 and round(report.move_s, 9) == 0.6
+
+
+# --- the recorders on the bus --------------------------------------------------------------------------------
+
+
+def recording_status(**fields: object) -> bytes:
+    base = dict(recorder="fts-sim", recording=True, path="/runs/fts-sim-20261218-050000-001.mcap", files=1,
+                bytes=3 * 1024 * 1024, messages=9000)
+    return codec.encode(m.RecordingStatus(**{**base, **fields}))  # type: ignore[arg-type]
+
+
+def test_a_recorder_that_stops_on_an_error_lights_rec_fail_and_says_why(clock: Clock) -> None:
+    st = model(clock)
+    st.recordings.apply_status(recording_status())
+    st.recordings.apply_status(recording_status(recorder="fts-afd", live_port=8765))
+    st.update_conditions()
+    assert st.cw.annunciators["rec_fail"].state == "dead"
+    rows = dict(st.recordings.rows())
+    assert rows["REC fts-sim"] == "3.0 MiB in 1 file, fts-sim-20261218-050000-001.mcap"
+    assert rows["REC fts-afd"].endswith("Foxglove ws://127.0.0.1:8765")
+
+    error = "recording stopped: /runs/x.mcap: No space left on device"
+    st.recordings.apply_status(recording_status(recording=False, error=error))
+    st.update_conditions()
+    assert st.cw.annunciators["rec_fail"].state == "alarm" and st.cw.master_alarm
+    assert dict(st.recordings.rows())["REC fts-sim"] == f"STOPPED: {error}"
+    assert [e.text for e in st.log if "REC FAIL" in e.text] == [f"REC FAIL fts-sim: {error}"]
+    st.recordings.apply_status(recording_status(recording=False, error=error))  # said once, not every second
+    assert len([e for e in st.log if "REC FAIL" in e.text]) == 1
+
+    clock.t += 6.0  # the failed recorder's process is gone: silent, and no longer a caution
+    st.update_conditions()
+    assert st.cw.annunciators["rec_fail"].state != "alarm" and "recording_failed" not in st.station_conditions()
+    assert dict(st.recordings.rows())["REC fts-sim"] == "silent for 6 s"
+
+
+def test_a_malformed_recorder_status_is_counted_and_changes_nothing(clock: Clock) -> None:
+    st = model(clock)
+    st.recordings.apply_status(recording_status())
+    before = dict(st.recordings.recorders)
+    for bad in (b"{", b'{"recorder": "x"}', codec.encode({"recorder": "x", "recording": "yes"})):
+        st.recordings.apply_status(bad)
+    assert st.recordings.bad_status == 3 and st.recordings.recorders == before

@@ -16,6 +16,7 @@ from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.metrics import RunMetricsDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
+from workstation_ui.model.features.recording import Recordings
 from workstation_ui.model.features.replay import Replay
 from workstation_ui.model.features.rms import RmsDrive
 from workstation_ui.model.features.shaping import Shaping
@@ -23,7 +24,7 @@ from workstation_ui.model.features.sources import InputSources
 
 FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, InputSources, Arms, RmsDrive, Authority, LinkDisplay,
                                        Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance, Force,
-                                       RunMetricsDisplay, Replay)
+                                       RunMetricsDisplay, Replay, Recordings)
 """Every feature model of a station, in the order they follow telemetry."""
 
 REGISTRY = ActionRegistry(FEATURES)

@@ -31,6 +31,7 @@ from workstation_ui.model.features.link import LinkDisplay
 from workstation_ui.model.features.metrics import RunMetricsDisplay
 from workstation_ui.model.features.pages import Pages
 from workstation_ui.model.features.procedures import Procedures
+from workstation_ui.model.features.recording import Recordings
 from workstation_ui.model.features.replay import Replay
 from workstation_ui.model.features.rms import FlyToPreviewer, RmsDrive
 from workstation_ui.model.features.shaping import Shaping
@@ -81,13 +82,14 @@ class StationModel:
         self.force = Force(core, self.arms)
         self.metrics = RunMetricsDisplay(core)
         self.cw = CautionAndWarning(core, config.annunciators, self.station_conditions)
+        self.recordings = Recordings(core)
         self.replay = Replay(core, self.cameras)  # only a replay's player makes it show (a timeline)
         self.extra = tuple(make(core) for make in extra_features)
         # Telemetry reaches them in this order: the display filter first, so the others see what is shown.
         self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.sources,
                                               self.arms, self.rms, self.authority, self.procedures, self.cw,
                                               self.backup, self.shaping, self.clearance, self.force, self.metrics,
-                                              self.replay, *self.extra)
+                                              self.replay, self.recordings, *self.extra)
         used = {sw.action.kind for page in config.pages.values() for sw in page.switches.values()}
         self.actions = LiveActions(self.features, used)
 

@@ -1,4 +1,5 @@
-"""The RUN METRICS folder in the control column (issue 18 item 4): the live metrics of the run so far, NEW RUN,
+"""The RUN METRICS folder in the control column (issue 18 item 4): the recorders on the bus (file, size, or why one
+stopped), the live metrics of the run so far, NEW RUN,
 and, when a procedure run ends, its summary at the top of the folder, in the folder's title and as a
 notification on every open page, so the operator sees it without asking.
 
@@ -46,6 +47,7 @@ class MetricsView:
     def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
         self._server = server
         self._metrics: RunMetricsDisplay = model.metrics
+        self._recordings = model.recordings
         self._shown_seq = 0
         self.folder = server.gui.add_folder(TITLE, expand_by_default=False)
         with self.folder:
@@ -70,6 +72,6 @@ class MetricsView:
                     client.add_notification("Procedure run ended", body, auto_close_seconds=NOTIFY_CLOSE_S,
                                             color="green" if summary.ok else "yellow")
         if text:
-            content = live_html(self._metrics.live_rows())
+            content = live_html(self._recordings.rows() + self._metrics.live_rows())
             if self.live.content != content:
                 self.live.content = content
