@@ -226,6 +226,8 @@ class Recorder:
         self._metrics = metrics
         self._stopping = False
         self._closed_bytes = 0
+        self._last_log_ns = 0
+        self._floor_ns = 0
 
     # -- lifecycle ---------------------------------------------------------------------------------------
 
@@ -394,7 +396,10 @@ class Recorder:
                 self._open_next()
 
     def _write(self, m: BusMessage) -> None:
+        if m.log_time_ns < self._floor_ns:  # stamped a hair before the file's opening messages, by another thread
+            m = replace(m, log_time_ns=self._floor_ns)
         topic = m.topic
+        self._last_log_ns = m.log_time_ns
         if topic == self.keys.info:
             if m.payload == self._info_payload:
                 return
@@ -525,7 +530,9 @@ class Recorder:
             self._status.path = path
             self._status.files.append(path)
         _log.info("recording to %s", path)
-        now = self._clock_ns()
+        # At the last message's log time, not now: what is still queued was stamped before now and would sort
+        # ahead of the file's opening info and state (a reader orders by log time).
+        now = self._floor_ns = self._last_log_ns or self._clock_ns()
         for m in list(self._sticky.values()):
             self._log_bus(BusMessage(now, m.topic, m.payload, m.attachment), self._map.is_video(m.topic))
         self._log_derived(self._scene(), now)
