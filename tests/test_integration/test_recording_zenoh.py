@@ -5,7 +5,6 @@ killed recorder, a full disk, the ``--record``/``--foxglove`` wiring and the liv
 from __future__ import annotations
 
 import asyncio
-import importlib.util
 import json
 import logging
 import os
@@ -18,52 +17,27 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-import jsonschema
 import pytest
-from mcap.reader import make_reader
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
-from mcap_protobuf.decoder import DecoderFactory
 
-import recording.metrics
+from recording.model import JOINTS_TOPIC, SCENE_TOPIC, TF_TOPIC
 from recording.reader import open_recording
 from recording.recorder import Recorder, RecordSettings
 from server.protocol import codec
 from server.protocol import messages as m
 from server.protocol.bus import Sample
 from server.protocol.keys import Keys
-from server.protocol.schema import SCHEMA_DIR
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 from tests.test_integration.procs import ROOT, python_env, robot_side, running, wait_for
+from tests.test_recording.checks import validate_channels
 
 pytestmark = pytest.mark.zenoh
 
 KEYS = Keys()
 STATION = "itest"
-DERIVED = importlib.util.find_spec("recording.foxglove") is not None
-"""The Foxglove messages derived from the state (helper "fox"): checked when they are there."""
-DEFAULTS = pytest.mark.skipif(not (DERIVED and hasattr(recording.metrics, "RunMetrics")),
-                              reason="the command lines build the default deriver and metrics: recording.foxglove "
-                                     "and recording.metrics.RunMetrics (helpers fox and metrics)")
-
-
-class _NoMetrics:
-    """Until the run metrics land (recording.metrics.RunMetrics), a recorder without them."""
-
-    def feed(self, message: object) -> None:
-        return None
-
-    def report(self) -> None:
-        return None
-
-
-def metrics_sink() -> object | None:
-    return None if hasattr(recording.metrics, "RunMetrics") else _NoMetrics()
-
-
 def recorder(bus: ZenohBus, **settings: object) -> Recorder:
-    return Recorder(bus, KEYS, record=RecordSettings(**{"derived": DERIVED, **settings}),  # type: ignore[arg-type]
-                    metrics=metrics_sink())
+    return Recorder(bus, KEYS, record=RecordSettings(**settings))  # type: ignore[arg-type]
 
 
 @contextmanager
@@ -140,19 +114,14 @@ def contiguous_in(recorded: list[bytes], heard: list[bytes]) -> tuple[int, int]:
                          f"them; absent from the run: indexes {missing[:20]}")
 
 
-def validator(schema: bytes) -> jsonschema.protocols.Validator:
-    doc = json.loads(schema)
-    return jsonschema.validators.validator_for(doc)(doc)
-
-
-def samples(items: list) -> list:
-    return [items[0], items[len(items) // 2], items[-1]] if len(items) > 3 else items
-
-
-def test_an_oru_changeout_is_recorded_whole_and_every_channel_validates(sim, tmp_path) -> None:
+def test_a_procedure_run_over_zenoh_is_recorded_whole_and_every_channel_validates(sim, tmp_path) -> None:
+    """The camera survey (lights, camera pointing, an operator confirmation) run by a station over real Zenoh
+    against the robot side's process, with three cameras routed: every key a plain subscriber heard is in the
+    file. The whole ORU changeout is recorded on a local robot side in tests/test_recording/test_changeout.py (it
+    takes 200 s of real time here)."""
     endpoint, client, _ = sim
     cameras = list(client.info().video.cameras)[:3]
-    path = tmp_path / "changeout.mcap"
+    path = tmp_path / "survey.mcap"
     # One session for the station and its recorder, as ``fts-workstation station --record`` has: peers connected
     # only to the robot side do not hear each other, so a recorder elsewhere would miss this station's panel.
     with session(endpoint) as rec_bus:
@@ -175,11 +144,11 @@ def test_an_oru_changeout_is_recorded_whole_and_every_channel_validates(sim, tmp
                 return reply
 
             assert not send("mode", arm="no_such_arm", mode="hold").ok  # a refusal is recorded too
-            assert send("procedure", action="start", name="oru_changeout").ok, sent[-1][2].error
-            deadline = time.monotonic() + 400.0
+            assert send("procedure", action="start", name="camera_survey").ok, sent[-1][2].error
+            deadline = time.monotonic() + 120.0
             while time.monotonic() < deadline:
                 p = station.wait_for_state(timeout=5.0).procedure
-                if p is not None and p.name == "oru_changeout" and p.state in ("done", "failed", "aborted"):
+                if p is not None and p.name == "camera_survey" and p.state in ("done", "failed", "aborted"):
                     break
                 if p is not None and p.state == "confirm":
                     send("procedure", action="confirm")
@@ -212,52 +181,17 @@ def test_an_oru_changeout_is_recorded_whole_and_every_channel_validates(sim, tmp
     refused = [e for e in log if e.verb == "mode" and e.station == STATION and not e.ok]
     assert refused and "no_such_arm" in (refused[0].error or "")
     assert sum(1 for verb, payload, _ in sent if b'"confirm"' in payload) >= 1
-    assert {"grasp", "release"} <= {e.verb for e in log if e.ok}  # what the procedure commanded, and the node did
+    assert {"light", "camera_ptz"} <= {e.verb for e in log if e.ok}  # what the procedure commanded, and the node did
     info = codec.decode(m.Info, recorded[KEYS.info][0])
     assert info == client.info()
     last = codec.decode(m.State, recorded[KEYS.state][-1])
-    assert last.latched == {"oru": "stow_target", "oru_spare": "receptacle_target"}
+    assert abs(last.cameras["bay_aft_port"].pan - -20.0) < 0.5 and last.lights["bay_flood_mid_port"] == 1.0
 
-    # A sample of every JSON channel against the committed schema, which the channel carries as written.
-    protobuf: dict[str, list] = {}
-    with path.open("rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        by_topic: dict[str, list] = {}
-        schemas: dict[str, object] = {}
-        for schema, channel, message in reader.iter_messages():
-            by_topic.setdefault(channel.topic, []).append(message)
-            schemas[channel.topic] = (schema, channel)
-        for topic, messages in by_topic.items():
-            schema, channel = schemas[topic]
-            if schema.encoding == "jsonschema":
-                assert channel.message_encoding == "json"
-                name = schema.name.removeprefix("fts.")
-                committed = Path(SCHEMA_DIR) / f"{name}.json"
-                if name != "Unspecified":
-                    assert schema.data == committed.read_bytes(), topic
-                check = validator(schema.data)
-                for message in samples(messages):
-                    check.validate(json.loads(message.data))
-            else:
-                assert schema.encoding == "protobuf" and schema.name.startswith("foxglove."), (topic, schema.name)
-                protobuf[topic] = [schema.name]
-        unspecified = [t for t, (s, _) in schemas.items() if s.name == "fts.Unspecified"]
-        assert not unspecified, f"keys without a contract schema: {unspecified}"
-        f.seek(0)
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        decoded = {t: 0 for t in protobuf}
-        for _, channel, _, proto in reader.iter_decoded_messages(topics=list(protobuf)):
-            assert proto is not None
-            decoded[channel.topic] += 1
-            if channel.topic.startswith(f"{KEYS.prefix}/video/"):
-                assert bytes(proto.data[:2]) == b"\xff\xd8" and proto.format == "jpeg"  # a JPEG as sent
+    decoded = validate_channels(path, KEYS)
     assert {KEYS.video(c) for c in cameras} <= set(decoded)
     assert all(n > 0 for n in decoded.values())
-    if DERIVED:
-        from recording.model import JOINTS_TOPIC, SCENE_TOPIC, TF_TOPIC
-
-        assert {TF_TOPIC, SCENE_TOPIC, JOINTS_TOPIC} <= set(decoded)
-        assert decoded[TF_TOPIC] == len(recorded[KEYS.state])
+    assert {TF_TOPIC, SCENE_TOPIC, JOINTS_TOPIC} <= set(decoded)
+    assert decoded[TF_TOPIC] == len(recorded[KEYS.state])
 
 
 def rotated(sim, tmp_path: Path, seconds: float, **settings: object) -> list[Path]:
@@ -293,18 +227,11 @@ def test_a_rotated_recording_is_files_each_of_which_replays_alone(sim, tmp_path,
 
 _CRASHING = """
 import sys, time
-import recording.metrics
 from recording.recorder import Recorder, RecordSettings
 from server.protocol.zenoh_bus import ZenohBus, ZenohSettings
 
-class NoMetrics:
-    def feed(self, message): return None
-    def report(self): return None
-
 bus = ZenohBus(ZenohSettings(connect=(sys.argv[1],)))
-metrics = None if hasattr(recording.metrics, "RunMetrics") else NoMetrics()
-rec = Recorder(bus, record=RecordSettings(path=sys.argv[2], chunk_bytes=32 * 1024, derived=False),
-               metrics=metrics).start()
+rec = Recorder(bus, record=RecordSettings(path=sys.argv[2], chunk_bytes=32 * 1024, derived=False)).start()
 while True:
     time.sleep(0.1)
     print("logged", rec.status().messages, flush=True)
@@ -363,9 +290,9 @@ def test_a_full_disk_stops_the_file_with_a_clear_error_and_nothing_else(sim, tmp
     os.symlink("/dev/full", full)
     caplog.set_level(logging.ERROR)
     heard: list[m.RecordingStatus] = []
-    with session(endpoint) as bus, session(endpoint) as watcher:
-        # Another session on the bus, as a station is: it hears the recorder say why it stopped.
-        watcher.subscribe("fts/recorder/*/status", lambda s: heard.append(codec.decode(m.RecordingStatus, s.payload)))
+    with session(endpoint) as bus:
+        # As a station in the recorder's process (fts-workstation --record) hears it say why it stopped.
+        bus.subscribe("fts/recorder/*/status", lambda s: heard.append(codec.decode(m.RecordingStatus, s.payload)))
         rec = recorder(bus, path=full, chunk_bytes=16 * 1024).start()
         wait_for(lambda: rec.status().error is not None, 30.0, "the recorder to notice the full disk")
         status = rec.status()
@@ -385,7 +312,6 @@ def test_a_full_disk_stops_the_file_with_a_clear_error_and_nothing_else(sim, tmp
     assert not failed, [r.getMessage() for r in failed]
 
 
-@DEFAULTS
 def test_record_and_foxglove_wiring_and_an_unwritable_directory(sim, tmp_path) -> None:
     """``fts-workstation sim --record DIR --foxglove 0`` prints where it records and serves; a DIR under a regular
     file is one clear line and the robot side runs without recording."""
@@ -401,10 +327,19 @@ def test_record_and_foxglove_wiring_and_an_unwritable_directory(sim, tmp_path) -
             wait_for(lambda: "robot side running" in log.read_text() or p.poll() is not None, 90.0, "the sim")
             from server.protocol.client import Client
 
+            statuses: list[m.RecordingStatus] = []
             with Client(connect=[endpoint], timeout=5.0) as c:
+                # A station connected to the robot side hears its recorder say what it records (REC in the page).
+                c.bus.subscribe(KEYS.recorder_status_any,
+                                lambda s: statuses.append(codec.decode(m.RecordingStatus, s.payload)))
                 c.wait_for_state(timeout=30.0)
-                time.sleep(1.0)
+                time.sleep(1.5)
             p.send_signal(signal.SIGTERM)
+            if expect == "recording to":
+                assert statuses and statuses[-1].recorder == "fts-sim" and statuses[-1].recording
+                assert statuses[-1].live_port is not None and statuses[-1].path.endswith(".mcap")
+            else:
+                assert not statuses  # no recorder runs
             p.wait(timeout=30)
         text = log.read_text()
         assert expect in text, text
@@ -426,7 +361,7 @@ def test_the_live_foxglove_server_advertises_the_channels_and_streams_one(sim) -
         async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"]) as ws:
             info = json.loads(await asyncio.wait_for(ws.recv(), 10))
             channels: dict[str, dict] = {}
-            while KEYS.state not in channels or (DERIVED and "foxglove/tf" not in channels):
+            while KEYS.state not in channels or "foxglove/tf" not in channels:
                 msg_ = json.loads(await asyncio.wait_for(ws.recv(), 10))
                 if msg_["op"] == "advertise":
                     channels.update({c["topic"]: c for c in msg_["channels"]})
@@ -438,8 +373,7 @@ def test_the_live_foxglove_server_advertises_the_channels_and_streams_one(sim) -
                     return info, channels, data
 
     with session(endpoint) as bus:
-        rec = Recorder(bus, KEYS, foxglove_port=0, metrics=metrics_sink(),
-                       deriver=None if DERIVED else _NoDeriver()).start()
+        rec = Recorder(bus, KEYS, foxglove_port=0).start()
         try:
             info, channels, data = asyncio.run(talk(rec.live_port))
         finally:
@@ -448,25 +382,12 @@ def test_the_live_foxglove_server_advertises_the_channels_and_streams_one(sim) -
     state = channels[KEYS.state]
     assert state["encoding"] == "json" and state["schemaName"] == "fts.State"
     assert json.loads(state["schema"])["title"] == "State"
-    if DERIVED:
-        assert channels["foxglove/tf"]["schemaName"] == "foxglove.FrameTransforms"
+    assert channels["foxglove/tf"]["schemaName"] == "foxglove.FrameTransforms"
     # messageData: opcode 1, subscription id (u32 LE), log time (u64 LE), then the message as logged.
     assert data[0] == 1 and int.from_bytes(data[1:5], "little") == 7
     assert codec.decode(m.State, data[13:]).seq >= 0
 
 
-class _NoDeriver:
-    """A live server without derived messages, until the deriver lands (helper "fox")."""
-
-    def scene(self, info: object, log_time_ns: int) -> list:
-        return []
-
-    def state(self, state: object, log_time_ns: int) -> list:
-        return []
-
-
-
-@DEFAULTS
 def test_fts_client_record_writes_mcap_and_still_records_inputs(sim, tmp_path) -> None:
     from tests.test_integration.procs import run_cli
 
