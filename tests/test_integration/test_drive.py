@@ -45,6 +45,11 @@ def test_a_replayed_gamepad_drives_an_rms_joint_as_afd_gamepad(tmp_path: Path) -
                 client.wait_for_state(timeout=60.0)
             except Exception:
                 raise AssertionError(f"workstation did not start:\n{log.read_text()}") from None
+            # The robot side answers first; the station (whose PDP the driver presses) comes up after it, and a
+            # press before its first panel is refused as a press to a station not on the bus.
+            panels = threading.Event()
+            client.bus.subscribe("fts/station/afd/panel", lambda _: panels.set())
+            assert panels.wait(30.0), f"station afd published no panel:\n{log.read_text()}"
             client.cmd("mode", arm="rms", mode="single_joint")
             start = client.wait_until(lambda s: s.mode.get("rms") == "single_joint", timeout=10.0)
             q0 = start.joints[JOINT].q
