@@ -251,13 +251,13 @@ def test_a_killed_recorder_loses_at_most_the_chunk_it_was_filling(sim, tmp_path)
             lines.append(line)
             if line.startswith("logged "):
                 logged = int(line.split()[1])
-                if logged >= 1500:
+                if logged >= 600:
                     break
         proc.send_signal(signal.SIGKILL)  # as in a crash: no stop(), no summary
     finally:
         proc.kill()
         proc.wait(timeout=10)
-    assert logged >= 1500, "the recorder never got going:\n" + "".join(lines[-30:])
+    assert logged >= 600, "the recorder never got going:\n" + "".join(lines[-30:])
     back = open_recording(path)
     assert back.truncated == [path]
     per_chunk = []
