@@ -16,6 +16,7 @@ from fts_workstation.replay import ReplaySession, start_replay
 from server.protocol import codec
 from server.protocol import messages as msg
 from tests.conftest import free_port
+from tests.test_integration.procs import wait_for
 from tests.test_recording.test_player import KEYS, MONITORS, RecordedRun, record_run, recorded_state_at
 
 RECORDED_SHOWN_S = 20.0
@@ -37,12 +38,7 @@ def session(recorded: RecordedRun) -> Iterator[ReplaySession]:
 
 
 def wait_until(predicate, what: str) -> None:  # noqa: ANN001
-    deadline = time.monotonic() + RECORDED_SHOWN_S
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
+    wait_for(predicate, RECORDED_SHOWN_S, what)
 
 
 def seek(session: ReplaySession, t: float) -> dict:
