@@ -124,3 +124,13 @@ class ChannelMap:
             if len(chunks) == 3:
                 return _STATION_TOPICS.get(kind)
         return None
+
+
+def is_sticky(topic: str, keys: Keys) -> bool:
+    """A topic whose latest message says what a station shows: the state, the info, the procedure status, each
+    station's panel and each camera's frames. The recorder re-logs the latest of each at every file's start (so a
+    file replays alone), and a player puts them first after a seek (so a station shows that moment at once)."""
+    p = keys.prefix
+    return (topic in (keys.state, keys.info, keys.procedure_status)
+            or (topic.startswith(f"{p}/video/") and topic.count("/") == p.count("/") + 2)
+            or (topic.startswith(f"{p}/station/") and topic.endswith("/panel")))

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from recording.channels import is_sticky
 from recording.model import BusMessage
 from recording.reader import Recording
 from server.protocol import codec, verbs
@@ -441,14 +442,6 @@ class _StickyIndex:
             return None
         i = bisect_right(entry[0], t_ns)
         return entry[1][i - 1] if i else entry[1][0]
-
-
-def is_sticky(topic: str, keys: Keys) -> bool:
-    """A topic whose latest message says what a station shows (the recorder re-logs the same at a file's start)."""
-    p = keys.prefix
-    return (topic in (keys.state, keys.info, keys.procedure_status)
-            or (topic.startswith(f"{p}/video/") and topic.count("/") == p.count("/") + 2)
-            or (topic.startswith(f"{p}/station/") and topic.endswith("/panel")))
 
 
 CW_EVENT_HOLDOFF_S = 10.0

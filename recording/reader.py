@@ -19,7 +19,7 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
-from recording.model import VIDEO_FRAME_SUFFIX, BusMessage
+from recording.model import DERIVED_PREFIX, VIDEO_FRAME_SUFFIX, BusMessage
 
 _COMPRESSED_IMAGE = "foxglove.CompressedImage"
 
@@ -181,7 +181,7 @@ def _collect(items: Iterator[tuple[Any, Any, Any, Any]], out: Recording, wanted:
         if topic.endswith("/" + VIDEO_FRAME_SUFFIX):
             pending_frames[topic[: -len(VIDEO_FRAME_SUFFIX) - 1]] = bytes(message.data)
             continue
-        if schema is not None and schema.name == _COMPRESSED_IMAGE and not topic.split("/", 1)[0] == "foxglove":
+        if schema is not None and schema.name == _COMPRESSED_IMAGE and topic.split("/", 1)[0] != DERIVED_PREFIX:
             # A camera's frame: back to the bus's JPEG payload and VideoFrame attachment.
             frame = pending_frames.pop(topic, None)
             out.messages.append(BusMessage(message.log_time, topic, bytes(decoded.data), frame))

@@ -33,8 +33,9 @@ import foxglove.channels
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import CompressedImage, Timestamp
 
-from recording.channels import ChannelMap
-from recording.model import VIDEO_FRAME_SUFFIX, BusMessage
+from recording.channels import ChannelMap, is_sticky
+from recording.metrics import RunMetrics, flat_metadata
+from recording.model import METRICS_METADATA, SCENE_TOPIC, VIDEO_FRAME_SUFFIX, BusMessage
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
@@ -243,8 +244,6 @@ class Recorder:
 
             self._deriver = FoxgloveDeriver()
         if self._metrics is None:
-            from recording.metrics import RunMetrics
-
             self._metrics = RunMetrics(self.keys)
         if self.settings is not None:
             self._open_next()
@@ -407,7 +406,8 @@ class Recorder:
         camera = self._map.is_video(topic)
         if camera is not None and self.settings is not None and not self.settings.video and self._server is None:
             return
-        self._sticky_keep(m, camera)
+        if is_sticky(topic, self.keys):
+            self._sticky[topic] = m
         self._log_bus(m, camera)
         if self._metrics is not None:
             report = self._metrics.feed(m)
@@ -433,12 +433,6 @@ class Recorder:
             except ProtocolError:
                 info = None
         return self._deriver.scene(info, self._clock_ns())
-
-    def _sticky_keep(self, m: BusMessage, camera: str | None) -> None:
-        k = self.keys
-        if (camera is not None or m.topic in (k.state, k.info, k.procedure_status)
-                or (m.topic.startswith(f"{k.prefix}/station/") and m.topic.endswith("/panel"))):
-            self._sticky[m.topic] = m
 
     def _log_bus(self, m: BusMessage, camera: str | None) -> None:
         if camera is not None:
@@ -553,9 +547,7 @@ class Recorder:
                 report = self._metrics.report()
                 if report is not None:
                     self._log_metrics(report, self._clock_ns())
-                    from recording.metrics import flat_metadata
-
-                    writer.write_metadata(self._metadata_name(), flat_metadata(report))
+                    writer.write_metadata(METRICS_METADATA, flat_metadata(report))
             except Exception:
                 _log.exception("recorder: writing the run metrics failed")
         self._writer = self._file = None
@@ -570,12 +562,6 @@ class Recorder:
             self._status.bytes = self._closed_bytes
             if final:
                 self._status.recording = False
-
-    @staticmethod
-    def _metadata_name() -> str:
-        from recording.model import METRICS_METADATA
-
-        return METRICS_METADATA
 
     def _fail(self, exc: OSError, message: str | None = None) -> None:
         guarded = self._file
@@ -618,7 +604,5 @@ class _Listener:
         self._resend = resend
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
-        from recording.model import SCENE_TOPIC
-
         if channel.topic == SCENE_TOPIC:
             self._resend.set()
