@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from recording.channels import is_sticky
+from recording.metrics import OUTCOMES
 from recording.model import BusMessage
 from recording.reader import Recording
 from server.protocol import codec, verbs
@@ -44,8 +45,6 @@ waits as long as its count or its bytes take at these rates."""
 MAX_WAIT_S = 0.05
 """The longest the thread sleeps while playing: a speed change or a seek wakes it anyway, this bounds a lost
 wake-up."""
-ENDED_STATES = ("done", "failed", "aborted")
-OUTCOMES = {"done": "completed", "failed": "failed", "aborted": "aborted"}
 
 
 @dataclass(frozen=True)
@@ -489,7 +488,7 @@ def timeline_events(messages: list[BusMessage], keys: Keys, start_ns: int) -> tu
             events.append(msg.ReplayEvent(t, "metrics", "run metrics"))
         if procedure is None or not procedure.name:
             continue
-        ended = procedure.state in ENDED_STATES
+        ended = procedure.state in OUTCOMES
         key = (procedure.name, "end" if ended else "run", -1 if ended else procedure.step)
         if procedure.state in ("idle",) or key == last_step:
             continue
