@@ -11,10 +11,11 @@ Three paths (docs/bus.md, "Command intake"):
   an ``{"ok": true, "estop": true}`` sent before the brake is applied would be a promise a stalled loop could
   not keep; the tick after arrival is at most one loop period (10 ms) away.
 - **Verbs another server answers** (``pdp_press``, ``procedure``) are declined at once from the callback:
-  they cost the tick nothing. A ``pdp_press`` that no station will claim (its ``station`` cannot be read,
-  or names a station that has published no panel for :attr:`IntakeLimits.station_ttl_s`) is refused here
-  instead, so the requester still gets exactly one reply. The addressee is the station of the key
-  (``<prefix>/station/<id>/cmd/pdp_press``), which is also the only one serving that key.
+  they cost the tick nothing. A station's own verb (``pdp_press``, ``experiment``) that no station will
+  claim (its ``station`` cannot be read, or names a station that has published no panel for
+  :attr:`IntakeLimits.station_ttl_s`) is refused here instead, so the requester still gets exactly one
+  reply. The addressee is the station of the key (``<prefix>/station/<id>/cmd/<verb>``), which is also the
+  only one serving that key.
 - **Every other command** goes into its station's bounded queue behind a token-bucket rate limit; over
   the limit, or with the queue full, the request is refused at once from the callback with
   ``{"ok": false, "error": "rate limited: ..."}`` and counted per station. The tick drains the queues
@@ -226,12 +227,13 @@ class CommandIntake:
         return station, lane
 
     def _not_ours(self, verb: str, request: Request) -> None:
-        if verb == "pdp_press":
-            # Served on the pressed station's own key: the key's station is the one to answer it.
+        spec = verbs.VERBS.get(verb)
+        if spec is not None and spec.served_by == "station":
+            # Served on the station's own key (pdp_press, experiment): the key's station is the one to answer it.
             station = self._station_of(request)
             if station is None:
-                self._answer_press(request, f"pdp_press refused: send it on {self.keys.prefix}/station/<id>/cmd/"
-                                            "pdp_press, <id> the station whose panel to press")
+                self._answer_press(request, f"{verb} refused: send it on {self.keys.prefix}/station/<id>/cmd/"
+                                            f"{verb}, <id> the station that answers it")
                 return
             now = self._monotonic()
             with self._lock:

@@ -145,6 +145,14 @@ class Keys:
     def feedback_any(self) -> str:
         return f"{self.prefix}/feedback/**"
 
+    def experiment_status(self, station_id: str) -> str:
+        """``<prefix>/station/<id>/experiment``: what the station's delay experiment does (``ExperimentStatus``)."""
+        return self.station(station_id, "experiment")
+
+    def experiment_sample(self, station_id: str) -> str:
+        """``<prefix>/station/<id>/experiment/sample``: the tracking display during a run (``ExperimentSample``)."""
+        return f"{self.station(station_id, 'experiment')}/sample"
+
     @property
     def procedure_status(self) -> str:
         return f"{self.prefix}/procedure/status"

@@ -1129,3 +1129,143 @@ INPUTS: dict[str, type] = {
 }
 """Input device to sample type; ``server/bridge/verbs.py`` ``INPUT_APPLY`` applies each device's samples
 to the sim loop, for the robot side's node and the station's predictor alike. Commands: :mod:`server.protocol.verbs`."""
+
+
+# --- delay experiments (docs/experiments.md; seed MS-04, MS-05) ---------------------------------------
+
+Rating = Literal["satisfactory", "marginal", "unsatisfactory"]
+"""The seed's three qualitative tracking assessments (MS-05): small error, in between, ceased to follow."""
+
+EXPERIMENT_PHASES = ("idle", "ready", "countdown", "running", "settling", "rating", "done")
+ExperimentPhase = Literal["idle", "ready", "countdown", "running", "settling", "rating", "done"]
+
+
+class ExperimentCommand(Message):
+    """The ``experiment`` verb, answered by station ``<id>`` itself (docs/experiments.md): what the EXPERIMENT
+    page's controls do, for a script or a scripted subject."""
+
+    action: Literal["load", "start", "rate", "abort", "key", "input", "status"]
+    protocol: str | None = None
+    """``load``: the name of a protocol in the station's library (``experiments/protocols/<name>.toml``)."""
+    toml: str | None = None
+    """``load``: a protocol's whole TOML text instead of a library name."""
+    subject: str | None = None
+    """``load``: the subject id (else the protocol's); it names the session's folder."""
+    rating: Rating | None = None
+    """``rate``: the run just ended."""
+    comment: str | None = None
+    """``rate``: an optional comment on the run (at most 500 characters)."""
+    key: Literal["-", "+"] | None = None
+    """``key``: one press of the two-key discrete velocity input (MS-05), one step down or up."""
+    value: float | None = None
+    """``input``: the on-screen control's deflection, -1..1 of full THC deflection along the task's axis."""
+    station: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.value is not None:
+            _finite("value", self.value)
+            if abs(self.value) > 1.0:
+                raise ValueError(f"value must be within -1..1, got {self.value}")
+        if self.comment is not None and len(self.comment) > 500:
+            raise ValueError(f"comment is {len(self.comment)} characters, at most 500")
+
+
+class ExperimentCondition(Message):
+    """One run's condition as the protocol sets it (docs/experiments.md, "Protocol")."""
+
+    condition: Int
+    """1-based, in the protocol's ``[[trials]]`` order after repeats (not the randomised order)."""
+    attempt: Int
+    """1-based within the condition: attempts before the last are the practice runs (MS-05)."""
+    attempts: Int
+    loop_delay_s: float
+    predictor: bool
+    filter: bool
+    rate_limit: bool
+    max_hz: float
+    """The target's frequency cap at the end of the run (Hz)."""
+    duration_s: float
+    input: Literal["thc", "onscreen", "keys"]
+
+
+class TrackingMetrics(Message):
+    """The metrics of one run (MS-05; docs/experiments.md, "Metrics"), over its scored part."""
+
+    rms_error_m: float
+    """RMS of tool - target at the same instant."""
+    lag_removed_error_m: float
+    """RMS of tool(t) - target(t - lag) at the lag that makes it least (0 .. the loop delay + 3 s)."""
+    lag_s: float
+    """That lag: the loop delay plus the operator's own lag, if the tracking is good."""
+    move_and_wait_fraction: float | None
+    """Time spent waiting (no command) between moves / (waiting + moving); None without a move."""
+    wait_s: float
+    move_s: float
+    limit_s: float
+    """Time with the command at full deflection (the controller's limit)."""
+    limit_fraction: float
+    scored_s: float
+    samples: Int
+
+
+class ExperimentRun(Message):
+    """One run of a session, as it ended: its condition, metrics, rating and files."""
+
+    run: Int
+    """1-based in the session's (randomised) order."""
+    condition: ExperimentCondition
+    metrics: TrackingMetrics | None
+    """None for a run aborted before it scored anything."""
+    rating: Rating | None = None
+    comment: str = ""
+    kept: bool = False
+    """The best attempt of its condition so far (least RMS error): the one the summary counts (MS-05)."""
+    aborted: bool = False
+    csv: str | None = None
+    """The run's trace, a file name in the session's folder."""
+    bound_hz: float = 0.0
+    """The MS-04 stability bound for this loop delay at the session's damping (Hz); inf at no delay."""
+    filter_corner_hz: float | None = None
+    """The FILTER's corner for this loop delay (Hz), None at no delay."""
+    start_wall_time: float = 0.0
+    end_wall_time: float = 0.0
+
+
+class ExperimentStatus(Message):
+    """What station ``<id>``'s experiment is doing: put on ``<prefix>/station/<id>/experiment`` twice a second
+    and on each change, and the reply to every ``experiment`` command."""
+
+    station: str
+    phase: ExperimentPhase
+    protocol: str | None = None
+    subject: str | None = None
+    session_dir: str | None = None
+    run: Int = 0
+    """The run under way or next (1-based), 0 before the first."""
+    runs: Int = 0
+    condition: ExperimentCondition | None = None
+    elapsed_s: float = 0.0
+    """Into the run under way (running), or left of the countdown (countdown)."""
+    command: float = 0.0
+    """The task's command now, -1..1 of full deflection (the keys' level or the on-screen control)."""
+    message: str = ""
+    results: tuple[ExperimentRun, ...] = ()
+    """Every run ended so far, in order."""
+    wall_time: float = 0.0
+
+
+class ExperimentSample(Message, gc=False):
+    """What the tracking display shows now, put on ``<prefix>/station/<id>/experiment/sample`` at each refresh
+    while a run is on: a scripted subject watches this as a person watches the page. Positions are along the
+    task's axis, relative to the tool where the run started (m)."""
+
+    station: str
+    run: Int
+    t: float
+    """Seconds since the run started (the station's wall clock)."""
+    target_seen_m: float
+    """The target as the display shows it: where it was one downlink delay ago (MS-02: nothing shows it sooner)."""
+    tool_seen_m: float
+    """The tool as the display shows it: delayed telemetry, or the predictor's phantom (MS-07) when on."""
+    command: float
+    wall_time: float = 0.0

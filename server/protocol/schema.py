@@ -46,6 +46,9 @@ def _messages() -> dict[str, tuple[type, str]]:
         "RunMetrics": (msg.RunMetrics, "put on <prefix>/metrics (into a recording, docs/recording.md)"),
         "ReplayStatus": (msg.ReplayStatus, "put on <prefix>/replay/status by a recording's player"),
         "RecordingStatus": (msg.RecordingStatus, "put on <prefix>/recorder/<id>/status by a recorder"),
+        "ExperimentSample": (msg.ExperimentSample, "put on <prefix>/station/<id>/experiment/sample while a run is on"),
+        "ExperimentStatus": (msg.ExperimentStatus, "put on <prefix>/station/<id>/experiment | reply to a get on "
+                                                   "<prefix>/station/<id>/cmd/experiment"),
     }
     served = {"robot": "", "station": " (answered by station <id>, whose panel it presses)",
               "procedures": " (answered by the procedure service)", "player": " (answered by a recording's player)"}

@@ -247,6 +247,13 @@ register(VerbSpec(
     payload='`{"station": ID, "row": R, "col": C}` (from 0, row 0 at the top)',
     effect='answered by station ID only: `{"ok": true, "page": PAGE}`; see [Stations](#stations)'))
 register(VerbSpec(
+    "experiment", msg.ExperimentCommand, msg.ExperimentStatus, served_by="station",
+    payload='`{"action": "load"\\|"start"\\|"rate"\\|"abort"\\|"key"\\|"input"\\|"status", "protocol"?, "toml"?, '
+            '"subject"?, "rating"?: "satisfactory"\\|"marginal"\\|"unsatisfactory", "comment"?, "key"?: "-"\\|"+", '
+            '"value"?: -1..1}`',
+    effect='answered by station ID only: `{"ok": true, "phase", "run", "runs", "condition", "results", ...}` '
+           '(`ExperimentStatus`); see [experiments.md](experiments.md)'))
+register(VerbSpec(
     "replay", msg.ReplayCommand, msg.ReplayStatus, served_by="player",
     payload='`{"action": "play"\\|"pause"\\|"seek"\\|"speed"\\|"status", "t"?: S, "speed"?: 0.25..8}`',
     effect='answered by the player of a recording (`fts-workstation replay`, `fts-client play`): `{"ok": true, '
