@@ -1223,8 +1223,8 @@ class ExperimentRun(Message):
     aborted: bool = False
     csv: str | None = None
     """The run's trace, a file name in the session's folder."""
-    bound_hz: float = 0.0
-    """The MS-04 stability bound for this loop delay at the session's damping (Hz); inf at no delay."""
+    bound_hz: float | None = None
+    """The MS-04 stability bound for this loop delay at the session's damping (Hz); None at no delay (no bound)."""
     filter_corner_hz: float | None = None
     """The FILTER's corner for this loop delay (Hz), None at no delay."""
     start_wall_time: float = 0.0
