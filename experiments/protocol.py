@@ -171,11 +171,14 @@ class Protocol(_Table):
     def plan(self) -> tuple[PlannedRun, ...]:
         """Every run of a session, in order: the conditions (repeats expanded) shuffled from ``seed`` when
         ``randomise``, each preceded by its practice runs."""
-        conditions = [(i, trial) for i, trial in enumerate(self.trials) for _ in range(trial.repeats)]
+        # Numbered before the shuffle: a condition's number names it in the protocol's order (the contract's
+        # ExperimentCondition.condition), whatever order the seed runs it in.
+        conditions = [(n, i, trial) for n, (i, trial) in
+                      enumerate(((i, t) for i, t in enumerate(self.trials) for _ in range(t.repeats)), 1)]
         if self.randomise:
             random.Random(f"order/{self.seed}").shuffle(conditions)
         runs: list[PlannedRun] = []
-        for number, (index, trial) in enumerate(conditions, 1):
+        for number, index, trial in conditions:
             attempts = 1 + self.practice_for(trial)
             target = self.target_for(trial)
             for attempt in range(1, attempts + 1):
