@@ -160,10 +160,17 @@ def write_figures(report: SessionReport, out: Path | None = None) -> list[Path]:
     if tracks is not None:
         written.append(_save(tracks, target / "tracks.png"))
     for r in report.session.runs:
-        trace = report.traces.get(r.run)
-        if trace is not None and len(trace) >= 2:
+        trace = _trace_of(report, r)
+        if trace is not None:
             written.append(_save(run_figure(r, trace), target / f"run-{r.run:02d}.png"))
     return written
+
+
+def _trace_of(report: SessionReport, r: msg.ExperimentRun) -> Trace | None:
+    """The run's trace if it left one worth drawing: an aborted attempt shares its run number with the attempt
+    that replaced it, but left no CSV of its own."""
+    trace = report.traces.get(r.run) if r.csv is not None and not r.aborted else None
+    return trace if trace is not None and len(trace) >= 2 else None
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -241,7 +248,7 @@ def tracks_figure(report: SessionReport) -> Figure | None:
     of the summary (delay, then aids); None if no kept run has a trace."""
     from matplotlib.figure import Figure
 
-    kept = [r for r in report.session.runs if r.kept and len(report.traces.get(r.run, ())) >= 2]
+    kept = [r for r in report.session.runs if r.kept and _trace_of(report, r) is not None]
     if not kept:
         return None
     kept.sort(key=lambda r: (r.condition.loop_delay_s, r.condition.predictor, r.condition.filter,
