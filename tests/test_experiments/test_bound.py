@@ -73,3 +73,6 @@ def test_the_station_filter_corner_is_two_and_a_half_to_four_times_the_bound(del
     assert corner / bound.bound_hz(delay, 1.0) == pytest.approx(4.0, rel=1e-9)
     for zeta in bound.ZETA_FAMILY:
         assert 2.5 < corner / bound.bound_hz(delay, zeta) < 4.0 + 1e-9
+        # A first-order filter passes the bound nearly whole: 93 to 97 % of the amplitude (delay.py's docstring).
+        gain = 1.0 / math.sqrt(1.0 + (bound.bound_hz(delay, zeta) / corner) ** 2)
+        assert 0.93 < gain < 0.97

@@ -34,10 +34,12 @@ longest loop the link allows is 2 x 10 s plus jitter. Such samples are counted, 
 REPLY_MARGIN_S = 2.0
 """The reply timeout beyond the link's round trip and jitter: what a station waited with no link at all."""
 FILTER_TAU_PER_RTT = 0.25
-"""FILTER rule (MS-06 a, d): time constant = 0.25 x the measured round trip, i.e. a bandwidth of
-1 / (2 pi 0.25 T) = 0.64 / T Hz, a little above the MS-04 stability bound (1/T .. pi/(2T) rad/s), so the
-filter takes out what the operator could not act on stably anyway and not much more (our choice of
-factor; the seed gives the principle, not a number)."""
+"""FILTER rule (MS-06 a, d): time constant = 0.25 x the measured round trip, i.e. a corner of
+1 / (2 pi 0.25 T) = 0.64 / T Hz. The MS-04 stability bound is 1/T .. pi/(2T) rad/s, which in Hz is
+0.16 / T .. 0.25 / T (``experiments/bound.py``), so the corner sits 2.5 to 4 times above it: the filter takes
+out only motion well beyond what the operator can track stably at that delay and passes the band they can
+still close the loop in (at the bound it keeps 93 to 97 % of the amplitude, with 14 to 21 deg of phase lag).
+The factor is our choice; the seed gives the principle, not a number."""
 RATE_LIMIT_REF_S = 1.0
 """RATE LIM rule (MS-06 b, d): hand-controller commands are scaled by 1 / (1 + T / 1 s): full rate with no
 delay, half at a 1 s round trip, a fifth at 4 s. Slower commands at longer delay replace move-and-wait
