@@ -254,7 +254,8 @@ def tracks_figure(report: SessionReport) -> Figure | None:
     kept.sort(key=lambda r: (r.condition.loop_delay_s, r.condition.predictor, r.condition.filter,
                              r.condition.rate_limit, r.condition.condition))
     fig = Figure(figsize=(WIDTH_IN, 1.0 + 1.8 * len(kept)), layout="constrained")
-    axes = fig.subplots(len(kept), 1, sharex=True, squeeze=False)[:, 0]
+    # One scale for every panel, so the conditions' errors compare by eye as in the seed's figure.
+    axes = fig.subplots(len(kept), 1, sharex=True, sharey=True, squeeze=False)[:, 0]
     for ax, r in zip(axes, kept, strict=True):
         trace = report.traces[r.run]
         _positions(ax, trace, r)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 import msgspec
@@ -187,3 +189,9 @@ def test_an_unwritable_figure_folder_is_refused(folder: Path, tmp_path: Path) ->
     blocker.write_text("", encoding="utf-8")
     with pytest.raises(ValueError, match="cannot write the figures there"):
         report.write_figures(report.load(folder), blocker / "figs")
+
+
+def test_the_report_imports_matplotlib_only_to_draw() -> None:
+    # fts-client and the station import the report; matplotlib costs a second to import.
+    code = "import sys, experiments.report; assert 'matplotlib' not in sys.modules, 'matplotlib imported'"
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[2])
