@@ -1,4 +1,5 @@
-"""A session's report (``fts-client experiment report DIR``; docs/experiments.md, "The report"): the printed table
+"""A session's report (``fts-client experiment report DIR``; docs/experiments.md, "A session's folder and its
+report"): the printed table
 of its runs, the summary by condition, the MS-04 bound against each loop delay and target frequency, and PNG
 figures for a paper.
 

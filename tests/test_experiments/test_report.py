@@ -11,6 +11,7 @@ import msgspec
 import pytest
 
 from experiments import files, report
+from server.protocol import messages as msg
 from tests.test_experiments.scripted import Clock, run_once, small_session
 
 PROTOCOL = """
@@ -172,6 +173,23 @@ def test_a_session_with_nothing_kept_still_has_a_summary(tmp_path: Path, monkeyp
     text = report.format_report(rep)
     assert "no kept run yet" in text and "aborted" in text
     assert [p.name for p in report.write_figures(rep)] == ["summary.png"]
+
+
+def test_without_the_filter_or_metrics_the_report_says_so(tmp_path: Path) -> None:
+    cond = msg.ExperimentCondition(condition=1, attempt=1, attempts=1, loop_delay_s=4.0, predictor=False,
+                                   filter=True, rate_limit=True, max_hz=0.05, duration_s=60.0, input="thc")
+    session = files.SessionFile(protocol="p", subject="S", station="ssf", started_wall_time=0.0, zeta=0.9,
+                                runs=(msg.ExperimentRun(run=1, condition=cond, metrics=None, rating="marginal",
+                                                        bound_hz=0.0341),))
+    files.write_session(tmp_path, session)
+    text = report.format_report(report.load(tmp_path))
+    assert "FILTER tau off" in text and "started 1970-01-01 00:00:00 UTC" in text
+    run, = _lines(text, "1    1")
+    assert "filter + rate limit" in run and "nothing scored" in run and "marginal" in run
+    assert "no kept run yet" in text
+    # T = 4 s at zeta 0.9: arccos(0.9) / (4 sqrt(0.19)) / 2 pi = 0.0412 Hz; the 0.05 Hz cap is outside it.
+    line, = _lines(text, "4.0 s")
+    assert line.split()[2:10] == ["0.0412", "0.0625", "0.0398", "--", "--", "0.050", "1.21x", "OUTSIDE"]
 
 
 def test_bad_folders_are_refused_clearly(tmp_path: Path) -> None:
