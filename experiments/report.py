@@ -52,13 +52,32 @@ def load(folder: str | Path) -> SessionReport:
     """A session's folder.
 
     Raises:
-        ValueError: For a path that is not a folder, or a folder without a valid ``session.json``.
+        ValueError: For a path that is not a folder, or a folder without a valid ``session.json`` (one the
+            report cannot compute with, such as a damping outside 0..1, is named by its field).
     """
     path = Path(folder)
     if not path.is_dir():
         raise ValueError(f"{path}: not a session's folder (no such directory)")
     session = files.read_session(path)
+    problem = _check(session)
+    if problem:
+        raise ValueError(f"{path / files.SESSION_FILE}: {problem}")
     return SessionReport(path, session, files.read_traces(path, session))
+
+
+def _check(s: files.SessionFile) -> str | None:
+    """What in a (hand-edited, say) session.json the report could not compute with, naming the field."""
+    if not (math.isfinite(s.zeta) and 0.0 <= s.zeta <= 1.0):
+        return f"zeta must be within 0..1, got {s.zeta!r}"
+    if not (math.isfinite(s.filter_tau_per_round_trip) and s.filter_tau_per_round_trip >= 0.0):
+        return f"filter_tau_per_round_trip must be a finite number >= 0, got {s.filter_tau_per_round_trip!r}"
+    for i, r in enumerate(s.runs):
+        c = r.condition
+        if not (math.isfinite(c.loop_delay_s) and c.loop_delay_s >= 0.0):
+            return f"runs[{i}].condition.loop_delay_s must be a finite number >= 0, got {c.loop_delay_s!r}"
+        if not (math.isfinite(c.max_hz) and c.max_hz > 0.0):
+            return f"runs[{i}].condition.max_hz must be a finite number > 0, got {c.max_hz!r}"
+    return None
 
 
 # --- the printed report ------------------------------------------------------------------------------------

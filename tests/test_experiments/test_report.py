@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import struct
 import subprocess
 import sys
@@ -200,6 +201,28 @@ def test_bad_folders_are_refused_clearly(tmp_path: Path) -> None:
     (tmp_path / "session.json").write_text("[]", encoding="utf-8")
     with pytest.raises(ValueError, match="session.json"):
         report.load(tmp_path)
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    ({"zeta": 1.5}, "zeta"),
+    ({"zeta": float("nan")}, "zeta"),
+    ({"filter_tau_per_round_trip": -0.25}, "filter_tau_per_round_trip"),
+    ({"loop_delay_s": -2.0}, "runs[0].condition.loop_delay_s"),
+    ({"max_hz": 0.0}, "runs[0].condition.max_hz"),
+])
+def test_a_session_file_the_report_cannot_use_is_refused_naming_the_field(
+        tmp_path: Path, change: dict[str, float], field: str) -> None:
+    cond = msg.ExperimentCondition(condition=1, attempt=1, attempts=1, loop_delay_s=2.0, predictor=False,
+                                   filter=False, rate_limit=False, max_hz=0.03, duration_s=60.0, input="keys")
+    cond = msgspec.structs.replace(cond, **{k: v for k, v in change.items() if k in ("loop_delay_s", "max_hz")})
+    session = files.SessionFile(protocol="p", subject="S", station="a", started_wall_time=0.0, zeta=0.5,
+                                runs=(msg.ExperimentRun(run=1, condition=cond, metrics=None),))
+    session = msgspec.structs.replace(session, **{k: v for k, v in change.items() if k in ("zeta",
+                                                                                       "filter_tau_per_round_trip")})
+    files.write_session(tmp_path, session)
+    with pytest.raises(ValueError, match=re.escape(field)) as caught:
+        report.load(tmp_path)
+    assert "session.json" in str(caught.value)
 
 
 def test_an_unwritable_figure_folder_is_refused(folder: Path, tmp_path: Path) -> None:
