@@ -16,7 +16,7 @@ the target and the tool really were at each moment, and what the display showed 
 Phases: ``ready`` (the next run is set out) -> ``countdown`` (START pressed; the feature sets the condition) ->
 ``running`` -> ``settling`` -> ``rating`` (the run's metrics are shown; a rating ends it) -> ``ready`` for the
 next run, or ``done`` after the last. ABORT during a run drops it (recorded as aborted) and sets out the same run
-again; ABORT between runs ends the session.
+again; ABORT between runs ends the session (a run waiting for its rating is kept, unrated).
 """
 
 from __future__ import annotations
@@ -250,9 +250,13 @@ class Session:
             self.message = f"run {run.run} {why}; START to run it again"
             return dropped
         if self.phase in ("ready", "rating"):
+            if self._pending is not None:
+                # The run was whole and its trace is written: it is kept in the book, unrated, not dropped.
+                self._record(msgspec.structs.replace(self._pending, comment=why if why != "aborted" else ""))
+                self.index += 1
             self._reset_run()
             self.phase = "done"
-            self.message = f"session ended at run {self.index + 1} of {len(self.plan)}"
+            self.message = f"session ended: {self.index} of {len(self.plan)} runs done"
         return None
 
     # --- the book --------------------------------------------------------------------------------------

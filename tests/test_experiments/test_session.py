@@ -99,8 +99,10 @@ def test_abort_between_runs_ends_the_session(when: str) -> None:
     if when == "rating":
         run_once(s, clock, 0.01)
     assert s.abort(clock.t) is None
-    assert s.phase == "done" and "ended at run 1 of 4" in s.message
-    assert s.results == []  # the run waiting for its rating is dropped, not rated
+    done = 1 if when == "rating" else 0
+    assert s.phase == "done" and f"ended: {done} of 4 runs done" in s.message
+    # A run waiting for its rating was whole: it stays in the book, unrated (its trace is written).
+    assert [(r.run, r.rating, r.kept, r.aborted) for r in s.results] == ([(1, None, True, False)] if done else [])
     with pytest.raises(SessionError):
         s.begin(clock.t)
 
