@@ -8,6 +8,7 @@ its layer: ``devices/cli.py`` for ``drive``).
 from __future__ import annotations
 
 from devices.cli import DRIVE
+from experiments.cli import EXPERIMENT
 from fts_workstation.resonance import RESONANCE
 from recording.cli_metrics import METRICS
 from recording.cli_play import PLAY
@@ -15,7 +16,7 @@ from recording.cli_record import RECORD
 from server.protocol import cli
 from server.protocol.cli import FEEDBACK, Subcommand
 
-SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK, METRICS, PLAY, RECORD)
+SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK, METRICS, PLAY, RECORD, EXPERIMENT)
 
 
 def main(argv: list[str] | None = None) -> int:
