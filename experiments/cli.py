@@ -238,13 +238,15 @@ class ScriptedSubject:
         status = self._wait(number, ("running",), self.protocol.countdown_s + START_TIMEOUT_S, "to start")
         seen = self._drive(number, status.condition or condition, status.wall_time)
         status = self._wait(number, ("rating",), condition.loop_delay_s + RATING_TIMEOUT_S, "to be rated")
-        metrics = self._metrics(number, status, seen, condition)
-        rating, why = subjects.rate_run(metrics, self._amplitude(condition))
+        seen_metrics = self._seen_metrics(seen, condition)
+        rating, why = subjects.rate_run(seen_metrics, self._amplitude(condition))
         comment = f"scripted {self.plan.operator} operator (the script's rating rule, not the seed's): {why}"
         status = self.request("rate", rating=rating, comment=comment[:500])
+        # The station's metrics (the true tool, not the display's) are in its book once the run is rated.
         ended = next((r for r in reversed(status.results) if r.run == number), None)
-        shown = ended.metrics if ended is not None else metrics
-        self.say(f"run {number}/{status.runs}: {describe(condition)}: {summary(shown)}; rated {rating}")
+        kept = " (kept so far: its condition's best)" if ended is not None and ended.kept else ""
+        self.say(f"run {number}/{status.runs}: {describe(condition)}: "
+                 f"{summary(ended.metrics if ended is not None else None)}; rated {rating}{kept}")
         return status
 
     def _amplitude(self, condition: msg.ExperimentCondition) -> float:
@@ -370,13 +372,8 @@ class ScriptedSubject:
         sample = msg.TranslationInput(v=(v[0], v[1], v[2]), station=self.station, source=SOURCE)
         self.client.bus.put(self.keys.station_input(self.station, "thc"), codec.encode(sample))
 
-    def _metrics(self, number: int, status: msg.ExperimentStatus, seen: Trace,
-                 condition: msg.ExperimentCondition) -> msg.TrackingMetrics | None:
-        """The run's metrics as the station scored them, if its status carries the run; else scored from what the
-        display showed (tool as shown against target as shown: a person rates what it saw)."""
-        for r in status.results:
-            if r.run == number and not r.aborted and r.metrics is not None:
-                return r.metrics
+    def _seen_metrics(self, seen: Trace, condition: msg.ExperimentCondition) -> msg.TrackingMetrics | None:
+        """The metrics of what the display showed (the subject's own view of the run, which its rating reads)."""
         return tracking_metrics(seen, condition.loop_delay_s, self.protocol.scored_from_s, condition.duration_s)
 
 

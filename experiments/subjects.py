@@ -257,20 +257,23 @@ LIMIT_UNSATISFACTORY = 0.10
 """A run with the command at full deflection this much of the time is unsatisfactory: the loop was unstable."""
 
 
-def rate_run(metrics: msg.TrackingMetrics | None, amplitude_m: float) -> tuple[msg.Rating, str]:
+def rate_run(seen: msg.TrackingMetrics | None, amplitude_m: float) -> tuple[msg.Rating, str]:
     """The scripted subject's rating of a run and the comment that says why: the script's rule, not the seed's
-    (whose ratings were its operators' own judgement). It rates the gap it saw between tool and target: the RMS
-    error, relative to the target's mean peak amplitude (without the predictor the display shows both one downlink
-    late, so the gap on the screen is the true gap of a moment before). The thresholds are set so the
-    move-and-wait operator's 0 / 2 / 4 s runs of ``bench/delay_tracking.py`` (about 0.14, 0.57, 0.98 of the
-    amplitude) rate as the seed's subjects rated those delays; the lag-removed error, which grows far less with
-    the delay (0.05, 0.10, 0.18), is in the comment."""
-    if metrics is None:
+    (whose ratings were its operators' own judgement).
+
+    It rates what it saw: ``seen`` are the metrics of the display's trace (the tool as shown against the target as
+    shown), and the rule is their RMS error relative to the target's mean peak amplitude, with a run at the
+    controller's limit unsatisfactory. Without the predictor the display shows both one downlink late, so the gap on
+    the screen is the true gap of a moment before and the rule reads the true RMS error; the thresholds are set so
+    the move-and-wait operator's 0 / 2 / 4 s runs of ``bench/delay_tracking.py`` (about 0.14, 0.57 and 0.98 of the
+    amplitude) rate as the seed's subjects rated those delays. With the predictor the phantom is compared with the
+    delayed target, so the gap seen is about the lag-removed error: the display looks better than the truth, and
+    the script rates the look."""
+    if seen is None:
         return "unsatisfactory", "nothing scored"
-    ratio = metrics.rms_error_m / amplitude_m if amplitude_m > 0.0 else math.inf
-    why = (f"RMS error {100 * metrics.rms_error_m:.1f} cm = {ratio:.2f} of the target's {100 * amplitude_m:.1f} cm "
-           f"amplitude (lag-removed {100 * metrics.lag_removed_error_m:.1f} cm), at limit "
-           f"{100 * metrics.limit_fraction:.0f} %")
-    if metrics.limit_fraction >= LIMIT_UNSATISFACTORY or not math.isfinite(ratio) or ratio >= MARGINAL_BELOW:
+    ratio = seen.rms_error_m / amplitude_m if amplitude_m > 0.0 else math.inf
+    why = (f"the gap seen: RMS {100 * seen.rms_error_m:.1f} cm = {ratio:.2f} of the target's "
+           f"{100 * amplitude_m:.1f} cm amplitude, at limit {100 * seen.limit_fraction:.0f} %")
+    if seen.limit_fraction >= LIMIT_UNSATISFACTORY or not math.isfinite(ratio) or ratio >= MARGINAL_BELOW:
         return "unsatisfactory", why
     return ("satisfactory" if ratio < SATISFACTORY_BELOW else "marginal"), why

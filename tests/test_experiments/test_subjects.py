@@ -174,7 +174,7 @@ def test_rating_rule_of_the_scripted_subject() -> None:
     assert subjects.rate_run(metrics(0.01, limit=0.2), amplitude)[0] == "unsatisfactory"
     assert subjects.rate_run(None, amplitude) == ("unsatisfactory", "nothing scored")
     rating, why = subjects.rate_run(metrics(0.04), amplitude)
-    assert "RMS error 4.0 cm = 0.57" in why and "lag-removed 1.0 cm" in why
+    assert "RMS 4.0 cm = 0.57 of the target's 7.0 cm" in why
 
 
 def test_bad_parameters_are_refused_naming_them() -> None:
