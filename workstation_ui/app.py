@@ -10,6 +10,7 @@ import logging
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,11 +27,14 @@ from server.protocol import messages as msg  # noqa: E402
 from server.protocol.bus import Bus, Request, Sample  # noqa: E402
 from server.protocol.errors import ProtocolError  # noqa: E402
 from server.protocol.keys import DEFAULT_PREFIX, Keys  # noqa: E402
-from server.protocol.vocabulary import ORUS  # noqa: E402
+from server.protocol.poses import matrix_to_quat  # noqa: E402
+from server.protocol.vocabulary import FTS_ARMS, ORUS  # noqa: E402
 from server.threads import Periodic  # noqa: E402
 from workstation_ui.command_store import CommandLogFile  # noqa: E402
 from workstation_ui.model.commands import BusCommandSink, ObservedSink  # noqa: E402
 from workstation_ui.model.delay import CostMeter  # noqa: E402
+from workstation_ui.model.features.experiment import STATUS_PERIOD_S, body_frame_tool  # noqa: E402
+from workstation_ui.model.hand_controllers import Vec3  # noqa: E402
 from workstation_ui.model.inputs import INPUT_HZ, InputHandoff  # noqa: E402
 from workstation_ui.model.station import StationModel  # noqa: E402
 from workstation_ui.predictor import Predictor  # noqa: E402
@@ -39,6 +43,7 @@ from workstation_ui.views.annunciators import AnnunciatorView  # noqa: E402
 from workstation_ui.views.backup import BackupView  # noqa: E402
 from workstation_ui.views.clearance import ClearanceView  # noqa: E402
 from workstation_ui.views.delay import DelayView  # noqa: E402
+from workstation_ui.views.experiment import ExperimentView  # noqa: E402
 from workstation_ui.views.force import FeedbackView, ForceView  # noqa: E402
 from workstation_ui.views.gizmos import FlyToView, HandControllerView  # noqa: E402
 from workstation_ui.views.health import HealthView  # noqa: E402
@@ -82,6 +87,8 @@ class StationSettings:
     """Composite the phantom over the primary monitor's video while the phantom shows (needs EGL)."""
     review_speed: float = REVIEW_SPEED
     """Review time per wall second of a procedure review (REVIEW on the PROC page)."""
+    experiment_dir: Path | None = None
+    """Where the EXPERIMENT page's sessions are written, a folder each (made on the first); None: nowhere."""
 
 
 class Station:
@@ -117,16 +124,22 @@ class Station:
         # The fly-to's PREVIEW (issue 16 item 5): the same machinery on its own thread and model, so previewing a
         # fly-to neither cancels nor invalidates a procedure's review.
         self.preview = ProcedureReview(station=s.station_id, speed=s.review_speed, name="preview")
+        self._predicted_tools: dict[str, Vec3] = {}  # arm -> the phantom's tool, body frame (predictor thread)
         self.model = StationModel(s.station_id, ObservedSink(BusCommandSink(bus, self.keys), self._on_sent),
-                                  reviewer=self.review, previewer=self.preview)
+                                  reviewer=self.review, previewer=self.preview, experiment_root=s.experiment_dir,
+                                  predicted_tool=self._predicted_tools.get)
         self.predict_cost = CostMeter()
         self._procedure_key: tuple[Any, ...] | None = None
         self._lock = threading.Lock()
         self._latest: tuple[bytes, float, float] | None = None  # payload, received (monotonic, unix)
         self._frames: dict[str, tuple[int, float, bytes, float]] = {}  # camera -> seq, sim_time, JPEG, received
         self._feedback: dict[str, tuple[bytes, float]] = {}  # device -> newest payload, received (monotonic)
-        self._presses: list[Request] = []
-        self._pressing = True  # presses are queued for the refresh; False once stop() has taken the queue
+        # The verbs this station serves on its own keys, each request queued for the refresh (the one thread that
+        # may change the model) and answered there: verb -> (key, payload) -> reply.
+        self._own_verbs: dict[str, Callable[[str, bytes], dict[str, Any]]] = {
+            "pdp_press": self._press_reply, "experiment": self.model.experiment.reply}
+        self._requests: list[tuple[str, Request]] = []
+        self._serving = True  # False once stop() has taken the queue
         self._log_payloads: list[bytes] = []
         self._health_queries: list[Request] = []
         self.server = viser.ViserServer(host=s.host, port=s.port, verbose=False)
@@ -148,9 +161,9 @@ class Station:
             bus.subscribe(self.keys.feedback_any, self._on_feedback),
             bus.subscribe(self.keys.video_any, self._on_video),
             bus.subscribe(self.keys.command_log, self._on_command_log),
-            bus.subscribe(self.keys.station_input_any, lambda s: self.model.metrics.queue_input(s.key, s.payload)),
-            # Only this station's own key: the ACL lets only this station's user declare it.
-            bus.serve(self.keys.station_cmd(s.station_id, "pdp_press"), self._on_press),
+            bus.subscribe(self.keys.station_input_any, self._on_input),
+            # Only this station's own keys: the ACL lets only this station's user declare them.
+            *(bus.serve(self.keys.station_cmd(s.station_id, verb), self._own_verb(verb)) for verb in self._own_verbs),
             # A recording's player and the recorded stations' panels (the feature ignores panels unless a
             # player is heard); both only enqueue for the refresh.
             bus.subscribe(self.keys.replay_status, lambda m: self.model.post(lambda: self.model.replay.apply_status(
@@ -164,6 +177,7 @@ class Station:
         self._panel_published: tuple[msg.PanelState, float] | None = None
         self._next_text = 0.0
         self.panel_seq = 0
+        self._experiment_published: tuple[tuple[object, ...], float] | None = None
         sid = s.station_id
         self.loops = [
             Periodic(f"station-{sid}-refresh", 1.0 / s.refresh_hz, self.refresh_once),
@@ -230,6 +244,9 @@ class Station:
         with self.primary_panel.add_tab("FORCE", viser.Icon.GAUGE):
             # The bars, the 10 s plots, and the arrows at the tools in the 3-D bay (issue 17; seed JL-07).
             self.force = ForceView(server, model.force)
+        with self.primary_panel.add_tab("EXPERIMENT", viser.Icon.TARGET):
+            # The delay experiment (issue 19): protocol, tracking display, each run's plots, the summary, MS-04.
+            self.experiment = ExperimentView(server, model.experiment, model.post)
         with self.primary_panel.add_tab("SAFETY", viser.Icon.ALERT_TRIANGLE):
             self.diagnostics = server.gui.add_markdown("")
             self.history = server.gui.add_markdown("")
@@ -267,13 +284,13 @@ class Station:
         for loop in self.loops:
             loop.stop()
         with self._lock:
-            self._pressing = False  # a press arriving while the queryable closes is answered in _on_press
-            presses, self._presses = self._presses, []
+            self._serving = False  # a request arriving while the queryables close is answered in _on_own_verb
+            requests, self._requests = self._requests, []
         for sub in self._subs:
             sub.close()
         if self.command_file is not None:
             self.command_file.close()
-        for req in presses:
+        for _, req in requests:
             req.reply(codec.dumps({"ok": False, "error": "station shutting down"}))
         self.server.stop()
 
@@ -317,15 +334,23 @@ class Station:
         with self._lock:
             self._health_queries.append(request)
 
-    def _on_press(self, request: Request) -> None:
-        # Exactly one reply per press on the bus (docs/bus.md "Command intake"): this station serves only its
-        # own key (fts/station/<id>/cmd/pdp_press), so every press here is its to answer: queued for the
-        # refresh, the one thread that may press the model, and answered there.
-        with self._lock:
-            if self._pressing:
-                self._presses.append(request)
-                return
-        request.reply(codec.dumps({"ok": False, "error": "station shutting down"}))
+    def _on_input(self, sample: Sample) -> None:
+        # One subscription to every station's inputs feeds both features that read them; each only queues.
+        self.model.metrics.queue_input(sample.key, sample.payload)
+        self.model.experiment.queue_input(sample.key, sample.payload)
+
+    def _own_verb(self, verb: str) -> Callable[[Request], None]:
+        def on_request(request: Request) -> None:
+            # Exactly one reply per request on the bus (docs/bus.md "Command intake"): this station serves only
+            # its own keys (fts/station/<id>/cmd/<verb>), so every request here is its to answer: queued for the
+            # refresh, the one thread that may change the model, and answered there.
+            with self._lock:
+                if self._serving:
+                    self._requests.append((verb, request))
+                    return
+            request.reply(codec.dumps({"ok": False, "error": "station shutting down"}))
+
+        return on_request
 
     def _frame_of(self, camera: str) -> tuple[int, bytes] | None:
         frame = self._frames.get(camera)
@@ -355,7 +380,7 @@ class Station:
         """One refresh: queued presses and actions, the newest state and frames, then redraw and publish."""
         model = self.model
         self._poll_info()
-        self._serve_presses()
+        self._serve_own_verbs()
         model.poll()
         model.procedures.apply_review(self.review.status())
         model.rms.apply_preview(self.preview.status())
@@ -391,10 +416,12 @@ class Station:
                             pass  # a scene without that body, or a degenerate quaternion: keep the last pose
         self.phantoms.offer(frames)
         self._apply_command_log()
+        model.tick()
         model.update_conditions()
         self.inputs.offer(model.stream_samples())
         self._redraw()
         self._publish_panel()
+        self._publish_experiment()
         self._serve_health()
 
     def stream_once(self) -> None:
@@ -412,8 +439,20 @@ class Station:
         t0 = time.perf_counter()
         self.predictor.step(now)
         q = self.predictor.joint_q()
+        if self.model.experiment.wants_phantom:
+            # The predicted tools in the FTS body frame, for an experiment run's display with the predictor on:
+            # read here, on the thread that owns the predictor's model.
+            poses = {site: self._predicted_pose(site) for site in ("fts_body", *(f"{a}_tool" for a in FTS_ARMS))}
+            for arm in FTS_ARMS:
+                tool = body_frame_tool(poses, arm)
+                if tool is not None:
+                    self._predicted_tools[arm] = tool  # one dict item: atomic for the refresh reading it
         self.predict_cost.add(time.perf_counter() - t0)
         self.phantoms.set_phantom_q(q)
+
+    def _predicted_pose(self, site: str) -> tuple[float, ...]:
+        r, p = self.predictor.pose(site)
+        return (*(float(x) for x in p), *matrix_to_quat(r))
 
     # --- the refresh's parts ----------------------------------------------------------------------------
 
@@ -460,6 +499,7 @@ class Station:
         self.backup.refresh()
         self.metrics.refresh(text=text_due)
         self.replay_view.refresh(text=text_due)
+        self.experiment.refresh(text=text_due)
         if not text_due:
             return
         self.masters.refresh()
@@ -471,20 +511,20 @@ class Station:
             if handle.content != content:
                 handle.content = content
 
-    def _serve_presses(self) -> None:
+    def _serve_own_verbs(self) -> None:
         with self._lock:
-            presses, self._presses = self._presses, []
-        for req in presses:
-            # Each press is answered on its own: one that fails must not leave the rest of the batch unanswered.
+            requests, self._requests = self._requests, []
+        for verb, req in requests:
+            # Each request is answered on its own: one that fails must not leave the rest of the batch unanswered.
             try:
-                reply = self._press_reply(req.key, req.payload)
+                reply = self._own_verbs[verb](req.key, req.payload)
             except Exception as exc:  # a bug of ours costs the client one refusal, never its reply
-                _log.exception("pdp_press %r failed", req.payload[:200])
-                reply = {"ok": False, "error": f"internal error pressing: {type(exc).__name__}"}
+                _log.exception("%s %r failed", verb, req.payload[:200])
+                reply = {"ok": False, "error": f"internal error in {verb}: {type(exc).__name__}"}
             try:
                 req.reply(codec.dumps(reply))
             except Exception:  # the transport could not send it (a closed query)
-                _log.exception("pdp_press reply not sent")
+                _log.exception("%s reply not sent", verb)
 
     def _press_reply(self, key: str, payload: bytes) -> dict[str, Any]:
         sid = self.settings.station_id
@@ -513,6 +553,19 @@ class Station:
         self.panel_seq += 1
         stamped = msgspec.structs.replace(state, seq=self.panel_seq, wall_time=time.time())
         self.bus.put(self.keys.station(self.settings.station_id, "panel"), codec.encode(stamped))
+
+    def _publish_experiment(self) -> None:
+        """The experiment's status on every change and every :data:`STATUS_PERIOD_S`; the tracking display's sample
+        at every refresh of a run."""
+        experiment, sid = self.model.experiment, self.settings.station_id
+        if experiment.last_sample is not None:
+            self.bus.put(self.keys.experiment_sample(sid), codec.encode(experiment.last_sample))
+        key, now = experiment.status_key(), time.monotonic()
+        last = self._experiment_published
+        if last is not None and last[0] == key and now - last[1] < STATUS_PERIOD_S:
+            return
+        self._experiment_published = (key, now)
+        self.bus.put(self.keys.experiment_status(sid), codec.encode(experiment.status()))
 
     def _poll_info(self) -> None:
         if not self.model.core.info_due:

@@ -10,6 +10,7 @@ from workstation_ui.model.features.backup import BackupSwitches
 from workstation_ui.model.features.cameras import Cameras
 from workstation_ui.model.features.clearance import Clearance
 from workstation_ui.model.features.cw import CautionAndWarning
+from workstation_ui.model.features.experiment import Experiment
 from workstation_ui.model.features.force import Force
 from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
@@ -24,7 +25,7 @@ from workstation_ui.model.features.sources import InputSources
 
 FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, InputSources, Arms, RmsDrive, Authority, LinkDisplay,
                                        Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance, Force,
-                                       RunMetricsDisplay, Replay, Recordings)
+                                       RunMetricsDisplay, Replay, Recordings, Experiment)
 """Every feature model of a station, in the order they follow telemetry."""
 
 REGISTRY = ActionRegistry(FEATURES)

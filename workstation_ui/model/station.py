@@ -12,6 +12,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
+from pathlib import Path
 from typing import Any
 
 from server.protocol import messages as msg
@@ -25,6 +26,7 @@ from workstation_ui.model.features.backup import BackupSwitches
 from workstation_ui.model.features.cameras import Cameras
 from workstation_ui.model.features.clearance import Clearance
 from workstation_ui.model.features.cw import CautionAndWarning
+from workstation_ui.model.features.experiment import Experiment, PredictedTool
 from workstation_ui.model.features.force import Force
 from workstation_ui.model.features.lights import Lights
 from workstation_ui.model.features.link import LinkDisplay
@@ -59,12 +61,15 @@ class StationModel:
         previewer: Plays the RMS's fly-to on the station's local model (PREVIEW next to FLY TO); None: no preview.
         extra_features: More feature models, each made from the core (a panel file that uses their action
             kinds is parsed with ``REGISTRY.extended(...)`` of their classes).
+        experiment_root: Where the EXPERIMENT page's sessions are written (a folder each); None: nowhere.
+        predicted_tool: The predictor's tool in the FTS body frame, for runs with the predictor on.
     """
 
     def __init__(self, station_id: str, sink: CommandSink, clock: Callable[[], float] = time.monotonic,
                  config: PanelConfig | None = None, wall_clock: Callable[[], float] = time.time,
                  reviewer: Reviewer | None = None, extra_features: Sequence[FeatureFactory] = (),
-                 previewer: FlyToPreviewer | None = None) -> None:
+                 previewer: FlyToPreviewer | None = None, experiment_root: Path | None = None,
+                 predicted_tool: PredictedTool | None = None) -> None:
         self.core = core = StationCore(station_id, sink, clock, wall_clock)
         self.config = config = config or load_panel_config(DEFAULT_PATH)
         self.cameras = Cameras(core, config.camera_labels, config.monitors)
@@ -84,12 +89,13 @@ class StationModel:
         self.cw = CautionAndWarning(core, config.annunciators, self.station_conditions)
         self.recordings = Recordings(core)
         self.replay = Replay(core, self.cameras)  # only a replay's player makes it show (a timeline)
+        self.experiment = Experiment(core, self.link, self.arms, experiment_root, predicted_tool)
         self.extra = tuple(make(core) for make in extra_features)
         # Telemetry reaches them in this order: the display filter first, so the others see what is shown.
         self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.sources,
                                               self.arms, self.rms, self.authority, self.procedures, self.cw,
                                               self.backup, self.shaping, self.clearance, self.force, self.metrics,
-                                              self.replay, self.recordings, *self.extra)
+                                              self.replay, self.recordings, self.experiment, *self.extra)
         used = {sw.action.kind for page in config.pages.values() for sw in page.switches.values()}
         self.actions = LiveActions(self.features, used)
 
@@ -156,6 +162,11 @@ class StationModel:
             return
         self.core.log.append(LogEntry(entry.wall_time, describe(entry), entry.ok, origin))
         self.core.bump()
+
+    def tick(self) -> None:
+        """What advances with the clock rather than with telemetry (the refresh calls it every cycle): the
+        experiment's run."""
+        self.experiment.tick()
 
     def update_conditions(self) -> None:
         """Re-evaluates caution and warning from the latest telemetry and the station's own checks."""
@@ -225,8 +236,9 @@ class StationModel:
 
     def input_samples(self) -> list[tuple[str, InputSample]]:
         """(device, sample) of every rate input the station streams this refresh: ``thc`` and ``rhc`` while
-        the hand controllers fly an arm, ``rms_joint`` while the RMS is driven joint by joint."""
-        return [*self.arms.hc_samples(), *self.rms.joint_samples()]
+        the hand controllers fly an arm (the experiment's command in place of the gizmo's while it drives them),
+        ``rms_joint`` while the RMS is driven joint by joint."""
+        return [*self.experiment.stream(self.arms.hc_samples()), *self.rms.joint_samples()]
 
     def health(self) -> dict[str, Any]:
         """What ``<prefix>/station/<id>/health`` answers: the HEALTH page's facts as data, so a script or a
