@@ -49,6 +49,9 @@ def build_parser(role: str) -> argparse.ArgumentParser:
     parser.add_argument("--log-dir", type=Path, default=None, metavar="DIR",
                         help="store every command the robot side handles (fts/log/cmd, any station) in "
                              "DIR/cmdlog-<station>-<time>.jsonl (default: not stored)")
+    parser.add_argument("--experiment-dir", type=Path, default=Path("experiment-sessions"), metavar="DIR",
+                        help="where the EXPERIMENT page writes its sessions, a folder each, made on the first "
+                             "(default: %(default)s in the working directory)")
     add_recording_arguments(parser)
     if role == "station":
         add_zenoh_arguments(parser, default_connect=(DEFAULT_ENDPOINT,))
@@ -287,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         side = build_robot_side(bus, RobotSideSettings(prefix=args.prefix, authority=authority_from_args(args),
                                                        link=link_from_args(args))).start()
     station = Station(bus, StationSettings(args.station_id, args.host, args.port, prefix=args.prefix,
-                                           log_dir=args.log_dir)).start()
+                                           log_dir=args.log_dir, experiment_dir=args.experiment_dir)).start()
     recorder = start_recorder(bus, args, f"fts-{args.station_id}")
     freeze_heap()
     print(f"FTS workstation '{args.station_id}' at {station.url}  (zenoh: listen {list(bus.settings.listen)} "

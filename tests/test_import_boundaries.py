@@ -19,7 +19,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("server", "workstation_ui", "procedures", "devices", "recording", "robots", "fts_workstation")
+PACKAGES = ("server", "workstation_ui", "procedures", "devices", "recording", "experiments", "robots",
+            "fts_workstation")
 """The first-party packages, lowest first; ``fts_workstation`` is the composition root above the rest."""
 
 CASES = [
@@ -38,6 +39,8 @@ CASES = [
     # The run metrics are pure, so a station's model computes them live; the recorder loads MuJoCo only to derive.
     ("recording.metrics", ("zenoh", "viser", "mujoco", "foxglove", "mcap", "server.sim", "workstation_ui")),
     ("recording.recorder", ("zenoh", "viser", "mujoco", "server.sim", "workstation_ui")),
+    # An experiment's book is pure: the station's model runs a session with it, a report reads one without a bus.
+    ("experiments.session", ("zenoh", "viser", "mujoco", "matplotlib", "server.sim", "workstation_ui")),
 ]
 
 
@@ -85,7 +88,7 @@ class Rule:
     except_in: tuple[str, ...] = ()
 
 
-ABOVE_SERVER = ("workstation_ui", "procedures", "devices", "recording", "fts_workstation")
+ABOVE_SERVER = ("workstation_ui", "procedures", "devices", "recording", "experiments", "fts_workstation")
 RULES = [
     Rule("robots", forbidden=("server", *ABOVE_SERVER), why="model data and a standard-library loader"),
     Rule("server", forbidden=ABOVE_SERVER, why="no package imports a layer above it"),
@@ -114,6 +117,11 @@ RULES = [
     Rule("recording.metrics", forbidden=("mujoco", "foxglove", "mcap", "numpy"),
          why="pure: the station's model computes the run metrics live from the same code"),
     Rule("recording.model", forbidden=("mujoco", "foxglove", "mcap", "numpy"), why="the shared vocabulary, pure"),
+    Rule("experiments", first_party_only=("server.protocol", "server.threads"),
+         forbidden=("zenoh", "viser", "mujoco", "mink"),
+         why="an experiment is a bus client and a session's book: the station's model and fts-client share it"),
+    Rule("", forbidden=("experiments",), except_in=("experiments", "workstation_ui.model", "fts_workstation"),
+         why="only the station's model and the composition root import experiments (the views go through the model)",),
     Rule("workstation_ui", forbidden=("fts_workstation", "server.app"),
          why="a station reaches the robot side through the bus only"),
     Rule("workstation_ui.model", forbidden=("server.sim", "server.bridge", "server.link", "procedures", "mujoco",

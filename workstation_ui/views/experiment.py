@@ -18,11 +18,8 @@ import numpy as np
 import viser
 from viser import uplot
 
-from experiments import bound
-from experiments.summary import SummaryRow, summary_rows
 from server.protocol import messages as msg
-from workstation_ui.model.delay import FILTER_TAU_PER_RTT
-from workstation_ui.model.features.experiment import Experiment, ExperimentError
+from workstation_ui.model.features.experiment import Experiment, ExperimentError, SummaryRow, bound_lines
 
 _FONT = "font:11px/15px 'Liberation Mono',monospace"
 RATING_COLORS = {"satisfactory": "#28c850", "marginal": "#ffb000", "unsatisfactory": "#e03030", None: "#888"}
@@ -31,7 +28,7 @@ PLOT_HEIGHT = 150
 BOUND_W, BOUND_H = 340, 200
 BOUND_F = (0.005, 1.0)
 """The bound plot's frequency axis (Hz, log)."""
-ZETA_STYLE = {0.1: "#6a8cff", 0.5: "#3cc8ff", 0.9: "#9be7ff"}
+LINE_COLORS = ("#6a8cff", "#3cc8ff", "#9be7ff", "#ffffff")
 
 
 def track_html(offset_m: float | None, half_width_m: float, label: str) -> str:
@@ -99,8 +96,8 @@ def _log_x(f: float) -> float:
 
 
 def bound_svg(runs: Sequence[msg.ExperimentRun], zeta: float, current: msg.ExperimentCondition | None) -> str:
-    """MS-04's boundary: the longest stable loop delay against the target frequency for :data:`bound.ZETA_FAMILY`
-    and the protocol's damping, the FILTER's corner (T = 1 / (2 pi tau f)), the kept runs as points coloured by
+    """MS-04's boundary: the longest stable loop delay against the target frequency for the damping family and the
+    protocol's damping (bold), the FILTER's corner dashed (:func:`bound_lines`), the kept runs as points coloured by
     rating, and the current condition ringed. Frequency on a log axis, delay linear from 0."""
     delays = [r.condition.loop_delay_s for r in runs] + ([current.loop_delay_s] if current else [])
     t_max = max(8.0, 1.25 * max(delays, default=0.0))
@@ -111,17 +108,16 @@ def bound_svg(runs: Sequence[msg.ExperimentRun], zeta: float, current: msg.Exper
     fs = np.geomspace(*BOUND_F, 60)
     parts = []
 
-    def curve(delay_of: Callable[[float], float], colour: str, width: float, cls: str, dash: str = "") -> None:
-        points = " ".join(f"{_log_x(f):.1f},{y(delay_of(f)):.1f}" for f in fs)
-        parts.append(f'<polyline class="{cls}" points="{points}" fill="none" stroke="{colour}" '
-                     f'stroke-width="{width}"{f" stroke-dasharray={dash!r}" if dash else ""}/>')
-
-    for z in bound.ZETA_FAMILY:
-        curve(lambda f, z=z: bound.delay_bound_s(f, z), ZETA_STYLE.get(z, "#3cc8ff"),
-              2.5 if abs(z - zeta) < 1e-9 else 1.0, "fts-expt-bound")
-    if all(abs(z - zeta) > 1e-9 for z in bound.ZETA_FAMILY):
-        curve(lambda f: bound.delay_bound_s(f, zeta), "#ffffff", 2.5, "fts-expt-bound")
-    curve(lambda f: 1.0 / (2.0 * math.pi * FILTER_TAU_PER_RTT * f), "#ffb000", 1.0, "fts-expt-filter", "4 3")
+    names = []
+    for i, line in enumerate(bound_lines(fs.tolist(), zeta)):
+        points = " ".join(f"{_log_x(f):.1f},{y(t):.1f}" for f, t in zip(fs.tolist(), line.delays_s, strict=True))
+        colour = "#ffb000" if line.kind == "filter" else LINE_COLORS[min(i, len(LINE_COLORS) - 1)]
+        dash = ' stroke-dasharray="4 3"' if line.kind == "filter" else ""
+        parts.append(f'<polyline class="fts-expt-{line.kind}" data-label="{html.escape(line.label)}" '
+                     f'points="{points}" fill="none" stroke="{colour}" stroke-width="{2.5 if line.bold else 1.0}"'
+                     f'{dash}/>')
+        if line.kind == "bound":
+            names.append(f"{line.label.removeprefix('zeta ')}" + (" (bold)" if line.bold else ""))
     for r in runs:
         if not r.kept:
             continue
@@ -138,8 +134,8 @@ def bound_svg(runs: Sequence[msg.ExperimentRun], zeta: float, current: msg.Exper
                      f'text-anchor="middle">{f:g}</text>')
     for t in (0.0, t_max / 2, t_max):
         ticks.append(f'<text x="2" y="{y(t) + 3:.1f}" fill="#999" font-size="9">{t:g}</text>')
-    legend = (f"bound ζ {', '.join(f'{z:g}' for z in bound.ZETA_FAMILY)} (bold: {zeta:g}) · dashed: FILTER corner "
-              "· points: kept runs (green S, amber M, red U) · ring: now")
+    legend = (f"bound at damping {', '.join(names)} · dashed: FILTER corner · points: kept runs (green S, amber M, "
+              "red U) · ring: now")
     return (f'<div class="fts-expt-bound-plot" style="{_FONT};padding:0 8px"><div style="color:#888">MS-04: loop '
             f'delay (s) against target frequency (Hz); stable below the curve</div>'
             f'<svg width="{BOUND_W}" height="{BOUND_H}" style="background:#111">{"".join(parts)}{"".join(ticks)}'
@@ -189,7 +185,7 @@ class ExperimentView:
                                        scales={"x": uplot.Scale(time=False), "y": uplot.Scale(auto=True)},
                                        height=PLOT_HEIGHT, aspect=2.0, visible=False)
         self.summary = gui.add_html(summary_html([]))
-        self.bound = gui.add_html(bound_svg([], bound.DEFAULT_ZETA, None))
+        self.bound = gui.add_html(bound_svg([], e.zeta, None))
         self._serial = -1
         self._closed: tuple[int, str | None] | None = None
         self._track_px: int | None = None
@@ -249,10 +245,9 @@ class ExperimentView:
             self._closed = key
             self._draw_run(closed[1])
         runs = e.runs()
-        self.summary.content = summary_html(summary_rows(runs))
-        zeta = e.protocol.zeta if e.protocol is not None else bound.DEFAULT_ZETA
+        self.summary.content = summary_html(e.summary())
         current = e.current.condition if e.current is not None and e.phase != "done" else None
-        self.bound.content = bound_svg(runs, zeta, current)
+        self.bound.content = bound_svg(runs, e.zeta, current)
 
     def _refresh_track(self) -> None:
         e, sample = self._e, self._e.last_sample

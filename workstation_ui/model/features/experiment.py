@@ -24,15 +24,18 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar, Literal
 
 import numpy as np
 
+from experiments import bound
 from experiments import protocol as protocols
 from experiments.metrics import Trace, error_histogram
 from experiments.protocol import PlannedRun, Protocol, ProtocolError
 from experiments.session import Session, SessionError
+from experiments.summary import SummaryRow, summary_rows
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.errors import ProtocolError as DecodeError
@@ -63,6 +66,31 @@ UNDER_WAY = ("countdown", "running", "settling")
 
 PredictedTool = Callable[[str], Vec3 | None]
 """The predictor's tool of an arm in the FTS body frame (m), None before it has one (the app hands it in)."""
+
+
+@dataclass(frozen=True)
+class BoundLine:
+    """One curve of the MS-04 plot: the longest stable loop delay (s) at each frequency of a grid."""
+
+    label: str
+    delays_s: tuple[float, ...]
+    kind: Literal["bound", "filter"]
+    bold: bool = False
+    """The protocol's own damping."""
+
+
+def bound_lines(frequencies_hz: Sequence[float], zeta: float) -> list[BoundLine]:
+    """MS-04's boundary (delay against target frequency, :func:`experiments.bound.delay_bound_s`) for
+    :data:`experiments.bound.ZETA_FAMILY` and ``zeta``, then the FILTER's corner: T = 1 / (2 pi tau f), tau the
+    FILTER rule's time constant per loop delay."""
+    zetas = list(bound.ZETA_FAMILY)
+    if all(abs(z - zeta) > 1e-9 for z in zetas):
+        zetas.append(zeta)
+    lines = [BoundLine(f"zeta {z:g}", tuple(bound.delay_bound_s(f, z) for f in frequencies_hz), "bound",
+                       abs(z - zeta) <= 1e-9) for z in zetas]
+    lines.append(BoundLine("FILTER corner", tuple(1.0 / (2.0 * math.pi * FILTER_TAU_PER_RTT * f)
+                                                  for f in frequencies_hz), "filter"))
+    return lines
 
 
 class ExperimentError(ValueError):
@@ -592,6 +620,15 @@ class Experiment(Feature):
 
     def runs(self) -> list[msg.ExperimentRun]:
         return [] if self.session is None else list(self.session.results)
+
+    def summary(self) -> list[SummaryRow]:
+        """The session's summary by condition, with the ratings (the same rows as the report's)."""
+        return summary_rows(self.runs())
+
+    @property
+    def zeta(self) -> float:
+        """The damping the session reports the MS-04 bound at."""
+        return bound.DEFAULT_ZETA if self.protocol is None else self.protocol.zeta
 
     def legend_fields(self) -> dict[str, str]:
         s = self.session
