@@ -89,6 +89,10 @@ class RunFailed(RuntimeError):
     """The session cannot go on: the station refused a step, a run was aborted or stalled."""
 
 
+class RunAborted(RunFailed):
+    """The station aborted the run (E-STOP, stale telemetry, lost authority) and set it out again."""
+
+
 @dataclass(frozen=True)
 class Plan:
     """What ``run`` was asked to do, checked before the bus opens."""
@@ -99,6 +103,8 @@ class Plan:
     operator: subjects.OperatorName
     station: str | None
     reaction_s: float
+    retries: int = 0
+    """How many aborted runs it starts again, as a person presses START again, before it gives up."""
 
 
 def _plan(args: argparse.Namespace) -> Plan | int:
@@ -127,7 +133,10 @@ def _plan(args: argparse.Namespace) -> Plan | int:
     if not (math.isfinite(args.reaction) and 0.0 <= args.reaction <= 5.0):
         print(f"{where}: --reaction must be within 0..5 s, got {args.reaction}", file=sys.stderr)
         return 2
-    return Plan(proto, load, args.operator, args.target_station, args.reaction)
+    if not 0 <= args.retries <= 100:
+        print(f"{where}: --retries must be within 0..100, got {args.retries}", file=sys.stderr)
+        return 2
+    return Plan(proto, load, args.operator, args.target_station, args.reaction, args.retries)
 
 
 class ScriptedSubject:
@@ -158,6 +167,7 @@ class ScriptedSubject:
             client.bus.subscribe(self.keys.experiment_status(station), self._on_status),
         ]
         self.v_max = 0.0
+        self._aborts_before = 0
 
     # --- the bus -------------------------------------------------------------------------------------------
 
@@ -209,19 +219,30 @@ class ScriptedSubject:
         Raises:
             RunFailed: As :meth:`request`; also for an aborted or stalled run.
         """
-        status = self.request("load", **self.plan.load)
-        self.say(f"station {self.station}: {status.protocol}, {status.runs} runs, subject {status.subject}, "
-                 f"operator {self.plan.operator}; {status.message}")
+        # Telemetry first, then the robot side's info: a query sent before the new session has heard the
+        # network's queryables finds none and ends at once with no reply.
+        self.client.wait_for_state(timeout=self.timeout)
         info = self.client.info(timeout=self.timeout)
         hc = info.cartesian.get(self.protocol.arm)
         if hc is None:
             raise RunFailed(f"the robot side has no hand-controller scaling for {self.protocol.arm}")
         self.v_max = hc.max_linear * (hc.vernier if self.protocol.scale == "vernier" else 1.0)
+        status = self.request("load", **self.plan.load)
+        self.say(f"station {self.station}: {status.protocol}, {status.runs} runs, subject {status.subject}, "
+                 f"operator {self.plan.operator}; {status.message}")
+        retries = 0
         while status.phase != "done":
             if status.phase != "ready":
                 raise RunFailed(f"station {self.station}'s experiment is {status.phase}, not ready for a run: "
                                 f"{status.message}")
-            status = self.one_run(status.run)
+            try:
+                status = self.one_run(status.run)
+            except RunAborted as exc:
+                if retries >= self.plan.retries:
+                    raise
+                retries += 1
+                self.say(f"{exc}; starting it again ({retries} of --retries {self.plan.retries})")
+                status = self.request("status")
         return status
 
     def one_run(self, number: int) -> msg.ExperimentStatus:
@@ -232,6 +253,8 @@ class ScriptedSubject:
             except queue.Empty:
                 break
         status = self.request("start")
+        # An earlier attempt at this run that was aborted is in the book already: only a new one counts.
+        self._aborts_before = sum(1 for r in status.results if r.run == number and r.aborted)
         condition = status.condition
         if condition is None:
             raise RunFailed(f"run {number}: the station's status after START has no condition")
@@ -272,9 +295,9 @@ class ScriptedSubject:
             time.sleep(0.1)
 
     def _check_not_aborted(self, number: int, status: msg.ExperimentStatus) -> None:
-        last = status.results[-1] if status.results else None
-        if last is not None and last.run == number and last.aborted:
-            raise RunFailed(f"run {number} was aborted: {last.comment or status.message}")
+        aborted = [r for r in status.results if r.run == number and r.aborted]
+        if len(aborted) > self._aborts_before:
+            raise RunAborted(f"run {number} was aborted: {aborted[-1].comment or status.message}")
         if status.phase in ("done", "idle") and not any(r.run == number and not r.aborted for r in status.results):
             raise RunFailed(f"the session ended before run {number} did: {status.message}")
 
@@ -427,6 +450,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                      help="the scripted operator's strategy (default move-and-wait, the seed's observation)")
     run.add_argument("--target-station", default=None, metavar="ID",
                      help=f"the station running the experiment (default --station, else {DEFAULT_STATION})")
+    run.add_argument("--retries", type=int, default=0, metavar="N",
+                     help="start a run the station aborted again, up to N times in the session (default 0: exit 1)")
     run.add_argument("--reaction", type=float, default=subjects.REACTION_S, metavar="S",
                      help=f"the operator's reaction time (default {subjects.REACTION_S} s)")
 

@@ -265,7 +265,7 @@ def rate_run(seen: msg.TrackingMetrics | None, amplitude_m: float) -> tuple[msg.
     shown), and the rule is their RMS error relative to the target's mean peak amplitude, with a run at the
     controller's limit unsatisfactory. Without the predictor the display shows both one downlink late, so the gap on
     the screen is the true gap of a moment before and the rule reads the true RMS error; the thresholds are set so
-    the move-and-wait operator's 0 / 2 / 4 s runs of ``bench/delay_tracking.py`` (about 0.14, 0.57 and 0.98 of the
+    the move-and-wait operator's 0 / 2 / 4 s runs of ``bench/delay_tracking.py`` (about 0.14, 0.51 and 0.92 of the
     amplitude) rate as the seed's subjects rated those delays. With the predictor the phantom is compared with the
     delayed target, so the gap seen is about the lag-removed error: the display looks better than the truth, and
     the script rates the look."""

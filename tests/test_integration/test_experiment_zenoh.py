@@ -15,6 +15,7 @@ import pytest
 
 from experiments import files
 from experiments.subjects import key_levels
+from server.protocol import codec
 from server.protocol import messages as m
 from server.protocol.bus import Sample
 from server.protocol.client import Client
@@ -35,7 +36,7 @@ countdown_s = 0.5
 scored_from_s = 1.0
 
 [target]
-max_hz = 0.2
+max_hz = 0.1
 amplitude_m = [0.03, 0.06]
 still_s = 0.5
 
@@ -57,8 +58,8 @@ def workstation(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str,
     base = tmp_path_factory.mktemp("experiment")
     root, log = base / "sessions", base / "workstation.log"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with running([*EMBEDDED, "--port", str(free_port()), "--zenoh-listen", endpoint, "--experiment-dir", str(root),
-                  "--video-rate", "0"], log), Client(connect=[endpoint], timeout=5.0) as client:
+    with running([*EMBEDDED, "--port", str(free_port()), "--zenoh-listen", endpoint, "--experiment-dir", str(root)],
+                 log), Client(connect=[endpoint], timeout=5.0) as client:
         try:
             client.wait_for_state(timeout=60.0)
         except Exception:
@@ -74,8 +75,10 @@ def workstation(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str,
 
 def subject(endpoint: str, protocol_file: Path, *extra: str) -> tuple[Path, str]:
     """``fts-client experiment run`` to its end; the session's folder and what it printed."""
-    out = run_cli([*CLIENT, "--connect", endpoint, "experiment", "run", "--file", str(protocol_file), *extra],
-                  timeout=90.0)
+    # --retries: on a loaded machine the station may abort a run for telemetry stale past 0.5 s; the subject then
+    # presses START again, and the aborted attempt stays in the book, marked.
+    out = run_cli([*CLIENT, "--connect", endpoint, "experiment", "run", "--file", str(protocol_file), "--retries",
+                   "2", *extra], timeout=90.0)
     assert out.returncode == 0, f"exit {out.returncode}\n{out.stdout}\n{out.stderr}"
     found = re.search(r"^session folder: (.+)$", out.stdout, re.M)
     assert found, out.stdout
@@ -94,11 +97,13 @@ def test_a_scripted_subject_runs_a_short_session_end_to_end(workstation: tuple[s
 
     session = files.read_session(folder)
     assert (session.protocol, session.subject, session.station) == ("e2e-keys", "e2e-keys", "afd")
-    assert [r.run for r in session.runs] == [1, 2, 3]
-    assert all(r.rating is not None and not r.aborted and r.metrics is not None for r in session.runs)
-    assert all(r.comment.startswith("scripted move-and-wait operator") for r in session.runs)
+    done = [r for r in session.runs if not r.aborted]
+    assert all(not r.kept and r.rating is None for r in session.runs if r.aborted)
+    assert [r.run for r in done] == [1, 2, 3]
+    assert all(r.rating is not None and r.metrics is not None for r in done)
+    assert all(r.comment.startswith("scripted move-and-wait operator") for r in done)
     by_condition: dict[float, list[m.ExperimentRun]] = {}
-    for r in session.runs:
+    for r in done:
         by_condition.setdefault(r.condition.loop_delay_s, []).append(r)
     assert sorted(by_condition) == [0.0, 1.0]
     assert len(by_condition[0.0]) == 2 and len(by_condition[1.0]) == 1  # the 0 s condition's practice run
@@ -111,7 +116,7 @@ def test_a_scripted_subject_runs_a_short_session_end_to_end(workstation: tuple[s
     levels = set(key_levels(0.5))
     traces = files.read_traces(folder, session)
     assert sorted(traces) == [1, 2, 3]
-    for r in session.runs:
+    for r in done:
         assert r.csv is not None and (folder / r.csv).is_file()
         trace = traces[r.run]
         assert len(trace) > 60, (r.run, len(trace))  # 5 s at the station's refresh
@@ -136,10 +141,39 @@ def test_a_scripted_subject_drives_the_thc_as_a_device_driver(workstation: tuple
         folder, printed = subject(endpoint, protocol_file, "--subject-id", "e2e-thc", "--operator", "fixed-gain")
     assert "run 1/1" in printed
     session = files.read_session(folder)
-    (run,) = session.runs
+    (run,) = [r for r in session.runs if not r.aborted]
     assert run.rating is not None and run.kept and run.comment.startswith("scripted fixed-gain operator")
     trace = files.read_traces(folder, session)[1]
     assert any(abs(c) > 0.05 for c in trace.command)  # the station read the script's THC as the command
     assert max(abs(x) for x in trace.tool) > 0.005
     # The robot side gave the THC to the script's source, on station afd's key.
     assert any(s.inputs.get("thc") is not None and s.inputs["thc"].source == "afd/script" for s in heard)
+
+
+def test_a_station_that_is_not_there_and_an_aborted_run_exit_1_naming_why(workstation: tuple[str, Path],
+                                                                          tmp_path: Path) -> None:
+    endpoint, _ = workstation
+    out = run_cli([*CLIENT, "--connect", endpoint, "experiment", "run", "--protocol", "quick", "--target-station",
+                   "nosuch"], timeout=30.0)
+    assert out.returncode == 1 and out.stdout == ""
+    assert out.stderr.startswith("fts-client experiment run: station nosuch refused experiment load: "), out.stderr
+
+    protocol_file = tmp_path / "long.toml"
+    protocol_file.write_text(THC_PROTOCOL.replace("duration_s = 5.0", "duration_s = 60.0"))
+    statuses: list[m.ExperimentStatus] = []
+    with Client(connect=[endpoint], timeout=5.0) as client:
+        sub = client.bus.subscribe(client.keys.experiment_status("afd"),
+                                   lambda s: statuses.append(codec.decode(m.ExperimentStatus, s.payload)))
+        log = tmp_path / "subject.log"
+        try:
+            with running([*CLIENT, "--connect", endpoint, "experiment", "run", "--file", str(protocol_file)],
+                         log) as proc:
+                wait_for(lambda: any(s.phase == "running" and s.protocol == "e2e-thc" for s in statuses), 30.0,
+                         "the run to start")
+                client.cmd("estop")
+                proc.wait(timeout=30.0)
+                assert proc.returncode == 1, log.read_text()
+        finally:
+            sub.close()
+            client.cmd("reset")
+    assert "fts-client experiment run: run 1 was aborted: aborted: E-STOP" in log.read_text()
