@@ -1,7 +1,8 @@
 """``fts-client experiment`` without a bus: ``report`` on a session folder written by a real
 :class:`experiments.session.Session` on a manual clock (the table, the PNGs, JSON), a bad folder refused; ``run``'s
 argument errors refused before any bus is opened. The scripted subject on a real station is
-tests/test_integration/test_experiment_zenoh.py."""
+tests/test_integration/test_experiment_zenoh.py. ``report`` needs experiments/report.py (the "report" branch, on
+main since its merge)."""
 
 from __future__ import annotations
 
@@ -80,7 +81,6 @@ def no_bus(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_report_prints_the_session_and_writes_its_figures(folder: Path, tmp_path: Path, no_bus: None,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("experiments.report")
     out = tmp_path / "figures"
     assert main(["experiment", "report", str(folder), "--png", str(out)]) == 0
     printed = capsys.readouterr().out
@@ -96,7 +96,6 @@ def test_report_prints_the_session_and_writes_its_figures(folder: Path, tmp_path
 
 def test_report_png_defaults_to_the_sessions_folder(folder: Path, no_bus: None,
                                                       capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("experiments.report")
     assert main(["experiment", "report", str(folder), "--png"]) == 0
     assert (folder / "summary.png").is_file()
     assert f"wrote {folder / 'summary.png'}" in capsys.readouterr().out
@@ -104,7 +103,6 @@ def test_report_png_defaults_to_the_sessions_folder(folder: Path, no_bus: None,
 
 def test_report_json_is_the_session_and_its_summary(folder: Path, no_bus: None,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("experiments.report")
     assert main(["experiment", "report", str(folder), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["session"]["protocol"] == "cli-test" and data["session"]["subject"] == "S07"
@@ -116,7 +114,6 @@ def test_report_json_is_the_session_and_its_summary(folder: Path, no_bus: None,
 @pytest.mark.parametrize("what", ["missing", "empty", "broken"])
 def test_report_of_a_folder_that_is_not_a_session_exits_2_naming_it(what: str, tmp_path: Path, no_bus: None,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("experiments.report")
     bad = tmp_path / "not-a-session"
     if what != "missing":
         bad.mkdir()
