@@ -6,10 +6,11 @@ Over its scored part (from the protocol's ``scored_from_s`` to the run's end):
 
 - **RMS error**: tool - target at the same instant, on a uniform grid (:data:`GRID_S`) linearly interpolated
   from the samples, so an irregular refresh weighs every moment alike.
-- **Lag-removed error**: the least RMS of tool(t) - target(t - lag) over lags from 0 to the loop delay plus
+- **Lag-removed error**: the least RMS of tool(t) - target(t - lag) over lags from 0 to twice the loop delay plus
   :data:`LAG_MARGIN_S`, and that lag. No display beats causality (MS-02): the loop delay is the least lag there
-  can be, and a good tracker's lag is that delay plus its own reaction; the error left is what the operator's
-  loop adds. The target before the run's start is where it started (it was still).
+  can be, and a good tracker's lag is that delay plus its own reaction; a move-and-wait operator's is up to
+  about one loop delay more (it waits a loop delay between moves). The error left is what the operator's loop
+  adds. The target before the run's start is where it started (it was still).
 - **Move-and-wait fraction**: as the run metrics define it (``recording/metrics.py``): the command holds from one
   sample to the next; time with it above the deadband is moving, time at rest that ends in a move is waiting,
   and the fraction is waiting / (waiting + moving). A continuous tracker scores near 0, the seed's move-and-wait
@@ -31,7 +32,7 @@ from server.protocol import messages as msg
 GRID_S = 0.02
 """The uniform grid the errors are taken on (s): finer than the station's 30 Hz refresh."""
 LAG_MARGIN_S = 3.0
-"""Lags searched beyond the loop delay (s): a person's reaction and the display's own lag fit well inside."""
+"""Lags searched beyond twice the loop delay (s): a person's reaction and the display's own lag fit well inside."""
 DEADBAND = 0.02
 """A command this small (fraction of full deflection) is at rest: the hand controllers' deadband."""
 LIMIT = 0.999
@@ -91,7 +92,7 @@ def rms_error(trace: Trace, start_s: float = 0.0, end_s: float | None = None) ->
 
 def lag_removed_error(trace: Trace, loop_delay_s: float, start_s: float = 0.0,
                       end_s: float | None = None) -> tuple[float, float]:
-    """(least RMS of tool(t) - target(t - lag), that lag) over lags 0 .. ``loop_delay_s`` + :data:`LAG_MARGIN_S`
+    """(least RMS of tool(t) - target(t - lag), that lag) over lags 0 .. 2 ``loop_delay_s`` + :data:`LAG_MARGIN_S`
     on the :data:`GRID_S` grid; (nan, nan) with fewer than two samples in the window."""
     keep = _window(trace, start_s, end_s)
     t_all = np.asarray(trace.t, dtype=float)
@@ -101,7 +102,7 @@ def lag_removed_error(trace: Trace, loop_delay_s: float, start_s: float = 0.0,
     g = _grid(t)
     tool = np.interp(g, t, np.asarray(trace.tool)[keep])
     target_t, target_x = t_all, np.asarray(trace.target, dtype=float)
-    lags = GRID_S * np.arange(int(round((loop_delay_s + LAG_MARGIN_S) / GRID_S)) + 1)
+    lags = GRID_S * np.arange(int(round((2.0 * loop_delay_s + LAG_MARGIN_S) / GRID_S)) + 1)
     best = (math.inf, 0.0)
     for lag in lags:
         # np.interp holds the first sample before the trace: the target was still where the run started.

@@ -1194,7 +1194,7 @@ class TrackingMetrics(Message):
     rms_error_m: float
     """RMS of tool - target at the same instant."""
     lag_removed_error_m: float
-    """RMS of tool(t) - target(t - lag) at the lag that makes it least (0 .. the loop delay + 3 s)."""
+    """RMS of tool(t) - target(t - lag) at the lag that makes it least (0 .. twice the loop delay + 3 s)."""
     lag_s: float
     """That lag: the loop delay plus the operator's own lag, if the tracking is good."""
     move_and_wait_fraction: float | None

@@ -53,10 +53,10 @@ def test_a_sine_against_a_shifted_sine() -> None:
     assert m.scored_s == pytest.approx(40.0, abs=1 / 30)
 
 
-def test_the_lag_search_stops_at_the_loop_delay_plus_the_margin() -> None:
+def test_the_lag_search_stops_at_twice_the_loop_delay_plus_the_margin() -> None:
     tr = _sine(0.05, 0.02, shift_s=6.0, end_s=200.0)
     _, lag = metrics.lag_removed_error(tr, loop_delay_s=1.0, start_s=20.0)
-    assert lag == pytest.approx(1.0 + metrics.LAG_MARGIN_S)  # the shift is beyond the search: its edge wins
+    assert lag == pytest.approx(2 * 1.0 + metrics.LAG_MARGIN_S)  # the shift is beyond the search: its edge wins
     _, lag = metrics.lag_removed_error(tr, loop_delay_s=4.0, start_s=20.0)
     assert lag == pytest.approx(6.0, abs=metrics.GRID_S / 2)
 
