@@ -24,6 +24,9 @@ from workstation_ui.model.features.experiment import Experiment, ExperimentError
 _FONT = "font:11px/15px 'Liberation Mono',monospace"
 RATING_COLORS = {"satisfactory": "#28c850", "marginal": "#ffb000", "unsatisfactory": "#e03030", None: "#888"}
 TRACK_WIDTH_PX = 320
+TRACK_HZ = 15.0
+"""The tracking display's redraw rate during a run: each redraw is a page update, and in a software-rendered browser
+on a loaded machine 30 a second delayed the operator's clicks by seconds."""
 PLOT_HEIGHT = 150
 BOUND_W, BOUND_H = 340, 200
 BOUND_F = (0.005, 1.0)
@@ -189,6 +192,7 @@ class ExperimentView:
         self._serial = -1
         self._closed: tuple[int, str | None] | None = None
         self._track_px: int | None = None
+        self._track_next = 0.0
 
         self.load.on_click(lambda _: self._act(lambda: e.load(self.protocol.value, None, self.subject.value)))
         self.controls.on_click(lambda ev: self._act(e.start if ev.target.value == "START" else e.abort))
@@ -251,7 +255,7 @@ class ExperimentView:
 
     def _refresh_track(self) -> None:
         e, sample = self._e, self._e.last_sample
-        if sample is None:
+        if sample is None or sample.wall_time < self._track_next:
             return
         p = e.protocol
         half = 1.5 * p.target.amplitude_m[1] if p is not None else 0.1
@@ -260,6 +264,7 @@ class ExperimentView:
         if px == self._track_px:
             return  # the same picture: no page update
         self._track_px = px
+        self._track_next = sample.wall_time + 1.0 / TRACK_HZ
         self.track.content = track_html(offset, half, f"{sample.t:.0f} s")
 
     def _draw_run(self, trace: Any) -> None:
