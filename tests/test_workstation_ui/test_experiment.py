@@ -405,3 +405,48 @@ def test_the_page_html_helpers() -> None:
     assert "fts-expt-target" not in track_html(None, 0.1, "get ready")
     assert "no runs kept yet" in summary_html([])
     assert bound_svg([], 0.5, None).count("<polyline") == 4
+
+
+def test_with_the_thc_input_the_command_is_the_owners_newest_sample_and_the_station_streams_nothing_of_its_own(
+        rig) -> None:
+    model, robot, clock, _ = rig
+    e = model.experiment
+    e.load(toml=PROTOCOL.replace('input = "keys"', 'input = "thc"'))
+    e.start()
+    run_until(model, robot, clock, "running")
+    gizmo = model.arms.hc_samples()
+    assert e.stream(gizmo) == gizmo  # the subject's own THC drives the arm: the station's stream is the gizmo's
+
+    def heard(station: str, source: str, v: tuple[float, float, float]) -> None:
+        e.queue_input(f"fts/station/{station}/input/thc", codec.dumps(
+            codec.to_data(m.TranslationInput(v, station=station, source=source))))
+
+    heard("ssf", "drv", (0.9, -0.4, 0.0))
+    heard("afd", "onscreen", (0.0, 0.7, 0.0))
+    e.queue_input("fts/station/ssf/input/rhc", b"{}")  # not the THC: not kept
+    e.queue_input("fts/station/ssf/input/thc", b"{bad")  # dropped when decoded
+    robot_inputs = {"thc": m.InputStatus(source="ssf/drv")}
+    state = robot.state()
+    model.apply_state(m.State(**{**{f: getattr(state, f) for f in state.__struct_fields__}, "inputs": robot_inputs}))
+    e.tick()
+    assert e.command() == -0.4  # along y, of the source the robot side lets drive the THC
+    assert e.last_sample is not None and e.last_sample.command == -0.4
+
+
+def test_with_the_onscreen_input_the_slider_drives_the_tool_only_during_a_run(rig) -> None:
+    model, robot, clock, _ = rig
+    e = model.experiment
+    e.load(toml=PROTOCOL.replace('input = "keys"', 'input = "onscreen"'))
+    with pytest.raises(ValueError, match="only while a run is on"):
+        e.set_onscreen(0.5)
+    e.start()
+    run_until(model, robot, clock, "running")
+    e.set_onscreen(-0.25)
+    assert thc(step(model, robot, clock)[-1]) == (0.0, -0.25, 0.0)
+    with pytest.raises(ValueError, match="not keys"):
+        e.key("+")
+    model.link.set_toggle("rate_limit", True)  # RATE LIM applies to the experiment's stream as to the gizmo's
+    robot.link = m.LinkState(0.5, 0.5)  # a 1 s loop (the run is not aborted: only telemetry's age matters)
+    step(model, robot, clock)
+    assert thc(step(model, robot, clock)[-1])[1] == pytest.approx(-0.25 * model.link.rate_limit_factor())
+    assert model.link.rate_limit_factor() < 1.0
