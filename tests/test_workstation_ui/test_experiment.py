@@ -188,6 +188,12 @@ def test_a_whole_session_runs_from_the_refresh_and_leaves_its_files(rig) -> None
         assert e.level == 0.0
         run_until(model, robot, clock, "rating")
         assert thc(step(model, robot, clock)[-1]) == (0.0, 0.0, 0.0)  # zero between runs
+        if run == 1:  # the hand controllers turned to the RMS between runs: the experiment leaves them alone
+            robot.hc, robot.mode["rms"] = m.HcState("rms", "body", None, "coarse"), "orbiter_unloaded"
+            step(model, robot, clock)
+            model.arms.gizmo.v = (0.3, 0.0, 0.0)
+            assert thc(model.stream_samples()) == (0.3, 0.0, 0.0)
+            model.arms.gizmo.release()
         closed, trace = e.closed
         assert closed.run == run and closed.metrics is not None and len(trace) > 60
         # The true tool rose 0.5 s x 0.1 m/s x full deflection, then held.

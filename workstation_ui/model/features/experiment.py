@@ -569,9 +569,13 @@ class Experiment(Feature):
         return 0.0
 
     def streams(self) -> bool:
-        """Whether the experiment drives the station's THC stream (``keys`` and ``onscreen``): from START until
-        the run is rated, and between runs of a session, at zero outside a run."""
-        return self.protocol is not None and self.protocol.input != "thc" and self.phase not in ("idle", "done")
+        """Whether the experiment drives the station's THC stream (``keys`` and ``onscreen``): through a session,
+        at zero outside a run, while the hand controllers fly the protocol's arm (between runs the operator may turn
+        them to another arm, and the gizmo flies that one)."""
+        p, state = self.protocol, self.core.state
+        if p is None or p.input == "thc" or self.phase in ("idle", "done"):
+            return False
+        return self.phase in UNDER_WAY or (state is not None and state.hc is not None and state.hc.arm == p.arm)
 
     def stream(self, samples: Sequence[tuple[str, msg.InputSample]]) -> list[tuple[str, msg.InputSample]]:
         """The station's rate samples with the experiment's THC in place of the gizmo's (the command along the
