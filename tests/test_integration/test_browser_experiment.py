@@ -25,7 +25,7 @@ name = "browser"
 seed = 5
 randomise = false
 input = "keys"
-duration_s = 15.0
+duration_s = 12.0
 countdown_s = 0.5
 scored_from_s = 0.5
 
@@ -79,7 +79,7 @@ def test_a_practice_run_from_the_page_ends_rated_with_its_plot_and_summary_row(w
         codec.decode(m.ExperimentStatus, s.payload)))
     client.bus.subscribe(keys.experiment_sample("afd"), lambda s: samples.append(
         codec.decode(m.ExperimentSample, s.payload)))
-    face(page, 0, 0).wait_for(timeout=30000)
+    face(page, 0, 0).wait_for(timeout=60000)  # a loaded machine takes a while to serve the first page
     # The robot side refuses a station's verb until that station's panel is on the bus: wait for it.
     wait_for(lambda: _loaded(client), 30.0, "the experiment verb to load the protocol")
     press(page, 2, 4)  # MAIN: EXPMT
@@ -87,7 +87,8 @@ def test_a_practice_run_from_the_page_ends_rated_with_its_plot_and_summary_row(w
     press(page, 0, 0)
     wait_for(lambda: bool(statuses) and statuses[-1].phase == "running", 30.0, "the run to start")
     # Pressed as soon as the bus says the run is on: on a loaded machine the page shows it seconds later, and the
-    # station re-checks the switch when the press arrives.
+    # station re-checks the switch when the press arrives. (At a load of 8 on 2 cores a click once took longer than
+    # the run's 12 s to arrive: the run's length is the test's margin for that.)
     press(page, 2, 2)  # VEL +
     wait_for(lambda: any(s.command == 0.5 for s in samples) or statuses[-1].phase != "running", 30.0,
              "the key's command in the samples")
