@@ -41,6 +41,7 @@ CASES = [
     ("recording.recorder", ("zenoh", "viser", "mujoco", "server.sim", "workstation_ui")),
     # An experiment's book is pure: the station's model runs a session with it, a report reads one without a bus.
     ("experiments.session", ("zenoh", "viser", "mujoco", "matplotlib", "server.sim", "workstation_ui")),
+    ("experiments.cli", ("zenoh", "viser", "mujoco", "matplotlib", "server.sim", "workstation_ui")),
 ]
 
 
