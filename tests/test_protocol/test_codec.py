@@ -129,7 +129,26 @@ SAMPLES = [
                  procedures=(m.ProcedureMetrics(name="oru_changeout", outcome="completed", seconds=50.0,
                                                 steps=(m.StepTime(step=1, emove="Approach", title="Fly",
                                                                   seconds=10.0),)),), states=3600),
+    m.ExperimentCommand(action="rate", rating="marginal", comment="lost it twice"),
+    m.ExperimentSample(station="afd", run=3, t=12.5, target_seen_m=0.04, tool_seen_m=0.035, command=-0.5,
+                       wall_time=1.7e9),
+    m.ExperimentStatus(
+        station="afd", phase="rating", protocol="ms05", subject="s01", session_dir="sessions/s01-20261218T080000",
+        run=2, runs=10, elapsed_s=120.0, command=0.0, message="run 2: rate it", wall_time=1.7e9,
+        condition=(c := m.ExperimentCondition(condition=1, attempt=2, attempts=2, loop_delay_s=2.0, predictor=True,
+                                              filter=False, rate_limit=False, max_hz=0.03, duration_s=120.0,
+                                              input="keys")),
+        results=(m.ExperimentRun(run=1, condition=c, rating="satisfactory", kept=True, csv="run-01.csv",
+                                 bound_hz=0.096, filter_corner_hz=0.32, start_wall_time=1.7e9,
+                                 end_wall_time=1.7e9 + 120.0,
+                                 metrics=m.TrackingMetrics(rms_error_m=0.03, lag_removed_error_m=0.01, lag_s=2.4,
+                                                           move_and_wait_fraction=0.6, wait_s=30.0, move_s=20.0,
+                                                           limit_s=0.0, limit_fraction=0.0, scored_s=110.0,
+                                                           samples=3300)),)),
 ]
+_status = SAMPLES[-1]
+assert isinstance(_status, m.ExperimentStatus) and _status.results[0].metrics is not None
+SAMPLES += [_status.results[0], _status.results[0].condition, _status.results[0].metrics]
 
 
 @pytest.mark.parametrize("message", SAMPLES, ids=lambda s: type(s).__name__)
