@@ -40,7 +40,7 @@ def test_info_lists_exactly_the_registrys_robot_verbs_each_with_a_handler_and_sc
     assert info.verbs == verbs.robot_verbs()
     assert info.authority is not None and set(info.authority.free_verbs) == {"estop", "authority", "video_request"}
     assert info.authority.free_verbs == verbs.free_verbs()
-    assert set(verbs.served_by("station")) == {"pdp_press"} and set(verbs.served_by("procedures")) == {"procedure"}
+    assert set(verbs.served_by("station")) == {"pdp_press", "experiment"} and set(verbs.served_by("procedures")) == {"procedure"}
     assert set(verbs.served_by("player")) == {"replay"}
     for name in info.verbs:
         spec = verbs.VERBS[name]
@@ -102,7 +102,7 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
 
 def test_the_node_declines_exactly_the_verbs_other_servers_answer(node: SimNode) -> None:
     for verb in verbs.VERBS:
-        assert verbs.declined_by_robot(verb) == (verb in ("pdp_press", "procedure", "replay"))
+        assert verbs.declined_by_robot(verb) == (verb in ("pdp_press", "experiment", "procedure", "replay"))
     node.bus.put("fts/station/afd/panel", b"{}")  # afd is on the bus: its presses are its own to answer
     future = node.bus.request_async("fts/station/afd/cmd/pdp_press",
                                     b'{"station": "afd", "row": 0, "col": 0}', timeout=0.5)
@@ -111,6 +111,13 @@ def test_the_node_declines_exactly_the_verbs_other_servers_answer(node: SimNode)
         future.result(1.0)
     # A press to a station not on the bus is the robot side's to refuse, so it still gets its one reply.
     future = node.bus.request_async("fts/station/ssf/cmd/pdp_press", b'{"row": 0, "col": 0}', timeout=0.5)
+    assert "no station 'ssf' on the bus" in json.loads(future.result(1.0))["error"]
+    # So is a station's other own verb: the experiment of a station that is there is its to answer, not ours.
+    future = node.bus.request_async("fts/station/afd/cmd/experiment", b'{"action": "status"}', timeout=0.5)
+    node.step(0.01)
+    with pytest.raises(Exception, match="declined"):
+        future.result(1.0)
+    future = node.bus.request_async("fts/station/ssf/cmd/experiment", b'{"action": "status"}', timeout=0.5)
     assert "no station 'ssf' on the bus" in json.loads(future.result(1.0))["error"]
     reply = node.handle("fts/station/afd/cmd/teleport", b"{}")
     assert reply.error == f"unknown verb 'teleport'; known verbs: {', '.join(verbs.robot_verbs())}"
