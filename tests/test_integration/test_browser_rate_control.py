@@ -5,30 +5,30 @@ from __future__ import annotations
 
 import pytest
 
-from tests.test_integration.pdp_page import face, wait_state
+from tests.test_integration.pdp_page import press, wait_state
 
 pytestmark = [pytest.mark.browser, pytest.mark.zenoh]
 
 
 def test_the_rms_jnt_page_drives_the_elbow_and_stops_it(workstation, page, artifacts) -> None:
     _, client = workstation
-    face(page, 0, 4).click()  # MAIN: RMS JNT
+    press(page, 0, 4)  # MAIN: RMS JNT
     page.get_by_text("page RMS JNT").first.wait_for(timeout=30000)
-    face(page, 3, 0).click()  # SINGLE JOINT
+    press(page, 3, 0)  # SINGLE JOINT
     client.wait_until(lambda s: s.mode["rms"] == "single_joint", timeout=30.0)
-    face(page, 0, 2).click()  # ELBOW PITCH
+    press(page, 0, 2)  # ELBOW PITCH
     wait_state(page, 0, 2, "latched")
     wait_state(page, 2, 2, "unlit")  # DRIVE + is enabled once a joint is selected in single joint
-    face(page, 2, 2).click()
+    press(page, 2, 2)
     wait_state(page, 2, 2, "latched")
     client.wait_until(lambda s: s.joints["rms_elbow_pitch"].qd > 0.01, timeout=30.0)
-    face(page, 2, 1).click()  # STOP
+    press(page, 2, 1)  # STOP
     wait_state(page, 2, 2, "unlit")
     client.wait_until(lambda s: abs(s.joints["rms_elbow_pitch"].qd) < 1e-3, timeout=30.0)
     page.screenshot(path=str(artifacts / "pdp_rms_jnt_page.png"))
-    face(page, 3, 3).click()  # RMS HOLD
+    press(page, 3, 3)  # RMS HOLD
     client.wait_until(lambda s: s.mode["rms"] == "hold", timeout=30.0)
-    face(page, 3, 4).click()
+    press(page, 3, 4)
     page.get_by_text("page MAIN").first.wait_for(timeout=30000)
 
 
