@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from tests.test_integration.pdp_page import face
+from tests.test_integration.pdp_page import click, press
 from tests.test_integration.procs import wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.zenoh]
@@ -17,14 +17,14 @@ def test_clicking_estop_in_the_browser_stops_the_robot(workstation, page, artifa
     estop = page.get_by_role("button", name="E-STOP")
     estop.wait_for(state="visible", timeout=30000)
     assert not client.wait_for_state().estop
-    estop.click()
+    click(estop)
     state = client.wait_until(lambda s: s.estop, timeout=30.0)
     assert state.cw and state.cw[0].id == "estop"
     page.get_by_text(re.compile("EMERGENCY STOP")).first.wait_for(timeout=30000)  # the panel shows it too
     page.wait_for_timeout(1500)  # let the 3-D scene settle for the artefact
     page.screenshot(path=str(artifacts / "workstation_estop.png"))
 
-    page.get_by_role("button", name="RESET").click()
+    click(page.get_by_role("button", name="RESET"))
     client.wait_until(lambda s: not s.estop, timeout=30.0)
     wait_for(lambda: page.get_by_text(re.compile(r"E-stop:\s*clear")).count() > 0, 10.0, "panel to show clear")
 
@@ -35,11 +35,11 @@ def wait_page(page, name: str) -> None:  # noqa: ANN001
 
 def test_paging_through_the_pdps_in_the_browser(workstation, page, artifacts) -> None:
     for row, col, name in ((0, 0, "CAMERA"), (0, 1, "MODE"), (0, 2, "POS CTL"), (0, 3, "LIGHTS")):
-        face(page, row, col).click()
+        press(page, row, col)
         wait_page(page, name)
         if name == "CAMERA":
             page.screenshot(path=str(artifacts / "pdp_camera_page.png"))
-        face(page, 3, 4).click()  # MAIN, bottom right on every page
+        press(page, 3, 4)  # MAIN, bottom right on every page
         wait_page(page, "MAIN")
 
 
@@ -48,12 +48,12 @@ def test_routing_a_camera_to_a_secondary_monitor_changes_its_image(workstation, 
     page.get_by_text("SEC 2 · R WRST").first.wait_for(timeout=20000)
     page.wait_for_timeout(1500)
     before = sec2.screenshot()
-    face(page, 0, 0).click()
+    press(page, 0, 0)
     wait_page(page, "CAMERA")
-    face(page, 1, 3).click()  # BAY AFT P
+    press(page, 1, 3)  # BAY AFT P
     page.wait_for_function("document.querySelector('.fts-pdp-face[data-row=\"1\"][data-col=\"3\"]')"
                            ".dataset.state === 'latched'", timeout=30000)
-    face(page, 2, 2).click()  # TO SEC2
+    press(page, 2, 2)  # TO SEC2
     page.get_by_text("SEC 2 · AFT P").first.wait_for(timeout=30000)
     page.get_by_text(re.compile(r"SEC 2 · AFT P .*frame age")).first.wait_for(timeout=20000)
     assert monitor_label(page, 2).inner_text() == "AFT P"  # the page's label over the picture moved too
@@ -61,7 +61,7 @@ def test_routing_a_camera_to_a_secondary_monitor_changes_its_image(workstation, 
     after = sec2.screenshot()
     page.screenshot(path=str(artifacts / "routed_bay_aft_port.png"))
     assert image_difference(before, after) > 20.0
-    face(page, 3, 4).click()
+    press(page, 3, 4)
     wait_page(page, "MAIN")
 
 
@@ -82,12 +82,12 @@ def test_each_monitor_label_is_drawn_by_the_page_above_its_picture_and_follows_a
     sec1, label = monitor_image(page, 1), monitor_label(page, 1)
     expect(label).to_have_text("L WRST", timeout=30000)
     expect(label).to_be_visible()
-    face(page, 0, 0).click()
+    press(page, 0, 0)
     wait_page(page, "CAMERA")
-    face(page, 1, 0).click()  # RMS WRIST
+    press(page, 1, 0)  # RMS WRIST
     page.wait_for_function("document.querySelector('.fts-pdp-face[data-row=\"1\"][data-col=\"0\"]')"
                            ".dataset.state === 'latched'", timeout=30000)
-    face(page, 2, 1).click()  # TO SEC1
+    press(page, 2, 1)  # TO SEC1
     expect(label).to_have_text("RMS WR", timeout=30000)
     expect(label).to_be_visible()
     box, picture = label.bounding_box(), sec1.bounding_box()
@@ -96,12 +96,12 @@ def test_each_monitor_label_is_drawn_by_the_page_above_its_picture_and_follows_a
     assert box["x"] < picture["x"] + picture["width"] and picture["x"] < box["x"] + box["width"]
     page.get_by_text(re.compile(r"SEC 1 · RMS WR .*frame age")).first.wait_for(timeout=20000)
     page.screenshot(path=str(artifacts / "monitor_label_rerouted.png"))
-    face(page, 0, 1).click()  # L WRST back on SEC 1, as the other tests expect
+    press(page, 0, 1)  # L WRST back on SEC 1, as the other tests expect
     page.wait_for_function("document.querySelector('.fts-pdp-face[data-row=\"0\"][data-col=\"1\"]')"
                            ".dataset.state === 'latched'", timeout=30000)
-    face(page, 2, 1).click()
+    press(page, 2, 1)
     expect(label).to_have_text("L WRST", timeout=30000)
-    face(page, 3, 4).click()
+    press(page, 3, 4)
     wait_page(page, "MAIN")
 
 
@@ -117,7 +117,7 @@ def test_a_joint_at_its_limit_lights_the_annunciator_until_acknowledged(workstat
     assert page.locator(".fts-master-alarm").get_attribute("data-state") == "on"
     assert page.locator("audio.fts-audible-alarm").count() == 1
     page.screenshot(path=str(artifacts / "cw_joint_limit_alarm.png"))
-    page.get_by_role("button", name="C&W ACK").click()
+    click(page.get_by_role("button", name="C&W ACK"))
     page.wait_for_function("document.querySelector('.fts-cw[data-id=\"joint_limit\"]').dataset.state === 'active'",
                            timeout=30000)
     assert page.locator(".fts-master-alarm").get_attribute("data-state") == "off"
@@ -145,7 +145,7 @@ def test_the_pos_ctl_page_shows_a_driver_on_the_bus_owning_the_thc(workstation, 
 
     _, client = workstation
     client.cmd("mode", arm="fts_left", mode="cartesian")  # the station's gizmo streams thc and rhc now
-    face(page, 0, 2).click()
+    press(page, 0, 2)
     wait_page(page, "POS CTL")
     owner = page.locator(".fts-input-sources tr", has_text="thc").first.locator("td").nth(1)
     owner.wait_for(timeout=30000)
@@ -170,5 +170,5 @@ def test_the_pos_ctl_page_shows_a_driver_on_the_bus_owning_the_thc(workstation, 
         stop.set()
         driver.join()
         client.cmd("mode", arm="fts_left", mode="hold")
-    face(page, 3, 4).click()
+    press(page, 3, 4)
     wait_page(page, "MAIN")

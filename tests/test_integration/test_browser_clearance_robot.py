@@ -8,7 +8,7 @@ import re
 
 import pytest
 
-from tests.test_integration.pdp_page import face, wait_state
+from tests.test_integration.pdp_page import press, wait_state
 
 pytestmark = [pytest.mark.browser, pytest.mark.zenoh]
 
@@ -38,14 +38,14 @@ def test_the_rms_driven_at_a_keep_out_region_from_the_page_lights_proximity(work
 
     _, client = workstation
     assert client.wait_for_state().clearance is not None, "the robot side publishes its clearance"
-    face(page, 0, 4).click()  # MAIN: RMS JNT
+    press(page, 0, 4)  # MAIN: RMS JNT
     page.get_by_text("page RMS JNT").first.wait_for(timeout=30000)
-    face(page, 3, 0).click()  # SINGLE JOINT
+    press(page, 3, 0)  # SINGLE JOINT
     client.wait_until(lambda s: s.mode["rms"] == "single_joint", timeout=30.0)
-    face(page, 0, 1).click()  # SHLDR PITCH
+    press(page, 0, 1)  # SHLDR PITCH
     wait_state(page, 0, 1, "latched")
     wait_state(page, 2, 2, "unlit")
-    face(page, 2, 2).click()  # DRIVE +
+    press(page, 2, 2)  # DRIVE +
     try:
         state = client.wait_until(lambda s: any(a.id == "proximity/fts_body/overhead_stay_out" for a in s.cw),
                                   timeout=90.0)
@@ -61,6 +61,6 @@ def test_the_rms_driven_at_a_keep_out_region_from_the_page_lights_proximity(work
         expect(page.locator('.fts-clearance-row[data-arm="rms"]')).to_contain_text("SLOW", timeout=30000)
         page.screenshot(path=str(artifacts / "clearance_proximity_robot.png"))
     finally:
-        face(page, 2, 1).click()  # STOP
-        face(page, 3, 3).click()  # RMS HOLD
-        face(page, 3, 4).click()  # MAIN
+        press(page, 2, 1)  # STOP
+        press(page, 3, 3)  # RMS HOLD
+        press(page, 3, 4)  # MAIN
