@@ -47,9 +47,14 @@ def press(bus: MemoryBus, node: SimNode, station: Station, row: int, col: int) -
     return json.loads(future.result(1.0))
 
 
-def until(node: SimNode, station: Station, predicate, timeout: float, what: str) -> None:  # noqa: ANN001
+def until(node: SimNode, station: Station, predicate, timeout: float, what: str,  # noqa: ANN001
+          sim_steps: int = 1) -> None:
+    """Lock steps until ``predicate``; ``sim_steps`` robot-side ticks a station cycle where only the robot's motion is
+    waited for (a station refresh costs several ticks' time)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
+        for _ in range(sim_steps - 1):
+            node.step(0.02)
         cycle(node, station, n=1)
         if predicate():
             return
@@ -100,7 +105,7 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
 
     assert press(bus, node, station, *RUN)["ok"]
     until(node, station, lambda: m.state.procedure is not None and m.state.procedure.state == "confirm", 20.0,
-          "the run to reach its confirmation point")
+          "the run to reach its confirmation point", sim_steps=5)
     assert not phantom.visible and m.procedures.review is None, "the review phantom hides when the real run starts"
     assert m.panel_state().switches[RUN[0]][RUN[1]].state == "latched"
     assert m.panel_state().switches[CONFIRM[0]][CONFIRM[1]].state == "lit"
@@ -108,7 +113,7 @@ def test_review_moves_the_review_phantom_and_only_then_run_is_enabled_and_runs(r
     cycle(node, station, n=1)
     assert 'data-status="waiting"' in station.procedure.block.content and "◆ CONFIRM" in station.procedure.block.content
     assert press(bus, node, station, *CONFIRM)["ok"]
-    until(node, station, lambda: m.state.procedure.state in ("done", "failed"), 30.0, "the run to end")
+    until(node, station, lambda: m.state.procedure.state in ("done", "failed"), 30.0, "the run to end", sim_steps=5)
     assert m.state.procedure.state == "done", m.state.procedure.message
     ee = np.array(m.state.poses["rms_end_effector"][:3])
     assert np.linalg.norm(ee - [-8.7, 0.0, 0.15]) < 0.0508
