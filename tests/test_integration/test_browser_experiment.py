@@ -15,7 +15,7 @@ from server.protocol import messages as m
 from server.protocol.client import Client
 from tests.conftest import free_port
 from tests.test_integration.conftest import CHROMIUM, CHROMIUM_ARGS
-from tests.test_integration.pdp_page import face, wait_state
+from tests.test_integration.pdp_page import click, face, press, wait_state
 from tests.test_integration.procs import EMBEDDED, running, wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.zenoh]
@@ -101,7 +101,7 @@ def test_a_practice_run_from_the_page_ends_rated_with_its_plot_and_summary_row(w
     assert statuses[-1].results[0].rating == "satisfactory" and statuses[-1].results[0].metrics is not None
     assert max(abs(s.tool_seen_m) for s in samples) > 0.005  # the key moved the tool the display shows
 
-    page.get_by_role("tab", name="EXPERIMENT").click()
+    click(page.get_by_role("tab", name="EXPERIMENT"))
     plot = page.locator(".uplot", has_text="last run: target and tool")
     expect(plot).to_be_visible(timeout=30000)
     expect(plot.locator("canvas").first).to_be_visible()
@@ -113,12 +113,6 @@ def test_a_practice_run_from_the_page_ends_rated_with_its_plot_and_summary_row(w
     assert folder.parent == sessions
     saved = files.read_session(folder)
     assert [r.rating for r in saved.runs] == ["satisfactory"] and (folder / "run-01.csv").is_file()
-
-
-def press(page, row: int, col: int) -> None:  # noqa: ANN001
-    """Clicks a PDP face as the operator does, without playwright's wait for it to hold still: a face is redrawn
-    whenever the panel changes, and during a run it changes every refresh."""
-    face(page, row, col).dispatch_event("click")
 
 
 def _loaded(client: Client) -> bool:
