@@ -121,7 +121,7 @@ def _plan(args: argparse.Namespace) -> Plan | int:
         else:
             proto = protocols.load(args.file)
             load = {"toml": Path(args.file).read_text(encoding="utf-8")}
-    except (protocols.ProtocolError, OSError) as exc:
+    except (protocols.ProtocolFileError, OSError) as exc:
         print(f"{where}: {exc}", file=sys.stderr)
         return 2
     if args.subject_id is not None:

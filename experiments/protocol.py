@@ -205,7 +205,7 @@ class PlannedRun(msgspec.Struct, frozen=True):
     label: str = ""
 
 
-class ProtocolError(ValueError):
+class ProtocolFileError(ValueError):
     """A protocol file that cannot be run: the message names the field and the problem."""
 
 
@@ -213,19 +213,19 @@ def parse(text: str, source: str = "protocol") -> Protocol:
     """A protocol from TOML text.
 
     Raises:
-        ProtocolError: For bad TOML or a field that is missing, unknown, of the wrong type or out of range.
+        ProtocolFileError: For bad TOML or a field that is missing, unknown, of the wrong type or out of range.
     """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ProtocolError(f"{source}: not TOML: {exc}") from None
+        raise ProtocolFileError(f"{source}: not TOML: {exc}") from None
     try:
         protocol = msgspec.convert(data, Protocol)
     except msgspec.ValidationError as exc:
-        raise ProtocolError(f"{source}: {exc}") from None
+        raise ProtocolFileError(f"{source}: {exc}") from None
     for i, trial in enumerate(protocol.trials):
         if not all(math.isfinite(v) for v in (trial.loop_delay_s, protocol.duration_for(trial))):
-            raise ProtocolError(f"{source}: trials[{i}] has a value that is not finite")
+            raise ProtocolFileError(f"{source}: trials[{i}] has a value that is not finite")
     return protocol
 
 
@@ -233,13 +233,13 @@ def load(path: str | Path) -> Protocol:
     """A protocol file.
 
     Raises:
-        ProtocolError: As :func:`parse`; also for a file that cannot be read.
+        ProtocolFileError: As :func:`parse`; also for a file that cannot be read.
     """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise ProtocolError(f"{p}: cannot read it: {exc}") from None
+        raise ProtocolFileError(f"{p}: cannot read it: {exc}") from None
     return parse(text, str(p))
 
 

@@ -22,7 +22,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import viser  # noqa: E402
 
 import robots  # noqa: E402
-from server.protocol import codec  # noqa: E402
+from server.protocol import codec, verbs  # noqa: E402
 from server.protocol import messages as msg  # noqa: E402
 from server.protocol.bus import Bus, Request, Sample  # noqa: E402
 from server.protocol.errors import ProtocolError  # noqa: E402
@@ -527,17 +527,10 @@ class Station:
                 _log.exception("%s reply not sent", verb)
 
     def _press_reply(self, key: str, payload: bytes) -> dict[str, Any]:
-        sid = self.settings.station_id
         try:
-            body = codec.loads(payload) if payload.strip() else {}
-            if isinstance(body, dict):
-                body.setdefault("station", sid)  # served on this station's own key only: the key says who
-            press = codec.from_data(msg.PdpPress, body)
+            press = verbs.decode_station_request("pdp_press", key, payload, self.settings.station_id)
         except ProtocolError as exc:
             return {"ok": False, "error": str(exc)}
-        if press.station != sid:
-            return {"ok": False, "error": f"station {press.station!r} in the payload is not the station of the "
-                                          f"key {key} ({sid!r})"}
         refused = self.model.press(press.row, press.col)
         if refused:
             return {"ok": False, "error": refused}

@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 from server.protocol import codec
 from server.protocol import messages as msg
+from server.protocol.errors import ProtocolError
 
 ServedBy = Literal["robot", "station", "procedures", "player"]
 """Who answers ``<prefix>/station/<id>/cmd/<verb>``: the robot side's node, station ``<id>`` itself (its
@@ -123,6 +124,27 @@ def declined_by_robot(verb: str) -> bool:
     """Whether another server answers ``verb``, so the robot side declines it (exactly one reply)."""
     spec = _VERBS.get(verb)
     return spec is not None and spec.served_by != "robot"
+
+
+def decode_station_request(verb: str, key: str, payload: bytes, station_id: str) -> Any:
+    """A request to station ``station_id``'s own verb (``pdp_press``, ``experiment``), heard on its own key
+    ``key``: the payload's ``station`` may be left out (the key says who), and must be this station if given.
+
+    Raises:
+        ProtocolError: For a payload that does not decode as the verb's request, or that names another station.
+        KeyError: For a verb that is not a station's own (a bug of the caller's, not bad input).
+    """
+    spec = _VERBS[verb]
+    if spec.served_by != "station":
+        raise KeyError(f"{verb!r} is not a station's own verb")
+    body = codec.loads(payload) if payload.strip() else {}
+    if isinstance(body, dict):
+        body.setdefault("station", station_id)
+    request = codec.from_data(spec.request, body)
+    if request.station != station_id:
+        raise ProtocolError(f"station {request.station!r} in the payload is not the station of the key {key} "
+                            f"({station_id!r})")
+    return request
 
 
 def free_verbs() -> tuple[str, ...]:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from experiments import protocol
-from experiments.protocol import ProtocolError
+from experiments.protocol import ProtocolFileError
 
 HEAD = 'name = "t"\n'
 ONE_TRIAL = "[[trials]]\nloop_delay_s = 2.0\n"
@@ -62,7 +62,7 @@ def test_defaults_fill_a_minimal_file() -> None:
     ("name = \n", ["not TOML"]),
 ])
 def test_a_bad_file_is_refused_naming_the_field(text: str, names: list[str]) -> None:
-    with pytest.raises(ProtocolError) as caught:
+    with pytest.raises(ProtocolFileError) as caught:
         protocol.parse(text, "bad.toml")
     message = str(caught.value)
     assert message.startswith("bad.toml: ")
@@ -71,10 +71,10 @@ def test_a_bad_file_is_refused_naming_the_field(text: str, names: list[str]) -> 
 
 
 def test_load_names_a_file_it_cannot_read(tmp_path: Path) -> None:
-    with pytest.raises(ProtocolError, match="cannot read"):
+    with pytest.raises(ProtocolFileError, match="cannot read"):
         protocol.load(tmp_path / "absent.toml")
     (tmp_path / "latin.toml").write_bytes(b'name = "\xe9"\n')
-    with pytest.raises(ProtocolError, match="latin.toml"):
+    with pytest.raises(ProtocolFileError, match="latin.toml"):
         protocol.load(tmp_path / "latin.toml")
 
 

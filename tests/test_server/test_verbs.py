@@ -40,7 +40,8 @@ def test_info_lists_exactly_the_registrys_robot_verbs_each_with_a_handler_and_sc
     assert info.verbs == verbs.robot_verbs()
     assert info.authority is not None and set(info.authority.free_verbs) == {"estop", "authority", "video_request"}
     assert info.authority.free_verbs == verbs.free_verbs()
-    assert set(verbs.served_by("station")) == {"pdp_press", "experiment"} and set(verbs.served_by("procedures")) == {"procedure"}
+    assert set(verbs.served_by("station")) == {"pdp_press", "experiment"}
+    assert set(verbs.served_by("procedures")) == {"procedure"}
     assert set(verbs.served_by("player")) == {"replay"}
     for name in info.verbs:
         spec = verbs.VERBS[name]

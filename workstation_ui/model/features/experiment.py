@@ -33,12 +33,12 @@ import numpy as np
 from experiments import bound
 from experiments import protocol as protocols
 from experiments.metrics import Trace, error_histogram
-from experiments.protocol import PlannedRun, Protocol, ProtocolError
+from experiments.protocol import PlannedRun, Protocol, ProtocolFileError
 from experiments.session import Session, SessionError
 from experiments.summary import SummaryRow, summary_rows
-from server.protocol import codec
+from server.protocol import codec, verbs
 from server.protocol import messages as msg
-from server.protocol.errors import ProtocolError as DecodeError
+from server.protocol.errors import ProtocolError
 from server.protocol.poses import quat_to_matrix
 from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
@@ -204,13 +204,13 @@ class Experiment(Feature):
             try:
                 text = path.read_text(encoding="utf-8")
                 parsed = protocols.parse(text, protocol)
-            except (OSError, ProtocolError) as exc:
+            except (OSError, ProtocolFileError) as exc:
                 raise ExperimentError(f"protocol: {exc}") from None
         else:
             text = toml or ""
             try:
                 parsed = protocols.parse(text, "toml")
-            except ProtocolError as exc:
+            except ProtocolFileError as exc:
                 raise ExperimentError(str(exc)) from None
         who = (subject or "").strip() or parsed.subject
         if who and not protocols.SUBJECT_PATTERN.match(who):
@@ -361,17 +361,10 @@ class Experiment(Feature):
     def reply(self, key: str, payload: bytes) -> dict[str, object]:
         """The ``experiment`` verb's reply to one request on this station's own key (``{"ok": false, "error"}``
         for a bad payload or a refused action, else the status)."""
-        sid = self.core.station_id
         try:
-            body = codec.loads(payload) if payload.strip() else {}
-            if isinstance(body, dict):
-                body.setdefault("station", sid)
-            cmd = codec.from_data(msg.ExperimentCommand, body)
-        except DecodeError as exc:
+            cmd = verbs.decode_station_request("experiment", key, payload, self.core.station_id)
+        except ProtocolError as exc:
             return {"ok": False, "error": str(exc)}
-        if cmd.station != sid:
-            return {"ok": False, "error": f"station {cmd.station!r} in the payload is not the station of the key "
-                                          f"{key} ({sid!r})"}
         try:
             status = self.handle(cmd)
         except ExperimentError as exc:
@@ -545,7 +538,7 @@ class Experiment(Feature):
             key, payload = self._thc_queue.popleft()
             try:
                 sample = codec.decode(msg.TranslationInput, payload)
-            except DecodeError:
+            except ProtocolError:
                 continue
             station = key.split("/station/", 1)[-1].split("/", 1)[0]
             v = sample.v[axis]
