@@ -93,6 +93,9 @@ def test_a_practice_run_from_the_page_ends_rated_with_its_plot_and_summary_row(w
     wait_for(lambda: any(s.command == 0.5 for s in samples) or statuses[-1].phase != "running", 30.0,
              "the key's command in the samples")
     assert any(s.command == 0.5 for s in samples), f"VEL + came after the run: {statuses[-1].message}"
+    # STOP once the display shows the tool moved by the key, so the check below does not race the press.
+    wait_for(lambda: max(abs(s.tool_seen_m) for s in samples) > 0.005 or statuses[-1].phase != "running", 30.0,
+             "the tool to move on the display")
     press(page, 2, 1)  # STOP
     wait_for(lambda: statuses[-1].phase == "rating", 30.0, "the run to end")
     wait_state(page, 1, 0, "unlit")  # SATISF
