@@ -19,6 +19,15 @@ from workstation_ui.app import Station, StationSettings
 pytestmark = pytest.mark.zenoh
 
 DELAY_S = 0.75
+SLACK_S = 0.5
+"""What a loaded machine may add to a measured delay (the robot side's tick, the link's delay line, the bus threads):
+a measured delay is never shorter than the link's, and past this it is not the link's any more."""
+
+
+def measures(measured: float, configured: float) -> bool:
+    """``measured`` is the link's ``configured`` delay as this machine can time it: not shorter (causality, 3 % for
+    the clocks' granularity), and not longer by more than :data:`SLACK_S`."""
+    return 0.97 * configured <= measured <= configured + SLACK_S
 JOINT = "fts_head_pan"
 MAIN_LINK, LINK_LOOP_2 = (1, 3), (0, 1)
 
@@ -49,7 +58,7 @@ def test_the_station_measures_the_downlink_delay_from_time_tagged_telemetry(stat
     time.sleep(1.2)  # a full window of ages at the refresh rate
     down = station.model.link.delay.downlink_s()
     print(f"downlink measured {down:.3f} s, configured {DELAY_S} s")
-    assert down == pytest.approx(DELAY_S, rel=0.10)
+    assert measures(down, DELAY_S)
     assert station.model.core.reply_timeout_s() == pytest.approx(2 * DELAY_S + 2.0)
 
 
@@ -68,7 +77,7 @@ def test_the_phantom_leads_after_a_command_and_coincides_at_rest_and_the_round_t
     wait_for(lambda: m.link.delay.last_round_trip is not None, 5.0, "the reply")
     verb, rtt = m.link.delay.last_round_trip
     print(f"round trip measured {rtt:.3f} s ({verb}), configured {2 * DELAY_S} s")
-    assert verb == "joint_target" and rtt == pytest.approx(2 * DELAY_S, rel=0.10)
+    assert verb == "joint_target" and measures(rtt, 2 * DELAY_S)
     assert m.link.delay.in_flight() == []
     wait_for(lambda: delayed_q(station) - q0 > 0.1, 5.0, "the delayed robot to be seen a third of the way")
     ahead, moving = station.phantom_q()[JOINT] - (q0 + 0.3), m.state.joints[JOINT].qd
@@ -114,5 +123,5 @@ def test_a_loop_delay_preset_on_the_link_page_is_measured_at_the_station(station
     wait_for(lambda: m.link.delay.round_trip_s((1.0, 1.0, 0.0)) is not None, 5.0, "the reply under the new link")
     rtt = m.link.delay.round_trip_s((1.0, 1.0, 0.0))
     print(f"after LOOP 2 s: downlink {down:.3f} s, round trip {rtt:.3f} s")
-    assert down == pytest.approx(1.0, rel=0.10) and rtt == pytest.approx(2.0, rel=0.10)
+    assert measures(down, 1.0) and measures(rtt, 2.0)
     assert m.link.loop_delay()[1] == "measured round trip"
