@@ -56,6 +56,12 @@ def delay_bound_s(frequency_hz: float, zeta: float = DEFAULT_ZETA) -> float:
     return bound_rad_s(1.0, zeta) / (2.0 * math.pi * frequency_hz)
 
 
+def filter_delay_s(frequency_hz: float, tau_per_round_trip: float) -> float:
+    """The loop delay at which ``frequency_hz`` is the FILTER's corner (:func:`filter_corner_hz` read the other
+    way, as the summary plot draws it beside :func:`delay_bound_s`)."""
+    return 1.0 / (2.0 * math.pi * tau_per_round_trip * frequency_hz)
+
+
 def filter_corner_hz(loop_delay_s: float, tau_per_round_trip: float) -> float | None:
     """The corner of a first-order FILTER whose time constant is ``tau_per_round_trip`` x the loop delay; None
     at no delay (no filtering)."""

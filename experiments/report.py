@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 from experiments import bound, files
 from experiments.metrics import Trace, error_histogram
-from experiments.summary import SHORT, format_rows, summary_rows
+from experiments.summary import SHORT, aids_text, format_rows, summary_rows
 from server.protocol import messages as msg
 
 if TYPE_CHECKING:
@@ -128,8 +128,7 @@ def _run_line(r: msg.ExperimentRun, traces: dict[int, Trace]) -> str:
 
 
 def _aids(c: msg.ExperimentCondition) -> str:
-    names = [n for n, on in (("predictor", c.predictor), ("filter", c.filter), ("rate limit", c.rate_limit)) if on]
-    return " + ".join(names) or "none"
+    return aids_text(c.predictor, c.filter, c.rate_limit)
 
 
 def _bound_lines(s: files.SessionFile) -> list[str]:
@@ -230,8 +229,7 @@ def summary_figure(report: SessionReport) -> Figure:
                             label=f"stable at zeta {z:g}")
     tau = s.filter_tau_per_round_trip
     if tau > 0.0:
-        # The corner f_c = 1 / (2 pi tau T) read as the delay at which a frequency is the corner.
-        ax.plot(f, 1.0 / (2.0 * math.pi * tau * f), color="#9467bd", linestyle=":", linewidth=1.5,
+        ax.plot(f, [bound.filter_delay_s(float(x), tau) for x in f], color="#9467bd", linestyle=":", linewidth=1.5,
                 label=f"FILTER corner (tau = {tau:g} T)")
     seen: dict[tuple[float, float], int] = {}
     for r in kept:

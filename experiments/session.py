@@ -30,6 +30,7 @@ import msgspec
 from experiments import bound, files
 from experiments.metrics import Trace, best_attempt, tracking_metrics
 from experiments.protocol import PlannedRun, Protocol
+from experiments.summary import aids_text
 from experiments.target import Motion
 from server.protocol import messages as msg
 
@@ -72,6 +73,7 @@ class Session:
         self.index = 0
         """The run under way or next, 0-based into :attr:`plan`."""
         self.message = f"{protocol.name}: {len(self.plan)} runs; START for run 1"
+        self._trace = Trace()
         self.folder: Path | None = None
         if root is not None:
             self.folder = _new_folder(Path(root), files.folder_name(self.subject, wall_time))
@@ -297,16 +299,12 @@ class Session:
         self._tool_t: list[float] = []
         self._tool_x: list[float] = []
         self._pending: msg.ExperimentRun | None = None
-        if not hasattr(self, "_trace"):
-            self._trace = Trace()
 
 
 def describe(c: msg.ExperimentCondition) -> str:
     """``T 2.0 s, predictor, 0.03 Hz, attempt 1/2``."""
-    aids = [name for name, on in (("predictor", c.predictor), ("filter", c.filter), ("rate limit", c.rate_limit))
-            if on]
-    return (f"T {c.loop_delay_s:.1f} s, {' + '.join(aids) or 'no aids'}, {c.max_hz:g} Hz, "
-            f"attempt {c.attempt}/{c.attempts}")
+    aids = aids_text(c.predictor, c.filter, c.rate_limit, "no aids")
+    return f"T {c.loop_delay_s:.1f} s, {aids}, {c.max_hz:g} Hz, attempt {c.attempt}/{c.attempts}"
 
 
 def summary(m: msg.TrackingMetrics | None) -> str:

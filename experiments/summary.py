@@ -14,6 +14,12 @@ RATINGS: tuple[msg.Rating, ...] = ("satisfactory", "marginal", "unsatisfactory")
 SHORT = {"satisfactory": "S", "marginal": "M", "unsatisfactory": "U"}
 
 
+def aids_text(predictor: bool, filter: bool, rate_limit: bool, none: str = "none") -> str:
+    """The delay compensations on in a condition (MS-06, MS-07): ``predictor + filter``, or ``none``."""
+    names = [n for n, on in (("predictor", predictor), ("filter", filter), ("rate limit", rate_limit)) if on]
+    return " + ".join(names) or none
+
+
 @dataclass(frozen=True)
 class SummaryRow:
     """One condition (loop delay, aids, frequency cap) over the kept runs of every repeat of it."""
@@ -37,9 +43,7 @@ class SummaryRow:
 
     @property
     def aids(self) -> str:
-        names = [n for n, on in (("predictor", self.predictor), ("filter", self.filter),
-                                 ("rate limit", self.rate_limit)) if on]
-        return " + ".join(names) or "none"
+        return aids_text(self.predictor, self.filter, self.rate_limit)
 
     @property
     def rating_text(self) -> str:

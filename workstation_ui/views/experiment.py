@@ -19,7 +19,7 @@ import viser
 from viser import uplot
 
 from server.protocol import messages as msg
-from workstation_ui.model.features.experiment import Experiment, ExperimentError, SummaryRow, bound_lines
+from workstation_ui.model.features.experiment import Experiment, ExperimentError, SummaryRow, aids_text, bound_lines
 
 _FONT = "font:11px/15px 'Liberation Mono',monospace"
 RATING_COLORS = {"satisfactory": "#28c850", "marginal": "#ffb000", "unsatisfactory": "#e03030", None: "#888"}
@@ -62,8 +62,8 @@ def status_html(e: Experiment) -> str:
                      f"{s.runs}" + (f" · {html.escape(s.session_dir)}" if s.session_dir else " · not written"))
     c = s.condition
     if c is not None:
-        aids = [n for n, on in (("predictor", c.predictor), ("filter", c.filter), ("rate limit", c.rate_limit)) if on]
-        lines.append(f"T {c.loop_delay_s:g} s · {' + '.join(aids) or 'no aids'} · cap {c.max_hz:g} Hz · "
+        aids = aids_text(c.predictor, c.filter, c.rate_limit, "no aids")
+        lines.append(f"T {c.loop_delay_s:g} s · {aids} · cap {c.max_hz:g} Hz · "
                      f"{c.duration_s:g} s · input {c.input} · attempt {c.attempt}/{c.attempts}")
     if s.phase == "countdown":
         lines.append(f"starting in {s.elapsed_s:.1f} s")

@@ -35,10 +35,11 @@ from experiments import protocol as protocols
 from experiments.metrics import Trace, error_histogram
 from experiments.protocol import PlannedRun, Protocol, ProtocolFileError
 from experiments.session import Session, SessionError
-from experiments.summary import SummaryRow, summary_rows
+from experiments.summary import RATINGS, SummaryRow, aids_text, summary_rows  # noqa: F401  (aids_text: for the view)
 from server.protocol import codec, verbs
 from server.protocol import messages as msg
 from server.protocol.errors import ProtocolError
+from server.protocol.keys import source_id
 from server.protocol.poses import quat_to_matrix
 from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
@@ -88,7 +89,7 @@ def bound_lines(frequencies_hz: Sequence[float], zeta: float) -> list[BoundLine]
         zetas.append(zeta)
     lines = [BoundLine(f"zeta {z:g}", tuple(bound.delay_bound_s(f, z) for f in frequencies_hz), "bound",
                        abs(z - zeta) <= 1e-9) for z in zetas]
-    lines.append(BoundLine("FILTER corner", tuple(1.0 / (2.0 * math.pi * FILTER_TAU_PER_RTT * f)
+    lines.append(BoundLine("FILTER corner", tuple(bound.filter_delay_s(f, FILTER_TAU_PER_RTT)
                                                   for f in frequencies_hz), "filter"))
     return lines
 
@@ -256,7 +257,7 @@ class Experiment(Feature):
         Raises:
             ExperimentError: For a rating that is not one of the three, or no run waiting for one.
         """
-        if rating not in ("satisfactory", "marginal", "unsatisfactory"):
+        if rating not in RATINGS:
             raise ExperimentError(f"rating: {rating!r} is not satisfactory, marginal or unsatisfactory")
         if self.session is None or self.phase != "rating":
             raise ExperimentError(f"rate: no run waits for a rating; the experiment is {self.phase}")
@@ -294,11 +295,7 @@ class Experiment(Feature):
         """
         if step not in ("-", "+", "0"):
             raise ExperimentError(f"key: {step!r} is not '-' or '+'")
-        if self.protocol is None or self.protocol.input != "keys":
-            raise ExperimentError(f"key: the protocol's input is {self.input or 'not loaded'}, not keys")
-        if self.phase != "running":
-            raise ExperimentError(f"key: the keys drive the tool only while a run is on; the experiment is "
-                                  f"{self.phase}")
+        self._check_driving("key", "keys", "the keys drive")
         if step == "0":
             level = 0.0
         else:
@@ -317,14 +314,17 @@ class Experiment(Feature):
         """
         if not (math.isfinite(value) and abs(value) <= 1.0):
             raise ExperimentError(f"value: {value!r} must be within -1..1")
-        if self.protocol is None or self.protocol.input != "onscreen":
-            raise ExperimentError(f"input: the protocol's input is {self.input or 'not loaded'}, not onscreen")
-        if self.phase != "running":
-            raise ExperimentError(f"input: the on-screen control drives the tool only while a run is on; the "
-                                  f"experiment is {self.phase}")
+        self._check_driving("input", "onscreen", "the on-screen control drives")
         if value != self.onscreen:
             self.onscreen = float(value)
             self._changed()
+
+    def _check_driving(self, action: str, kind: str, what: str) -> None:
+        """The page's ``kind`` input drives the tool now: the protocol's input, and a run on."""
+        if self.protocol is None or self.protocol.input != kind:
+            raise ExperimentError(f"{action}: the protocol's input is {self.input or 'not loaded'}, not {kind}")
+        if self.phase != "running":
+            raise ExperimentError(f"{action}: {what} the tool only while a run is on; the experiment is {self.phase}")
 
     def handle(self, cmd: msg.ExperimentCommand) -> msg.ExperimentStatus:
         """One ``experiment`` command; returns the status after it.
@@ -543,7 +543,7 @@ class Experiment(Feature):
             station = key.split("/station/", 1)[-1].split("/", 1)[0]
             v = sample.v[axis]
             if math.isfinite(v):
-                self._thc_newest[f"{station}/{sample.source}"] = max(-1.0, min(1.0, v))
+                self._thc_newest[source_id(station, sample.source)] = max(-1.0, min(1.0, v))
 
     # --- what goes out ----------------------------------------------------------------------------------------------
 
@@ -634,16 +634,6 @@ class Experiment(Feature):
                 "expt_run": "--" if s is None else f"{run.run if run else len(s.plan)}/{len(s.plan)}",
                 "expt_cmd": f"{self.command():+.2f}"}
 
-    # --- the run's status, for the page ----------------------------------------------------------------------
-
-    def elapsed_s(self) -> float:
-        s = self.session
-        return 0.0 if s is None else s.elapsed(self.core.wall_clock())
-
-    def countdown_s(self) -> float:
-        s = self.session
-        return 0.0 if s is None else s.countdown_left(self.core.wall_clock())
-
 
 _FIELDS: dict[str, tuple[str, ...]] = {"load": ("protocol", "toml", "subject"), "start": (),
                                        "rate": ("rating", "comment"), "abort": (), "key": ("key",),
@@ -671,10 +661,8 @@ class ExperimentControl(Action[Experiment]):
         return "latched" if args[0] == "start" and self.feature.phase in UNDER_WAY else "unlit"
 
     def press(self, args: tuple[str, ...]) -> None:
-        try:
-            self.feature.start() if args[0] == "start" else self.feature.abort()
-        except ExperimentError as exc:
-            self.feature.core.note(f"EXPERIMENT: {exc}")
+        f = self.feature
+        f.attempt(f.start if args[0] == "start" else f.abort)
 
 
 class RateRun(Action[Experiment]):
@@ -685,17 +673,14 @@ class RateRun(Action[Experiment]):
 
     @classmethod
     def check(cls, args: tuple[str, ...], facts: PanelFacts) -> str | None:
-        return None if args[0] in ("satisfactory", "marginal", "unsatisfactory") else \
+        return None if args[0] in RATINGS else \
             f"rating {args[0]!r} must be satisfactory, marginal or unsatisfactory"
 
     def enabled(self, args: tuple[str, ...]) -> bool:
         return self.feature.phase == "rating"
 
     def press(self, args: tuple[str, ...]) -> None:
-        try:
-            self.feature.rate(args[0])
-        except ExperimentError as exc:
-            self.feature.core.note(f"EXPERIMENT: {exc}")
+        self.feature.attempt(lambda: self.feature.rate(args[0]))
 
 
 class TrackKey(Action[Experiment]):
@@ -717,10 +702,7 @@ class TrackKey(Action[Experiment]):
         return "latched" if on else "unlit"
 
     def press(self, args: tuple[str, ...]) -> None:
-        try:
-            self.feature.key(args[0])  # type: ignore[arg-type]
-        except ExperimentError as exc:
-            self.feature.core.note(f"EXPERIMENT: {exc}")
+        self.feature.attempt(lambda: self.feature.key(args[0]))  # type: ignore[arg-type]
 
 
 Experiment.ACTIONS = (ExperimentControl, RateRun, TrackKey)
