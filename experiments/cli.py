@@ -191,12 +191,7 @@ class ScriptedSubject:
             BusTimeout: If nothing answers.
         """
         body = {"action": action, "station": self.station, **fields}
-        raw = self.client.bus.request(self.keys.station_cmd(self.station, "experiment"), codec.dumps(body),
-                                      self.timeout)
-        try:
-            reply = msg.Reply.from_obj(codec.loads(raw))
-        except ProtocolError as exc:
-            raise RunFailed(f"experiment {action}: malformed reply: {exc}") from None
+        reply = self.client.request("experiment", codec.dumps(body), self.timeout, sender=self.station)
         if not reply.ok:
             raise RunFailed(f"station {self.station} refused experiment {action}: {reply.error}")
         try:
@@ -393,7 +388,7 @@ class ScriptedSubject:
         v = [0.0, 0.0, 0.0]
         v[axis] = command
         sample = msg.TranslationInput(v=(v[0], v[1], v[2]), station=self.station, source=SOURCE)
-        self.client.bus.put(self.keys.station_input(self.station, "thc"), codec.encode(sample))
+        self.client.send_input("thc", sample, sender=self.station)
 
     def _seen_metrics(self, seen: Trace, condition: msg.ExperimentCondition) -> msg.TrackingMetrics | None:
         """The metrics of what the display showed (the subject's own view of the run, which its rating reads)."""

@@ -122,10 +122,11 @@ class Client:
         raw = self.bus.request(self.keys.diagnostics, b"", self.timeout if timeout is None else timeout)
         return codec.loads(raw)
 
-    def request(self, verb: str, payload: bytes, timeout: float | None = None) -> msg.Reply:
-        """Sends raw payload bytes to a verb, as this client's station, and returns the reply, whatever it
-        says."""
-        raw = self.bus.request(self.keys.station_cmd(self.sender, verb), payload,
+    def request(self, verb: str, payload: bytes, timeout: float | None = None, *,
+                sender: str | None = None) -> msg.Reply:
+        """Sends raw payload bytes to a verb, as this client's station (or ``sender``'s: a station's own verb is
+        served only on its own key), and returns the reply, whatever it says."""
+        raw = self.bus.request(self.keys.station_cmd(sender or self.sender, verb), payload,
                                self.timeout if timeout is None else timeout)
         try:
             return msg.Reply.from_obj(codec.loads(raw))
@@ -211,9 +212,9 @@ class Client:
         self._heartbeat = threading.Thread(target=run, name=f"heartbeat-{self.station}", daemon=True)
         self._heartbeat.start()
 
-    def send_input(self, device: str, sample: object) -> None:
+    def send_input(self, device: str, sample: object, *, sender: str | None = None) -> None:
         """Publishes one input sample (a ``messages.INPUTS`` dataclass) on
-        ``<prefix>/station/<id>/input/<device>``.
+        ``<prefix>/station/<id>/input/<device>``, ``<id>`` this client's station or ``sender``.
 
         Hand-controller streams are latest-wins and go stale after ``Info.cartesian[arm].stale_after_s``,
         so a driver sends at a steady rate (20 Hz or more), zeros at rest.
@@ -228,7 +229,7 @@ class Client:
             raise ProtocolError(f"{device} takes {kind.__name__}, got {type(sample).__name__}")
         if self.station is not None and getattr(sample, "station", None) is None:
             sample = msgspec.structs.replace(sample, station=self.station)  # type: ignore[type-var]
-        self.bus.put(self.keys.station_input(self.sender, device), codec.encode(sample))
+        self.bus.put(self.keys.station_input(sender or self.sender, device), codec.encode(sample))
 
     def close(self) -> None:
         self._closing.set()
