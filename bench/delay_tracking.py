@@ -41,6 +41,7 @@ from experiments.target import Motion
 from server.protocol import messages as msg
 from server.sim import SimLoop
 from workstation_ui.delay_study import DelayedRobot
+from workstation_ui.model.features.experiment import body_frame_tool
 
 DT = 0.01
 TICK_HZ = round(1 / DT)
@@ -50,12 +51,11 @@ BOUNDED_LIMIT = 0.10
 """... and its command at full deflection less than this fraction of the scored time."""
 
 
-def body_y(state_pose: dict, tool: str = "fts_left_tool") -> float:
-    """The tool's y in the FTS body frame, from world poses (x, y, z, qw, qx, qy, qz)."""
-    body, tl = state_pose["fts_body"], state_pose[tool]
-    r = np.empty(9)
-    mujoco.mju_quat2Mat(r, np.asarray(body[3:], float))
-    return float((r.reshape(3, 3).T @ (np.asarray(tl[:3]) - np.asarray(body[:3])))[1])
+def body_y(state_pose: dict) -> float:
+    """The left tool's y in the FTS body frame, from world poses, as the EXPERIMENT page reads it."""
+    tool = body_frame_tool(state_pose, "fts_left")
+    assert tool is not None
+    return tool[1]
 
 
 def predicted_y(h: DelayedRobot) -> float:
