@@ -14,7 +14,6 @@ from server.protocol import BusTimeout, Keys, codec
 from server.protocol import messages as m
 from server.protocol.client import Client
 from tests.conftest import free_port
-from tests.test_integration.conftest import CHROMIUM, CHROMIUM_ARGS
 from tests.test_integration.pdp_page import click, face, press, wait_state
 from tests.test_integration.procs import EMBEDDED, running, wait_for
 
@@ -53,18 +52,6 @@ def workstation(tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
             except Exception:
                 raise AssertionError(f"workstation did not start:\n{(base / 'workstation.log').read_text()}") from None
             yield f"http://127.0.0.1:{port}", client, sessions
-
-
-@pytest.fixture(scope="module")
-def page(workstation):  # noqa: ANN001, ANN201
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
-        page = browser.new_page(viewport={"width": 1400, "height": 900})
-        page.goto(workstation[0], wait_until="load")
-        yield page
-        browser.close()
 
 
 def test_a_practice_run_from_the_page_ends_rated_with_its_plot_and_summary_row(workstation, page,  # noqa: ANN001
