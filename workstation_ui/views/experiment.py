@@ -248,10 +248,13 @@ class ExperimentView:
         if closed is not None and key != self._closed:
             self._closed = key
             self._draw_run(closed[1])
-        runs = e.runs()
-        self.summary.content = summary_html(e.summary())
         current = e.current.condition if e.current is not None and e.phase != "done" else None
-        self.bound.content = bound_svg(runs, e.zeta, current)
+        # A key press during a run changes the model too: only a changed table or plot is sent to the page (each
+        # page update on a loaded machine delays the operator's next click).
+        for handle, content in ((self.summary, summary_html(e.summary())),
+                                (self.bound, bound_svg(e.runs(), e.zeta, current))):
+            if content != handle.content:
+                handle.content = content
 
     def _refresh_track(self) -> None:
         e, sample = self._e, self._e.last_sample
