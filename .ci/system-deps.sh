@@ -5,7 +5,8 @@
 set -euo pipefail
 pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libosmesa6)
 if [[ "${1:-}" == "--browser" ]]; then
-  pkgs+=(chromium fonts-liberation)
+  # espeak-ng: the voice tests speak their commands to the recogniser (issue 21), and the CLI's replies.
+  pkgs+=(chromium fonts-liberation espeak-ng)
 fi
 missing=()
 for p in "${pkgs[@]}"; do
