@@ -55,6 +55,7 @@ from workstation_ui.views.pdp import PdpView  # noqa: E402
 from workstation_ui.views.phantoms import OverlayJob, Phantoms  # noqa: E402
 from workstation_ui.views.procedure import ProcedureView  # noqa: E402
 from workstation_ui.views.replay import ReplayView  # noqa: E402
+from workstation_ui.views.rms_readout import RmsReadoutView  # noqa: E402
 from workstation_ui.views.scene3d import RobotSceneView  # noqa: E402
 from workstation_ui.views.sources import InputSourcesView  # noqa: E402
 
@@ -214,6 +215,7 @@ class Station:
         self.panel = PanelView(server, model)
         self.replay_view = ReplayView(server, model.replay)  # the timeline, hidden unless replaying a recording
         self.pdp = PdpView(server, model)
+        self.rms_readout = RmsReadoutView(server, model.rms, model.pages)  # under the keys on the RMS pages (issue 20)
         self.sources = InputSourcesView(server, model.sources)  # who drives what, under the POS CTL keys
         # What the THC and RHC are told to push back with (fts/feedback/<device>); the masters' are in their folders.
         self.feedback_view = FeedbackView(server, model.force, ("thc", "rhc"))
@@ -503,6 +505,7 @@ class Station:
         if not text_due:
             return
         self.masters.refresh()
+        self.rms_readout.refresh()
         self.feedback_view.refresh()
         self.sources.refresh()
         self.delay_view.refresh()

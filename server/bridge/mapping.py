@@ -54,6 +54,7 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         wrench={name: msg.Wrench(w["force"], w["torque"], w["level"], w["limiting"])  # type: ignore[arg-type]
                 for name, w in state.wrench.items()},
         compliance={arm: msg.ComplianceState(**c) for arm, c in state.compliance.items()},  # type: ignore[arg-type]
+        rms_readout=msg.RmsReadout(**state.rms_readout) if state.rms_readout else None,  # type: ignore[arg-type]
         inputs={device: msg.InputStatus(**status) for device, status in (inputs or {}).items()},  # type: ignore[arg-type]
         poses=state.poses,  # type: ignore[arg-type]  # tuples of 7 floats, fresh from each snapshot
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
@@ -98,6 +99,9 @@ def _finite(state: msg.State, snap: SimState) -> bool:
         total += sum(w.force) + sum(w.torque)
     for c in state.compliance.values():
         total += sum(c.offset)
+    if state.rms_readout is not None:
+        r = state.rms_readout
+        total += sum(r.position) + sum(r.attitude) + sum(r.linear_rate) + sum(r.angular_rate) + r.reach_m
     for status in state.inputs.values():
         total += status.rate_hz + (status.age_s or 0.0) + sum(status.heard.values())
     return math.isfinite(total)

@@ -404,6 +404,7 @@ class SimNode:
                     # line besides the command that carried it, and annunciated while on.
                     self.loop.set_clearance_inhibit(inhibit)
                     self._log_event("clearance_inhibit", station, {"on": inhibit}, True, None)
+                self._apply_backup_switches(outcome.discretes, station)
                 self.discretes = outcome.discretes
             self._log_event(verb, station, body, True, None)  # type: ignore[arg-type]
             return msg.Reply(ok=True, data=outcome.data)
@@ -417,6 +418,18 @@ class SimNode:
         except Exception as exc:  # a bug of ours must cost the client one refusal, never the loop
             _log.exception("command %s failed", verb)
             return self._refuse("internal_error", f"internal error handling {verb}: {type(exc).__name__}")
+
+    def _apply_backup_switches(self, discretes: dict[str, bool], station: str) -> None:
+        """RMS BRAKES, RMS SAFING and FTS PWR SAFE (seed WH-28) act in the sim the moment a block carrying a change
+        is applied, as CLEARANCE INHIBIT does; each change is logged on its own line besides the command."""
+        loop = self.loop
+        for name, current, apply in (("rms_brakes", loop.rms_brakes, loop.set_rms_brakes),
+                                     ("rms_safing", loop.safing, loop.set_safing),
+                                     ("fts_power_safe", not loop.fts_power, lambda on: loop.set_fts_power(not on))):
+            on = bool(discretes.get(name))
+            if on != current:
+                apply(on)
+                self._log_event(name, station, {"on": on}, True, None)
 
     def _log_v1_refusal(self, key: str, verb: str, payload: bytes) -> msg.Reply:
         error = self._v1_error(key, verb)

@@ -131,6 +131,9 @@ class State(Message):
     effector), filtered and tared, in its tool frame (docs/bus.md, "Force and torque")."""
     compliance: dict[str, ComplianceState] = msgspec.field(default_factory=dict)
     """Each FTS arm's compliance (``comply``; a tool move's own)."""
+    rms_readout: RmsReadout | None = None
+    """The RMS's D&C readouts (seed ES-03, TR-07): its point of resolution's position and attitude, its rates in the
+    selected frame, the reach against the envelope (docs/bus.md, "RMS readouts")."""
 
 
 class RmsTip(Message):
@@ -142,6 +145,29 @@ class RmsTip(Message):
     deflection: tuple[float, float, float]
     deflection_m: float
     vibration_m: float
+
+
+class RmsReadout(Message):
+    """``State.rms_readout``: the RMS's display-and-control readouts (seed ES-03, TR-07; server/sim/rms_readout.py).
+
+    ``point`` is the point of resolution the RMS's mode resolves about (``rms_end_effector``; ``fts_body`` in
+    ``payload``). ``position`` (m) and ``attitude`` (``pitch, yaw, roll``, rad: ``R = Ry(pitch) Rz(yaw) Rx(roll)``,
+    the wrist's joint order, TR-02) are the point's in Orbiter axes (world: x forward, y port, z up);
+    ``linear_rate`` (m/s) and ``angular_rate`` (rad/s) are in ``frame``, the axes the hand controllers command in
+    that mode: ``orbiter`` (every mode but these two), ``end_effector`` or ``payload`` (the point's own axes).
+    ``reach_m`` is the point's distance from the shoulder joint, ``envelope_m`` the effective reach envelope (about
+    35 ft from the arm base, TR-02, L7513: fly-to refuses a target beyond it); ``payload_kg`` what the end effector
+    carries (the FTS and what its hands hold), which the RMS LOAD caution checks the mode's rates against."""
+
+    frame: Literal["orbiter", "end_effector", "payload"]
+    point: str
+    position: tuple[float, float, float]
+    attitude: tuple[float, float, float]
+    linear_rate: tuple[float, float, float]
+    angular_rate: tuple[float, float, float]
+    reach_m: float
+    envelope_m: float
+    payload_kg: float = 0.0
 
 
 class ClearancePair(Message, gc=False):

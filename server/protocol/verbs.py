@@ -219,7 +219,7 @@ register(VerbSpec(
     "fly_to", msg.FlyToCommand, msg.FlyToReply, predicted=True,
     payload='`{"position": [x, y, z], "quat": [w, x, y, z]}`, world frame',
     effect='`{"ok": true, "position", "status": "flying"}`; RMS in `auto_sequence` only; refused for a non-unit '
-           'quaternion or a target beyond the 15.2 m reach'))
+           'quaternion or a target beyond the 10.7 m (35 ft, TR-02) reach envelope from the shoulder'))
 register(VerbSpec(
     "authority", msg.AuthorityCommand, msg.AuthorityReply, free=True,
     payload='`{"station": ID, "action": "request"\\|"release"\\|"grant"\\|"deny"\\|"takeover"}`',

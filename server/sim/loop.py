@@ -31,6 +31,7 @@ from server.sim.modes import (
     POSE_SITES,
 )
 from server.sim.rate_modes import RESOLVED_MODES, FlyTo, HcSettings, RateModes
+from server.sim.rms_readout import DcReadout
 from server.sim.safety import Caution, ContactMonitor, joint_limit_cautions, rate_limit_cautions
 from server.sim.servo import Servos
 from server.sim.shaping import ShapingSettings
@@ -87,6 +88,9 @@ class SimState:
     """Per force/torque sensor: force, torque (tool frame, filtered, tared), level, limiting (server/sim/force.py)."""
     compliance: dict[str, dict[str, object]] = field(default_factory=dict)
     """Per FTS arm: the COMPLY switch, whether compliance acts, its gains and the offset it holds the tool at."""
+    rms_readout: dict[str, object] = field(default_factory=dict)
+    """The RMS's D&C readouts: its point of resolution's position, attitude and rates, the reach against the
+    envelope, the grappled mass (server/sim/rms_readout.py)."""
 
 
 class SimLoop:
@@ -161,6 +165,15 @@ class SimLoop:
         self._pose_bodies = np.concatenate([m.site_bodyid[site_ids], oru_ids]).astype(np.intp)
         self._pose_right = np.stack([_right_multiplication(q) for q in m.site_quat[site_ids]]
                                     + [np.eye(4)] * len(oru_ids))
+        # The RMS's D&C readouts (issue 20; seed ES-03, TR-07), finished on the publisher thread (Capture.state).
+        self.dc_readout = DcReadout(self.world, self.rate_modes.reach_envelope_m)
+        # The backup switches' effects in the sim (seed WH-28; issue 20): set_rms_brakes, set_safing, set_fts_power.
+        self.rms_brakes = False
+        self.safing = False
+        self.fts_power = True
+        self._switch_braked: set[str] = set()
+        """Joint groups a backup switch holds on their brakes: RMS BRAKES the RMS's, FTS power off the FTS's."""
+        self._fts_groups = tuple(g for g in self.servos.group_index if g.startswith("fts_"))
 
     @property
     def sim_time(self) -> float:
@@ -193,7 +206,7 @@ class SimLoop:
                 self._note_stale_inputs(due_groups)
                 self.avoidance.measure(due_groups, self.estop, self.grasping.held, self.sim_time)
                 self.force.limiter.update(due_groups)
-                braking = self.estop or self.stopping
+                braking = self.estop or self.stopping or self._switch_braked
                 q, qd = (self.world.q(), self.world.qd()) if braking else (None, None)
                 # Groups on the position profile, by period, with the joints a rate mode drives instead.
                 positional: dict[float, tuple[list[str], list[np.ndarray]]] = {}
@@ -201,6 +214,8 @@ class SimLoop:
                 for group in due_groups:
                     if self.estop:
                         self.servos.brake(group, q, qd)
+                    elif group in self._switch_braked:
+                        self.servos.brake(group, q, qd)  # RMS BRAKES, FTS power off: held against any command
                     elif group in self.stopping:
                         self._stop_step(group, q, qd)
                     else:
@@ -231,7 +246,8 @@ class SimLoop:
                         self.servos.govern_profile(group, self._period_s[group])
                 self.avoidance.end_period(due_groups)
                 self._back_off(due_groups)
-                if "rms" in due_groups and "rms" not in self.stopping and not self.estop:
+                if "rms" in due_groups and "rms" not in self.stopping and not self.estop \
+                        and "rms" not in self._switch_braked:
                     self._release_brakes_to_move("rms")
             until_due = math.ceil(min(next_due.values()) - now_steps)
             k = max(1, min(n, until_due))
@@ -260,6 +276,93 @@ class SimLoop:
     def set_clearance_inhibit(self, on: bool) -> None:
         """The CLEARANCE INHIBIT backup switch (WH-28): on, the clearance rules annunciate but do not slow."""
         self.avoidance.inhibited = bool(on)
+
+    # --- the backup switches (seed WH-28: a discrete merged into the command block; issue 20) ------------------
+    # The seed names the switches' functions (taken "from the RMS displays and controls", WH-28) but not what each
+    # does; what they do here, and what is assumed, is in docs/panel.md "Backup switches".
+
+    def set_rms_brakes(self, on: bool) -> None:
+        """RMS BRAKES: on, the RMS goes to hold and its joint brakes set at once (slipping at their torque while it
+        stops, as at an E-STOP) and hold it against any command: every RMS mode but hold, and its joint targets,
+        are refused until the switch is off. Off, the RMS holds where it stopped, on its brakes until commanded to
+        move (as after a reset)."""
+        on = bool(on)
+        if on == self.rms_brakes:
+            return
+        self.rms_brakes = on
+        self._switch_hold(("rms",), on)
+
+    def set_safing(self, on: bool) -> None:
+        """SAFING: on, every arm comes to a controlled stop and holds (:meth:`hold_all`), and the computer path is
+        inhibited: every mode but hold is refused, and joint targets and grasps, except the RMS's direct and backup
+        drive, which bypass the computer (ES-03, L7440: hardwired; they still need their enable switches). Off, the
+        arms stay in hold where they are."""
+        on = bool(on)
+        if on and not self.safing:
+            self.hold_all()
+        self.safing = on
+
+    def set_fts_power(self, on: bool) -> None:
+        """FTS POWER (the FTS PWR SAFE switch on is power off): off, the FTS's arms, grippers and head lose servo
+        power and their power-off brakes hold them (assumption: fail-safe brakes, the seed's RMS philosophy,
+        TR-09); the servos' braking path stands for the brakes, so a moving joint is damped to rest and stays
+        there. Every FTS mode but hold, its joint targets and grasps are refused; a held ORU stays held. On, the
+        arms hold where they stopped."""
+        on = bool(on)
+        if on == self.fts_power:
+            return
+        self.fts_power = on
+        self._switch_hold(self._fts_groups, not on)
+
+    def _switch_hold(self, groups: Sequence[str], braked: bool) -> None:
+        if braked:
+            for arm in (g for g in groups if g in ARM_GROUPS):
+                self.modes[arm] = "hold"
+                self.rate_modes.enter(arm, "hold", self.sim_time)
+                for group in ARM_GROUPS[arm]:
+                    self.servos.set_loaded(group, False)
+            for group in groups:
+                idx = self.servos.group_index[group]
+                self.servos.unlatch(idx)
+                self.servos.set_brakes(idx, True)  # the RMS's at once; the FTS's have none modelled (see above)
+                self._switch_braked.add(group)
+                self.stopping.discard(group)
+            return
+        q = self.world.q()
+        for group in groups:
+            self._switch_braked.discard(group)
+            idx = self.servos.group_index[group]
+            # Hold where the brakes stopped it; an RMS brake stays set until the arm is commanded to move.
+            self.servos.target[idx] = q[idx]
+            self.servos.setpoint[idx] = q[idx]
+            self.servos.setpoint_rate[idx] = 0.0
+            self.servos.latched[idx] = False
+            self.servos.write_ctrl(idx)
+
+    def backup_refusal(self, arm: str, mode: str | None) -> str | None:
+        """Why a backup switch refuses ``arm`` (or a joint group) ``mode`` (None: a joint target or grasp), or None.
+        Hold is never refused."""
+        if mode == "hold":
+            return None
+        if arm == "rms" and self.rms_brakes:
+            return "RMS BRAKES backup switch is on: the RMS joints are braked against any command; switch it off first"
+        if arm.startswith("fts_") and not self.fts_power:
+            return "FTS PWR SAFE backup switch is on: the FTS is unpowered, its joints braked; switch it off first"
+        if self.safing and not (arm == "rms" and mode in BYPASS_MODES):
+            return ("RMS SAFING backup switch is on: the computer path is inhibited (hold, or the RMS's direct and "
+                    "backup drive, only)")
+        return None
+
+    def backup_cautions(self) -> list[Caution]:
+        """The annunciators of the backup switches that are on (dead legends otherwise, WH-29)."""
+        out = []
+        if self.rms_brakes:
+            out.append(Caution("rms_brakes", "caution", "RMS BRAKES ON: JOINTS HELD"))
+        if self.safing:
+            out.append(Caution("rms_safing", "caution", "SAFING: ARMS HELD, COMPUTER PATH INHIBITED"))
+        if not self.fts_power:
+            out.append(Caution("fts_power_off", "caution", "FTS POWER OFF: ARMS BRAKED"))
+        return out
 
     def _inputs_stale(self, arm: str) -> bool:
         """Whether the input stream that flies ``arm`` in its mode was live and has gone quiet."""
@@ -337,6 +440,9 @@ class SimLoop:
             raise OutOfRangeError(
                 f"target {q:.4f} for {joint} is outside its limits [{j.lower:.4f}, {j.upper:.4f}]"
             )
+        refusal = self.backup_refusal(j.group, None)
+        if refusal is not None:
+            raise ModeUnavailableError(refusal)
         self.servos.set_target(self.world.joint_index[joint], q)
 
     def set_camera_ptz(self, camera: str, pan: float | None = None, tilt: float | None = None,
@@ -435,6 +541,9 @@ class SimLoop:
             raise ModeUnavailableError(
                 f"mode {mode!r} of {arm} is not available in this version; available: {', '.join(AVAILABLE[arm])}"
             )
+        refusal = self.backup_refusal(arm, mode)
+        if refusal is not None:
+            raise ModeUnavailableError(refusal)
         for group in ARM_GROUPS[arm]:
             idx = self.servos.group_index[group]
             self.servos.target[idx] = self.servos.setpoint[idx]
@@ -602,6 +711,9 @@ class SimLoop:
         """
         if self.estop:
             raise EstopActiveError("emergency stop is active: send reset first")
+        refusal = self.backup_refusal(arm, None)
+        if refusal is not None:
+            raise ModeUnavailableError(refusal)
         self.grasping.grasp(arm, obj)
         g = self._gripper[arm]
         self.servos.target[g] = self.world.lower[g]
@@ -615,6 +727,9 @@ class SimLoop:
         """
         if self.estop:
             raise EstopActiveError("emergency stop is active: send reset first")
+        refusal = self.backup_refusal(arm, None)
+        if refusal is not None:
+            raise ModeUnavailableError(refusal)
         obj = self.grasping.release(arm)
         g = self._gripper[arm]
         self.servos.target[g] = self.world.upper[g]
@@ -693,6 +808,8 @@ class SimLoop:
         cautions += self.rate_modes.cautions(self.modes, self.sim_time)
         cautions += self.tip.cautions()
         cautions += self.force.limiter.cautions()
+        if self.rms_brakes or self.safing or not self.fts_power:
+            cautions += self.backup_cautions()
         d = self.world.data
         r_hc, p_hc = self.rate_modes.hc_frame_pose_world(self.modes)  # fresh arrays
         return Capture(
@@ -707,6 +824,7 @@ class SimLoop:
             shaping=self.shaping_state(), rms_tip=self.tip.state(),
             clearance=self.avoidance.report_later(self.sim_time, REPORTED_PAIRS),
             wrench=self.force.state(), compliance=self.force.compliance_state(),
+            cvel=d.cvel.copy(), subtree_com=d.subtree_com.copy(),
         )
 
 
@@ -740,6 +858,8 @@ class Capture(NamedTuple):
     clearance: PendingReport  # finished in state(): its cautions follow the live ones
     wrench: dict[str, dict[str, object]]
     compliance: dict[str, dict[str, object]]
+    cvel: np.ndarray | None = None  # every body's (nbody x 6): the D&C readout's rates
+    subtree_com: np.ndarray | None = None  # every body's (nbody x 3)
 
     def state(self) -> SimState:
         """The snapshot: the pure computations (joint-limit and rate-limit cautions, the poses in one
@@ -763,12 +883,21 @@ class Capture(NamedTuple):
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, self.hc_rotation.reshape(9))
         poses["hc_frame"] = (*self.hc_position.tolist(), *quat.tolist())
+        rms_readout: dict[str, object] = {}
+        if self.cvel is not None and self.subtree_com is not None:
+            rms_mode = self.modes.get("rms")
+            payload_kg = loop.rate_modes.grappled_mass(self.grasped)
+            rms_readout = loop.dc_readout.finish(rms_mode, poses, self.cvel, self.subtree_com, self.body_xpos,
+                                                 payload_kg)
+            load = loop.rate_modes.load_caution(rms_mode, self.grasped)
+            if load is not None:
+                cautions.append(load)
         return SimState(
             sim_time=self.sim_time, joint_names=loop._joint_names, q=q, qd=qd, modes=self.modes,
             estop=self.estop, cautions=tuple(cautions), ptz=self.ptz, light_levels=self.light_levels, hc=self.hc,
             poses=poses, fly_to=self.fly_to, goals=self.goals, grasped=self.grasped, latched=self.latched,
             shaping=self.shaping, rms_tip=self.rms_tip, clearance=clearance, wrench=self.wrench,
-            compliance=self.compliance,
+            compliance=self.compliance, rms_readout=rms_readout,
         )
 
 

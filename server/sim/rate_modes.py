@@ -47,6 +47,7 @@ from server.sim.modes import (  # noqa: F401  (HC_MODES, JOINT_DRIVE_MODES re-ex
     FRAMES,
     HC_MODES,
     JOINT_DRIVE_MODES,
+    ORUS,
     RMS_JOINTS,
     SCALES,
 )
@@ -74,8 +75,16 @@ TOOL_TOLERANCE = (0.001, math.radians(0.5))
 """An FTS tool move has arrived inside 1 mm and 0.5 deg (assumption: ORU seating needs 2 mm and 2 deg)."""
 FTS_REACH_M = 2.0
 """A tool goal farther than this from the arm's shoulder is refused (the arm is about 1.7 m long)."""
-RMS_REACH_M = 15.2
-"""50 ft overall length (DIGEST 0.2): a fly-to target farther than this from the shoulder is refused."""
+RMS_REACH_M = 10.668
+"""The RMS's effective reach envelope, about 35 ft from the arm base (seed TR-02, L7513; DIGEST 3.2), not its 50 ft
+(15.2 m) overall length: a fly-to target farther than this from the shoulder is refused. The default of
+``[envelope] reach_m`` in robots/spar_srms/control.toml, which the RMS's ``RateModes`` reads."""
+UNLOADED_PAYLOAD_MAX_KG = 50.0
+"""The default of ``[envelope] unloaded_payload_max_kg`` (robots/spar_srms/control.toml; assumption): more than this
+on the end effector in an unloaded-rate mode raises the RMS LOAD caution (:meth:`RateModes.load_caution`)."""
+UNLOADED_RATE_MODES = ("orbiter_unloaded", "end_effector")
+"""The hand-controller modes whose rate limits assume an unloaded arm (seed ES-03, L7431-L7434: Orbiter Unloaded,
+and End Effector "as Unloaded"); Orbiter Loaded and Payload use the payload-specific constants."""
 
 # A MuJoCo camera looks along -z with y up; the hand controllers' camera frame is x into the picture,
 # y to the picture's left, z up, like the body frame, so "push forward" moves away from the viewer.
@@ -181,6 +190,14 @@ class RateModes:
         if bid < 0:
             raise UnknownNameError(f"[cartesian] payload_body {self.payload_body!r} is not in the scene")
         self.payload_mass = float(w.model.body_subtreemass[bid])
+        envelope = w.controls["spar_srms"].extra.get("envelope", {}) if "spar_srms" in w.controls else {}
+        self.reach_envelope_m = float(envelope.get("reach_m", RMS_REACH_M))
+        """The RMS's reach envelope (m from its shoulder, TR-02): fly-to refuses a target beyond it."""
+        self.unloaded_payload_max_kg = float(envelope.get("unloaded_payload_max_kg", UNLOADED_PAYLOAD_MAX_KG))
+        if not (self.reach_envelope_m > 0 and self.unloaded_payload_max_kg >= 0):
+            raise ValueError("[envelope]: reach_m must be > 0 and unloaded_payload_max_kg >= 0")
+        self._held_mass = {name: float(w.model.body_subtreemass[w.model.body(name).id])
+                           for name in ORUS if mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_BODY, name) >= 0}
         factor = min(1.0, self.payload_momentum / (self.payload_mass * self.rms.max_linear))
         self.loaded_rates = (self.rms.max_linear * factor, self.rms.max_angular * factor)
         # Command shaping of the RMS (seed SS-01..SS-10): one sequence on all six joints, at its servo period;
@@ -304,13 +321,33 @@ class RateModes:
         if not 0.9 < n < 1.1:
             raise OutOfRangeError(f"{verb} quaternion must be unit length, got norm {n:.3f}")
         shoulder_body = "rms_shoulder_yaw_link" if arm == "rms" else f"{arm}_shoulder_yaw_link"
-        limit = RMS_REACH_M if arm == "rms" else FTS_REACH_M
+        limit = self.reach_envelope_m if arm == "rms" else FTS_REACH_M
         reach = float(np.linalg.norm(p - self.world.data.xpos[self.world.model.body(shoulder_body).id]))
         if reach > limit:
+            if arm == "rms":
+                raise OutOfRangeError(
+                    f"{verb} target is {reach:.2f} m from the RMS shoulder, beyond its {limit:.2f} m reach envelope "
+                    f"({limit / 0.3048:.0f} ft from the arm base, TR-02)")
             raise OutOfRangeError(f"{verb} target is {reach:.2f} m from the {arm} shoulder, beyond its {limit} m")
         r = np.empty(9)
         mujoco.mju_quat2Mat(r, q / n)
         return FlyTo(r.reshape(3, 3), p.copy(), until_contact=until_contact)
+
+    def grappled_mass(self, grasped: dict[str, str | None]) -> float:
+        """What the RMS carries on its end effector (kg): the payload subtree (the FTS) and what its hands hold."""
+        return self.payload_mass + sum(self._held_mass.get(obj or "", 0.0) for obj in grasped.values())
+
+    def load_caution(self, mode: str | None, grasped: dict[str, str | None]) -> Caution | None:
+        """RMS LOAD (seed ES-03, L7434: unloaded modes assume an unloaded arm): the RMS in an unloaded-rate mode
+        with more than ``unloaded_payload_max_kg`` on its end effector flies the payload at the unloaded rates.
+        Pure on its arguments (a mode and a grasp map copied on the loop thread), so the state publisher runs it."""
+        if mode not in UNLOADED_RATE_MODES:
+            return None
+        mass = self.grappled_mass(grasped)
+        if mass <= self.unloaded_payload_max_kg:
+            return None
+        return Caution(f"rms_load/{mode}", "caution",
+                       f"RMS {mode.upper().replace('_', ' ')} RATES WITH {mass:.0f} KG PAYLOAD: SELECT LOADED")
 
     def goal(self, arm: str) -> FlyTo | None:
         return self.fly_to if arm == "rms" else self.goals.get(arm)

@@ -149,6 +149,10 @@ SAMPLES = [
 _status = SAMPLES[-1]
 assert isinstance(_status, m.ExperimentStatus) and _status.results[0].metrics is not None
 SAMPLES += [_status.results[0], _status.results[0].condition, _status.results[0].metrics]
+# Issue 20, the RMS's D&C readouts.
+SAMPLES += [m.RmsReadout(frame="end_effector", point="rms_end_effector", position=(-8.0, 0.0, 0.55),
+                         attitude=(-1.57, 0.01, -0.02), linear_rate=(0.05, 0.0, -0.01), angular_rate=(0.0, 0.002, 0.0),
+                         reach_m=7.63, envelope_m=10.668, payload_kg=450.0)]
 
 
 @pytest.mark.parametrize("message", SAMPLES, ids=lambda s: type(s).__name__)
@@ -170,7 +174,8 @@ def test_state_wire_format_matches_the_contract() -> None:
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
                          "lights", "discretes", "hc", "poses", "fly_to",
                          "authority_pending", "link", "goals", "grasped", "latched", "procedure", "shaping", "rms_tip",
-                         "clearance", "inputs", "wrench", "compliance"}
+                         "clearance", "inputs", "wrench", "compliance",
+                         "rms_readout"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

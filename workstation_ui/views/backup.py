@@ -14,8 +14,7 @@ class BackupView:
         self._backup = backup
         self.boxes: dict[str, viser.GuiCheckboxHandle] = {}
         for b in backup.switches:
-            box = server.gui.add_checkbox(b.legend, initial_value=False,
-                                          hint="discrete merged into every command block (seed WH-28)")
+            box = server.gui.add_checkbox(b.legend, initial_value=False, hint=backup.hint(b.name))
             box.on_update(lambda ev, name=b.name: self._flip(name, bool(ev.target.value)))
             self.boxes[b.name] = box
         self._shown = dict(backup.flags)

@@ -11,8 +11,10 @@ preview (the robot side's rules still protect the arm). A preview is used once: 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from concurrent.futures import Future
+from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
 from server.protocol import messages as msg
@@ -30,6 +32,47 @@ from workstation_ui.model.procedures import ReviewSeed, ReviewStatus
 
 DRIVES = {"+": 1, "-": -1, "0": 0}
 """``drive:`` arguments and the direction each commands."""
+RMS_PAGES = ("MODE", "RMS JNT", "POS CTL", "SHAPING")
+"""The PDP pages that work the RMS: the D&C readout block shows under their keys (issue 20)."""
+FRAME_LABELS = {"orbiter": "ORB", "end_effector": "END EFF", "payload": "PAYLOAD"}
+"""The readout's frame as the MODE page's keys name it (ORB UNLD / ORB LOAD, END EFF, PAY LOAD)."""
+REACH_CAUTION_FRACTION = 0.9
+"""The reach reads in caution colour from this fraction of the envelope (assumption: the seed gives only the
+envelope, TR-02), and in warning colour past it."""
+
+
+@dataclass(frozen=True)
+class DcReadout:
+    """The RMS's D&C readouts as the page shows them (seed ES-03, TR-07; ``fts/state`` ``rms_readout``): the point
+    of resolution's position (m) and attitude (pitch, yaw, roll, deg) in Orbiter axes, its rates (m/s, deg/s) in
+    the selected frame, the reach against the envelope, and the RMS LOAD caution's text while it is on."""
+
+    frame: str
+    point: str
+    position_m: tuple[float, float, float]
+    attitude_deg: tuple[float, float, float]
+    linear_rate_m_s: tuple[float, float, float]
+    angular_rate_deg_s: tuple[float, float, float]
+    reach_m: float
+    envelope_m: float
+    reach_level: str  # clear | caution | warning
+    payload_kg: float
+    load: str | None
+
+
+@dataclass(frozen=True)
+class JointReadout:
+    """The selected RMS joint on the RMS JNT page (the walk-through: shoulder pitch driven to its +145 deg limit with
+    nothing on the page saying so): angle, limits and rate in degrees, and the robot side's limit C&W for it
+    (``joint_near_limit/<joint>``: caution, ``joint_at_limit/<joint>``: warning)."""
+
+    joint: str
+    angle_deg: float
+    lower_deg: float
+    upper_deg: float
+    rate_deg_s: float
+    rate_limit_deg_s: float
+    level: str  # clear | caution | warning
 
 
 class FlyToPreviewer(Protocol):
@@ -99,6 +142,41 @@ class RmsDrive(Feature):
     def stop(self) -> None:
         """Stops the joint drive at once (E-STOP), not one telemetry sample later."""
         self.rms_drive = 0
+
+    # --- the readouts (issue 20) ---------------------------------------------------------------------------
+
+    def dc_readout(self) -> DcReadout | None:
+        """The D&C readouts of the latest telemetry, or None before a robot side that reports them."""
+        s = self.core.state
+        r = s.rms_readout if s is not None else None
+        if r is None:
+            return None
+        deg = 180.0 / math.pi
+        level = ("warning" if r.reach_m > r.envelope_m
+                 else "caution" if r.reach_m >= REACH_CAUTION_FRACTION * r.envelope_m else "clear")
+        load = next((a.text for a in s.cw if a.id.startswith("rms_load/")), None) if s is not None else None
+        return DcReadout(
+            FRAME_LABELS.get(r.frame, r.frame.upper()), r.point, r.position,
+            (r.attitude[0] * deg, r.attitude[1] * deg, r.attitude[2] * deg), r.linear_rate,
+            (r.angular_rate[0] * deg, r.angular_rate[1] * deg, r.angular_rate[2] * deg),
+            r.reach_m, r.envelope_m, level, r.payload_kg, load)
+
+    def joint_readout(self) -> JointReadout | None:
+        """The selected RMS joint's angle, limits and rate (the displayed joints: FILTER applies), or None before a
+        joint is selected or ``fts/info`` and telemetry have said."""
+        s, joint = self.core.state, self.rms_joint
+        info = self.core.joint_info.get(joint or "")
+        if s is None or joint is None or info is None:
+            return None
+        rows = self._link.joint_rows((joint,))
+        if not rows:
+            return None
+        ids = {a.id for a in s.cw}
+        level = ("warning" if f"joint_at_limit/{joint}" in ids
+                 else "caution" if f"joint_near_limit/{joint}" in ids else "clear")
+        deg = 180.0 / math.pi
+        return JointReadout(joint, rows[0].q, info.lower * deg, info.upper * deg, rows[0].qd, info.rate_limit * deg,
+                            level)
 
     # --- joint drive -------------------------------------------------------------------------------------
 
