@@ -303,6 +303,12 @@ class Predictor:
             # The clearance rules slow the model's arms as the robot's (its world has the same structure and
             # regions), CLEARANCE INHIBIT as the robot last reported it.
             self.loop.set_clearance_inhibit(state.clearance is not None and state.clearance.inhibit)
+            # The backup switches as the robot last annunciated them (issue 20): the phantom brakes and refuses as the
+            # robot does instead of flying on until the next re-sync.
+            lit = {a.id for a in state.cw}
+            self.loop.set_rms_brakes("rms_brakes" in lit)
+            self.loop.set_safing("rms_safing" in lit)
+            self.loop.set_fts_power("fts_power_off" not in lit)
             if state.link is not None:
                 self.delay_up, self.delay_down = state.link.delay_up_s, state.link.delay_down_s
                 if not self._link_known:

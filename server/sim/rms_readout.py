@@ -21,8 +21,8 @@ loop pays only the copies of ``cvel`` and ``subtree_com``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
-import mujoco
 import numpy as np
 
 from server.sim.world import World
@@ -33,14 +33,15 @@ POINT_OF_FRAME = {"orbiter": "rms_end_effector", "end_effector": "rms_end_effect
 """The point of resolution each frame reads (a site whose pose ``fts/state`` ``poses`` carries)."""
 
 
-def pitch_yaw_roll(r: np.ndarray) -> tuple[float, float, float]:
-    """The (pitch, yaw, roll) of ``R = Ry(pitch) Rz(yaw) Rx(roll)`` (radians; yaw in [-pi/2, pi/2]). At yaw
-    +-90 deg pitch and roll turn about the same axis: roll is then reported 0 and pitch takes it all."""
-    s = max(-1.0, min(1.0, float(r[1, 0])))
+def pitch_yaw_roll(r: np.ndarray | Sequence[Sequence[float]]) -> tuple[float, float, float]:
+    """The (pitch, yaw, roll) of ``R = Ry(pitch) Rz(yaw) Rx(roll)`` (radians; yaw in [-pi/2, pi/2]); ``r`` indexed
+    ``r[row][col]``. At yaw +-90 deg pitch and roll turn about the same axis: roll is then reported 0 and pitch takes
+    it all."""
+    s = max(-1.0, min(1.0, float(r[1][0])))
     yaw = math.asin(s)
     if abs(s) < 1.0 - 1e-12:
-        return math.atan2(-float(r[2, 0]), float(r[0, 0])), yaw, math.atan2(-float(r[1, 2]), float(r[1, 1]))
-    return math.atan2(float(r[0, 2]), float(r[2, 2])), yaw, 0.0
+        return math.atan2(-float(r[2][0]), float(r[0][0])), yaw, math.atan2(-float(r[1][2]), float(r[1][1]))
+    return math.atan2(float(r[0][2]), float(r[2][2])), yaw, 0.0
 
 
 def rotation_pyr(pitch: float, yaw: float, roll: float) -> np.ndarray:
@@ -71,21 +72,27 @@ class DcReadout:
     def finish(self, mode: str | None, poses: dict[str, tuple[float, ...]], cvel: np.ndarray,
                subtree_com: np.ndarray, body_xpos: np.ndarray, payload_kg: float) -> dict[str, object]:
         """``fts/state`` ``rms_readout`` from the snapshot's poses and the copied ``cvel``, ``subtree_com`` and
-        ``xpos`` (whole MjData arrays of one instant)."""
+        ``xpos`` (whole MjData arrays of one instant). On Python floats: at three-vectors that is several times
+        cheaper than numpy's per-call overhead, and it runs at the state rate."""
         frame = FRAME_OF_MODE.get(mode or "", "orbiter")
-        pose = poses[POINT_OF_FRAME[frame]]
-        p = np.array(pose[:3])
-        r = np.empty(9)
-        mujoco.mju_quat2Mat(r, np.array(pose[3:]))
-        r = r.reshape(3, 3)
+        px, py, pz, qw, qx, qy, qz = poses[POINT_OF_FRAME[frame]]
+        # The rotation of the unit quaternion (w, x, y, z), rows of world-from-point.
+        r = ((1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)),
+             (2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)),
+             (2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)))
         body = self._body[frame]
         # cvel is the body's spatial velocity at its tree's centre of mass (rotation first): the linear velocity of
         # the point p on the body is v + w x (p - com), as mj_objectVelocity computes it.
-        w = cvel[body, :3]
-        v = cvel[body, 3:] + np.cross(w, p - subtree_com[self._root[frame]])
-        if frame != "orbiter":
-            v, w = r.T @ v, r.T @ w  # in the POR's own axes: end-effector or payload
-        reach = float(np.linalg.norm(p - body_xpos[self._shoulder]))
-        return {"frame": frame, "point": POINT_OF_FRAME[frame], "position": tuple(p.tolist()),
-                "attitude": pitch_yaw_roll(r), "linear_rate": tuple(v.tolist()), "angular_rate": tuple(w.tolist()),
+        wx, wy, wz, vx, vy, vz = cvel[body].tolist()
+        cx, cy, cz = subtree_com[self._root[frame]].tolist()
+        dx, dy, dz = px - cx, py - cy, pz - cz
+        v = (vx + wy * dz - wz * dy, vy + wz * dx - wx * dz, vz + wx * dy - wy * dx)
+        w = (wx, wy, wz)
+        if frame != "orbiter":  # in the point's own axes (end effector or payload): R^T times the vector
+            v = tuple(r[0][i] * v[0] + r[1][i] * v[1] + r[2][i] * v[2] for i in range(3))
+            w = tuple(r[0][i] * w[0] + r[1][i] * w[1] + r[2][i] * w[2] for i in range(3))
+        sx, sy, sz = body_xpos[self._shoulder].tolist()
+        reach = math.sqrt((px - sx) ** 2 + (py - sy) ** 2 + (pz - sz) ** 2)
+        return {"frame": frame, "point": POINT_OF_FRAME[frame], "position": (px, py, pz),
+                "attitude": pitch_yaw_roll(r), "linear_rate": v, "angular_rate": w,
                 "reach_m": reach, "envelope_m": self.envelope_m, "payload_kg": float(payload_kg)}

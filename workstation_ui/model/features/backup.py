@@ -8,7 +8,6 @@ from workstation_ui.model.actions import Feature
 from workstation_ui.model.core import StationCore
 from workstation_ui.model.panel_types import BackupSwitchDef
 
-
 EFFECTS = {
     "rms_brakes": "RMS joint brakes on: the RMS stops and is held against every command (lights RMS BRAKES)",
     "rms_safing": "both robots stop and hold; the computer path is inhibited, only the RMS's direct and backup "
