@@ -83,3 +83,23 @@ def test_the_rms_jnt_page_shows_the_selected_joint_against_its_limits() -> None:
     other = m.Annunciation("joint_at_limit/rms_elbow_pitch", "warning", "RMS_ELBOW_PITCH AT LIMIT")
     _state(model, math.radians(70.0), cw=(other,))
     assert model.rms.joint_readout().level == "clear"
+
+
+def test_the_view_shows_the_block_only_on_the_rms_pages(server) -> None:  # noqa: ANN001
+    from workstation_ui.views.rms_readout import RmsReadoutView
+
+    model = StationModel("afd", BusCommandSink(MemoryBus()))
+    model.apply_info(INFO)
+    _state(model, 0.5)
+    view = RmsReadoutView(server, model.rms, model.pages)
+    assert model.page == "MAIN" and not view.block.visible
+    model.page = "MODE"
+    view.refresh()
+    assert view.block.visible and "REACH  7.50 of 10.67 m" in view.block.content
+    assert "fts-rms-joint" not in view.block.content  # the joint row is RMS JNT's
+    model.page = "RMS JNT"
+    view.refresh()
+    assert "JNT: select a joint" in view.block.content
+    model.page = "LIGHTS"
+    view.refresh()
+    assert not view.block.visible
