@@ -103,3 +103,12 @@ def test_the_view_shows_the_block_only_on_the_rms_pages(server) -> None:  # noqa
     model.page = "LIGHTS"
     view.refresh()
     assert not view.block.visible
+
+
+def test_a_still_arm_reads_without_minus_zeros() -> None:
+    from workstation_ui.model.features.rms import DcReadout
+
+    dc = DcReadout("ORB", "rms_end_effector", (-8.0, -1e-6, 0.55), (-90.0, -1e-4, -1e-4), (-1e-6, 0.0, 0.0),
+                   (-1e-5, 0.0, 0.0), 7.63, 10.668, "clear", 450.0, None)
+    text = readout_html(dc, None, False)
+    assert "-0.0" not in text and "Y   +0.00" in text and "R    +0.0 deg" in text

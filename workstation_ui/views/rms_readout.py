@@ -23,6 +23,11 @@ _STYLE = {
 _CELL = "font:bold 11px/14px 'Liberation Mono',monospace;padding:1px 6px;border:2px solid;border-radius:3px"
 
 
+def _r(values: tuple[float, ...], digits: int) -> tuple[float, ...]:
+    # + 0.0 folds -0.0 into 0.0, so a still arm does not flicker between signs (as the joint table does).
+    return tuple(round(v, digits) + 0.0 for v in values)
+
+
 def _row(cls: str, level: str, text: str) -> str:
     return f'<div class="{cls}" data-level="{level}" style="{_CELL};{_STYLE[level]}">{html.escape(text)}</div>'
 
@@ -33,9 +38,9 @@ def readout_html(dc: DcReadout | None, joint: JointReadout | None, jnt_page: boo
     if dc is None:
         rows.append(_row("fts-rms-dc", "clear", "no RMS readout in telemetry"))
     else:
-        x, y, z = dc.position_m
-        p, yw, r = dc.attitude_deg
-        v, w = dc.linear_rate_m_s, dc.angular_rate_deg_s
+        x, y, z = _r(dc.position_m, 2)
+        p, yw, r = _r(dc.attitude_deg, 1)
+        v, w = _r(dc.linear_rate_m_s, 3), _r(dc.angular_rate_deg_s, 2)
         rows.append(_row("fts-rms-dc", "clear", f"POS {dc.frame:<7} X {x:+7.2f} Y {y:+7.2f} Z {z:+7.2f} m"))
         rows.append(_row("fts-rms-dc", "clear", f"ATT  P {p:+7.1f} Y {yw:+7.1f} R {r:+7.1f} deg"))
         rows.append(_row("fts-rms-dc", "clear",
@@ -51,9 +56,10 @@ def readout_html(dc: DcReadout | None, joint: JointReadout | None, jnt_page: boo
             rows.append(_row("fts-rms-joint", "clear", "JNT: select a joint"))
         else:
             name = joint.joint.removeprefix("rms_").upper().replace("_", " ")
+            angle, rate = _r((joint.angle_deg,), 1)[0], _r((joint.rate_deg_s,), 2)[0]
             rows.append(_row("fts-rms-joint", joint.level,
-                             f"{name} {joint.angle_deg:+7.1f} deg [{joint.lower_deg:+.0f} .. {joint.upper_deg:+.0f}] "
-                             f"{joint.rate_deg_s:+.2f} of {joint.rate_limit_deg_s:.2f} deg/s"))
+                             f"{name} {angle:+7.1f} deg [{joint.lower_deg:+.0f} .. {joint.upper_deg:+.0f}] "
+                             f"{rate:+.2f} of {joint.rate_limit_deg_s:.2f} deg/s"))
     return (f'<div class="fts-rms-readout" style="display:grid;grid-template-columns:1fr;gap:2px">'
             f'<div style="font:bold 10px monospace;color:#888">RMS D&amp;C</div>{"".join(rows)}</div>')
 
