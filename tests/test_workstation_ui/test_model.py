@@ -137,10 +137,16 @@ def test_info_is_due_again_after_telemetry_returns_from_a_gap_or_a_restart() -> 
     # A gap beyond the stale time, then the same robot side (seq ran on): it may have restarted meanwhile.
     clock.t += 2.0
     model.update_conditions()  # the refresh runs on while nothing comes
+    clock.t += 0.5  # TLM STALE takes its minimum time (workstation_ui/model/cw.py DEBOUNCE)
+    model.update_conditions()
     lost = model.health()
     assert not lost["link_ok"] and lost["cw"]["link"] == "alarm" and not lost["info_due"]  # TLM STALE
     model.apply_state(state(300, 5.0))
     assert model.core.info_due and model.core.telemetry_returns == 1
+    for seq in range(301, 304):  # fresh telemetry for the hold-off of its hysteresis
+        clock.t += 0.5
+        model.apply_state(state(seq, seq / 60))
+        model.update_conditions()
     assert model.health()["cw"]["link"] == "latched"  # cleared, until acknowledged
     model.apply_info(INFO)  # the old info served until now
     assert not model.core.info_due and model.core.infos_taken == 2

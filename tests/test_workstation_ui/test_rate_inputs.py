@@ -145,7 +145,17 @@ def test_switch_states_follow_the_robot_sides_hc_once_it_reports_it(served) -> N
 def test_status_line_shows_the_hc_setting_and_the_fly_to(served) -> None:
     model, _ = served
     telemetry(model, left="cartesian", hc=m.HcState("fts_left", "camera", "bay_aft_port", "vernier"))
+    # In a hand-controller mode with nothing touching the gizmo it is not "flying" (issue 20's walk-through).
+    assert model.arms.hc_status() == "fts_left · camera AFT P · vernier (centred)"
+    model.arms.gizmo_grab()
+    assert model.arms.hc_activity() == "centred", "grabbed but not yet moved off centre"
+    model.arms.gizmo_drag(np.asarray(YAWED[:3]) + (0.0, 0.05, 0.0), YAWED[3:])
     assert model.arms.hc_status() == "fts_left · camera AFT P · vernier (flying)"
+    model.arms.gizmo_release()
+    assert model.arms.hc_activity() == "centred"
+    telemetry(model, left="cartesian", hc=m.HcState("fts_left", "tool", None, "coarse"),
+              inputs={"thc": m.InputStatus(source="ssf/driver")})
+    assert model.arms.hc_activity() == "driven by ssf/driver"
     assert model.rms.fly_to_status() is None
     telemetry(model, rms="auto_sequence", hc=m.HcState("fts_left", "tool", None, "coarse"))
     assert model.arms.hc_status() == "fts_left · tool · coarse (idle)" and model.rms.fly_to_status() == "target placed"
@@ -373,7 +383,8 @@ def test_the_fly_to_target_ignores_drags_outside_auto_sequence_and_bad_poses(ser
 
 def test_drive_bypass_ik_failure_singularity_and_input_stale_have_annunciators() -> None:
     cw = CautionWarning(load_panel_config().annunciators)
-    cw.update(["drive_bypass/direct_drive", "singularity/rms", "input_stale/rms_joint"], [], 1.0)
+    for t in (1.0, 1.5):  # INPUT STALE is debounced: it holds its minimum time (workstation_ui/model/cw.py)
+        cw.update(["drive_bypass/direct_drive", "singularity/rms", "input_stale/rms_joint"], [], t)
     lit = {a.definition.legend: a.definition.level for a in cw.annunciators.values() if a.lit}
     assert lit == {"DRIVE BYPASS": "caution", "SINGULAR": "caution", "INPUT STALE": "caution"}
     assert not cw.audible

@@ -54,9 +54,13 @@ def annunciator_html(cw: CautionAndWarning) -> str:
                      f'style="{_CELL} {border};color:{fg};background:{bg}">{html.escape(a.definition.legend)}</div>')
     master = cw.master_alarm
     flash = " fts-cw-alarm" if master else ""
+    # The reason sits in the master alarm's own cell: the operator looks there first.
+    reason = cw.master_alarm_reason
+    label = "MASTER ALARM" + (f": {html.escape(reason)}" if reason else "")
     master_cell = (f'<div class="fts-master-alarm{flash}" data-state="{"on" if master else "off"}" '
+                   f'data-reason="{html.escape(reason)}" '
                    f'style="{_CELL} {"#fff" if master else "#2a2a2a"};color:{"#fff" if master else "#442"};'
-                   f'background:{"#d01010" if master else "#141414"};grid-column:span 3">MASTER ALARM</div>')
+                   f'background:{"#d01010" if master else "#141414"};grid-column:span 3">{label}</div>')
     audio = (f'<audio class="fts-audible-alarm" src="{alarm_tone_data_uri()}" autoplay loop></audio>'
              if cw.audible else "")
     return (f'{_FLASH}<div style="display:grid;grid-template-columns:repeat(3,1fr);gap:4px">{master_cell}'
@@ -69,7 +73,8 @@ class AnnunciatorView:
     def __init__(self, server: viser.ViserServer, cw: CautionAndWarning) -> None:
         self._cw = cw
         self.panel = server.gui.add_html("")
-        self.ack = server.gui.add_button("C&W ACK", color="yellow", icon=viser.Icon.BELL_OFF,
+        color, disabled = cw.ack_button()
+        self.ack = server.gui.add_button("C&W ACK", color=color, icon=viser.Icon.BELL_OFF, disabled=disabled,
                                          hint="Acknowledge: silence the master alarm; legends stay lit while active")
         self.ack.on_click(lambda _: cw.core.post(cw.acknowledge))
         self._shown = ""
@@ -80,6 +85,11 @@ class AnnunciatorView:
         if content != self._shown:
             self._shown = content
             self.panel.content = content
+        color, disabled = self._cw.ack_button()
+        if self.ack.color != color:
+            self.ack.color = color
+        if self.ack.disabled != disabled:
+            self.ack.disabled = disabled
 
 
 def history_markdown(cw: CautionAndWarning, limit: int = 30) -> str:

@@ -149,8 +149,22 @@ class Arms(Feature):
         """One status line: the hand-controller arm, frame, scale, and whether they fly it now."""
         hc = self.hc_setting()
         frame = f"camera {self.cameras.camera_label(hc.camera)}" if hc.frame == "camera" else hc.frame
-        flying = "flying" if self.hc_active_arm() is not None else "idle"
-        return f"{hc.arm} · {frame} · {hc.scale} ({flying})"
+        return f"{hc.arm} · {frame} · {hc.scale} ({self.hc_activity()})"
+
+    def hc_activity(self) -> str:
+        """``flying`` only while the on-screen controller is deflected (issue 20: it said so while nothing
+        touched it); ``driven by <source>`` while another source owns THC or RHC and streams; ``centred`` in a
+        hand-controller mode at rest; ``idle`` outside one."""
+        if self.hc_active_arm() is None:
+            return "idle"
+        if self.gizmo_live() and (any(self.gizmo.v) or any(self.gizmo.w)):
+            return "flying"
+        state = self.core.state
+        for device in ("thc", "rhc"):
+            owner = state.inputs.get(device) if state is not None else None
+            if owner is not None and owner.source is not None and not owner.source.endswith(f"/{ONSCREEN}"):
+                return f"driven by {owner.source}"
+        return "centred"
 
     # --- mini-masters -------------------------------------------------------------------------------------
 

@@ -41,12 +41,23 @@ class CautionAndWarning(Feature):
     def audible(self) -> bool:
         return self._logic.audible
 
+    @property
+    def master_alarm_reason(self) -> str:
+        """Which legends tripped the master alarm (``TLM STALE``), empty without one."""
+        return self._logic.master_alarm_reason
+
+    def ack_button(self) -> tuple[str, bool]:
+        """The C&W ACK button's (colour, disabled): amber and pressable only while something waits for
+        acknowledgement; grey and disabled otherwise (issue 20: it was bright orange with nothing to ACK)."""
+        return ("yellow", False) if self.master_alarm else ("gray", True)
+
     def update(self) -> None:
         """Re-evaluates caution and warning from the latest telemetry and the station's own checks."""
         state = self.core.state
         cw = state.cw if state else ()
         texts = {a.id: a.text for a in cw}
-        if self._logic.update([a.id for a in cw], self._station_conditions(), self.core.wall_clock(), texts):
+        if self._logic.update([a.id for a in cw], self._station_conditions(), self.core.wall_clock(), texts,
+                              mono=self.core.clock()):
             self.core.bump()
 
     def acknowledge(self) -> None:
