@@ -26,7 +26,7 @@ from workstation_ui.model.panel_config import DEFAULT_PATH, parse_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfigError
 from workstation_ui.model.station import StationModel
 from workstation_ui.views.delay import delay_markdown, in_flight_html
-from workstation_ui.views.panel import delay_status, joint_table
+from workstation_ui.views.panel import delay_status, estop_status, joint_table, sent_status
 
 LINK_2S = m.LinkState(delay_up_s=1.0, delay_down_s=1.0)
 INFO = m.Info(version="t", contract=1, cameras=(), lights=(), modes={}, verbs=(),
@@ -355,3 +355,63 @@ def test_a_new_route_waits_a_loop_delay_more_for_its_first_frame(rig) -> None:
         model.apply_frame(camera, 1, 0.0)
     mono.t += 2.1  # once it streams, a gap is a gap whatever the delay
     assert "camera_feed_lost" in model.station_conditions()
+
+
+def test_a_delayed_estop_counts_down_on_the_status_line_until_telemetry_shows_it(rig) -> None:
+    """Issue 20's walk-through: under a 4 s loop the status line said "E-stop: clear" 3 s after E-STOP."""
+    model, sink, mono, wall = rig
+    link = m.LinkState(delay_up_s=2.0, delay_down_s=2.0)
+    state(model, wall_time=wall.t - 2.0, link=link)
+    assert estop_status(model) == "clear"
+    model.press_estop()
+    mono.t += 0.9
+    assert estop_status(model) == "**E-STOP sent, arriving in 1.1 s**"
+    mono.t += 2.0  # 2.9 s: at the robot side, not yet in telemetry
+    assert estop_status(model) == "**E-STOP arrived, shown in 1.1 s**"
+    state(model, wall_time=wall.t - 2.0, link=link, estop=True)
+    assert estop_status(model) == "**EMERGENCY STOP**"
+    sink.answer(0)
+    model.poll()
+    # Any other command shows on the status line with the control that sent it; none under no delay.
+    model.page = "LINK"
+    r, c = find(model, "FILTER")
+    model.press(r, c)  # local: sends nothing
+    assert sent_status(model) == ""
+    model.page = "MAIN"
+    model.press_reset()
+    mono.t += 0.5
+    assert sent_status(model) == "**Sent:** RESET sent, arriving in 1.5 s"
+    model.arms.set_mode("rms", "single")  # sent by no control: no origin named
+    with model.core.control("PDP MODE 1,2"):
+        model.arms.set_mode("fts_left", "teleop")
+    assert sent_status(model).endswith("MODE sent, arriving in 2.0 s · MODE (PDP MODE 1,2) sent, arriving in 2.0 s")
+    state(model, wall_time=wall.t, link=m.LinkState(), estop=True)
+    while sink.pending:
+        sink.answer(0)
+    model.poll()
+    model.arms.set_mode("rms", "hold")
+    assert sent_status(model) == "" and estop_status(model) == "**EMERGENCY STOP**"
+
+
+def test_the_measured_round_trip_is_the_setting_in_force_and_never_contradicts_the_last_reply(rig) -> None:
+    """Issue 20: "Measured round trip 0.01 s (last MODE 4.02 s)"."""
+    model, sink, mono, wall = rig
+    state(model, wall_time=wall.t, link=m.LinkState())
+    for _ in range(4):  # quick replies with no delay
+        model.arms.set_mode("rms", "hold")
+        mono.t += 0.01
+        sink.answer(0)
+        model.poll()
+    assert "round trip **0.01 s** (median of the last 4 replies, last MODE 0.01 s)" in delay_markdown(model.link)
+    link = m.LinkState(delay_up_s=2.0, delay_down_s=2.0)
+    state(model, wall_time=wall.t - 2.0, link=link)
+    text = delay_markdown(model.link)
+    assert ("round trip **--** (no reply yet under this setting; the last, MODE 0.01 s, was under an earlier "
+            "one)") in text
+    model.arms.set_mode("rms", "hold")
+    mono.t += 4.02
+    sink.answer(0)
+    model.poll()
+    text = delay_markdown(model.link)
+    assert "round trip **4.02 s** (1 reply)" in text and "0.01" not in text
+    assert model.link.legend_fields()["rtt"] == "4.0 s"

@@ -11,8 +11,9 @@ from __future__ import annotations
 import queue
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -74,6 +75,9 @@ class StationCore:
         self.delay = DelayMonitor(clock)
         self.discretes: dict[str, bool] = {}
         """The backup-switch flags merged into every command block (seed WH-28); the backup switches set them."""
+        self.sending_from: str | None = None
+        """The control whose press is being handled (``E-STOP``, ``PDP MAIN 1,2``): every command sent meanwhile
+        is marked with it, so the status line says which control's command is on its way (issue 20)."""
         self.link_request: dict[str, float] | None = None
         """The link setting this station asked for and telemetry does not show yet: a command waits for its
         reply over it too."""
@@ -190,7 +194,8 @@ class StationCore:
         expected = None
         if verb == "link" and link is not None:
             expected = link.delay_up_s + float(body.get("delay_down_s", link.delay_down_s))
-        token = self.delay.sent(verb, link, measure=verb not in UNMEASURED_VERBS, expected_s=expected)
+        token = self.delay.sent(verb, link, measure=verb not in UNMEASURED_VERBS, expected_s=expected,
+                                origin=self.sending_from)
         future = self._sink.send(verb, body, timeout=self.reply_timeout_s(body if verb == "link" else None))
 
         def done(f: Future[msg.Reply]) -> None:
@@ -201,6 +206,15 @@ class StationCore:
 
         future.add_done_callback(done)
         return future
+
+    @contextmanager
+    def control(self, origin: str) -> Iterator[None]:
+        """Marks the commands sent inside with the control that sent them (:attr:`sending_from`)."""
+        outer, self.sending_from = self.sending_from, origin
+        try:
+            yield
+        finally:
+            self.sending_from = outer
 
     def _replied(self, token: int, at: float, verb: str, body: dict[str, Any], reply: msg.Reply) -> None:
         self.delay.replied(token, at, answered=not reply.data.get(NO_REPLY, False))

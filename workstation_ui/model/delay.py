@@ -47,6 +47,9 @@ delay, half at a 1 s round trip, a fifth at 4 s. Slower commands at longer delay
 SETTING_TOL = 1e-3
 """Two link settings within this (s) are the same setting."""
 
+VERB_NAMES = {"estop": "E-STOP"}
+"""Verbs named as their control is labelled, where that differs from the verb."""
+
 LinkKey = tuple[float, float, float]
 """(delay_up_s, delay_down_s, jitter_s): the link setting a measurement was taken under."""
 
@@ -92,6 +95,33 @@ class InFlight:
     age_s: float
     expected_s: float | None
     """The round trip it should take (the configured loop delay when sent), None if unknown."""
+    up_s: float | None = None
+    """The uplink delay it was sent under: when it reaches the robot side; None if unknown."""
+    origin: str | None = None
+    """The control that sent it (``E-STOP``, ``PDP MAIN 1,2``), None if the sender did not say."""
+
+    @property
+    def arrives_in_s(self) -> float | None:
+        """Seconds until it reaches the robot side (<= 0: it has), None with no link known."""
+        return None if self.up_s is None else self.up_s - self.age_s
+
+    @property
+    def reply_in_s(self) -> float | None:
+        """Seconds until its reply (and the telemetry showing it applied) is due, None if nothing is expected."""
+        return None if self.expected_s is None else self.expected_s - self.age_s
+
+    def text(self) -> str:
+        """``E-STOP sent, arriving in 2.1 s`` while on its way up, then ``... applied, shown in 1.9 s`` until the
+        reply is due (issue 20: under a 4 s loop an E-STOP pressed 3 s before showed nowhere but in a bar)."""
+        head = VERB_NAMES.get(self.verb, self.verb.upper().replace("_", " "))
+        if self.origin is not None and self.origin != head:
+            head += f" ({self.origin})"
+        arrives, reply = self.arrives_in_s, self.reply_in_s
+        if arrives is not None and arrives > 0.0:
+            return f"{head} sent, arriving in {arrives:.1f} s"
+        if reply is not None and reply > 0.0:
+            return f"{head} arrived, shown in {reply:.1f} s"
+        return f"{head} sent {self.age_s:.1f} s ago, no reply yet"
 
     @property
     def progress(self) -> float | None:
@@ -108,6 +138,8 @@ class _Sent:
     key: LinkKey | None
     expected_s: float | None
     measure: bool
+    up_s: float | None = None
+    origin: str | None = None
 
 
 class DelayMonitor:
@@ -126,22 +158,25 @@ class DelayMonitor:
         self._round_trips: deque[tuple[LinkKey | None, float]] = deque(maxlen=4 * ROUND_TRIP_SAMPLES)
         self._ages: deque[float] = deque(maxlen=DOWNLINK_SAMPLES)
         self.last_round_trip: tuple[str, float] | None = None
+        self.last_round_trip_key: LinkKey | None = None
+        """The link setting :attr:`last_round_trip` was measured under."""
         self.lost = 0
         """Commands that got no reply in time (lost on the link, or nobody serves them)."""
         self.implausible_ages = 0
 
     def sent(self, verb: str, link: msg.LinkState | None, measure: bool = True, at: float | None = None,
-             expected_s: float | None = None) -> int:
+             expected_s: float | None = None, origin: str | None = None) -> int:
         """Records a command going out under ``link`` (the setting telemetry reports now); returns its token.
 
         ``measure=False`` keeps its round trip out of the statistics (a ``link`` command goes up the old
         link and its reply comes down the new one); ``expected_s`` overrides the round trip it is expected
-        to take (the link's loop delay).
+        to take (the link's loop delay); ``origin`` names the control that sent it.
         """
         token = self._next
         self._next += 1
         expected = loop_delay_configured(link) if expected_s is None else expected_s
-        self._sent[token] = _Sent(verb, self._clock() if at is None else at, link_key(link), expected, measure)
+        self._sent[token] = _Sent(verb, self._clock() if at is None else at, link_key(link), expected, measure,
+                                  None if link is None else link.delay_up_s, origin)
         return token
 
     def replied(self, token: int, at: float, answered: bool = True) -> float | None:
@@ -157,6 +192,7 @@ class DelayMonitor:
         if sent.measure:
             self._round_trips.append((sent.key, rtt))
             self.last_round_trip = (sent.verb, rtt)
+            self.last_round_trip_key = sent.key
         return rtt
 
     def state_age(self, age_s: float) -> None:
@@ -173,6 +209,11 @@ class DelayMonitor:
         samples = [rtt for k, rtt in self._round_trips if any_setting or _same(k, key)][-ROUND_TRIP_SAMPLES:]
         return statistics.median(samples) if samples else None
 
+    def round_trip_count(self, key: LinkKey | None) -> int:
+        """How many of the kept round trips were measured under ``key`` (at most :data:`ROUND_TRIP_SAMPLES`
+        count in the median)."""
+        return min(ROUND_TRIP_SAMPLES, sum(1 for k, _ in self._round_trips if _same(k, key)))
+
     def downlink_s(self) -> float | None:
         """Median age of the latest telemetry: the downlink delay (plus half the jitter, on average)."""
         return statistics.median(self._ages) if self._ages else None
@@ -183,7 +224,7 @@ class DelayMonitor:
     def in_flight(self, now: float | None = None) -> list[InFlight]:
         """Commands sent and not yet answered, oldest first."""
         now = self._clock() if now is None else now
-        return [InFlight(s.verb, max(0.0, now - s.at), s.expected_s)
+        return [InFlight(s.verb, max(0.0, now - s.at), s.expected_s, s.up_s, s.origin)
                 for _, s in sorted(self._sent.items())]
 
 

@@ -189,10 +189,12 @@ class StationModel:
     # --- operator actions -------------------------------------------------------------------------------
 
     def press_estop(self) -> Future[msg.Reply]:
-        return self.pages.press_estop()
+        with self.core.control("E-STOP"):
+            return self.pages.press_estop()
 
     def press_reset(self) -> Future[msg.Reply]:
-        return self.pages.press_reset()
+        with self.core.control("RESET"):
+            return self.pages.press_reset()
 
     def press(self, row: int, col: int) -> str | None:
         """Presses PDP ``row``, ``col`` of the current page, exactly as a click does.
@@ -210,7 +212,8 @@ class StationModel:
         if not self.actions.enabled(sw):
             return self._refuse_press(row, col, f"switch {row},{col} ({' '.join(sw.legend)}) is disabled "
                                                 f"on page {page}")
-        self.actions.press(sw)
+        with self.core.control(f"PDP {page} {row},{col}"):
+            self.actions.press(sw)
         if sw.goto is not None:
             self.pages.page = sw.goto
         self.core.bump()

@@ -7,7 +7,7 @@ import html
 
 import viser
 
-from workstation_ui.model.delay import InFlight
+from workstation_ui.model.delay import InFlight, link_key
 from workstation_ui.model.features.link import LinkDisplay
 
 _BAR_CSS = ("position:relative;height:9px;background:#1b1b1b;border:1px solid #3a3a3a;border-radius:2px;"
@@ -32,17 +32,34 @@ def delay_markdown(link_display: LinkDisplay) -> str:
     d = link_display.delay
     spread = d.downlink_range_s()
     downlink = _s(d.downlink_s()) + (f" ({spread[0]:.2f}..{spread[1]:.2f})" if spread else "")
-    last = d.last_round_trip
     loop, source = link_display.loop_delay()
     lines = [
         f"**Loop delay** set {configured}",
-        f"**Measured** round trip **{_s(d.round_trip_s(any_setting=True))}**"
-        + (f" (last {html.escape(last[0].upper())} {_s(last[1])})" if last else "")
+        f"**Measured** {round_trip_text(link_display)}"
         + f" · downlink **{downlink}**" + (f" · {d.lost} lost" if d.lost else ""),
         f"**Compensating for** {_s(loop)} ({source}) · reply timeout {_s(core.reply_timeout_s(), 1)}",
         "**" + " · ".join(_toggle(link_display, name) for name in ("predict", "filter", "rate_limit")) + "**",
     ]
     return "  \n".join(lines)
+
+
+def round_trip_text(link_display: LinkDisplay) -> str:
+    """The measured round trip under the link setting in force only, with how many replies it is the median of,
+    and the last reply only if it was under that setting too. Issue 20: the median over every setting beside
+    the last reply read "round trip 0.01 s (last MODE 4.02 s)", both true and contradicting each other."""
+    d = link_display.delay
+    key = link_key(link_display.core.configured_link())
+    rtt, n = d.round_trip_s(key), d.round_trip_count(key)
+    last = d.last_round_trip
+    if rtt is None:
+        text = "round trip **--** (no reply yet under this setting"
+        if last is not None:
+            text += f"; the last, {html.escape(last[0].upper())} {_s(last[1])}, was under an earlier one"
+        return text + ")"
+    text = f"round trip **{_s(rtt)}** ({'median of the last ' + str(n) + ' replies' if n > 1 else '1 reply'}"
+    if last is not None and n > 1 and d.last_round_trip_key == key:
+        text += f", last {html.escape(last[0].upper())} {_s(last[1])}"
+    return text + ")"
 
 
 def _toggle(link: LinkDisplay, name: str) -> str:

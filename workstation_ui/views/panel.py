@@ -8,6 +8,7 @@ import time
 
 import viser
 
+from workstation_ui.model.delay import InFlight
 from workstation_ui.model.station import StationModel
 
 ESTOP_LABEL = "E-STOP"
@@ -48,13 +49,16 @@ class PanelView:
             # Only what changes on events: text that changes every refresh costs the browser a
             # re-render 30 times a second (seq, sim time and ages are on the HEALTH page).
             link = "OK" if m.core.link_ok() else f"**STALE** ({age or 0.0:.1f} s)"
-            stop = "**EMERGENCY STOP**" if m.core.estop_active else "clear"
+            stop = estop_status(m)
             modes = " · ".join(f"{arm} `{mode}`" for arm, mode in m.state.mode.items())
             status = (f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n**Authority:** {m.authority.view().status()}  \n"
                       f"{modes}  \n**HC:** {m.arms.hc_status()}")
             delay = delay_status(m)
             if delay:
                 status += f"  \n{delay}"
+            sent = sent_status(m)
+            if sent:
+                status += f"  \n{sent}"
             fly = m.rms.fly_to_status()
             if fly is not None:
                 status += f" &nbsp; **Fly-to:** {fly}"
@@ -73,6 +77,33 @@ class PanelView:
         ready = m.rms.preview_ready()
         if self.preview.disabled == ready:
             self.preview.disabled = not ready
+
+
+def _delayed_in_flight(model: StationModel) -> list[InFlight]:
+    # Only under a delay: with none, a command is answered before the next refresh and a line for it would
+    # only flicker. ``procedure`` is answered by the service before the link (core.UNMEASURED_VERBS).
+    return [c for c in model.core.delay.in_flight() if c.verb != "procedure" and (c.expected_s or 0.0) > 0.0]
+
+
+def estop_status(model: StationModel) -> str:
+    """The status line's E-stop part: ``EMERGENCY STOP`` once telemetry shows it; before that, an E-STOP of this
+    station's on its way counts down (``E-STOP sent, arriving in 2.1 s``), so a delayed stop is never shown as
+    ``clear`` (issue 20's walk-through)."""
+    if model.core.estop_active:
+        return "**EMERGENCY STOP**"
+    pending = [c for c in model.core.delay.in_flight() if c.verb == "estop"]
+    return f"**{pending[-1].text()}**" if pending else "clear"
+
+
+def sent_status(model: StationModel, limit: int = 3) -> str:
+    """The status line's commands on their way under a delay, each with the control that sent it and when it
+    arrives (``**Sent:** MODE (PDP MODE 1,2) arriving in 1.2 s``); E-STOP has its own place. Empty otherwise."""
+    shown = [c for c in _delayed_in_flight(model) if c.verb != "estop"]
+    if not shown:
+        return ""
+    parts = [html.escape(c.text()) for c in shown[-limit:]]
+    more = len(shown) - limit
+    return "**Sent:** " + " · ".join(parts) + (f" · and {more} more" if more > 0 else "")
 
 
 def delay_status(model: StationModel) -> str:

@@ -162,7 +162,8 @@ class LinkDisplay(Feature):
         return rows
 
     def legend_fields(self) -> dict[str, str]:
-        rtt = self.delay.round_trip_s(any_setting=True)
+        # Under the setting in force only: one measured under an earlier setting is not this link's.
+        rtt = self.delay.round_trip_s(link_key(self.core.configured_link()))
         return {"loop": seconds_label(loop_delay_configured(self.core.configured_link())),
                 "rtt": "--" if rtt is None else f"{rtt:.1f} s"}
 
