@@ -1,5 +1,6 @@
 """Procedures as data: a task made of E-moves made of primitive steps (seed DIGEST 4.1, the NASREM
-hierarchy: Service > Replace a module > Sub-ORU changeout > Seat > ...).
+hierarchy: Service > Replace a module > Sub-ORU changeout > Seat > ...): the service bay it works at
+(``bay``), the task (the procedure), its E-moves and their primitive steps.
 
 A procedure file (``procedures/library/*.toml``) says what it is for, what must hold before it may start,
 and its steps. It is validated on load: an unknown verb, a missing argument or a bad value names the file
@@ -60,6 +61,9 @@ class Procedure:
     preconditions: tuple[Condition, ...]
     emoves: tuple[EMove, ...]
     source: Path | None = field(default=None, compare=False)
+    bay: str = ""
+    """The NASREM service-bay level the task works at (``bay`` in ``[procedure]``, optional; DIGEST 4.1):
+    shown above the task in the station's step tree; empty: the station's default."""
 
     @property
     def steps(self) -> tuple[tuple[int, Step], ...]:
@@ -91,6 +95,9 @@ def load(path: Path) -> Procedure:
     for key in ("name", "title", "purpose"):
         if not isinstance(head.get(key), str) or not head[key]:
             raise ProcedureError(f"{path}: [procedure] needs a {key}")
+    bay = head.get("bay", "")
+    if not isinstance(bay, str):
+        raise ProcedureError(f"{path}: [procedure] bay must be a string (the service bay it works at)")
     pre = tuple(parse_condition(c, f"{path} precondition") for c in head.get("preconditions", []))
     emoves = []
     for i, e in enumerate(data.get("emoves", [])):
@@ -100,7 +107,7 @@ def load(path: Path) -> Procedure:
         emoves.append(EMove(str(e.get("name", f"E-move {i + 1}")), steps))
     if not emoves:
         raise ProcedureError(f"{path}: no [[emoves]]")
-    return Procedure(head["name"], head["title"], head["purpose"], pre, tuple(emoves), Path(path))
+    return Procedure(head["name"], head["title"], head["purpose"], pre, tuple(emoves), Path(path), bay)
 
 
 def load_library(folder: Path = LIBRARY) -> dict[str, Procedure]:

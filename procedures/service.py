@@ -52,7 +52,7 @@ def bus_sender(bus: Bus, keys: Keys, station: str, timeout: float = 30.0):  # no
 
 
 def describe(proc: Procedure) -> dict[str, Any]:
-    return {"name": proc.name, "title": proc.title, "purpose": proc.purpose,
+    return {"name": proc.name, "title": proc.title, "purpose": proc.purpose, "bay": proc.bay,
             "preconditions": [c.text for c in proc.preconditions],
             "steps": [{"emove": proc.emoves[i].name, "title": s.title, "verb": s.verb, "confirm": s.confirm}
                       for i, s in proc.steps]}

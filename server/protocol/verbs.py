@@ -262,7 +262,7 @@ register(VerbSpec(
     "procedure", msg.ProcedureCommand, msg.ProcedureReply, served_by="procedures",
     payload='`{"action": "list"\\|"start"\\|"pause"\\|"resume"\\|"abort"\\|"confirm"\\|"status", "name"?}`',
     effect='answered by the procedure service: `{"ok": true, "status": {...}}` (`list`: `{"procedures": [{name, '
-           'title, purpose, preconditions, steps}]}`); a refused start says which precondition failed and why '
+           'title, purpose, bay, preconditions, steps}]}`); a refused start says which precondition failed and why '
            '([procedures.md](procedures.md))'))
 register(VerbSpec(
     "pdp_press", msg.PdpPress, msg.PdpPressReply, served_by="station",

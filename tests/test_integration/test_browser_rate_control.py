@@ -35,7 +35,8 @@ def test_the_rms_jnt_page_drives_the_elbow_and_stops_it(workstation, page, artif
 def test_the_hand_controller_status_follows_a_cartesian_mode(workstation, page, artifacts) -> None:
     _, client = workstation
     client.cmd("mode", arm="fts_left", mode="cartesian")
-    page.get_by_text("fts_left · tool · coarse (flying)").first.wait_for(timeout=30000)
+    # In the mode but untouched: "centred", not "flying" (issue 20; flying only while deflected).
+    page.get_by_text("fts_left · tool · coarse (centred)").first.wait_for(timeout=30000)
     page.wait_for_timeout(1000)  # the gizmo is drawn by three.js: give it a frame or two for the artefact
     page.screenshot(path=str(artifacts / "hand_controller_gizmo.png"))
     client.cmd("mode", arm="fts_left", mode="hold")

@@ -50,6 +50,8 @@ HEAD = '[procedure]\nname="x"\ntitle="X"\npurpose="p"\n'
      "stiffness must be 6 finite numbers > 0"),
     (HEAD + '[[emoves]]\nsteps=[{verb="insert", arm="fts_left", target="receptacle_target", force=-5}]',
      "force must be a number > 0"),
+    (HEAD.replace("[procedure]", "[procedure]\nbay=3") + '[[emoves]]\nsteps=[{verb="wait", seconds=1}]',
+     "bay must be a string"),
 ])
 def test_a_bad_procedure_file_is_refused_naming_the_problem(tmp_path: Path, text: str, fragment: str) -> None:
     path = tmp_path / "bad.toml"

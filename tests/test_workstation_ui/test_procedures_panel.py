@@ -326,3 +326,65 @@ def test_without_a_reviewer_nothing_can_be_run() -> None:
     model.page = "PROC"
     model.press(*slot_of("camera_survey"))
     assert state_at(model, REVIEW) == "disabled" and state_at(model, RUN) == "disabled"
+
+
+def test_the_step_list_is_the_nasrem_tree_with_collapsible_e_moves(station) -> None:
+    """Issue 20: service bay > task > E-move > primitive, the current step and done/failed marks, as data."""
+    model, _, _, _ = station
+    assert LISTING[NAMES.index("oru_changeout")]["bay"] == "Orbiter payload bay · FTS worksite"
+    telemetry(model, run("oru_changeout", "running", 12))
+    tree = model.procedures.display().tree()
+    assert (tree.bay, tree.task, tree.status) == ("Orbiter payload bay · FTS worksite", "ORU changeout", "running")
+    assert [e.name for e in tree.emoves][:2] == ["RMS to the worksite", "Take the spare from the stow slot"]
+    assert sum(len(e.steps) for e in tree.emoves) == len(LIBRARY["oru_changeout"].steps)
+    current = next(e for e in tree.emoves if e.status == "current")
+    assert current.expanded and any(r.status == "current" and r.index == 12 for r in current.steps)
+    assert [e.status for e in tree.emoves[:current.index]] == ["done"] * current.index
+    assert [e.expanded for e in tree.emoves] == [e.index in (current.index, current.index + 1) for e in tree.emoves]
+    page = procedure_html(model.procedures.display())
+    assert page.count('<details class="fts-proc-emove"') == len(tree.emoves)
+    assert f'data-index="{current.index}" data-status="current" data-folded="0" open' in page
+    assert "Service bay: Orbiter payload bay · FTS worksite" in page and "Task: ORU changeout · running" in page
+    model.page = "PROC"
+    model.press(*slot_of("oru_changeout"))  # a finished run shows while its procedure is selected
+    telemetry(model, msgspec.structs.replace(run("oru_changeout", "failed", 30), message="seat: no contact"))
+    tree = model.procedures.display().tree()
+    bad = next(e for e in tree.emoves if e.status == "failed")
+    assert bad.expanded and [r.status for r in bad.steps if r.index == 30] == ["failed"]
+    assert "✗ E-move" in procedure_html(model.procedures.display())
+    # A procedure file without a bay: the default level.
+    bare = {k: v for k, v in LISTING[0].items() if k != "bay"}
+    assert ProcedureInfo.from_listing(bare).bay == "Orbiter payload bay"
+
+
+def test_when_a_run_ends_its_status_stays_and_reads_as_an_outcome_not_an_error(station) -> None:
+    """Issue 20: the status line vanished, the note said "RUN disabled: REVIEW it first", and "REVIEW 6x ·
+    failed" was green and clipped."""
+    from workstation_ui.views.panel import procedure_status
+
+    model, _, reviewer, _ = station
+    model.page = "PROC"
+    model.press(*slot_of("camera_survey"))
+    model.press(*REVIEW)
+    model.procedures.apply_review(ReviewStatus(reviewer.started[-1][0], "camera_survey", "failed", step=2, steps=5,
+                                               speed=6.0, message="clearance: stop distance broken"))
+    d = model.procedures.display()
+    assert d.headline == "REVIEW 6x · failed" and d.tone == "bad" and d.note_tone == "idle"
+    assert d.run_note == "review failed: REVIEW again before RUN"
+    page = procedure_html(d)
+    assert 'data-tone="bad" style="color:#ff6b6b' in page and "#8cff78;font-weight:bold" not in page
+    assert "white-space:nowrap" not in page, "the headline wraps instead of being clipped"
+    model.press(*REVIEW)
+    done_review(model, reviewer)
+    assert model.procedures.display().tone == "ok" and model.procedures.display().note_tone == "ok"
+    model.press(*RUN)
+    telemetry(model, run("camera_survey", "running", 3))
+    assert procedure_status(model).startswith("**Procedure:** Worksite camera survey · running · step 4 of 5")
+    telemetry(model, run("camera_survey", "done", 5))
+    d = model.procedures.display()
+    assert d.tone == "ok" and d.run_note == "run done; REVIEW it again before the next run" and d.note_tone == "idle"
+    assert procedure_status(model) == "**Procedure:** Worksite camera survey · **done** · 5 of 5 steps"
+    telemetry(model, msgspec.structs.replace(run("camera_survey", "aborted", 2), message="aborted by afd"))
+    assert model.procedures.display().tone == "bad"
+    assert procedure_status(model) == \
+        "**Procedure:** Worksite camera survey · **ABORTED** at step 3 of 5 · aborted by afd"

@@ -47,6 +47,10 @@ class StepInfo:
     """A marked point: the run waits here for CONFIRM (``confirm = true``, or a ``confirm`` step)."""
 
 
+DEFAULT_BAY = "Orbiter payload bay"
+"""The service-bay level of a procedure whose file names none (every procedure of the library works in it)."""
+
+
 @dataclass(frozen=True)
 class ProcedureInfo:
     """One procedure of the robot side's listing (``procedure`` ``list``)."""
@@ -56,6 +60,8 @@ class ProcedureInfo:
     purpose: str
     preconditions: tuple[str, ...]
     steps: tuple[StepInfo, ...]
+    bay: str = DEFAULT_BAY
+    """The NASREM service-bay level it works at (the procedure file's ``bay``; DIGEST 4.1)."""
 
     @classmethod
     def from_listing(cls, obj: Any) -> ProcedureInfo:
@@ -77,8 +83,10 @@ class ProcedureInfo:
             out.append(StepInfo(str(s.get("emove", "")), str(s.get("title", s.get("verb", ""))),
                                 str(s.get("verb", "")), bool(s.get("confirm", False)) or s.get("verb") == "confirm"))
         pre = obj.get("preconditions", [])
+        bay = obj.get("bay")
         return cls(obj["name"], str(obj.get("title", obj["name"])), str(obj.get("purpose", "")),
-                   tuple(str(p) for p in pre) if isinstance(pre, list) else (), tuple(out))
+                   tuple(str(p) for p in pre) if isinstance(pre, list) else (), tuple(out),
+                   bay if isinstance(bay, str) and bay else DEFAULT_BAY)
 
     def emoves(self) -> list[tuple[str, list[int]]]:
         """The E-moves in order, each with the indices of its steps (the NASREM E-move level, DIGEST 4.1)."""
@@ -352,6 +360,67 @@ class ProcedureDisplay:
     failed: bool = False
     done: bool = False
     emoves: tuple[tuple[str, tuple[int, ...]], ...] = field(default=())
+    bay: str = DEFAULT_BAY
+    tone: str = "busy"
+    """How the headline reads (:func:`outcome_tone`): ``ok`` (done), ``bad`` (failed, aborted), ``warn``
+    (cancelled, waiting for the operator), ``busy`` (under way), ``idle`` (selected only)."""
+    note_tone: str = "idle"
+    """The run note's: ``ok`` when RUN may start it or it runs, ``idle`` otherwise (a next step, not an error)."""
+
+    def tree(self) -> TaskTree:
+        """The step list as the NASREM levels (DIGEST 4.1): service bay > task > E-moves > primitives."""
+        return task_tree(self)
+
+
+def outcome_tone(state: str) -> str:
+    """Green is for success only (issue 20: "REVIEW 6x · failed" was shown in green)."""
+    if state == "done":
+        return "ok"
+    if state in ("failed", "aborted"):
+        return "bad"
+    if state in ("cancelled", "confirm", "paused", "manual"):
+        return "warn"
+    return "idle" if state == "selected" else "busy"
+
+
+@dataclass(frozen=True)
+class EMoveNode:
+    """One E-move of the tree: its primitives (steps) and whether it shows them."""
+
+    index: int
+    name: str
+    status: str
+    """``done`` (every step), ``failed``, ``current`` (holds the current step), ``pending``."""
+    steps: tuple[StepRow, ...]
+    expanded: bool
+    """Open in the list: the E-move at work and the next one, every one while only selected; the others fold to
+    one line, so a long procedure (the ORU changeout's 36 steps) keeps the current step in view."""
+    confirms: int
+
+
+@dataclass(frozen=True)
+class TaskTree:
+    """The NASREM levels of the procedure shown: ``bay`` (service bay) > ``task`` (the procedure) > E-moves >
+    primitives, each level with its status."""
+
+    bay: str
+    task: str
+    status: str
+    emoves: tuple[EMoveNode, ...]
+
+
+def task_tree(d: ProcedureDisplay) -> TaskTree:
+    groups = d.emoves or (("", tuple(r.index for r in d.steps)),)
+    current = next((g for g, (_, ix) in enumerate(groups) if d.step in ix), len(groups))
+    nodes = []
+    for g, (name, indices) in enumerate(groups):
+        rows = tuple(d.steps[i] for i in indices if i < len(d.steps))
+        statuses = {r.status for r in rows}
+        status = ("done" if statuses == {"done"} else "failed" if "failed" in statuses
+                  else "current" if statuses & {"current", "waiting"} else "pending")
+        expanded = d.source == "selected" or g in (current, current + 1) or status == "failed"
+        nodes.append(EMoveNode(g, name, status, rows, expanded, sum(r.confirm for r in rows)))
+    return TaskTree(d.bay, d.title, d.state, tuple(nodes))
 
 
 def _rows(info: ProcedureInfo | None, status_steps: int, step: int, state: str,
@@ -434,16 +503,23 @@ def build_display(controls: ProcedureControls, expected: Mapping[str, Sequence[f
         state, step, steps, progress = "selected", 0, len(info.steps) if info else 0, 0.0
         message, headline, step_label = "", "SELECTED · not reviewed", ""
     blocked = controls.run_blocked() if name == controls.selected else "select it to run it"
+    note_tone = "ok"
     if controls.running_selected:
         note = "running"
     elif blocked is None:
         note = "reviewed: RUN enabled"
+    elif source == "review" and state in ("failed", "cancelled"):
+        note, note_tone = f"review {state}: REVIEW again before RUN", "idle"
+    elif source == "run" and state in FINISHED and (review is None or review.name != name):
+        # The run is over and its review used up: what comes next, not an error (issue 20).
+        note, note_tone = f"run {state}; REVIEW it again before the next run", "idle"
     else:
-        note = f"RUN disabled: {blocked}"
+        note, note_tone = f"RUN disabled: {blocked}", "idle"
     rows = _rows(info, steps, step, state, exp)
     return ProcedureDisplay(
         name=name, title=info.title if info else (run.title if run is not None and run.name == name else name),
         purpose=info.purpose if info else "", preconditions=info.preconditions if info else (), source=source,
         state=state, headline=headline, message=message, steps=rows, step=step, progress=progress,
         step_progress=step_progress, step_label=step_label, run_note=note, failed=state in ("failed", "aborted"),
-        done=state == "done", emoves=tuple((e, tuple(ix)) for e, ix in (info.emoves() if info else [])))
+        done=state == "done", emoves=tuple((e, tuple(ix)) for e, ix in (info.emoves() if info else [])),
+        bay=info.bay if info else DEFAULT_BAY, tone=outcome_tone(state), note_tone=note_tone)

@@ -9,6 +9,7 @@ import time
 import viser
 
 from workstation_ui.model.delay import InFlight
+from workstation_ui.model.procedures import FINISHED
 from workstation_ui.model.station import StationModel
 
 ESTOP_LABEL = "E-STOP"
@@ -124,7 +125,8 @@ def delay_status(model: StationModel) -> str:
 
 def procedure_status(model: StationModel) -> str:
     """The status line's procedure part: the run while one holds the robot (with what it waits for), else a
-    review while one plays; empty otherwise."""
+    review while one plays, else how the last run ended, which stays until another starts (issue 20: the line
+    vanished when a run ended); empty before any."""
     controls = model.procedures.controls()
     run = controls.run
     if controls.run_active and run is not None:
@@ -135,6 +137,12 @@ def procedure_status(model: StationModel) -> str:
     review = model.procedures.review
     if review is not None and review.busy:
         return f"**Review:** {html.escape(review.name)} · step {min(review.step + 1, review.steps)} of {review.steps}"
+    if run is not None and run.state in FINISHED and run.name:
+        title = html.escape(run.title or run.name)
+        if run.state == "done":
+            return f"**Procedure:** {title} · **done** · {run.steps} of {run.steps} steps"
+        text = f"**Procedure:** {title} · **{run.state.upper()}** at step {min(run.step + 1, run.steps)} of {run.steps}"
+        return text + (f" · {html.escape(run.message)}" if run.message else "")
     return ""
 
 

@@ -10,7 +10,7 @@ import html
 import viser
 
 from workstation_ui.model.features.procedures import Procedures
-from workstation_ui.model.procedures import ProcedureDisplay, StepRow
+from workstation_ui.model.procedures import ProcedureDisplay, StepRow, TaskTree
 
 _MARK = {"done": "✓", "current": "▶", "waiting": "⏸", "failed": "✗", "pending": "·"}
 _ROW_STYLE = {
@@ -21,7 +21,11 @@ _ROW_STYLE = {
     "pending": "color:#d0d4da",
 }
 _SOURCE_COLOUR = {"run": "#ffb000", "review": "#8cff78", "selected": "#a8873a"}
-"""The review's badge is the review phantom's green (app.REVIEW_COLOR)."""
+"""The bars: the review's is the review phantom's green (app.REVIEW_COLOR)."""
+_TONE_COLOUR = {"ok": "#8cff78", "bad": "#ff6b6b", "warn": "#ffb000", "busy": "#ffe27a", "idle": "#a8873a"}
+"""The headline and the run note: green only for success (issue 20), red for failed or aborted, amber when
+it waits for the operator or was cancelled."""
+_EMOVE_MARK = {"done": "✓", "failed": "✗", "current": "▶", "pending": "·"}
 
 
 def _bar(fraction: float | None, colour: str) -> str:
@@ -40,14 +44,37 @@ def _step(row: StepRow) -> str:
             f'{confirm}{expected}</div>')
 
 
+def tree_html(tree: TaskTree) -> str:
+    """The NASREM levels as nested ``<details>``: service bay > task > E-moves (each collapsible, the ones at
+    work open) > primitive steps."""
+    emoves = []
+    for e in tree.emoves:
+        marks = f' · <span style="color:#ffb000">◆ {e.confirms}</span>' if e.confirms else ""
+        head = (f'{_EMOVE_MARK[e.status]} E-move {e.index + 1}: {html.escape(e.name)}' if e.name
+                else f'{_EMOVE_MARK[e.status]} steps')
+        colour = "#8a8f98" if e.status == "done" else "#ff8a8a" if e.status == "failed" else "#a8873a"
+        emoves.append(f'<details class="fts-proc-emove" data-index="{e.index}" data-status="{e.status}" '
+                      f'data-folded="{0 if e.expanded else 1}"{" open" if e.expanded else ""} '
+                      f'style="margin:1px 0 1px 10px"><summary style="cursor:pointer;color:{colour}">{head} · '
+                      f'{len(e.steps)} steps{marks}</summary>{"".join(_step(r) for r in e.steps)}</details>')
+    return (f'<div class="fts-proc-tree" style="margin-top:4px;max-height:300px;overflow-y:auto">'
+            f'<details class="fts-proc-bay" open><summary style="cursor:pointer;color:#8a8f98">Service bay: '
+            f'{html.escape(tree.bay)}</summary>'
+            f'<details class="fts-proc-task" open style="margin-left:10px"><summary style="cursor:pointer;'
+            f'color:#d0d4da">Task: {html.escape(tree.task)} · {html.escape(tree.status)}</summary>'
+            f'{"".join(emoves)}</details></details></div>')
+
+
 def procedure_html(d: ProcedureDisplay) -> str:
     """The block as HTML; every text from the robot side is escaped."""
     colour = _SOURCE_COLOUR.get(d.source, "#a8873a")
     parts = [f'<div class="fts-proc" data-name="{html.escape(d.name)}" data-source="{d.source}" '
              f'data-state="{html.escape(d.state)}" style="font:12px/16px sans-serif;color:#d0d4da">',
-             f'<div style="display:flex;justify-content:space-between;gap:6px"><b>{html.escape(d.title)}</b>'
-             f'<span class="fts-proc-headline" style="color:{colour};font-weight:bold;white-space:nowrap">'
-             f'{html.escape(d.headline)}</span></div>']
+             # Wraps rather than clips: a long title and headline share a narrow column (issue 20).
+             f'<div style="display:flex;flex-wrap:wrap;justify-content:space-between;gap:0 6px">'
+             f'<b style="min-width:0;overflow-wrap:anywhere">{html.escape(d.title)}</b>'
+             f'<span class="fts-proc-headline" data-tone="{d.tone}" style="color:{_TONE_COLOUR[d.tone]};'
+             f'font-weight:bold;overflow-wrap:anywhere">{html.escape(d.headline)}</span></div>']
     if d.message:
         tone = "#4a0c0c;color:#ff8a8a" if d.failed else "#241a00;color:#ffe27a"
         parts.append(f'<div class="fts-proc-message" style="margin:4px 0;padding:3px 5px;background:{tone};'
@@ -59,29 +86,9 @@ def procedure_html(d: ProcedureDisplay) -> str:
         step_fill = "" if d.step_progress is None else f"{d.step_progress:.3f}"
         parts += [f'<div>step: {html.escape(d.step_label)}</div>',
                   f'<div class="fts-proc-step-bar" data-progress="{step_fill}">{_bar(d.step_progress, colour)}</div>']
-    parts.append('<div style="margin-top:4px;max-height:300px;overflow-y:auto">')
-    groups = d.emoves or (("", tuple(r.index for r in d.steps)),)
-    current_group = next((g for g, (_, ix) in enumerate(groups) if d.step in ix), len(groups))
-    for g, (emove, indices) in enumerate(groups):
-        rows = [d.steps[i] for i in indices if i < len(d.steps)]
-        # The E-move at work and the next one show their steps; the rest fold into one line, so a long
-        # procedure (the ORU changeout has 36 steps) keeps the current step in view.
-        expanded = d.source == "selected" or g in (current_group, current_group + 1)
-        done = all(r.status == "done" for r in rows)
-        confirms = sum(r.confirm for r in rows)
-        head = f"{'✓ ' if done else ''}E-move {g + 1}: {html.escape(emove)}" if emove else ""
-        if not expanded:
-            marks = f' · <span style="color:#ffb000">◆ {confirms}</span>' if confirms else ""
-            parts.append(f'<div class="fts-proc-emove" data-folded="1" style="color:#8a8f98">{head} · '
-                         f'{len(rows)} steps{marks}</div>')
-            continue
-        if head:
-            parts.append(f'<div class="fts-proc-emove" style="margin-top:2px;color:#a8873a">{head}</div>')
-        parts += [_step(r) for r in rows]
-    parts.append("</div>")
-    note_colour = "#8cff78" if d.run_note.startswith(("reviewed", "running")) else "#8a8f98"
-    parts.append(f'<div class="fts-proc-run-note" style="margin-top:4px;color:{note_colour}">'
-                 f'{html.escape(d.run_note)}</div>')
+    parts.append(tree_html(d.tree()))
+    parts.append(f'<div class="fts-proc-run-note" data-tone="{d.note_tone}" '
+                 f'style="margin-top:4px;color:{_TONE_COLOUR[d.note_tone]}">{html.escape(d.run_note)}</div>')
     # What it is for comes last: under the monitor, the message, the bars and the current step come first.
     if d.purpose:
         parts.append(f'<div style="margin-top:4px;color:#8a8f98;font-size:11px">{html.escape(d.purpose)}</div>')
