@@ -70,7 +70,9 @@ def build_parser(extra: Sequence[Subcommand] = ()) -> argparse.ArgumentParser:
     parser.add_argument("--station", default=None,
                         help="station to speak as: commands and inputs go on its keys (fts/station/<id>/...); "
                              "default the user of --zenoh-config, else an anonymous client id")
-    parser.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for replies or state")
+    parser.add_argument("--timeout", type=float, default=3.0,
+                        help="seconds to wait for replies or state; replies wait longer under a delayed link "
+                             "(its round trip from fts/state, + 2 s)")
     add_zenoh_arguments(parser, default_connect=("tcp/127.0.0.1:7447",))
     sub = parser.add_subparsers(dest="command", required=True)
     watch = sub.add_parser("watch", help="print one line per state")
@@ -141,6 +143,8 @@ def main(argv: list[str] | None = None, extra: Sequence[Subcommand] = ()) -> int
                 sent = replay(bus, events, client.keys, speed=args.speed, station=client.sender, source=args.source)
                 print(f"replayed {sent} samples", flush=True)
                 return 0
+            if args.command in ("info", "cmd", "run-procedure"):
+                _learn_link(client, args.timeout)
             if args.command == "run-procedure":
                 return _run_procedure(client, args)
             if args.command == "info":
@@ -159,12 +163,24 @@ def main(argv: list[str] | None = None, extra: Sequence[Subcommand] = ()) -> int
                 return 0 if reply.ok else 1
             return _watch(client, args)
     except BusTimeout as exc:
-        print(f"fts-client: {exc} (is the workstation running and reachable?)", file=sys.stderr)
+        # "Is it running?" only when nothing was heard: a robot side whose state arrives is running, and the
+        # message already says how long was waited and why (issue 20).
+        hint = "" if "state arrives" in str(exc) else " (is the workstation running and reachable?)"
+        print(f"fts-client: {exc}{hint}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:
         return 130
     finally:
         bus.close()
+
+
+def _learn_link(client, timeout: float) -> None:  # noqa: ANN001 - Client, imported lazily
+    """Waits for a first state (at most ``timeout``), whose ``link`` sets how long replies are waited for; a
+    robot side that publishes none leaves the default, and the request says so if it times out."""
+    try:
+        client.wait_for_state(timeout=timeout)
+    except BusTimeout:
+        pass
 
 
 def _run_procedure(client, args: argparse.Namespace) -> int:  # noqa: ANN001 - Client, imported lazily

@@ -26,6 +26,9 @@ from server.protocol.errors import BusTimeout, CommandRefused, ProtocolError
 from server.protocol.keys import DEFAULT_PREFIX, Keys
 
 DEFAULT_CONNECT = ("tcp/127.0.0.1:7447",)
+LINK_MARGIN_S = 2.0
+"""What a reply may take beyond the link's round trip and twice its jitter (the station's own margin,
+workstation_ui/model/delay.py REPLY_MARGIN_S): the robot side's tick and the bus threads."""
 
 _log = logging.getLogger(__name__)
 
@@ -41,7 +44,8 @@ class Client:
             grants only to that station's user. None: an anonymous ``client-<hex>`` id of its own, which
             commands only while nobody holds authority (as an unstamped v1 command did) and cannot take it.
         bus: An existing bus to use instead of opening a Zenoh session; the caller then owns it.
-        timeout: Default reply timeout for commands, in seconds.
+        timeout: Default reply timeout for commands, in seconds; under a delayed link a request without a
+            timeout of its own waits longer, as the link needs (:meth:`reply_timeout`).
     """
 
     def __init__(self, connect: Sequence[str] = DEFAULT_CONNECT, *, prefix: str = DEFAULT_PREFIX,
@@ -61,6 +65,7 @@ class Client:
         self.timeout = timeout
         self._cond = threading.Condition()
         self._state: msg.State | None = None
+        self._info_link: dict[str, float] = {}
         self.bad_states = 0
         self.bad_log_entries = 0
         """Command-log entries that did not decode (logged at warning level, then dropped)."""
@@ -112,22 +117,60 @@ class Client:
         self._subs.append(sub)
         return sub
 
+    def link_round_trip(self) -> tuple[float, str] | None:
+        """The link's round trip plus twice its jitter (s) and where it was read: the newest state's ``link``
+        (live), else the ``link`` section of the last ``fts/info`` (as at start-up); None if neither says."""
+        state = self._state
+        if state is not None and state.link is not None:
+            lk = state.link
+            return lk.delay_up_s + lk.delay_down_s + 2.0 * lk.jitter_s, "fts/state"
+        if self._info_link:
+            lk = self._info_link
+            return (float(lk.get("delay_up_s", 0.0)) + float(lk.get("delay_down_s", 0.0))
+                    + 2.0 * float(lk.get("jitter_s", 0.0))), "fts/info"
+        return None
+
+    def reply_timeout(self) -> float:
+        """How long a request without a timeout of its own waits: the default, or under a delayed link the
+        link's round trip + 2 x jitter + :data:`LINK_MARGIN_S` if that is longer (issue 20: a 4 s loop timed out
+        at the default 3 s although the robot side had handled the command)."""
+        link = self.link_round_trip()
+        if link is None or link[0] <= 0.0:
+            return self.timeout
+        return max(self.timeout, link[0] + LINK_MARGIN_S)
+
+    def _request(self, key: str, payload: bytes, timeout: float | None) -> bytes:
+        """One bus request; a timeout says how long it waited and why that long."""
+        waited = self.reply_timeout() if timeout is None else timeout
+        try:
+            return self.bus.request(key, payload, waited)
+        except BusTimeout as exc:
+            link = self.link_round_trip()
+            if timeout is not None:
+                why = "the timeout asked for"
+            elif link is None or waited == self.timeout:
+                why = "the default timeout"
+            else:
+                why = f"the link's round trip {link[0]:.1f} s (from {link[1]}) + {LINK_MARGIN_S:g} s"
+            seen = ("; state arrives, so the robot side runs" if self._state is not None
+                    else "; no state seen either")
+            raise BusTimeout(f"{exc} (waited {waited:.1f} s: {why}{seen})") from None
+
     def info(self, timeout: float | None = None) -> msg.Info:
-        """Queries ``<prefix>/info``."""
-        raw = self.bus.request(self.keys.info, b"", self.timeout if timeout is None else timeout)
-        return codec.decode(msg.Info, raw)
+        """Queries ``<prefix>/info``; its ``link`` section sets :meth:`reply_timeout` until a state says more."""
+        info = codec.decode(msg.Info, self._request(self.keys.info, b"", timeout))
+        self._info_link = dict(info.link)
+        return info
 
     def diagnostics(self, timeout: float | None = None) -> dict[str, Any]:
         """Queries ``<prefix>/diagnostics``: rejected-message counters, sequence numbers, pacing."""
-        raw = self.bus.request(self.keys.diagnostics, b"", self.timeout if timeout is None else timeout)
-        return codec.loads(raw)
+        return codec.loads(self._request(self.keys.diagnostics, b"", timeout))
 
     def request(self, verb: str, payload: bytes, timeout: float | None = None, *,
                 sender: str | None = None) -> msg.Reply:
         """Sends raw payload bytes to a verb, as this client's station (or ``sender``'s: a station's own verb is
         served only on its own key), and returns the reply, whatever it says."""
-        raw = self.bus.request(self.keys.station_cmd(sender or self.sender, verb), payload,
-                               self.timeout if timeout is None else timeout)
+        raw = self._request(self.keys.station_cmd(sender or self.sender, verb), payload, timeout)
         try:
             return msg.Reply.from_obj(codec.loads(raw))
         except ProtocolError as exc:
