@@ -11,6 +11,20 @@ from workstation_ui.model.features.arms import Arms
 from workstation_ui.model.features.force import Force
 from workstation_ui.views.force import FeedbackView
 
+HINGE = ("deg", 180.0 / math.pi, 0.1)
+SLIDE = ("mm", 1000.0, 0.1)
+
+
+def slider_units(kind: str | None) -> tuple[str, float, float]:
+    """(unit, factor from SI, step) of a master slider: degrees for a hinge, millimetres for a slide, as the
+    joint readout shows them (issue 20: the number boxes had no units, and were in radians)."""
+    return SLIDE if kind == "slide" else HINGE
+
+
+def slider_label(joint: str, arm: str, unit: str) -> str:
+    """``shoulder_pitch (deg)``: the unit on every number box's label (viser's slider has no suffix)."""
+    return f"{joint.removeprefix(f'{arm}_')} ({unit})"
+
 
 class MastersView:
     """One folder per arm; the sliders follow the slave until the arm is in teleop and this screen drives its
@@ -21,17 +35,21 @@ class MastersView:
         self.feedback: dict[str, FeedbackView] = {}
         post = arms.core.post
         self.sliders: dict[str, list[viser.GuiSliderHandle]] = {}
+        self._scale: dict[str, list[float]] = {}  # display units per SI unit, per slider
         self.freeze: dict[str, viser.GuiCheckboxHandle] = {}
         for arm, master in arms.masters.items():
             with server.gui.add_folder(f"Mini-master {arm.removeprefix('fts_').upper()}", expand_by_default=False):
                 sliders = []
                 for i, name in enumerate(master.joint_names()):
-                    slider = server.gui.add_slider(name.removeprefix(f"{arm}_"), min=-math.pi, max=math.pi,
-                                                   step=0.001, initial_value=0.0,
-                                                   hint=f"{name}, rad; drives the arm in teleop (MODE page)")
+                    # Every master joint is a hinge until fts/info says otherwise (then refresh re-scales).
+                    unit, k, step = slider_units("hinge")
+                    slider = server.gui.add_slider(slider_label(name, arm, unit), min=-180.0, max=180.0, step=step,
+                                                   initial_value=0.0,
+                                                   hint=f"{name} in {unit}; drives the arm in teleop (MODE page)")
                     slider.on_update(lambda ev, arm=arm, i=i: post(
-                        lambda: arms.set_master_joint(arm, i, ev.target.value)))
+                        lambda: arms.set_master_joint(arm, i, ev.target.value / self._scale[arm][i])))
                     sliders.append(slider)
+                self._scale[arm] = [k] * len(sliders)
                 self.sliders[arm] = sliders
                 box = server.gui.add_checkbox("FREEZE", initial_value=False,
                                               hint="the slave holds while the master moves; re-indexes on release")
@@ -48,15 +66,20 @@ class MastersView:
             view.refresh()
         arms, info = self._arms, self._arms.core.info
         if not self._limits_applied and info is not None:
-            limits = {j.name: (j.lower, j.upper) for j in info.joints}
+            joints = {j.name: j for j in info.joints}
             for arm, sliders in self.sliders.items():
-                for slider, name in zip(sliders, arms.masters[arm].joint_names(), strict=True):
-                    if name in limits:
-                        slider.min, slider.max = limits[name]
+                for i, (slider, name) in enumerate(zip(sliders, arms.masters[arm].joint_names(), strict=True)):
+                    j = joints.get(name)
+                    if j is None:
+                        continue
+                    unit, k, step = slider_units(j.kind)
+                    self._scale[arm][i] = k
+                    slider.label, slider.step = slider_label(name, arm, unit), step
+                    slider.min, slider.max = round(j.lower * k, 1), round(j.upper * k, 1)
             self._limits_applied = True
         for arm, sliders in self.sliders.items():
             if arms.master_live(arm):
                 continue  # the operator drives the sliders now (else they follow the slave)
-            for slider, q in zip(sliders, arms.masters[arm].q, strict=True):
-                if abs(slider.value - q) > 1e-3:
-                    slider.value = round(q, 3)
+            for slider, q, k in zip(sliders, arms.masters[arm].q, self._scale[arm], strict=True):
+                if abs(slider.value - q * k) > 0.05:
+                    slider.value = round(q * k, 1)
