@@ -277,9 +277,10 @@ def test_a_station_shows_the_link_lost_when_the_robot_side_dies_and_recovers_whe
         before = wait_health(afd, "afd", lambda h: primary in h["frames"] and h["state_seq"] >= 900, 30.0,
                              "the primary monitor's video and 15 s of state")
         kill(first)
-        # TLM STALE lights within its 0.5 s and stays while nobody publishes.
-        lost = wait_health(afd, "afd", lambda h: not h["link_ok"], 10.0, "the link lost")
-        assert lost["cw"].get("link") == "alarm", lost
+        # The link goes stale after 0.5 s; TLM STALE alarms once that held its 0.5 s minimum (C&W debounce,
+        # issue 20) and stays while nobody publishes.
+        lost = wait_health(afd, "afd", lambda h: h["cw"].get("link") == "alarm", 10.0, "TLM STALE")
+        assert not lost["link_ok"], lost
         stack.enter_context(running(sim, tmp_path / "sim-2.log"))
         # The same station process, the same page: the link comes back by itself.
         back = wait_health(afd, "afd", lambda h: h["link_ok"], STARTUP_S, "the link back")
@@ -289,7 +290,9 @@ def test_a_station_shows_the_link_lost_when_the_robot_side_dies_and_recovers_whe
         assert back["telemetry_returns"] > before["telemetry_returns"], (before, back)
         back = wait_health(afd, "afd", lambda h: h["infos_taken"] > before["infos_taken"] and not h["info_due"],
                            20.0, "fts/info taken again")
-        assert back["cw"].get("link") == "latched", back  # cleared, waiting for the operator's ACK
+        # Cleared once the link has been back for TLM STALE's hold-off, waiting for the operator's ACK.
+        back = wait_health(afd, "afd", lambda h: h["cw"].get("link") != "alarm", 5.0, "TLM STALE clear")
+        assert back["cw"].get("link") == "latched", back
         # The new robot side hears the station's panel and renders its monitors: frames keep coming.
         for _ in range(2):
             seen = back["frames"][primary]
