@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 
 import msgspec
 import numpy as np
@@ -157,7 +158,7 @@ def test_the_on_screen_mini_master_drives_the_arm_in_teleop(rig) -> None:
     cycle(node, station, n=2)
     assert json.loads(future.result(1.0))["ok"]
     slider = station.masters.sliders["fts_left"][3]
-    slider.value = start + 0.1
+    slider.value = math.degrees(start + 0.1)  # the slider is in degrees (issue 20: units on every number box)
     for cb in slider._impl.update_cb:  # as viser does when the operator drags the slider
         cb(GuiEvent(client=None, client_id=None, target=slider))
     for _ in range(100):
