@@ -8,6 +8,8 @@ import time
 
 import viser
 
+from workstation_ui.model.delay import InFlight
+from workstation_ui.model.procedures import FINISHED
 from workstation_ui.model.station import StationModel
 
 ESTOP_LABEL = "E-STOP"
@@ -48,13 +50,16 @@ class PanelView:
             # Only what changes on events: text that changes every refresh costs the browser a
             # re-render 30 times a second (seq, sim time and ages are on the HEALTH page).
             link = "OK" if m.core.link_ok() else f"**STALE** ({age or 0.0:.1f} s)"
-            stop = "**EMERGENCY STOP**" if m.core.estop_active else "clear"
+            stop = estop_status(m)
             modes = " · ".join(f"{arm} `{mode}`" for arm, mode in m.state.mode.items())
             status = (f"**Link:** {link} &nbsp; **E-stop:** {stop}  \n**Authority:** {m.authority.view().status()}  \n"
                       f"{modes}  \n**HC:** {m.arms.hc_status()}")
             delay = delay_status(m)
             if delay:
                 status += f"  \n{delay}"
+            sent = sent_status(m)
+            if sent:
+                status += f"  \n{sent}"
             fly = m.rms.fly_to_status()
             if fly is not None:
                 status += f" &nbsp; **Fly-to:** {fly}"
@@ -75,6 +80,33 @@ class PanelView:
             self.preview.disabled = not ready
 
 
+def _delayed_in_flight(model: StationModel) -> list[InFlight]:
+    # Only under a delay: with none, a command is answered before the next refresh and a line for it would
+    # only flicker. ``procedure`` is answered by the service before the link (core.UNMEASURED_VERBS).
+    return [c for c in model.core.delay.in_flight() if c.verb != "procedure" and (c.expected_s or 0.0) > 0.0]
+
+
+def estop_status(model: StationModel) -> str:
+    """The status line's E-stop part: ``EMERGENCY STOP`` once telemetry shows it; before that, an E-STOP of this
+    station's on its way counts down (``E-STOP sent, arriving in 2.1 s``), so a delayed stop is never shown as
+    ``clear`` (issue 20's walk-through)."""
+    if model.core.estop_active:
+        return "**EMERGENCY STOP**"
+    pending = [c for c in model.core.delay.in_flight() if c.verb == "estop"]
+    return f"**{pending[-1].text()}**" if pending else "clear"
+
+
+def sent_status(model: StationModel, limit: int = 3) -> str:
+    """The status line's commands on their way under a delay, each with the control that sent it and when it
+    arrives (``**Sent:** MODE (PDP MODE 1,2) arriving in 1.2 s``); E-STOP has its own place. Empty otherwise."""
+    shown = [c for c in _delayed_in_flight(model) if c.verb != "estop"]
+    if not shown:
+        return ""
+    parts = [html.escape(c.text()) for c in shown[-limit:]]
+    more = len(shown) - limit
+    return "**Sent:** " + " · ".join(parts) + (f" · and {more} more" if more > 0 else "")
+
+
 def delay_status(model: StationModel) -> str:
     """The status line's delay part: the loop delay set, and the compensations acting on it (RATE LIM shows
     its factor, seed MS-06 b: the operator should know his inputs are impeded)."""
@@ -93,7 +125,8 @@ def delay_status(model: StationModel) -> str:
 
 def procedure_status(model: StationModel) -> str:
     """The status line's procedure part: the run while one holds the robot (with what it waits for), else a
-    review while one plays; empty otherwise."""
+    review while one plays, else how the last run ended, which stays until another starts (issue 20: the line
+    vanished when a run ended); empty before any."""
     controls = model.procedures.controls()
     run = controls.run
     if controls.run_active and run is not None:
@@ -104,6 +137,12 @@ def procedure_status(model: StationModel) -> str:
     review = model.procedures.review
     if review is not None and review.busy:
         return f"**Review:** {html.escape(review.name)} · step {min(review.step + 1, review.steps)} of {review.steps}"
+    if run is not None and run.state in FINISHED and run.name:
+        title = html.escape(run.title or run.name)
+        if run.state == "done":
+            return f"**Procedure:** {title} · **done** · {run.steps} of {run.steps} steps"
+        text = f"**Procedure:** {title} · **{run.state.upper()}** at step {min(run.step + 1, run.steps)} of {run.steps}"
+        return text + (f" · {html.escape(run.message)}" if run.message else "")
     return ""
 
 
