@@ -5,14 +5,15 @@ Every input sample names its source, ``<station>/<source>`` (the station from it
 jump between them each tick (a station's on-screen master at 50 Hz and a hardware driver on the same key), so
 the robot side lets one source drive a device at a time:
 
-- If the authority holder selected a source for the device (``input_source``), only that source drives it.
-  The holder may select another station's source (a driver running under its own identity); a new holder
-  starts from the first-come rule again.
+- If the holder of the device's authority function selected a source for the device (``input_source``), only
+  that source drives it. The holder may select another station's source (a driver running under its own
+  identity); a new holder of that function starts from the first-come rule again.
 - Otherwise the first eligible source to stream after the device was idle owns it until it goes quiet for the
   device's stale time (the same time after which the sim holds the arm, so ownership never outlives the
   stream that flew the arm); a source already waiting takes over at 3/4 of it (:data:`HANDOVER_FRACTION`).
-  Eligible: any source of the holder's station, or of any station while nobody holds authority (unless
-  authority is required).
+  Eligible: any source of the station holding the function the device drives (a mini-master its arm's,
+  ``rms_joint`` ``rms``, the THC and RHC the arm the hand controllers fly), or of any station while nobody holds
+  that function (unless authority is required).
 - An owner that lost eligibility (another station took authority) gives the device up to the first eligible
   sample.
 
@@ -192,12 +193,16 @@ class InputOwnership:
 
     Args:
         stale_after_s: Per device, how long a source may be quiet before it loses the device (sim seconds).
-        may_input: Whether a station may drive the arms now (the command authority's rule).
+        may_input: Whether a station may drive the arms now (the whole-station rule, for callers without
+            ``may_drive``).
+        may_drive: Whether a station may drive one device now (``may_drive(station, device)``: the command
+            authority of the function the device drives, docs/bus.md "Command authority"); overrides ``may_input``.
     """
 
-    def __init__(self, stale_after_s: Mapping[str, float], may_input: Callable[[str], bool]) -> None:
+    def __init__(self, stale_after_s: Mapping[str, float], may_input: Callable[[str], bool],
+                 may_drive: Callable[[str, str], bool] | None = None) -> None:
         self.devices = {device: DeviceOwner(device, s) for device, s in stale_after_s.items()}
-        self._may_input = may_input
+        self._may_drive = may_drive or (lambda station, device: may_input(station))
         self._next_forget = 0.0
         self.owned = 0
         """How many devices have an owner: with none, :meth:`expire` has nothing to look at."""
@@ -229,7 +234,7 @@ class InputOwnership:
                 dev.refuse(source, n)
                 return _REFUSED["not_selected"]
             return Verdict(True, None, self._give(dev, source, "selected")) if dev.owner != source else _APPLY
-        if not self._may_input(station):
+        if not self._may_drive(station, device):
             dev.refuse(source, n)
             return _REFUSED["no_authority"]
         if dev.owner == source:
@@ -238,7 +243,7 @@ class InputOwnership:
             return Verdict(True, None, self._give(dev, source, "idle"))
         if dev.quiet(now, HANDOVER_FRACTION):
             return Verdict(True, None, self._give(dev, source, "quiet"))
-        if not self._may_input(station_of_source(dev.owner)):
+        if not self._may_drive(station_of_source(dev.owner), device):
             return Verdict(True, None, self._give(dev, source, "authority"))
         dev.refuse(source, n)
         return _REFUSED["not_owner"]
@@ -272,10 +277,11 @@ class InputOwnership:
                 changes.append(self._give(dev, None, "selected"))
         return changes
 
-    def clear_selection(self) -> None:
-        """A new authority holder: every selection goes; owners keep their devices while eligible."""
-        for dev in self.devices.values():
-            dev.selected = None
+    def clear_selection(self, devices: tuple[str, ...] | None = None) -> None:
+        """A new holder of the functions ``devices`` drive (every device when None): their selections go; owners
+        keep their devices while eligible."""
+        for device in self.devices if devices is None else devices:
+            self.devices[device].selected = None
 
     def selected(self) -> dict[str, str | None]:
         return {device: dev.selected for device, dev in self.devices.items()}

@@ -15,6 +15,7 @@ from server.protocol import messages as msg
 from server.protocol import verbs as verb_registry
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import CONTRACT_VERSION
+from server.protocol.vocabulary import AUTHORITY_FUNCTIONS
 from server.sim.loop import SimLoop, SimState
 from server.sim.modes import AVAILABLE
 
@@ -23,7 +24,9 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
                   discretes: dict[str, bool] | None = None,
                   authority_pending: dict[str, object] | None = None,
                   link: dict[str, float] | None = None, procedure: dict[str, object] | None = None,
-                  inputs: dict[str, dict[str, object]] | None = None) -> msg.State:
+                  inputs: dict[str, dict[str, object]] | None = None,
+                  authority_functions: dict[str, str | None] | None = None,
+                  authority_pending_functions: dict[str, dict[str, object]] | None = None) -> msg.State:
     """The contract's state message of a snapshot. This runs at the telemetry rate on the robot side's loop
     thread, so it builds the Struct straight from the snapshot's lists and tuples (msgspec encodes it
     without a second, hand-built dict); the snapshot's values are already plain floats and strings."""
@@ -58,6 +61,9 @@ def state_message(state: SimState, seq: int, authority: str | None, wall_time: f
         poses=state.poses,  # type: ignore[arg-type]  # tuples of 7 floats, fresh from each snapshot
         fly_to=msg.FlyToState(tuple(state.fly_to["position"]), tuple(state.fly_to["quat"]),  # type: ignore[arg-type]
                               state.fly_to["status"]) if state.fly_to else None,  # type: ignore[arg-type]
+        authority_functions=dict(authority_functions or {}),
+        authority_pending_functions={f: msg.AuthorityPending(**p)  # type: ignore[arg-type]
+                                     for f, p in (authority_pending_functions or {}).items()},
     )
 
 
@@ -178,7 +184,9 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
                                                            f.max_torque_nm, f.axes)  # type: ignore[arg-type]
                           for f in loop.force.config.feedback},
         authority=msg.AuthorityInfo(a.required, a.takeover_timeout_s, a.request_timeout_s, a.holder_timeout_s,
-                                    verb_registry.free_verbs()) if (a := authority) else None,
+                                    verb_registry.free_verbs(), AUTHORITY_FUNCTIONS,
+                                    {v: verb_registry.authority_rule(v) for v in verbs})
+        if (a := authority) else None,
     )
 
 

@@ -19,7 +19,7 @@ from server.bridge.feedback import FeedbackJob, FeedbackStream
 from server.bridge.inputs import InputIntake, InputOwnership, OwnerChange
 from server.bridge.intake import CommandIntake, IntakeLimits, key_station
 from server.bridge.mapping import encode_state, info_message, stamp, state_message
-from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, execute, lookup, station_of
+from server.bridge.verbs import INPUT_APPLY, UnknownVerbError, VerbContext, apply, lookup, prepare, station_of
 from server.bridge.video import VideoFeed, VideoSettings
 from server.link.bus import LinkedBus
 from server.link.model import LinkModel
@@ -28,7 +28,7 @@ from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys, source_id
-from server.protocol.vocabulary import MASTER_DEVICES
+from server.protocol.vocabulary import ARM_FUNCTIONS, MASTER_DEVICES
 from server.sim.exceptions import SimError
 from server.sim.loop import Capture, SimLoop
 from server.sim.safety import Caution
@@ -51,6 +51,8 @@ class _StateJob(NamedTuple):
     authority: str | None
     discretes: dict[str, bool]
     pending: dict[str, object] | None
+    holders: dict[str, str | None]
+    pendings: dict[str, dict[str, object]]
     link: dict[str, float] | None
     procedure: dict[str, object] | None
     inputs: dict[str, dict[str, object]]
@@ -127,7 +129,7 @@ class SimNode:
         self.input_intake = InputIntake(self.rejected)
         stale = loop.input_stale_after_s()
         self.inputs = InputOwnership({device: stale[_MASTER_ARM.get(device, device)] for device in msg.INPUTS},
-                                     may_input=self.authority.may_input)
+                                     may_input=self.authority.may_input, may_drive=self._may_drive)
         # Handlers reach the robot side's services through this; each command gets it with its discretes.
         self._context = VerbContext(loop, authority=self.authority, video=self.video, link=link,
                                     rebuild_info=self._rebuild_info, monotonic=monotonic, inputs=self.inputs)
@@ -151,6 +153,12 @@ class SimNode:
             bus.subscribe(self.keys.station_any("alive"), self._on_station),
             bus.subscribe(self.keys.procedure_status, self._on_procedure),
         ]
+
+    def _may_drive(self, station: str, device: str) -> bool:
+        """Whether ``station`` holds (or may command) the function ``device`` drives now: the THC and RHC drive the
+        arm the hand controllers fly. Called per sample on the loop thread: a lookup and a comparison."""
+        function = verbs.input_function(device, self.loop.rate_modes.hc.arm)
+        return function is not None and self.authority.may(station, function)
 
     def _on_input(self, sample: Sample) -> None:
         route = self.keys.input_of(sample.key)
@@ -196,6 +204,7 @@ class SimNode:
         reason, state and command-log sequence numbers, plus whatever the composition root adds (pacing)."""
         out: dict[str, object] = {"rejected": dict(self.rejected), "state_seq": self.seq, "log_seq": self.log_seq,
                                   "sim_time": self.loop.sim_time, "authority": self.authority.holder,
+                                  "authority_functions": dict(self.authority.holders),
                                   "intake": self.intake.diagnostics()}
         if self.link is not None:
             out["link_lost"] = dict(self.link.lost)
@@ -301,15 +310,23 @@ class SimNode:
             self._refuse_request(request, "reset_superseded", "reset refused: an E-STOP arrived after it and "
                                                               "stopping wins; send reset again")
         self._drain_inputs()
-        holder = self.authority.holder
+        holders = dict(self.authority.holders)
+        silent: list[str] = []
         for event in self.authority.tick(self._monotonic()):
             self._log_event("authority", None, event, True, None)
-        if holder is not None and self.authority.holder is None:
-            self.loop.hold_all()  # the operator's station went silent: nobody is flying the arms
+            if event["kind"] == "silent":
+                silent += [f for f in event["functions"] if f in ARM_FUNCTIONS]  # type: ignore[attr-defined]
+        if silent:
+            # The station flying them went silent: nobody is flying those arms (the others fly on).
+            self.loop.hold_arms(silent)
         for request in self.intake.take(MAX_COMMANDS_PER_TICK):  # round-robin across stations
             self._answer(request)
-        if self.authority.holder != holder:
-            self.inputs.clear_selection()  # a selection is its holder's: the next one starts from first come
+        if self.authority.holders != holders:
+            # A selection is its function's holder's: the next one starts from first come.
+            hc_arm = self.loop.rate_modes.hc.arm
+            changed = {f for f, h in self.authority.holders.items() if holders[f] != h}
+            self.inputs.clear_selection(tuple(d for d in self.inputs.devices
+                                              if verbs.input_function(d, hc_arm) in changed))
         if self.inputs.changes:
             self._log_owner_changes()
         self.loop.tick(dt)
@@ -388,23 +405,29 @@ class SimNode:
                 self._log_event(verb, station, body, False, error)
                 return self._refuse("station_mismatch", error)
             self.authority.seen(station, self._monotonic())
+            prepared = prepare(verb, body)
             try:
-                self.authority.check(station, verb)
+                # The functions a command needs follow from what it asks (server/protocol/verbs.py,
+                # AUTHORITY_RULES): the arm it moves, the joint's arm, cameras for pan/tilt/zoom and lights.
+                self.authority.check(station, verb, verbs.needs_of(verb, prepared.request,
+                                                                   self.loop.rate_modes.hc.arm))
             except AuthorityError as exc:
                 self._log_event(verb, station, body, False, str(exc))  # type: ignore[arg-type]
                 return self._refuse("no_authority", str(exc))
-            outcome = execute(dataclasses.replace(self._context, discretes=self.discretes), verb, body)
-            if outcome.discretes is not None and (self.authority.holder is None or station == self.authority.holder):
+            outcome = apply(dataclasses.replace(self._context, discretes=self.discretes), prepared)
+            if outcome.discretes is not None:
                 # The station's backup-switch flags ride in the command block (seed WH-28); a refused
-                # command changes nothing, its flags included, and only the holder's flags count: an
-                # estop from another station must not flip the holder's contingency enables.
-                inhibit = bool(outcome.discretes.get("clearance_inhibit"))
+                # command changes nothing, its flags included, and only the flags of a station that may command
+                # a function the flag concerns count (Authority.merge_discretes): an estop from another station
+                # must not flip the holder's contingency enables.
+                flags = self.authority.merge_discretes(station, outcome.discretes, self.discretes)
+                inhibit = bool(flags.get("clearance_inhibit"))
                 if inhibit != self.loop.avoidance.inhibited:
                     # CLEARANCE INHIBIT (WH-28): the holder overrides the clearance slow-down, logged on its own
                     # line besides the command that carried it, and annunciated while on.
                     self.loop.set_clearance_inhibit(inhibit)
                     self._log_event("clearance_inhibit", station, {"on": inhibit}, True, None)
-                self.discretes = outcome.discretes
+                self.discretes = flags
             self._log_event(verb, station, body, True, None)  # type: ignore[arg-type]
             return msg.Reply(ok=True, data=outcome.data)
         except (AuthorityError, ProtocolError, SimError) as exc:  # AuthorityError: the authority verb's rules
@@ -445,12 +468,16 @@ class SimNode:
         self.seq += 1
         capture = self.loop.capture()
         extra = list(self.video.cautions())
-        if self.authority.lost is not None:
-            extra.append(Caution(f"authority_lost/{self.authority.lost}", "caution",
-                                 f"AUTHORITY LOST: {self.authority.lost.upper()}"))
-        job = _StateJob(capture, tuple(extra), self.seq, self.authority.holder, dict(self.discretes),
-                        self.authority.pending_state(self._monotonic()), self._link_state(), self.procedure,
-                        self.inputs.status(self.loop.sim_time))
+        authority = self.authority
+        for station in dict.fromkeys(authority.lost.values()):
+            functions = [f for f, s in authority.lost.items() if s == station]
+            over = "" if len(functions) == len(authority.holders) else f" ({', '.join(functions).upper()})"
+            extra.append(Caution(f"authority_lost/{station}", "caution", f"AUTHORITY LOST: {station.upper()}{over}"))
+        now = self._monotonic()
+        job = _StateJob(capture, tuple(extra), self.seq, authority.holder, dict(self.discretes),
+                        authority.pending_state(now), dict(authority.holders),
+                        authority.pending_states(now) if authority.pendings else {}, self._link_state(),
+                        self.procedure, self.inputs.status(self.loop.sim_time))
         if self._publisher is None:
             self._emit(job)
         else:
@@ -463,7 +490,7 @@ class SimNode:
         if job.extra:
             snap = dataclasses.replace(snap, cautions=snap.cautions + job.extra)
         message = state_message(snap, job.seq, job.authority, 0.0, job.discretes, job.pending, job.link,
-                                job.procedure, job.inputs)
+                                job.procedure, job.inputs, job.holders, job.pendings)
         # Stamped last, just before the put: wall_time marks publication (docs/bus.md).
         payload = stamp(encode_state(message, snap), self._clock())
         self.bus.put(self.keys.state, payload)

@@ -209,15 +209,46 @@ def execute(ctx: VerbContext, verb: str, body: object) -> Outcome:
         ProtocolError: For a malformed payload, or a refusal by a robot-side service.
         SimError: For a refusal by the sim (unknown name, out of range, emergency stop, ...).
     """
-    spec, fn = lookup(verb)
+    return apply(ctx, prepare(verb, body))
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A command decoded and validated, not yet applied: the node judges its authority from ``request`` in
+    between (:func:`server.protocol.verbs.needs_of`)."""
+
+    verb: str
+    request: Any
+    discretes: dict[str, bool] | None
+
+
+def prepare(verb: str, body: object) -> Prepared:
+    """The first half of :func:`execute`: decodes ``body`` (its ``discretes`` taken off it) as ``verb``'s request.
+
+    Raises:
+        UnknownVerbError: For a verb the robot side does not serve.
+        ProtocolError: For a malformed payload.
+    """
+    spec, _ = lookup(verb)
     station_of(body)
     assert isinstance(body, dict)
     discretes = take_discretes(body)
-    if discretes is not None:
+    return Prepared(verb, spec.decode(body), discretes)
+
+
+def apply(ctx: VerbContext, prepared: Prepared) -> Outcome:
+    """The second half of :func:`execute`: applies a prepared command.
+
+    Raises:
+        ProtocolError: For a refusal by a robot-side service.
+        SimError: For a refusal by the sim.
+    """
+    spec, fn = lookup(prepared.verb)
+    if prepared.discretes is not None:
         # A handler judges the command with the flags it carries (a contingency mode needs its enable switch
         # on in the same block that asks for it).
-        ctx = dataclasses.replace(ctx, discretes=discretes)
-    return Outcome(spec.reply_data(fn(ctx, spec.decode(body))), discretes)
+        ctx = dataclasses.replace(ctx, discretes=prepared.discretes)
+    return Outcome(spec.reply_data(fn(ctx, prepared.request)), prepared.discretes)
 
 
 # --- inputs: device -> applier on the loop (samples are messages.INPUTS types) -----------------------------
@@ -340,8 +371,17 @@ def _input_source(ctx: VerbContext, cmd: msg.InputSourceCommand) -> msg.InputSou
     if cmd.source is not None and not FULL_SOURCE_ID.match(cmd.source):
         raise ProtocolError(f"source: {cmd.source[:130]!r} is not a full source id STATION/SOURCE "
                             "(e.g. afd/onscreen; fts/state inputs[device].heard lists the sources heard)")
+    devices = cmd.devices
+    if not devices and ctx.authority is not None:
+        # Without devices: the devices the sender may drive (all of them for the whole-station holder or on an
+        # unheld bench), so a station holding one arm's function selects a source for that arm's devices only.
+        hc_arm = ctx.loop.rate_modes.hc.arm
+        devices = tuple(d for d in inputs.devices
+                        if (f := verbs.input_function(d, hc_arm)) is not None and ctx.authority.may(cmd.station, f))
+        if not devices:
+            raise ProtocolError(f"input_source: station {cmd.station} may drive no input device")
     try:
-        inputs.select(cmd.source, cmd.devices)
+        inputs.select(cmd.source, devices)
     except KeyError as exc:
         raise ProtocolError(f"devices: {exc.args[0]}") from None
     return msg.InputSourceReply(inputs.selected())
@@ -358,10 +398,14 @@ def _authority(ctx: VerbContext, cmd: msg.AuthorityCommand) -> msg.AuthorityRepl
     authority = _service(ctx.authority, "command authority")
     if cmd.station is None:  # the node fills it from the key before decoding; a caller that did not is a bug
         raise ProtocolError("authority: no station: send it on <prefix>/station/<id>/cmd/authority")
-    outcome = authority.act(cmd.station, cmd.action, ctx.monotonic())
-    pending = authority.pending_state(ctx.monotonic())
-    return msg.AuthorityReply(authority.holder, outcome,
-                              codec.from_data(msg.AuthorityPending, pending) if pending is not None else None)
+    acted = authority.decide(cmd.station, cmd.action, ctx.monotonic(), cmd.functions)
+    now = ctx.monotonic()
+    pending = authority.pending_state(now)
+    return msg.AuthorityReply(authority.holder, acted.outcome,
+                              codec.from_data(msg.AuthorityPending, pending) if pending is not None else None,
+                              acted.functions, dict(authority.holders),
+                              {f: codec.from_data(msg.AuthorityPending, p)
+                               for f, p in authority.pending_states(now).items()})
 
 
 @handler("link")

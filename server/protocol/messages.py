@@ -131,6 +131,13 @@ class State(Message):
     effector), filtered and tared, in its tool frame (docs/bus.md, "Force and torque")."""
     compliance: dict[str, ComplianceState] = msgspec.field(default_factory=dict)
     """Each FTS arm's compliance (``comply``; a tool move's own)."""
+    # --- command authority by function (docs/bus.md, "Command authority") ---
+    authority_functions: dict[str, str | None] = msgspec.field(default_factory=dict)
+    """The holder of each authority function (``rms``, ``fts_left``, ``fts_right``, ``cameras``), null while nobody
+    holds it. ``authority`` is the station holding all four, else null (also while they are split)."""
+    authority_pending_functions: dict[str, AuthorityPending] = msgspec.field(default_factory=dict)
+    """The request waiting on each function, for the functions that have one. ``authority_pending`` is the whole
+    station's: the first function's, while one station holds all four."""
 
 
 class RmsTip(Message):
@@ -656,6 +663,10 @@ class AuthorityInfo(Message):
     request_timeout_s: float
     holder_timeout_s: float
     free_verbs: tuple[str, ...]
+    functions: tuple[str, ...] = ()
+    """The functions authority is split by: ``rms``, ``fts_left``, ``fts_right``, ``cameras``."""
+    rules: dict[str, str] = msgspec.field(default_factory=dict)
+    """Per robot-served verb, the functions it needs, in words (``no`` for a free verb)."""
 
 
 class SetMode(Message):
@@ -715,13 +726,17 @@ class InputSourceReply(Message):
 
 
 class AuthorityCommand(Message):
-    """``authority``: ``request``, ``release``, ``grant``, ``deny`` or ``takeover`` command authority for
-    ``station`` (docs/bus.md, "Command authority"). Replies ``{"ok": true, "holder", "outcome", "pending"}``.
+    """``authority``: ``request``, ``release``, ``grant``, ``deny`` or ``takeover`` command authority over
+    ``functions`` for ``station`` (docs/bus.md, "Command authority"). Replies ``{"ok": true, "holder", "outcome",
+    "pending", "functions", "holders", "pending_functions"}``.
     ``station`` may be left out: the robot side takes the sender from the key (contract v2), and refuses one
     that names another station."""
 
     action: Literal["request", "release", "grant", "deny", "takeover"]
     station: str | None = None
+    functions: tuple[str, ...] | None = None
+    """The functions acted on (``rms``, ``fts_left``, ``fts_right``, ``cameras``); left out: all four, the whole
+    station."""
 
 
 class ReplayEvent(Message, gc=False):
@@ -1067,11 +1082,19 @@ class ReleaseReply(Message):
 
 
 class AuthorityReply(Message):
-    """``authority``: who holds authority now, what the action did, and the request still pending."""
+    """``authority``: who holds authority now (``holder``: the station holding all four functions, else null), what
+    the action did, and the request still pending, in all and per function."""
 
     holder: str | None
     outcome: str
     pending: AuthorityPending | None
+    functions: dict[str, str] = msgspec.field(default_factory=dict)
+    """What the action did to each function it named: ``granted``, ``pending``, ``already held``, ``released``,
+    ``released to ID``, ``granted to ID``, ``denied ID``, ``not held``, ``no request``."""
+    holders: dict[str, str | None] = msgspec.field(default_factory=dict)
+    """Each function's holder after the action."""
+    pending_functions: dict[str, AuthorityPending] = msgspec.field(default_factory=dict)
+    """The requests still waiting, per function."""
 
 
 class LinkReply(Message):

@@ -135,11 +135,12 @@ _SERVER_NAMES = {"robot": "robot side", "station": "that station", "procedures":
 
 def verb_table() -> str:
     """The verb table of docs/bus.md ("Commands"), markers included, from the registry."""
-    rows = [TABLE_BEGIN, "| verb | payload | reply on success | served by | needs authority | predicted | schemas |",
+    rows = [TABLE_BEGIN, "| verb | payload | reply on success | served by | needs authority over | predicted | "
+                         "schemas |",
             "| --- | --- | --- | --- | --- | --- | --- |"]
     for spec in verbs.VERBS.values():
-        # The robot side checks authority; the other servers answer anyone.
-        authority = "no" if spec.free or spec.served_by != "robot" else "yes"
+        # The robot side checks authority, per function (verbs.AUTHORITY_RULES); the other servers answer anyone.
+        authority = verbs.authority_rule(spec.name)
         schemas = f"`{spec.request.__name__}`, `{spec.reply.__name__}`"
         rows.append(f"| `{spec.name}` | {spec.payload} | {spec.effect} | {_SERVER_NAMES[spec.served_by]} | "
                     f"{authority} | {'yes' if spec.predicted else 'no'} | {schemas} |")

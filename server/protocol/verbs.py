@@ -13,7 +13,7 @@ encode them, so it does not care how a type is decoded (a msgspec Struct today).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Literal
@@ -21,6 +21,7 @@ from typing import Any, Literal
 from server.protocol import codec
 from server.protocol import messages as msg
 from server.protocol.errors import ProtocolError
+from server.protocol.vocabulary import ARM_FUNCTIONS, AUTHORITY_FUNCTIONS, INPUT_FUNCTIONS
 
 ServedBy = Literal["robot", "station", "procedures", "player"]
 """Who answers ``<prefix>/station/<id>/cmd/<verb>``: the robot side's node, station ``<id>`` itself (its
@@ -222,8 +223,10 @@ register(VerbSpec(
            'quaternion or a target beyond the 15.2 m reach'))
 register(VerbSpec(
     "authority", msg.AuthorityCommand, msg.AuthorityReply, free=True,
-    payload='`{"station": ID, "action": "request"\\|"release"\\|"grant"\\|"deny"\\|"takeover"}`',
-    effect='`{"ok": true, "holder", "outcome", "pending"}`; see [Command authority](#command-authority)'))
+    payload='`{"station": ID, "action": "request"\\|"release"\\|"grant"\\|"deny"\\|"takeover", "functions"?: '
+            '["rms", "fts_left", "fts_right", "cameras"]}` (functions default all four)',
+    effect='`{"ok": true, "holder", "outcome", "pending", "functions", "holders", "pending_functions"}`; each '
+           'function on its own; see [Command authority](#command-authority)'))
 register(VerbSpec(
     "link", msg.LinkCommand, msg.LinkReply,
     payload='`{"delay_up_s"?, "delay_down_s"?, "jitter_s"?, "loss"?, "video_bps"?}`',
@@ -280,3 +283,112 @@ register(VerbSpec(
     payload='`{"action": "play"\\|"pause"\\|"seek"\\|"speed"\\|"status", "t"?: S, "speed"?: 0.25..8}`',
     effect='answered by the player of a recording (`fts-workstation replay`, `fts-client play`): `{"ok": true, '
            '"file", "duration_s", "position_s", "playing", "speed", "events"}`; see [recording.md](recording.md)'))
+
+
+# --- command authority by function (seed WH-05, SW-14; docs/bus.md, "Command authority") --------------------
+
+
+@dataclass(frozen=True)
+class Needs:
+    """The authority functions a command needs (:data:`~server.protocol.vocabulary.AUTHORITY_FUNCTIONS`): all of
+    them, or with ``any_of`` one of them. Empty: the request names nothing the rule can place (an unknown arm or
+    joint), and the handler refuses it for what it is."""
+
+    functions: tuple[str, ...]
+    any_of: bool = False
+
+
+Rule = Callable[[Any, str], Needs]
+"""``rule(request, hc_arm) -> Needs``: from the decoded request and the arm the hand controllers fly now."""
+
+WHOLE = Needs(AUTHORITY_FUNCTIONS)
+ANY_ARM = Needs(ARM_FUNCTIONS, any_of=True)
+_JOINT_PREFIXES = (("rms_", "rms"), ("fts_left_", "fts_left"), ("fts_right_", "fts_right"), ("fts_head_", "cameras"))
+
+
+def arm_needs(arm: str | None) -> Needs:
+    return Needs((arm,)) if arm in ARM_FUNCTIONS else Needs(())
+
+
+def joint_function(joint: str) -> str | None:
+    """The function that moves ``joint`` (the FTS head's neck points the head cameras: ``cameras``)."""
+    return next((function for prefix, function in _JOINT_PREFIXES if joint.startswith(prefix)), None)
+
+
+def input_function(device: str, hc_arm: str) -> str | None:
+    """The function whose holder may drive ``device`` (``thc``/``rhc``: the arm the hand controllers fly)."""
+    return hc_arm if device in ("thc", "rhc") else INPUT_FUNCTIONS.get(device)
+
+
+def _fixed(needs: Needs) -> Rule:
+    return lambda request, hc_arm: needs
+
+
+def _joint(request: Any, hc_arm: str) -> Needs:
+    function = joint_function(request.joint)
+    return Needs((function,) if function else ())
+
+
+def _arm(request: Any, hc_arm: str) -> Needs:
+    return arm_needs(request.arm)
+
+
+def _hand_controller(request: Any, hc_arm: str) -> Needs:
+    return arm_needs(request.arm or hc_arm)
+
+
+def _tare(request: Any, hc_arm: str) -> Needs:
+    return arm_needs(request.sensor) if request.sensor is not None else Needs(ARM_FUNCTIONS)
+
+
+def _input_source(request: Any, hc_arm: str) -> Needs:
+    if not request.devices:
+        return ANY_ARM  # the handler takes the devices the sender may drive
+    functions = dict.fromkeys(f for d in request.devices if (f := input_function(d, hc_arm)) is not None)
+    return Needs(tuple(functions))
+
+
+AUTHORITY_RULES: dict[str, tuple[Rule, str]] = {
+    "reset": (_fixed(ANY_ARM), "any one arm function (`rms`, `fts_left`, `fts_right`): it clears the latch for "
+                               "every arm and moves none"),
+    "joint_target": (_joint, "the joint's: `rms_*` `rms`, `fts_left_*` `fts_left`, `fts_right_*` `fts_right`, "
+                             "`fts_head_*` (the head cameras' neck) `cameras`"),
+    "camera_ptz": (_fixed(Needs(("cameras",))), "`cameras`"),
+    "light": (_fixed(Needs(("cameras",))), "`cameras`"),
+    "discretes": (_fixed(Needs(AUTHORITY_FUNCTIONS, any_of=True)),
+                  "any one function; each flag counts only from a station that may command a function it concerns"),
+    "mode": (_arm, "`arm`'s"),
+    "hand_controller": (_hand_controller, "the arm it selects (`arm`), else the arm the hand controllers fly now"),
+    "shaping": (_fixed(Needs(("rms",))), "`rms`"),
+    "input_source": (_input_source, "the functions of the `devices` (`thc`/`rhc`: the arm the hand controllers fly); "
+                                    "without `devices`, any arm function, and it selects the devices the sender may "
+                                    "drive"),
+    "fly_to": (_fixed(Needs(("rms",))), "`rms`"),
+    "link": (_fixed(WHOLE), "all four (the link is everyone's)"),
+    "move_tool": (_arm, "`arm`'s"),
+    "grasp": (_arm, "`arm`'s"),
+    "release": (_arm, "`arm`'s"),
+    "tare": (_tare, "`sensor`'s arm; without `sensor` (every sensor) all three arm functions"),
+    "comply": (_arm, "`arm`'s"),
+}
+"""Per robot-served verb that needs authority: which functions a request needs, and the rule in words (``fts/info``
+``authority.rules``, the verb table of docs/bus.md). A verb without an entry needs all four functions."""
+WHOLE_RULE = "all four (the whole station)"
+
+
+def needs_of(verb: str, request: Any, hc_arm: str) -> Needs:
+    """The functions ``request`` (decoded, of ``verb``) needs; none for a free verb or one another server answers."""
+    spec = _VERBS.get(verb)
+    if spec is None or spec.free or spec.served_by != "robot":
+        return Needs(())
+    rule = AUTHORITY_RULES.get(verb)
+    return rule[0](request, hc_arm) if rule is not None else WHOLE
+
+
+def authority_rule(verb: str) -> str:
+    """``verb``'s authority rule in words: ``no`` for a verb that needs none."""
+    spec = _VERBS[verb]
+    if spec.free or spec.served_by != "robot":
+        return "no"
+    rule = AUTHORITY_RULES.get(verb)
+    return rule[1] if rule is not None else WHOLE_RULE

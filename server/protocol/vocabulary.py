@@ -53,6 +53,22 @@ GRIPS = ("open", "close")
 # --- command authority (seed WH-31) -------------------------------------------------------------------------
 
 AUTHORITY_ACTIONS = ("request", "release", "grant", "deny", "takeover")
+AUTHORITY_FUNCTIONS = ("rms", "fts_left", "fts_right", "cameras")
+"""The functions command authority is split by (seed WH-05, SW-14: "different numbers of operators sharing different
+functions at different workstation panels"): each has its own holder. An arm's function is named as the arm;
+``cameras`` is camera pan/tilt/zoom, the FTS head's neck and the lights. An authority action without
+``functions`` acts on all four: the whole station, as before the split."""
+ARM_FUNCTIONS = ARMS
+"""The functions that fly an arm (an arm's function has the arm's name)."""
+INPUT_FUNCTIONS = {"minimaster/left": "fts_left", "minimaster/right": "fts_right", "rms_joint": "rms"}
+"""The function an input device's samples need; ``thc`` and ``rhc`` need the function of the arm the hand
+controllers fly (``State.hc.arm``)."""
+DISCRETE_FUNCTIONS = {
+    "direct_drive_enable": ("rms",), "backup_drive_enable": ("rms",), "rms_brakes": ("rms",),
+    "rms_safing": ARMS, "clearance_inhibit": ARMS, "fts_power_safe": FTS_ARMS,
+}
+"""The functions a backup-switch flag concerns: a station's flag counts if it may command any of them (it holds
+one, or nobody does). A flag not listed concerns every function."""
 
 # --- the simulated link ---------------------------------------------------------------------------------------
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -646,13 +646,29 @@ class SimLoop:
     def hold_all(self) -> None:
         """Every arm to hold where its setpoints are (bumpless), e.g. when the operator's station is lost;
         an arm still moving comes to a controlled stop first (:meth:`_stop_step`)."""
-        for arm in ARMS:
+        self.hold_arms(ARMS)
+
+    def hold_arms(self, arms: Iterable[str]) -> None:
+        """:meth:`hold_all` for ``arms`` only (the arms of a lost station's authority functions); the others fly on.
+
+        Raises:
+            KeyError: For an unknown arm.
+        """
+        arms = tuple(arms)
+        for arm in arms:
             for group in ARM_GROUPS[arm]:
                 idx = self.servos.group_index[group]
                 self.servos.target[idx] = self.servos.setpoint[idx]
                 self.servos.unlatch(idx)
-        self._all_hold()
-        self.stopping.update(ARMS)
+        if set(arms) >= set(ARMS):
+            self._all_hold()
+        else:
+            for arm in arms:
+                self.modes[arm] = "hold"
+                self.rate_modes.enter(arm, "hold", self.sim_time)
+                for group in ARM_GROUPS[arm]:
+                    self.servos.set_loaded(group, False)
+        self.stopping.update(arms)
 
     def _all_hold(self) -> None:
         self.modes = dict.fromkeys(ARMS, "hold")

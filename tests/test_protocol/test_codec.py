@@ -149,6 +149,20 @@ SAMPLES = [
 _status = SAMPLES[-1]
 assert isinstance(_status, m.ExperimentStatus) and _status.results[0].metrics is not None
 SAMPLES += [_status.results[0], _status.results[0].condition, _status.results[0].metrics]
+# Command authority split by function (issue 20): the fields each message gained.
+SAMPLES += [
+    m.AuthorityCommand(action="takeover", station="ssf", functions=("rms", "cameras")),
+    m.AuthorityReply(holder=None, outcome="granted rms; pending fts_left", pending=None,
+                     functions={"rms": "granted", "fts_left": "pending"},
+                     holders={"rms": "ssf", "fts_left": "afd", "fts_right": None, "cameras": None},
+                     pending_functions={"fts_left": m.AuthorityPending("ssf", "request", 29.0)}),
+    m.AuthorityInfo(required=False, takeover_timeout_s=10.0, request_timeout_s=30.0, holder_timeout_s=5.0,
+                    free_verbs=("estop",), functions=("rms", "fts_left", "fts_right", "cameras"),
+                    rules={"fly_to": "`rms`", "estop": "no"}),
+    m.State(seq=8, sim_time=1.5, wall_time=1.7e9, joints={}, mode={"rms": "hold"}, estop=False,
+            authority_functions={"rms": "afd", "fts_left": "ssf", "fts_right": None, "cameras": None},
+            authority_pending_functions={"rms": m.AuthorityPending("ssf", "takeover", 4.0)}),
+]
 
 
 @pytest.mark.parametrize("message", SAMPLES, ids=lambda s: type(s).__name__)
@@ -170,7 +184,8 @@ def test_state_wire_format_matches_the_contract() -> None:
     assert set(data) == {"seq", "sim_time", "wall_time", "joints", "mode", "estop", "cw", "authority", "cameras",
                          "lights", "discretes", "hc", "poses", "fly_to",
                          "authority_pending", "link", "goals", "grasped", "latched", "procedure", "shaping", "rms_tip",
-                         "clearance", "inputs", "wrench", "compliance"}
+                         "clearance", "inputs", "wrench", "compliance",
+                         "authority_functions", "authority_pending_functions"}
     assert data["joints"]["rms_shoulder_yaw"] == {"q": 0.1, "qd": 0.0}
     assert data["cw"][0] == {"id": "estop", "level": "warning", "text": "EMERGENCY STOP"}
 

@@ -12,6 +12,7 @@ from server.bridge import SimNode
 from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
 from server.protocol import Keys, MemoryBus, codec
 from server.protocol import messages as m
+from server.protocol.vocabulary import AUTHORITY_FUNCTIONS as FUNCTIONS
 from server.sim import SimLoop
 from tests.test_server.conftest import ManualClock, send
 
@@ -37,7 +38,11 @@ def auth(node: SimNode, station: str, action: str) -> dict:
 
 
 def test_the_first_request_is_granted_and_then_only_the_holder_commands(node: SimNode) -> None:
-    assert auth(node, "afd", "request") == {"ok": True, "holder": "afd", "outcome": "granted", "pending": None}
+    reply = auth(node, "afd", "request")
+    assert {k: reply[k] for k in ("ok", "holder", "outcome", "pending")} == \
+        {"ok": True, "holder": "afd", "outcome": "granted", "pending": None}
+    assert reply["functions"] == dict.fromkeys(FUNCTIONS, "granted")
+    assert reply["holders"] == dict.fromkeys(FUNCTIONS, "afd") and reply["pending_functions"] == {}
     ok = send(node, "joint_target", {"joint": "fts_head_pan", "q": 0.1, "station": "afd"})
     assert ok["ok"] is True
     for body in ({"joint": "fts_head_pan", "q": 0.2, "station": "ssf"}, {"joint": "fts_head_pan", "q": 0.2}):
@@ -69,7 +74,8 @@ def test_a_request_waits_for_the_holder_who_grants_or_denies(node: SimNode) -> N
     assert auth(node, "afd", "deny")["outcome"] == "denied ssf"
     assert node.authority.holder == "afd" and node.authority.pending is None
     auth(node, "ssf", "request")
-    assert auth(node, "afd", "grant") == {"ok": True, "holder": "ssf", "outcome": "granted to ssf", "pending": None}
+    reply = auth(node, "afd", "grant")
+    assert (reply["holder"], reply["outcome"], reply["pending"]) == ("ssf", "granted to ssf", None)
 
 
 def test_takeover_succeeds_if_the_holder_does_not_answer(node: SimNode) -> None:
