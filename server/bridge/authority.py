@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 from server.protocol import verbs
 from server.protocol.verbs import Needs
-from server.protocol.vocabulary import AUTHORITY_ACTIONS, AUTHORITY_FUNCTIONS, DISCRETE_FUNCTIONS
+from server.protocol.vocabulary import ARM_FUNCTIONS, AUTHORITY_ACTIONS, AUTHORITY_FUNCTIONS, DISCRETE_FUNCTIONS
 
 ACTIONS = AUTHORITY_ACTIONS
 FUNCTIONS = AUTHORITY_FUNCTIONS
@@ -299,8 +299,9 @@ class Authority:
             elif kind == "lapsed":
                 text = f"request{over} by {new} lapsed"
             else:
-                text = (f"{old} silent for {silent_for[old or '']:.1f} s: authority{over} released, "
-                        f"{'arms hold' if not over else 'its arms hold'}")
+                arms = "arms hold" if not over else "their arms hold" if set(functions) & set(ARM_FUNCTIONS) else ""
+                text = f"{old} silent for {silent_for[old or '']:.1f} s: authority{over} released" + \
+                    (f", {arms}" if arms else "")
             # A lapsed request leaves the functions where they were: "to" is the holder, as before the split.
             events.append({"kind": kind, "from": old, "to": old if kind == "lapsed" else new,
                            "functions": list(functions), "event": text})
