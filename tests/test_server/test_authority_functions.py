@@ -15,7 +15,8 @@ from server.bridge.authority import Authority, AuthorityConfig, AuthorityError
 from server.protocol import Keys, MemoryBus, codec, verbs
 from server.protocol import messages as m
 from server.protocol.verbs import ANY_ARM, WHOLE, Needs
-from server.protocol.vocabulary import ARM_FUNCTIONS, AUTHORITY_FUNCTIONS as FUNCTIONS, MINIMASTER_JOINTS
+from server.protocol.vocabulary import ARM_FUNCTIONS, MINIMASTER_JOINTS
+from server.protocol.vocabulary import AUTHORITY_FUNCTIONS as FUNCTIONS
 from server.sim import SimLoop
 from tests.test_server.conftest import ManualClock, send
 
