@@ -64,7 +64,7 @@ def test_authority_on_the_auth_page_refusals_and_each_others_commands(pair) -> N
     assert press(bus, node, both, "ssf", *MAIN_MODE)["ok"]
     assert press(bus, node, both, "ssf", *MODE_RMS_SINGLE_JOINT)["ok"]
     assert afd.model.state.mode["rms"] == "hold"
-    refusal = "MODE: REFUSED: station ssf does not hold command authority; afd does"
+    refusal = "MODE: REFUSED: station ssf does not hold command authority over rms; afd does"
     assert (None, refusal) in texts(ssf)
     assert any(o == "ssf" and t.startswith("MODE") and "REFUSED" in t for o, t in texts(afd))  # afd sees it
 

@@ -227,12 +227,15 @@ class StationModel:
         """Every input sample to stream now: mini-masters in teleop, then the rate inputs, of the devices this
         screen drives (:meth:`InputSources.streams`: not while another source owns one or is selected).
 
-        Nothing while the robot side would drop them (another station holds authority, or nobody does and
-        it runs with ``--require-authority``): a second station streaming zeros must not be what flies the
-        arm. Grips pressed meanwhile are dropped, not saved up to fire when authority comes back.
+        Nothing for a device the robot side would drop it for (another station holds the function it drives, or
+        nobody does and it runs with ``--require-authority``): a second station streaming zeros must not be what
+        flies the arm. Grips pressed meanwhile are dropped, not saved up to fire when authority comes back.
         """
         samples = (*self.arms.master_samples(), *self.input_samples())
-        return self.sources.filter(samples) if self.core.authority().may_command else ()
+        # Per device: the robot side drops a device's samples from a station without the function it drives.
+        auth, state = self.core.authority(), self.core.state
+        hc_arm = state.hc.arm if state is not None and state.hc is not None else None
+        return tuple((d, s) for d, s in self.sources.filter(samples) if auth.may_drive(d, hc_arm))
 
     def input_samples(self) -> list[tuple[str, InputSample]]:
         """(device, sample) of every rate input the station streams this refresh: ``thc`` and ``rhc`` while

@@ -26,6 +26,8 @@ from typing import ClassVar, TypeVar
 
 from server.protocol import messages as msg
 from server.protocol.keys import source_id, station_of_source
+from server.protocol.verbs import input_function
+from server.protocol.vocabulary import AUTHORITY_FUNCTIONS
 from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
 from workstation_ui.model.inputs import ONSCREEN
@@ -77,12 +79,16 @@ class InputSources(Feature):
 
     # --- whether the screen streams ------------------------------------------------------------------------
 
-    def may_own(self, source: str) -> bool:
-        """Whether the robot side would let ``source`` own a device now (the command authority's rule)."""
+    def may_own(self, source: str, device: str | None = None) -> bool:
+        """Whether the robot side would let ``source`` own ``device`` now (the command authority of the function the
+        device drives; without a device, of every function)."""
         view = self.core.authority()
-        if view.holder is None:
-            return not view.required
-        return station_of_source(source) == view.holder
+        station = station_of_source(source)
+        if device is None:
+            return all(view.may_station(station, f) for f in AUTHORITY_FUNCTIONS)
+        state = self.core.state
+        function = input_function(device, state.hc.arm if state is not None and state.hc is not None else "rms")
+        return function is not None and view.may_station(station, function)
 
     def streams(self, device: str) -> bool:
         """Whether this station's on-screen control of ``device`` streams (the module's rule); True for a
@@ -94,9 +100,9 @@ class InputSources(Feature):
         if status.selected is not None:
             return status.selected == own
         owner = status.source
-        if owner is not None and owner != own and self.may_own(owner):
+        if owner is not None and owner != own and self.may_own(owner, device):
             return False
-        return not any(s != own and not is_onscreen(s) and self.may_own(s) for s in status.heard)
+        return not any(s != own and not is_onscreen(s) and self.may_own(s, device) for s in status.heard)
 
     def filter(self, samples: Iterable[tuple[str, S]]) -> tuple[tuple[str, S], ...]:
         """The (device, sample) pairs of the devices this screen streams."""
@@ -202,12 +208,12 @@ class InputSources(Feature):
 class InputSourceSwitch(Action[InputSources]):
     """``input_source``: cycles SOURCE: AUTO (first come) -> ONSCRN (this screen) -> each other source heard on
     the bus -> AUTO. Latched while a selection is in force, lit while a press is on its way; disabled while
-    this station may not command (the verb needs authority)."""
+    this station may command no arm (the verb needs an arm's authority function)."""
 
     kind, arity = "input_source", 0
 
     def enabled(self, args: tuple[str, ...]) -> bool:
-        return self.feature.core.authority().may_command
+        return self.feature.core.authority().may_command_an_arm  # it selects for the devices of those arms
 
     def state(self, args: tuple[str, ...]) -> str:
         if self.feature.pending:
