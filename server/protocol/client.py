@@ -181,10 +181,11 @@ class Client:
         """Asks the robot side to render ``cameras`` for ``ttl_s`` seconds (renew before it runs out)."""
         return self.cmd("video_request", cameras=list(cameras), ttl_s=ttl_s)
 
-    def authority(self, action: str) -> dict[str, Any]:
-        """``request``, ``release``, ``grant``, ``deny`` or ``takeover`` command authority for this client's
-        station id. While this client might hold authority it sends a heartbeat once a second, so the robot
-        side does not release it as silent.
+    def authority(self, action: str, functions: Sequence[str] | None = None) -> dict[str, Any]:
+        """``request``, ``release``, ``grant``, ``deny`` or ``takeover`` command authority over ``functions``
+        (``rms``, ``fts_left``, ``fts_right``, ``cameras``; None: all four) for this client's station id. While this
+        client might hold authority it sends a heartbeat once a second, so the robot side does not release it as
+        silent.
 
         Raises:
             ValueError: Without a station id.
@@ -192,7 +193,7 @@ class Client:
         """
         if self.station is None:
             raise ValueError("authority needs a station id: Client(..., station=ID)")
-        data = self.cmd("authority", action=action)
+        data = self.cmd("authority", action=action, **({} if functions is None else {"functions": list(functions)}))
         if action in ("request", "takeover"):
             self._start_heartbeat()
         return data
