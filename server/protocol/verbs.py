@@ -212,10 +212,11 @@ register(VerbSpec(
            'direct and backup drive are never shaped'))
 register(VerbSpec(
     "input_source", msg.InputSourceCommand, msg.InputSourceReply,
-    payload='`{"source": "STATION/SOURCE"\\|null, "devices"?: [DEVICE, ...]}` (devices default all)',
+    payload='`{"source": "STATION/SOURCE"\\|null, "devices"?: [DEVICE, ...]}` (devices default: all the sender '
+            'may drive)',
     effect='`{"ok": true, "selected": {DEVICE: SOURCE\\|null}}`; only that source drives those devices (null: the '
-           'first source to stream after a device was idle); cleared when the authority holder changes; see '
-           '[Input ownership](#input-ownership)'))
+           'first source to stream after a device was idle); cleared when the holder of a device\'s authority '
+           'function changes; see [Input ownership](#input-ownership)'))
 register(VerbSpec(
     "fly_to", msg.FlyToCommand, msg.FlyToReply, predicted=True,
     payload='`{"position": [x, y, z], "quat": [w, x, y, z]}`, world frame',
