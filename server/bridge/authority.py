@@ -103,19 +103,32 @@ class Authority:
     lost: dict[str, str] = field(default_factory=dict)
     """Function to the station that last lost it by going silent, until someone holds it again."""
     last_seen: dict[str, float] = field(default_factory=dict)
+    version: int = 0
+    """Counts the changes of holders and pending requests: the loop thread compares it each tick instead of the
+    dicts."""
+    holder: str | None = field(default=None, init=False)
+    """The station holding all four functions, else None (also while they are split): kept by :meth:`_touch`, a
+    plain attribute because the loop thread reads it at the state rate."""
+    _stations: tuple[str, ...] = field(default=(), init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._touch()
+
+    def _touch(self) -> None:
+        """After any change: the whole-station holder and the distinct holders, kept for the loop thread, which
+        reads them every tick and at the state rate."""
+        self.version += 1
+        stations = tuple(dict.fromkeys(h for h in self.holders.values() if h is not None))
+        self._stations = stations
+        whole = len(stations) == 1 and None not in self.holders.values()
+        self.holder = stations[0] if whole else None
 
     # --- the whole-station view (State.authority, before the split) ------------------------------------------
 
     @property
-    def holder(self) -> str | None:
-        """The station holding all four functions, else None (also while they are split)."""
-        first = self.holders[FUNCTIONS[0]]
-        return first if first is not None and all(h == first for h in self.holders.values()) else None
-
-    @property
     def pending(self) -> Pending | None:
         """The request waiting on the whole station's holder: the first function's, while one station holds all."""
-        if self.holder is None:
+        if self.holder is None or not self.pendings:
             return None
         return next((self.pendings[f] for f in FUNCTIONS if f in self.pendings), None)
 
@@ -140,6 +153,12 @@ class Authority:
         Raises:
             AuthorityError: For an action the rules refuse, with the reason; then nothing changed.
         """
+        try:
+            return self._decide(station, action, now, functions)
+        finally:
+            self._touch()
+
+    def _decide(self, station: str | None, action: str, now: float, functions: Iterable[str] | None) -> Acted:
         if not station:
             raise AuthorityError('authority actions need "station": ID')
         if action not in ACTIONS:
@@ -266,6 +285,14 @@ class Authority:
         ``kind`` (``takeover``, ``lapsed``, ``silent``), ``from`` and ``to`` station ids (or None), ``functions``
         (the functions it concerns) and ``event``, a sentence for people. One event per kind and stations: a
         whole-station takeover is one line, as before the split."""
+        if not self.pendings:
+            # Every tick on the loop thread: with nothing pending, only a silent holder can make an event.
+            timeout, last_seen = self.config.holder_timeout_s, self.last_seen
+            for h in self._stations:
+                if now - last_seen.get(h, now) > timeout:
+                    break
+            else:
+                return []
         grouped: dict[tuple[str, str | None, str | None], list[str]] = {}
         silent_for: dict[str, float] = {}
         for f in FUNCTIONS:
@@ -291,6 +318,8 @@ class Authority:
                 if p is not None:
                     self._give(f, p.station, now)
                 grouped.setdefault(("silent", holder, self.holders[f]), []).append(f)
+        if grouped:
+            self._touch()
         events: list[dict[str, object]] = []
         for (kind, old, new), functions in grouped.items():
             over = _over(functions)
@@ -309,6 +338,8 @@ class Authority:
 
     def pending_state(self, now: float) -> dict[str, object] | None:
         """``State.authority_pending``: the whole station's pending request (:attr:`pending`)."""
+        if self.holder is None or not self.pendings:  # at the state rate: the usual answer without a call
+            return None
         p = self.pending
         return self._pending_data(p, now) if p is not None else None
 

@@ -28,7 +28,7 @@ from server.protocol import messages as msg
 from server.protocol.bus import Bus, Request, Sample, Subscription
 from server.protocol.errors import ProtocolError
 from server.protocol.keys import Keys, source_id
-from server.protocol.vocabulary import ARM_FUNCTIONS, MASTER_DEVICES
+from server.protocol.vocabulary import ARM_FUNCTIONS, INPUT_FUNCTIONS, MASTER_DEVICES
 from server.sim.exceptions import SimError
 from server.sim.loop import Capture, SimLoop
 from server.sim.safety import Caution
@@ -108,6 +108,8 @@ class SimNode:
         self._local_procedures = False
         self.procedures: tuple[str, ...] = procedures
         self.authority = Authority(authority or AuthorityConfig())
+        self._authority_version = self.authority.version
+        self._holders = dict(self.authority.holders)  # as the loop thread last saw them
         self._monotonic = monotonic
         self._heard: dict[str, float] = {}  # station -> when its panel or heartbeat last arrived
         self.discretes: dict[str, bool] = {}
@@ -157,8 +159,9 @@ class SimNode:
     def _may_drive(self, station: str, device: str) -> bool:
         """Whether ``station`` holds (or may command) the function ``device`` drives now: the THC and RHC drive the
         arm the hand controllers fly. Called per sample on the loop thread: a lookup and a comparison."""
-        function = verbs.input_function(device, self.loop.rate_modes.hc.arm)
-        return function is not None and self.authority.may(station, function)
+        function = INPUT_FUNCTIONS.get(device) or self.loop.rate_modes.hc.arm  # verbs.input_function, inlined
+        holder = self.authority.holders[function]
+        return station == holder if holder is not None else not self.authority.config.required
 
     def _on_input(self, sample: Sample) -> None:
         route = self.keys.input_of(sample.key)
@@ -310,7 +313,6 @@ class SimNode:
             self._refuse_request(request, "reset_superseded", "reset refused: an E-STOP arrived after it and "
                                                               "stopping wins; send reset again")
         self._drain_inputs()
-        holders = dict(self.authority.holders)
         silent: list[str] = []
         for event in self.authority.tick(self._monotonic()):
             self._log_event("authority", None, event, True, None)
@@ -321,12 +323,15 @@ class SimNode:
             self.loop.hold_arms(silent)
         for request in self.intake.take(MAX_COMMANDS_PER_TICK):  # round-robin across stations
             self._answer(request)
-        if self.authority.holders != holders:
-            # A selection is its function's holder's: the next one starts from first come.
-            hc_arm = self.loop.rate_modes.hc.arm
-            changed = {f for f, h in self.authority.holders.items() if holders[f] != h}
-            self.inputs.clear_selection(tuple(d for d in self.inputs.devices
-                                              if verbs.input_function(d, hc_arm) in changed))
+        if self.authority.version != self._authority_version:
+            self._authority_version = self.authority.version
+            holders, self._holders = self._holders, dict(self.authority.holders)
+            changed = {f for f, h in self._holders.items() if holders[f] != h}
+            if changed:
+                # A selection is its function's holder's: the next one starts from first come.
+                hc_arm = self.loop.rate_modes.hc.arm
+                self.inputs.clear_selection(tuple(d for d in self.inputs.devices
+                                                  if verbs.input_function(d, hc_arm) in changed))
         if self.inputs.changes:
             self._log_owner_changes()
         self.loop.tick(dt)
@@ -469,7 +474,7 @@ class SimNode:
         capture = self.loop.capture()
         extra = list(self.video.cautions())
         authority = self.authority
-        for station in dict.fromkeys(authority.lost.values()):
+        for station in dict.fromkeys(authority.lost.values()) if authority.lost else ():
             functions = [f for f, s in authority.lost.items() if s == station]
             over = "" if len(functions) == len(authority.holders) else f" ({', '.join(functions).upper()})"
             extra.append(Caution(f"authority_lost/{station}", "caution", f"AUTHORITY LOST: {station.upper()}{over}"))
