@@ -1,5 +1,6 @@
 """The command verbs of bus contract v1, each declared once: what it takes, what it replies, who serves it,
-whether it needs command authority and whether a station's predictor models it.
+whether it needs command authority (and over which functions: :data:`AUTHORITY_RULES`) and whether a station's
+predictor models it.
 
 This is the contract half of the registry. The robot side's handlers are registered by verb name in
 :mod:`server.bridge.verbs`, which checks at import that every verb served by the robot has exactly one; the

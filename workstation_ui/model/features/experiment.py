@@ -241,7 +241,8 @@ class Experiment(Feature):
         auth = self.core.authority()
         if self.core.state is None or not auth.may_command:
             why = "no telemetry" if self.core.state is None else f"authority is held by {auth.holder}" \
-                if auth.holder else "authority is required and nobody holds it"
+                if auth.holder else "a run needs all four authority functions" if auth.split \
+                else "authority is required and nobody holds it"
             raise ExperimentError(f"start: this station may not command the robot now ({why})")
         now = self.core.wall_clock()
         run = self.session.begin(now)
