@@ -64,6 +64,7 @@ from recording.model import CW_TOPIC, DERIVED_PREFIX, JOINTS_TOPIC, SCENE_TOPIC,
 from robots.visuals import Kinematics, body_visual_geoms, geom_primitive, geom_rgba, is_static_body
 from server.protocol import messages as msg
 from server.protocol.keys import Keys
+from server.protocol.vocabulary import NECK_CAMERAS
 
 __all__ = ["CALIBRATION_TOPIC", "REGION_COLOURS", "WORLD_FRAME", "FoxgloveDeriver", "calibration_topic", "layout"]
 
@@ -350,7 +351,8 @@ class FoxgloveDeriver:
 
     def _camera_local(self, i: int, ptz: msg.PtzSample | None) -> _FloatArray:
         """Camera ``i``'s optical frame in its body's frame at this pointing."""
-        pan, tilt = (ptz.pan, ptz.tilt) if ptz is not None else (0.0, 0.0)
+        # A neck camera's pan/tilt are its joints' angles, already in its body's pose (issue 20).
+        pan, tilt = (ptz.pan, ptz.tilt) if ptz is not None and self.cameras[i] not in NECK_CAMERAS else (0.0, 0.0)
         if not (math.isfinite(pan) and math.isfinite(tilt)):
             pan = tilt = 0.0
         # As server/sim/cameras.py points a camera: pan about the parent body's z before the modelled

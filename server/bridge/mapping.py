@@ -161,7 +161,7 @@ def info_message(loop: SimLoop, verbs: tuple[str, ...], state_rate_hz: float,
         state_rate_hz=state_rate_hz,
         physics_dt=w.dt,
         ptz={
-            name: msg.PtzInfo(pc.pan, pc.tilt, pc.fovy, pc.pan_rate, pc.tilt_rate, pc.zoom_rate)
+            name: msg.PtzInfo(pc.pan, pc.tilt, pc.fovy, pc.pan_rate, pc.tilt_rate, pc.zoom_rate, pc.joints)
             for name, pc in loop.cameras.controls.items()
         },
         lights_on_max=loop.lights.max_on,

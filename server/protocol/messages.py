@@ -583,6 +583,9 @@ class PtzInfo(Message):
     pan_rate: float
     tilt_rate: float
     zoom_rate: float
+    joints: tuple[str, ...] = ()
+    """The neck joints (pan, tilt) that point it (``NECK_CAMERAS``, issue 20); empty for a camera whose own
+    orientation pans and tilts."""
 
 
 class VideoInfo(Message):

@@ -175,10 +175,10 @@ register(VerbSpec(
     payload='`{"joint": NAME, "q": RAD}`',
     effect='`{"ok": true, "joint": NAME, "q": RAD}`; the joint slews there at its rate limit'))
 register(VerbSpec(
-    "camera_ptz", msg.CameraPtz, msg.CameraPtzReply,
+    "camera_ptz", msg.CameraPtz, msg.CameraPtzReply, predicted=True,  # the head camera's pan/tilt move its neck
     payload='`{"camera": NAME, "pan": DEG?, "tilt": DEG?, "fovy": DEG?}`, any non-empty subset',
     effect='`{"ok": true, "camera": NAME, "pan": DEG, "tilt": DEG, "fovy": DEG}` (the whole target); the camera '
-           'slews there'))
+           'slews there (`fts_head`: its neck joints do, through their servos)'))
 register(VerbSpec(
     "light", msg.LightLevel, msg.LightReply, payload='`{"light": NAME, "level": 0..1}`',
     effect='`{"ok": true, "light": NAME, "level": L}`'))

@@ -66,6 +66,16 @@ MAX_LOOP_DELAY_S = 2 * MAX_DELAY_S
 MONITORS = ("primary", "secondary_1", "secondary_2")
 """The aft-deck monitors: the 9 in primary and two 5 in secondaries (seed WH-19, WH-20)."""
 PTZ_AXES = ("pan", "tilt", "fovy")
+NECK_CAMERAS = ("fts_head",)
+"""Cameras pointed by neck joints (the FTS head, WH-18): ``State.cameras`` reports those joints' angles as their
+pan and tilt, so a consumer that poses cameras from the joints must not turn them by pan/tilt again (their fovy
+still applies). ``fts/info`` ``ptz.<camera>.joints`` names the joints."""
+SYNTHETIC = "synthetic"
+"""The station's synthetic view (seed WH-20: the scene generator's output is an input of the video distribution
+unit): a camera source a station renders itself from its own 3-D scene and routes like a camera. The robot side
+has no such camera and is never asked for it (its video routing ignores names it cannot render)."""
+STATION_CAMERAS = (SYNTHETIC,)
+"""Camera sources a station renders itself."""
 LIGHT_DIM_LEVEL = 0.3
 """The level a panel's DIM position sends (a convention of the stations, assumption)."""
 

@@ -5,8 +5,9 @@ corner of the bay) and the RMS elbow camera (TR-04: pan and tilt; zoom is our as
 cameras whose orientation (``model.cam_quat``) and vertical field of view (``model.cam_fovy``) the
 :class:`CameraRig` rewrites as it slews, so that ``mj_camlight`` and the renderer see them. Limits and
 rates come from the robots' ``control.toml`` (``[cameras.ptz.<name>]``); all are assumptions (NIS, DIGEST
-3.4). The FTS head camera needs none of this: it sits in the head body and follows ``fts_head_pan`` and
-``fts_head_tilt`` through the kinematics.
+3.4). The FTS head camera sits in the head body on its pan/tilt neck (WH-18): its table names the neck's
+joints, so its pan and tilt command ``fts_head_pan`` / ``fts_head_tilt`` through their servos and read back
+their angles, and only its zoom is a camera parameter (issue 20: the PTZ keys point it as they do a bay camera).
 
 Rendering is done by :class:`CameraRenderer` from a :class:`RenderSnapshot`, never from the physics
 ``MjData``: the loop thread copies what rendering needs at the video rate and the render thread applies it
@@ -25,6 +26,7 @@ import numpy as np
 
 from server.sim.config import PtzControl
 from server.sim.exceptions import OutOfRangeError, UnknownNameError
+from server.sim.servo import Servos
 from server.sim.world import World
 
 MAX_RENDER_LIGHTS = 8
@@ -59,17 +61,37 @@ class CameraRig:
     own horizontal axis (+ raises the view), both as offsets from the modelled pointing; ``fovy`` is the
     vertical field of view. :meth:`step` slews each axis toward its target at a constant rate.
 
+    A camera on a neck (``PtzControl.joints``) is pointed by those joints instead: its pan/tilt targets go to
+    their servos (``servos``), its actual pan and tilt are their angles, and only its fovy is slewed here.
+
     Args:
         world: The world whose model's camera parameters this rig owns.
+        servos: The servos that drive the neck joints; without them a neck camera's pan/tilt targets are only
+            recorded (a review model that poses the joints from telemetry).
     """
 
-    def __init__(self, world: World) -> None:
+    def __init__(self, world: World, servos: Servos | None = None) -> None:
         self._model = world.model
+        self._data = world.data
+        self._servos = servos
         if world not in _PRISTINE:
             _PRISTINE[world] = (world.model.cam_quat.copy(), world.model.cam_fovy.copy())
         self._quat0, fovy0 = _PRISTINE[world]
-        controls: dict[str, PtzControl] = {p.name: p for rc in world.controls.values() for p in rc.ptz}
+        controls: dict[str, PtzControl] = {}
+        # name -> (rig row, pan joint index, tilt joint index, pan qpos address, tilt qpos address, tilt sign)
+        self._necks: dict[str, tuple[int, int, int, int, int, float]] = {}
+        for rc in world.controls.values():
+            for table in rc.ptz:
+                p = self._resolve_neck(world, table) if table.joints else table
+                if p.joints:
+                    pan_j, tilt_j = world.joint(str(p.pan_joint)), world.joint(str(p.tilt_joint))
+                    self._necks[p.name] = (len(controls), world.joint_index[pan_j.name],
+                                           world.joint_index[tilt_j.name], pan_j.qpos_adr, tilt_j.qpos_adr,
+                                           p.tilt_sign)
+                controls[p.name] = p
         self.controls = controls
+        self.necks: tuple[str, ...] = tuple(self._necks)
+        """The cameras pointed by neck joints (their pose follows the kinematics; only fovy is written)."""
         self.names: tuple[str, ...] = tuple(controls)
         self._all_cameras = tuple(world.model.camera(i).name for i in range(world.model.ncam))
         ids = []
@@ -84,9 +106,13 @@ class CameraRig:
             ids.append(cid)
         self._ids = np.array(ids, dtype=int)
         self._index = {name: i for i, name in enumerate(self.names)}
+        self._neck_rows = [name in self._necks for name in self.names]
         self._lo = np.array([[pc.pan[0], pc.tilt[0], pc.fovy[0]] for pc in controls.values()]).reshape(-1, 3)
         self._hi = np.array([[pc.pan[1], pc.tilt[1], pc.fovy[1]] for pc in controls.values()]).reshape(-1, 3)
         self._rate = np.array([[pc.pan_rate, pc.tilt_rate, pc.zoom_rate] for pc in controls.values()]).reshape(-1, 3)
+        for row, *_ in self._necks.values():
+            # A neck's pan/tilt columns only record the command (its servos slew the joints): they land at once.
+            self._rate[row, :2] = math.inf
         home = np.column_stack([np.zeros(len(ids)), np.zeros(len(ids)), fovy0[self._ids]]).reshape(-1, 3)
         self.target = home.copy()
         self.actual = home.copy()
@@ -126,8 +152,19 @@ class CameraRig:
         for k, v in enumerate(values):
             if v is not None:
                 self.target[i, k] = v
+        neck = self._necks.get(camera)
+        if neck is not None and self._servos is not None:
+            _, pan_j, tilt_j, _, _, sign = neck
+            if pan is not None:
+                self._servos.set_target(pan_j, math.radians(pan))
+            if tilt is not None:
+                self._servos.set_target(tilt_j, sign * math.radians(tilt))
         self._moving = True
         return self.target_of(camera)
+
+    def drives_joints(self, camera: str, pan: float | None, tilt: float | None) -> bool:
+        """Whether this command would move neck joints (refused under an emergency stop, as any joint target)."""
+        return camera in self._necks and (pan is not None or tilt is not None)
 
     def target_of(self, camera: str) -> tuple[float, float, float]:
         i = self._index[camera]
@@ -140,15 +177,48 @@ class CameraRig:
         err = self.target - self.actual
         reach = self._rate * dt
         # Land exactly on the target (actual + err can miss it by an ulp), else move one rate step.
-        self.actual = np.where(np.abs(err) <= reach, self.target, self.actual + np.sign(err) * reach)
+        self.actual = np.where(np.abs(err) <= reach, self.target, self.actual + np.clip(err, -reach, reach))
         self._moving = bool(np.any(self.actual != self.target))
         self._write()
         self._refresh_report()
 
     def actual_deg(self) -> dict[str, tuple[float, float, float]]:
-        """Actual (pan, tilt, fovy) in degrees by camera. The dict is replaced, never mutated: treat it as
-        read-only (the loop hands it to telemetry at 60 Hz without copying)."""
-        return self._reported
+        """Actual (pan, tilt, fovy) in degrees by camera, a neck camera's pan and tilt read from its joints now.
+        The dict is replaced, never mutated: treat it as read-only (the loop hands it to telemetry at 60 Hz
+        without copying)."""
+        if not self._necks:
+            return self._reported
+        qpos = self._data.qpos
+        out = dict(self._reported)
+        for name, (row, _, _, pan_adr, tilt_adr, sign) in self._necks.items():
+            out[name] = (math.degrees(float(qpos[pan_adr])), sign * math.degrees(float(qpos[tilt_adr])),
+                         float(self.actual[row, 2]))
+        return out
+
+    @staticmethod
+    def _resolve_neck(world: World, p: PtzControl) -> PtzControl:
+        """A neck camera's limits from its joints' ranges (narrowed by the table's own) and its rates from
+        their rate limits, in degrees.
+
+        Raises:
+            UnknownNameError: For a neck joint the world does not have.
+            OutOfRangeError: For a table range that leaves nothing of the joint's.
+        """
+        pan_j, tilt_j = world.joint(str(p.pan_joint)), world.joint(str(p.tilt_joint))
+
+        def within(axis: str, joint_deg: tuple[float, float], given: tuple[float, float]) -> tuple[float, float]:
+            lo, hi = max(joint_deg[0], given[0]), min(joint_deg[1], given[1])
+            if not lo <= hi:
+                raise OutOfRangeError(f"[cameras.ptz.{p.name}] {axis} {list(given)} lies outside its joint's "
+                                      f"range {[round(v, 3) for v in joint_deg]} deg")
+            return lo, hi
+
+        tilt_deg = sorted(p.tilt_sign * math.degrees(v) for v in (tilt_j.lower, tilt_j.upper))
+        return PtzControl(
+            name=p.name, pan=within("pan", (math.degrees(pan_j.lower), math.degrees(pan_j.upper)), p.pan),
+            tilt=within("tilt", (tilt_deg[0], tilt_deg[1]), p.tilt), fovy=p.fovy,
+            pan_rate=math.degrees(pan_j.control.rate_limit), tilt_rate=math.degrees(tilt_j.control.rate_limit),
+            zoom_rate=p.zoom_rate, pan_joint=p.pan_joint, tilt_joint=p.tilt_joint, tilt_sign=p.tilt_sign)
 
     def _refresh_report(self) -> None:
         self._reported = {name: (float(a[0]), float(a[1]), float(a[2])) for name, a in zip(self.names, self.actual,
@@ -158,6 +228,9 @@ class CameraRig:
         m = self._model
         for i, cid in enumerate(self._ids):
             pan, tilt, fovy = self.actual[i]
+            if self._neck_rows[i]:
+                m.cam_fovy[cid] = fovy  # the neck's joints point it, through the kinematics
+                continue
             # Pan pre-multiplies (about the parent body's z), tilt post-multiplies (about the camera's own
             # x, its image horizontal), so tilt stays about a horizontal axis whatever the pan.
             q = _quat_mul(_axis_quat((0.0, 0.0, 1.0), math.radians(pan)), self._quat0[cid])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -74,6 +75,11 @@ class PtzControl:
 
     Pan and tilt are offsets from the camera's modelled (MJCF) pointing; ``fovy`` is the vertical field
     of view, which is what zoom changes. The seed gives none of these numbers (NIS, DIGEST 3.4).
+
+    A camera on a pan/tilt neck (the FTS head, WH-18) names its joints instead (``pan_joint``,
+    ``tilt_joint``; ``tilt_sign`` -1 where the joint's + lowers the view): its pan and tilt are those joints'
+    angles, their limits the joint ranges (``pan``/``tilt`` here may only narrow them) and their rates the
+    joints' rate limits, all resolved against the model by :class:`server.sim.cameras.CameraRig`.
     """
 
     name: str
@@ -83,18 +89,42 @@ class PtzControl:
     pan_rate: float
     tilt_rate: float
     zoom_rate: float
+    pan_joint: str | None = None
+    tilt_joint: str | None = None
+    tilt_sign: float = 1.0
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """The neck joints that point it (none for a camera whose own orientation pans and tilts)."""
+        return tuple(j for j in (self.pan_joint, self.tilt_joint) if j is not None)
 
     @classmethod
     def from_dict(cls, name: str, d: dict[str, Any]) -> PtzControl:
-        def span(key: str) -> tuple[float, float]:
+        def span(key: str, default: tuple[float, float] | None = None) -> tuple[float, float]:
+            if key not in d and default is not None:
+                return default
             lo, hi = (float(v) for v in d[key])
             if not lo <= hi:
                 raise ValueError(f"[cameras.ptz.{name}] {key} = [{lo}, {hi}] is not an interval")
             return lo, hi
 
-        rate = float(d["pan_rate"])
-        out = cls(name=name, pan=span("pan"), tilt=span("tilt"), fovy=span("fovy"), pan_rate=rate,
-                  tilt_rate=float(d.get("tilt_rate", rate)), zoom_rate=float(d["zoom_rate"]))
+        if "pan_joint" in d or "tilt_joint" in d:
+            if not ("pan_joint" in d and "tilt_joint" in d):
+                raise ValueError(f"[cameras.ptz.{name}]: a neck needs both pan_joint and tilt_joint")
+            if "pan_rate" in d or "tilt_rate" in d:
+                raise ValueError(f"[cameras.ptz.{name}]: a neck slews at its joints' rate_limit; "
+                                 f"pan_rate/tilt_rate do not apply")
+            sign = float(d.get("tilt_sign", 1.0))
+            if sign not in (1.0, -1.0):
+                raise ValueError(f"[cameras.ptz.{name}] tilt_sign = {sign!r}; expected 1 or -1")
+            wide = (-math.inf, math.inf)
+            out = cls(name=name, pan=span("pan", wide), tilt=span("tilt", wide), fovy=span("fovy"),
+                      pan_rate=math.inf, tilt_rate=math.inf, zoom_rate=float(d["zoom_rate"]),
+                      pan_joint=str(d["pan_joint"]), tilt_joint=str(d["tilt_joint"]), tilt_sign=sign)
+        else:
+            rate = float(d["pan_rate"])
+            out = cls(name=name, pan=span("pan"), tilt=span("tilt"), fovy=span("fovy"), pan_rate=rate,
+                      tilt_rate=float(d.get("tilt_rate", rate)), zoom_rate=float(d["zoom_rate"]))
         if min(out.pan_rate, out.tilt_rate, out.zoom_rate) <= 0 or not 0 < out.fovy[0]:
             raise ValueError(f"[cameras.ptz.{name}]: rates and fovy must be positive")
         return out

@@ -100,7 +100,7 @@ class SimLoop:
         self.world = world or World()
         self.servos = Servos(self.world)
         self.contacts = ContactMonitor(self.world)
-        self.cameras = CameraRig(self.world)
+        self.cameras = CameraRig(self.world, self.servos)
         self.lights = LightBank(self.world)
         self.modes = dict.fromkeys(ARMS, "hold")
         self.estop = False
@@ -345,10 +345,17 @@ class SimLoop:
         the camera slews there at its rates. Allowed during an emergency stop: cameras move no arm, and the
         operator needs them most then (seed WH-26: freeze the arm to do camera work).
 
+        The FTS head camera's pan and tilt drive its neck joints (issue 20), so they are refused during an
+        emergency stop like any joint target; its zoom is not.
+
         Raises:
+            EstopActiveError: For a neck camera's pan or tilt while the emergency stop is latched.
             UnknownNameError: For a camera without pan/tilt/zoom.
             OutOfRangeError: For a value outside the camera's limits, not finite, or no value at all.
         """
+        if self.estop and self.cameras.drives_joints(camera, pan, tilt):
+            raise EstopActiveError(f"emergency stop is active: {camera}'s pan/tilt drive its neck joints; send "
+                                   f"reset first (zoom alone is allowed)")
         return self.cameras.set_target(camera, pan, tilt, fovy)
 
     def set_light(self, light: str, level: float) -> float:

@@ -55,6 +55,9 @@ SAMPLES = [
     m.PtzInfo(pan=(-170.0, 170.0), tilt=(-80.0, 80.0), fovy=(8.0, 60.0), pan_rate=15.0, tilt_rate=15.0,
               zoom_rate=10.0),
     m.VideoInfo(rate_hz=10.0, width=320, height=240, cameras=("fts_head",)),
+    # issue 20 (cameras): a neck camera's PTZ info names the joints that point it
+    m.PtzInfo(pan=(-170.0, 170.0), tilt=(-90.0, 45.0), fovy=(10.0, 60.0), pan_rate=30.0, tilt_rate=30.0,
+              zoom_rate=10.0, joints=("fts_head_pan", "fts_head_tilt")),
     m.MoveTool(arm="fts_right", position=(0.0, 0.0, 0.1), quat=(1.0, 0.0, 0.0, 0.0), frame="receptacle_target",
                until_contact=25.0),
     m.GraspCommand(arm="fts_left", object="oru_spare", station="afd"),

@@ -13,7 +13,7 @@ from server.sim import OutOfRangeError, SimLoop, UnknownNameError
 from server.sim.cameras import MAX_RENDER_LIGHTS, CameraRenderer
 from server.sim.lights import LightBudgetError
 
-PTZ_CAMERAS = {"bay_fwd_port", "bay_fwd_stbd", "bay_aft_port", "bay_aft_stbd", "rms_elbow"}
+PTZ_CAMERAS = {"bay_fwd_port", "bay_fwd_stbd", "bay_aft_port", "bay_aft_stbd", "rms_elbow", "fts_head"}
 FLOODS = ("bay_flood_fwd_port", "bay_flood_fwd_stbd", "bay_flood_mid_port", "bay_flood_mid_stbd",
           "bay_flood_aft_port", "bay_flood_aft_stbd")
 WORKLIGHTS = ("fts_worklight_left", "fts_worklight_right")
@@ -99,7 +99,7 @@ def test_the_fts_head_camera_follows_the_head_joints(loop: SimLoop) -> None:
         ("bay_aft_port", {"pan": 10.0, "fovy": 70.0}, OutOfRangeError, "fovy 70 deg"),
         ("bay_aft_port", {"pan": math.nan}, OutOfRangeError, "finite"),
         ("bay_aft_port", {}, OutOfRangeError, "at least one of pan, tilt, fovy"),
-        ("fts_head", {"pan": 1.0}, UnknownNameError, "'fts_head' has no pan/tilt/zoom"),
+        ("fts_left_wrist", {"pan": 1.0}, UnknownNameError, "'fts_left_wrist' has no pan/tilt/zoom"),
         ("rms_wrist", {"pan": 1.0}, UnknownNameError, "has no pan/tilt/zoom"),
         ("bay_keel", {"pan": 1.0}, UnknownNameError, "unknown camera 'bay_keel'; cameras with pan/tilt/zoom"),
     ],
@@ -111,7 +111,7 @@ def test_bad_ptz_commands_raise_and_change_nothing(loop: SimLoop, camera: str, a
         loop.set_camera_ptz(camera, **args)
     assert (loop.cameras.target == target).all()
     loop.tick(1.0)
-    assert all(v == (0.0, 0.0, 40.0) for v in loop.snapshot().ptz.values())
+    assert all(v == (0.0, 0.0, 40.0) for c, v in loop.snapshot().ptz.items() if c not in loop.cameras.necks)
 
 
 def test_a_new_loop_on_the_same_world_starts_at_the_modelled_pointing(world) -> None:

@@ -56,7 +56,7 @@ def test_the_shipped_panel_has_the_required_pages_on_a_4_by_5_matrix() -> None:
     assert REQUIRED_PAGES <= set(config.pages)
     for page in config.pages.values():
         assert all(0 <= r < ROWS and 0 <= c < COLS for r, c in page.switches)
-    assert len(config.camera_labels) == 10
+    assert len(config.camera_labels) == 11  # the ten cameras and the synthetic view (issue 20)
 
 
 def test_every_page_can_get_back_to_main(served) -> None:
@@ -97,7 +97,8 @@ def test_camera_selection_latches_and_routing_changes_legends(served) -> None:
 def test_a_disabled_switch_does_nothing_even_when_pressed_directly(served) -> None:
     model, sent = served
     model.press(*find(model, "CAMERA"))
-    model.press(*find(model, "HEAD"))  # fts_head has no pan/tilt/zoom (it follows the head joints)
+    model.press(*find(model, "L WRST"))  # a wrist camera has no pan/tilt/zoom
+    model.press(*find(model, "PTZ", "L WRST"))
     zoom = find(model, "ZOOM", "IN")
     assert model.panel_state().switches[zoom[0]][zoom[1]].state == "disabled"
 
@@ -118,6 +119,7 @@ def test_pan_tilt_zoom_steps_the_selected_camera_from_its_reported_pose(served) 
     model.press(*find(model, "CAMERA"))
     model.press(*find(model, "BAY", "FWD P"))
     assert model.press(*find(model, "PAN", "LEFT")) is None
+    model.press(*find(model, "PTZ", "FWD P"))  # zoom is on the PTZ page (issue 20)
     assert model.press(*find(model, "ZOOM", "IN")) is None
     assert sent == [("camera_ptz", {"camera": "bay_fwd_port", "pan": 15.0, "station": "afd"}),
                     ("camera_ptz", {"camera": "bay_fwd_port", "fovy": 35.0, "station": "afd"})]

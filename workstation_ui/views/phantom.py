@@ -28,6 +28,7 @@ import trimesh
 import viser
 from PIL import Image
 
+from server.protocol.vocabulary import NECK_CAMERAS
 from workstation_ui.views.scene3d import RobotSceneView, apply_couplings, joint_couplings
 
 __all__ = ["ROBOT_PREFIXES", "OverlayUnavailableError", "PhantomSceneView", "VideoOverlay", "is_robot_body",
@@ -280,7 +281,8 @@ class VideoOverlay:
         renderer = self._renderer_for_this_thread()
         m = self._model
         ptz = ptz or {}
-        m.cam_quat[cid] = ptz_camera_quat(self._cam_quat0[cid], _axis(ptz, "pan", 0.0), _axis(ptz, "tilt", 0.0))
+        if camera not in NECK_CAMERAS:  # a neck camera's pan/tilt are its joints' angles: q_camera points it
+            m.cam_quat[cid] = ptz_camera_quat(self._cam_quat0[cid], _axis(ptz, "pan", 0.0), _axis(ptz, "tilt", 0.0))
         m.cam_fovy[cid] = _axis(ptz, "fovy", float(self._cam_fovy0[cid]))
 
         cam = self._data_camera
