@@ -258,8 +258,9 @@ class Station:
         # Two secondary displays, 5 in, video only (seed WH-20).
         self.secondary_panel = server.gui.add_panel()
         with self.secondary_panel.add_tab("SECONDARY", viser.Icon.DEVICE_TV):
-            self.secondary = [MonitorView(server.gui, model.cameras, "secondary_1", "SEC 1", self._frame_of),
-                              MonitorView(server.gui, model.cameras, "secondary_2", "SEC 2", self._frame_of)]
+            monitor_frame_of = self.phantoms.frame_of(self._frame_of)  # the synthetic view's frames too
+            self.secondary = [MonitorView(server.gui, model.cameras, "secondary_1", "SEC 1", monitor_frame_of),
+                              MonitorView(server.gui, model.cameras, "secondary_2", "SEC 2", monitor_frame_of)]
         self.secondary_panel.dock_below(self.primary_panel)
 
     @property

@@ -105,6 +105,9 @@ class MonitorView:
         else:
             stale = " · **NO SIGNAL**" if age is not None and age > 2.0 else ""
             text = f"**{self._title}** · {label} (`{camera}`) · frame age {age:.1f} s{stale}"
+        ptz = self._cameras.ptz_text(camera)  # the pointing, actual and commanded (issue 20)
+        if ptz:
+            text += f" · {ptz}"
         note = self._note() if self._note is not None else ""
         if note:
             text += f" · {note}"

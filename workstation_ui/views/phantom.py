@@ -10,6 +10,11 @@ later). Two views, fed ``Predictor.joint_q()``:
   viser scene, next to the real-looking ones of :class:`~workstation_ui.views.scene3d.RobotSceneView`;
 - :class:`VideoOverlay`: a delayed camera frame with the predicted robot tinted over it, the camera posed
   as it was when the frame was taken (an arm-mounted camera moves with the delayed arm, not the phantom).
+
+And the synthetic view (seed WH-20: the IRIS scene generator's output is an input of the video distribution
+unit, routed like a camera): :class:`SyntheticRenderer` draws the station's scene (the robots as telemetry
+shows them, the ORUs where telemetry puts them) from a chosen viewpoint with the phantom in it, as a JPEG a
+monitor shows like a camera's frame.
 """
 
 from __future__ import annotations
@@ -24,15 +29,18 @@ from collections.abc import Callable, Mapping, Sequence
 import mujoco
 import numpy as np
 import numpy.typing as npt
+import simplejpeg
 import trimesh
 import viser
 from PIL import Image
 
+from robots.visuals import Kinematics
 from server.protocol.vocabulary import NECK_CAMERAS
+from workstation_ui.model.features.cameras import SyntheticView
 from workstation_ui.views.scene3d import RobotSceneView, apply_couplings, joint_couplings
 
-__all__ = ["ROBOT_PREFIXES", "OverlayUnavailableError", "PhantomSceneView", "VideoOverlay", "is_robot_body",
-           "outline", "ptz_camera_quat", "tint"]
+__all__ = ["ROBOT_PREFIXES", "OverlayUnavailableError", "PhantomSceneView", "SyntheticRenderer", "VideoOverlay",
+           "is_robot_body", "outline", "ptz_camera_quat", "tint"]
 
 ROBOT_PREFIXES = ("rms_", "fts_")
 """Body-name prefixes of the two robots (the same rule as ``server/sim/safety.py``'s robot bodies)."""
@@ -339,6 +347,158 @@ class VideoOverlay:
                 raise self._failure from exc
             self._thread = threading.get_ident()
             self._renderer.enable_segmentation_rendering()
+        return self._renderer
+
+
+class SyntheticRenderer:
+    """The synthetic view: the station's scene from a :class:`SyntheticView`'s viewpoint, the phantom in it.
+
+    The robots are posed from telemetry's joints (as the 3-D bay shows them) and the ORUs from its poses; the
+    phantom (``q_phantom``, the predictor's joints) is added to the same scene as translucent, uniformly coloured
+    copies of the robots' moving bodies (``mjv_addGeoms`` on a second model whose other geoms are hidden), so
+    one render draws both. The headlight is on and shadows off: a scene generator's view, legible whatever the
+    bay's lights (and cheap on llvmpipe, STACK-NOTES s.2).
+
+    Threads: as :class:`VideoOverlay`, the EGL renderer is created by the first :meth:`render` and bound to that
+    thread (the station's overlay thread); every call, :meth:`close` included, must come from it.
+
+    Args:
+        model: The scene model as loaded; the renderer keeps its own copies.
+        width: Image width in pixels.
+        height: Image height in pixels.
+        color: RGB of the phantom.
+        alpha: The phantom's opacity, 0..1.
+        jpeg_quality: JPEG quality of :meth:`render_jpeg` (the robot side's 70 by default).
+    """
+
+    def __init__(self, model: mujoco.MjModel, width: int = 320, height: int = 240,
+                 color: tuple[int, int, int] = (120, 220, 255), alpha: float = 0.4, *, jpeg_quality: int = 70) -> None:
+        if not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"phantom alpha {alpha!r} is outside [0, 1]")
+        if width < 1 or height < 1:
+            raise ValueError(f"synthetic view size {width}x{height} must be positive")
+        m = copy.deepcopy(model)
+        m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
+        m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
+        m.vis.headlight.active = 1
+        m.vis.headlight.ambient[:] = (0.35, 0.35, 0.35)
+        m.vis.headlight.diffuse[:] = (0.55, 0.55, 0.55)
+        self._model = m
+        phantom = copy.deepcopy(m)
+        robot_body = np.array([is_robot_body(phantom, b) for b in range(phantom.nbody)], dtype=bool)
+        for g in range(phantom.ngeom):
+            if not robot_body[int(phantom.geom_bodyid[g])] or int(phantom.geom_group[g]) not in _VISUAL_GROUPS:
+                phantom.geom_group[g] = _HIDDEN_GROUP
+        self._phantom_model = phantom
+        self._kin = Kinematics(m)
+        self._kin_phantom = Kinematics(phantom)
+        self._option = mujoco.MjvOption()
+        self._option.sitegroup[:] = 0  # no site markers in a scene generator's picture
+        self._perturb = mujoco.MjvPerturb()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+        self.width, self.height = width, height
+        self.rgba = np.array([*(c / 255.0 for c in color), alpha], dtype=np.float32)
+        self.jpeg_quality = jpeg_quality
+        self._image = np.zeros((height, width, 3), dtype=np.uint8)
+        self._renderer: mujoco.Renderer | None = None
+        self._failure: OverlayUnavailableError | None = None
+        self._thread: int | None = None
+
+    def render(self, view: SyntheticView, q: Mapping[str, float],
+               free: Mapping[str, Sequence[float]] | None = None,
+               q_phantom: Mapping[str, float] | None = None) -> npt.NDArray[np.uint8]:
+        """The (height, width, 3) RGB picture (one reused buffer: copy it to keep it).
+
+        Args:
+            view: The viewpoint and its pan/tilt/zoom.
+            q: Joint positions (rad, m) the robots are drawn at (telemetry's).
+            free: World poses (x, y, z, qw, qx, qy, qz) of free bodies (the ORUs), by body name; others keep theirs.
+            q_phantom: The phantom's joints; None draws no phantom.
+
+        Unknown names and non-finite values are ignored, a degenerate quaternion keeps that body's last pose.
+
+        Raises:
+            OverlayUnavailableError: If no offscreen renderer can be made (then and at every later call).
+            RuntimeError: From another thread than the first call's.
+        """
+        renderer = self._renderer_for_this_thread()
+        kin = self._kin
+        kin.set_joints(q)
+        for body, pose in (free or {}).items():
+            if body in kin.free_adr and len(pose) == 7 and all(map(math.isfinite, pose)):
+                try:
+                    kin.set_free(body, pose[:3], pose[3:])
+                except ValueError:
+                    pass
+        kin.forward()
+        self._aim(view)
+        renderer.update_scene(kin.data, camera=self._camera, scene_option=self._option)
+        scene = renderer.scene
+        scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        if q_phantom is not None:
+            pk = self._kin_phantom
+            pk.set_joints(q_phantom)
+            pk.forward()
+            first = scene.ngeom
+            mujoco.mjv_addGeoms(self._phantom_model, pk.data, self._option, self._perturb,
+                                int(mujoco.mjtCatBit.mjCAT_DYNAMIC), scene)
+            for i in range(first, scene.ngeom):
+                g = scene.geoms[i]
+                g.rgba[:] = self.rgba
+                g.matid = -1  # the uniform tint, not the part's material
+                g.transparent = 1
+                g.castshadow = 0
+        return renderer.render(out=self._image)
+
+    def render_jpeg(self, view: SyntheticView, q: Mapping[str, float],
+                    free: Mapping[str, Sequence[float]] | None = None,
+                    q_phantom: Mapping[str, float] | None = None) -> bytes:
+        """:meth:`render` as a JPEG (libjpeg-turbo, 4:2:0, as the robot side's frames)."""
+        rgb = self.render(view, q, free, q_phantom)
+        return simplejpeg.encode_jpeg(rgb, quality=self.jpeg_quality, colorspace="RGB", colorsubsampling="420")
+
+    def _aim(self, view: SyntheticView) -> None:
+        target, offset, azimuth, elevation, distance, fovy, relative = view.camera()
+        data = self._kin.data
+        lookat = np.array(offset, dtype=np.float64)
+        if target is not None:
+            bid = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_BODY, target)
+            if bid >= 0:
+                xmat = data.xmat[bid].reshape(3, 3)
+                lookat = data.xpos[bid] + xmat @ lookat
+                if relative:
+                    azimuth += math.degrees(math.atan2(xmat[1, 0], xmat[0, 0]))
+        cam = self._camera
+        cam.lookat[:] = lookat
+        cam.azimuth, cam.elevation, cam.distance = azimuth, elevation, distance
+        self._model.vis.global_.fovy = fovy  # a free camera's field of view
+
+    def close(self) -> None:
+        """Releases the GL context, on the thread that rendered; the renderer cannot be used after."""
+        if self._renderer is not None:
+            if self._thread is not None and threading.get_ident() != self._thread:
+                raise RuntimeError("SyntheticRenderer is bound to the thread of its first render()")
+            self._renderer.close()
+            self._renderer = None
+        self._failure = OverlayUnavailableError("the synthetic view is closed")
+
+    def _renderer_for_this_thread(self) -> mujoco.Renderer:
+        if self._failure is not None:
+            raise self._failure
+        if self._thread is not None and threading.get_ident() != self._thread:
+            raise RuntimeError("SyntheticRenderer is bound to the thread of its first render() (its EGL context "
+                               "is); call it, and close(), from that thread only")
+        if self._renderer is None:
+            try:
+                self._renderer = mujoco.Renderer(self._model, height=self.height, width=self.width)
+            except Exception as exc:  # EGL/OSMesa missing or broken
+                self._failure = OverlayUnavailableError(
+                    f"the synthetic view cannot create an offscreen renderer (MUJOCO_GL="
+                    f"{os.environ.get('MUJOCO_GL', 'unset')}): {exc}")
+                raise self._failure from exc
+            self._thread = threading.get_ident()
         return self._renderer
 
 

@@ -1,10 +1,14 @@
 """The phantoms (seed MS-07) and the video overlay: the predicted robots beside the delayed ones in the bay,
-the green review phantom, and the predicted arm composited over the primary monitor's video.
+the green review phantom, the predicted arm composited over the primary monitor's video, and the synthetic
+view (seed WH-20: the scene generator's output routed to a monitor like a camera, the phantom in it).
 
 :class:`Phantoms` owns the phantom views, the history of received states (to pose a delayed frame's camera as
 it was when the frame was taken), the newest predicted joints, and the overlay thread's job slot and body.
 The refresh thread calls :meth:`Phantoms.remember`, :meth:`Phantoms.offer` and :meth:`Phantoms.refresh`; the
-predictor thread :meth:`Phantoms.set_phantom_q`; the overlay thread :meth:`Phantoms.composite_step`.
+predictor thread :meth:`Phantoms.set_phantom_q`; the overlay thread :meth:`Phantoms.composite_step`, which
+also renders the synthetic view (:meth:`Phantoms.synthetic_step`) at :data:`SYNTHETIC_RATE_HZ` while some
+monitor shows it: its EGL context is bound to that thread too (STACK-NOTES s.2), and the robot side is never
+asked for it.
 """
 
 from __future__ import annotations
@@ -23,14 +27,21 @@ import viser
 
 import robots
 from server.protocol import messages as msg
-from server.protocol.vocabulary import ORUS
+from server.protocol.vocabulary import ORUS, SYNTHETIC
 from server.threads import NewestSlot, Periodic
 from workstation_ui.model.delay import CostMeter
+from workstation_ui.model.features.cameras import SyntheticView
 from workstation_ui.model.station import StationModel
 from workstation_ui.predictor import Predictor
 from workstation_ui.review import ProcedureReview
 from workstation_ui.views.monitors import FrameSource
-from workstation_ui.views.phantom import OverlayUnavailableError, PhantomSceneView, VideoOverlay, is_robot_body
+from workstation_ui.views.phantom import (
+    OverlayUnavailableError,
+    PhantomSceneView,
+    SyntheticRenderer,
+    VideoOverlay,
+    is_robot_body,
+)
 
 _log = logging.getLogger(__name__)
 
@@ -45,8 +56,25 @@ REVIEW_COLOR = (140, 255, 120)
 JOB_WAIT_S = 0.25
 """The overlay thread waits this long for a job before it looks at its stop flag again."""
 
+SYNTHETIC_RATE_HZ = 10.0
+"""The synthetic view's frame rate while a monitor shows it (one render costs about what a robot camera's does,
+twice that with the phantom in it: ``bench``-free numbers in the issue 20 report)."""
+SYNTHETIC_SIZE = (320, 240)
+"""The synthetic view's picture, the robot side's default video size (width, height)."""
+
 Frames = Mapping[str, tuple[int, float, bytes, float]]
 """camera -> (seq, sim_time, JPEG, received) of its newest frame."""
+
+
+@dataclass(frozen=True)
+class SyntheticScene:
+    """What the synthetic view draws, as the refresh thread last saw it (the overlay thread renders it)."""
+
+    view: SyntheticView
+    q: dict[str, float]
+    free: dict[str, tuple[float, ...]]
+    q_phantom: dict[str, float] | None
+    sim_time: float
 
 
 @dataclass(frozen=True)
@@ -72,11 +100,12 @@ class Phantoms:
         review: The procedure review, whose pose the review phantom shows.
         video_overlay: Composite the phantom over the primary monitor's video (needs EGL).
         preview: The fly-to preview, whose pose the review phantom shows instead while the placed target has one.
+        synthetic: Render the synthetic view while a monitor shows it (needs EGL).
     """
 
     def __init__(self, server: viser.ViserServer, model: StationModel, predictor: Predictor,
                  predict_cost: CostMeter, review: ProcedureReview, video_overlay: bool = True,
-                 preview: ProcedureReview | None = None) -> None:
+                 preview: ProcedureReview | None = None, synthetic: bool = True) -> None:
         self._model = model
         self._predictor = predictor
         self._predict_cost = predict_cost
@@ -99,6 +128,13 @@ class Phantoms:
         self.composites: dict[str, tuple[int, bytes]] = {}
         self._overlay: VideoOverlay | None = None
         self._loop: Periodic | None = None
+        self.synthetic_error: str | None = None if synthetic else "off (Phantoms synthetic=False)"
+        self.synthetic_cost = CostMeter()
+        self._synthetic_scene: SyntheticScene | None = None  # set by the refresh thread while a monitor shows it
+        self._synthetic: SyntheticRenderer | None = None  # the overlay thread's
+        self._synthetic_frame: tuple[int, float, bytes, float] | None = None  # seq, sim_time, JPEG, rendered
+        self._synthetic_applied = 0
+        self._synthetic_due = 0.0
         self.phantom: PhantomSceneView | None = None
         try:
             self.phantom = PhantomSceneView(server, robots.load_scene_model(), root="/phantom")
@@ -170,8 +206,20 @@ class Phantoms:
         self.jobs.put(OverlayJob(camera, frame[0], frame[2], info.video.width, info.video.height, delayed[0],
                                  snapshot[1], delayed[1].get(camera)))
 
+    def frame_of(self, raw: FrameSource) -> FrameSource:
+        """A monitor's frame source: the synthetic view's newest picture for :data:`SYNTHETIC`, else ``raw``'s."""
+
+        def frame_of(camera: str) -> tuple[int, bytes] | None:
+            if camera == SYNTHETIC:
+                frame = self._synthetic_frame
+                return (frame[0], frame[2]) if frame is not None else None
+            return raw(camera)
+
+        return frame_of
+
     def primary_frame_of(self, raw: FrameSource) -> FrameSource:
         """The primary monitor's frame source: the newest composite with the phantom while the overlay is on."""
+        raw = self.frame_of(raw)
 
         def frame_of(camera: str) -> tuple[int, bytes] | None:
             frame = raw(camera)
@@ -190,19 +238,29 @@ class Phantoms:
         self.composites[job.camera] = (job.seq, out)
 
     def overlay_loop(self, name: str) -> Periodic | None:
-        """The overlay thread (None with the overlay off): the only one that touches the overlay, whose EGL
-        context is bound to it."""
-        if self.overlay_error is not None:
+        """The overlay thread (None with both the overlay and the synthetic view off): the only one that touches
+        the overlay and the synthetic view's renderer, whose EGL contexts are bound to it."""
+        if self.overlay_error is not None and self.synthetic_error is not None:
             return None
         self._loop = Periodic(name, 0.0, self.composite_step)
         return self._loop
 
     def composite_step(self) -> None:
-        """One step of the overlay thread: waits for a job and composites it."""
-        job = self.jobs.take(JOB_WAIT_S)
+        """One step of the overlay thread: waits for a job and composites it, and renders the synthetic view
+        when its next frame is due."""
+        wait = JOB_WAIT_S
+        if self._synthetic_scene is not None:
+            wait = max(0.0, min(wait, self._synthetic_due - time.monotonic()))
+        job = self.jobs.take(wait)
         if self.jobs.closed:
             self._close_overlay()
+            self._close_synthetic()
             return
+        now = time.monotonic()
+        if self._synthetic_scene is not None and now >= self._synthetic_due:
+            # A fixed schedule, restarted after a stall rather than catching up with a burst.
+            self._synthetic_due = max(self._synthetic_due + 1.0 / SYNTHETIC_RATE_HZ, now)
+            self.synthetic_step()
         if job is None:
             return
         try:
@@ -213,12 +271,37 @@ class Phantoms:
             self.overlay_error = f"off: {exc}"
             _log.warning("video overlay off: %s", exc)
             self._close_overlay()
-            if self._loop is not None:
+            if self._loop is not None and self.synthetic_error is not None:
                 self._loop.stop_event.set()  # nothing more to do on this thread
         except Exception as exc:  # one bad frame (corrupt JPEG, odd size): skip it, keep going
             self.overlay_frame_errors += 1
             if self.overlay_frame_errors == 1:
                 _log.warning("video overlay: frame skipped: %s", exc)
+
+    def synthetic_step(self) -> None:
+        """Renders the synthetic view's scene as the refresh last left it (overlay thread; a test's own thread
+        when the station is not started); a renderer that cannot be made turns the view off, HEALTH says why."""
+        scene = self._synthetic_scene
+        if scene is None or self.synthetic_error is not None:
+            return
+        t0 = time.perf_counter()
+        try:
+            if self._synthetic is None:
+                self._synthetic = SyntheticRenderer(robots.load_scene_model(), *SYNTHETIC_SIZE)
+            jpeg = self._synthetic.render_jpeg(scene.view, scene.q, scene.free, scene.q_phantom)
+        except OverlayUnavailableError as exc:
+            self.synthetic_error = f"off: {exc}"
+            _log.warning("synthetic view off: %s", exc)
+            self._close_synthetic()
+            return
+        self.synthetic_cost.add(time.perf_counter() - t0)
+        seq = self._synthetic_frame[0] + 1 if self._synthetic_frame is not None else 1
+        self._synthetic_frame = (seq, scene.sim_time, jpeg, time.monotonic())  # one reference: atomic
+
+    def _close_synthetic(self) -> None:
+        if self._synthetic is not None:
+            self._synthetic.close()
+            self._synthetic = None
 
     def _close_overlay(self) -> None:
         if self._overlay is not None:
@@ -229,6 +312,13 @@ class Phantoms:
         """Stops the overlay thread's wait; it releases the overlay on its own thread."""
         if self._loop is not None:
             self._loop.stop_event.set()
+        if self._synthetic is not None:
+            # A station driven step by step rendered on the caller's thread: released here. The overlay thread's
+            # refuses (another thread) and is released by that thread when it sees the slot closed.
+            try:
+                self._close_synthetic()
+            except RuntimeError:
+                pass
         self.jobs.close()
 
     # --- drawing (refresh thread) -----------------------------------------------------------------------
@@ -236,6 +326,25 @@ class Phantoms:
     def refresh(self) -> None:
         self._refresh_phantom()
         self._refresh_review_phantom()
+        self._refresh_synthetic()
+
+    def _refresh_synthetic(self) -> None:
+        """Hands the overlay thread the scene to draw while a monitor shows the synthetic view (nothing is
+        rendered otherwise), and records each new picture as the synthetic camera's frame (feed health, age)."""
+        model = self._model
+        frame = self._synthetic_frame
+        if frame is not None and frame[0] != self._synthetic_applied:
+            self._synthetic_applied = frame[0]
+            model.apply_frame(SYNTHETIC, frame[0], frame[1], received_at=frame[3])
+        state = model.state
+        if self.synthetic_error is not None or SYNTHETIC not in model.cameras.monitors.values() or state is None:
+            self._synthetic_scene = None
+            return
+        snapshot = self._phantom_q
+        phantom = snapshot[1] if snapshot is not None and model.link.phantom_wanted() else None
+        free = {obj: tuple(pose) for obj in ORUS if (pose := state.poses.get(obj)) is not None}
+        self._synthetic_scene = SyntheticScene(model.cameras.synthetic, model.link.displayed_q(), free, phantom,
+                                               state.sim_time)
 
     def _refresh_phantom(self) -> None:
         if self.phantom is None:
@@ -282,10 +391,13 @@ class Phantoms:
         reviewed = "none" if review is None else (
             f"{review.name} · {review.state} · {review.sim_s:.1f} s reviewed in {review.wall_s:.1f} s "
             f"({review.speed:g}x)")
+        synthetic = (f"**{self.synthetic_error}**" if self.synthetic_error is not None
+                     else f"rendering, {1000 * self.synthetic_cost.mean_s:.0f} ms a frame"
+                     if self._synthetic_scene is not None else "idle (renders while a monitor shows SYNTH)")
         rows = [("predictor", f"{p.resyncs} re-syncs · divergence {math.degrees(p.divergence):.2f} deg · step "
                               f"{1000 * self._predict_cost.mean_s:.1f} ms mean"),
                 ("predictions refused", refusals_text(p.refused, p.last_refusal)),
-                ("phantom", phantom), ("video overlay", overlay),
+                ("phantom", phantom), ("video overlay", overlay), ("synthetic view", synthetic),
                 ("procedure review", f"{reviewed} · thread busy {self._review.wall_busy_s:.1f} s in all")]
         if self._preview is not None:
             preview = self._model.rms.preview
@@ -297,7 +409,10 @@ class Phantoms:
     def diagnostics(self) -> list[str]:
         lines = [f"Predictor step: {self._predict_cost.describe()}",
                  f"Video overlay composite: {self.composite_cost.describe()}"
-                 + (f"; {self.overlay_frame_errors} frames skipped" if self.overlay_frame_errors else "")]
+                 + (f"; {self.overlay_frame_errors} frames skipped" if self.overlay_frame_errors else ""),
+                 f"Synthetic view frame: {self.synthetic_cost.describe()}"]
+        if self.synthetic_error is not None and self.synthetic_error.startswith("off:"):
+            lines.append(f"Synthetic view: {self.synthetic_error}")
         if self.overlay_error is not None:
             lines.append(f"Video overlay: {self.overlay_error}")
         if self.phantom_error is not None:

@@ -52,7 +52,7 @@ VIEWPOINTS: dict[str, Viewpoint] = {
     # The bay from above the crew cabin, starboard side, looking aft: the 3-D view's own default framing.
     "bay": Viewpoint("BAY", None, (-7.5, 1.0, 0.0), azimuth=127.7, elevation=-28.4, distance=15.8, fovy=45.0),
     # Over the FTS's shoulders along its body x (its head's way, toward the worksite): the operator's "behind".
-    "fts": Viewpoint("FTS", "fts_base", (0.9, 0.0, 0.2), azimuth=0.0, elevation=-28.0, distance=3.2, fovy=55.0,
+    "fts": Viewpoint("FTS", "fts_base", (1.8, 0.0, -0.9), azimuth=0.0, elevation=-55.0, distance=4.5, fovy=55.0,
                      relative=True),
     # The worksite and its receptacle from the starboard side, above.
     "worksite": Viewpoint("WKSITE", "worksite", (0.0, 0.0, 0.3), azimuth=135.0, elevation=-35.0, distance=3.5,
