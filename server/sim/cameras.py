@@ -107,6 +107,9 @@ class CameraRig:
         self._ids = np.array(ids, dtype=int)
         self._index = {name: i for i, name in enumerate(self.names)}
         self._neck_rows = [name in self._necks for name in self.names]
+        self._neck_seen: tuple[tuple[float, float], ...] = ()
+        self._neck_base: dict[str, tuple[float, float, float]] | None = None
+        self._neck_report: dict[str, tuple[float, float, float]] = {}
         self._lo = np.array([[pc.pan[0], pc.tilt[0], pc.fovy[0]] for pc in controls.values()]).reshape(-1, 3)
         self._hi = np.array([[pc.pan[1], pc.tilt[1], pc.fovy[1]] for pc in controls.values()]).reshape(-1, 3)
         self._rate = np.array([[pc.pan_rate, pc.tilt_rate, pc.zoom_rate] for pc in controls.values()]).reshape(-1, 3)
@@ -189,11 +192,15 @@ class CameraRig:
         if not self._necks:
             return self._reported
         qpos = self._data.qpos
-        out = dict(self._reported)
-        for name, (row, _, _, pan_adr, tilt_adr, sign) in self._necks.items():
-            out[name] = (math.degrees(float(qpos[pan_adr])), sign * math.degrees(float(qpos[tilt_adr])),
-                         float(self.actual[row, 2]))
-        return out
+        necks = tuple((float(qpos[pan_adr]), float(qpos[tilt_adr])) for _, _, _, pan_adr, tilt_adr, _ in
+                      self._necks.values())
+        if necks != self._neck_seen or self._reported is not self._neck_base:
+            # Rebuilt only when a neck moved or a camera slewed: a still head costs two reads at the state rate.
+            out = dict(self._reported)
+            for (name, (row, *_, sign)), (q_pan, q_tilt) in zip(self._necks.items(), necks, strict=True):
+                out[name] = (math.degrees(q_pan), sign * math.degrees(q_tilt), float(self.actual[row, 2]))
+            self._neck_seen, self._neck_base, self._neck_report = necks, self._reported, out
+        return self._neck_report
 
     @staticmethod
     def _resolve_neck(world: World, p: PtzControl) -> PtzControl:

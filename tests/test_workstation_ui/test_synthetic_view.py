@@ -104,6 +104,10 @@ def test_the_synthetic_view_is_a_camera_source_the_ptz_keys_orbit_without_a_comm
     model.press(*find(model, "TO SEC2"))
     assert model.cameras.monitors["secondary_2"] == SYNTHETIC
     assert model.panel_state().monitors["secondary_2"] == SYNTHETIC
+    model.press(*find(model, "TO PRI"))
+    model.page = "POS CTL"
+    assert face(model, "FRAME", "CAMERA").state == "disabled", "the robot has no camera frame for the synthetic view"
+    model.page = "CAMERA"
     model.press(*find(model, "PTZ", "SYNTH"))
     assert face(model, "VIEW", "BAY").state == "latched"
     model.press(*find(model, "PAN", "LEFT"))

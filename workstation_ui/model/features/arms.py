@@ -8,7 +8,17 @@ from concurrent.futures import Future
 from typing import ClassVar
 
 from server.protocol import messages as msg
-from server.protocol.vocabulary import ARMS, FRAMES, FTS_ARMS, FTS_MODES, GRIPS, HC_MODES, RMS_MODES, SCALES
+from server.protocol.vocabulary import (
+    ARMS,
+    FRAMES,
+    FTS_ARMS,
+    FTS_MODES,
+    GRIPS,
+    HC_MODES,
+    RMS_MODES,
+    SCALES,
+    STATION_CAMERAS,
+)
 from workstation_ui.model.actions import Action, Feature
 from workstation_ui.model.core import StationCore
 from workstation_ui.model.features.cameras import Cameras
@@ -240,7 +250,8 @@ class Frame(Action[Arms]):
         return None if args[0] in FRAMES else f"unknown frame {args[0]!r}"
 
     def enabled(self, args: tuple[str, ...]) -> bool:
-        return args[0] != "camera" or self.feature.cameras.primary is not None
+        # The synthetic view is the station's own picture: the robot side has no camera frame for it.
+        return args[0] != "camera" or self.feature.cameras.primary not in (None, *STATION_CAMERAS)
 
     def state(self, args: tuple[str, ...]) -> str:
         hc = self.feature.hc_setting()
