@@ -145,7 +145,7 @@ def test_camera_ptz_verb_moves_the_camera_and_state_reports_it(node: SimNode) ->
     run(node, 2.0)
     assert node.states[-1].cameras["bay_aft_stbd"] == m.PtzSample(-20.0, 0.0, 40.0)
     assert set(node.states[-1].cameras) == {"bay_fwd_port", "bay_fwd_stbd", "bay_aft_port", "bay_aft_stbd",
-                                            "rms_elbow"}
+                                            "rms_elbow", "fts_head"}
 
 
 @pytest.mark.parametrize(
@@ -153,7 +153,7 @@ def test_camera_ptz_verb_moves_the_camera_and_state_reports_it(node: SimNode) ->
     [
         ("camera_ptz", {"camera": "bay_aft_stbd", "pan": 200.0}, "outside its limits [-170, 170]"),
         ("camera_ptz", {"camera": "bay_aft_stbd", "pan": 10.0, "tilt": 85.0}, "tilt 85 deg"),
-        ("camera_ptz", {"camera": "fts_head", "pan": 10.0}, "has no pan/tilt/zoom"),
+        ("camera_ptz", {"camera": "fts_aux", "pan": 10.0}, "has no pan/tilt/zoom"),
         ("camera_ptz", {"camera": "bay_aft_stbd"}, "at least one of pan, tilt, fovy"),
         ("camera_ptz", {"camera": "bay_aft_stbd", "zoom": 2}, "unknown field 'zoom'"),
         ("camera_ptz", b'{"camera": "bay_aft_stbd", "pan": NaN}', "non-finite"),
@@ -246,7 +246,7 @@ def test_info_describes_video_ptz_and_the_light_limit(node: SimNode) -> None:
                                      panel_ttl_s=3.0, request_max_ttl_s=60.0)
     assert len(info.video.cameras) == 10
     assert info.ptz["bay_fwd_port"] == m.PtzInfo((-170.0, 170.0), (-80.0, 80.0), (8.0, 60.0), 15.0, 15.0, 10.0)
-    assert set(info.ptz) == {"bay_fwd_port", "bay_fwd_stbd", "bay_aft_port", "bay_aft_stbd", "rms_elbow"}
+    assert set(info.ptz) == {"bay_fwd_port", "bay_fwd_stbd", "bay_aft_port", "bay_aft_stbd", "rms_elbow", "fts_head"}
     assert info.lights_on_max == 7 and len(info.lights) == 8
 
 
