@@ -57,8 +57,9 @@ JOB_WAIT_S = 0.25
 """The overlay thread waits this long for a job before it looks at its stop flag again."""
 
 SYNTHETIC_RATE_HZ = 10.0
-"""The synthetic view's frame rate while a monitor shows it (one render costs about what a robot camera's does,
-twice that with the phantom in it: ``bench``-free numbers in the issue 20 report)."""
+"""The synthetic view's frame rate while a monitor shows it (assumption; one render costs about what a robot
+camera's bay view does, about twice that with the phantom in it). A render that takes longer lowers the rate: the
+schedule restarts after it rather than catching up."""
 SYNTHETIC_SIZE = (320, 240)
 """The synthetic view's picture, the robot side's default video size (width, height)."""
 
