@@ -404,7 +404,7 @@ class Predictor:
         for e in self._latest_input.values():
             self._apply(e)
         self._latest_input.clear()
-        for e in _targets_in_force(events[: self._next_event], state):
+        for e in _targets_in_force(events[: self._next_event], state, _necks(lp)):
             self._apply(e)
         self._last_resync = now
         self.resyncs += 1
@@ -503,7 +503,25 @@ def _acceleration(previous: msg.State | None, state: msg.State, names: tuple[str
     return (qd - qd_prev) / dt
 
 
-def _targets_in_force(applied: list[_Event], state: msg.State) -> list[_Event]:
+def _necks(loop: SimLoop) -> dict[str, tuple[str, str, float]]:
+    """Each neck camera's (pan joint, tilt joint, tilt sign): its ``camera_ptz`` is a pair of joint targets."""
+    return {name: (str(pc.pan_joint), str(pc.tilt_joint), pc.tilt_sign) for name, pc in loop.cameras.controls.items()
+            if pc.joints}
+
+
+def _neck_targets(cmd: msg.CameraPtz, neck: tuple[str, str, float]) -> dict[str, float]:
+    """The joint targets (rad) a neck camera's ``camera_ptz`` sets (issue 20)."""
+    pan_joint, tilt_joint, sign = neck
+    out = {}
+    if cmd.pan is not None:
+        out[pan_joint] = math.radians(cmd.pan)
+    if cmd.tilt is not None:
+        out[tilt_joint] = sign * math.radians(cmd.tilt)
+    return out
+
+
+def _targets_in_force(applied: list[_Event], state: msg.State,
+                      necks: dict[str, tuple[str, str, float]] | None = None) -> list[_Event]:
     """This station's joint targets the sampled robot was still moving toward.
 
     Targets are not in telemetry, so a seed puts every servo's target at its setpoint: a re-sync during a
@@ -513,7 +531,7 @@ def _targets_in_force(applied: list[_Event], state: msg.State) -> list[_Event]:
     redirected is not, and is left to telemetry). A malformed one was refused and counted when it was first
     applied, and is not re-applied.
     """
-    targets: dict[str, tuple[_Event, msg.JointTarget]] = {}
+    targets: dict[str, tuple[_Event, float]] = {}
     for e in applied:
         if e.kind != "cmd":
             continue
@@ -526,10 +544,23 @@ def _targets_in_force(applied: list[_Event], state: msg.State) -> list[_Event]:
                 cmd = codec.from_data(msg.JointTarget, body)
             except ProtocolError:
                 continue
-            targets[cmd.joint] = (e, cmd)
-    out = []
-    for joint, (e, cmd) in targets.items():
+            targets[cmd.joint] = (e, cmd.q)
+        elif e.name == "camera_ptz" and necks:
+            # A neck camera's pan/tilt are its joints' targets (issue 20): re-applied like a joint_target.
+            body = dict(e.body)
+            try:
+                take_discretes(body)
+                ptz = codec.from_data(msg.CameraPtz, body)
+            except ProtocolError:
+                continue
+            if ptz.camera in necks:
+                for joint, q in _neck_targets(ptz, necks[ptz.camera]).items():
+                    targets[joint] = (e, q)
+    out: list[_Event] = []
+    for joint, (e, q) in targets.items():
         sample = state.joints.get(joint)
-        if sample is not None and abs(sample.qd) > MOVING_RAD_S and (cmd.q - sample.q) * sample.qd > 0.0:
+        if sample is not None and abs(sample.qd) > MOVING_RAD_S and (q - sample.q) * sample.qd > 0.0 and e not in out:
             out.append(e)
-    return out
+    # In the order they came: a joint_target after a neck camera's camera_ptz overrides it on replay as it did.
+    order = {id(e): i for i, e in enumerate(applied)}
+    return sorted(out, key=lambda e: order[id(e)])

@@ -113,3 +113,26 @@ def test_the_verb_the_info_the_state_and_the_predictor(world) -> None:
     execute(VerbContext(model), "camera_ptz", {"camera": "fts_head", "pan": 30.0})
     settle(model, 2.5)
     assert q(model, "fts_head_pan") == pytest.approx(math.radians(30.0), abs=5e-3)
+
+
+def test_a_predictor_resync_keeps_the_neck_slewing_toward_its_camera_ptz(loop: SimLoop) -> None:
+    from server.protocol import messages as msg
+    from workstation_ui.predictor import _Event, _necks, _targets_in_force
+
+    necks = _necks(loop)
+    assert necks == {"fts_head": ("fts_head_pan", "fts_head_tilt", -1.0)}
+    ptz = _Event(1.0, "cmd", "camera_ptz", {"camera": "fts_head", "pan": 30.0, "tilt": 10.0, "station": "afd"})
+    bay = _Event(1.1, "cmd", "camera_ptz", {"camera": "bay_aft_port", "pan": 30.0})
+    later = _Event(1.2, "cmd", "joint_target", {"joint": "fts_head_pan", "q": 0.1})
+
+    def state(pan_qd: float, tilt_qd: float) -> msg.State:
+        return msg.State(seq=1, sim_time=1.0, wall_time=2.0, estop=False, mode={},
+                         joints={"fts_head_pan": msg.JointSample(0.2, pan_qd),
+                                 "fts_head_tilt": msg.JointSample(0.3, tilt_qd)})
+
+    # Pan toward +30 deg (0.52 rad) and tilt toward -0.17 rad (a camera's +10 deg): both still moving there.
+    assert _targets_in_force([ptz, bay], state(0.5, -0.5), necks) == [ptz]
+    assert _targets_in_force([ptz], state(0.0, 0.0), necks) == [], "at rest: telemetry has it"
+    assert _targets_in_force([ptz], state(-0.5, 0.5), necks) == [], "moving away: someone else redirected it"
+    assert _targets_in_force([ptz, later], state(-0.5, -0.5), necks) == [ptz, later], "replayed in their order"
+    assert _targets_in_force([ptz], state(0.5, -0.5)) == [], "without necks: as before"
