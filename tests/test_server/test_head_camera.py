@@ -136,3 +136,18 @@ def test_a_predictor_resync_keeps_the_neck_slewing_toward_its_camera_ptz(loop: S
     assert _targets_in_force([ptz], state(-0.5, 0.5), necks) == [], "moving away: someone else redirected it"
     assert _targets_in_force([ptz, later], state(-0.5, -0.5), necks) == [ptz, later], "replayed in their order"
     assert _targets_in_force([ptz], state(0.5, -0.5)) == [], "without necks: as before"
+
+
+def test_the_foxglove_frames_do_not_turn_the_neck_camera_twice() -> None:
+    from recording.foxglove import FoxgloveDeriver
+    from server.protocol import messages as msg
+
+    # Only what _camera_local reads (a whole deriver builds the scene's primitives: seconds, not needed here).
+    deriver = object.__new__(FoxgloveDeriver)
+    deriver.cameras = ("fts_head", "bay_aft_port")
+    deriver._cam_quat = np.array([[1.0, 0.0, 0.0, 0.0], [0.5, 0.5, 0.5, 0.5]])
+    head, bay = 0, 1
+    panned = msg.PtzSample(30.0, 10.0, 40.0)
+    # The head's pan/tilt are its joints' angles, already in its body's transform; a bay camera's are its own.
+    assert np.allclose(deriver._camera_local(head, panned), deriver._camera_local(head, None))
+    assert not np.allclose(deriver._camera_local(bay, panned), deriver._camera_local(bay, None))

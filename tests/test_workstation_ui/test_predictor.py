@@ -309,7 +309,9 @@ def test_verbs_the_predictor_does_not_model_are_skipped_by_their_spec_not_refuse
                ("video_request", {"cameras": ["fts_head"]}), ("discretes", {"discretes": {"x": True}}),
                ("pdp_press", {"station": "afd", "row": 0, "col": 0}), ("procedure", {"action": "status"})]
     for verb, body in skipped:
-        assert not verbs.VERBS[verb].predicted
+        # camera_ptz is predicted since issue 20 (the head camera's pan/tilt move its neck); a bay camera's is
+        # applied to the model's own rig, and refused no more than the others.
+        assert verbs.VERBS[verb].predicted == (verb == "camera_ptz")
         pair.pred.on_command(verb, body, sent_at=pair.t)
     pair.t += 0.02
     pair.pred.step(now=pair.t)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import robots
 from server.bridge import SimNode
 from server.bridge.video import VideoRouter
 from server.protocol import Keys, MemoryBus, codec
@@ -27,7 +28,7 @@ from workstation_ui.model.commands import BusCommandSink
 from workstation_ui.model.features.cameras import VIEWPOINTS, SyntheticView
 from workstation_ui.model.panel_types import COLS, ROWS
 from workstation_ui.model.station import StationModel
-from workstation_ui.views.phantom import SyntheticRenderer
+from workstation_ui.views.phantom import SyntheticRenderer, VideoOverlay
 
 
 @pytest.fixture
@@ -173,8 +174,8 @@ def test_on_a_secondary_monitor_the_synthetic_view_follows_the_scene(world) -> N
         sec2 = station.secondary[1]
         first = station.phantoms.frame_of(station._frame_of)(SYNTHETIC)
         assert first is not None and sec2._shown == (SYNTHETIC, first[0])
-        assert sec2.image.label == "SYNTH" and SYNTHETIC in station.model.cameras.frames
-        assert not station.model.cameras.feed_lost(SYNTHETIC)
+        # Recorded as the synthetic camera's frame: its age and CAMERA FEED count from it (not asserted: wall time).
+        assert sec2.image.label == "SYNTH" and station.model.cameras.frames[SYNTHETIC][0] == first[0]
         node.loop.set_joint_target("fts_left_shoulder_pitch", 0.8)  # whoever moves it: the view follows telemetry
         for _ in range(40):  # the arm at 30 deg/s; the station needs only the last state
             node.step(0.05)
@@ -208,6 +209,16 @@ def test_on_a_secondary_monitor_the_synthetic_view_follows_the_scene(world) -> N
         thread.start()
         thread.join()
         assert len(errors) == 1 and "bound to the thread" in str(errors[0])
+        # The primary's overlay poses the head camera from the joints alone: State.cameras now reports its neck's
+        # angles as pan/tilt, which must not turn it a second time (a bay camera's do turn it).
+        overlay = VideoOverlay(robots.load_scene_model(), 80, 60)
+        try:
+            turned, modelled = {"pan": 40.0, "tilt": 20.0, "fovy": 50.0}, {"fovy": 50.0}
+            assert np.array_equal(overlay.mask("fts_head", q, q, turned), overlay.mask("fts_head", q, q, modelled))
+            assert not np.array_equal(overlay.mask("bay_aft_port", q, q, {**turned, "fovy": 40.0}),
+                                      overlay.mask("bay_aft_port", q, q, {"fovy": 40.0}))
+        finally:
+            overlay.close()
     finally:
         station.stop()
         node.close()
