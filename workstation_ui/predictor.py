@@ -23,7 +23,7 @@ Staunton: predictive displays; Sheridan's and Bejczy's phantom robot; ARCHITECTU
   disturbance's first sample.
 - Commands and inputs go through the robot side's own dispatch (:func:`server.bridge.verbs.execute`,
   ``INPUT_APPLY``): the same decoding, validation and contingency-enable check. Verbs whose spec is not
-  ``predicted`` (cameras, lights, the link, authority, video) change nothing it models and are skipped; what
+  ``predicted`` (lights, the link, authority, video) change nothing it models and are skipped; what
   the robot side would refuse is refused here too, counted in :attr:`Predictor.refused` and logged, and
   telemetry shows what really happened.
 

@@ -41,7 +41,8 @@ class VerbSpec:
         free: Needs no command authority (stopping is everyone's right, negotiating authority must be
             possible without it, asking for video changes no robot state).
         predicted: A station's predictor applies it to its local model; the others change nothing the
-            predictor models (cameras, lights, the link, authority) or are not the robot's.
+            predictor models (lights, the link, authority) or are not the robot's. ``camera_ptz`` is predicted:
+            the head camera's pan and tilt move its neck joints.
         payload: The payload column of the verb table in docs/bus.md (markdown).
         effect: Its "reply on success" column (markdown).
     """
