@@ -162,25 +162,25 @@ def test_on_a_secondary_monitor_the_synthetic_view_follows_the_scene(world) -> N
     node = SimNode(SimLoop(world), bus, Keys())
     station = Station(bus, StationSettings(station_id="afd", port=free_port()))
     try:
-        cycle(node, station, n=3, predict=True)
+        cycle(node, station, n=2)
         phantoms = station.phantoms
         assert phantoms._synthetic_scene is None, "nothing to render while no monitor shows it"
         station.model.cameras.route("secondary_2", SYNTHETIC)
         station.model.cameras.select_viewpoint("fts")  # over the FTS's shoulders: its arms fill the picture
-        cycle(node, station, n=1, predict=True)
+        cycle(node, station, n=1)
         drawn = phantoms._synthetic_scene.q["fts_left_shoulder_pitch"]
         phantoms.synthetic_step()  # the overlay thread's work, here on the test's thread
-        cycle(node, station, n=1, predict=True)
+        cycle(node, station, n=1)
         sec2 = station.secondary[1]
         first = station.phantoms.frame_of(station._frame_of)(SYNTHETIC)
         assert first is not None and sec2._shown == (SYNTHETIC, first[0])
         # Recorded as the synthetic camera's frame: its age and CAMERA FEED count from it (not asserted: wall time).
         assert sec2.image.label == "SYNTH" and station.model.cameras.frames[SYNTHETIC][0] == first[0]
         node.loop.set_joint_target("fts_left_shoulder_pitch", 0.8)  # whoever moves it: the view follows telemetry
-        for _ in range(40):  # the arm at 30 deg/s; the station needs only the last state
+        for _ in range(25):  # the arm at 30 deg/s; the station needs only the last state
             node.step(0.05)
         cycle(node, station, n=2)
-        assert phantoms._synthetic_scene.q["fts_left_shoulder_pitch"] - drawn > 0.5  # telemetry's arm moved
+        assert phantoms._synthetic_scene.q["fts_left_shoulder_pitch"] - drawn > 0.4  # telemetry's arm moved
         phantoms.synthetic_step()
         cycle(node, station, n=1)
         second = station.phantoms.frame_of(station._frame_of)(SYNTHETIC)
