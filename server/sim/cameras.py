@@ -170,7 +170,15 @@ class CameraRig:
         return camera in self._necks and (pan is not None or tilt is not None)
 
     def target_of(self, camera: str) -> tuple[float, float, float]:
+        """The camera's whole target (deg); a neck camera's pan and tilt are its servos' targets, whoever set
+        them (a ``joint_target`` on the neck too, or the keyframe before any command)."""
         i = self._index[camera]
+        neck = self._necks.get(camera)
+        if neck is not None and self._servos is not None:
+            _, pan_j, tilt_j, _, _, sign = neck
+            target = self._servos.target
+            return (math.degrees(float(target[pan_j])), sign * math.degrees(float(target[tilt_j])),
+                    float(self.target[i, 2]))
         return float(self.target[i, 0]), float(self.target[i, 1]), float(self.target[i, 2])
 
     def step(self, dt: float) -> None:

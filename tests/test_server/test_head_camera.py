@@ -42,7 +42,7 @@ def test_pan_and_tilt_drive_the_neck_and_turn_the_view_as_on_a_bay_camera(loop: 
     assert pan0 == pytest.approx(math.degrees(q(loop, "fts_head_pan")))
     assert tilt0 == pytest.approx(-math.degrees(q(loop, "fts_head_tilt"))) and tilt0 < -10.0 and fovy0 == 50.0
     before = look(loop)
-    assert loop.set_camera_ptz("fts_head", pan=20.0, tilt=0.0, fovy=30.0) == (20.0, 0.0, 30.0)
+    assert loop.set_camera_ptz("fts_head", pan=20.0, tilt=0.0, fovy=30.0) == pytest.approx((20.0, 0.0, 30.0))
     settle(loop, 4.0)
     assert q(loop, "fts_head_pan") == pytest.approx(math.radians(20.0), abs=2e-3)
     assert q(loop, "fts_head_tilt") == pytest.approx(0.0, abs=2e-3)
@@ -93,7 +93,10 @@ def test_the_verb_the_info_the_state_and_the_predictor(world) -> None:
     node = SimNode(SimLoop(world), MemoryBus(), Keys())
     try:
         reply = send(node, "camera_ptz", {"camera": "fts_head", "pan": -15.0})
-        assert reply["ok"] and reply["pan"] == -15.0 and reply["fovy"] == 50.0
+        # The whole target: the tilt the neck's servo holds (the home keyframe's), not a recorded 0.
+        tilt_home = -math.degrees(node.loop.world.q()[node.loop.world.joint_index["fts_head_tilt"]])
+        assert reply["ok"] and reply["pan"] == pytest.approx(-15.0) and reply["fovy"] == 50.0
+        assert reply["tilt"] == pytest.approx(tilt_home, abs=0.01)
         for _ in range(150):
             node.step(0.02)
         snap = node.loop.snapshot()
