@@ -43,7 +43,8 @@ class VerbSpec:
         free: Needs no command authority (stopping is everyone's right, negotiating authority must be
             possible without it, asking for video changes no robot state).
         predicted: A station's predictor applies it to its local model; the others change nothing the
-            predictor models (cameras, lights, the link, authority) or are not the robot's.
+            predictor models (lights, the link, authority) or are not the robot's. ``camera_ptz`` is predicted:
+            the head camera's pan and tilt move its neck joints.
         payload: The payload column of the verb table in docs/bus.md (markdown).
         effect: Its "reply on success" column (markdown).
     """
@@ -177,10 +178,10 @@ register(VerbSpec(
     payload='`{"joint": NAME, "q": RAD}`',
     effect='`{"ok": true, "joint": NAME, "q": RAD}`; the joint slews there at its rate limit'))
 register(VerbSpec(
-    "camera_ptz", msg.CameraPtz, msg.CameraPtzReply,
+    "camera_ptz", msg.CameraPtz, msg.CameraPtzReply, predicted=True,  # the head camera's pan/tilt move its neck
     payload='`{"camera": NAME, "pan": DEG?, "tilt": DEG?, "fovy": DEG?}`, any non-empty subset',
     effect='`{"ok": true, "camera": NAME, "pan": DEG, "tilt": DEG, "fovy": DEG}` (the whole target); the camera '
-           'slews there'))
+           'slews there (`fts_head`: its neck joints do, through their servos)'))
 register(VerbSpec(
     "light", msg.LightLevel, msg.LightReply, payload='`{"light": NAME, "level": 0..1}`',
     effect='`{"ok": true, "light": NAME, "level": L}`'))
