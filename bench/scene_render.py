@@ -1,8 +1,9 @@
 """Per-frame render cost of the scene's cameras (issue 20: the visuals must stay cheap on the CPU renderer).
 
 Renders each named camera of the composed scene at the home pose, 320 x 240 as the robot side does (shadows and
-reflections off per frame), with ``mujoco.Renderer`` on Mesa llvmpipe, and prints the median and the 90th
-percentile per camera, with the scene's drawn geom count. Run it at two commits to compare visuals:
+reflections off per frame), with ``mujoco.Renderer`` on Mesa llvmpipe, and prints per camera the median and 90th
+percentile wall time and the median CPU time of the process (llvmpipe's threads included), with the scene's drawn
+geom count. Run it at two commits to compare visuals:
 ``python bench/scene_render.py [--frames 60] [--cameras bay_fwd_port,fts_head]``.
 """
 
@@ -12,9 +13,8 @@ import argparse
 import time
 
 import _common  # noqa: F401  (sets MUJOCO_GL and sys.path)
-from _common import percentile
-
 import mujoco
+from _common import percentile
 
 import robots
 from robots.visuals import is_visual
@@ -33,17 +33,18 @@ def main() -> None:
     print(f"geoms {model.ngeom}, drawn {drawn}, lights {model.nlight}, textures {model.ntex}")
     with mujoco.Renderer(model, height=240, width=320) as renderer:
         for camera in args.cameras.split(","):
-            times = []
+            wall, cpu = [], []
             for i in range(args.frames + 5):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 renderer.update_scene(data, camera=camera)
                 renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
                 renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
                 renderer.render()
-                if i >= 5:  # the first frames compile shaders and upload textures
-                    times.append(time.perf_counter() - t0)
-            print(f"{camera:16s} median {1e3 * percentile(times, 50):5.2f} ms  p90 {1e3 * percentile(times, 90):5.2f} ms")
-
+                if i >= 5:  # the first frames compile shaders
+                    wall.append(time.perf_counter() - t0)
+                    cpu.append(time.process_time() - c0)  # all of llvmpipe's threads: steadier on a shared machine
+            print(f"{camera:16s} wall median {1e3 * percentile(wall, 50):6.2f} ms"
+                  f"  p90 {1e3 * percentile(wall, 90):6.2f}  cpu median {1e3 * percentile(cpu, 50):6.2f} ms")
 
 if __name__ == "__main__":
     main()

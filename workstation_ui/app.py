@@ -55,8 +55,10 @@ from workstation_ui.views.pdp import PdpView  # noqa: E402
 from workstation_ui.views.phantoms import OverlayJob, Phantoms  # noqa: E402
 from workstation_ui.views.procedure import ProcedureView  # noqa: E402
 from workstation_ui.views.replay import ReplayView  # noqa: E402
-from workstation_ui.views.scene3d import RobotSceneView  # noqa: E402
+from workstation_ui.views.scene3d import RobotSceneView, light_scene  # noqa: E402
 from workstation_ui.views.sources import InputSourcesView  # noqa: E402
+from workstation_ui.views.viewpoints import HOME as VIEW_HOME  # noqa: E402
+from workstation_ui.views.viewpoints import ViewpointsView  # noqa: E402
 
 _log = logging.getLogger(__name__)
 
@@ -195,12 +197,14 @@ class Station:
         server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=True)
         server.gui.main_panel.set_width(520)
         server.scene.set_up_direction("+z")
-        # From above the crew cabin on the starboard side, looking aft down the bay: the whole RMS, the
-        # FTS and the worksite in one view (the IRIS synthetic scene of seed WH-14).
-        server.initial_camera.position = (1.0, -8.5, 7.5)
-        server.initial_camera.look_at = (-7.5, 2.5, 0.0)
-        server.initial_camera.up_direction = (0.0, 0.0, 1.0)
+        # The default framing (the IRIS synthetic scene of seed WH-14): the worksite and both FTS arms fill the
+        # view (viewpoints.HOME; issue 20, tested in tests/test_workstation_ui/test_viewpoints.py).
+        server.initial_camera.position = VIEW_HOME.position
+        server.initial_camera.look_at = VIEW_HOME.look_at
+        server.initial_camera.up_direction = VIEW_HOME.up
+        server.initial_camera.fov = VIEW_HOME.fov
         self.scene = RobotSceneView(server, robots.load_scene_model(), root="/bay")
+        light_scene(server, self.scene.model)
         # The phantom (seed MS-07): the predicted robots, translucent, beside the delayed ones; the review's
         # in green; the predicted arm over the primary monitor's video.
         self.phantoms = Phantoms(server, model, self.predictor, self.predict_cost, self.review,
@@ -226,6 +230,8 @@ class Station:
         self.metrics = MetricsView(server, model)  # the run metrics, and each procedure run's summary (issue 18)
         with server.gui.add_folder("Command log", expand_by_default=False):
             self.log = server.gui.add_markdown("")
+        model.viewpoints.camera_pose = self.scene.camera_pose  # the cameras' poses from the scene model
+        self.viewpoints = ViewpointsView(server, model.viewpoints, model.post)  # the "View" folder (issue 20)
 
         # Primary display, 9 in (seed WH-19): health and status, joints, safety, video.
         self.primary_panel = server.gui.add_panel()
@@ -490,6 +496,7 @@ class Station:
             self._procedure_key = key
             self.procedure.refresh()
         self.hand_controller.refresh()
+        self.viewpoints.refresh()
         self.fly_to.refresh()
         self.clearance.refresh(text=text_due)
         self.force.refresh(text=text_due)

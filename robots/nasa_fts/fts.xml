@@ -95,6 +95,14 @@
     <material name="dark" rgba="0.10 0.10 0.11 1"/>
     <material name="lens" rgba="0.05 0.08 0.15 1" specular="0.9"/>
     <material name="lamp" rgba="1.0 0.95 0.75 1" emission="0.8"/>
+    <!-- Issue 20's recognisable visuals (visual geoms only; the physics is the collision geoms and the inertials):
+         dark joint drives between white links, a coloured band on each arm (left blue, right orange, as the
+         station's L and R), yellow EVA handrails, a dark equipment face on the body. -->
+    <material name="joint" rgba="0.30 0.32 0.36 1" specular="0.4"/>
+    <material name="band_left" rgba="0.20 0.42 0.90 1"/>
+    <material name="band_right" rgba="0.95 0.45 0.12 1"/>
+    <material name="handrail" rgba="0.95 0.80 0.10 1"/>
+    <material name="equipment" rgba="0.22 0.24 0.28 1" specular="0.3"/>
   </asset>
 
   <worldbody>
@@ -109,7 +117,16 @@
             material="metal"/>
       <!-- Body 1.0 m high x 0.8 m wide x 0.6 m deep (assumption). -->
       <geom name="body_box" class="visual" type="box" pos="0.6 0 0" size="0.3 0.4 0.5" material="gold"/>
-      <geom name="body_panel" class="visual" type="box" pos="0.905 0 -0.1" size="0.005 0.3 0.3"/>
+      <geom name="body_panel" class="visual" type="box" pos="0.905 0 -0.1" size="0.005 0.3 0.3" material="equipment"/>
+      <geom name="body_top_plate" class="visual" type="box" pos="0.6 0 0.505" size="0.29 0.39 0.005"/>
+      <geom name="body_handrail_left" class="visual" type="box" pos="0.6 0.3 0.545" size="0.22 0.012 0.012"
+            material="handrail"/>
+      <geom name="body_handrail_right" class="visual" type="box" pos="0.6 -0.3 0.545" size="0.22 0.012 0.012"
+            material="handrail"/>
+      <geom name="body_edge_fl" class="visual" type="box" pos="0.9 0.4 0" size="0.012 0.012 0.5" material="joint"/>
+      <geom name="body_edge_fr" class="visual" type="box" pos="0.9 -0.4 0" size="0.012 0.012 0.5" material="joint"/>
+      <geom name="body_edge_al" class="visual" type="box" pos="0.3 0.4 0" size="0.012 0.012 0.5" material="joint"/>
+      <geom name="body_edge_ar" class="visual" type="box" pos="0.3 -0.4 0" size="0.012 0.012 0.5" material="joint"/>
       <geom name="body_collision" class="collision" type="box" pos="0.6 0 0" size="0.3 0.4 0.5"/>
       <geom name="left_shoulder_mount" class="visual" type="cylinder" fromto="0.75 0.38 0.3 0.75 0.47 0.3"
             size="0.07" material="metal"/>
@@ -145,11 +162,17 @@
           <inertial pos="0 0 0" mass="4" diaginertia="0.012 0.012 0.012"/>
           <joint name="left_shoulder_pitch" class="shoulder" axis="0 -1 0" range="-2.09 2.09"/>
           <geom name="left_shoulder_pitch_housing" class="visual" type="cylinder" fromto="0 -0.075 0 0 0.075 0"
-                size="0.07"/>
+                size="0.07" material="joint"/>
           <body name="left_upper_arm_link">
             <inertial pos="0.35 0 0" mass="8" diaginertia="0.017 0.18 0.18"/>
             <joint name="left_upper_arm_roll" class="upper_arm_roll" axis="1 0 0" range="-2.97 2.97"/>
             <geom name="left_upper_arm" class="visual" type="capsule" fromto="0.1 0 0 0.6 0 0" size="0.065"/>
+            <!-- The upper-arm roll drive and the arm's colour band (7 DOF, WH-25: the link proportions are the
+                 0.7 m upper arm and forearm of README.md). -->
+            <geom name="left_upper_arm_roll_drive" class="visual" type="cylinder" fromto="0.02 0 0 0.12 0 0"
+                  size="0.072" material="joint"/>
+            <geom name="left_upper_arm_band" class="visual" type="cylinder" fromto="0.3 0 0 0.38 0 0" size="0.068"
+                  material="band_left"/>
             <geom name="left_upper_arm_collision" class="collision_left" type="capsule" fromto="0.1 0 0 0.6 0 0"
                   size="0.065"/>
             <body name="left_elbow_link" pos="0.7 0 0">
@@ -161,6 +184,10 @@
                 <inertial pos="0.35 0 0" mass="6" diaginertia="0.009 0.13 0.13"/>
                 <joint name="left_forearm_roll" class="forearm_roll" axis="1 0 0" range="-2.97 2.97"/>
                 <geom name="left_forearm" class="visual" type="capsule" fromto="0.1 0 0 0.6 0 0" size="0.055"/>
+                <geom name="left_forearm_roll_drive" class="visual" type="cylinder" fromto="0.02 0 0 0.11 0 0"
+                      size="0.062" material="joint"/>
+                <geom name="left_forearm_band" class="visual" type="cylinder" fromto="0.5 0 0 0.56 0 0" size="0.058"
+                      material="band_left"/>
                 <geom name="left_forearm_collision" class="collision_left" type="capsule" fromto="0.1 0 0 0.6 0 0"
                       size="0.055"/>
                 <body name="left_wrist_pitch_link" pos="0.7 0 0">
@@ -222,11 +249,17 @@
           <inertial pos="0 0 0" mass="4" diaginertia="0.012 0.012 0.012"/>
           <joint name="right_shoulder_pitch" class="shoulder" axis="0 -1 0" range="-2.09 2.09"/>
           <geom name="right_shoulder_pitch_housing" class="visual" type="cylinder"
-                fromto="0 -0.075 0 0 0.075 0" size="0.07"/>
+                fromto="0 -0.075 0 0 0.075 0" size="0.07" material="joint"/>
           <body name="right_upper_arm_link">
             <inertial pos="0.35 0 0" mass="8" diaginertia="0.017 0.18 0.18"/>
             <joint name="right_upper_arm_roll" class="upper_arm_roll" axis="-1 0 0" range="-2.97 2.97"/>
             <geom name="right_upper_arm" class="visual" type="capsule" fromto="0.1 0 0 0.6 0 0" size="0.065"/>
+            <!-- The upper-arm roll drive and the arm's colour band (7 DOF, WH-25: the link proportions are the
+                 0.7 m upper arm and forearm of README.md). -->
+            <geom name="right_upper_arm_roll_drive" class="visual" type="cylinder" fromto="0.02 0 0 0.12 0 0"
+                  size="0.072" material="joint"/>
+            <geom name="right_upper_arm_band" class="visual" type="cylinder" fromto="0.3 0 0 0.38 0 0" size="0.068"
+                  material="band_right"/>
             <geom name="right_upper_arm_collision" class="collision_right" type="capsule"
                   fromto="0.1 0 0 0.6 0 0" size="0.065"/>
             <body name="right_elbow_link" pos="0.7 0 0">
@@ -238,6 +271,10 @@
                 <inertial pos="0.35 0 0" mass="6" diaginertia="0.009 0.13 0.13"/>
                 <joint name="right_forearm_roll" class="forearm_roll" axis="-1 0 0" range="-2.97 2.97"/>
                 <geom name="right_forearm" class="visual" type="capsule" fromto="0.1 0 0 0.6 0 0" size="0.055"/>
+                <geom name="right_forearm_roll_drive" class="visual" type="cylinder" fromto="0.02 0 0 0.11 0 0"
+                      size="0.062" material="joint"/>
+                <geom name="right_forearm_band" class="visual" type="cylinder" fromto="0.5 0 0 0.56 0 0" size="0.058"
+                      material="band_right"/>
                 <geom name="right_forearm_collision" class="collision_right" type="capsule"
                       fromto="0.1 0 0 0.6 0 0" size="0.055"/>
                 <body name="right_wrist_pitch_link" pos="0.7 0 0">
@@ -293,11 +330,21 @@
       <body name="head_pan_link" pos="0.8 0 0.5">
         <inertial pos="0 0 0.06" mass="3" diaginertia="0.01 0.01 0.01"/>
         <joint name="head_pan" class="head" axis="0 0 1" range="-2.97 2.97"/>
-        <geom name="neck" class="visual" type="cylinder" fromto="0 0 0 0 0 0.13" size="0.06" material="metal"/>
+        <geom name="neck" class="visual" type="cylinder" fromto="0 0 0 0 0 0.13" size="0.06" material="joint"/>
         <body name="head_link" pos="0 0 0.2">
           <inertial pos="0.02 0 0" mass="8" diaginertia="0.06 0.05 0.06"/>
           <joint name="head_tilt" class="head" axis="0 1 0" range="-0.79 1.57"/>
           <geom name="head_box" class="visual" type="box" pos="0.02 0 0" size="0.1 0.15 0.08"/>
+          <!-- The stereo head's twin cameras (WH-18: the head camera; the seed's stereo pair on the pan/tilt neck):
+               a camera body each side of the head, lens forward. The image is camera fts_head's, between them. -->
+          <geom name="head_camera_left" class="visual" type="box" pos="0.03 0.19 0.0" size="0.1 0.04 0.045"
+                material="dark"/>
+          <geom name="head_camera_right" class="visual" type="box" pos="0.03 -0.19 0.0" size="0.1 0.04 0.045"
+                material="dark"/>
+          <geom name="head_camera_left_lens" class="visual" type="cylinder" fromto="0.13 0.19 0 0.17 0.19 0"
+                size="0.03" material="lens"/>
+          <geom name="head_camera_right_lens" class="visual" type="cylinder" fromto="0.13 -0.19 0 0.17 -0.19 0"
+                size="0.03" material="lens"/>
           <geom name="head_lens_left" class="visual" type="cylinder" fromto="0.12 0.06 0 0.135 0.06 0"
                 size="0.03" material="lens"/>
           <geom name="head_lens_right" class="visual" type="cylinder" fromto="0.12 -0.06 0 0.135 -0.06 0"

@@ -55,9 +55,19 @@
   <asset>
     <texture name="skybox" type="skybox" builtin="gradient" rgb1="0.10 0.13 0.22" rgb2="0 0 0" width="64"
              height="64"/>
+    <!-- Issue 20: a bay to judge depth by, in colours and geoms only (MuJoCo maps no 2-D texture onto a box, a cube
+         texture stretched along an 18 m box aliased into streaks, and the station's 3-D view takes no textures):
+         a mid grey-blue floor under the white robots, dark frame-station strips across it and sill bridge fittings
+         every 2 m for distance along the bay, radiator-blue doors with their panel seams. -->
     <material name="bay_liner" rgba="0.86 0.86 0.83 1"/>
-    <material name="bay_floor" rgba="0.74 0.74 0.72 1"/>
-    <material name="bay_longeron" rgba="0.55 0.56 0.58 1"/>
+    <material name="bay_floor" rgba="0.58 0.61 0.66 1"/>
+    <material name="bay_frame" rgba="0.36 0.38 0.43 1"/>
+    <material name="bay_longeron" rgba="0.40 0.42 0.46 1"/>
+    <material name="bay_bridge" rgba="0.25 0.26 0.29 1"/>
+    <material name="bay_radiator" rgba="0.82 0.86 0.92 1" specular="0.5" shininess="0.6"/>
+    <material name="bay_seam" rgba="0.45 0.48 0.55 1"/>
+    <material name="worksite_trim" rgba="0.95 0.78 0.10 1"/>
+    <material name="worksite_mark" rgba="0.95 0.95 0.95 1"/>
     <material name="bay_bulkhead" rgba="0.80 0.80 0.78 1"/>
     <material name="bay_window" rgba="0.04 0.06 0.10 0.85" specular="0.9" shininess="0.9"/>
     <material name="bay_door" rgba="0.92 0.92 0.92 1"/>
@@ -72,7 +82,7 @@
 
   <worldbody>
     <light name="sun" directional="true" castshadow="false" pos="0 0 20" dir="0.3 -0.25 -1"
-           ambient="0.3 0.3 0.3" diffuse="0.35 0.35 0.35" specular="0.05 0.05 0.05"/>
+           ambient="0.24 0.24 0.25" diffuse="0.42 0.42 0.40" specular="0.05 0.05 0.05"/>
 
     <body name="bay" childclass="bay">
       <!-- Corner marks of the bay envelope: x 0 .. -18.3, y -2.3 .. +2.3 at the sill (public NASA data). -->
@@ -107,6 +117,32 @@
       <geom name="bay_floor_6_collision" class="collision" pos="-9.15 2.2716 -0.5185" size="9.15 0.54 0.03"
             euler="1.3464 0 0"/>
 
+      <!-- Frame stations across the floor (the Orbiter's bay frames, spaced here for scale, clear of the worksite). -->
+      <geom name="bay_frame_1_2" class="visual" pos="-3.0 -0.9974 -2.0714" size="0.06 0.54 0.002" euler="-0.4488 0 0"
+            material="bay_frame"/>
+      <geom name="bay_frame_1_3" class="visual" pos="-3.0 0.0000 -2.2990" size="0.06 0.54 0.002"
+            material="bay_frame"/>
+      <geom name="bay_frame_1_4" class="visual" pos="-3.0 0.9974 -2.0714" size="0.06 0.54 0.002" euler="0.4488 0 0"
+            material="bay_frame"/>
+      <geom name="bay_frame_2_2" class="visual" pos="-6.0 -0.9974 -2.0714" size="0.06 0.54 0.002" euler="-0.4488 0 0"
+            material="bay_frame"/>
+      <geom name="bay_frame_2_3" class="visual" pos="-6.0 0.0000 -2.2990" size="0.06 0.54 0.002"
+            material="bay_frame"/>
+      <geom name="bay_frame_2_4" class="visual" pos="-6.0 0.9974 -2.0714" size="0.06 0.54 0.002" euler="0.4488 0 0"
+            material="bay_frame"/>
+      <geom name="bay_frame_3_2" class="visual" pos="-13.0 -0.9974 -2.0714" size="0.06 0.54 0.002" euler="-0.4488 0 0"
+            material="bay_frame"/>
+      <geom name="bay_frame_3_3" class="visual" pos="-13.0 0.0000 -2.2990" size="0.06 0.54 0.002"
+            material="bay_frame"/>
+      <geom name="bay_frame_3_4" class="visual" pos="-13.0 0.9974 -2.0714" size="0.06 0.54 0.002" euler="0.4488 0 0"
+            material="bay_frame"/>
+      <geom name="bay_frame_4_2" class="visual" pos="-16.0 -0.9974 -2.0714" size="0.06 0.54 0.002" euler="-0.4488 0 0"
+            material="bay_frame"/>
+      <geom name="bay_frame_4_3" class="visual" pos="-16.0 0.0000 -2.2990" size="0.06 0.54 0.002"
+            material="bay_frame"/>
+      <geom name="bay_frame_4_4" class="visual" pos="-16.0 0.9974 -2.0714" size="0.06 0.54 0.002" euler="0.4488 0 0"
+            material="bay_frame"/>
+
       <!-- Sill longerons along the top edges (TR-02: the RMS shoulder is bolted to the port longeron). -->
       <geom name="bay_longeron_port" class="visual" pos="-9.15 2.425 -0.125" size="9.15 0.125 0.125"
             material="bay_longeron"/>
@@ -114,6 +150,39 @@
             material="bay_longeron"/>
       <geom name="bay_longeron_port_collision" class="collision" pos="-9.15 2.425 -0.125" size="9.15 0.125 0.125"/>
       <geom name="bay_longeron_stbd_collision" class="collision" pos="-9.15 -2.425 -0.125" size="9.15 0.125 0.125"/>
+
+      <!-- Sill bridge fittings along the longerons' inner edges, about every 2 m (the payload trunnion bridges of
+           public Shuttle data, evenly spaced here): scale along the bay in the 3-D view. -->
+      <geom name="bay_sill_bridge_port_1" class="visual" pos="-2.0 2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_stbd_1" class="visual" pos="-2.0 -2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_stbd_2" class="visual" pos="-4.0 -2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_port_3" class="visual" pos="-6.0 2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_stbd_3" class="visual" pos="-6.0 -2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_port_4" class="visual" pos="-8.0 2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_stbd_4" class="visual" pos="-8.0 -2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_port_5" class="visual" pos="-10.0 2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_stbd_5" class="visual" pos="-10.0 -2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_port_6" class="visual" pos="-12.0 2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_stbd_6" class="visual" pos="-12.0 -2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_port_7" class="visual" pos="-14.0 2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_stbd_7" class="visual" pos="-14.0 -2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_port_8" class="visual" pos="-16.0 2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
+      <geom name="bay_sill_bridge_stbd_8" class="visual" pos="-16.0 -2.32 0.03" size="0.08 0.06 0.03"
+            material="bay_bridge"/>
 
       <!-- Manipulator positioning mechanism pedestals that cradle the stowed arm (ES-02, L7424); visual,
            clear of the stowed booms by 2 cm. -->
@@ -139,9 +208,23 @@
 
       <!-- Payload bay doors, open (radiator side up), hinged outboard of the longerons; visual only. -->
       <geom name="bay_door_port" class="visual" pos="-9.15 4.4 -0.03" size="9.15 1.8 0.03" euler="-0.06 0 0"
-            material="bay_door"/>
+            material="bay_radiator"/>
       <geom name="bay_door_stbd" class="visual" pos="-9.15 -4.4 -0.03" size="9.15 1.8 0.03" euler="0.06 0 0"
-            material="bay_door"/>
+            material="bay_radiator"/>
+      <!-- The seams between each door's four radiator panels (public Shuttle data: four deployable panels a
+           side), on the door's upper face. -->
+      <geom name="bay_radiator_seam_port_1" class="visual" pos="-4.575 4.4 0.002" size="0.04 1.8 0.005"
+            euler="-0.06 0 0" material="bay_seam"/>
+      <geom name="bay_radiator_seam_port_2" class="visual" pos="-9.15 4.4 0.002" size="0.04 1.8 0.005"
+            euler="-0.06 0 0" material="bay_seam"/>
+      <geom name="bay_radiator_seam_port_3" class="visual" pos="-13.725 4.4 0.002" size="0.04 1.8 0.005"
+            euler="-0.06 0 0" material="bay_seam"/>
+      <geom name="bay_radiator_seam_stbd_1" class="visual" pos="-4.575 -4.4 0.002" size="0.04 1.8 0.005"
+            euler="0.06 0 0" material="bay_seam"/>
+      <geom name="bay_radiator_seam_stbd_2" class="visual" pos="-9.15 -4.4 0.002" size="0.04 1.8 0.005"
+            euler="0.06 0 0" material="bay_seam"/>
+      <geom name="bay_radiator_seam_stbd_3" class="visual" pos="-13.725 -4.4 0.002" size="0.04 1.8 0.005"
+            euler="0.06 0 0" material="bay_seam"/>
 
       <!-- Payload-bay CCTV at each corner of the bay (TR-05, L7543), looking inward and down. This is
            their home pointing; pan/tilt/zoom are camera parameters the server slews (control.toml
@@ -169,6 +252,16 @@
         <geom name="worksite_panel" class="visual" pos="0 0 -0.03" size="0.6 0.8 0.03" material="worksite_panel"/>
         <geom name="worksite_truss" class="visual" pos="0 0 -0.84" size="0.3 0.45 0.78" material="worksite_truss"/>
         <geom name="worksite_pallet" class="visual" pos="0 0 -1.66" size="0.6 0.42 0.04" material="worksite_truss"/>
+        <!-- A yellow edge trim round the task panel and white alignment marks fore and aft of each slot: the panel's
+             outline and the slots read at a glance in the bay cameras and the 3-D view. -->
+        <geom name="worksite_trim_fwd" class="visual" pos="0.59 0 0.002" size="0.02 0.8 0.002" material="worksite_trim"/>
+        <geom name="worksite_trim_aft" class="visual" pos="-0.59 0 0.002" size="0.02 0.8 0.002" material="worksite_trim"/>
+        <geom name="worksite_trim_port" class="visual" pos="0 0.79 0.002" size="0.6 0.02 0.002" material="worksite_trim"/>
+        <geom name="worksite_trim_stbd" class="visual" pos="0 -0.79 0.002" size="0.6 0.02 0.002" material="worksite_trim"/>
+        <geom name="worksite_mark_receptacle" class="visual" pos="-0.3 0.3 0.002" size="0.08 0.01 0.002"
+              material="worksite_mark"/>
+        <geom name="worksite_mark_stow" class="visual" pos="-0.3 -0.3 0.002" size="0.08 0.01 0.002"
+              material="worksite_mark"/>
         <geom name="worksite_panel_collision" class="collision" pos="0 0 -0.03" size="0.6 0.8 0.03"/>
         <geom name="worksite_truss_collision" class="collision" pos="0 0 -0.84" size="0.3 0.45 0.78"/>
 
@@ -227,6 +320,7 @@
             material="oru_handle"/>
       <geom name="oru_handle_visual" class="oru_visual" pos="0 0 0.262" size="0.102 0.013 0.013"
             material="oru_handle"/>
+      <geom name="oru_label" class="oru_visual" pos="0.151 0 0.1" size="0.002 0.08 0.05" material="worksite_mark"/>
       <geom name="oru_box_collision" class="oru_collision" pos="0 0 0.1" size="0.15 0.15 0.1"/>
       <geom name="oru_handle" class="oru_collision" pos="0 0 0.262" size="0.102 0.013 0.013"/>
     </body>
@@ -240,6 +334,8 @@
             material="oru_handle"/>
       <geom name="oru_spare_handle_visual" class="oru_visual" pos="0 0 0.262" size="0.102 0.013 0.013"
             material="oru_handle"/>
+      <geom name="oru_spare_label" class="oru_visual" pos="0.151 0 0.1" size="0.002 0.08 0.05"
+            material="worksite_mark"/>
       <geom name="oru_spare_box_collision" class="oru_collision" pos="0 0 0.1" size="0.15 0.15 0.1"/>
       <geom name="oru_spare_handle" class="oru_collision" pos="0 0 0.262" size="0.102 0.013 0.013"/>
     </body>

@@ -84,6 +84,9 @@
     <material name="dark" rgba="0.12 0.12 0.13 1"/>
     <material name="ee" rgba="0.80 0.80 0.78 1"/>
     <material name="stripe" rgba="0.15 0.15 0.15 1"/>
+    <!-- Issue 20's recognisable visuals: the joint housings a darker grey than the white booms, black bands at the
+         boom ends (as on the flight arm), the snare end effector's dark opening. Visual geoms only. -->
+    <material name="joint" rgba="0.42 0.43 0.47 1" specular="0.4"/>
   </asset>
 
   <worldbody>
@@ -97,7 +100,7 @@
         <inertial pos="0 0 -0.06" mass="40" diaginertia="1.5 1.5 1.2"/>
         <joint name="shoulder_yaw" class="shoulder" axis="0 0 1" range="-3.05 3.05"/>
         <geom name="shoulder_yaw_housing" class="visual" pos="0 0 -0.06" size="0.22 0.06"
-              material="hardware"/>
+              material="joint"/>
 
         <!-- Each long boom is three rigid segments of equal length and a third of its mass, joined by
              passive hinges (SS-04: bending in two perpendicular planes and torsion in each long boom, here as
@@ -109,8 +112,9 @@
           <inertial pos="-1.0666666667 0 0" mass="43.3333333333" diaginertia="1.6666666667 16.4345679 16.4345679"/>
           <joint name="shoulder_pitch" class="shoulder" axis="0 1 0" range="-0.0349 2.5307"/>
           <geom name="shoulder_pitch_housing" class="visual" fromto="0 -0.2 0 0 0.2 0" size="0.22"
-                material="hardware"/>
+                material="joint"/>
           <geom name="upper_boom" class="visual" fromto="-0.22 0 0 -2.1333333333 0 0" size="0.19"/>
+          <geom name="upper_boom_band_shoulder" class="visual" fromto="-0.3 0 0 -0.5 0 0" size="0.195" material="stripe"/>
           <geom name="upper_boom_collision" class="collision" fromto="-0.45 0 0 -2.1333333333 0 0" size="0.19"/>
 
           <body name="upper_arm_2" pos="-2.1333333333 0 0">
@@ -127,8 +131,9 @@
               <joint name="upper_flex2_bend_y" class="flex" axis="0 1 0"/>
               <joint name="upper_flex2_bend_z" class="flex" axis="0 0 1"/>
               <geom name="upper_boom_3" class="visual" fromto="0 0 0 -1.9333333333 0 0" size="0.19"/>
+              <geom name="upper_boom_band_elbow" class="visual" fromto="-1.6 0 0 -1.8 0 0" size="0.195" material="stripe"/>
               <geom name="elbow_housing" class="visual" fromto="-2.1333333333 -0.2 0 -2.1333333333 0.2 0"
-                    size="0.21" material="hardware"/>
+                    size="0.21" material="joint"/>
               <geom name="upper_boom_3_collision" class="collision" fromto="0 0 0 -1.8833333333 0 0" size="0.19"/>
 
               <body name="lower_arm" pos="-2.1333333334 0 0">
@@ -163,6 +168,8 @@
                     <joint name="lower_flex2_bend_y" class="flex" axis="0 1 0"/>
                     <joint name="lower_flex2_bend_z" class="flex" axis="0 0 1"/>
                     <geom name="lower_boom_3" class="visual" fromto="0 0 0 -2.1666666667 0 0" size="0.19"/>
+                    <geom name="lower_boom_band_wrist" class="visual" fromto="-1.8 0 0 -2.0 0 0" size="0.195"
+                          material="stripe"/>
                     <geom name="lower_boom_3_collision" class="collision" fromto="0 0 0 -1.9666666667 0 0"
                           size="0.19"/>
 
@@ -170,7 +177,7 @@
                       <inertial pos="-0.12 0 0" mass="25" diaginertia="0.45 0.5 0.5"/>
                       <joint name="wrist_pitch" class="wrist" axis="0 1 0" range="-2.0944 2.0944"/>
                       <geom name="wrist_pitch_housing" class="visual" fromto="0 -0.19 0 0 0.19 0" size="0.19"
-                            material="hardware"/>
+                            material="joint"/>
                       <geom name="wrist_pitch_yoke" class="visual" type="box" pos="-0.2 0 0"
                             size="0.08 0.14 0.14" material="hardware"/>
 
@@ -178,14 +185,14 @@
                         <inertial pos="-0.05 0 0" mass="25" diaginertia="0.5 0.5 0.45"/>
                         <joint name="wrist_yaw" class="wrist" axis="0 0 1" range="-2.0944 2.0944"/>
                         <geom name="wrist_yaw_housing" class="visual" fromto="0 0 -0.18 0 0 0.18" size="0.18"
-                              material="hardware"/>
+                              material="joint"/>
                         <geom name="wrist_collision" class="collision" fromto="0.35 0 0 0 0 0" size="0.18"/>
 
                         <body name="wrist_roll_link" pos="-0.35 0 0">
                           <inertial pos="-0.15 0 0" mass="12" diaginertia="0.25 0.15 0.15"/>
                           <joint name="wrist_roll" class="wrist" axis="-1 0 0" range="-7.8 7.8"/>
                           <geom name="wrist_roll_housing" class="visual" fromto="-0.17 0 0 -0.3 0 0" size="0.19"
-                                material="hardware"/>
+                                material="joint"/>
 
                           <!-- Standard snare end effector (TR-02: snares an 11 in grapple pin), on the
                                end-effector / grapple interface compliance: three passive hinges at the
@@ -201,6 +208,9 @@
                                   material="ee"/>
                             <geom name="end_effector_ring" class="visual" fromto="-0.67 0 0 -0.7 0 0" size="0.18"
                                   material="dark"/>
+                            <!-- The snare's three wires close inside this opening on the grapple pin (TR-02). -->
+                            <geom name="end_effector_opening" class="visual" fromto="-0.69 0 0 -0.705 0 0" size="0.13"
+                                  material="stripe"/>
                             <!-- Wrist CCTV, fixed, boresighted along the end-effector axis (TR-04). -->
                             <geom name="wrist_camera_housing" class="visual" type="box" pos="-0.15 0 0.26"
                                   size="0.13 0.07 0.07" material="dark"/>

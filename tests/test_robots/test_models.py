@@ -123,8 +123,9 @@ def test_composed_scene_options(scene: mujoco.MjModel) -> None:
     np.testing.assert_array_equal(scene.opt.gravity, [0.0, 0.0, 0.0])
     assert scene.opt.timestep == pytest.approx(0.002)
     assert scene.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    # Region geoms (regions.toml) never collide, so they do not count against this budget.
-    assert sum(not scene.geom(g).name.startswith(robots.REGION_GEOM_PREFIX) for g in range(scene.ngeom)) < 150
+    # The contact budget: collision geoms only (region geoms never collide; the visuals, contype and conaffinity 0,
+    # have their own budget, tests/test_robots/test_visual_physics.py).
+    assert sum(bool(scene.geom_contype[g] or scene.geom_conaffinity[g]) for g in range(scene.ngeom)) < 60
     primitives = {int(t) for t in (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CAPSULE,
                                    mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE,
                                    mujoco.mjtGeom.mjGEOM_ELLIPSOID)}

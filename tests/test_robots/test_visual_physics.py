@@ -21,8 +21,9 @@ import robots
 from robots.visuals import is_visual
 
 TABLE = Path(__file__).with_name("physics_table.json")
-VISUAL_GEOM_BUDGET = 520
-"""Drawn geoms in the composed scene: the renderer's per-frame cost on the CPU grows with them (README notes)."""
+VISUAL_GEOM_BUDGET = 170
+"""Drawn geoms in the composed scene (98 before issue 20, 162 after): the per-frame cost of every camera image on
+the CPU renderer grows with them (``bench/scene_render.py``)."""
 
 
 def _is_collision(model: mujoco.MjModel, g: int) -> bool:

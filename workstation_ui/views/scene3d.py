@@ -6,6 +6,7 @@ The geometry and the kinematics are :mod:`robots.visuals` (shared with the Foxgl
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable, Mapping, Sequence
 
@@ -24,9 +25,11 @@ from robots.visuals import (
     is_static_body,
     joint_couplings,
     merge_parts,
+    quat_to_mat,
 )
+from workstation_ui.model.features.viewpoints import CameraPose
 
-__all__ = ["AddBodyNode", "RobotSceneView", "apply_couplings", "body_visual_mesh", "joint_couplings"]
+__all__ = ["AddBodyNode", "RobotSceneView", "apply_couplings", "body_visual_mesh", "joint_couplings", "light_scene"]
 
 POSE_EPS = 1e-6
 """A body is re-sent only when a position component (m) or quaternion component moves more than this."""
@@ -35,6 +38,33 @@ _FloatArray = npt.NDArray[np.float64]
 
 AddBodyNode = Callable[[str, trimesh.Trimesh, _FloatArray, _FloatArray], viser.SceneNodeHandle]
 """Adds one moving body's node: (node name, mesh in the body frame, position, wxyz) -> its handle."""
+
+
+def light_scene(server: viser.ViserServer, model: mujoco.MjModel | None = None) -> None:
+    """Lights the 3-D view for depth (issue 20: "no lighting contrast to judge depth by"): the model's sun as the key
+    light, two weaker fills from the other sides so no face is black, and a lamp over the worksite, instead of
+    viser's default lights and image-based environment. The environment map was the only light the white bay, booms
+    and arms had, so they read as one flat white; and in a software-rendered browser its HDR image took seconds to
+    decode, the scene meanwhile nearly black. viser's ambient and hemisphere lights did not light these meshes
+    (measured: ambient at 3.0 left every face turned from the other lights black), hence the directional fills.
+    No shadows: on the software renderer they cost more than the rest of the scene."""
+    server.scene.configure_default_lights(enabled=False, cast_shadow=False)
+    server.scene.configure_environment_map(hdri=None)
+    sun = np.array([0.3, -0.25, -1.0])
+    if model is not None:
+        for i in range(model.nlight):
+            if model.light(i).name == "sun":
+                sun = np.asarray(model.light_dir[i], dtype=np.float64)
+    sun = sun / np.linalg.norm(sun)
+    with server.atomic():
+        # A directional light shines from its position toward the origin: the key up the sun's beam, the fills from
+        # the opposite side and from below (the bay's lit floor, as it were).
+        for name, position, intensity in (("sun", -20.0 * sun, 2.0), ("fill", (20.0, 12.0, 6.0), 0.9),
+                                          ("floor", (-6.0, -10.0, -14.0), 0.6), ("aft", (-30.0, 4.0, 4.0), 0.5)):
+            server.scene.add_light_directional(f"/lights/{name}", intensity=intensity,
+                                               position=tuple(float(v) for v in position))
+        server.scene.add_light_point("/lights/worksite", intensity=20.0, distance=0.0, decay=2.0,
+                                     position=(-8.8, -1.2, 2.6))
 
 
 class RobotSceneView:
@@ -109,6 +139,10 @@ class RobotSceneView:
         self._sent_quat = np.array(self._data.xquat[self._body_ids]).reshape(-1, 4)
 
     @property
+    def model(self) -> mujoco.MjModel:
+        return self._model
+
+    @property
     def body_names(self) -> tuple[str, ...]:
         """The moving bodies that have a node, in node order (static bodies share `{root}/static`)."""
         return self._names
@@ -123,6 +157,22 @@ class RobotSceneView:
     def static_handle(self) -> viser.GlbHandle | None:
         """The single node holding every body welded to the world, or None if there are none."""
         return self._static_handle
+
+    def camera_pose(self, name: str) -> CameraPose | None:
+        """Where a model camera is and looks, in its mounting pointing (the robot side's pan, tilt and zoom are not
+        known here), posed with the view's last joints; None for a camera the model does not have. MuJoCo cameras
+        look down their -z with +y up."""
+        cam = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        if cam < 0:
+            return None
+        with self._lock:
+            body = int(self._model.cam_bodyid[cam])
+            rot = np.asarray(self._data.xmat[body]).reshape(3, 3) @ quat_to_mat(self._model.cam_quat[cam])
+            pos = np.asarray(self._data.xpos[body]) + np.asarray(self._data.xmat[body]).reshape(3, 3) @ \
+                self._model.cam_pos[cam]
+        look, up = pos - rot[:, 2], rot[:, 1]
+        return CameraPose(tuple(map(float, pos)), tuple(map(float, look)), tuple(map(float, up)),  # type: ignore[arg-type]
+                          math.radians(float(self._model.cam_fovy[cam])))
 
     @property
     def joint_names(self) -> tuple[str, ...]:
