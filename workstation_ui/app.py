@@ -496,7 +496,7 @@ class Station:
             self._procedure_key = key
             self.procedure.refresh()
         self.hand_controller.refresh()
-        self.viewpoints.refresh()
+        self.viewpoints.refresh(text=text_due)
         self.fly_to.refresh()
         self.clearance.refresh(text=text_due)
         self.force.refresh(text=text_due)

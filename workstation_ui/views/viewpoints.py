@@ -28,7 +28,7 @@ _NONE = "(none)"
 
 
 class ViewpointsView:
-    """The "View" folder: HOME, RESET, FOLLOW FTS, FOLLOW RMS EE, a camera's pose, GRID and FRAME LABELS.
+    """The "View" folder: HOME, RESET VIEW, FOLLOW FTS, FOLLOW RMS EE, a camera's pose, GRID and FRAME LABELS.
 
     Args:
         server: The station's viser server.
@@ -46,13 +46,13 @@ class ViewpointsView:
         gui = server.gui
         with gui.add_folder("View", expand_by_default=True):
             gui.add_html(HIDE_SOFTWARE_WEBGL_NOTICE)
-            row = gui.add_button_group("Viewpoint", ("HOME", "RESET", "FOLLOW FTS", "FOLLOW RMS EE"),
-                                       hint="HOME: the default framing of the worksite and both arms. RESET: the "
+            row = gui.add_button_group("Viewpoint", ("HOME", "RESET VIEW", "FOLLOW FTS", "FOLLOW RMS EE"),
+                                       hint="HOME: the default framing of the worksite and both arms. RESET VIEW: the "
                                             "default framing with the grid and labels off. FOLLOW FTS / FOLLOW RMS "
                                             "EE: the view moves with the FTS body or the RMS end effector until "
                                             "another viewpoint is chosen.")
             self.buttons = row
-            choice = {"HOME": lambda: model.select("home"), "RESET": model.reset,
+            choice = {"HOME": lambda: model.select("home"), "RESET VIEW": model.reset,
                       "FOLLOW FTS": lambda: model.select("follow_fts"),
                       "FOLLOW RMS EE": lambda: model.select("follow_rms_ee")}
             row.on_click(lambda event: post(choice[event.target.value]))
@@ -80,8 +80,9 @@ class ViewpointsView:
         if applied is not None:
             _put(client, applied[1])
 
-    def refresh(self) -> None:
-        """Applies the model: the viewpoint to every client when it changed, the overlays, the folder's text."""
+    def refresh(self, text: bool = True) -> None:
+        """Applies the model: the viewpoint to every client when it changed, the overlays; with ``text``, the folder's
+        line (the viewpoint, what the overlays show, and where the first browser's camera says it is)."""
         m = self._model
         options = (_NONE, *m.cameras)
         if tuple(self.camera.options) != options:
@@ -93,13 +94,16 @@ class ViewpointsView:
             for client in self._server.get_clients().values():
                 _put(client, target)
         self._overlays()
-        mode = m.mode.replace("camera:", "camera ").replace("_", " ")
-        text = f"**view** {mode}{' (following)' if m.following else ''} · 3-D is software-rendered (no GPU)"
-        if m.mode == FREE:
-            text = "**view** free (drag to orbit, right-drag to pan; HOME or RESET to come back) · 3-D is " \
-                   "software-rendered (no GPU)"
-        if self.status.content != text:
-            self.status.content = text
+        if text:
+            line = status_line(m, self.grid_shown, self.frames_shown, self._reported_eye())
+            if self.status.content != line:
+                self.status.content = line
+
+    def _reported_eye(self) -> tuple[float, float, float] | None:
+        # What the browser reports back (viser's camera messages), so the line shows where the view really is.
+        for client in self._server.get_clients().values():
+            return tuple(float(v) for v in client.camera.position)  # type: ignore[return-value]
+        return None
 
     def _overlays(self) -> None:
         m, scene = self._model, self._server.scene
@@ -136,6 +140,20 @@ class ViewpointsView:
     @property
     def frames_shown(self) -> tuple[str, ...]:
         return tuple(self._frames)
+
+
+def status_line(m: Viewpoints, grid: bool, frames: tuple[str, ...], eye: tuple[float, float, float] | None) -> str:
+    """The View folder's line: the viewpoint, the overlays shown, the browser camera's position."""
+    mode = m.mode.replace("camera:", "camera ").replace("_", " ")
+    parts = [f"**view** {mode}{' (following)' if m.following else ''}"]
+    if m.mode == FREE:
+        parts = ["**view** free (drag to orbit, right-drag to pan; HOME or RESET VIEW to come back)"]
+    shown = [name for name, on in (("grid", grid), (f"{len(frames)} frame labels", bool(frames))) if on]
+    parts.append(" + ".join(shown) + " shown" if shown else "no overlays")
+    if eye is not None:
+        parts.append("eye ({:.1f}, {:.1f}, {:.1f}) m".format(*eye))
+    parts.append("3-D is software-rendered (no GPU)")
+    return " · ".join(parts)
 
 
 def _add_frame(scene: viser.SceneApi, f: FrameLabel) -> tuple[viser.FrameHandle, viser.LabelHandle]:
