@@ -108,3 +108,26 @@ def test_presets_follow_the_robot_and_a_bad_viewpoint_is_refused_by_name() -> No
     assert [f.name for f in vp.frame_labels()] == ["bay", "worksite", "fts", "rms_ee"]
     vp.reset()
     assert (vp.mode, vp.grid, vp.labels, vp.target()) == ("home", False, False, HOME)
+
+
+_CAMERA_MJCF = """<mujoco><worldbody>
+  <body name="arm"><joint name="j" axis="0 0 1"/><geom type="box" size="0.1 0.1 0.1"/>
+    <camera name="cam" pos="0.5 0.2 0.1" xyaxes="0 1 0 -0.3 0 1" fovy="40"/></body>
+</worldbody></mujoco>"""
+
+
+def test_a_camera_pose_is_where_mujoco_puts_the_camera_as_its_body_moves(server) -> None:
+    from workstation_ui.views.scene3d import RobotSceneView
+
+    model = mujoco.MjModel.from_xml_string(_CAMERA_MJCF)
+    view = RobotSceneView(server, model, root="/t")
+    view.update({"j": 0.7})
+    data = mujoco.MjData(model)
+    data.qpos[0] = 0.7
+    mujoco.mj_forward(model, data)  # cam_xpos, cam_xmat: mj_camlight
+    pose = view.camera_pose("cam")
+    assert pose is not None and view.camera_pose("nope") is None
+    rot = data.cam_xmat[0].reshape(3, 3)
+    assert np.allclose(pose.position, data.cam_xpos[0])
+    assert np.allclose(np.subtract(pose.look_at, pose.position), -rot[:, 2])  # MuJoCo cameras look down -z
+    assert np.allclose(pose.up, rot[:, 1]) and pose.fov == pytest.approx(math.radians(40.0))
