@@ -34,6 +34,9 @@ def _checkbox(page, label: str):  # noqa: ANN001, ANN202
     return page.get_by_role("checkbox", name=label, exact=True)
 
 
+# Two full-page screenshots and a dozen round trips through a software-rendered page: about a minute on a quiet
+# machine, 4-5 minutes measured at a load average of 25-40 (eight developers' test runs on two cores).
+@pytest.mark.timeout(600)
 def test_scene_screenshots_view_presets_grid_and_labels(workstation, page) -> None:
     from playwright.sync_api import expect
 
