@@ -41,6 +41,7 @@ class ViewpointsView:
         self._server = server
         self._model = model
         self._applied: tuple[int, CameraPose] | None = None
+        self._synced = -1  # the model revision the checkboxes were last set from
         self._grid: viser.GridHandle | None = None
         self._frames: dict[str, tuple[viser.FrameHandle, viser.LabelHandle]] = {}
         gui = server.gui
@@ -62,11 +63,12 @@ class ViewpointsView:
             self.camera.on_update(lambda _: post(self._camera_chosen))
             self.grid = gui.add_checkbox("Grid (1 m cells, sill height)", initial_value=False,
                                          hint="A 1 m grid in the plane of the sill longerons, 5 m sections.")
-            self.grid.on_update(lambda _: post(lambda: model.set_grid(self.grid.value)))
+            # The value as the event had it: by the time the refresh runs the action, the box may show the model's.
+            self.grid.on_update(lambda event: post(lambda on=bool(event.target.value): model.set_grid(on)))
             self.labels = gui.add_checkbox("Frame labels", initial_value=False,
                                            hint="Axes and names at the bay origin, the worksite, the FTS body and "
                                                 "the RMS end effector (x red, y green, z blue).")
-            self.labels.on_update(lambda _: post(lambda: model.set_labels(self.labels.value)))
+            self.labels.on_update(lambda event: post(lambda on=bool(event.target.value): model.set_labels(on)))
             self.status = gui.add_markdown("")
         server.on_client_connect(self._on_connect)
 
@@ -107,10 +109,12 @@ class ViewpointsView:
 
     def _overlays(self) -> None:
         m, scene = self._model, self._server.scene
-        if self.grid.value != m.grid:
-            self.grid.value = m.grid
-        if self.labels.value != m.labels:
-            self.labels.value = m.labels
+        if self._synced != m.revision:  # only on a change of the model (RESET VIEW): never over a click in flight
+            self._synced = m.revision
+            if self.grid.value != m.grid:
+                self.grid.value = m.grid
+            if self.labels.value != m.labels:
+                self.labels.value = m.labels
         if m.grid and self._grid is None:
             # Along the bay, centred on it, at the sill longerons' top (the world's z = 0).
             self._grid = scene.add_grid(GRID_ROOT, width=20.0, height=12.0, cell_size=1.0, section_size=5.0,
