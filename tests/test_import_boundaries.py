@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("server", "workstation_ui", "procedures", "devices", "recording", "experiments", "robots",
+PACKAGES = ("server", "workstation_ui", "procedures", "devices", "recording", "experiments", "voice", "robots",
             "fts_workstation")
 """The first-party packages, lowest first; ``fts_workstation`` is the composition root above the rest."""
 
@@ -42,6 +42,8 @@ CASES = [
     # An experiment's book is pure: the station's model runs a session with it, a report reads one without a bus.
     ("experiments.session", ("zenoh", "viser", "mujoco", "matplotlib", "server.sim", "workstation_ui")),
     ("experiments.cli", ("zenoh", "viser", "mujoco", "matplotlib", "server.sim", "workstation_ui")),
+    # The command language is pure: the station's model compiles sentences with it, fts-client listens with it.
+    ("voice.executor", ("zenoh", "viser", "mujoco", "pocketsphinx", "server.sim", "workstation_ui")),
 ]
 
 
@@ -89,7 +91,7 @@ class Rule:
     except_in: tuple[str, ...] = ()
 
 
-ABOVE_SERVER = ("workstation_ui", "procedures", "devices", "recording", "experiments", "fts_workstation")
+ABOVE_SERVER = ("workstation_ui", "procedures", "devices", "recording", "experiments", "voice", "fts_workstation")
 RULES = [
     Rule("robots", forbidden=("server", *ABOVE_SERVER), why="model data and a standard-library loader"),
     Rule("server", forbidden=ABOVE_SERVER, why="no package imports a layer above it"),
@@ -123,6 +125,11 @@ RULES = [
          why="an experiment is a bus client and a session's book: the station's model and fts-client share it"),
     Rule("", forbidden=("experiments",), except_in=("experiments", "workstation_ui.model", "fts_workstation"),
          why="only the station's model and the composition root import experiments (the views go through the model)",),
+    Rule("voice", first_party_only=("server.protocol", "server.threads"),
+         forbidden=("zenoh", "viser", "mujoco", "mink"),
+         why="a sentence becomes bus commands through the contract only; the station's model and fts-client share it"),
+    Rule("", forbidden=("voice",), except_in=("voice", "workstation_ui.model", "fts_workstation"),
+         why="only the station's model and the composition root import voice (the views go through the model)"),
     Rule("workstation_ui", forbidden=("fts_workstation", "server.app"),
          why="a station reaches the robot side through the bus only"),
     Rule("workstation_ui.model", forbidden=("server.sim", "server.bridge", "server.link", "procedures", "mujoco",
