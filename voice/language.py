@@ -341,7 +341,7 @@ class Language:
 
 @lru_cache(maxsize=8)
 def _parser(grammar: str) -> Lark:
-    return Lark(grammar, parser="lalr", lexer=WordLexer, keep_all_tokens=True, start="start")
+    return Lark(grammar, parser="lalr", lexer=WordLexer, keep_all_tokens=True, start="start", cache=True)
 
 
 @dataclass(frozen=True)

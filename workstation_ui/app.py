@@ -57,6 +57,7 @@ from workstation_ui.views.procedure import ProcedureView  # noqa: E402
 from workstation_ui.views.replay import ReplayView  # noqa: E402
 from workstation_ui.views.scene3d import RobotSceneView  # noqa: E402
 from workstation_ui.views.sources import InputSourcesView  # noqa: E402
+from workstation_ui.views.voice import VoiceView  # noqa: E402
 
 _log = logging.getLogger(__name__)
 
@@ -137,7 +138,7 @@ class Station:
         # The verbs this station serves on its own keys, each request queued for the refresh (the one thread that
         # may change the model) and answered there: verb -> (key, payload) -> reply.
         self._own_verbs: dict[str, Callable[[str, bytes], dict[str, Any]]] = {
-            "pdp_press": self._press_reply, "experiment": self.model.experiment.reply}
+            "pdp_press": self._press_reply, "experiment": self.model.experiment.reply, "say": self.model.voice.reply}
         self._requests: list[tuple[str, Request]] = []
         self._serving = True  # False once stop() has taken the queue
         self._log_payloads: list[bytes] = []
@@ -215,6 +216,7 @@ class Station:
         self.replay_view = ReplayView(server, model.replay)  # the timeline, hidden unless replaying a recording
         self.pdp = PdpView(server, model)
         self.sources = InputSourcesView(server, model.sources)  # who drives what, under the POS CTL keys
+        self.voice = VoiceView(server, model.voice, model.post)  # the command line (issue 21)
         # What the THC and RHC are told to push back with (fts/feedback/<device>); the masters' are in their folders.
         self.feedback_view = FeedbackView(server, model.force, ("thc", "rhc"))
         with server.gui.add_folder("Caution & warning"):
@@ -500,6 +502,7 @@ class Station:
         self.metrics.refresh(text=text_due)
         self.replay_view.refresh(text=text_due)
         self.experiment.refresh(text=text_due)
+        self.voice.refresh()
         if not text_due:
             return
         self.masters.refresh()

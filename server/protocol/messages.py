@@ -1269,3 +1269,43 @@ class ExperimentSample(Message, gc=False):
     """The tool as the display shows it: delayed telemetry, or the predictor's phantom (MS-07) when on."""
     command: float
     wall_time: float = 0.0
+
+
+# --- voice and typed commands (docs/voice.md; seed WH-36, EV-04, ER-05) -------------------------------------
+
+SAY_MAX_CHARS = 500
+SayState = Literal["echo", "running", "done", "failed", "cancelled"]
+
+
+class SayCommand(Message):
+    """The ``say`` verb, answered by station ``<id>`` itself: one sentence of the command language (``text``), run
+    in that station's model exactly as typed on its command line (the same commands, authority and confirmation:
+    a motion waits for a second ``say`` of "execute"); or, with ``run`` and no ``text``, how that sentence's run
+    is going (a script polls until ``finished``)."""
+
+    text: str | None = None
+    run: Int | None = None
+    station: str | None = None
+
+    def __post_init__(self) -> None:
+        if (self.text is None) == (self.run is None):
+            raise ValueError("say takes a text or a run, one of them")
+        if self.text is not None and len(self.text) > SAY_MAX_CHARS:
+            raise ValueError(f"text is {len(self.text)} characters, at most {SAY_MAX_CHARS}")
+
+
+class SayReply(Message):
+    """``say``: what the station made of the sentence and what it answered so far (``replies`` as the panel log
+    writes them, ``spoken`` as a speaker says them, ER-05's style). ``state``: ``echo`` (a motion waits for
+    "execute"), ``running``, ``done``, ``failed`` (a command was refused: the last reply says why) or
+    ``cancelled``."""
+
+    run: Int
+    heard: str
+    meaning: str
+    state: SayState
+    finished: bool
+    replies: tuple[str, ...] = ()
+    spoken: tuple[str, ...] = ()
+    pending: str | None = None
+    """The motion waiting for "execute" at this station, if one is."""

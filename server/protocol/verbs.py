@@ -280,3 +280,10 @@ register(VerbSpec(
     payload='`{"action": "play"\\|"pause"\\|"seek"\\|"speed"\\|"status", "t"?: S, "speed"?: 0.25..8}`',
     effect='answered by the player of a recording (`fts-workstation replay`, `fts-client play`): `{"ok": true, '
            '"file", "duration_s", "position_s", "playing", "speed", "events"}`; see [recording.md](recording.md)'))
+register(VerbSpec(
+    "say", msg.SayCommand, msg.SayReply, served_by="station",
+    payload='`{"text": SENTENCE}` (at most 500 characters) or `{"run": N}`',
+    effect='answered by station ID only: `{"ok": true, "run", "heard", "meaning", "state", "finished", "replies", '
+           '"spoken", "pending"}`; runs the sentence in that station\'s model as its command line does (a motion '
+           'waits for `{"text": "execute"}`); a sentence that does not parse or is unsafe is `ok: false` with the '
+           'reason and sends nothing; see [voice.md](voice.md)'))

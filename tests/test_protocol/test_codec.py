@@ -149,6 +149,12 @@ SAMPLES = [
 _status = SAMPLES[-1]
 assert isinstance(_status, m.ExperimentStatus) and _status.results[0].metrics is not None
 SAMPLES += [_status.results[0], _status.results[0].condition, _status.results[0].metrics]
+# Voice and typed commands (docs/voice.md).
+SAMPLES += [m.SayCommand(text="flex right elbow 30 degrees"), m.SayCommand(run=3, station="afd"),
+            m.SayReply(run=3, heard="flex right elbow 30 degrees", meaning="flex right elbow 30 degrees", state="echo",
+                       finished=True, replies=("ready to flex right elbow 30 degrees; say execute",),
+                       spoken=("ready to flex right elbow 30 degrees; say execute",),
+                       pending="flex right elbow 30 degrees")]
 
 
 @pytest.mark.parametrize("message", SAMPLES, ids=lambda s: type(s).__name__)

@@ -40,7 +40,7 @@ def test_info_lists_exactly_the_registrys_robot_verbs_each_with_a_handler_and_sc
     assert info.verbs == verbs.robot_verbs()
     assert info.authority is not None and set(info.authority.free_verbs) == {"estop", "authority", "video_request"}
     assert info.authority.free_verbs == verbs.free_verbs()
-    assert set(verbs.served_by("station")) == {"pdp_press", "experiment"}
+    assert set(verbs.served_by("station")) == {"pdp_press", "experiment", "say"}
     assert set(verbs.served_by("procedures")) == {"procedure"}
     assert set(verbs.served_by("player")) == {"replay"}
     for name in info.verbs:
@@ -103,7 +103,7 @@ def test_every_robot_verbs_live_reply_is_its_reply_type_and_validates(node: SimN
 
 def test_the_node_declines_exactly_the_verbs_other_servers_answer(node: SimNode) -> None:
     for verb in verbs.VERBS:
-        assert verbs.declined_by_robot(verb) == (verb in ("pdp_press", "experiment", "procedure", "replay"))
+        assert verbs.declined_by_robot(verb) == (verb in ("pdp_press", "experiment", "say", "procedure", "replay"))
     node.bus.put("fts/station/afd/panel", b"{}")  # afd is on the bus: its presses are its own to answer
     future = node.bus.request_async("fts/station/afd/cmd/pdp_press",
                                     b'{"station": "afd", "row": 0, "col": 0}', timeout=0.5)

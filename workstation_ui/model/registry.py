@@ -22,10 +22,12 @@ from workstation_ui.model.features.replay import Replay
 from workstation_ui.model.features.rms import RmsDrive
 from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
+from workstation_ui.model.features.voice import Voice
 
 FEATURES: tuple[type[Feature], ...] = (Pages, Cameras, Lights, InputSources, Arms, RmsDrive, Authority, LinkDisplay,
                                        Procedures, CautionAndWarning, BackupSwitches, Shaping, Clearance, Force,
-                                       RunMetricsDisplay, Replay, Recordings, Experiment)
+                                       RunMetricsDisplay, Replay, Recordings, Experiment,
+                                       Voice)
 """Every feature model of a station, in the order they follow telemetry."""
 
 REGISTRY = ActionRegistry(FEATURES)

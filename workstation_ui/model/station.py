@@ -38,6 +38,7 @@ from workstation_ui.model.features.replay import Replay
 from workstation_ui.model.features.rms import FlyToPreviewer, RmsDrive
 from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
+from workstation_ui.model.features.voice import Voice
 from workstation_ui.model.inputs import StreamSample
 from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config
 from workstation_ui.model.panel_types import COLS, ROWS, PanelConfig
@@ -90,12 +91,16 @@ class StationModel:
         self.recordings = Recordings(core)
         self.replay = Replay(core, self.cameras)  # only a replay's player makes it show (a timeline)
         self.experiment = Experiment(core, self.link, self.arms, experiment_root, predicted_tool)
+        # Voice and typed commands (issue 21): sentences run through the features above, as their keys do.
+        self.voice = Voice(core, self.cameras, self.procedures, self.cw, self.pages, config.camera_labels,
+                           config.procedure_labels)
         self.extra = tuple(make(core) for make in extra_features)
         # Telemetry reaches them in this order: the display filter first, so the others see what is shown.
         self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.sources,
                                               self.arms, self.rms, self.authority, self.procedures, self.cw,
                                               self.backup, self.shaping, self.clearance, self.force, self.metrics,
-                                              self.replay, self.recordings, self.experiment, *self.extra)
+                                              self.replay, self.recordings, self.experiment, self.voice,
+                                              *self.extra)
         used = {sw.action.kind for page in config.pages.values() for sw in page.switches.values()}
         self.actions = LiveActions(self.features, used)
 
@@ -167,6 +172,7 @@ class StationModel:
         """What advances with the clock rather than with telemetry (the refresh calls it every cycle): the
         experiment's run."""
         self.experiment.tick()
+        self.voice.tick()
 
     def update_conditions(self) -> None:
         """Re-evaluates caution and warning from the latest telemetry and the station's own checks."""
