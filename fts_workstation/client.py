@@ -15,8 +15,9 @@ from recording.cli_play import PLAY
 from recording.cli_record import RECORD
 from server.protocol import cli
 from server.protocol.cli import FEEDBACK, Subcommand
+from voice.cli import LISTEN, SAY
 
-SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK, METRICS, PLAY, RECORD, EXPERIMENT)
+SUBCOMMANDS: tuple[Subcommand, ...] = (DRIVE, RESONANCE, FEEDBACK, METRICS, PLAY, RECORD, EXPERIMENT, SAY, LISTEN)
 
 
 def main(argv: list[str] | None = None) -> int:

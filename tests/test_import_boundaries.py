@@ -44,6 +44,7 @@ CASES = [
     ("experiments.cli", ("zenoh", "viser", "mujoco", "matplotlib", "server.sim", "workstation_ui")),
     # The command language is pure: the station's model compiles sentences with it, fts-client listens with it.
     ("voice.executor", ("zenoh", "viser", "mujoco", "pocketsphinx", "server.sim", "workstation_ui")),
+    ("voice.cli", ("zenoh", "viser", "mujoco", "pocketsphinx", "lark", "server.sim", "workstation_ui")),
 ]
 
 

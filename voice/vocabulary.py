@@ -18,7 +18,7 @@ from server.protocol.vocabulary import MODES, RMS_JOINTS
 SPOKEN = {"fwd": "forward", "stbd": "starboard", "aux": "auxiliary", "wrst": "wrist", "l": "left", "r": "right",
           "p": "port", "s": "starboard", "chg": "change", "worklight": "work light", "pwr": "power",
           "teleop": "teleop", "ee": "end effector", "unld": "unloaded", "seq": "sequence", "orb": "orbiter",
-          "wrksite": "worksite"}
+          "wrksite": "worksite", "wr": "wrist"}
 """Abbreviations in names and legends and how they are said. To add a word a name needs, add it here
 (docs/voice.md, "Adding a word")."""
 OPTIONAL_FIRST = ("fts", "bay")
