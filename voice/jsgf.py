@@ -20,6 +20,12 @@ from voice.language import Language, filled_grammar
 
 SKIP_TERMINALS = ("NUMBER", "VOID")
 """Terminals no speaker says: digits (said as words) and an empty slot."""
+TYPED_ONLY = frozenset({"degree", "inch", "centimetre", "centimeter", "centimeters", "wrists", "elbows", "shoulders",
+                        "forearms", "flexing", "extending", "rotating", "raising", "lowering", "closing", "moving",
+                        "forwards", "backwards", "anticlockwise", "slow", "fast", "full"})
+"""Forms the parser takes when typed but the recogniser is not offered: each has a twin that means the same
+("degrees", "both wrists") or nearly ("slowly"), and a pair of near-homophones is where a small model errs ("wrist"
+heard as "wrists" would move both arms)."""
 SPELLED_MAX = 4
 """A word this short that the dictionary lacks is said letter by letter (``rms``, ``fts``, ``oru``)."""
 
@@ -32,7 +38,7 @@ def jsgf(language: Language, pronounceable: Iterable[str] | None = None) -> str:
     ``<rule>``, the vocabulary slots filled in), without digits; words outside ``pronounceable`` (if given) are left
     out, with every alternative that needs them. Written from the grammar's own EBNF rather than lark's compiled
     rules, whose optional parts multiply into alternatives the recogniser would expand into a huge search graph."""
-    allowed = None if pronounceable is None else set(pronounceable)
+    allowed = None if pronounceable is None else set(pronounceable) - TYPED_ONLY
     rules = _rules(filled_grammar(language.vocabulary))
     out: dict[str, list[list[str]]] = {}
     for name, alts in rules.items():
@@ -41,7 +47,7 @@ def jsgf(language: Language, pronounceable: Iterable[str] | None = None) -> str:
             words = [t[1:-1] for t in alt if t.startswith('"')]
             if any(t in SKIP_TERMINALS or re.fullmatch(r"[A-Z_][A-Z0-9_]*", t) for t in alt):
                 continue
-            if allowed is not None and any(w not in allowed for w in words):
+            if any(w in TYPED_ONLY for w in words) or (allowed is not None and any(w not in allowed for w in words)):
                 continue
             kept.append(alt)
         out[name] = kept

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from server.protocol.client import Client
-from tests.test_integration.pdp_page import click
+from tests.test_integration.pdp_page import click, face
 from tests.test_integration.procs import wait_for
 from voice import cli
 from voice.language import Language
@@ -45,8 +45,10 @@ def monitor_label(page, index: int):  # noqa: ANN001, ANN201 - playwright types
 def test_a_typed_command_shows_its_meaning_then_routes_the_camera(workstation, page) -> None:  # noqa: ANN001
     from playwright.sync_api import expect
 
-    box = page.get_by_label("Say")
-    box.wait_for(timeout=60000)
+    face(page, 0, 0).wait_for(timeout=60000)  # a loaded machine takes a while to serve the first page
+    # viser's label is not tied to its text box (Mantine gives the input its own id): the first input after it.
+    box = page.locator('label:text-is("Say")').locator("xpath=following::input[1]")
+    box.wait_for(timeout=30000)
     box.fill("flex right elbow 10 degrees")
     expect(page.get_by_text("flex right elbow 10 degrees (waits for execute)")).to_be_visible(timeout=30000)
     box.fill("camera two bay aft port")

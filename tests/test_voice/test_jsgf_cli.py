@@ -71,3 +71,11 @@ def test_say_prints_each_reply_once(data: dict[str, object]) -> None:
     out: list[str] = []
     assert cli.say(Client(), "afd", "freeze", out=out.append) == 0  # type: ignore[arg-type]
     assert out == ["a", "b"]
+
+
+def test_docs_voice_md_shows_the_grammar_file_as_it_is() -> None:
+    from voice import docs
+
+    doc = docs.DOC.read_text(encoding="utf-8")
+    assert docs.render(doc) == doc, "docs/voice.md is stale: run python -m voice.docs --write"
+    assert "flex: " not in doc and 'joint_verb: "flex"' in doc

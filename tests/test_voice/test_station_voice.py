@@ -76,8 +76,11 @@ def test_the_wait_times_out_and_stop_acts_at_once() -> None:
     assert model.voice.confirmation.pending is None and sink.sent == []
     assert model.voice.to_speak[-1][1] == "command cancelled"
     model.voice.hear("close hand")
-    model.voice.hear("all stop")
+    stop = model.voice.hear("all stop")
     assert [v for v, _ in sink.sent] == ["estop"] and model.voice.confirmation.pending is None
+    model.apply_state(state(estop=True, seq=2, wall_time=now[0]), received_at=now[0], received_wall=now[0])
+    cycle(model)
+    assert stop.state == "done" and stop.replies[-1].spoken == "all stop"  # its own E-STOP does not cancel it
 
 
 def test_station_functions_run_in_the_stations_features() -> None:

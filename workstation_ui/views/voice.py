@@ -74,9 +74,9 @@ class VoiceView:
         """The parsed meaning of what is typed (or why it would be refused, or the next words), and what waits."""
         v = self._voice
         typed = self.text.value
-        key = (typed, v.core.revision, v.pending_text())
+        key = (typed, v.preview_key())
         if key == self._key:
-            return  # compiling the line again would give the same
+            return
         self._key = key
         lines = []
         if typed.strip():

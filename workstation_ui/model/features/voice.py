@@ -126,6 +126,16 @@ class Voice(Feature):
             return f"refused: {exc.reason}"
         return plan.meaning + (" (waits for execute)" if plan.motion else "")
 
+    def preview_key(self) -> tuple[object, ...]:
+        """What the command line's preview depends on, cheaply: not the core's revision, which every telemetry sample
+        bumps (a compile and a completion cost about a millisecond each: at 30 Hz that would be a few per cent of a
+        core for nothing). The joints are left out: a preview near a joint's limit may lag a motion until another
+        of these changes, and the sentence is compiled again when it is said."""
+        state, last = self.core.state, self.last
+        return (self.pending_text(), last.run if last else 0, len(last.replies) if last else 0,
+                state and (tuple(state.mode.items()), state.estop, state.procedure and state.procedure.state),
+                tuple(self._cameras.monitors.values()), id(self._language))
+
     def pending_text(self) -> str | None:
         plan = self.confirmation.pending
         if plan is None:
@@ -188,7 +198,7 @@ class Voice(Feature):
     def _abandon(self, why: str) -> None:
         self.confirmation.drop()
         for run in self.runs.values():
-            if run.execution is not None and not run.execution.finished:
+            if run.execution is not None and not run.execution.finished and not run.execution.plan.stop:
                 run.execution.finished = True
                 run.state = "cancelled"
                 self._said(run, Said(f"{run.meaning}: stopped ({why})", "stopped", ok=False))
