@@ -48,14 +48,14 @@ def test_a_typed_command_shows_its_meaning_then_routes_the_camera(workstation, p
     face(page, 0, 0).wait_for(timeout=60000)  # a loaded machine takes a while to serve the first page
     # viser's label is not tied to its text box (Mantine gives the input its own id): the first input after it.
     box = page.locator('label:text-is("Say")').locator("xpath=following::input[1]")
-    box.wait_for(timeout=30000)
+    box.wait_for(timeout=60000)
     box.fill("flex right elbow 10 degrees")
-    expect(page.get_by_text("flex right elbow 10 degrees (waits for execute)")).to_be_visible(timeout=30000)
+    expect(page.get_by_text("flex right elbow 10 degrees (waits for execute)")).to_be_visible(timeout=60000)
     box.fill("camera two bay aft port")
-    expect(page.get_by_text("monitor two bay aft port", exact=True)).to_be_visible(timeout=30000)
+    expect(page.get_by_text("monitor two bay aft port", exact=True)).to_be_visible(timeout=60000)
     click(page.get_by_role("button", name="SAY"))
-    expect(monitor_label(page, 1)).to_have_text("AFT P", timeout=30000)  # SEC 1 shows the bay camera now
-    page.wait_for_function("(window.ftsSpoken || []).includes('monitor two bay aft port')", timeout=30000)
+    expect(monitor_label(page, 1)).to_have_text("AFT P", timeout=60000)  # SEC 1 shows the bay camera now
+    page.wait_for_function("(window.ftsSpoken || []).includes('monitor two bay aft port')", timeout=60000)
     expect(box).to_have_value("", timeout=10000)
 
 

@@ -86,6 +86,8 @@ class Voice(Feature):
         """(serial, text) of every spoken reply, newest last: the page speaks those it has not yet."""
         self._spoken_serial = 0
         self.last: Run | None = None
+        self._live: list[Run] = []
+        """The runs still going (running, or an echo waiting for execute): what :meth:`tick` steps."""
 
     # --- telemetry -------------------------------------------------------------------------------------------
 
@@ -155,6 +157,7 @@ class Voice(Feature):
         now = self.core.clock()
         run = Run(self._serial, heard, "", "done")
         self._keep(run)
+        self._live.append(run)
         try:
             plan = self.language.compile(text, self._context())
         except Refusal as exc:
@@ -208,17 +211,19 @@ class Voice(Feature):
         now = self.core.clock()
         expired = self.confirmation.tick(now)
         if expired is not None:
-            waiting = next((r for r in reversed(self.runs.values()) if r.state == "echo"), None)
+            waiting = next((r for r in reversed(self._live) if r.state == "echo"), None)
             if waiting is not None:
                 waiting.state = "cancelled"
                 self._said(waiting, Said(expired.reply, "command cancelled"))
-        for run in list(self.runs.values()):
+        if not self._live:
+            return  # the refresh calls this 30 times a second: nothing to do costs two checks
+        for run in list(self._live):
             if run.execution is not None and run.state == "running":
                 run.execution.step(now)
                 self._settle(run)
-        for run in self.runs.values():
-            if run.state == "echo" and self.confirmation.pending is None:
+            elif run.state == "echo" and self.confirmation.pending is None:
                 run.state = "done"  # released by "execute" (that run carries it on) or replaced
+        self._live = [r for r in self._live if r.state in ("running", "echo")]
 
     def _said(self, run: Run, said: Said) -> None:
         run.replies.append(said)
