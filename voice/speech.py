@@ -27,6 +27,9 @@ BLOCK = 2048
 PAD_S = 0.3
 """Silence put before and after a recording that starts or ends on speech (a synthesised one does): the decoder
 needs a little silence to settle its noise and cepstral estimates."""
+SEARCH = {"beam": 1e-35, "wbeam": 1e-25, "maxhmmpf": 2000}
+"""Narrower than pocketsphinx's defaults (1e-48, 7e-29, 30000 HMMs a frame): on the test's dozen commands the same
+10 of 12 recognised in half the time (docs/voice.md)."""
 MAX_SECONDS = 15.0
 """The longest push-to-talk utterance recorded (s)."""
 
@@ -57,7 +60,8 @@ class Recogniser:
         self._tmp = None if folder is not None else tempfile.TemporaryDirectory(prefix="fts-voice-")
         where = folder if folder is not None else Path(self._tmp.name)  # type: ignore[union-attr]
         self.grammar, self.dictionary = jsgf.write(language, where, jsgf.cmudict(dictionary_path()))
-        self.decoder = Decoder(samprate=RATE, jsgf=str(self.grammar), dict=str(self.dictionary), loglevel="FATAL")
+        self.decoder = Decoder(samprate=RATE, jsgf=str(self.grammar), dict=str(self.dictionary), loglevel="FATAL",
+                               **SEARCH)
 
     def decode(self, pcm: bytes) -> str:
         """The sentence heard in 16 kHz 16-bit mono PCM, or "" for none."""

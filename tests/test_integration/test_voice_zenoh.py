@@ -37,6 +37,22 @@ SPOKEN = [  # a dozen commands; what each must do once recognised and run
 ]
 
 
+# Typed in one script turn, as pdp_page.click clicks: playwright's fill waits for the box to hold still, and on a
+# loaded machine the panel re-renders often enough that it timed out. React hears the native setter's input event.
+_TYPE = """(el, text) => {
+  Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, "value").set.call(el, text);
+  el.dispatchEvent(new Event("input", {bubbles: true}));
+}"""
+
+
+def type_into(box, text: str) -> None:  # noqa: ANN001 - a playwright Locator
+    box.evaluate(_TYPE, text, timeout=60000)
+
+
+def shows(page, text: str) -> None:  # noqa: ANN001
+    page.wait_for_function("t => document.body.innerText.includes(t)", arg=text, timeout=90000)
+
+
 def monitor_label(page, index: int):  # noqa: ANN001, ANN201 - playwright types
     # viser draws an image element's label just above the picture (tests/test_integration/test_browser.py).
     return page.locator('img[src^="blob:"]').nth(index).locator("xpath=../preceding-sibling::*[1]")
@@ -49,10 +65,10 @@ def test_a_typed_command_shows_its_meaning_then_routes_the_camera(workstation, p
     # viser's label is not tied to its text box (Mantine gives the input its own id): the first input after it.
     box = page.locator('label:text-is("Say")').locator("xpath=following::input[1]")
     box.wait_for(timeout=60000)
-    box.fill("flex right elbow 10 degrees")
-    expect(page.get_by_text("flex right elbow 10 degrees (waits for execute)")).to_be_visible(timeout=60000)
-    box.fill("camera two bay aft port")
-    expect(page.get_by_text("monitor two bay aft port", exact=True)).to_be_visible(timeout=60000)
+    type_into(box, "flex right elbow 10 degrees")
+    shows(page, "flex right elbow 10 degrees (waits for execute)")
+    type_into(box, "camera two bay aft port")
+    shows(page, "monitor two bay aft port")  # the preview: nothing else on the page says it before SAY
     click(page.get_by_role("button", name="SAY"))
     expect(monitor_label(page, 1)).to_have_text("AFT P", timeout=60000)  # SEC 1 shows the bay camera now
     page.wait_for_function("(window.ftsSpoken || []).includes('monitor two bay aft port')", timeout=60000)
