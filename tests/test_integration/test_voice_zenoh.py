@@ -68,10 +68,10 @@ def test_a_typed_command_shows_its_meaning_then_routes_the_camera(workstation, p
     type_into(box, "flex right elbow 10 degrees")
     shows(page, "flex right elbow 10 degrees (waits for execute)")
     type_into(box, "camera two bay aft port")
-    shows(page, "monitor two bay aft port")  # the preview: nothing else on the page says it before SAY
+    shows(page, "monitor two aft port")  # the preview (the camera by its shortest name): nothing else says it yet
     click(page.get_by_role("button", name="SAY"))
     expect(monitor_label(page, 1)).to_have_text("AFT P", timeout=60000)  # SEC 1 shows the bay camera now
-    page.wait_for_function("(window.ftsSpoken || []).includes('monitor two bay aft port')", timeout=60000)
+    page.wait_for_function("(window.ftsSpoken || []).includes('monitor two aft port')", timeout=60000)
     expect(box).to_have_value("", timeout=10000)
 
 
