@@ -170,6 +170,12 @@ SAMPLES += [
             authority_functions={"rms": "afd", "fts_left": "ssf", "fts_right": None, "cameras": None},
             authority_pending_functions={"rms": m.AuthorityPending("ssf", "takeover", 4.0)}),
 ]
+# Voice and typed commands (docs/voice.md).
+SAMPLES += [m.SayCommand(text="flex right elbow 30 degrees"), m.SayCommand(run=3, station="afd"),
+            m.SayReply(run=3, heard="flex right elbow 30 degrees", meaning="flex right elbow 30 degrees", state="echo",
+                       finished=True, replies=("ready to flex right elbow 30 degrees; say execute",),
+                       spoken=("ready to flex right elbow 30 degrees; say execute",),
+                       pending="flex right elbow 30 degrees")]
 
 
 @pytest.mark.parametrize("message", SAMPLES, ids=lambda s: type(s).__name__)
