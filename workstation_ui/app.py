@@ -49,9 +49,9 @@ from workstation_ui.views.gizmos import FlyToView, HandControllerView  # noqa: E
 from workstation_ui.views.health import HealthView  # noqa: E402
 from workstation_ui.views.masters import MastersView  # noqa: E402
 from workstation_ui.views.metrics import MetricsView  # noqa: E402
-from workstation_ui.views.monitors import MonitorView  # noqa: E402
+from workstation_ui.views.monitors import MONITOR_CSS, MonitorView  # noqa: E402
 from workstation_ui.views.panel import PanelView, command_log, joint_table  # noqa: E402
-from workstation_ui.views.pdp import PdpView  # noqa: E402
+from workstation_ui.views.pdp import PdpView, ShortcutView  # noqa: E402
 from workstation_ui.views.phantoms import OverlayJob, Phantoms  # noqa: E402
 from workstation_ui.views.procedure import ProcedureView  # noqa: E402
 from workstation_ui.views.replay import ReplayView  # noqa: E402
@@ -67,6 +67,11 @@ TEXT_HZ = 5.0
 change re-renders part of the page, and in a software-rendered browser that competes with the sim."""
 PREDICT_HZ = 30.0
 """The predictor thread's rate: the phantom is drawn by the 30 Hz refresh, so more would not be seen."""
+MONITOR_WIDTH = 400
+"""The monitors' column (left), px: the primary's picture about 376 x 282, each secondary 184 x 138."""
+CONTROL_WIDTH = 430
+"""The control column (right), px: five PDP faces a row. With the monitors' column it leaves the 3-D canvas 450 px
+at a 1280 px wide window and 770 at 1600 (tests/test_integration/test_browser_layout.py measures them)."""
 INFO_ERRORS_LOGGED = 20
 """Distinct ``fts/info`` failures logged at warning level; more are only counted (a robot side that keeps
 failing in new ways must not fill the log)."""
@@ -193,7 +198,6 @@ class Station:
     def _build_page(self) -> None:
         server, model = self.server, self.model
         server.gui.configure_theme(show_share_button=False, control_width="large", dark_mode=True)
-        server.gui.main_panel.set_width(520)
         server.scene.set_up_direction("+z")
         # From above the crew cabin on the starboard side, looking aft down the bay: the whole RMS, the
         # FTS and the worksite in one view (the IRIS synthetic scene of seed WH-14).
@@ -210,15 +214,19 @@ class Station:
         self.hand_controller = HandControllerView(server, model.arms)
         self.fly_to = FlyToView(server, model.rms)
 
-        # Main column: stop, status, the PDP matrix, C&W, backup switches (seed WH-22, WH-28, WH-29).
+        # The control column, docked right (issue 20: beside the 3-D canvas, never over it): E-STOP, RESET, status,
+        # the PDP matrix (and the HELP page's list) and C&W first, within 800 px of height; the rest below, where
+        # the column scrolls (seed WH-22, WH-28, WH-29).
         self.panel = PanelView(server, model)
         self.replay_view = ReplayView(server, model.replay)  # the timeline, hidden unless replaying a recording
         self.pdp = PdpView(server, model)
-        self.sources = InputSourcesView(server, model.sources)  # who drives what, under the POS CTL keys
-        # What the THC and RHC are told to push back with (fts/feedback/<device>); the masters' are in their folders.
-        self.feedback_view = FeedbackView(server, model.force, ("thc", "rhc"))
         with server.gui.add_folder("Caution & warning"):
             self.cw = AnnunciatorView(server, model.cw)
+        self.shortcuts = ShortcutView(server, model)  # the keyboard's shortcuts, as viser's command palette hotkeys
+        self.panel.add_fly_to(server)
+        self.sources = InputSourcesView(server, model.sources)  # who drives what (the POS CTL page's SOURCE key)
+        # What the THC and RHC are told to push back with (fts/feedback/<device>); the masters' are in their folders.
+        self.feedback_view = FeedbackView(server, model.force, ("thc", "rhc"))
         self.delay_view = DelayView(server, model.link)
         with server.gui.add_folder("Backup switches", expand_by_default=False):
             self.backup = BackupView(server, model.backup)
@@ -226,6 +234,9 @@ class Station:
         self.metrics = MetricsView(server, model)  # the run metrics, and each procedure run's summary (issue 18)
         with server.gui.add_folder("Command log", expand_by_default=False):
             self.log = server.gui.add_markdown("")
+        server.gui.add_html(MONITOR_CSS)  # the monitors' sizes and the secondaries side by side (views/monitors.py)
+        server.gui.main_panel.dock_right()
+        server.gui.main_panel.set_width(CONTROL_WIDTH)
 
         # Primary display, 9 in (seed WH-19): health and status, joints, safety, video.
         self.primary_panel = server.gui.add_panel()
@@ -253,8 +264,10 @@ class Station:
         self.health_view = HealthView(model, self.health, self.diagnostics, self.history,
                                       rows=self.phantoms.health_rows, dropped=self._dropped,
                                       lines=self.phantoms.diagnostics)
+        # The monitors' column, docked left: the primary's picture across its width, the secondaries side by side in
+        # the panel stacked below it (viser splits a docked column's height evenly between its panels).
         self.primary_panel.dock_left()
-        self.primary_panel.set_width(360)
+        self.primary_panel.set_width(MONITOR_WIDTH)
         # Two secondary displays, 5 in, video only (seed WH-20).
         self.secondary_panel = server.gui.add_panel()
         with self.secondary_panel.add_tab("SECONDARY", viser.Icon.DEVICE_TV):

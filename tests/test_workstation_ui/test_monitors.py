@@ -42,7 +42,7 @@ def test_a_frame_reaches_the_page_as_sent_with_the_camera_label_beside_it(monito
     model.cameras.apply_frame(camera, 1, 0.5)
     view.refresh()
     assert view.image._data == jpeg(40), "the robot side's bytes, neither decoded nor encoded again"
-    assert f"**SEC 2** · {label} (`{camera}`)" in view.caption.content
+    assert f"SEC 2 · {label} ({camera})" in view.caption_text and view.caption.content.count("<code>") == 1
 
 
 def test_the_label_and_picture_follow_a_reroute(monitor) -> None:

@@ -26,6 +26,7 @@ from workstation_ui.model.panel_types import (
     PanelConfigError,
     PanelFacts,
     SwitchDef,
+    seed_problem,
 )
 from workstation_ui.model.registry import REGISTRY
 
@@ -68,7 +69,12 @@ def parse_panel_config(data: dict[str, Any], registry: ActionRegistry = REGISTRY
     unknown = set(data.get("monitors", {})) - set(MONITORS)
     if unknown:
         raise PanelConfigError(f"unknown monitor(s) {sorted(unknown)}; monitors are {', '.join(MONITORS)}")
-    backups = tuple(BackupSwitchDef(str(b["name"]), str(b["legend"])) for b in data.get("backup_switches", []))
+    backups = tuple(BackupSwitchDef(str(b["name"]), str(b["legend"]), str(b.get("hint", "")), str(b.get("seed", "")))
+                    for b in data.get("backup_switches", []))
+    for b in backups:
+        bad = seed_problem(b.seed) if b.seed else None
+        if bad:
+            raise PanelConfigError(f"backup switch {b.name!r}: {bad}")
     annunciators = tuple(
         AnnunciatorDef(str(a["id"]), str(a["legend"]), str(a["level"]), tuple(a.get("match", [])), a.get("station"))
         for a in data.get("annunciators", [])
@@ -118,6 +124,10 @@ def _parse_switches(page: str, items: list[dict[str, Any]], facts: PanelFacts,
         goto = item.get("goto")
         if goto is not None and str(goto) not in facts.pages:
             raise PanelConfigError(f"{where}: goto: no page {goto!r}")
+        seed = str(item.get("seed", ""))
+        bad = seed_problem(seed) if seed else None
+        if bad:
+            raise PanelConfigError(f"{where}: {bad}")
         out[(row, col)] = SwitchDef(row, col, legend, action, cond, str(item.get("hint", "")),
-                                    None if goto is None else str(goto))
+                                    None if goto is None else str(goto), seed)
     return out

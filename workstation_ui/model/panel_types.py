@@ -7,6 +7,7 @@ station) imports these; this module imports nothing of the workstation.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 ROWS, COLS = 4, 5
@@ -17,6 +18,30 @@ MAX_LEGEND_CHARS = 7  # a 16 x 35 LED face holds about 7 characters of a 5-dot-w
 
 class PanelConfigError(ValueError):
     """The panel definition is inconsistent; the message names the page, switch and problem."""
+
+
+SEED_ID = re.compile(r"[A-Z]{2}-\d{2}(?: [a-z])?")
+"""One seed digest item as ``seed`` fields cite it: ``WH-22``, or one of its lettered parts, ``WH-22 a``."""
+NO_SEED = "none:"
+"""A ``seed`` field that starts so says why the switch has no seed item (a function of ours)."""
+
+
+def seed_problem(seed: str) -> str | None:
+    """Why a ``seed`` field is malformed, or None: comma-separated IDs (:data:`SEED_ID`) or ``none: <why>``."""
+    if seed.startswith(NO_SEED):
+        return None if seed[len(NO_SEED):].strip() else "'none:' needs a reason after it"
+    bad = [part for part in seed_ids(seed) if not SEED_ID.fullmatch(part)]
+    if not seed_ids(seed) or bad:
+        return (f"seed {seed!r}: comma-separated digest IDs like 'WH-22' or 'WH-22 a', or 'none: <why>'"
+                + (f"; not an ID: {bad}" if bad else ""))
+    return None
+
+
+def seed_ids(seed: str) -> tuple[str, ...]:
+    """The IDs a ``seed`` field cites (none for ``none: ...``)."""
+    if seed.startswith(NO_SEED):
+        return ()
+    return tuple(part.strip() for part in seed.split(",") if part.strip())
 
 
 @dataclass(frozen=True)
@@ -41,6 +66,9 @@ class SwitchDef:
     hint: str = ""
     goto: str | None = None
     """A page to show after the action, so a mode switch can lead to the page that works the mode."""
+    seed: str = ""
+    """The seed digest's item IDs the switch comes from (``WH-22 a, MS-07``), or ``none: <why>``; with ``hint``
+    it is the face's tooltip and the HELP page's line."""
 
 
 @dataclass(frozen=True)
@@ -53,6 +81,8 @@ class Page:
 class BackupSwitchDef:
     name: str
     legend: str
+    hint: str = ""
+    seed: str = ""
 
 
 @dataclass(frozen=True)

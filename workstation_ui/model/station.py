@@ -40,9 +40,11 @@ from workstation_ui.model.features.shaping import Shaping
 from workstation_ui.model.features.sources import InputSources
 from workstation_ui.model.inputs import StreamSample
 from workstation_ui.model.panel_config import DEFAULT_PATH, load_panel_config
-from workstation_ui.model.panel_types import COLS, ROWS, PanelConfig
+from workstation_ui.model.panel_types import COLS, ROWS, PanelConfig, PanelFacts
 from workstation_ui.model.pdp import faces
 from workstation_ui.model.procedures import Reviewer
+from workstation_ui.model.registry import REGISTRY
+from workstation_ui.model.shortcuts import ShortcutTable
 
 InputSample = msg.TranslationInput | msg.RotationInput | msg.RmsJointInput
 FeatureFactory = Callable[[StationCore], Feature]
@@ -98,6 +100,8 @@ class StationModel:
                                               self.replay, self.recordings, self.experiment, *self.extra)
         used = {sw.action.kind for page in config.pages.values() for sw in page.switches.values()}
         self.actions = LiveActions(self.features, used)
+        # Keyboard shortcuts (issue 20 item 5): the same actions PDP keys press.
+        self.shortcuts = ShortcutTable(REGISTRY, PanelFacts(config.camera_labels, tuple(config.pages)))
 
     # --- the core's shared state --------------------------------------------------------------------------
 
@@ -215,6 +219,16 @@ class StationModel:
             self.pages.page = sw.goto
         self.core.bump()
         return None
+
+    def press_shortcut(self, key: str) -> str | None:
+        """Presses keyboard shortcut ``key`` (:mod:`workstation_ui.model.shortcuts`) as its PDP action's key would:
+        None if it acted, else why not (logged)."""
+        refused = self.shortcuts.press(self.actions, key)
+        if refused:
+            self.core.note(refused)
+        else:
+            self.core.bump()
+        return refused
 
     def _refuse_press(self, row: int, col: int, reason: str) -> str:
         # Logged, so an operator whose press did nothing can see why.

@@ -22,18 +22,29 @@ class PanelView:
     def __init__(self, server: viser.ViserServer, model: StationModel) -> None:
         self._model = model
         gui = server.gui
-        self.status = gui.add_markdown("**Link:** waiting for telemetry")
+        # E-STOP first, at the top of the control column (issue 20: it must never be below the fold).
         self.estop = gui.add_button(ESTOP_LABEL, color="red", icon=viser.Icon.HAND_STOP,
-                                    hint="Brake every joint of the RMS and the FTS (any station, any mode)")
-        self.reset = gui.add_button(RESET_LABEL, color="gray", hint="Clear the emergency stop; arms stay in hold")
-        self.fly_to = gui.add_button(FLY_TO_LABEL, color="gray", icon=viser.Icon.SEND, disabled=True,
-                                     hint="Fly the RMS end effector to the target placed in the 3-D view "
-                                          "(RMS in AUTO SEQ; also FLY TO on the POS CTL page)")
-        self.preview = gui.add_button(PREVIEW_LABEL, color="gray", icon=viser.Icon.EYE, disabled=True,
-                                      hint="Play the fly-to to the placed target on the station's model first, "
-                                           "checking clearance along the whole motion (also PREVIEW on POS CTL)")
+                                    hint="Brake every joint of the RMS and the FTS (any station, any mode; "
+                                         "shortcut Esc). Seed: WH-32")
+        self.reset = gui.add_button(RESET_LABEL, color="gray",
+                                    hint="Clear the emergency stop; arms stay in hold. Seed: WH-32")
+        self.status = gui.add_markdown("**Link:** waiting for telemetry")
         self.estop.on_click(lambda _: model.post(model.press_estop))
         self.reset.on_click(lambda _: model.post(model.press_reset))
+        self.fly_to: viser.GuiButtonHandle | None = None
+        self.preview: viser.GuiButtonHandle | None = None
+        self._shown_revision = -1
+
+    def add_fly_to(self, server: viser.ViserServer) -> None:
+        """FLY TO and PREVIEW, where the control column has room below the PDP and C&W (both are on POS CTL too)."""
+        model, gui = self._model, server.gui
+        self.fly_to = gui.add_button(FLY_TO_LABEL, color="gray", icon=viser.Icon.SEND, disabled=True,
+                                     hint="Fly the RMS end effector to the target placed in the 3-D view "
+                                          "(RMS in AUTO SEQ; also FLY TO on the POS CTL page). Seed: ES-03")
+        self.preview = gui.add_button(PREVIEW_LABEL, color="gray", icon=viser.Icon.EYE, disabled=True,
+                                      hint="Play the fly-to to the placed target on the station's model first, "
+                                           "checking clearance along the whole motion (also PREVIEW on POS CTL). "
+                                           "Seed: ES-05, WH-19 d")
         self.fly_to.on_click(lambda _: model.post(model.rms.fly_to_send))
         self.preview.on_click(lambda _: model.post(model.rms.preview_start))
         self._shown_revision = -1
@@ -67,12 +78,14 @@ class PanelView:
             return
         self._shown_revision = m.revision
         self.reset.color = "orange" if m.core.estop_active else "gray"
-        ready = m.rms.fly_to_ready()
-        if self.fly_to.disabled == ready:
-            self.fly_to.disabled = not ready
-        ready = m.rms.preview_ready()
-        if self.preview.disabled == ready:
-            self.preview.disabled = not ready
+        if self.fly_to is not None:
+            ready = m.rms.fly_to_ready()
+            if self.fly_to.disabled == ready:
+                self.fly_to.disabled = not ready
+        if self.preview is not None:
+            ready = m.rms.preview_ready()
+            if self.preview.disabled == ready:
+                self.preview.disabled = not ready
 
 
 def delay_status(model: StationModel) -> str:
