@@ -54,17 +54,18 @@ def test_canvas_and_columns_side_by_side_and_every_required_element_shows_withou
         workstation, page, artifacts, size, min_canvas) -> None:
     width, height = size
     page.set_viewport_size({"width": width, "height": height})
-    page.get_by_role("button", name="E-STOP").wait_for(state="attached", timeout=60000)
 
-    def settled() -> bool:  # the docked columns placed and three pictures in
+    def settled() -> bool:  # the docked columns placed, the 3-D view resized to the window, three pictures in
         nonlocal seen
         seen = page.evaluate(MEASURE)
-        return len(seen["monitors"]) == 3 and all(seen["shown"].values()) and seen["control"] is not None
+        return (len(seen["monitors"]) == 3 and all(seen["shown"].values())
+                and None not in (seen["control"], seen["left"])
+                and seen["canvas"]["x"] + seen["canvas"]["w"] <= seen["control"]["x"] + 1)
     seen: dict = {}
-    deadline = time.monotonic() + 60.0
+    deadline = time.monotonic() + 120.0  # the first page load on a busy machine
     while not settled() and time.monotonic() < deadline:
         page.wait_for_timeout(500)
-    page.screenshot(path=str(artifacts / f"layout_{width}x{height}.png"))
+    page.screenshot(path=str(artifacts / f"layout_{width}x{height}.png"), timeout=120000)
     assert all(seen["shown"].values()), seen
     canvas, control, left = seen["canvas"], seen["control"], seen["left"]
     assert _disjoint(canvas, control) and _disjoint(canvas, left) and _disjoint(left, control), seen
@@ -105,7 +106,7 @@ def test_tooltips_faces_help_page_and_keyboard_shortcuts(workstation, page, arti
     help_box.wait_for(state="visible", timeout=30000)
     assert help_box.locator(".fts-help-shortcut").count() >= 10
     assert help_box.locator('table[data-page="CAMERA"] .fts-help-key').count() == 20
-    page.screenshot(path=str(artifacts / "pdp_help_page.png"))
+    page.screenshot(path=str(artifacts / "pdp_help_page.png"), timeout=120000)
     key("m")
     on_page("MAIN")
     assert not help_box.is_visible()
@@ -113,7 +114,7 @@ def test_tooltips_faces_help_page_and_keyboard_shortcuts(workstation, page, arti
     # Typing in a field never fires a shortcut: a mini-master's number box takes the keys. Escape typed there would
     # have been queued before the C pressed after it, so once the CAMERA page shows, a dozen new states (0.2 s of
     # telemetry) say whether an E-STOP reached the robot.
-    click(page.get_by_text("Mini-master L", exact=True))
+    click(page.get_by_text("Mini-master LEFT", exact=True))
     field = page.locator("input[inputmode=decimal]:visible").first
     field.wait_for(timeout=30000)
     field.focus()

@@ -70,7 +70,8 @@ class AnnunciatorView:
         self._cw = cw
         self.panel = server.gui.add_html("")
         self.ack = server.gui.add_button("C&W ACK", color="yellow", icon=viser.Icon.BELL_OFF,
-                                         hint="Acknowledge: silence the master alarm; legends stay lit while active")
+                                         hint="Acknowledge: silence the master alarm; legends stay lit while active "
+                                              "(shortcut K). Seed: WH-29")
         self.ack.on_click(lambda _: cw.core.post(cw.acknowledge))
         self._shown = ""
         self.refresh()

@@ -14,8 +14,11 @@ class BackupView:
         self._backup = backup
         self.boxes: dict[str, viser.GuiCheckboxHandle] = {}
         for b in backup.switches:
+            # Its hint and seed from panel.toml (issue 20: every control has a tooltip saying what it does).
+            what = f"{b.hint}; " if b.hint else ""
             box = server.gui.add_checkbox(b.legend, initial_value=False,
-                                          hint="discrete merged into every command block (seed WH-28)")
+                                          hint=f"{what}a discrete merged into every command block. "
+                                               f"Seed: {b.seed or 'WH-28'}")
             box.on_update(lambda ev, name=b.name: self._flip(name, bool(ev.target.value)))
             self.boxes[b.name] = box
         self._shown = dict(backup.flags)

@@ -55,7 +55,7 @@ MONITOR_CSS = (
     "<style>"
     # The primary's picture: the element after its caption's. As wide as the column, unless the window is too short
     # for it in the upper half (viser splits the column's height evenly between its two panels; 4:3 frames).
-    f"{_ELEMENT % 'primary'} + div img{{width:min(100%,calc((50vh - 120px) * 4 / 3))!important;height:auto}}"
+    f"{_ELEMENT % 'primary'} + div img{{width:min(100%,calc((50vh - 110px) * 4 / 3))!important;height:auto}}"
     # The primary display's six tabs in one row: labels without their icons, closer together.
     '[role=tablist]:has(> [role=tab][title="VIDEO"]) > [role=tab]{padding:0 0.5em!important}'
     '[role=tablist]:has(> [role=tab][title="VIDEO"]) > [role=tab] > div:first-child:has(svg){display:none!important}'

@@ -122,7 +122,7 @@ class PdpView:
             self.help.visible = page == HELP_PAGE
 
 
-_HELP_CSS = ("max-height:min(46vh,420px);overflow-y:auto;font:11px/14px 'Liberation Mono',monospace;color:#cfc6b0;"
+_HELP_CSS = ("max-height:min(40vh,340px);overflow-y:auto;font:11px/14px 'Liberation Mono',monospace;color:#cfc6b0;"
              "border:1px solid #3a3a3a;border-radius:3px;padding:4px 6px;background:#0c0c0c")
 
 
