@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import html
 from dataclasses import dataclass
+from functools import cache
 
 import viser
 
@@ -67,10 +68,16 @@ def face_html(row: int, col: int, switch: Switch, definition: SwitchDef | None =
     text = "<br>".join(html.escape(line) for line in switch.legend) or "&nbsp;"
     key = key_label(row, col)
     click = f"[...document.querySelectorAll('button')].find(b=>b.textContent.trim()==='{key}')?.click()"
-    title = html.escape(f"{tooltip(definition)}\n{key} · {switch.state}", quote=True).replace("\n", "&#10;")
+    title = _title(definition, key, switch.state)
     return (f'<div class="fts-pdp-face" data-row="{row}" data-col="{col}" data-state="{switch.state}" '
             f'title="{title}" onclick="{click}" style="{_FACE_CSS};color:{st.text};background-color:{st.background};'
             f'border:{st.border};text-shadow:{st.glow};opacity:{st.opacity};cursor:{st.cursor}">{text}</div>')
+
+
+@cache
+def _title(definition: SwitchDef | None, key: str, state: str) -> str:
+    # Cached: a page's faces are redrawn whenever one changes, and the tooltips are most of a face's text.
+    return html.escape(f"{tooltip(definition)}\n{key} · {state}", quote=True).replace("\n", "&#10;")
 
 
 def row_html(row: int, switches: tuple[Switch, ...],
