@@ -75,7 +75,8 @@ class AnnunciatorView:
         self.panel = server.gui.add_html("")
         color, disabled = cw.ack_button()
         self.ack = server.gui.add_button("C&W ACK", color=color, icon=viser.Icon.BELL_OFF, disabled=disabled,
-                                         hint="Acknowledge: silence the master alarm; legends stay lit while active")
+                                         hint="Acknowledge: silence the master alarm; legends stay lit while active "
+                                              "(shortcut K). Seed: WH-29")
         self.ack.on_click(lambda _: cw.core.post(cw.acknowledge))
         self._shown = ""
         self.refresh()

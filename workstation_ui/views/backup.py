@@ -14,7 +14,10 @@ class BackupView:
         self._backup = backup
         self.boxes: dict[str, viser.GuiCheckboxHandle] = {}
         for b in backup.switches:
-            box = server.gui.add_checkbox(b.legend, initial_value=False, hint=backup.hint(b.name))
+            # What it does (features/backup.py EFFECTS, else its panel.toml hint) and its seed IDs (issue 20: every
+            # control has a tooltip saying what it does).
+            box = server.gui.add_checkbox(b.legend, initial_value=False,
+                                          hint=f"{backup.hint(b.name, b.hint)}. Seed: {b.seed or 'WH-28'}")
             box.on_update(lambda ev, name=b.name: self._flip(name, bool(ev.target.value)))
             self.boxes[b.name] = box
         self._shown = dict(backup.flags)

@@ -30,9 +30,10 @@ class BackupSwitches(Feature):
         self.flags = core.discretes
         self.flags.update({b.name: False for b in self.switches})
 
-    def hint(self, name: str) -> str:
-        """The switch's tooltip: what it does, and that it rides in every command block (seed WH-28)."""
-        effect = EFFECTS.get(name)
+    def hint(self, name: str, fallback: str = "") -> str:
+        """The switch's tooltip: what it does (else ``fallback``, its panel.toml hint), and that it rides in every
+        command block (seed WH-28)."""
+        effect = EFFECTS.get(name, fallback)
         tail = "a discrete merged into every command block (seed WH-28)"
         return f"{effect}; {tail}" if effect else tail
 
