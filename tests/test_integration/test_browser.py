@@ -24,7 +24,7 @@ def test_clicking_estop_in_the_browser_stops_the_robot(workstation, page, artifa
     page.wait_for_timeout(1500)  # let the 3-D scene settle for the artefact
     page.screenshot(path=str(artifacts / "workstation_estop.png"))
 
-    click(page.get_by_role("button", name="RESET"))
+    click(page.get_by_role("button", name="RESET", exact=True))
     client.wait_until(lambda s: not s.estop, timeout=30.0)
     wait_for(lambda: page.get_by_text(re.compile(r"E-stop:\s*clear")).count() > 0, 10.0, "panel to show clear")
 
