@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import os
+import random
 import socket
 from pathlib import Path
 
@@ -13,11 +15,40 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 ARTIFACTS = Path(__file__).resolve().parent.parent / "artifacts"
 
 
+# Ports handed out come from a block of their own per xdist worker, below the kernel's ephemeral range
+# (/proc/sys/net/ipv4/ip_local_port_range, 32768-60999 by default), and in turn within it. A port picked by bind(0)
+# and released could be picked again by the other worker, or taken as the local end of any outgoing connection
+# (every Zenoh session makes some), before the process it is meant for binds it; and viser silently serves on the
+# next port when its own is taken (STACK-NOTES s.1), so a page test could reach another test's workstation.
+_PORT_BASE = 20000
+_PORT_BLOCK = 1500  # ports a worker cycles through before it comes back to one: longer than any TIME_WAIT
+_PORT_WORKERS = 8  # blocks below 32000
+
+
+def _port_block() -> range:
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")  # gw0, gw1, ...; unset without xdist
+    index = int(worker[2:]) + 1 if worker.startswith("gw") and worker[2:].isdigit() else 0
+    start = _PORT_BASE + (index % _PORT_WORKERS) * _PORT_BLOCK
+    return range(start, start + _PORT_BLOCK)
+
+
+_block = _port_block()
+# Another run (another checkout's suite on the same machine) may use the same block: start at a place of our own.
+_turns = itertools.count(random.Random(os.getpid()).randrange(len(_block)))
+
+
 def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (bind to 0, read it, release it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A TCP port on 127.0.0.1 that is free now and that no other caller in this run is handed (see above): the
+    next one of this worker's block that a plain bind (no SO_REUSEADDR, so not one in TIME_WAIT either) takes."""
+    for _ in range(len(_block)):
+        port = _block[next(_turns) % len(_block)]
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        return port
+    raise RuntimeError(f"no free port in {_block.start}-{_block.stop - 1}")
 
 
 @pytest.fixture
