@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
 import random
 import socket
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -60,3 +62,25 @@ def zenoh_endpoint() -> str:
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+# A module marked `solo` measures wall-clock rates or delays (a loop keeping real time, a stream's rate, a link's
+# delay): under xdist it runs while the other worker runs nothing, so the suite's own load is not what it measures.
+# Every module holds a lock on one file of this run for as long as its tests and module fixtures live (this fixture
+# is autouse and module-scoped, so it is set up before the module's other module fixtures, and torn down after
+# them): shared for the others, exclusive for a solo module. A worker holds one module's lock at a time, so no two
+# workers wait on each other.
+@pytest.fixture(scope="module", autouse=True)
+def _share_the_machine(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        yield
+        return
+    # Each worker's base temp is <run's temp>/popen-gw<N>: its parent is this run's, shared by its workers only.
+    path = tmp_path_factory.getbasetemp().parent / "machine.lock"
+    solo = request.node.get_closest_marker("solo") is not None
+    with path.open("a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX if solo else fcntl.LOCK_SH)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)

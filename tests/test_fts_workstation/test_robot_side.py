@@ -17,6 +17,8 @@ from server.protocol import MemoryBus, codec
 from server.protocol import messages as m
 from server.sim import SimLoop
 
+pytestmark = pytest.mark.solo  # the loop thread keeping wall time (tests/conftest.py)
+
 NO_VIDEO = RobotSideSettings(video=VideoSettings(rate_hz=0.0))
 
 

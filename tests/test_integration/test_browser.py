@@ -18,15 +18,19 @@ def test_clicking_estop_in_the_browser_stops_the_robot(workstation, page, artifa
     estop.wait_for(state="visible", timeout=30000)
     assert not client.wait_for_state().estop
     click(estop)
-    state = client.wait_until(lambda s: s.estop, timeout=30.0)
-    assert state.cw and state.cw[0].id == "estop"
-    page.get_by_text(re.compile("EMERGENCY STOP")).first.wait_for(timeout=30000)  # the panel shows it too
-    page.wait_for_timeout(1500)  # let the 3-D scene settle for the artefact
-    page.screenshot(path=str(artifacts / "workstation_estop.png"))
+    try:
+        state = client.wait_until(lambda s: s.estop, timeout=30.0)
+        assert state.cw and state.cw[0].id == "estop"
+        page.get_by_text(re.compile("EMERGENCY STOP")).first.wait_for(timeout=30000)  # the panel shows it too
+        page.wait_for_timeout(1500)  # let the 3-D scene settle for the artefact
+        page.screenshot(path=str(artifacts / "workstation_estop.png"))
 
-    click(page.get_by_role("button", name="RESET"))
-    client.wait_until(lambda s: not s.estop, timeout=30.0)
-    wait_for(lambda: page.get_by_text(re.compile(r"E-stop:\s*clear")).count() > 0, 10.0, "panel to show clear")
+        click(page.get_by_role("button", name="RESET"))
+        client.wait_until(lambda s: not s.estop, timeout=30.0)
+        wait_for(lambda: page.get_by_text(re.compile(r"E-stop:\s*clear")).count() > 0, 10.0, "panel to show clear")
+    finally:  # a failure here must not leave the module's workstation stopped: every later test would be refused
+        if client.wait_for_state().estop:
+            client.cmd("reset")
 
 
 def wait_page(page, name: str) -> None:  # noqa: ANN001

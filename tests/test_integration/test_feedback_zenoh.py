@@ -17,7 +17,7 @@ from server.protocol import messages as msg
 from server.protocol.client import Client
 from tests.test_integration.procs import robot_side, run_cli
 
-pytestmark = pytest.mark.zenoh
+pytestmark = [pytest.mark.zenoh, pytest.mark.solo]  # wall-clock rates and delays (tests/conftest.py)
 
 DELAY_S = 0.5
 THC_FORCE_SCALE = 0.3  # robots/nasa_fts/control.toml [force.feedback.thc]

@@ -11,7 +11,7 @@ import pytest
 from server.protocol.client import Client
 from tests.test_integration.procs import robot_side
 
-pytestmark = pytest.mark.zenoh
+pytestmark = [pytest.mark.zenoh, pytest.mark.solo]  # wall-clock rates and delays (tests/conftest.py)
 
 DELAY_S = 0.5
 

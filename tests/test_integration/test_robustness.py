@@ -13,7 +13,7 @@ import pytest
 
 from tests.test_integration.procs import ROOT, python_env, robot_side
 
-pytestmark = pytest.mark.zenoh
+pytestmark = [pytest.mark.zenoh, pytest.mark.solo]  # wall-clock rates and delays (tests/conftest.py)
 
 HOLDER_TIMEOUT_S = 2.0
 

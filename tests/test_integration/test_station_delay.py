@@ -16,7 +16,7 @@ from tests.conftest import free_port
 from tests.test_integration.procs import sim_process, wait_for
 from workstation_ui.app import Station, StationSettings
 
-pytestmark = pytest.mark.zenoh
+pytestmark = [pytest.mark.zenoh, pytest.mark.solo]  # wall-clock rates and delays (tests/conftest.py)
 
 DELAY_S = 0.75
 SLACK_S = 0.5
