@@ -9,6 +9,7 @@ import random
 import socket
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO
 
 import pytest
 
@@ -66,21 +67,38 @@ def artifacts() -> Path:
 
 # A module marked `solo` measures wall-clock rates or delays (a loop keeping real time, a stream's rate, a link's
 # delay): under xdist it runs while the other worker runs nothing, so the suite's own load is not what it measures.
-# Every module holds a lock on one file of this run for as long as its tests and module fixtures live (this fixture
-# is autouse and module-scoped, so it is set up before the module's other module fixtures, and torn down after
-# them): shared for the others, exclusive for a solo module. A worker holds one module's lock at a time, so no two
-# workers wait on each other.
-@pytest.fixture(scope="module", autouse=True)
-def _share_the_machine(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+# Each worker holds a lock on one file of this run from the set-up of a module's first test to the tear-down of its
+# last (where its module fixtures stop): shared for a module, exclusive for a solo one. A worker holds one module's
+# lock at a time, so no two workers wait on each other. It is taken around pytest-timeout's own wrapper, so a wait
+# for the other worker's module does not count toward a test's timeout.
+class _Held:
+    """The module this worker holds the lock for, and the lock file."""
+
+    module: pytest.Module | None = None
+    lock: IO[str] | None = None
+
+
+def _module_of(item: pytest.Item | None) -> pytest.Module | None:
+    return None if item is None else item.getparent(pytest.Module)
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
     if "PYTEST_XDIST_WORKER" not in os.environ:
         yield
         return
-    # Each worker's base temp is <run's temp>/popen-gw<N>: its parent is this run's, shared by its workers only.
-    path = tmp_path_factory.getbasetemp().parent / "machine.lock"
-    solo = request.node.get_closest_marker("solo") is not None
-    with path.open("a") as lock:
+    module = _module_of(item)
+    if _Held.lock is None or _Held.module is not module:
+        # Each worker's base temp is <run's temp>/popen-gw<N>: its parent is this run's, shared by its workers.
+        path = item.config._tmp_path_factory.getbasetemp().parent / "machine.lock"  # noqa: SLF001
+        lock = path.open("a")
+        solo = module is not None and module.get_closest_marker("solo") is not None
         fcntl.flock(lock, fcntl.LOCK_EX if solo else fcntl.LOCK_SH)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+        _Held.module, _Held.lock = module, lock
+    try:
+        yield
+    finally:
+        if _module_of(nextitem) is not module and _Held.lock is not None:
+            fcntl.flock(_Held.lock, fcntl.LOCK_UN)
+            _Held.lock.close()
+            _Held.module, _Held.lock = None, None
