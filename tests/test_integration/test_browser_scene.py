@@ -1,7 +1,7 @@
 """Headless chromium on the embedded workstation's 3-D view (issue 20, "Scene and page"): the AFTER screenshots at
-the default framing and from each monitor (docs/images/scene-after-*.png, beside the BEFORE set), the software-WebGL
-notice off the view, the View folder's presets moving the browser's camera (the eye the browser reports back, shown
-in the folder's line) and HOME bringing it back, and the grid and frame labels turned on and off. One workstation
+the default framing and from each monitor (artifacts/scene/scene-after-*.png; their copies in docs/images/ beside
+the BEFORE set), the software-WebGL notice off the view, the View folder's presets moving the browser's camera (the
+eye the browser reports back, shown in the folder's line) and HOME bringing it back, and the grid and frame labels turned on and off. One workstation
 and one page for the module; every check in one test (page screenshots take tens of seconds on a loaded machine)."""
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def _checkbox(page, label: str):  # noqa: ANN001, ANN202
 # Two full-page screenshots and a dozen round trips through a software-rendered page: about a minute on a quiet
 # machine, 4-5 minutes measured at a load average of 25-40 (eight developers' test runs on two cores).
 @pytest.mark.timeout(600)
-def test_scene_screenshots_view_presets_grid_and_labels(workstation, page) -> None:
+def test_scene_screenshots_view_presets_grid_and_labels(workstation, page, artifacts) -> None:
     from playwright.sync_api import expect
 
     _, client = workstation
@@ -45,7 +45,9 @@ def test_scene_screenshots_view_presets_grid_and_labels(workstation, page) -> No
     page.set_viewport_size(VIEWPORT)
     page.set_default_timeout(120000)  # screenshots of a software-rendered page on a loaded machine: 30 s seen
     page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120000)  # 50 s seen under load
-    save_shots(page, "after")  # at the default framing, before any preset moves the camera
+    # At the default framing, before any preset moves the camera. Into artifacts/ (a test run must not change the
+    # checkout); the docs' copies in docs/images/ are these files, copied when the scene or the layout changes.
+    save_shots(page, "after", out=artifacts / "scene")
     # viser's software-WebGL toast is in the page but not over the view.
     assert not page.get_by_text("Software WebGL rendering detected").is_visible()
     wait_for(lambda: _eye_near(page, HOME.position), 60.0, f"the default framing's eye: {_line(page)}")
