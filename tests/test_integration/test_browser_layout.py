@@ -109,7 +109,7 @@ def test_tooltips_faces_help_page_and_keyboard_shortcuts(workstation, page, arti
     page.screenshot(path=str(artifacts / "pdp_help_page.png"), timeout=120000)
     key("m")
     on_page("MAIN")
-    assert not help_box.is_visible()
+    help_box.wait_for(state="hidden", timeout=30000)  # the list goes with the page (its own update, after the label)
 
     # Typing in a field never fires a shortcut: a mini-master's number box takes the keys. Escape typed there would
     # have been queued before the C pressed after it, so once the CAMERA page shows, a dozen new states (0.2 s of

@@ -1,8 +1,9 @@
 """Headless chromium on the embedded workstation's 3-D view (issue 20, "Scene and page"): the AFTER screenshots at
 the default framing and from each monitor (artifacts/scene/scene-after-*.png; their copies in docs/images/ beside
 the BEFORE set), the software-WebGL notice off the view, the View folder's presets moving the browser's camera (the
-eye the browser reports back, shown in the folder's line) and HOME bringing it back, and the grid and frame labels turned on and off. One workstation
-and one page for the module; every check in one test (page screenshots take tens of seconds on a loaded machine)."""
+eye the browser reports back, shown in the folder's line) and HOME bringing it back, and the grid and frame labels
+turned on and off. One workstation and one page for the module; every check in one test (page screenshots take tens
+of seconds on a loaded machine)."""
 
 from __future__ import annotations
 

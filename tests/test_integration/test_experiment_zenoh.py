@@ -22,7 +22,7 @@ from server.protocol.client import Client
 from tests.conftest import free_port
 from tests.test_integration.procs import EMBEDDED, run_cli, running, wait_for
 
-pytestmark = pytest.mark.zenoh
+pytestmark = [pytest.mark.zenoh, pytest.mark.solo]  # counts a real-time run's samples (tests/conftest.py)
 
 CLIENT = ("fts_workstation.client",)
 KEYS_PROTOCOL = """

@@ -20,7 +20,7 @@ from server.protocol.client import Client
 from tests.conftest import free_port
 from tests.test_integration.procs import EMBEDDED, running, wait_for
 
-pytestmark = pytest.mark.zenoh
+pytestmark = [pytest.mark.zenoh, pytest.mark.solo]  # tracks an external master in real time (tests/conftest.py)
 
 ARM, DEVICE = "fts_left", "minimaster/left"
 JOINTS = [f"{ARM}_{j}" for j in m.MINIMASTER_JOINTS]

@@ -17,6 +17,9 @@ from tests.conftest import free_port
 from tests.test_workstation_ui.conftest import cycle
 from workstation_ui.app import Station, StationSettings
 
+# The input thread's 50 Hz is measured on the wall clock: the module runs alone (tests/conftest.py, solo).
+pytestmark = pytest.mark.solo
+
 MAIN_AUTH = (1, 4)
 REQUEST, TAKEOVER, GRANT = (0, 0), (0, 1), (1, 0)
 MAIN = (3, 4)

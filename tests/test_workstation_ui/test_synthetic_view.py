@@ -190,7 +190,7 @@ def test_on_a_secondary_monitor_the_synthetic_view_follows_the_scene(world) -> N
         station._next_text = 0.0
         station.refresh_once()
         assert "synthetic view" in station.health.content and "rendering" in station.health.content
-        assert "SYNTH (`synthetic`)" in sec2.caption.content and "view FTS" in sec2.caption.content
+        assert "SYNTH (synthetic)" in sec2.caption_text and "view FTS" in sec2.caption_text
         # The renderer itself (the station's, on this thread: one EGL context for the module).
         renderer = phantoms._synthetic
         assert isinstance(renderer, SyntheticRenderer)
