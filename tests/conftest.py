@@ -71,11 +71,17 @@ def artifacts() -> Path:
 # last (where its module fixtures stop): shared for a module, exclusive for a solo one. A worker holds one module's
 # lock at a time, so no two workers wait on each other. It is taken around pytest-timeout's own wrapper, so a wait
 # for the other worker's module does not count toward a test's timeout.
+#
+# A browser module (marked `browser`) also holds a second lock, exclusive: two headless chromiums on software WebGL and
+# their two workstations took both cores between them, and real-time waits ran out (the suite's first runs on two
+# workers). So one browser module runs at a time, beside the other worker's unit and bus tests. The locks are always
+# taken in the same order (the machine's, then the browser's), so two workers never wait on each other.
 class _Held:
-    """The module this worker holds the lock for, and the lock file."""
+    """The module this worker holds the locks for, and the lock files."""
 
     module: pytest.Module | None = None
     lock: IO[str] | None = None
+    browser: IO[str] | None = None
 
 
 def _module_of(item: pytest.Item | None) -> pytest.Module | None:
@@ -95,10 +101,15 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         solo = module is not None and module.get_closest_marker("solo") is not None
         fcntl.flock(lock, fcntl.LOCK_EX if solo else fcntl.LOCK_SH)
         _Held.module, _Held.lock = module, lock
+        if module is not None and module.get_closest_marker("browser") is not None:
+            _Held.browser = path.with_name("browser.lock").open("a")
+            fcntl.flock(_Held.browser, fcntl.LOCK_EX)
     try:
         yield
     finally:
         if _module_of(nextitem) is not module and _Held.lock is not None:
-            fcntl.flock(_Held.lock, fcntl.LOCK_UN)
-            _Held.lock.close()
-            _Held.module, _Held.lock = None, None
+            for held in (_Held.browser, _Held.lock):
+                if held is not None:
+                    fcntl.flock(held, fcntl.LOCK_UN)
+                    held.close()
+            _Held.module, _Held.lock, _Held.browser = None, None, None
