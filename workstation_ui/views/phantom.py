@@ -176,6 +176,66 @@ class OverlayUnavailableError(RuntimeError):
     """The overlay cannot render (no offscreen OpenGL context); the caller should turn it off."""
 
 
+class _BoundRenderer:
+    """A ``mujoco.Renderer`` made on first use and bound to the thread that made it (its EGL context is,
+    STACK-NOTES s.2): the lifecycle :class:`VideoOverlay` and :class:`SyntheticRenderer` share. A renderer that
+    cannot be made fails once and then at every call with the same :class:`OverlayUnavailableError`.
+
+    Args:
+        owner: The class that renders, for the thread error ("VideoOverlay").
+        first_call: Its method that renders first ("composite()").
+        what: What it is in prose, for the other errors ("the video overlay").
+        model: The model drawn (the owner's own copy).
+        width: Image width in pixels.
+        height: Image height in pixels.
+        made: Called with the renderer once it is made (the overlay enables segmentation).
+    """
+
+    def __init__(self, owner: str, first_call: str, what: str, model: mujoco.MjModel, width: int, height: int,
+                 made: Callable[[mujoco.Renderer], None] | None = None) -> None:
+        self._owner, self._first_call, self._what = owner, first_call, what
+        self._model, self._width, self._height, self._made = model, width, height, made
+        self._renderer: mujoco.Renderer | None = None
+        self._failure: OverlayUnavailableError | None = None
+        self._thread: int | None = None
+
+    def get(self) -> mujoco.Renderer:
+        """The renderer, made on the first call's thread.
+
+        Raises:
+            OverlayUnavailableError: If none can be made (then and at every later call), or after :meth:`close`.
+            RuntimeError: From another thread than the first call's.
+        """
+        if self._failure is not None:
+            raise self._failure
+        self._check_thread()
+        if self._renderer is None:
+            try:
+                self._renderer = mujoco.Renderer(self._model, height=self._height, width=self._width)
+            except Exception as exc:  # EGL/OSMesa missing or broken: any of ImportError, RuntimeError, ...
+                self._failure = OverlayUnavailableError(
+                    f"{self._what} cannot create an offscreen renderer (MUJOCO_GL="
+                    f"{os.environ.get('MUJOCO_GL', 'unset')}): {exc}")
+                raise self._failure from exc
+            self._thread = threading.get_ident()
+            if self._made is not None:
+                self._made(self._renderer)
+        return self._renderer
+
+    def close(self) -> None:
+        """Releases the GL context, on its thread; every later :meth:`get` raises."""
+        if self._renderer is not None:
+            self._check_thread()
+            self._renderer.close()
+            self._renderer = None
+        self._failure = OverlayUnavailableError(f"{self._what} is closed")
+
+    def _check_thread(self) -> None:
+        if self._thread is not None and threading.get_ident() != self._thread:
+            raise RuntimeError(f"{self._owner} is bound to the thread of its first {self._first_call} (its EGL "
+                               "context is); call it, and close(), from that thread only")
+
+
 class VideoOverlay:
     """Composites the predicted robot over a delayed camera frame (seed MS-07: Sheridan's predictive
     overlay; the operator sees where the arm will be, drawn over the picture as it was).
@@ -241,9 +301,8 @@ class VideoOverlay:
         self.color = np.array(color, dtype=np.float32)
         self.alpha = alpha
         self.jpeg_quality = jpeg_quality
-        self._renderer: mujoco.Renderer | None = None
-        self._failure: OverlayUnavailableError | None = None
-        self._thread: int | None = None
+        self._bound = _BoundRenderer("VideoOverlay", "composite()", "the video overlay", m, width, height,
+                                     made=lambda r: r.enable_segmentation_rendering())
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -286,7 +345,7 @@ class VideoOverlay:
         cid = self._camera_ids.get(camera)
         if cid is None:
             raise ValueError(f"unknown camera {camera!r}; cameras: {', '.join(self._camera_ids)}")
-        renderer = self._renderer_for_this_thread()
+        renderer = self._bound.get()
         m = self._model
         ptz = ptz or {}
         if camera not in NECK_CAMERAS:  # a neck camera's pan/tilt are its joints' angles: q_camera points it
@@ -314,11 +373,7 @@ class VideoOverlay:
 
     def close(self) -> None:
         """Releases the GL context, on the thread that composited; the overlay cannot be used after."""
-        if self._renderer is not None:
-            self._check_thread()
-            self._renderer.close()
-            self._renderer = None
-        self._failure = OverlayUnavailableError("the video overlay is closed")
+        self._bound.close()
 
     def _set_joints(self, data: mujoco.MjData, joint_q: Mapping[str, float]) -> None:
         qpos = data.qpos
@@ -327,27 +382,6 @@ class VideoOverlay:
             if adr is not None and math.isfinite(q):
                 qpos[adr] = q
         apply_couplings(qpos, self._couplings)
-
-    def _check_thread(self) -> None:
-        if self._thread is not None and threading.get_ident() != self._thread:
-            raise RuntimeError("VideoOverlay is bound to the thread of its first composite() (its EGL context "
-                               "is); call it, and close(), from that thread only")
-
-    def _renderer_for_this_thread(self) -> mujoco.Renderer:
-        if self._failure is not None:
-            raise self._failure
-        self._check_thread()
-        if self._renderer is None:
-            try:
-                self._renderer = mujoco.Renderer(self._model, height=self.height, width=self.width)
-            except Exception as exc:  # EGL/OSMesa missing or broken: any of ImportError, RuntimeError, ...
-                self._failure = OverlayUnavailableError(
-                    f"the video overlay cannot create an offscreen renderer (MUJOCO_GL="
-                    f"{os.environ.get('MUJOCO_GL', 'unset')}): {exc}")
-                raise self._failure from exc
-            self._thread = threading.get_ident()
-            self._renderer.enable_segmentation_rendering()
-        return self._renderer
 
 
 class SyntheticRenderer:
@@ -401,9 +435,7 @@ class SyntheticRenderer:
         self.rgba = np.array([*(c / 255.0 for c in color), alpha], dtype=np.float32)
         self.jpeg_quality = jpeg_quality
         self._image = np.zeros((height, width, 3), dtype=np.uint8)
-        self._renderer: mujoco.Renderer | None = None
-        self._failure: OverlayUnavailableError | None = None
-        self._thread: int | None = None
+        self._bound = _BoundRenderer("SyntheticRenderer", "render()", "the synthetic view", m, width, height)
 
     def render(self, view: SyntheticView, q: Mapping[str, float],
                free: Mapping[str, Sequence[float]] | None = None,
@@ -422,7 +454,7 @@ class SyntheticRenderer:
             OverlayUnavailableError: If no offscreen renderer can be made (then and at every later call).
             RuntimeError: From another thread than the first call's.
         """
-        renderer = self._renderer_for_this_thread()
+        renderer = self._bound.get()
         kin = self._kin
         kin.set_joints(q)
         for body, pose in (free or {}).items():
@@ -477,29 +509,7 @@ class SyntheticRenderer:
 
     def close(self) -> None:
         """Releases the GL context, on the thread that rendered; the renderer cannot be used after."""
-        if self._renderer is not None:
-            if self._thread is not None and threading.get_ident() != self._thread:
-                raise RuntimeError("SyntheticRenderer is bound to the thread of its first render()")
-            self._renderer.close()
-            self._renderer = None
-        self._failure = OverlayUnavailableError("the synthetic view is closed")
-
-    def _renderer_for_this_thread(self) -> mujoco.Renderer:
-        if self._failure is not None:
-            raise self._failure
-        if self._thread is not None and threading.get_ident() != self._thread:
-            raise RuntimeError("SyntheticRenderer is bound to the thread of its first render() (its EGL context "
-                               "is); call it, and close(), from that thread only")
-        if self._renderer is None:
-            try:
-                self._renderer = mujoco.Renderer(self._model, height=self.height, width=self.width)
-            except Exception as exc:  # EGL/OSMesa missing or broken
-                self._failure = OverlayUnavailableError(
-                    f"the synthetic view cannot create an offscreen renderer (MUJOCO_GL="
-                    f"{os.environ.get('MUJOCO_GL', 'unset')}): {exc}")
-                raise self._failure from exc
-            self._thread = threading.get_ident()
-        return self._renderer
+        self._bound.close()
 
 
 def _axis(ptz: Mapping[str, float], key: str, modelled: float) -> float:
