@@ -47,9 +47,9 @@ from typing import Any, NamedTuple
 import mujoco
 import numpy as np
 
-from server.bridge.verbs import INPUT_APPLY, VerbContext, decode_input, execute, take_discretes
-from server.protocol import codec, verbs
+from server.bridge.verbs import INPUT_APPLY, VerbContext, decode_input, execute, prepare
 from server.protocol import messages as msg
+from server.protocol import verbs
 from server.protocol.errors import ProtocolError
 from server.sim.exceptions import SimError
 from server.sim.loop import SimLoop
@@ -543,24 +543,16 @@ def _targets_in_force(applied: list[_Event], state: msg.State,
             continue
         if e.name in _TARGET_RESETS:
             targets.clear()
-        elif e.name == "joint_target":
-            body = dict(e.body)
+        elif e.name == "joint_target" or (e.name == "camera_ptz" and necks):
             try:
-                take_discretes(body)
-                cmd = codec.from_data(msg.JointTarget, body)
+                cmd = prepare(e.name, dict(e.body)).request  # the node's own decode, discretes taken off
             except ProtocolError:
                 continue
-            targets[cmd.joint] = (e, cmd.q)
-        elif e.name == "camera_ptz" and necks:
-            # A neck camera's pan/tilt are its joints' targets (issue 20): re-applied like a joint_target.
-            body = dict(e.body)
-            try:
-                take_discretes(body)
-                ptz = codec.from_data(msg.CameraPtz, body)
-            except ProtocolError:
-                continue
-            if ptz.camera in necks:
-                for joint, q in _neck_targets(ptz, necks[ptz.camera]).items():
+            if isinstance(cmd, msg.JointTarget):
+                targets[cmd.joint] = (e, cmd.q)
+            elif necks and cmd.camera in necks:
+                # A neck camera's pan/tilt are its joints' targets (issue 20): re-applied like a joint_target.
+                for joint, q in _neck_targets(cmd, necks[cmd.camera]).items():
                     targets[joint] = (e, q)
     out: list[_Event] = []
     for joint, (e, q) in targets.items():
