@@ -361,11 +361,14 @@ class ProcedureDisplay:
     done: bool = False
     emoves: tuple[tuple[str, tuple[int, ...]], ...] = field(default=())
     bay: str = DEFAULT_BAY
-    tone: str = "busy"
-    """How the headline reads (:func:`outcome_tone`): ``ok`` (done), ``bad`` (failed, aborted), ``warn``
-    (cancelled, waiting for the operator), ``busy`` (under way), ``idle`` (selected only)."""
     note_tone: str = "idle"
     """The run note's: ``ok`` when RUN may start it or it runs, ``idle`` otherwise (a next step, not an error)."""
+
+    @property
+    def tone(self) -> str:
+        """How the headline reads (:func:`outcome_tone` of the state): ``ok`` (done), ``bad`` (failed, aborted),
+        ``warn`` (cancelled, waiting for the operator), ``busy`` (under way), ``idle`` (selected only)."""
+        return outcome_tone(self.state)
 
     def tree(self) -> TaskTree:
         """The step list as the NASREM levels (DIGEST 4.1): service bay > task > E-moves > primitives."""
@@ -522,4 +525,4 @@ def build_display(controls: ProcedureControls, expected: Mapping[str, Sequence[f
         state=state, headline=headline, message=message, steps=rows, step=step, progress=progress,
         step_progress=step_progress, step_label=step_label, run_note=note, failed=state in ("failed", "aborted"),
         done=state == "done", emoves=tuple((e, tuple(ix)) for e, ix in (info.emoves() if info else [])),
-        bay=info.bay if info else DEFAULT_BAY, tone=outcome_tone(state), note_tone=note_tone)
+        bay=info.bay if info else DEFAULT_BAY, note_tone=note_tone)
