@@ -426,12 +426,6 @@ class SimNode:
                 # a function the flag concerns count (Authority.merge_discretes): an estop from another station
                 # must not flip the holder's contingency enables.
                 flags = self.authority.merge_discretes(station, outcome.discretes, self.discretes)
-                inhibit = bool(flags.get("clearance_inhibit"))
-                if inhibit != self.loop.avoidance.inhibited:
-                    # CLEARANCE INHIBIT (WH-28): the holder overrides the clearance slow-down, logged on its own
-                    # line besides the command that carried it, and annunciated while on.
-                    self.loop.set_clearance_inhibit(inhibit)
-                    self._log_event("clearance_inhibit", station, {"on": inhibit}, True, None)
                 self._apply_backup_switches(flags, station)
                 self.discretes = flags
             self._log_event(verb, station, body, True, None)  # type: ignore[arg-type]
@@ -448,10 +442,13 @@ class SimNode:
             return self._refuse("internal_error", f"internal error handling {verb}: {type(exc).__name__}")
 
     def _apply_backup_switches(self, discretes: dict[str, bool], station: str) -> None:
-        """RMS BRAKES, RMS SAFING and FTS PWR SAFE (seed WH-28) act in the sim the moment a block carrying a change
-        is applied, as CLEARANCE INHIBIT does; each change is logged on its own line besides the command."""
+        """The backup switches with an effect in the sim (seed WH-28) act the moment a block carrying a change is
+        applied: CLEARANCE INHIBIT (the clearance rules annunciate but do not slow), RMS BRAKES, RMS SAFING and FTS
+        PWR SAFE. Each change is logged on its own line besides the command that carried it, and annunciated while
+        on."""
         loop = self.loop
-        for name, current, switch in (("rms_brakes", loop.rms_brakes, loop.set_rms_brakes),
+        for name, current, switch in (("clearance_inhibit", loop.avoidance.inhibited, loop.set_clearance_inhibit),
+                                      ("rms_brakes", loop.rms_brakes, loop.set_rms_brakes),
                                       ("rms_safing", loop.safing, loop.set_safing),
                                       ("fts_power_safe", not loop.fts_power, lambda on: loop.set_fts_power(not on))):
             on = bool(discretes.get(name))
