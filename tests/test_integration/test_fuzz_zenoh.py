@@ -64,10 +64,18 @@ def test_every_input_device_drops_and_counts_hostile_samples_over_zenoh(sim) -> 
         assert number is not None, device
         for raw in (HUGE, "1e400", MEGABYTE, OTHERS[0][1]):
             refused = client.diagnostics()["rejected"].get("input", 0)
-            client.bus.put(keys.station_input("afd", device), with_raw(body, number, raw))
-            # Latest wins per tick: one sample at a time, each counted before the next is sent.
-            wait_for(lambda: client.diagnostics()["rejected"].get("input", 0) > refused, 10.0,
-                     f"{device} {raw[:10]!r} counted")
+            # Latest wins per tick: one sample at a time, each counted before the next is sent. Inputs go out
+            # with congestion control DROP (a late sample is worth nothing), so on a loaded machine the 1 MB one
+            # can be dropped in the transport and never arrive: it is sent again until one is counted.
+            for attempt in range(5):
+                client.bus.put(keys.station_input("afd", device), with_raw(body, number, raw))
+                try:
+                    wait_for(lambda: client.diagnostics()["rejected"].get("input", 0) > refused, 4.0,
+                             f"{device} {raw[:10]!r} counted")
+                    break
+                except AssertionError:
+                    if attempt == 4:
+                        raise
     rejected = client.diagnostics()["rejected"]
     assert "input_internal_error" not in rejected, rejected
     assert rejected["input"] >= 4 * len(VALID_INPUTS)

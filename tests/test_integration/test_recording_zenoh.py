@@ -157,6 +157,11 @@ def test_a_procedure_run_over_zenoh_is_recorded_whole_and_every_channel_validate
             assert p is not None and p.state == "done", p
         panels.stop()
         heard = tap.close()
+        # A fence before the recorder closes: the tap and the recorder hear each sample in turn on the session's
+        # one receiving task, so the recorder can still be owed the tap's last sample when the tap has closed.
+        # The robot side's link delivers in order, so two more states written mean that sample is written too.
+        states = rec.status().counts.get(KEYS.state, 0)
+        wait_for(lambda: rec.status().counts.get(KEYS.state, 0) >= states + 2, 10.0, "two states after the tap")
         status = rec.stop()
 
     assert status.error is None and status.dropped == 0 and status.files == [path]
