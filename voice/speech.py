@@ -30,6 +30,12 @@ needs a little silence to settle its noise and cepstral estimates."""
 SEARCH = {"beam": 1e-35, "wbeam": 1e-25, "maxhmmpf": 2000}
 """Narrower than pocketsphinx's defaults (1e-48, 7e-29, 30000 HMMs a frame): on the test's dozen commands the same
 10 of 12 recognised in half the time (docs/voice.md)."""
+NOISE_FLOOR = 80.0
+"""The standard deviation (16-bit steps, about -52 dBFS) of the noise added to every utterance before decoding,
+from a fixed seed. A microphone always has a noise floor; synthesised speech has exact digital silence between its
+words, which leaves the decoder's live cepstral mean and its silence model estimating from nothing. Measured on 29
+commands in three espeak-ng voices at two speeds, in shuffled orders (docs/voice.md): 52 % right without it, 82 %
+at 30, 86 % at 80; the test's dozen in the en-us voice 23 or 24 of 24 in every order tried."""
 MAX_SECONDS = 15.0
 """The longest push-to-talk utterance recorded (s)."""
 
@@ -62,9 +68,19 @@ class Recogniser:
         self.grammar, self.dictionary = jsgf.write(language, where, jsgf.cmudict(dictionary_path()))
         self.decoder = Decoder(samprate=RATE, jsgf=str(self.grammar), dict=str(self.dictionary), loglevel="FATAL",
                                **SEARCH)
+        self._primed = False
 
     def decode(self, pcm: bytes) -> str:
         """The sentence heard in 16 kHz 16-bit mono PCM, or "" for none."""
+        pcm = with_noise_floor(pcm)
+        if not self._primed:
+            # The live cepstral mean starts from the model's default, not this channel's, and the first utterance
+            # decoded from it lost words ("camera two bay aft port" came back empty); one pass first moves it here.
+            self._decode(pcm)
+            self._primed = True
+        return self._decode(pcm)
+
+    def _decode(self, pcm: bytes) -> str:
         d = self.decoder
         d.start_utt()
         # In blocks, as from a microphone: the whole utterance at once (full_utt) normalises the cepstra over it,
@@ -78,6 +94,16 @@ class Recogniser:
     def close(self) -> None:
         if self._tmp is not None:
             self._tmp.cleanup()
+
+
+def with_noise_floor(pcm: bytes, sigma: float = NOISE_FLOOR, seed: int = 0) -> bytes:
+    """``pcm`` (16-bit mono) with Gaussian noise of ``sigma`` added (:data:`NOISE_FLOOR`); the same noise for the
+    same input, so a recording is recognised the same way every time."""
+    import numpy as np
+
+    samples = np.frombuffer(pcm, dtype="<i2").astype(np.float64)
+    samples += np.random.default_rng(seed).normal(0.0, sigma, samples.size)
+    return np.clip(np.rint(samples), -32768, 32767).astype("<i2").tobytes()
 
 
 def read_wav(path: Path) -> bytes:

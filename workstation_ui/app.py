@@ -136,7 +136,7 @@ class Station:
         self._predicted_tools: dict[str, Vec3] = {}  # arm -> the phantom's tool, body frame (predictor thread)
         self.model = StationModel(s.station_id, ObservedSink(BusCommandSink(bus, self.keys), self._on_sent),
                                   reviewer=self.review, previewer=self.preview, experiment_root=s.experiment_dir,
-                                  predicted_tool=self._predicted_tools.get)
+                                  predicted_tool=self._predicted_tools.get, publish_log=self._put_command_log)
         self.predict_cost = CostMeter()
         self._procedure_key: tuple[Any, ...] | None = None
         self._lock = threading.Lock()
@@ -349,6 +349,9 @@ class Station:
             return
         with self._lock:
             self._frames[camera] = (seq, sim_time, sample.payload, time.monotonic())
+
+    def _put_command_log(self, entry: msg.CommandLogEntry) -> None:
+        self.bus.put(self.keys.command_log, codec.encode(entry))
 
     def _on_command_log(self, sample: Sample) -> None:
         with self._lock:

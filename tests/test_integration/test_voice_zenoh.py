@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from server.protocol import messages as m
 from server.protocol.client import Client
 from tests.test_integration.pdp_page import click, face
 from tests.test_integration.procs import wait_for
@@ -96,10 +97,16 @@ def test_spoken_commands_are_recognised_and_run_on_the_robot(workstation, tmp_pa
 
     lines: list[str] = []
     codes = {}
+    logged: list[m.CommandLogEntry] = []  # the station's replies, as another station hears them (item 4)
+    sub = client.on_command_log(lambda e: logged.append(e) if e.verb == "voice" else None)
     for text, got in zip(SPOKEN, heard, strict=True):
         if got == text:
             codes[text] = cli.say(client, "afd", got, execute=True, max_seconds=30.0, out=lines.append)
     print("\n".join(f"  | {line}" for line in lines))
+    # Every reply the script printed is on fts/log/cmd too, as a voice entry of station afd.
+    wait_for(lambda: set(lines) <= {e.args["reply"] for e in logged if e.args}, 10.0, "each reply on log/cmd")
+    sub.close()
+    assert lines and all(e.station == "afd" for e in logged)
     state = client.wait_for_state()
     if "camera two bay aft port" in codes:
         wait_for(lambda: _panel_monitor(client, "secondary_1") == "bay_aft_port", 10.0, "SEC 1 to show the bay camera")
@@ -110,7 +117,7 @@ def test_spoken_commands_are_recognised_and_run_on_the_robot(workstation, tmp_pa
         assert codes["all stop"] == 0
     assert all(code == 0 for text, code in codes.items() if text != "take authority"), codes
     assert state is not None
-    assert sum(right) >= 0.75 * len(SPOKEN), heard  # the goal is 90 % (printed above); this is the floor
+    assert sum(right) >= 0.9 * len(SPOKEN), heard  # the goal; 12 of 12 measured (docs/voice.md)
 
 
 def _panel_monitor(client: Client, monitor: str) -> str | None:

@@ -79,3 +79,18 @@ def test_docs_voice_md_shows_the_grammar_file_as_it_is() -> None:
     doc = docs.DOC.read_text(encoding="utf-8")
     assert docs.render(doc) == doc, "docs/voice.md is stale: run python -m voice.docs --write"
     assert "flex: " not in doc and 'joint_verb: "flex"' in doc
+
+
+def test_the_noise_floor_fills_digital_silence_the_same_way_every_time() -> None:
+    import numpy as np
+
+    from voice.speech import NOISE_FLOOR, with_noise_floor
+
+    silence = bytes(2 * 16000)  # exact digital silence, as between a synthesiser's words
+    once, again = with_noise_floor(silence), with_noise_floor(silence)
+    samples = np.frombuffer(once, dtype="<i2").astype(float)
+    assert once == again and len(once) == len(silence)
+    assert abs(samples.std() - NOISE_FLOOR) < 0.05 * NOISE_FLOOR and abs(samples.mean()) < 2.0
+    loud = np.full(16000, 32767, dtype="<i2").tobytes()
+    noisy = np.frombuffer(with_noise_floor(loud), dtype="<i2")
+    assert noisy.max() == 32767 and noisy.min() > 32000  # clipped at full scale, not wrapped round to negative

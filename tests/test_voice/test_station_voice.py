@@ -127,3 +127,40 @@ def test_preview_shows_the_meaning_before_it_is_sent() -> None:
     assert model.voice.preview("camera two").startswith("next: ")
     assert model.voice.preview("dance").startswith("refused: 'dance' is not a word")
     assert sink.sent == []
+
+
+def test_every_reply_is_also_put_on_the_command_log_for_the_other_stations() -> None:
+    now = [100.0]
+    sink, put = Sink(), []
+    model = StationModel("afd", sink, clock=lambda: now[0], wall_clock=lambda: now[0], publish_log=put.append)
+    model.apply_info(info())
+    model.apply_state(state(wall_time=now[0], sim_time=7.5), received_at=now[0], received_wall=now[0])
+    model.voice.hear("freeze left")
+    cycle(model)  # its reply comes with the robot side's
+    model.voice.hear("flex the banana")
+    assert [(e.verb, e.station, e.ok, e.args["heard"], e.args["reply"]) for e in put] == [
+        ("voice", "afd", True, "freeze left", "freeze left arm: freeze acknowledged"),
+        ("voice", "afd", False, "flex the banana", put[1].args["reply"])]
+    assert put[1].error == put[1].args["reply"] and "'the' is not a word" in put[1].error
+    assert [e.seq for e in put] == [1, 2] and put[0].sim_time == 7.5 and put[0].wall_time == 100.0
+    assert put[0].args["spoken"] == "freeze acknowledged"
+    # A cooperative station shows it as a voice line, from afd; afd itself has it from its own note already.
+    other = StationModel("ssf", Sink(), clock=lambda: now[0], wall_clock=lambda: now[0])
+    other.apply_command_log(put[0])
+    assert other.log[0].text == 'VOICE "freeze left": freeze left arm: freeze acknowledged'
+    assert other.log[0].origin == "afd"
+    lines = len(model.log)
+    model.apply_command_log(put[0])
+    assert len(model.log) == lines
+
+
+def test_a_failing_command_log_port_leaves_the_reply_in_the_station() -> None:
+    def broken(entry: m.CommandLogEntry) -> None:
+        raise RuntimeError("bus closed")
+
+    model = StationModel("afd", Sink(), publish_log=broken)
+    model.apply_info(info())
+    model.apply_state(state())
+    run = model.voice.hear("freeze left")
+    cycle(model)
+    assert run.replies and any("VOICE: " in e.text for e in model.log)

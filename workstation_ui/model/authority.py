@@ -235,6 +235,8 @@ def describe(entry: msg.CommandLogEntry) -> str:
     args: dict[str, Any] = dict(entry.args or {})
     if entry.verb == "authority" and "event" in args:
         return f"AUTHORITY: {args['event']}"
+    if entry.verb == "voice" and isinstance(args.get("reply"), str):
+        return f"VOICE \"{args.get('heard', '')}\": {args['reply']}"  # another station's spoken reply (issue 21)
     args.pop("station", None)
     head = entry.verb.upper()
     if entry.verb == "authority" and isinstance(args.get("action"), str):

@@ -67,13 +67,15 @@ class StationModel:
             kinds is parsed with ``REGISTRY.extended(...)`` of their classes).
         experiment_root: Where the EXPERIMENT page's sessions are written (a folder each); None: nowhere.
         predicted_tool: The predictor's tool in the FTS body frame, for runs with the predictor on.
+        publish_log: Puts an entry on ``fts/log/cmd`` (the voice's replies); None: they stay in this station.
     """
 
     def __init__(self, station_id: str, sink: CommandSink, clock: Callable[[], float] = time.monotonic,
                  config: PanelConfig | None = None, wall_clock: Callable[[], float] = time.time,
                  reviewer: Reviewer | None = None, extra_features: Sequence[FeatureFactory] = (),
                  previewer: FlyToPreviewer | None = None, experiment_root: Path | None = None,
-                 predicted_tool: PredictedTool | None = None) -> None:
+                 predicted_tool: PredictedTool | None = None,
+                 publish_log: Callable[[msg.CommandLogEntry], None] | None = None) -> None:
         self.core = core = StationCore(station_id, sink, clock, wall_clock)
         self.config = config = config or load_panel_config(DEFAULT_PATH)
         self.cameras = Cameras(core, config.camera_labels, config.monitors)
@@ -97,7 +99,7 @@ class StationModel:
         self.viewpoints = Viewpoints(core)  # the 3-D view's presets, grid and frame labels (issue 20)
         # Voice and typed commands (issue 21): sentences run through the features above, as their keys do.
         self.voice = Voice(core, self.cameras, self.procedures, self.cw, self.pages, config.camera_labels,
-                           config.procedure_labels)
+                           config.procedure_labels, publish_log=publish_log)
         self.extra = tuple(make(core) for make in extra_features)
         # Telemetry reaches them in this order: the display filter first, so the others see what is shown.
         self.features: tuple[Feature, ...] = (self.link, self.pages, self.cameras, self.lights, self.sources,

@@ -5,13 +5,16 @@ station's own send path, so a sentence sends exactly what the PDP keys send, wit
 backup discretes. Station functions (a camera to a monitor, ACK, a procedure's review) run in the station's own
 feature models; a procedure's RUN keeps the PROC page's rule (REVIEW it first).
 
-Every reply goes in the command log (written) and into :attr:`Voice.to_speak` (the page speaks them).
+Every reply goes in the command log (written), on ``fts/log/cmd`` as a ``voice`` entry (through the port the
+station gives, so other stations and the recorder have it too) and into :attr:`Voice.to_speak` (the page speaks
+them).
 """
 
 from __future__ import annotations
 
+import logging
 from collections import deque
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
@@ -34,6 +37,10 @@ HISTORY = 20
 """Sentences the command line remembers (up and down arrows in the page)."""
 RUNS_KEPT = 50
 """Runs a script may still ask about (``say`` ``{"run": N}``)."""
+LOG_VERB = "voice"
+"""The ``verb`` of a reply's ``fts/log/cmd`` entry (``args``: ``run``, ``heard``, ``reply``, ``spoken``)."""
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -64,13 +71,19 @@ class Voice(Feature):
         camera_labels: The panel's camera legends (more phrases for the cameras).
         procedure_labels: The panel's procedure legends.
         confirm_timeout_s: How long a motion waits for "execute".
+        publish_log: Puts one ``fts/log/cmd`` entry on the bus (the station's session); None: replies stay in
+            this station's command log.
     """
 
     def __init__(self, core: StationCore, cameras: Cameras, procedures: Procedures, cw: CautionAndWarning,
                  pages: Pages, camera_labels: Mapping[str, str] | None = None,
                  procedure_labels: Mapping[str, Iterable[str]] | None = None,
-                 confirm_timeout_s: float = CONFIRM_TIMEOUT_S) -> None:
+                 confirm_timeout_s: float = CONFIRM_TIMEOUT_S,
+                 publish_log: Callable[[msg.CommandLogEntry], None] | None = None) -> None:
         self.core = core
+        self._publish_log = publish_log
+        self._log_seq = 0
+        """This station's own count of its ``voice`` entries: ``seq`` on ``fts/log/cmd`` counts per publisher."""
         self._cameras = cameras
         self._procedures = procedures
         self._cw = cw
@@ -230,6 +243,25 @@ class Voice(Feature):
         self.core.note(f"VOICE: {said.text}", ok=said.ok)
         self._spoken_serial += 1
         self.to_speak.append((self._spoken_serial, said.spoken))
+        self._put_log(run, said)
+
+    def _put_log(self, run: Run, said: Said) -> None:
+        """The reply on ``fts/log/cmd`` (issue 21 item 4), so a cooperative station shows what this one's voice said
+        and the recorder keeps it beside the commands it sent."""
+        if self._publish_log is None:
+            return
+        self._log_seq += 1
+        state = self.core.state
+        entry = msg.CommandLogEntry(seq=self._log_seq, wall_time=self.core.wall_clock(),
+                                    sim_time=state.sim_time if state is not None else 0.0, verb=LOG_VERB,
+                                    station=self.core.station_id,
+                                    args={"run": run.run, "heard": run.heard, "reply": said.text,
+                                          "spoken": said.spoken},
+                                    ok=said.ok, error=None if said.ok else said.text)
+        try:
+            self._publish_log(entry)
+        except Exception:  # a closing bus: the reply is still in this station's log and the say reply
+            _log.warning("putting a voice reply on the command log failed", exc_info=True)
 
     def _keep(self, run: Run) -> None:
         self.runs[run.run] = run
