@@ -1,9 +1,9 @@
 """Headless chromium on the embedded workstation's 3-D view (issue 20, "Scene and page"): the AFTER screenshots at
 the default framing and from each monitor (artifacts/scene/scene-after-*.png; their copies in docs/images/ beside
 the BEFORE set), the software-WebGL notice off the view, the View folder's presets moving the browser's camera (the
-eye the browser reports back, shown in the folder's line) and HOME bringing it back, and the grid and frame labels
-turned on and off. One workstation and one page for the module; every check in one test (page screenshots take tens
-of seconds on a loaded machine)."""
+eye the browser reports back, shown in the folder's line) and HOME bringing it back, and the grid, frame labels and
+camera frustums turned on and off. One workstation and one page for the module; every check in one test (page
+screenshots take tens of seconds on a loaded machine)."""
 
 from __future__ import annotations
 
@@ -66,7 +66,13 @@ def test_scene_screenshots_view_presets_grid_and_labels(workstation, page, artif
     wait_for(lambda: "4 frame labels shown" in _line(page), 60.0, f"frame labels: {_line(page)}")
     _checkbox(page, "Grid (1 m cells, sill height)").check(force=True)
     wait_for(lambda: "grid + 4 frame labels shown" in _line(page), 60.0, f"grid and labels: {_line(page)}")
-    click(page.get_by_role("button", name="RESET VIEW", exact=True))  # home, and both overlays off
+    # Every camera of fts/info that the scene model has (all of them but the synthetic view), where it points now.
+    cameras = [c for c in client.info().cameras if c != "synthetic"]
+    _checkbox(page, "Camera frustums").check(force=True)
+    wait_for(lambda: f"grid + 4 frame labels + {len(cameras)} camera frustums shown" in _line(page), 60.0,
+             f"{len(cameras)} frustums: {_line(page)}")
+    click(page.get_by_role("button", name="RESET VIEW", exact=True))  # home, and every overlay off
     wait_for(lambda: "no overlays" in _line(page), 60.0, f"overlays removed: {_line(page)}")
     expect(_checkbox(page, "Frame labels")).not_to_be_checked(timeout=60000)
     expect(_checkbox(page, "Grid (1 m cells, sill height)")).not_to_be_checked(timeout=60000)
+    expect(_checkbox(page, "Camera frustums")).not_to_be_checked(timeout=60000)

@@ -77,7 +77,7 @@ def test_presets_follow_the_robot_and_a_bad_viewpoint_is_refused_by_name() -> No
     yaw = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))  # the FTS turned 90 deg about z
     core = _core({"fts_body": (-8.6, 0.0, 0.55, *yaw), "rms_end_effector": (-8.0, 0.0, 0.55, 1.0, 0.0, 0.0, 0.0)})
     cam = CameraPose((1.0, 2.0, 3.0), (0.0, 0.0, 0.0))
-    vp = Viewpoints(core, camera_pose=lambda name: cam if name == "bay_aft_port" else None)
+    vp = Viewpoints(core, camera_pose=lambda name, ptz: cam if name == "bay_aft_port" else None)
     assert vp.target() is None  # free until chosen
     vp.select("home")
     assert vp.target() == HOME
@@ -131,3 +131,88 @@ def test_a_camera_pose_is_where_mujoco_puts_the_camera_as_its_body_moves(server)
     assert np.allclose(pose.position, data.cam_xpos[0])
     assert np.allclose(np.subtract(pose.look_at, pose.position), -rot[:, 2])  # MuJoCo cameras look down -z
     assert np.allclose(pose.up, rot[:, 1]) and pose.fov == pytest.approx(math.radians(40.0))
+
+
+def test_a_camera_pose_follows_its_pan_tilt_and_zoom_as_the_robot_side_reports_them(server) -> None:
+    from workstation_ui.views.scene3d import RobotSceneView, ptz_camera_quat
+
+    head = '<camera name="fts_head" pos="0 0 0.3" fovy="50"/>'
+    mjcf = _CAMERA_MJCF.replace('<camera name="cam"', head + '<camera name="cam"')
+    view = RobotSceneView(server, mujoco.MjModel.from_xml_string(mjcf), root="/p")
+    view.update({"j": 0.3})
+    model = mujoco.MjModel.from_xml_string(mjcf)  # the robot side's: its rig turns the camera itself
+    cam = model.camera("cam").id
+    pointed = msg.PtzSample(pan=30.0, tilt=-10.0, fovy=25.0)
+    data = mujoco.MjData(model)
+    data.qpos[0] = 0.3
+    model.cam_quat[cam] = ptz_camera_quat(model.cam_quat[cam], 30.0, -10.0)  # as server/sim/cameras.py writes it
+    mujoco.mj_forward(model, data)
+    pose = view.camera_pose("cam", pointed)
+    assert pose is not None and pose != view.camera_pose("cam")
+    rot = data.cam_xmat[cam].reshape(3, 3)
+    assert np.allclose(np.subtract(pose.look_at, pose.position), -rot[:, 2])
+    assert np.allclose(pose.up, rot[:, 1]) and pose.fov == pytest.approx(math.radians(25.0))
+    # A neck camera's pan and tilt are its joints' angles, already in the body's pose: only the zoom applies.
+    mounted, head_pointed = view.camera_pose("fts_head"), view.camera_pose("fts_head", pointed)
+    assert mounted is not None and head_pointed is not None
+    assert head_pointed.look_at == mounted.look_at and head_pointed.fov == pytest.approx(math.radians(25.0))
+    # A non-finite report (a client cannot send one, but the view never trusts telemetry) leaves the mounting pose.
+    assert view.camera_pose("cam", msg.PtzSample(math.nan, 0.0, 25.0)) == view.camera_pose("cam")
+
+
+def test_camera_poses_and_frustums_are_pointed_from_telemetry() -> None:
+    core = _core({})
+    asked: list[tuple[str, msg.PtzSample | None]] = []
+
+    def pose_of(name: str, ptz: msg.PtzSample | None) -> CameraPose | None:
+        asked.append((name, ptz))
+        pan = ptz.pan if ptz is not None else 0.0
+        return CameraPose((float(pan), 0.0, 1.0), (0.0, 0.0, 0.0)) if name == "bay_aft_port" else None
+
+    vp = Viewpoints(core, camera_pose=pose_of)
+    assert vp.camera_frustums() == {} and asked == []  # off: nothing asked, nothing drawn
+    vp.set_frustums(True)
+    assert set(vp.camera_frustums()) == {"bay_aft_port"}  # fts_head: the scene model has no such camera
+    assert ("bay_aft_port", None) in asked
+    core.state = msg.State(seq=2, sim_time=0.0, wall_time=0.0, joints={}, mode={}, estop=False, poses={},
+                           cameras={"bay_aft_port": msg.PtzSample(20.0, 5.0, 30.0)})
+    assert vp.camera_frustums()["bay_aft_port"].position == (20.0, 0.0, 1.0)
+    vp.select("camera:bay_aft_port")
+    target = vp.target()
+    assert target is not None and target.position == (20.0, 0.0, 1.0)
+    vp.reset()
+    assert not vp.frustums and vp.camera_frustums() == {}
+
+
+def test_the_view_draws_a_frustum_for_each_camera_where_it_points(server) -> None:
+    from workstation_ui.views.viewpoints import ViewpointsView, optical_wxyz
+
+    core = _core({})
+    poses = {"bay_aft_port": CameraPose((-18.0, 2.0, 1.0), (-10.0, 0.0, 0.0)),
+             "fts_head": CameraPose((-9.0, 0.0, 1.2), (-10.0, 0.0, 0.0), fov=math.radians(40.0))}
+    vp = Viewpoints(core, camera_pose=lambda name, ptz: poses.get(name))
+    view = ViewpointsView(server, vp, post=lambda action: action())
+    view.refresh()
+    assert view.frustums_shown == ()
+    vp.set_frustums(True)
+    view.refresh()
+    assert set(view.frustums_shown) == {"bay_aft_port", "fts_head"} and "2 camera frustums shown" in view.status.content
+    assert view.frustums.value
+    frustum = view._frustums["bay_aft_port"][0]
+    assert np.allclose(frustum.position, poses["bay_aft_port"].position)
+    # viser's camera convention: +z along the line of sight, +y down (against the camera's up).
+    rot = vtf_matrix(optical_wxyz(poses["bay_aft_port"]))
+    sight = np.subtract(poses["bay_aft_port"].look_at, poses["bay_aft_port"].position)
+    assert np.allclose(rot[:, 2], sight / np.linalg.norm(sight)) and rot[2, 1] < 0.0
+    poses["bay_aft_port"] = CameraPose((-18.0, 2.0, 1.0), (-10.0, 3.0, 0.0))  # panned
+    view.refresh()
+    assert np.allclose(vtf_matrix(tuple(frustum.wxyz)), vtf_matrix(optical_wxyz(poses["bay_aft_port"])))
+    vp.set_frustums(False)
+    view.refresh()
+    assert view.frustums_shown == () and not view.frustums.value
+
+
+def vtf_matrix(wxyz: tuple[float, ...]) -> np.ndarray:
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(wxyz, dtype=np.float64))
+    return mat.reshape(3, 3)

@@ -37,7 +37,7 @@ from PIL import Image
 from robots.visuals import Kinematics
 from server.protocol.vocabulary import NECK_CAMERAS
 from workstation_ui.model.features.cameras import SyntheticView
-from workstation_ui.views.scene3d import RobotSceneView, apply_couplings, joint_couplings
+from workstation_ui.views.scene3d import RobotSceneView, apply_couplings, joint_couplings, ptz_camera_quat
 
 __all__ = ["ROBOT_PREFIXES", "OverlayUnavailableError", "PhantomSceneView", "SyntheticRenderer", "VideoOverlay",
            "is_robot_body", "outline", "ptz_camera_quat", "tint"]
@@ -57,17 +57,6 @@ def is_robot_body(model: mujoco.MjModel, body_id: int) -> bool:
     """True for a moving body of the RMS or the FTS: not the bay, not the ORUs, not the RMS's fixed base."""
     return (model.body(body_id).name.startswith(ROBOT_PREFIXES) and int(model.body_weldid[body_id]) != 0
             and int(model.body_mocapid[body_id]) < 0)
-
-
-def ptz_camera_quat(quat0: npt.ArrayLike, pan_deg: float, tilt_deg: float) -> _FloatArray:
-    """The ``cam_quat`` of a camera panned and tilted from its modelled ``quat0``, as
-    ``server.sim.cameras.CameraRig`` writes it: pan about the mount's z, then tilt about the camera's own x."""
-    pan_q, tilt_q, q, out = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
-    mujoco.mju_axisAngle2Quat(pan_q, np.array([0.0, 0.0, 1.0]), math.radians(pan_deg))
-    mujoco.mju_axisAngle2Quat(tilt_q, np.array([1.0, 0.0, 0.0]), math.radians(tilt_deg))
-    mujoco.mju_mulQuat(q, pan_q, np.asarray(quat0, dtype=np.float64))
-    mujoco.mju_mulQuat(out, q, tilt_q)
-    return out
 
 
 class PhantomSceneView:

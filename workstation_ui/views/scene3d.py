@@ -27,9 +27,12 @@ from robots.visuals import (
     merge_parts,
     quat_to_mat,
 )
+from server.protocol import messages as msg
+from server.protocol.vocabulary import NECK_CAMERAS
 from workstation_ui.model.features.viewpoints import CameraPose
 
-__all__ = ["AddBodyNode", "RobotSceneView", "apply_couplings", "body_visual_mesh", "joint_couplings", "light_scene"]
+__all__ = ["AddBodyNode", "RobotSceneView", "apply_couplings", "body_visual_mesh", "joint_couplings", "light_scene",
+           "ptz_camera_quat"]
 
 POSE_EPS = 1e-6
 """A body is re-sent only when a position component (m) or quaternion component moves more than this."""
@@ -38,6 +41,17 @@ _FloatArray = npt.NDArray[np.float64]
 
 AddBodyNode = Callable[[str, trimesh.Trimesh, _FloatArray, _FloatArray], viser.SceneNodeHandle]
 """Adds one moving body's node: (node name, mesh in the body frame, position, wxyz) -> its handle."""
+
+
+def ptz_camera_quat(quat0: npt.ArrayLike, pan_deg: float, tilt_deg: float) -> _FloatArray:
+    """The ``cam_quat`` of a camera panned and tilted from its modelled ``quat0``, as
+    ``server.sim.cameras.CameraRig`` writes it: pan about the mount's z, then tilt about the camera's own x."""
+    pan_q, tilt_q, q, out = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    mujoco.mju_axisAngle2Quat(pan_q, np.array([0.0, 0.0, 1.0]), math.radians(pan_deg))
+    mujoco.mju_axisAngle2Quat(tilt_q, np.array([1.0, 0.0, 0.0]), math.radians(tilt_deg))
+    mujoco.mju_mulQuat(q, pan_q, np.asarray(quat0, dtype=np.float64))
+    mujoco.mju_mulQuat(out, q, tilt_q)
+    return out
 
 
 def light_scene(server: viser.ViserServer, model: mujoco.MjModel | None = None) -> None:
@@ -158,21 +172,27 @@ class RobotSceneView:
         """The single node holding every body welded to the world, or None if there are none."""
         return self._static_handle
 
-    def camera_pose(self, name: str) -> CameraPose | None:
-        """Where a model camera is and looks, in its mounting pointing (the robot side's pan, tilt and zoom are not
-        known here), posed with the view's last joints; None for a camera the model does not have. MuJoCo cameras
-        look down their -z with +y up."""
+    def camera_pose(self, name: str, ptz: msg.PtzSample | None = None) -> CameraPose | None:
+        """Where a model camera is and looks, posed with the view's last joints and pointed by the robot side's
+        pan, tilt and zoom (``ptz``, from ``fts/state``; None: its mounting pointing and modelled field of view);
+        None for a camera the model does not have. A neck camera's pan and tilt are its joints' angles, already in
+        the joints (issue 20); only its zoom applies here. MuJoCo cameras look down their -z with +y up."""
         cam = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, name)
         if cam < 0:
             return None
+        quat, fovy = self._model.cam_quat[cam], float(self._model.cam_fovy[cam])
+        if ptz is not None and all(map(math.isfinite, (ptz.pan, ptz.tilt, ptz.fovy))):
+            if name not in NECK_CAMERAS:
+                quat = ptz_camera_quat(quat, ptz.pan, ptz.tilt)
+            fovy = ptz.fovy if 0.0 < ptz.fovy < 180.0 else fovy
         with self._lock:
             body = int(self._model.cam_bodyid[cam])
-            rot = np.asarray(self._data.xmat[body]).reshape(3, 3) @ quat_to_mat(self._model.cam_quat[cam])
+            rot = np.asarray(self._data.xmat[body]).reshape(3, 3) @ quat_to_mat(quat)
             pos = np.asarray(self._data.xpos[body]) + np.asarray(self._data.xmat[body]).reshape(3, 3) @ \
                 self._model.cam_pos[cam]
         look, up = pos - rot[:, 2], rot[:, 1]
         return CameraPose(tuple(map(float, pos)), tuple(map(float, look)), tuple(map(float, up)),  # type: ignore[arg-type]
-                          math.radians(float(self._model.cam_fovy[cam])))
+                          math.radians(fovy))
 
     @property
     def joint_names(self) -> tuple[str, ...]:

@@ -1,13 +1,15 @@
 """Thin viser binding of the VIEW controls (``workstation_ui/model/features/viewpoints.py``): the "View" folder's
 buttons put the chosen viewpoint on every browser client's camera (and keep it there while it follows the robot),
-its checkboxes add and remove the grid and the frame labels."""
+its checkboxes add and remove the grid, the frame labels and the cameras' frustums."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
 
+import numpy as np
 import viser
+import viser.transforms as vtf
 
 from workstation_ui.model.features.viewpoints import FREE, HOME, CameraPose, FrameLabel, Viewpoints
 
@@ -18,6 +20,13 @@ POSE_EPS = 1e-3
 move the FTS by less, and every send is a camera message to every browser."""
 GRID_ROOT = "/view/grid"
 LABELS_ROOT = "/view/frames"
+FRUSTUMS_ROOT = "/view/cameras"
+FRUSTUM_SCALE = 0.4
+"""How far a camera's frustum reaches (m): long enough to show where a bay camera points across a 18 m bay, short
+enough not to hide the arms in front of a wrist camera."""
+FRUSTUM_COLOR = (255, 170, 40)
+DEFAULT_ASPECT = 4.0 / 3.0
+"""A frame's width over its height until ``fts/info`` gives the video size (the default 320 x 240)."""
 HIDE_SOFTWARE_WEBGL_NOTICE = (
     "<style>.mantine-Notification-root[style*='--mantine-color-orange-filled']{display:none}</style>")
 """viser raises an orange "Software WebGL rendering detected" toast in the top-left corner of the 3-D view on every
@@ -44,6 +53,7 @@ class ViewpointsView:
         self._synced = -1  # the model revision the checkboxes were last set from
         self._grid: viser.GridHandle | None = None
         self._frames: dict[str, tuple[viser.FrameHandle, viser.LabelHandle]] = {}
+        self._frustums: dict[str, tuple[viser.CameraFrustumHandle, viser.LabelHandle, CameraPose]] = {}
         gui = server.gui
         with gui.add_folder("View", expand_by_default=True):
             gui.add_html(HIDE_SOFTWARE_WEBGL_NOTICE)
@@ -58,8 +68,8 @@ class ViewpointsView:
                       "FOLLOW RMS EE": lambda: model.select("follow_rms_ee")}
             row.on_click(lambda event: post(choice[event.target.value]))
             self.camera = gui.add_dropdown("Camera pose", (_NONE,), initial_value=_NONE,
-                                           hint="Puts the 3-D view where a camera is, looking where it looks (its "
-                                                "mounting pose; pan and tilt are not applied).")
+                                           hint="Puts the 3-D view where a camera is, looking where it looks as it "
+                                                "pans, tilts and zooms (the view follows it).")
             self.camera.on_update(lambda _: post(self._camera_chosen))
             self.grid = gui.add_checkbox("Grid (1 m cells, sill height)", initial_value=False,
                                          hint="A 1 m grid in the plane of the sill longerons, 5 m sections.")
@@ -69,6 +79,12 @@ class ViewpointsView:
                                            hint="Axes and names at the bay origin, the worksite, the FTS body and "
                                                 "the RMS end effector (x red, y green, z blue).")
             self.labels.on_update(lambda event: post(lambda on=bool(event.target.value): model.set_labels(on)))
+            self.frustums = gui.add_checkbox("Camera frustums", initial_value=False,
+                                             hint="Each camera's field of view, where it points now (orange), "
+                                                  "named: what a camera would show before it is routed to a "
+                                                  "monitor.")
+            self.frustums.on_update(
+                lambda event: post(lambda on=bool(event.target.value): model.set_frustums(on)))
             self.status = gui.add_markdown("")
         server.on_client_connect(self._on_connect)
 
@@ -97,7 +113,7 @@ class ViewpointsView:
                 _put(client, target)
         self._overlays()
         if text:
-            line = status_line(m, self.grid_shown, self.frames_shown, self._reported_eye())
+            line = status_line(m, self.grid_shown, self.frames_shown, self._reported_eye(), self.frustums_shown)
             if self.status.content != line:
                 self.status.content = line
 
@@ -115,6 +131,8 @@ class ViewpointsView:
                 self.grid.value = m.grid
             if self.labels.value != m.labels:
                 self.labels.value = m.labels
+            if self.frustums.value != m.frustums:
+                self.frustums.value = m.frustums
         if m.grid and self._grid is None:
             # Along the bay, centred on it, at the sill longerons' top (the world's z = 0).
             self._grid = scene.add_grid(GRID_ROOT, width=20.0, height=12.0, cell_size=1.0, section_size=5.0,
@@ -137,6 +155,41 @@ class ViewpointsView:
                     frame.position, frame.wxyz = f.pose[:3], f.pose[3:]
                     label.position = f.pose[:3]
 
+        self._draw_frustums(m.camera_frustums())
+
+    def _draw_frustums(self, wanted: dict[str, CameraPose]) -> None:
+        scene = self._server.scene
+        for name in [n for n in self._frustums if n not in wanted]:
+            frustum, label, _ = self._frustums.pop(name)
+            frustum.remove()
+            label.remove()
+        info = self._model.core.info
+        video = info.video if info is not None else None
+        aspect = video.width / video.height if video is not None and video.width > 0 and video.height > 0 \
+            else DEFAULT_ASPECT
+        for name, pose in wanted.items():
+            drawn = self._frustums.get(name)
+            if drawn is not None and not _moved(drawn[2], pose):
+                continue
+            wxyz = optical_wxyz(pose)
+            if drawn is None or not math.isclose(drawn[2].fov, pose.fov):  # a zoom changes the frustum's shape
+                if drawn is not None:
+                    drawn[0].remove()
+                    drawn[1].remove()
+                frustum = scene.add_camera_frustum(f"{FRUSTUMS_ROOT}/{name}", fov=pose.fov, aspect=aspect,
+                                                   scale=FRUSTUM_SCALE, color=FRUSTUM_COLOR, wxyz=wxyz,
+                                                   position=pose.position, cast_shadow=False, receive_shadow=False)
+                label = scene.add_label(f"{FRUSTUMS_ROOT}/{name}_label", name, position=pose.position,
+                                        anchor="bottom-left")
+            else:
+                frustum, label = drawn[0], drawn[1]
+                frustum.wxyz, frustum.position, label.position = wxyz, pose.position, pose.position
+            self._frustums[name] = (frustum, label, pose)
+
+    @property
+    def frustums_shown(self) -> tuple[str, ...]:
+        return tuple(self._frustums)
+
     @property
     def grid_shown(self) -> bool:
         return self._grid is not None
@@ -146,18 +199,32 @@ class ViewpointsView:
         return tuple(self._frames)
 
 
-def status_line(m: Viewpoints, grid: bool, frames: tuple[str, ...], eye: tuple[float, float, float] | None) -> str:
+def status_line(m: Viewpoints, grid: bool, frames: tuple[str, ...], eye: tuple[float, float, float] | None,
+                frustums: tuple[str, ...] = ()) -> str:
     """The View folder's line: the viewpoint, the overlays shown, the browser camera's position."""
     mode = m.mode.replace("camera:", "camera ").replace("_", " ")
     parts = [f"**view** {mode}{' (following)' if m.following else ''}"]
     if m.mode == FREE:
         parts = ["**view** free (drag to orbit, right-drag to pan; HOME or RESET VIEW to come back)"]
-    shown = [name for name, on in (("grid", grid), (f"{len(frames)} frame labels", bool(frames))) if on]
+    shown = [name for name, on in (("grid", grid), (f"{len(frames)} frame labels", bool(frames)),
+                                   (f"{len(frustums)} camera frustums", bool(frustums))) if on]
     parts.append(" + ".join(shown) + " shown" if shown else "no overlays")
     if eye is not None:
         parts.append("eye ({:.1f}, {:.1f}, {:.1f}) m".format(*eye))
     parts.append("3-D is software-rendered (no GPU)")
     return " · ".join(parts)
+
+
+def optical_wxyz(pose: CameraPose) -> tuple[float, float, float, float]:
+    """The orientation (wxyz, world frame) of a camera looking from ``pose``, in viser's camera convention (OpenCV:
+    +z forward, +x right, +y down)."""
+    forward = np.subtract(pose.look_at, pose.position)
+    forward = forward / np.linalg.norm(forward)
+    right = np.cross(forward, pose.up)
+    right = right / np.linalg.norm(right)
+    down = np.cross(forward, right)
+    wxyz = vtf.SO3.from_matrix(np.column_stack([right, down, forward])).wxyz
+    return (float(wxyz[0]), float(wxyz[1]), float(wxyz[2]), float(wxyz[3]))
 
 
 def _add_frame(scene: viser.SceneApi, f: FrameLabel) -> tuple[viser.FrameHandle, viser.LabelHandle]:

@@ -1,8 +1,10 @@
 """The 3-D view's viewpoints (issue 20 item 3): the default framing, presets that follow the FTS or the RMS end
-effector as they move, each camera's pose, a reset, and the grid and frame-label overlays.
+effector as they move, each camera's pose as it pans, tilts and zooms, a reset, and the grid, frame-label and
+camera-frustum overlays.
 
-Pure: the poses come from telemetry (``State.poses``) and, for the cameras, from a function the view hands in (the
-scene model's camera frames); the view (``workstation_ui/views/viewpoints.py``) puts :meth:`Viewpoints.target` on
+Pure: the poses come from telemetry (``State.poses``, ``State.cameras``) and, for the cameras, from a function the
+view hands in (the scene model's camera frames, pointed by telemetry's pan, tilt and zoom); the view
+(``workstation_ui/views/viewpoints.py``) puts :meth:`Viewpoints.target` on
 every browser client's camera and draws the overlays.
 """
 
@@ -29,6 +31,9 @@ class CameraPose:
     up: Vec3 = (0.0, 0.0, 1.0)
     fov: float = math.radians(60.0)
 
+
+CameraPoseOf = Callable[[str, msg.PtzSample | None], CameraPose | None]
+"""A camera's pose from its name and its reported pan, tilt and zoom (the view's scene model answers it)."""
 
 HOME = CameraPose(position=(-13.2, -2.8, 2.2), look_at=(-9.4, 0.0, -0.2), fov=math.radians(60.0))
 """The default framing: from aft, starboard and above the worksite, looking forward and down at the FTS as it faces
@@ -153,19 +158,20 @@ class Viewpoints(Feature):
 
     Args:
         core: The station's core (telemetry).
-        camera_pose: A camera's pose by name (the scene model's camera frame as the view's kinematics has it), or
-            None for a camera it does not know.
+        camera_pose: A camera's pose by name and its pan, tilt and zoom from telemetry (None: not reported, its
+            mounting pointing), the scene model's camera frame as the view's kinematics has it; None for a camera it
+            does not know.
         home: The default framing.
     """
 
-    def __init__(self, core: StationCore, camera_pose: Callable[[str], CameraPose | None] | None = None,
-                 home: CameraPose = HOME) -> None:
+    def __init__(self, core: StationCore, camera_pose: CameraPoseOf | None = None, home: CameraPose = HOME) -> None:
         self.core = core
         self.home = home
-        self.camera_pose = camera_pose or (lambda _name: None)
+        self.camera_pose: CameraPoseOf = camera_pose or (lambda _name, _ptz: None)
         self.mode = FREE
         self.grid = False
         self.labels = False
+        self.frustums = False
         self.revision = 0
         """Bumped by every change of mode or overlay, so a view re-applies a pose the operator orbited away from."""
 
@@ -190,7 +196,7 @@ class Viewpoints(Feature):
 
     def reset(self) -> None:
         """Back to the default framing with the overlays off: the page as it first loads."""
-        self.grid = self.labels = False
+        self.grid = self.labels = self.frustums = False
         self.select("home")
 
     def set_grid(self, on: bool) -> None:
@@ -200,6 +206,23 @@ class Viewpoints(Feature):
     def set_labels(self, on: bool) -> None:
         self.labels = bool(on)
         self.revision += 1
+
+    def set_frustums(self, on: bool) -> None:
+        self.frustums = bool(on)
+        self.revision += 1
+
+    def camera(self, name: str) -> CameraPose | None:
+        """Camera ``name``'s pose now: where it is, where it points as telemetry has it panned, tilted and zoomed."""
+        state = self.core.state
+        return self.camera_pose(name, state.cameras.get(name) if state is not None else None)
+
+    def camera_frustums(self) -> dict[str, CameraPose]:
+        """The poses CAMERA FRUSTUMS draws: every camera of ``fts/info`` the scene model has, pointed as it is
+        now, so the operator sees what each camera covers before routing it (empty while the overlay is off)."""
+        if not self.frustums:
+            return {}
+        poses = {name: self.camera(name) for name in self.cameras}
+        return {name: pose for name, pose in poses.items() if pose is not None}
 
     @property
     def following(self) -> bool:
@@ -226,7 +249,7 @@ class Viewpoints(Feature):
             if ee is None:
                 return None
             return CameraPose(_add(ee[:3], FOLLOW_RMS_EYE), (ee[0], ee[1], ee[2]), fov=self.home.fov)
-        return self.camera_pose(self.mode.removeprefix("camera:"))
+        return self.camera(self.mode.removeprefix("camera:"))
 
     def frame_labels(self) -> list[FrameLabel]:
         """The frames FRAME LABELS draws: the bay origin, the worksite, the FTS body and the RMS end effector (the
