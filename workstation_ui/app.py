@@ -221,13 +221,14 @@ class Station:
         self.fly_to = FlyToView(server, model.rms)
 
         # The control column, docked right (issue 20: beside the 3-D canvas, never over it): E-STOP, RESET, status,
-        # the PDP matrix (and the HELP page's list) and C&W first, within 800 px of height; the rest below, where
-        # the column scrolls (seed WH-22, WH-28, WH-29).
+        # the PDP matrix and C&W first, within 800 px of height (the HELP page's list after them); the rest below,
+        # where the column scrolls (seed WH-22, WH-28, WH-29).
         self.panel = PanelView(server, model)
         self.replay_view = ReplayView(server, model.replay)  # the timeline, hidden unless replaying a recording
         self.pdp = PdpView(server, model)
         with server.gui.add_folder("Caution & warning"):
             self.cw = AnnunciatorView(server, model.cw)
+        self.pdp.add_help(server)  # below C&W: HELP's list must not push it out of sight
         self.shortcuts = ShortcutView(server, model)  # the keyboard's shortcuts, as viser's command palette hotkeys
         self.rms_readout = RmsReadoutView(server, model.rms, model.pages)  # on the RMS pages only (issue 20)
         self.voice = VoiceView(server, model.voice, model.post)  # the command line (issue 21)

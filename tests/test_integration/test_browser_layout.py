@@ -106,6 +106,9 @@ def test_tooltips_faces_help_page_and_keyboard_shortcuts(workstation, page, arti
     help_box.wait_for(state="visible", timeout=30000)
     assert help_box.locator(".fts-help-shortcut").count() >= 10
     assert help_box.locator('table[data-page="CAMERA"] .fts-help-key').count() == 20
+    # The list sits below C&W: with HELP up at 1280 x 800, E-STOP, the PDP's keys and C&W are all still in sight.
+    shown = page.evaluate(MEASURE)["shown"]
+    assert shown["estop"] and shown["pdp"] and shown["cw"] and shown["ack"], shown
     page.screenshot(path=str(artifacts / "pdp_help_page.png"), timeout=120000)
     key("m")
     on_page("MAIN")

@@ -101,10 +101,16 @@ class PdpView:
             keys = server.gui.add_button_group("", [key_label(r, c) for c in range(COLS)])
             keys.on_click(lambda ev, r=r: self._on_key(r, ev.target.value))
             self.keys.append(keys)
-        # Made once: the panel file and the shortcut table do not change while the station runs.
-        self.help = server.gui.add_html(help_html(model), visible=False)
+        self.help: viser.GuiHtmlHandle | None = None
+        """The HELP page's list, placed by :meth:`add_help` where the page wants it."""
         self._shown: tuple[str, tuple[tuple[Switch, ...], ...]] | None = None
         self.refresh()
+
+    def add_help(self, server: viser.ViserServer) -> None:
+        """Adds the HELP page's list here in the column: the station puts it after Caution & warning, so a list a
+        third of the window high never pushes C&W below the fold while HELP is up (issue 20 item 3). Made once: the
+        panel file and the shortcut table do not change while the station runs."""
+        self.help = server.gui.add_html(help_html(self._model), visible=self._model.page == HELP_PAGE)
 
     def _on_key(self, row: int, value: str) -> None:
         col = int(value.rsplit(",", 1)[1])
@@ -125,7 +131,7 @@ class PdpView:
             content = row_html(r, faces[r], definitions)
             if handle.content != content:
                 handle.content = content
-        if self.help.visible != (page == HELP_PAGE):
+        if self.help is not None and self.help.visible != (page == HELP_PAGE):
             self.help.visible = page == HELP_PAGE
 
 
