@@ -92,10 +92,12 @@ def test_a_practice_run_from_the_page_ends_rated_with_its_plot_and_summary_row(w
     assert max(abs(s.tool_seen_m) for s in samples) > 0.005  # the key moved the tool the display shows
 
     click(page.get_by_role("tab", name="EXPERIMENT"))
+    # 90 s, as for the other page updates of the browser modules: at the end of a full suite on two cores the
+    # summary row once took longer than 30 s to show, while the session's own file had it kept and rated.
     plot = page.locator(".uplot", has_text="last run: target and tool")
-    expect(plot).to_be_visible(timeout=30000)
+    expect(plot).to_be_visible(timeout=90000)
     expect(plot.locator("canvas").first).to_be_visible()
-    expect(page.locator(".fts-expt-row").first).to_be_visible(timeout=30000)
+    expect(page.locator(".fts-expt-row").first).to_be_visible(timeout=90000)
     expect(page.locator(".fts-expt-row").first).to_contain_text("Sx1")
     page.screenshot(path=str(artifacts / "experiment.png"))
 
