@@ -165,6 +165,15 @@ class OverlayUnavailableError(RuntimeError):
     """The overlay cannot render (no offscreen OpenGL context); the caller should turn it off."""
 
 
+def _render_copy(model: mujoco.MjModel, width: int, height: int) -> mujoco.MjModel:
+    """A renderer's own copy of ``model``, its offscreen buffer grown to hold a ``width`` x ``height`` image (the
+    copy is the renderer's, so growing it changes nothing else)."""
+    m = copy.deepcopy(model)
+    m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
+    m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
+    return m
+
+
 class _BoundRenderer:
     """A ``mujoco.Renderer`` made on first use and bound to the thread that made it (its EGL context is,
     STACK-NOTES s.2): the lifecycle :class:`VideoOverlay` and :class:`SyntheticRenderer` share. A renderer that
@@ -257,10 +266,7 @@ class VideoOverlay:
             raise ValueError(f"overlay alpha {alpha!r} is outside [0, 1]")
         if width < 1 or height < 1:
             raise ValueError(f"overlay size {width}x{height} must be positive")
-        m = copy.deepcopy(model)
-        # The offscreen buffer must hold the image; this copy is ours, so growing it changes nothing else.
-        m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
-        m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
+        m = _render_copy(model, width, height)
         robot_body = np.array([is_robot_body(m, b) for b in range(m.nbody)], dtype=bool)
         drawn = np.zeros(m.ngeom + 1, dtype=bool)  # one spare slot: segmentation id -1 (nothing) indexes it
         for g in range(m.ngeom):
@@ -400,9 +406,7 @@ class SyntheticRenderer:
             raise ValueError(f"phantom alpha {alpha!r} is outside [0, 1]")
         if width < 1 or height < 1:
             raise ValueError(f"synthetic view size {width}x{height} must be positive")
-        m = copy.deepcopy(model)
-        m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
-        m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
+        m = _render_copy(model, width, height)
         m.vis.headlight.active = 1
         m.vis.headlight.ambient[:] = (0.35, 0.35, 0.35)
         m.vis.headlight.diffuse[:] = (0.55, 0.55, 0.55)
